@@ -1,0 +1,39 @@
+"""Event-camera data: the event layout, file I/O, binning into spikes, and emulation from video.
+
+Public names are imported lazily so that importing :mod:`snn_cl.events` stays cheap and each
+submodule can be used on its own.
+"""
+from __future__ import annotations
+
+import importlib
+
+from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events
+
+# public name -> submodule that defines it
+_LAZY = {
+    "read_events": "io",
+    "read_recording": "io",
+    "iter_events": "io",
+    "write_events": "io",
+    "write_npz": "io",
+    "write_hdf5": "io",
+    "validate_events": "io",
+    "downsample_events": "binning",
+    "bin_events": "binning",
+    "StreamingBinner": "binning",
+    "EmulatorParams": "emulator",
+    "DVSEmulator": "emulator",
+    "emulate_frames": "emulator",
+    "upsample_frames": "flow",
+}
+
+__all__ = ["EVENT_DTYPE", "EventFileError", "Recording", "SensorSize", "empty_events", "make_events", *_LAZY]
+
+
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'snn_cl.events' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value

@@ -1,0 +1,73 @@
+"""The one event layout used throughout snn_cl.
+
+Events are a structured numpy array with fields ``t`` (int64, microseconds), ``x`` and ``y``
+(uint16, pixel column and row) and ``p`` (int8, 0 = OFF, 1 = ON), the layout the ``tonic``
+library popularised.  The sensor geometry travels beside the array as a :class:`SensorSize`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+EVENT_DTYPE = np.dtype([("t", "<i8"), ("x", "<u2"), ("y", "<u2"), ("p", "i1")])
+
+
+class EventFileError(ValueError):
+    """A recording that cannot be read: the message names the file and the problem."""
+
+    def __init__(self, path, problem: str):
+        self.path = None if path is None else Path(path)
+        self.problem = problem
+        where = "<memory>" if path is None else str(path)
+        super().__init__(f"{where}: {problem}")
+
+
+@dataclass(frozen=True)
+class SensorSize:
+    """Sensor geometry in pixels: ``width`` (x range) and ``height`` (y range)."""
+
+    width: int
+    height: int
+
+    def __post_init__(self):
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise ValueError(f"sensor size must be positive, got {self.width}x{self.height}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(height, width)``, the order of image arrays."""
+        return (int(self.height), int(self.width))
+
+
+@dataclass
+class Recording:
+    """What a recording file holds: events, sensor size and, when present, intensity frames.
+
+    ``frames`` is ``[F, H, W]`` (grey) or ``[F, H, W, 3]`` (RGB) uint8 with ``frame_times``
+    (int64 µs, one per frame, the exposure mid-point or the frame timestamp as the file gives it).
+    """
+
+    events: np.ndarray
+    sensor_size: SensorSize | None
+    frames: np.ndarray | None = None
+    frame_times: np.ndarray | None = None
+    source: Path | None = None
+    metadata: dict = field(default_factory=dict)
+
+
+def empty_events(n: int = 0) -> np.ndarray:
+    """A zeroed event array of length ``n`` in the project layout."""
+    return np.zeros(n, dtype=EVENT_DTYPE)
+
+
+def make_events(t, x, y, p) -> np.ndarray:
+    """Pack column arrays into the project layout (no validation; see ``validate_events``)."""
+    t = np.asarray(t)
+    out = np.empty(t.shape[0], dtype=EVENT_DTYPE)
+    out["t"] = t
+    out["x"] = np.asarray(x)
+    out["y"] = np.asarray(y)
+    out["p"] = np.asarray(p)
+    return out
