@@ -1,0 +1,405 @@
+"""A DVS pixel emulator: intensity frames in, events in the project layout out.
+
+Each pixel of a dynamic vision sensor remembers a reference log intensity and emits an event
+whenever its log intensity has moved by a contrast threshold ``C`` away from that reference: an ON
+event (p = 1) for a rise, an OFF event (p = 0) for a fall, after which the reference moves by ``C``
+(paper, Fig. ``dvsimg``: a spike when ``|ΔL_ij|`` crosses ``C``, positive when ``ΔL_ij > 0``).
+
+Between two frames the log intensity of each pixel is taken to change linearly in time, so a pixel
+whose log intensity moved by ``k·C`` beyond its reference emits ``k`` events whose timestamps are
+the interpolated threshold-crossing times inside the frame interval, not all at the frame time.
+On top of that the model has per-pixel threshold mismatch (drawn once from the seed), a
+refractory period, Poisson background-activity noise, an optional first-order low-pass (the
+photoreceptor bandwidth) and an optional leak (slow drift of the reference that yields ON events
+in a static scene).  Design choices are recorded in ``docs/emulator.md``.
+
+The model is Norse-like: :func:`emulator_step` is a pure function of ``(state, frame)`` with the
+parameters in an :class:`EmulatorParams` dataclass; :class:`DVSEmulator` is the thin stateful
+wrapper that streams frames in and event chunks out.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Iterable, NamedTuple
+
+import cv2
+import numpy as np
+
+from .types import EVENT_DTYPE, empty_events, make_events
+
+__all__ = [
+    "EmulatorParams",
+    "EmulatorState",
+    "DVSEmulator",
+    "emulate_frames",
+    "emulator_step",
+    "frame_to_intensity",
+]
+
+
+@dataclass(frozen=True)
+class EmulatorParams:
+    """Parameters of the DVS pixel model.
+
+    Attributes:
+        c_pos: ON contrast threshold, in units of natural-log intensity (0.2 ≈ a 22 % brightness
+            rise; DAVIS346 pixels are specified at roughly 0.15–0.3).
+        c_neg: OFF contrast threshold (positive number; a fall of ``c_neg`` in log intensity).
+        c_sigma: standard deviation of the per-pixel Gaussian threshold mismatch, in the same
+            log units; drawn once per emulator from ``seed`` (0 = identical pixels).
+        c_min: floor the mismatched thresholds are clipped to, so that no pixel gets a
+            non-positive threshold.
+        refractory_us: after an event, further threshold crossings of the same pixel within this
+            many µs are dropped (their reference step still happens; see ``docs/emulator.md``).
+        noise_rate_hz: background-activity noise, events per second per pixel (ON + OFF
+            together), a Poisson process with uniform timestamps, independent of the signal.
+        noise_on_fraction: fraction of the noise events that are ON.
+        log_eps: offset in ``log(I + log_eps)`` with the intensity ``I`` scaled to [0, 1]
+            (uint8 frames are divided by 255); it keeps the log finite at black and damps the
+            huge log steps a one-grey-level change makes in dark pixels.
+        cutoff_hz: cutoff of an optional first-order low-pass on the log intensity (the finite
+            photoreceptor bandwidth); ``None`` = off (infinite bandwidth).
+        leak_rate_hz: optional leak: the reference drifts down by ``leak_rate_hz · c_pos`` per
+            second, so a static pixel emits ON events at about that rate; 0 = off.
+        seed: seed of the random generator for threshold mismatch and noise.
+    """
+
+    c_pos: float = 0.2
+    c_neg: float = 0.2
+    c_sigma: float = 0.03
+    c_min: float = 0.01
+    refractory_us: int = 0
+    noise_rate_hz: float = 0.0
+    noise_on_fraction: float = 0.5
+    log_eps: float = 0.02
+    cutoff_hz: float | None = None
+    leak_rate_hz: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("c_pos", "c_neg", "c_min", "log_eps"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"EmulatorParams.{name} must be a positive finite number, got {value!r}")
+        for name in ("c_sigma", "noise_rate_hz", "leak_rate_hz"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"EmulatorParams.{name} must be a finite number >= 0, got {value!r}")
+        if not (isinstance(self.refractory_us, (int, np.integer)) and self.refractory_us >= 0):
+            raise ValueError(
+                f"EmulatorParams.refractory_us must be an integer >= 0 (µs), got {self.refractory_us!r}"
+            )
+        if not 0.0 <= self.noise_on_fraction <= 1.0:
+            raise ValueError(
+                f"EmulatorParams.noise_on_fraction must lie in [0, 1], got {self.noise_on_fraction!r}"
+            )
+        if self.cutoff_hz is not None and not (math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
+            raise ValueError(f"EmulatorParams.cutoff_hz must be None or a positive number, got {self.cutoff_hz!r}")
+
+    def replace(self, **changes) -> "EmulatorParams":
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+class EmulatorState(NamedTuple):
+    """Per-pixel state of the emulator; every array is ``[H, W]`` float64 unless said otherwise.
+
+    ``signal`` is the (low-passed) log intensity at ``t_us`` plus the accumulated leak, so that
+    the reference is a constant between events in that space; ``reference`` is the level of the
+    last threshold crossing; ``last_event_t`` is the exact (float µs) time of the pixel's last
+    emitted event (``-inf`` before the first); ``log_filtered`` is the low-pass state,
+    ``leak_offset`` the accumulated leak and ``log_input`` the last frame's raw log intensity.
+    """
+
+    signal: np.ndarray
+    reference: np.ndarray
+    last_event_t: np.ndarray
+    log_filtered: np.ndarray
+    leak_offset: np.ndarray
+    log_input: np.ndarray
+    t_us: int
+
+
+def frame_to_intensity(frame) -> np.ndarray:
+    """Grey intensity in [0, 1] as float64 ``[H, W]`` from a grey or 3-channel frame.
+
+    uint8 / uint16 frames are divided by their dtype's maximum; float frames are taken to be in
+    [0, 1] already.  Three-channel frames are read as BGR (OpenCV's order) and converted with
+    ``cv2.cvtColor``; pass ``frame[..., ::-1]`` for RGB.
+    """
+    frame = np.asarray(frame)
+    if frame.ndim == 3 and frame.shape[2] in (3, 4):
+        code = cv2.COLOR_BGR2GRAY if frame.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        if frame.dtype not in (np.uint8, np.uint16, np.float32):
+            frame = frame.astype(np.float32)
+        frame = cv2.cvtColor(np.ascontiguousarray(frame), code)
+    elif frame.ndim == 3 and frame.shape[2] == 1:
+        frame = frame[..., 0]
+    if frame.ndim != 2:
+        raise ValueError(
+            f"frame must be [H, W] grey or [H, W, 3] BGR, got an array of shape {frame.shape}"
+        )
+    if frame.dtype == np.uint8:
+        return frame.astype(np.float64) / 255.0
+    if frame.dtype == np.uint16:
+        return frame.astype(np.float64) / 65535.0
+    if np.issubdtype(frame.dtype, np.floating):
+        return frame.astype(np.float64)
+    raise ValueError(f"frame dtype must be uint8, uint16 or float, got {frame.dtype}")
+
+
+def draw_thresholds(shape, params: EmulatorParams, rng: np.random.Generator):
+    """Per-pixel ``(c_pos_map, c_neg_map)``: nominal thresholds plus Gaussian mismatch."""
+    c_pos = params.c_pos + params.c_sigma * rng.standard_normal(shape)
+    c_neg = params.c_neg + params.c_sigma * rng.standard_normal(shape)
+    return np.maximum(c_pos, params.c_min), np.maximum(c_neg, params.c_min)
+
+
+def initial_state(log_intensity: np.ndarray, t_us: int) -> EmulatorState:
+    """State after the first frame: references at its log intensity, no events yet."""
+    zeros = np.zeros_like(log_intensity)
+    return EmulatorState(
+        signal=log_intensity.copy(),
+        reference=log_intensity.copy(),
+        last_event_t=np.full_like(log_intensity, -np.inf),
+        log_filtered=log_intensity.copy(),
+        leak_offset=zeros,
+        log_input=log_intensity,
+        t_us=int(t_us),
+    )
+
+
+def _crossing_events(state, signal_new, thresholds, polarity, t_new, refractory_us):
+    """Threshold crossings of one polarity in ``(state.t_us, t_new]``.
+
+    Returns ``(pixel per event, float time per event, pixels that emitted, their last event
+    time, pixels that crossed, their number of crossings, their thresholds)`` or ``None``.
+    The signal is linear in time between the frames, so the crossings of one pixel are evenly
+    spaced by ``Δ = dt·C/|ΔS|``; refractory selection then has a closed form (keep the first
+    crossing at least ``refractory_us`` after the last event, then every ``ceil(R/Δ)``-th), which
+    lets the whole expansion run as ``np.repeat`` over pixels.
+    """
+    sign = 1.0 if polarity == 1 else -1.0
+    signal_old = state.signal.ravel()
+    reference = state.reference.ravel()
+    new = signal_new.ravel()
+    c = thresholds.ravel()
+    # k = number of crossings beyond the reference (reference stays within (-C_off, C_on) of signal)
+    excess = sign * (new - reference)
+    candidates = np.flatnonzero(excess >= c)
+    if candidates.size == 0:
+        return None
+    c = c[candidates]
+    n_crossings = np.floor(excess[candidates] / c).astype(np.int64)
+    # float error may put excess/c a hair under an integer; the invariant keeps k >= 1 here
+    n_crossings = np.maximum(n_crossings, 1)
+    progress_old = sign * (signal_old[candidates] - reference[candidates])  # in (-C_other, C)
+    change = sign * (new[candidates] - signal_old[candidates])  # > 0
+    dt = float(t_new - state.t_us)
+    spacing = dt * c / change
+    t_first = state.t_us + dt * (c - progress_old) / change
+    if refractory_us > 0:
+        last = state.last_event_t.ravel()[candidates]
+        wait = last + refractory_us - t_first
+        with np.errstate(invalid="ignore"):
+            skip = np.where(wait > 0, np.ceil(wait / spacing), 0.0)
+        first_kept = 1 + skip.astype(np.int64)
+        stride = np.maximum(np.ceil(refractory_us / spacing), 1.0).astype(np.int64)
+    else:
+        first_kept = np.ones_like(n_crossings)
+        stride = np.ones_like(n_crossings)
+    n_kept = np.where(first_kept <= n_crossings, 1 + (n_crossings - first_kept) // stride, 0)
+    total = int(n_kept.sum())
+    owner = np.repeat(np.arange(candidates.size), n_kept)
+    starts = np.cumsum(n_kept) - n_kept
+    rank = np.arange(total) - starts[owner]
+    index = first_kept[owner] + rank * stride[owner]  # 1-based crossing number
+    t_float = t_first[owner] + (index - 1) * spacing[owner]
+    has = n_kept > 0
+    last_index = first_kept[has] + (n_kept[has] - 1) * stride[has]
+    last_t = t_first[has] + (last_index - 1) * spacing[has]
+    return candidates[owner], t_float, candidates[has], last_t, candidates, n_crossings, c
+
+
+def emulator_step(
+    state: EmulatorState,
+    log_intensity: np.ndarray,
+    t_us: int,
+    c_pos_map: np.ndarray,
+    c_neg_map: np.ndarray,
+    params: EmulatorParams,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, EmulatorState]:
+    """Advance the pixel array to a new frame; returns ``(events in (state.t_us, t_us], new state)``.
+
+    Pure in the model sense: the input state is not modified (the noise draws consume ``rng``).
+    """
+    t_us = int(t_us)
+    if t_us <= state.t_us:
+        raise ValueError(f"frame times must increase strictly: got t_us={t_us} after {state.t_us}")
+    dt = t_us - state.t_us
+    width = log_intensity.shape[1]
+    if params.cutoff_hz is not None:
+        alpha = 1.0 - math.exp(-2.0 * math.pi * params.cutoff_hz * dt * 1e-6)
+        log_filtered = state.log_filtered + alpha * (log_intensity - state.log_filtered)
+    else:
+        log_filtered = log_intensity
+    leak_offset = state.leak_offset
+    if params.leak_rate_hz > 0:
+        # a falling reference is a rising signal relative to a fixed reference
+        leak_offset = leak_offset + params.leak_rate_hz * dt * 1e-6 * c_pos_map
+    signal_new = log_filtered + leak_offset
+
+    reference = state.reference.copy()
+    last_event_t = state.last_event_t.copy()
+    pixels, times, polarities = [], [], []
+    for polarity, c_map in ((1, c_pos_map), (0, c_neg_map)):
+        found = _crossing_events(state, signal_new, c_map, polarity, t_us, params.refractory_us)
+        if found is None:
+            continue
+        pix, t_float, pix_last, last_t, cand, n_cross, c = found
+        sign = 1.0 if polarity == 1 else -1.0
+        # every crossing moves the reference, dropped (refractory) ones too
+        reference.ravel()[cand] += sign * n_cross * c
+        last_event_t.ravel()[pix_last] = last_t
+        pixels.append(pix)
+        times.append(t_float)
+        polarities.append(np.full(pix.size, polarity, dtype=np.int8))
+
+    if params.noise_rate_hz > 0:
+        n_pixels = log_intensity.size
+        n_noise = rng.poisson(params.noise_rate_hz * n_pixels * dt * 1e-6)
+        pixels.append(rng.integers(0, n_pixels, size=n_noise))
+        # integer µs in (t_prev, t_us]; given as float so the ceil below keeps them
+        times.append(rng.integers(state.t_us + 1, t_us + 1, size=n_noise).astype(np.float64))
+        polarities.append((rng.random(n_noise) < params.noise_on_fraction).astype(np.int8))
+
+    new_state = EmulatorState(
+        signal=signal_new,
+        reference=reference,
+        last_event_t=last_event_t,
+        log_filtered=log_filtered,
+        leak_offset=leak_offset,
+        log_input=log_intensity,
+        t_us=t_us,
+    )
+    if not pixels:
+        return empty_events(0), new_state
+    pixel = np.concatenate(pixels)
+    # ceil keeps times in (t_prev, t_us] and keeps gaps >= refractory_us for integer R
+    t_int = np.minimum(np.ceil(np.concatenate(times)), t_us).astype(np.int64)
+    polarity = np.concatenate(polarities)
+    order = np.lexsort((polarity, pixel, t_int))
+    pixel = pixel[order]
+    events = make_events(t_int[order], pixel % width, pixel // width, polarity[order])
+    return events, new_state
+
+
+class DVSEmulator:
+    """Streaming DVS emulator for a ``height × width`` sensor.
+
+    ``feed(frame, t_us)`` consumes one frame and returns the events since the previous frame,
+    sorted by time; the first frame only sets the references.  Memory is one frame of per-pixel
+    state plus the events of the current interval.
+
+    Example::
+
+        emulator = DVSEmulator(260, 346, EmulatorParams(c_pos=0.25, c_neg=0.25))
+        for frame, t in zip(frames, times_us):
+            events = emulator.feed(frame, t)
+    """
+
+    def __init__(self, height: int, width: int, params: EmulatorParams | None = None):
+        if int(height) <= 0 or int(width) <= 0:
+            raise ValueError(f"sensor size must be positive, got height={height}, width={width}")
+        self.height = int(height)
+        self.width = int(width)
+        self.params = EmulatorParams() if params is None else params
+        if not isinstance(self.params, EmulatorParams):
+            raise TypeError(f"params must be an EmulatorParams, got {type(self.params).__name__}")
+        self.rng = np.random.default_rng(self.params.seed)
+        self.c_pos_map, self.c_neg_map = draw_thresholds((self.height, self.width), self.params, self.rng)
+        self.state: EmulatorState | None = None
+
+    @property
+    def t_us(self) -> int | None:
+        """Time of the last frame (or flush) consumed, ``None`` before the first frame."""
+        return None if self.state is None else self.state.t_us
+
+    def log_intensity(self, frame) -> np.ndarray:
+        """``log(I + log_eps)`` of a frame, checked against the sensor size."""
+        intensity = frame_to_intensity(frame)
+        if intensity.shape != (self.height, self.width):
+            raise ValueError(
+                f"frame shape {intensity.shape} does not match the emulator's sensor "
+                f"(height, width) = ({self.height}, {self.width})"
+            )
+        return np.log(intensity + self.params.log_eps)
+
+    def feed(self, frame, t_us: int) -> np.ndarray:
+        """Consume a frame taken at ``t_us`` (µs); return the events in ``(t_prev, t_us]``."""
+        log_intensity = self.log_intensity(frame)
+        if self.state is None:
+            self.state = initial_state(log_intensity, t_us)
+            return empty_events(0)
+        events, self.state = emulator_step(
+            self.state, log_intensity, t_us, self.c_pos_map, self.c_neg_map, self.params, self.rng
+        )
+        return events
+
+    def flush(self, t_end_us: int | None = None) -> np.ndarray:
+        """Finish the stream, optionally holding the last frame until ``t_end_us``.
+
+        With ``t_end_us`` the scene is held static after the last frame, so the interval
+        ``(t_last, t_end_us]`` yields background noise (and leak / low-pass settling events);
+        without it there is nothing pending and an empty array is returned.
+        """
+        if self.state is None or t_end_us is None or int(t_end_us) <= self.state.t_us:
+            return empty_events(0)
+        events, self.state = emulator_step(
+            self.state, self.state.log_input, t_end_us, self.c_pos_map, self.c_neg_map, self.params, self.rng
+        )
+        return events
+
+    def reset(self) -> None:
+        """Forget the frame state (thresholds and the random stream are kept)."""
+        self.state = None
+
+
+def emulate_frames(
+    frames: Iterable,
+    times_us,
+    params: EmulatorParams | None = None,
+    progress: bool = True,
+    t_end_us: int | None = None,
+) -> np.ndarray:
+    """Emulate a whole frame sequence; the concatenated events, sorted by time.
+
+    ``frames`` is an ``[F, H, W]`` / ``[F, H, W, 3]`` array or any iterable of frames, with
+    ``times_us`` their strictly increasing times (µs).  ``progress`` shows a tqdm bar.
+    """
+    from tqdm.auto import tqdm
+
+    times_us = np.asarray(times_us, dtype=np.int64).ravel()
+    chunks = []
+    emulator = None
+    count = 0
+    total = len(times_us)
+    if hasattr(frames, "__len__") and len(frames) != total:
+        raise ValueError(f"got {len(frames)} frames but {total} frame times; they must match one to one")
+    for frame in tqdm(frames, total=total, disable=not progress, desc="emulating", unit="frame"):
+        if count >= total:
+            raise ValueError(f"got more frames than the {total} frame times; they must match one to one")
+        t = times_us[count]
+        if emulator is None:
+            first = np.asarray(frame)
+            emulator = DVSEmulator(first.shape[0], first.shape[1], params)
+        chunks.append(emulator.feed(frame, int(t)))
+        count += 1
+    if count != total:
+        raise ValueError(f"got {count} frames but {total} frame times; they must match one to one")
+    if emulator is None:
+        return empty_events(0)
+    chunks.append(emulator.flush(t_end_us))
+    return np.concatenate(chunks) if chunks else empty_events(0)

@@ -1,0 +1,190 @@
+"""DVS emulator: crossing counts and interpolated times, refractory, noise, determinism, streaming."""
+import numpy as np
+import pytest
+
+from snn_cl.events import EVENT_DTYPE
+from snn_cl.events.emulator import DVSEmulator, EmulatorParams, emulate_frames
+
+EXACT = dict(c_sigma=0.0, log_eps=1e-9)  # identical pixels, log(I) exactly
+
+
+def ramp_frames(log_start, log_end, n_frames, t_end_us, shape=(1, 1)):
+    """Frames whose log intensity ramps linearly in time from log_start to log_end."""
+    times = np.linspace(0, t_end_us, n_frames).round().astype(np.int64)
+    levels = log_start + (log_end - log_start) * times / t_end_us
+    frames = [np.full(shape, np.exp(level)) for level in levels]
+    return frames, times
+
+
+@pytest.mark.parametrize("n_frames", [2, 7])
+def test_ramp_up_emits_k_on_events_at_analytic_crossing_times(n_frames):
+    c = 0.2
+    k = 5
+    # ramp by 5.5 C over 1 s: crossings j*C happen at t_j = j*C / slope
+    log_start, rise, t_end = np.log(0.05), 5.5 * c, 1_000_000
+    frames, times = ramp_frames(log_start, log_start + rise, n_frames, t_end)
+    events = emulate_frames(frames, times, EmulatorParams(c_pos=c, c_neg=c, **EXACT), progress=False)
+    assert events.dtype == EVENT_DTYPE
+    assert len(events) == k
+    assert np.all(events["p"] == 1)
+    analytic = np.arange(1, k + 1) * c / rise * t_end
+    np.testing.assert_allclose(events["t"], analytic, atol=1.0)
+    assert np.all(np.diff(events["t"]) > 0)
+
+
+def test_ramp_down_emits_off_events():
+    c_neg = 0.3
+    log_start, fall, t_end = np.log(0.9), 3.5 * c_neg, 200_000
+    frames, times = ramp_frames(log_start, log_start - fall, 4, t_end)
+    events = emulate_frames(frames, times, EmulatorParams(c_pos=0.1, c_neg=c_neg, **EXACT), progress=False)
+    assert len(events) == 3
+    assert np.all(events["p"] == 0)
+    np.testing.assert_allclose(events["t"], np.arange(1, 4) * c_neg / fall * t_end, atol=1.0)
+
+
+def test_events_lie_inside_their_frame_interval_and_reference_moves_by_k_c():
+    # one frame step of 2.5 C: two events inside (0, 1000], then a step back of 2.5 C gives
+    # two OFF events (reference at 2 C, signal back to 0: crossings at 1 C and 0 C)
+    c = 0.25
+    emulator = DVSEmulator(1, 1, EmulatorParams(c_pos=c, c_neg=c, **EXACT))
+    base = 0.1
+    assert len(emulator.feed(np.full((1, 1), base), 0)) == 0
+    up = emulator.feed(np.full((1, 1), base * np.exp(2.5 * c)), 1000)
+    np.testing.assert_allclose(up["t"], [400, 800], atol=1.0)
+    assert np.all(up["p"] == 1)
+    down = emulator.feed(np.full((1, 1), base), 2000)
+    # from 2.5C down to 0: crossings of 1C and 0C at fractions 0.6 and 1.0 of the interval
+    np.testing.assert_allclose(down["t"], [1600, 2000], atol=1.0)
+    assert np.all(down["p"] == 0)
+
+
+def test_refractory_period_respected_and_thins_fast_ramps():
+    rng = np.random.default_rng(3)
+    refractory = 500
+    shape = (16, 16)
+    # random walk of log intensity fast enough to cross many times per frame
+    n = 40
+    logs = np.cumsum(rng.normal(0, 0.6, size=(n, *shape)), axis=0) - 3
+    frames = np.exp(np.clip(logs, -8, 0))
+    times = np.arange(n) * 2000
+    params = EmulatorParams(c_pos=0.15, c_neg=0.15, refractory_us=refractory, seed=1, **EXACT)
+    with_refr = emulate_frames(frames, times, params, progress=False)
+    without = emulate_frames(frames, times, params.replace(refractory_us=0), progress=False)
+    assert len(with_refr) < 0.8 * len(without)  # the period bites in this scene
+    order = np.lexsort((with_refr["t"], with_refr["y"].astype(np.int64) * 100 + with_refr["x"]))
+    ev = with_refr[order]
+    same_pixel = (np.diff(ev["x"].astype(int)) == 0) & (np.diff(ev["y"].astype(int)) == 0)
+    gaps = np.diff(ev["t"])[same_pixel]
+    assert gaps.size > 100
+    assert gaps.min() >= refractory
+
+
+def test_static_scene_without_noise_emits_nothing():
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, size=(30, 40), dtype=np.uint8)
+    events = emulate_frames([frame] * 20, np.arange(20) * 5000, EmulatorParams(seed=2), progress=False)
+    assert len(events) == 0
+
+
+def test_noise_rate_matches_setting():
+    rate = 5.0  # Hz per pixel
+    shape = (50, 60)
+    n_frames, dt = 21, 100_000  # 2 s
+    frame = np.full(shape, 0.5)
+    params = EmulatorParams(noise_rate_hz=rate, noise_on_fraction=0.3, seed=7)
+    events = emulate_frames([frame] * n_frames, np.arange(n_frames) * dt, params, progress=False)
+    seconds = (n_frames - 1) * dt * 1e-6
+    expected = rate * shape[0] * shape[1] * seconds  # 30 000
+    assert abs(len(events) - expected) < 0.1 * expected
+    assert abs(events["p"].mean() - 0.3) < 0.02
+    assert events["t"].min() > 0 and events["t"].max() <= (n_frames - 1) * dt
+    # timestamps uniform: each tenth of the span holds about a tenth of the events
+    counts, _ = np.histogram(events["t"], bins=10, range=(0, seconds * 1e6))
+    assert np.all(np.abs(counts / len(events) - 0.1) < 0.02)
+    assert np.all(np.diff(events["t"]) >= 0)
+
+
+def moving_scene(n=12, shape=(24, 32), seed=0):
+    rng = np.random.default_rng(seed)
+    texture = rng.integers(20, 236, size=(shape[0], shape[1] + n * 2), dtype=np.uint8)
+    frames = np.stack([texture[:, 2 * i : 2 * i + shape[1]] for i in range(n)])
+    return frames, np.arange(n, dtype=np.int64) * 10_000
+
+
+def test_same_seed_same_events_different_seed_different_events():
+    frames, times = moving_scene()
+    params = EmulatorParams(noise_rate_hz=2.0, refractory_us=100, seed=11)
+    a = emulate_frames(frames, times, params, progress=False)
+    b = emulate_frames(frames, times, params, progress=False)
+    c = emulate_frames(frames, times, params.replace(seed=12), progress=False)
+    assert len(a) > 1000
+    np.testing.assert_array_equal(a, b)
+    assert len(a) != len(c) or not np.array_equal(a, c)
+
+
+def test_threshold_mismatch_has_the_set_std():
+    params = EmulatorParams(c_pos=0.3, c_neg=0.25, c_sigma=0.04, seed=5)
+    emulator = DVSEmulator(200, 300, params)
+    assert abs(emulator.c_pos_map.std() - 0.04) < 0.002
+    assert abs(emulator.c_neg_map.std() - 0.04) < 0.002
+    assert abs(emulator.c_pos_map.mean() - 0.3) < 0.002
+    assert abs(emulator.c_neg_map.mean() - 0.25) < 0.002
+    # no mismatch: every pixel at the nominal threshold
+    flat = DVSEmulator(10, 10, params.replace(c_sigma=0.0))
+    assert np.all(flat.c_pos_map == 0.3)
+
+
+def test_streaming_frame_by_frame_equals_one_shot():
+    frames, times = moving_scene(n=10)
+    params = EmulatorParams(noise_rate_hz=1.0, refractory_us=200, cutoff_hz=80.0, seed=4)
+    one_shot = emulate_frames(frames, times, params, progress=False)
+    emulator = DVSEmulator(frames.shape[1], frames.shape[2], params)
+    chunks = [emulator.feed(frame, t) for frame, t in zip(frames, times)]
+    # each chunk lies in its own frame interval and is sorted
+    for i, chunk in enumerate(chunks[1:], start=1):
+        assert np.all((chunk["t"] > times[i - 1]) & (chunk["t"] <= times[i]))
+        assert np.all(np.diff(chunk["t"]) >= 0)
+    np.testing.assert_array_equal(np.concatenate(chunks), one_shot)
+
+
+def test_bgr_frames_are_converted_to_grey():
+    frames, times = moving_scene(n=5)
+    bgr = np.repeat(frames[..., None], 3, axis=3)
+    params = EmulatorParams(seed=1)
+    np.testing.assert_array_equal(
+        emulate_frames(bgr, times, params, progress=False), emulate_frames(frames, times, params, progress=False)
+    )
+
+
+def test_low_pass_delays_and_leak_adds_on_events():
+    c = 0.2
+    step = np.exp(np.log(0.1) + 4.5 * c)
+    frames = [np.full((1, 1), 0.1)] + [np.full((1, 1), step)] * 10
+    times = np.arange(11) * 1000
+    sharp = emulate_frames(frames, times, EmulatorParams(c_pos=c, c_neg=c, **EXACT), progress=False)
+    slow = emulate_frames(
+        frames, times, EmulatorParams(c_pos=c, c_neg=c, cutoff_hz=100.0, **EXACT), progress=False
+    )
+    assert len(sharp) == 4 and np.all(sharp["t"] <= 1000)
+    # tau = 1.6 ms: by 10 ms the filter settles to within 0.2 % of the step, all 4 events emerge late
+    assert len(slow) == 4 and slow["t"][-1] > 3000
+    leak = EmulatorParams(c_pos=c, c_neg=c, leak_rate_hz=10.0, **EXACT)
+    static = emulate_frames([np.full((3, 3), 0.5)] * 11, np.arange(11) * 100_000, leak, progress=False)
+    # 1 s at 10 Hz: each pixel crosses ten times (the tenth exactly at the end, may round away)
+    assert np.all(static["p"] == 1)
+    assert 9 * 9 <= len(static) <= 10 * 9
+
+
+def test_bad_input_is_refused_with_a_clear_message():
+    with pytest.raises(ValueError, match="c_pos must be a positive"):
+        EmulatorParams(c_pos=0.0)
+    with pytest.raises(ValueError, match="refractory_us"):
+        EmulatorParams(refractory_us=-1)
+    emulator = DVSEmulator(4, 5)
+    emulator.feed(np.zeros((4, 5), np.uint8), 100)
+    with pytest.raises(ValueError, match=r"does not match the emulator's sensor"):
+        emulator.feed(np.zeros((5, 4), np.uint8), 200)
+    with pytest.raises(ValueError, match="must increase strictly"):
+        emulator.feed(np.zeros((4, 5), np.uint8), 100)
+    with pytest.raises(ValueError, match="frames but"):
+        emulate_frames(np.zeros((3, 4, 5), np.uint8), [0, 1], progress=False)
