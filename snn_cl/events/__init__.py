@@ -21,6 +21,8 @@ _LAZY = {
     "downsample_events": "binning",
     "bin_events": "binning",
     "StreamingBinner": "binning",
+    "bin_event_counts": "binning",
+    "iter_spike_steps": "binning",
     "EmulatorParams": "emulator",
     "DVSEmulator": "emulator",
     "emulate_frames": "emulator",
