@@ -188,3 +188,73 @@ def test_bad_input_is_refused_with_a_clear_message():
         emulator.feed(np.zeros((4, 5), np.uint8), 100)
     with pytest.raises(ValueError, match="frames but"):
         emulate_frames(np.zeros((3, 4, 5), np.uint8), [0, 1], progress=False)
+
+
+# --- calibration against the real DAVIS346 recording -----------------------------------------
+
+@pytest.fixture(scope="module")
+def davis_street():
+    """APS frames, frame times and real events of davis346_street.aedat4 (first 20 frames)."""
+    try:
+        from snn_cl.assets import asset_path
+
+        path = asset_path("davis346_street.aedat4")
+    except ImportError:  # snn_cl.assets not landed yet
+        import os
+        from pathlib import Path
+
+        path = Path(os.environ["SNN_CL_ASSETS"]) / "davis346_street.aedat4"
+    try:
+        from snn_cl.events import read_recording
+
+        recording = read_recording(path)
+        frames, times, events = recording.frames, recording.frame_times, recording.events
+    except ImportError:  # snn_cl.events.io not landed yet: decode with the aedat package
+        import aedat
+
+        from snn_cl.events import make_events
+
+        chunks, frame_list, time_list = [], [], []
+        for packet in aedat.Decoder(str(path)):
+            if "events" in packet:
+                chunks.append(packet["events"])
+            if "frame" in packet:
+                frame_list.append(packet["frame"]["pixels"])
+                time_list.append(packet["frame"]["t"])
+        raw = np.concatenate(chunks)
+        events = make_events(raw["t"].astype(np.int64), raw["x"], raw["y"], raw["on"].astype(np.int8))
+        frames, times = np.stack(frame_list), np.array(time_list, dtype=np.int64)
+    assert frames.shape == (59, 260, 346)
+    return frames[:20], times[:20], events
+
+
+def test_compare_to_real_reports_counts_and_correlation(davis_street):
+    from snn_cl.events.calibration import compare_to_real
+
+    frames, times, events = davis_street
+    report = compare_to_real(frames, times, events, EmulatorParams(c_pos=0.2, c_neg=0.2))
+    inside = (events["t"] > times[0]) & (events["t"] <= times[-1])
+    assert report["n_real"] == int(inside.sum())
+    assert report["count_ratio"] == pytest.approx(report["n_emulated"] / report["n_real"])
+    n_on = int((events[inside]["p"] == 1).sum())
+    n_emulated_on = report["count_ratio_on"] * n_on
+    n_emulated_off = report["count_ratio_off"] * (report["n_real"] - n_on)
+    assert n_emulated_on + n_emulated_off == pytest.approx(report["n_emulated"])
+    # a naive emulator overshoots the real event count (SPEC: 2.4x) yet correlates clearly
+    assert report["count_ratio"] > 1.5
+    assert 0.4 < report["correlation"] < 0.95
+
+
+def test_calibration_matches_counts_without_losing_correlation(davis_street):
+    from snn_cl.events.calibration import calibrate_thresholds
+
+    frames, times, events = davis_street
+    start = EmulatorParams(c_pos=0.2, c_neg=0.2)
+    fitted, report = calibrate_thresholds(
+        frames, times, events, start, log_eps_grid=(0.02, 0.1), progress=False
+    )
+    after, before = report["after"], report["before"]
+    assert abs(after["count_ratio"] - 1) < 0.1
+    assert abs(after["count_ratio_on"] - 1) < 0.1 and abs(after["count_ratio_off"] - 1) < 0.1
+    assert after["correlation"] >= before["correlation"]
+    assert after["params"]["c_pos"] == fitted.c_pos and fitted.log_eps in (0.02, 0.1)

@@ -1,0 +1,275 @@
+"""Emulator realism against a real sensor: compare and fit the DVS emulator to a DAVIS recording.
+
+A DAVIS sensor records intensity (APS) frames and events of the same scene through the same
+pixels, so emulating events from its frames and comparing them with its real events measures how
+realistic the emulator is (SPEC sec. 3, "Emulator realism"):
+
+* :func:`compare_to_real` — per-pixel event-count correlation (Pearson, over pixels) and the
+  count ratio emulated / real inside the frame span, overall and per polarity;
+* :func:`calibrate_thresholds` — fits the contrast thresholds ``C±`` so that the emulated count
+  of each polarity matches the real one (a secant search on log count vs log threshold, counts
+  scale roughly as ``1/C``), for each value of a small grid over ``log_eps`` (and optionally
+  ``c_sigma``), and keeps the count-matched candidate with the highest correlation.
+
+``python -m snn_cl.events.calibration [recording.aedat4]`` prints the before / after report for
+``davis346_street.aedat4`` (the default).  Choices are recorded in ``docs/emulator.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import asdict
+
+import numpy as np
+
+from .emulator import DVSEmulator, EmulatorParams
+from .flow import upsample_frames
+
+__all__ = ["RealComparison", "compare_to_real", "calibrate_thresholds", "main"]
+
+
+def _check_inputs(frames, frame_times, real_events):
+    frames = np.asarray(frames)
+    if frames.ndim not in (3, 4) or frames.shape[0] < 2:
+        raise ValueError(
+            f"frames must be [F, H, W] (or [F, H, W, 3]) with at least two frames, got shape {frames.shape}"
+        )
+    frame_times = np.asarray(frame_times, dtype=np.int64).ravel()
+    if frame_times.shape[0] != frames.shape[0]:
+        raise ValueError(f"got {frames.shape[0]} frames but {frame_times.shape[0]} frame times")
+    if np.any(np.diff(frame_times) <= 0):
+        raise ValueError("frame_times must increase strictly")
+    names = getattr(getattr(real_events, "dtype", None), "names", None) or ()
+    if not {"t", "x", "y", "p"} <= set(names):
+        raise ValueError(
+            "real_events must be a structured array with fields t, x, y, p (see snn_cl.events.EVENT_DTYPE)"
+        )
+    return frames, frame_times
+
+
+def _pixel_counts(events, height, width, polarity=None):
+    if polarity is not None:
+        events = events[events["p"] == polarity]
+    flat = events["y"].astype(np.int64) * width + events["x"].astype(np.int64)
+    return np.bincount(flat, minlength=height * width).astype(np.float64)
+
+
+def _pearson(a, b):
+    if a.std() == 0 or b.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+class RealComparison:
+    """Frames (optionally flow-upsampled, done once) and real per-pixel counts, ready to score
+    many parameter sets; :meth:`evaluate` emulates with one ``EmulatorParams`` and compares.
+
+    Real events are kept in ``(frame_times[0], frame_times[-1]]``, the span the emulator covers.
+    """
+
+    def __init__(self, frames, frame_times, real_events, upsample: int = 1, progress: bool = False):
+        frames, frame_times = _check_inputs(frames, frame_times, real_events)
+        self.height, self.width = frames.shape[1], frames.shape[2]
+        if int(upsample) > 1:
+            pairs = list(upsample_frames(frames, frame_times, factor=int(upsample)))
+            frames = np.stack([frame for frame, _ in pairs])
+            frame_times = np.array([t for _, t in pairs], dtype=np.int64)
+        self.frames, self.frame_times, self.upsample = frames, frame_times, int(upsample)
+        self.progress = progress
+        t = real_events["t"]
+        inside = (t > frame_times[0]) & (t <= frame_times[-1])
+        real = real_events[inside]
+        if np.any(real["x"] >= self.width) or np.any(real["y"] >= self.height):
+            raise ValueError(
+                f"real event coordinates exceed the frame size (width, height) = ({self.width}, {self.height})"
+            )
+        self.n_real = {None: len(real), 1: int((real["p"] == 1).sum()), 0: int((real["p"] == 0).sum())}
+        if self.n_real[0] == 0 or self.n_real[1] == 0:
+            raise ValueError("the real events hold no ON or no OFF events inside the frame span")
+        self.real_counts = {pol: _pixel_counts(real, self.height, self.width, pol) for pol in (None, 1, 0)}
+        self.span_us = int(frame_times[-1] - frame_times[0])
+        self.n_evaluations = 0
+
+    def emulate(self, params: EmulatorParams) -> np.ndarray:
+        emulator = DVSEmulator(self.height, self.width, params)
+        chunks = [emulator.feed(frame, int(t)) for frame, t in zip(self.frames, self.frame_times)]
+        self.n_evaluations += 1
+        return np.concatenate(chunks)
+
+    def evaluate(self, params: EmulatorParams) -> dict:
+        """Correlations and count ratios for ``params`` (keys as in :func:`compare_to_real`)."""
+        emulated = self.emulate(params)
+        report = {"n_real": self.n_real[None], "n_emulated": len(emulated), "span_us": self.span_us}
+        report["count_ratio"] = len(emulated) / self.n_real[None]
+        for pol, name in ((1, "on"), (0, "off")):
+            report[f"count_ratio_{name}"] = int((emulated["p"] == pol).sum()) / self.n_real[pol]
+        for pol, suffix in ((None, ""), (1, "_on"), (0, "_off")):
+            counts = _pixel_counts(emulated, self.height, self.width, pol)
+            report[f"correlation{suffix}"] = _pearson(counts, self.real_counts[pol])
+        report["upsample"] = self.upsample
+        report["params"] = asdict(params)
+        return report
+
+
+def compare_to_real(frames, frame_times, real_events, params: EmulatorParams | None = None, upsample: int = 1) -> dict:
+    """Emulate events from a sensor's own frames and compare them with its real events.
+
+    Returns a dict with ``correlation`` (Pearson over pixels of per-pixel event counts; also
+    ``correlation_on`` / ``correlation_off``), ``count_ratio`` = emulated / real events inside
+    ``(frame_times[0], frame_times[-1]]`` (also ``count_ratio_on`` / ``count_ratio_off``),
+    ``n_real``, ``n_emulated``, ``span_us`` and the ``params`` used.  ``upsample`` > 1
+    interpolates that many steps per frame interval with DIS flow first.
+    """
+    params = EmulatorParams() if params is None else params
+    return RealComparison(frames, frame_times, real_events, upsample).evaluate(params)
+
+
+def _fit_counts(comparison: RealComparison, params: EmulatorParams, tol: float, max_iter: int):
+    """Secant search, per polarity, on log(count ratio) vs log(threshold) until both ratios lie
+    within ``tol`` of 1.  Returns ``(params, report, converged)``."""
+    log_c = np.log([params.c_pos, params.c_neg])
+    report = comparison.evaluate(params)
+    history = []
+    for _ in range(max_iter):
+        log_ratio = np.log([max(report["count_ratio_on"], 1e-9), max(report["count_ratio_off"], 1e-9)])
+        history.append((log_c.copy(), log_ratio))
+        if np.all(np.abs(log_ratio) < math.log1p(tol)):
+            return params, report, True
+        # slope d log(count) / d log(C): about -1 for an ideal log pixel; estimated from the last two
+        slope = np.full(2, -1.0)
+        if len(history) >= 2:
+            (c_a, r_a), (c_b, r_b) = history[-2], history[-1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                est = (r_b - r_a) / (c_b - c_a)
+            ok = np.isfinite(est) & (est < -0.2) & (est > -5.0)
+            slope = np.where(ok, est, slope)
+        step = np.clip(-log_ratio / slope, -1.0, 1.0)  # at most a factor e per iteration
+        log_c = log_c + step
+        log_c = np.maximum(log_c, math.log(params.c_min * 1.01))
+        params = params.replace(c_pos=float(np.exp(log_c[0])), c_neg=float(np.exp(log_c[1])))
+        report = comparison.evaluate(params)
+    ok = abs(report["count_ratio_on"] - 1) < tol and abs(report["count_ratio_off"] - 1) < tol
+    return params, report, bool(ok)
+
+
+def calibrate_thresholds(
+    frames,
+    frame_times,
+    real_events,
+    params: EmulatorParams | None = None,
+    log_eps_grid=(0.005, 0.02, 0.05, 0.1, 0.2),
+    c_sigma_grid=None,
+    upsample: int = 1,
+    tol: float = 0.02,
+    max_iter: int = 12,
+    progress: bool = True,
+):
+    """Fit ``C±`` (and pick ``log_eps`` / ``c_sigma`` from small grids) to a real recording.
+
+    For each grid point the thresholds are searched so that the emulated ON and OFF counts each
+    match the real ones within ``tol``; among the count-matched candidates the one with the
+    highest per-pixel correlation wins.  Other fields of ``params`` (refractory, noise, seed,
+    low-pass) are held fixed.  Returns ``(fitted_params, report)``; ``report`` holds ``before``
+    (``params`` as given), ``after`` (fitted), and ``candidates`` (one line per grid point).
+    """
+    from tqdm.auto import tqdm
+
+    params = EmulatorParams() if params is None else params
+    comparison = RealComparison(frames, frame_times, real_events, upsample)
+    before = comparison.evaluate(params)
+    grid = [(eps, sig) for eps in log_eps_grid for sig in (c_sigma_grid or (params.c_sigma,))]
+    if not grid:
+        raise ValueError("log_eps_grid and c_sigma_grid must not be empty")
+    candidates = []
+    best = None
+    for eps, sigma in tqdm(grid, disable=not progress, desc="calibrating", unit="candidate"):
+        start = params.replace(log_eps=float(eps), c_sigma=float(sigma))
+        fitted, report, converged = _fit_counts(comparison, start, tol, max_iter)
+        line = {
+            "log_eps": float(eps), "c_sigma": float(sigma), "c_pos": fitted.c_pos, "c_neg": fitted.c_neg,
+            "count_ratio_on": report["count_ratio_on"], "count_ratio_off": report["count_ratio_off"],
+            "correlation": report["correlation"], "converged": converged,
+        }
+        candidates.append(line)
+        score = (converged, report["correlation"])
+        if best is None or score > best[0]:
+            best = (score, fitted, report)
+    _, fitted, after = best
+    return fitted, {
+        "before": before,
+        "after": after,
+        "candidates": candidates,
+        "n_emulations": comparison.n_evaluations,
+        "upsample": comparison.upsample,
+        "n_frames": int(np.asarray(frames).shape[0]),
+    }
+
+
+def _format(report: dict) -> str:
+    def row(name, r):
+        p = r["params"]
+        return (
+            f"{name:<7} C+={p['c_pos']:.3f} C-={p['c_neg']:.3f} eps={p['log_eps']:<6g} sigma={p['c_sigma']:<5g} "
+            f"corr={r['correlation']:.3f} (on {r['correlation_on']:.3f}, off {r['correlation_off']:.3f})  "
+            f"count ratio={r['count_ratio']:.2f} (on {r['count_ratio_on']:.2f}, off {r['count_ratio_off']:.2f})  "
+            f"events {r['n_emulated']} vs real {r['n_real']}"
+        )
+
+    lines = [
+        f"{report['n_frames']} APS frames, flow upsampling x{report['upsample']}, "
+        f"{report['before']['span_us'] / 1e6:.2f} s, {report['n_emulations']} emulations",
+        row("before", report["before"]),
+        row("after", report["after"]),
+        "candidates (log_eps, c_sigma -> C+, C-, corr, converged):",
+    ]
+    for c in report["candidates"]:
+        lines.append(
+            f"  eps={c['log_eps']:<6g} sigma={c['c_sigma']:<5g} -> C+={c['c_pos']:.3f} C-={c['c_neg']:.3f} "
+            f"corr={c['correlation']:.3f} {'ok' if c['converged'] else 'NOT converged'}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """CLI: fit the emulator to a DAVIS recording with frames and print the report."""
+    parser = argparse.ArgumentParser(
+        prog="python -m snn_cl.events.calibration",
+        description="Fit the DVS emulator's thresholds to a real DAVIS recording (APS frames + events).",
+    )
+    parser.add_argument("recording", nargs="?", help="aedat4 file with frames and events "
+                        "(default: the davis346_street.aedat4 asset)")
+    parser.add_argument("--upsample", type=int, default=4, help="DIS-flow steps per APS frame interval (default 4)")
+    parser.add_argument("--frames", type=int, default=None, help="use only the first N frames")
+    parser.add_argument("--c", type=float, default=0.2, help="starting (naive) threshold C+ = C- (default 0.2)")
+    parser.add_argument("--json", default=None, help="also write the full report to this JSON file")
+    args = parser.parse_args(argv)
+
+    from . import read_recording
+
+    if args.recording is None:
+        from ..assets import asset_path
+
+        args.recording = asset_path("davis346_street.aedat4")
+    recording = read_recording(args.recording)
+    if recording.frames is None or len(recording.frames) < 2:
+        raise SystemExit(f"{args.recording}: the recording holds no APS frames to emulate from")
+    frames, times = recording.frames, recording.frame_times
+    if args.frames:
+        frames, times = frames[: args.frames], times[: args.frames]
+    start = EmulatorParams(c_pos=args.c, c_neg=args.c)
+    _, report = calibrate_thresholds(frames, times, recording.events, start, upsample=args.upsample)
+    print(_format(report))
+    if args.json:
+        import os
+        import tempfile
+
+        folder = os.path.dirname(os.path.abspath(args.json))
+        with tempfile.NamedTemporaryFile("w", dir=folder, suffix=".tmp", delete=False) as handle:
+            json.dump(report, handle, indent=2, default=float)
+        os.replace(handle.name, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
