@@ -1,0 +1,95 @@
+"""Throughput of the DVS emulator and of optical-flow frame upsampling at 346x260.
+
+Prints ratios, not timings to assert: frames/s, events/s and the real-time factor
+(simulated seconds / wall seconds).  Figures on a shared 2-core machine are noisy.
+
+    SNN_CL_ASSETS=/work/shared/data .venv/bin/python benchmarks/bench_emulator.py [--frames 40]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from snn_cl.events.emulator import DVSEmulator, EmulatorParams
+from snn_cl.events.flow import upsample_frames
+
+WIDTH, HEIGHT = 346, 260
+
+
+def vtest_path() -> Path:
+    try:
+        from snn_cl.assets import asset_path
+
+        return asset_path("vtest.avi")
+    except ImportError:
+        return Path(os.environ["SNN_CL_ASSETS"]) / "vtest.avi"
+
+
+def vtest_crops(n_frames: int) -> np.ndarray:
+    """The first frames of vtest.avi, a 346x260 grey window panning 2 px per source frame."""
+    capture = cv2.VideoCapture(str(vtest_path()))
+    frames = []
+    for i in range(n_frames):
+        ok, frame = capture.read()
+        if not ok:
+            break
+        grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        x0 = 100 + 2 * i
+        frames.append(np.ascontiguousarray(grey[150 : 150 + HEIGHT, x0 : x0 + WIDTH]))
+    capture.release()
+    return np.stack(frames)
+
+
+def bench(label, frames_iter, n_frames, simulated_s, params):
+    emulator = DVSEmulator(HEIGHT, WIDTH, params)
+    n_events = 0
+    start = time.perf_counter()
+    for frame, t in frames_iter:
+        n_events += len(emulator.feed(frame, t))
+    wall = time.perf_counter() - start
+    print(
+        f"{label:<44} {n_frames / wall:8.1f} frames/s  {n_events / wall / 1e6:6.2f} M events/s  "
+        f"{n_events / simulated_s / 1e6:5.2f} M events per simulated s  real-time factor {simulated_s / wall:6.2f}"
+    )
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--frames", type=int, default=40, help="source frames of vtest.avi (10 fps)")
+    parser.add_argument("--factor", type=int, default=20, help="upsampling factor (20: 10 -> 200 fps)")
+    args = parser.parse_args()
+    source = vtest_crops(args.frames)
+    source_times = np.arange(len(source), dtype=np.int64) * 100_000
+    simulated_s = (len(source) - 1) * 0.1
+    print(f"{len(source)} source frames 346x260 at 10 fps ({simulated_s:.1f} s), upsampled x{args.factor}; "
+          f"OpenCV threads {cv2.getNumThreads()}")
+
+    # flow upsampling alone
+    for method in ("linear", "dis"):
+        start = time.perf_counter()
+        upsampled = list(upsample_frames(source, source_times, factor=args.factor, method=method))
+        wall = time.perf_counter() - start
+        print(f"upsample_frames method={method:<7} {len(upsampled) / wall:8.1f} output frames/s  "
+              f"{(len(source) - 1) / wall:6.1f} source pairs/s  real-time factor {simulated_s / wall:6.2f}")
+    frames = np.stack([f for f, _ in upsampled])
+    times = np.array([t for _, t in upsampled])
+
+    # emulator alone on the pre-computed 200 fps frames
+    n = len(frames)
+    bench("emulator (C=0.2, no noise, no refractory)", zip(frames, times), n, simulated_s, EmulatorParams())
+    bench("emulator (+refr 100us, noise 0.1 Hz, LP 200 Hz)", zip(frames, times), n, simulated_s,
+          EmulatorParams(refractory_us=100, noise_rate_hz=0.1, cutoff_hz=200.0))
+    bench("emulator (calibrated: C+ .21 C- .24 eps .1)", zip(frames, times), n, simulated_s,
+          EmulatorParams(c_pos=0.21, c_neg=0.24, log_eps=0.1))
+    # end to end: DIS upsampling streamed into the emulator
+    bench("DIS upsampling + emulator, streamed", upsample_frames(source, source_times, factor=args.factor),
+          n, simulated_s, EmulatorParams())
+
+
+if __name__ == "__main__":
+    main()
