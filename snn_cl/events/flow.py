@@ -16,7 +16,7 @@ from typing import Iterable, Iterator
 import cv2
 import numpy as np
 
-__all__ = ["FlowInterpolator", "upsample_frames", "frame_rhythm_ratio", "frame_rhythm_profile"]
+__all__ = ["FlowInterpolator", "upsample_frames", "frame_rhythm_ratio", "frame_rhythm_profile", "measure_frame_rhythm"]
 
 _PRESETS = {
     "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
@@ -209,3 +209,68 @@ def frame_rhythm_ratio(events: np.ndarray, frame_times, dt_us: int = 5000) -> fl
         raise ValueError("no events inside the source-frame span; the ratio is undefined")
     near = distance <= dt_us / 2.0 + 1e-6
     return float(counts[near].mean() / counts.mean())
+
+
+def measure_frame_rhythm(frames, times_us, factor: int = 20, method: str = "dis", params=None, dt_us: int = 5000):
+    """Upsample ``frames`` by ``factor`` with ``method``, emulate events (streamed) and return
+    ``(frame_rhythm_ratio, events)`` against the source frame times."""
+    from .emulator import DVSEmulator, EmulatorParams
+
+    params = EmulatorParams() if params is None else params
+    emulator, chunks = None, []
+    for frame, t in upsample_frames(frames, times_us, factor=factor, method=method):
+        if emulator is None:
+            emulator = DVSEmulator(frame.shape[0], frame.shape[1], params)
+        chunks.append(emulator.feed(frame, t))
+    events = np.concatenate(chunks)
+    return frame_rhythm_ratio(events, times_us, dt_us), events
+
+
+def main(argv=None) -> int:
+    """CLI: the 10 Hz rhythm artefact on a vtest.avi clip, linear vs DIS interpolation."""
+    import argparse
+
+    from tqdm.auto import tqdm
+
+    from ..assets import asset_path
+
+    parser = argparse.ArgumentParser(
+        prog="python -m snn_cl.events.flow",
+        description="Frame-rhythm ratio of events emulated from vtest.avi upsampled 10 -> 200 fps.",
+    )
+    parser.add_argument("--frames", type=int, default=100, help="source frames (default 100)")
+    parser.add_argument("--scale", type=float, default=0.5, help="resize factor (default 0.5: 384x288)")
+    parser.add_argument("--factor", type=int, default=20, help="upsampling factor (default 20)")
+    parser.add_argument("--c-pos", type=float, default=None, help="ON threshold (default: EmulatorParams)")
+    parser.add_argument("--c-neg", type=float, default=None, help="OFF threshold (default: EmulatorParams)")
+    parser.add_argument("--log-eps", type=float, default=None, help="log offset (default: EmulatorParams)")
+    args = parser.parse_args(argv)
+    from .emulator import EmulatorParams
+
+    changes = {"c_pos": args.c_pos, "c_neg": args.c_neg, "log_eps": args.log_eps}
+    params = EmulatorParams(**{k: v for k, v in changes.items() if v is not None})
+    capture = cv2.VideoCapture(str(asset_path("vtest.avi")))
+    frames = []
+    for _ in tqdm(range(args.frames), desc="reading vtest.avi", unit="frame"):
+        ok, frame = capture.read()
+        if not ok:
+            break
+        grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        frames.append(cv2.resize(grey, None, fx=args.scale, fy=args.scale, interpolation=cv2.INTER_AREA))
+    capture.release()
+    times = np.arange(len(frames), dtype=np.int64) * 100_000  # vtest.avi is 10 fps
+    print(f"vtest.avi: {len(frames)} frames at {frames[0].shape[1]}x{frames[0].shape[0]}, 10 fps -> "
+          f"{10 * args.factor} fps, 5 ms steps, C+={params.c_pos} C-={params.c_neg} log_eps={params.log_eps}")
+    for method in ("linear", "dis"):
+        ratio, events = measure_frame_rhythm(frames, times, args.factor, method, params)
+        counts, _ = frame_rhythm_profile(events, times, 5000)
+        per_interval = 100_000 // 5000
+        usable = (counts.size // per_interval) * per_interval
+        phase = counts[:usable].reshape(-1, per_interval).mean(axis=0) / counts.mean()
+        print(f"  method={method:<6}  frame-rhythm ratio {ratio:.3f}  ({len(events)} events); rate per 5 ms "
+              f"slot after a source frame / mean: {np.array2string(phase, precision=2, max_line_width=200)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
