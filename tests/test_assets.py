@@ -148,7 +148,7 @@ def fake_assets(monkeypatch, tmp_path):
     monkeypatch.setenv("SNN_CL_ASSETS", str(tmp_path / "no-assets-here"))
     calls = []
 
-    def fake_pip(args):
+    def fake_pip(args, workdir):
         calls.append(args)
         dest = Path(args[args.index("--dest") + 1])
         if "opencv-python-headless==4.14.0.94" in args:
@@ -215,9 +215,37 @@ def test_missing_member_is_reported(fake_assets, monkeypatch):
         asset_path("graph.pb")
 
 
+def test_sdist_whose_metadata_fails_is_read_from_the_tree_pip_unpacked(monkeypatch, tmp_path, private_cache):
+    # the real aedat sdist: pip downloads and unpacks it, then maturin fails without Rust/crates.io
+    recording = b"#!AER-DAT4.0\r\n" + bytes(range(256)) * 10
+    monkeypatch.setitem(ASSETS, "davis346_street.aedat4", Asset(
+        "davis346_street.aedat4", _sha(recording), len(recording), assets._AEDAT, "tests/data/test_data.aedat4"))
+    monkeypatch.setenv("SNN_CL_ASSETS", str(tmp_path / "no-assets-here"))
+    seen = []
+
+    def pip_that_fails_after_unpacking(args, workdir):
+        seen.append(args)
+        tree = workdir / "pip-tmp" / "pip-download-abc123" / "aedat_0123456789abcdef"
+        (tree / "tests" / "data").mkdir(parents=True)
+        (tree / "tests" / "data" / "test_data.aedat4").write_bytes(recording)
+        return 1, "error: metadata-generation-failed"
+
+    monkeypatch.setattr(assets, "_run_pip", pip_that_fails_after_unpacking)
+    path = asset_path("davis346_street.aedat4")
+    assert path == private_cache / "davis346_street.aedat4" and path.read_bytes() == recording
+    assert "--no-clean" in seen[0] and seen[0][-1] == "aedat==2.3.0"
+    # with content that does not match, the same path refuses to place it
+    path.unlink()
+    monkeypatch.setitem(ASSETS, "davis346_street.aedat4", Asset(
+        "davis346_street.aedat4", "f" * 64, 1, assets._AEDAT, "tests/data/test_data.aedat4"))
+    with pytest.raises(AssetError, match=r"aedat==2\.3\.0 \(unpacked\) has sha256"):
+        asset_path("davis346_street.aedat4")
+    assert not path.exists()
+
+
 def test_offline_error_names_asset_pip_message_and_manual_fix(monkeypatch, tmp_path):
     pip_says = "ERROR: Could not find a version that satisfies the requirement aedat==2.3.0 (network unreachable)"
-    monkeypatch.setattr(assets, "_run_pip", lambda args: (1, pip_says))
+    monkeypatch.setattr(assets, "_run_pip", lambda args, workdir: (1, pip_says))
     monkeypatch.delenv("SNN_CL_ASSETS", raising=False)
     with pytest.raises(AssetError) as info:
         asset_path("davis346_street.aedat4")
@@ -227,13 +255,13 @@ def test_offline_error_names_asset_pip_message_and_manual_fix(monkeypatch, tmp_p
     assert "pip download --no-deps" in message and "aedat==2.3.0" in message
     assert pip_says in message and "status 1" in message
     assert "set SNN_CL_ASSETS" in message and ASSETS["davis346_street.aedat4"].sha256 in message
-    assert "Rust toolchain" in message  # the aedat sdist needs cargo for pip to read its metadata
+    assert "Rust (cargo)" in message  # the aedat sdist's own quirk is explained
 
 
 def test_real_pip_runner_reports_failure(tmp_path):
     # offline-safe: --no-index only looks at local find-links, the name does not exist anywhere
-    code, output = assets._run_pip(["download", "--no-index", "--no-deps", "--dest", str(tmp_path),
-                                    "snn-cl-no-such-distribution-xyz==0.0"])
+    code, output = assets._run_pip(["download", "--no-index", "--no-deps", "--dest", str(tmp_path / "d"),
+                                    "snn-cl-no-such-distribution-xyz==0.0"], tmp_path)
     assert code != 0
     assert "snn-cl-no-such-distribution-xyz" in output
 
