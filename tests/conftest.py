@@ -18,8 +18,10 @@ def assets_dir() -> Path:
 
 @pytest.fixture(scope="session")
 def davis346_path(assets_dir) -> Path:
-    """The real DAVIS346 recording ``davis346_street.aedat4`` (skips when missing)."""
-    path = assets_dir / "davis346_street.aedat4"
-    if not path.is_file():
-        pytest.skip(f"{path} is missing")
-    return path
+    """The real DAVIS346 recording ``davis346_street.aedat4``, checksum-verified (skips when missing)."""
+    from snn_cl.assets import AssetError, asset_path
+
+    try:
+        return asset_path("davis346_street.aedat4", download=False)
+    except AssetError as exc:
+        pytest.skip(str(exc))

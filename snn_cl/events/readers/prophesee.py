@@ -1,0 +1,325 @@
+"""Prophesee recordings: ``.raw`` (EVT 2.0, EVT 3.0) and ``.dat`` (CD events, version 2).
+
+The ASCII header (lines starting with ``%``, optionally closed by ``% end``) names the encoding
+(``% evt 3.0`` or ``% format EVT3;height=720;width=1280``) and the geometry (``% format ...``,
+``% geometry 1280x720``, or ``% Width``/``% Height`` in .dat files).
+
+* EVT 2.0 and .dat are decoded by the maintained ``expelliarmus`` library (``Wizard.read`` for a
+  whole file, ``Wizard.read_chunk`` for streaming).
+* EVT 3.0 is decoded here, vectorised in numpy, following Prophesee's EVT 3.0 specification
+  (docs.prophesee.ai, "EVT 3.0 Format"), because expelliarmus 1.1.12 mis-decodes EVT 3.0 time:
+  it adds 4096 µs every time EVT_TIME_LOW decreases, even right after a new EVT_TIME_HIGH, so
+  every real recording drifts (expelliarmus issue #19, "Different duration compared to
+  metavision_studio"); its own EVT 3.0 writer depends on that reading (it never writes
+  EVT_TIME_HIGH after the first event), so its files are not spec EVT 3.0 either.
+  ``tests/test_events_io.py`` shows the drift and checks this decoder against expelliarmus where
+  the two must agree.
+"""
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..types import EventFileError, SensorSize
+from . import RawHeader, columns_of, concat_columns
+
+_HEADER_PROBE_BYTES = 1 << 20
+
+# EVT 2.0 word types (4 MSBs of a little-endian uint32), per Prophesee's EVT 2.0 specification
+_EVT2_TYPES = {0x0: "CD_OFF", 0x1: "CD_ON", 0x8: "EVT_TIME_HIGH", 0xA: "EXT_TRIGGER",
+               0xE: "OTHERS", 0xF: "CONTINUED"}
+
+# EVT 3.0 word types (4 MSBs of a little-endian uint16)
+EVT_ADDR_Y, EVT_ADDR_X, VECT_BASE_X, VECT_12, VECT_8 = 0x0, 0x2, 0x3, 0x4, 0x5
+EVT_TIME_LOW, CONTINUED_4, EVT_TIME_HIGH, EXT_TRIGGER, OTHERS, CONTINUED_12 = 0x6, 0x7, 0x8, 0xA, 0xE, 0xF
+_EVT3_KNOWN = np.zeros(16, dtype=bool)
+_EVT3_KNOWN[[EVT_ADDR_Y, EVT_ADDR_X, VECT_BASE_X, VECT_12, VECT_8, EVT_TIME_LOW, CONTINUED_4,
+             EVT_TIME_HIGH, EXT_TRIGGER, OTHERS, CONTINUED_12]] = True
+
+
+@dataclass
+class PropheseeHeader:
+    encoding: str          # "evt2", "evt3" or "dat"
+    data_offset: int       # first byte of event data
+    word_bytes: int        # size of one data word / event record
+    sensor_size: SensorSize | None
+    lines: list
+
+
+def parse_header(path, suffix: str) -> PropheseeHeader:
+    with open(path, "rb") as fh:
+        head = fh.read(_HEADER_PROBE_BYTES)
+    lines, pos = [], 0
+    # header lines start with '%'; a closing '% end' line is authoritative (a data byte may be 0x25)
+    while pos < len(head) and head[pos:pos + 1] == b"%":
+        end = head.find(b"\n", pos)
+        if end < 0:
+            raise EventFileError(path, "Prophesee header line is not terminated (truncated header?)")
+        line = head[pos + 1:end].decode("latin-1").strip()
+        lines.append(line)
+        pos = end + 1
+        if line.lower() == "end":
+            break
+    text = {}
+    for line in lines:
+        key, _, value = line.partition(" ")
+        text.setdefault(key.lower(), value.strip())
+
+    sensor = None
+    fmt = text.get("format", "")
+    geometry = dict(kv.split("=", 1) for kv in fmt.split(";")[1:] if "=" in kv)
+    try:
+        if "width" in geometry and "height" in geometry:
+            sensor = SensorSize(int(geometry["width"]), int(geometry["height"]))
+        elif re.fullmatch(r"\d+\s*x\s*\d+", text.get("geometry", "")):
+            w, h = re.split(r"\s*x\s*", text["geometry"])
+            sensor = SensorSize(int(w), int(h))
+        elif text.get("width", "").isdigit() and text.get("height", "").isdigit():
+            sensor = SensorSize(int(text["width"]), int(text["height"]))
+    except ValueError as exc:
+        raise EventFileError(path, f"Prophesee header gives an invalid geometry: {exc}") from None
+
+    if suffix == ".dat":
+        if len(head) < pos + 2:
+            raise EventFileError(path, "DAT file ends inside its header (no event type/size bytes)")
+        event_type, event_size = head[pos], head[pos + 1]
+        if event_size != 8:
+            raise EventFileError(path, f"DAT event size is {event_size} bytes; only 8-byte CD events "
+                                       f"(type 0x{event_type:02x}) are supported")
+        return PropheseeHeader("dat", pos + 2, 8, sensor, lines)
+
+    version = text.get("evt", "")
+    name = fmt.split(";")[0].strip().upper()
+    if version.startswith("3") or name == "EVT3":
+        encoding, word = "evt3", 2
+    elif version in ("2.0", "2") or name == "EVT2":
+        encoding, word = "evt2", 4
+    elif version or name:
+        raise EventFileError(path, f"Prophesee RAW encoding {(name or 'evt ' + version)!r} is not "
+                                   f"supported (EVT 2.0 and EVT 3.0 are)")
+    else:
+        raise EventFileError(path, "RAW header names no encoding: expected a '% evt 2.0', "
+                                   "'% evt 3.0' or '% format EVT3;...' line")
+    return PropheseeHeader(encoding, pos, word, sensor, lines)
+
+
+def _check_length(path, header: PropheseeHeader) -> int:
+    size = os.path.getsize(path) - header.data_offset
+    extra = size % header.word_bytes
+    if extra:
+        raise EventFileError(path, f"{header.encoding.upper()} data ends with {extra} stray bytes "
+                                   f"({size} bytes is not a multiple of the {header.word_bytes}-byte "
+                                   f"word): truncated file")
+    return size // header.word_bytes
+
+
+def _raw_header(path, header: PropheseeHeader) -> RawHeader:
+    return RawHeader(header.sensor_size, {"format": header.encoding, "header": header.lines})
+
+
+# ----------------------------------------------------------------------------------- EVT 2.0/DAT
+def _scan_evt2_types(path, header: PropheseeHeader, n_words: int, block: int = 1 << 22):
+    """Refuse unknown EVT 2.0 word types: expelliarmus stops at one and returns what it had."""
+    if n_words == 0:
+        return
+    words = np.memmap(path, dtype="<u4", mode="r", offset=header.data_offset, shape=(n_words,))
+    known = np.zeros(16, dtype=bool)
+    known[list(_EVT2_TYPES)] = True
+    for start in range(0, n_words, block):
+        types = words[start:start + block] >> 28
+        bad = ~known[types]
+        if bad.any():
+            first = start + int(np.argmax(bad))
+            raise EventFileError(path, f"{int(bad.sum())} EVT 2.0 words in a block of {len(types)} have "
+                                       f"unknown type (first 0x{int(words[first] >> 28):x} at byte "
+                                       f"{header.data_offset + 4 * first}): corrupt data")
+    del words
+
+
+def _wizard(path, encoding, **kwargs):
+    from expelliarmus import Wizard
+
+    return Wizard(encoding=encoding, fpath=os.fspath(path), **kwargs)
+
+
+def _expelliarmus_columns(array) -> dict:
+    return columns_of(array)
+
+
+def _read_expelliarmus(path, header, n_words):
+    if header.encoding == "evt2":
+        _scan_evt2_types(path, header, n_words)
+    if n_words == 0:
+        return concat_columns([])
+    array = _wizard(path, header.encoding).read()
+    if array is None:
+        if header.encoding == "evt2":
+            # only time-high / trigger words: a valid file without CD events
+            return concat_columns([])
+        raise EventFileError(path, "expelliarmus decoded no events from a non-empty DAT data section")
+    return _expelliarmus_columns(array)
+
+
+# --------------------------------------------------------------------------------------- EVT 3.0
+class Evt3Decoder:
+    """Vectorised EVT 3.0 decoder with the state carried from one block of words to the next.
+
+    Event time is ``(time_high << 12) | time_low`` (24 bits) plus ``2**24`` per wrap of the
+    12-bit EVT_TIME_HIGH, a wrap being a decrease of EVT_TIME_HIGH.  CD events come from
+    EVT_ADDR_X (one event at the last EVT_ADDR_Y, time and its own x, polarity) and from VECT_12 /
+    VECT_8 (one event per set bit, at x = current base + bit, the base set by VECT_BASE_X and
+    advanced by 12 / 8 after each vector word).  Events before the first EVT_TIME_HIGH or
+    EVT_ADDR_Y (or a vector before any VECT_BASE_X) have no defined time/address and are counted
+    in ``dropped``, as Prophesee's decoder skips them.
+    """
+
+    def __init__(self, path=None):
+        self.path = path
+        self.time_high = -1     # last EVT_TIME_HIGH payload, -1 = none seen yet
+        self.loops = 0          # wraps of the 24-bit time
+        self.time_low = 0
+        self.y = -1
+        self.base_x = -1        # next vector's base x, -1 = none
+        self.base_p = 0
+        self.dropped = 0
+        self.words_done = 0
+
+    def decode(self, words: np.ndarray) -> dict:
+        words = np.asarray(words, dtype=np.uint16)
+        n = words.shape[0]
+        types = (words >> 12).astype(np.int64)
+        payload = (words & 0x0FFF).astype(np.int64)
+        known = _EVT3_KNOWN[types]
+        if not known.all():
+            first = int(np.argmin(known))
+            raise EventFileError(self.path, f"{int((~known).sum())} EVT 3.0 words have unknown type (first "
+                                            f"0x{int(types[first]):x} at word {self.words_done + first}): "
+                                            f"corrupt data or not EVT 3.0")
+        index = np.arange(n)
+
+        def last_index(mask):
+            # index of the last word with `mask` at or before each position, -1 where none yet
+            return np.maximum.accumulate(np.where(mask, index, -1)) if n else index
+
+        # time: wraps counted on decreases of EVT_TIME_HIGH, carried from the previous block
+        is_high = types == EVT_TIME_HIGH
+        highs = payload[is_high]
+        previous = np.concatenate(([self.time_high], highs[:-1])) if highs.size else highs
+        wraps = np.cumsum((highs < previous) & (previous >= 0)) + self.loops
+        high_full = (wraps << 12) + highs
+        at_high = last_index(is_high)
+        high_of_word = np.full(n, ((self.loops << 12) + self.time_high) if self.time_high >= 0 else -1,
+                               dtype=np.int64)
+        seen_high = at_high >= 0
+        high_rank = np.cumsum(is_high) - 1
+        high_of_word[seen_high] = high_full[high_rank[seen_high]]
+
+        is_low = types == EVT_TIME_LOW
+        at_low = last_index(is_low)
+        # a new EVT_TIME_HIGH starts its 4096 µs period at low = 0 until the next EVT_TIME_LOW
+        # (the sensor sends one right after, so this only matters for damaged streams)
+        low_of_word = np.where(at_low > at_high, payload[np.maximum(at_low, 0)],
+                               np.where(at_high >= 0, 0, self.time_low))
+        time_of_word = np.where(high_of_word >= 0, (high_of_word << 12) + low_of_word, -1)
+
+        at_y = last_index(types == EVT_ADDR_Y)
+        y_of_word = np.where(at_y >= 0, payload[np.maximum(at_y, 0)] & 0x7FF, self.y)
+
+        # vector base x: VECT_BASE_X sets it, each VECT_12 / VECT_8 advances it by 12 / 8
+        is_base = types == VECT_BASE_X
+        width = np.where(types == VECT_12, 12, np.where(types == VECT_8, 8, 0))
+        advanced = np.cumsum(width)
+        at_base = last_index(is_base)
+        has_base = at_base >= 0
+        safe_base = np.maximum(at_base, 0)
+        base_here = np.where(has_base, payload[safe_base] & 0x7FF, self.base_x)
+        base_p_here = np.where(has_base, payload[safe_base] >> 11, self.base_p)
+        offset = advanced - width - np.where(has_base, advanced[safe_base], 0)
+        vector_x = np.where(base_here >= 0, base_here + offset, -1)
+
+        # one row per event-carrying word, one column per bit (EVT_ADDR_X uses bit 0 only)
+        is_x = types == EVT_ADDR_X
+        carriers = np.flatnonzero(is_x | (width > 0))
+        c_types = types[carriers]
+        c_payload = payload[carriers]
+        bits = np.where(c_types == EVT_ADDR_X, 1, np.where(c_types == VECT_12, c_payload, c_payload & 0xFF))
+        x0 = np.where(c_types == EVT_ADDR_X, c_payload & 0x7FF, vector_x[carriers])
+        p0 = np.where(c_types == EVT_ADDR_X, c_payload >> 11, base_p_here[carriers])
+        rows, cols = np.nonzero((bits[:, None] >> np.arange(12)) & 1)
+        t = time_of_word[carriers][rows]
+        y = y_of_word[carriers][rows]
+        x = x0[rows] + cols
+        p = p0[rows]
+        defined = (t >= 0) & (y >= 0) & (x0[rows] >= 0)
+        if not defined.all():
+            self.dropped += int((~defined).sum())
+            t, x, y, p = t[defined], x[defined], y[defined], p[defined]
+
+        # carry the state to the next block
+        if highs.size:
+            self.time_high = int(highs[-1])
+            self.loops = int(wraps[-1])
+        if n:
+            self.time_low = int(low_of_word[-1])
+            self.y = int(y_of_word[-1])
+            if base_here[-1] >= 0:
+                self.base_x = int(base_here[-1] + offset[-1] + width[-1])
+            self.base_p = int(base_p_here[-1])
+        self.words_done += n
+        return {"t": t, "x": x, "y": y, "p": p}
+
+
+def _evt3_blocks(path, header: PropheseeHeader, n_words: int, block_words: int):
+    decoder = Evt3Decoder(path)
+    if n_words == 0:
+        return decoder, iter(())
+    words = np.memmap(path, dtype="<u2", mode="r", offset=header.data_offset, shape=(n_words,))
+
+    def blocks():
+        for start in range(0, n_words, block_words):
+            yield decoder.decode(np.array(words[start:start + block_words]))
+
+    return decoder, blocks()
+
+
+# ---------------------------------------------------------------------------------- public entry
+def read_all(path):
+    from . import RawRecording
+
+    suffix = os.fspath(path).lower().rsplit(".", 1)[-1]
+    header = parse_header(path, "." + suffix)
+    n_words = _check_length(path, header)
+    raw = _raw_header(path, header)
+    if header.encoding == "evt3":
+        decoder, blocks = _evt3_blocks(path, header, n_words, 1 << 23)
+        columns = concat_columns(list(blocks))
+        raw.metadata["evt3_dropped_undefined"] = decoder.dropped
+    else:
+        columns = _read_expelliarmus(path, header, n_words)
+    return RawRecording(columns, raw)
+
+
+def open_stream(path, chunk_events: int):
+    suffix = os.fspath(path).lower().rsplit(".", 1)[-1]
+    header = parse_header(path, "." + suffix)
+    n_words = _check_length(path, header)
+    raw = _raw_header(path, header)
+    if header.encoding == "evt3":
+        # a CD event costs at least ~1 word (vectors pack up to 12 per word): blocks of
+        # chunk_events words keep memory at a few chunk sizes
+        _, blocks = _evt3_blocks(path, header, n_words, max(int(chunk_events), 4096))
+        return raw, blocks
+    if header.encoding == "evt2":
+        _scan_evt2_types(path, header, n_words)
+
+    def chunks():
+        if n_words == 0:
+            return
+        wizard = _wizard(path, header.encoding, chunk_size=int(max(chunk_events, 12)))
+        for array in wizard.read_chunk():
+            yield _expelliarmus_columns(array)
+
+    return raw, chunks()
