@@ -1,0 +1,44 @@
+"""Data sources: the :class:`Sequence` type, the vtest-drone benchmark, synthetic scenes, previews.
+
+Public names are imported lazily so that ``import snn_cl.data`` stays cheap.
+"""
+from __future__ import annotations
+
+import importlib
+
+# public name -> submodule that defines it
+_LAZY = {
+    "CODE_VERSION": "sequence",
+    "Sequence": "sequence",
+    "SequenceFileError": "sequence",
+    "content_hash": "sequence",
+    "canonical_json": "sequence",
+    "default_cache_dir": "sequence",
+    "load_or_build": "sequence",
+    "load_sequence": "sequence",
+    "save_sequence": "sequence",
+    "CropTrajectory": "trajectory",
+    "smooth_crop_trajectory": "trajectory",
+    "VtestDroneParams": "vtest_drone",
+    "VTEST_DRONE_SPLITS": "vtest_drone",
+    "build_vtest_drone": "vtest_drone",
+    "build_vtest_drone_sequence": "vtest_drone",
+    "load_vtest_drone": "vtest_drone",
+    "SyntheticParams": "synthetic",
+    "SyntheticScene": "synthetic",
+    "make_synthetic_sequence": "synthetic",
+    "event_frame": "preview",
+    "render_strip": "preview",
+    "render_video": "preview",
+}
+
+__all__ = list(_LAZY)
+
+
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'snn_cl.data' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value

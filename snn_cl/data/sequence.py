@@ -1,0 +1,506 @@
+"""The :class:`Sequence` type: one recording ready for continual learning and evaluation.
+
+A sequence bundles what the paper's pipeline consumes (sec. ``expres``): the DVS events in the
+project layout, the sensor size, the RGB frames the oracle detector labels, with their
+timestamps, optional exact ground-truth person boxes per frame (synthetic data), the mapping
+from frame pixels to sensor pixels, and metadata (source, build parameters, seed, trajectory,
+emulator parameters).
+
+On disk a sequence is one folder::
+
+    sequence.json     format version, name, sensor size, counts, metadata (JSON)
+    events.npz        columns t, x, y, p and the sensor size (``snn_cl.events.write_events``)
+    arrays.npz        frame_times, frame_to_sensor, boxes (flattened + per-frame counts)
+    frames/000000.png RGB frames, one lossless PNG each (a person can open them)
+
+written into a temporary sibling folder and renamed into place, so a reader never sees half a
+sequence.  :func:`content_hash` and :func:`load_or_build` make a cache that is reused only when
+the build parameters and :data:`CODE_VERSION` are identical.
+
+Coordinates: boxes are ``x1, y1, x2, y2`` in continuous **sensor** pixel coordinates, where
+pixel ``(i, j)`` covers ``[i, i + 1) × [j, j + 1)``; a box holding pixel columns ``a..b`` has
+``x1 = a, x2 = b + 1``.  ``frame_to_sensor[k]`` is the 2×3 affine map from frame ``k``'s
+continuous pixel coordinates to sensor coordinates (for vtest-drone a pure scale).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events
+
+__all__ = [
+    "CODE_VERSION",
+    "FORMAT_VERSION",
+    "Sequence",
+    "SequenceFileError",
+    "canonical_json",
+    "content_hash",
+    "default_cache_dir",
+    "load_or_build",
+    "load_sequence",
+    "save_sequence",
+]
+
+#: Version of the builders' code: part of every content hash, bump it whenever a builder
+#: (vtest-drone, synthetic) would produce different output for the same parameters.
+CODE_VERSION = "snn_cl.data-1"
+#: Version of the on-disk folder layout.
+FORMAT_VERSION = 1
+
+
+class SequenceFileError(EventFileError):
+    """A sequence folder that cannot be read: the message names the path and the problem."""
+
+
+def _to_jsonable(value):
+    """Plain JSON types from numpy scalars/arrays, tuples, dataclasses, paths and sensor sizes."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _to_jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        out = {}
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise TypeError(f"metadata keys must be strings, got {key!r}")
+            out[key] = _to_jsonable(item)
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _to_jsonable(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"metadata must hold finite numbers, got {value!r}")
+        return value
+    if isinstance(value, Path):
+        return str(value)
+    if value is None or isinstance(value, str):
+        return value
+    raise TypeError(f"cannot store a {type(value).__name__} in sequence metadata (JSON): {value!r}")
+
+
+def canonical_json(value) -> str:
+    """The canonical JSON text of ``value``: sorted keys, no spaces, ASCII, finite floats."""
+    return json.dumps(_to_jsonable(value), sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+def content_hash(params, code_version: str = CODE_VERSION) -> str:
+    """sha256 (hex) of the canonical JSON of ``{"code_version", "params"}``.
+
+    Two builds share a hash only when every parameter (key order aside) and the code version
+    are identical, so a cached sequence is reused only for an identical build.
+    """
+    text = canonical_json({"code_version": code_version, "params": params})
+    return hashlib.sha256(text.encode("ascii")).hexdigest()
+
+
+def default_cache_dir() -> Path:
+    """Where built sequences are cached: ``$SNN_CL_CACHE``, else ``$XDG_CACHE_HOME/snn_cl``,
+    else ``~/.cache/snn_cl``; with a ``sequences`` subfolder."""
+    root = os.environ.get("SNN_CL_CACHE")
+    if not root:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        root = os.path.join(xdg, "snn_cl") if xdg else os.path.join(os.path.expanduser("~"), ".cache", "snn_cl")
+    return Path(root) / "sequences"
+
+
+def _check_events(events) -> np.ndarray:
+    events = np.asarray(events)
+    if events.dtype != EVENT_DTYPE:
+        raise ValueError(
+            f"Sequence.events must be a structured array with dtype {EVENT_DTYPE.descr} "
+            f"(snn_cl.events.EVENT_DTYPE), got dtype {events.dtype}"
+        )
+    if events.ndim != 1:
+        raise ValueError(f"Sequence.events must be 1-D, got shape {events.shape}")
+    return events
+
+
+@dataclass(eq=False)
+class Sequence:
+    """Events, sensor size, oracle RGB frames with timestamps, optional exact boxes, metadata.
+
+    Attributes:
+        events: structured array in :data:`snn_cl.events.EVENT_DTYPE`, sorted by ``t`` (µs).
+        sensor_size: the event sensor's :class:`~snn_cl.events.SensorSize`.
+        frames: RGB uint8 ``[F, h, w, 3]`` for the oracle, or ``None``; ``h × w`` may differ
+            from the sensor (vtest-drone keeps the crop at the source's native resolution).
+        frame_times: int64 µs, one per frame (the time of the label), strictly increasing.
+        boxes: ``None`` or a list with one float64 ``[k, 4]`` array (x1, y1, x2, y2, sensor
+            pixels) per frame: the exact ground-truth person boxes.
+        frame_to_sensor: float64 ``[F, 2, 3]`` affine maps from frame to sensor coordinates;
+            defaults to the scale ``sensor / frame`` size (identity when the sizes agree).
+        metadata: JSON-able dict (source, params, seed, build hash, emulator params,
+            trajectory); normalised to plain JSON types on construction so that save/load
+            round-trips it exactly (tuples become lists).
+        name: a short name, used for cache folders and previews.
+    """
+
+    events: np.ndarray
+    sensor_size: SensorSize
+    frames: np.ndarray | None
+    frame_times: np.ndarray
+    boxes: list | None = None
+    frame_to_sensor: np.ndarray | None = None
+    metadata: dict = field(default_factory=dict)
+    name: str = "sequence"
+
+    def __post_init__(self):
+        self.events = _check_events(self.events)
+        if not isinstance(self.sensor_size, SensorSize):
+            if isinstance(self.sensor_size, (tuple, list)) and len(self.sensor_size) == 2:
+                self.sensor_size = SensorSize(int(self.sensor_size[0]), int(self.sensor_size[1]))
+            else:
+                raise ValueError(f"sensor_size must be a SensorSize(width, height), got {self.sensor_size!r}")
+        width, height = self.sensor_size.width, self.sensor_size.height
+        if self.events.size:
+            if int(self.events["x"].max()) >= width or int(self.events["y"].max()) >= height:
+                raise ValueError(
+                    f"events lie outside the {width}x{height} sensor: max x {int(self.events['x'].max())}, "
+                    f"max y {int(self.events['y'].max())}"
+                )
+            if np.any(np.diff(self.events["t"]) < 0):
+                raise ValueError("Sequence.events must be sorted by t (use np.sort(events, order='t', kind='stable'))")
+        self.frame_times = np.asarray(self.frame_times)
+        if self.frame_times.ndim != 1 or not np.issubdtype(self.frame_times.dtype, np.integer):
+            raise ValueError(
+                f"frame_times must be a 1-D integer array of µs, got dtype {self.frame_times.dtype} "
+                f"shape {self.frame_times.shape}"
+            )
+        self.frame_times = self.frame_times.astype(np.int64)
+        if np.any(np.diff(self.frame_times) <= 0):
+            raise ValueError("frame_times must be strictly increasing")
+        n = self.frame_times.shape[0]
+        if self.frames is not None:
+            self.frames = np.asarray(self.frames)
+            if self.frames.dtype != np.uint8 or self.frames.ndim != 4 or self.frames.shape[3] != 3:
+                raise ValueError(
+                    f"frames must be RGB uint8 [F, h, w, 3], got dtype {self.frames.dtype} shape {self.frames.shape}"
+                )
+            if self.frames.shape[0] != n:
+                raise ValueError(f"got {self.frames.shape[0]} frames but {n} frame_times; they must match one to one")
+        if self.frame_to_sensor is None:
+            if self.frames is not None:
+                sx = width / self.frames.shape[2]
+                sy = height / self.frames.shape[1]
+            else:
+                sx = sy = 1.0
+            self.frame_to_sensor = np.tile(np.array([[sx, 0.0, 0.0], [0.0, sy, 0.0]]), (n, 1, 1))
+        self.frame_to_sensor = np.asarray(self.frame_to_sensor, dtype=np.float64)
+        if self.frame_to_sensor.shape != (n, 2, 3):
+            raise ValueError(f"frame_to_sensor must be [F, 2, 3] = [{n}, 2, 3], got {self.frame_to_sensor.shape}")
+        if self.boxes is not None:
+            if len(self.boxes) != n:
+                raise ValueError(f"boxes must be a list with one [k, 4] array per frame ({n}), got {len(self.boxes)}")
+            checked = []
+            for k, b in enumerate(self.boxes):
+                b = np.asarray(b, dtype=np.float64).reshape(-1, 4) if np.size(b) else np.zeros((0, 4))
+                if np.any(b[:, 2] < b[:, 0]) or np.any(b[:, 3] < b[:, 1]):
+                    raise ValueError(f"boxes of frame {k} must be x1, y1, x2, y2 with x2 >= x1 and y2 >= y1")
+                checked.append(b)
+            self.boxes = checked
+        self.metadata = json.loads(canonical_json(self.metadata or {}))
+        self.name = str(self.name)
+
+    # ------------------------------------------------------------------ derived quantities
+    @property
+    def n_frames(self) -> int:
+        return int(self.frame_times.shape[0])
+
+    @property
+    def duration_us(self) -> int:
+        """Time from the first frame or event to the last frame or event (µs)."""
+        times = []
+        if self.n_frames:
+            times += [int(self.frame_times[0]), int(self.frame_times[-1])]
+        if self.events.size:
+            times += [int(self.events["t"][0]), int(self.events["t"][-1])]
+        return max(times) - min(times) if times else 0
+
+    @property
+    def events_per_second(self) -> float:
+        d = self.duration_us
+        return float(self.events.size) / (d * 1e-6) if d > 0 else 0.0
+
+    def frame_boxes_to_sensor(self, boxes, frame_index: int) -> np.ndarray:
+        """Map ``[k, 4]`` boxes in frame ``frame_index``'s pixels to sensor pixels (for the oracle)."""
+        return _map_boxes(np.asarray(boxes, dtype=np.float64).reshape(-1, 4), self.frame_to_sensor[frame_index])
+
+    def sensor_boxes_to_frame(self, boxes, frame_index: int) -> np.ndarray:
+        """Map ``[k, 4]`` sensor-pixel boxes into frame ``frame_index``'s pixels."""
+        a = np.vstack([self.frame_to_sensor[frame_index], [0.0, 0.0, 1.0]])
+        return _map_boxes(np.asarray(boxes, dtype=np.float64).reshape(-1, 4), np.linalg.inv(a)[:2])
+
+    def events_between(self, t_start: int, t_end: int) -> np.ndarray:
+        """Events with ``t_start <= t < t_end`` (a view; events are sorted)."""
+        t = self.events["t"]
+        return self.events[np.searchsorted(t, t_start, "left") : np.searchsorted(t, t_end, "left")]
+
+    def to_recording(self) -> Recording:
+        """The events and frames as a :class:`~snn_cl.events.Recording`."""
+        return Recording(self.events, self.sensor_size, self.frames, self.frame_times, None, dict(self.metadata))
+
+    @classmethod
+    def from_recording(cls, recording: Recording, name: str | None = None) -> "Sequence":
+        """A sequence from a recording (e.g. an aedat4 file with APS frames; grey frames become RGB)."""
+        events = _check_events(recording.events)
+        if events.size and np.any(np.diff(events["t"]) < 0):
+            events = np.sort(events, order="t", kind="stable")
+        frames = recording.frames
+        times = recording.frame_times
+        if frames is not None:
+            frames = np.asarray(frames)
+            if frames.ndim == 3:
+                frames = np.repeat(frames[..., None], 3, axis=3)
+            if frames.dtype != np.uint8:
+                raise ValueError(f"recording frames must be uint8 to become oracle frames, got {frames.dtype}")
+        if times is None:
+            times = np.zeros(0, dtype=np.int64)
+            frames = None
+        meta = {"source": None if recording.source is None else str(recording.source)}
+        meta.update(_to_jsonable(recording.metadata or {}))
+        sensor = recording.sensor_size
+        if sensor is None:
+            raise ValueError("the recording has no sensor size; give Recording.sensor_size")
+        return cls(events, sensor, frames, np.asarray(times, dtype=np.int64), None, None, meta,
+                   name or (Path(recording.source).stem if recording.source else "recording"))
+
+    # ------------------------------------------------------------------ comparison and I/O
+    def __eq__(self, other) -> bool:
+        """Exact equality of every field (arrays compared by dtype, shape and value)."""
+        if not isinstance(other, Sequence):
+            return NotImplemented
+        if self.sensor_size != other.sensor_size or self.name != other.name or self.metadata != other.metadata:
+            return False
+        if not _same_array(self.events, other.events) or not _same_array(self.frame_times, other.frame_times):
+            return False
+        if not _same_array(self.frame_to_sensor, other.frame_to_sensor):
+            return False
+        if (self.frames is None) != (other.frames is None) or (
+            self.frames is not None and not _same_array(self.frames, other.frames)
+        ):
+            return False
+        if (self.boxes is None) != (other.boxes is None):
+            return False
+        if self.boxes is not None:
+            return all(_same_array(a, b) for a, b in zip(self.boxes, other.boxes))
+        return True
+
+    __hash__ = None
+
+    def save(self, path) -> Path:
+        """Write this sequence to the folder ``path`` atomically (see :func:`save_sequence`)."""
+        return save_sequence(self, path)
+
+    @classmethod
+    def load(cls, path) -> "Sequence":
+        """Read a sequence folder written by :meth:`save`."""
+        return load_sequence(path)
+
+    def __repr__(self) -> str:
+        frames = "None" if self.frames is None else "x".join(map(str, self.frames.shape))
+        return (
+            f"Sequence(name={self.name!r}, events={self.events.size}, sensor={self.sensor_size.width}x"
+            f"{self.sensor_size.height}, frames={frames}, duration={self.duration_us / 1e6:.3f}s, "
+            f"boxes={'yes' if self.boxes is not None else 'no'})"
+        )
+
+
+def _same_array(a, b) -> bool:
+    a = np.asarray(a)
+    b = np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and bool(np.array_equal(a, b))
+
+
+def _map_boxes(boxes: np.ndarray, affine: np.ndarray) -> np.ndarray:
+    """Map axis-aligned boxes through an affine map; the box around the mapped corners."""
+    if boxes.size == 0:
+        return np.zeros((0, 4))
+    xs = boxes[:, [0, 2, 0, 2]]
+    ys = boxes[:, [1, 1, 3, 3]]
+    mx = affine[0, 0] * xs + affine[0, 1] * ys + affine[0, 2]
+    my = affine[1, 0] * xs + affine[1, 1] * ys + affine[1, 2]
+    return np.stack([mx.min(1), my.min(1), mx.max(1), my.max(1)], axis=1)
+
+
+def save_sequence(sequence: Sequence, path) -> Path:
+    """Write ``sequence`` to the folder ``path``: into a temporary sibling, then renamed in place.
+
+    An existing folder at ``path`` is replaced only after the new one is complete.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        from snn_cl.events.io import write_events
+
+        ev = sequence.events
+        # the project's event file (columns t, x, y, p + sensor_size): snn_cl.events.read_events reads it too
+        write_events(tmp / "events.npz", ev, sequence.sensor_size)
+        counts = np.array([len(b) for b in sequence.boxes], dtype=np.int64) if sequence.boxes is not None else None
+        flat = (np.concatenate(sequence.boxes) if counts is not None and counts.sum() else np.zeros((0, 4)))
+        np.savez(
+            tmp / "arrays.npz",
+            frame_times=sequence.frame_times,
+            frame_to_sensor=sequence.frame_to_sensor,
+            has_boxes=np.array(sequence.boxes is not None),
+            box_counts=counts if counts is not None else np.zeros(0, dtype=np.int64),
+            boxes=flat.astype(np.float64),
+        )
+        frame_shape = None
+        if sequence.frames is not None:
+            (tmp / "frames").mkdir()
+            frame_shape = list(sequence.frames.shape)
+            for k, frame in enumerate(sequence.frames):
+                ok, buf = cv2.imencode(".png", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+                if not ok:
+                    raise OSError(f"could not encode frame {k} as PNG")
+                (tmp / "frames" / f"{k:06d}.png").write_bytes(buf.tobytes())
+        header = {
+            "format": "snn_cl.sequence",
+            "format_version": FORMAT_VERSION,
+            "name": sequence.name,
+            "sensor_size": [sequence.sensor_size.width, sequence.sensor_size.height],
+            "n_events": int(ev.size),
+            "n_frames": sequence.n_frames,
+            "frame_shape": frame_shape,
+            "metadata": sequence.metadata,
+        }
+        (tmp / "sequence.json").write_text(json.dumps(header, indent=1, sort_keys=True, allow_nan=False))
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            os.replace(path, old / "seq")
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def _load_npz(path: Path, keys):
+    if not path.is_file():
+        raise SequenceFileError(path, "missing file (not a complete snn_cl sequence folder)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in keys if k not in data.files]
+            if missing:
+                raise SequenceFileError(path, f"missing arrays {missing}")
+            return {k: data[k] for k in keys}
+    except SequenceFileError:
+        raise
+    except Exception as exc:  # zipfile / numpy errors on truncated or foreign files
+        raise SequenceFileError(path, f"unreadable npz ({type(exc).__name__}: {exc})") from exc
+
+
+def read_header(path) -> dict:
+    """The ``sequence.json`` header of a sequence folder (cheap: no arrays are read)."""
+    path = Path(path)
+    header_path = path / "sequence.json"
+    if not path.is_dir():
+        raise SequenceFileError(path, "no such sequence folder")
+    if not header_path.is_file():
+        raise SequenceFileError(header_path, "missing file (not an snn_cl sequence folder)")
+    try:
+        header = json.loads(header_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SequenceFileError(header_path, f"invalid JSON ({exc})") from exc
+    if not isinstance(header, dict) or header.get("format") != "snn_cl.sequence":
+        raise SequenceFileError(header_path, "not an snn_cl sequence header (format != 'snn_cl.sequence')")
+    if header.get("format_version") != FORMAT_VERSION:
+        raise SequenceFileError(
+            header_path, f"format_version {header.get('format_version')!r}, this code reads {FORMAT_VERSION}"
+        )
+    return header
+
+
+def load_sequence(path) -> Sequence:
+    """Read a sequence folder written by :func:`save_sequence`; exact round trip."""
+    path = Path(path)
+    header = read_header(path)
+    ev = _load_npz(path / "events.npz", ["t", "x", "y", "p", "sensor_size"])
+    n_events = int(header["n_events"])
+    if ev["t"].shape[0] != n_events:
+        raise SequenceFileError(path / "events.npz", f"holds {ev['t'].shape[0]} events, the header says {n_events}")
+    events = make_events(ev["t"], ev["x"], ev["y"], ev["p"]) if n_events else empty_events(0)
+    arrays = _load_npz(path / "arrays.npz", ["frame_times", "frame_to_sensor", "has_boxes", "box_counts", "boxes"])
+    n = int(header["n_frames"])
+    if arrays["frame_times"].shape[0] != n:
+        raise SequenceFileError(path / "arrays.npz", f"holds {arrays['frame_times'].shape[0]} frame times, the header says {n}")
+    boxes = None
+    if bool(arrays["has_boxes"]):
+        counts = arrays["box_counts"]
+        if counts.shape[0] != n or int(counts.sum()) != arrays["boxes"].shape[0]:
+            raise SequenceFileError(path / "arrays.npz", "box counts do not match the stored boxes")
+        boxes = np.split(arrays["boxes"], np.cumsum(counts)[:-1]) if n else []
+    frames = None
+    if header.get("frame_shape") is not None:
+        shape = tuple(header["frame_shape"])
+        frames = np.empty(shape, dtype=np.uint8)
+        for k in range(shape[0]):
+            file = path / "frames" / f"{k:06d}.png"
+            if not file.is_file():
+                raise SequenceFileError(file, f"missing frame {k} of {shape[0]}")
+            img = cv2.imdecode(np.frombuffer(file.read_bytes(), np.uint8), cv2.IMREAD_COLOR)
+            if img is None or img.shape != shape[1:]:
+                got = None if img is None else img.shape
+                raise SequenceFileError(file, f"not a PNG of shape {shape[1:]} (decoded {got})")
+            frames[k] = img[..., ::-1]
+    width, height = (int(v) for v in header["sensor_size"])
+    try:
+        return Sequence(events, SensorSize(width, height), frames, arrays["frame_times"], boxes,
+                        arrays["frame_to_sensor"], header.get("metadata") or {}, header.get("name", path.name))
+    except ValueError as exc:
+        raise SequenceFileError(path, f"inconsistent contents ({exc})") from exc
+
+
+def load_or_build(
+    name: str,
+    params: dict,
+    build: Callable[[], Sequence],
+    cache_dir=None,
+    rebuild: bool = False,
+) -> Sequence:
+    """Load the cached sequence built with exactly ``params``, or ``build()`` it and cache it.
+
+    The cache folder is ``cache_dir / f"{name}-{hash[:16]}"`` with ``hash =
+    content_hash(params)``; it is reused only when its stored ``build_hash`` equals the full
+    hash.  The built sequence's metadata gets ``build_hash`` and ``build_params``.
+    """
+    digest = content_hash(params)
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    folder = root / f"{name}-{digest[:16]}"
+    if not rebuild and folder.is_dir():
+        try:
+            if read_header(folder).get("metadata", {}).get("build_hash") == digest:
+                return load_sequence(folder)
+        except SequenceFileError:
+            pass  # a damaged cache entry is rebuilt below
+    sequence = build()
+    if not isinstance(sequence, Sequence):
+        raise TypeError(f"build() must return a Sequence, got {type(sequence).__name__}")
+    meta = dict(sequence.metadata)
+    meta["build_hash"] = digest
+    meta["build_params"] = _to_jsonable(params)
+    meta["code_version"] = CODE_VERSION
+    sequence.metadata = json.loads(canonical_json(meta))
+    save_sequence(sequence, folder)
+    return sequence
