@@ -193,39 +193,13 @@ def test_bad_input_is_refused_with_a_clear_message():
 # --- calibration against the real DAVIS346 recording -----------------------------------------
 
 @pytest.fixture(scope="module")
-def davis_street():
-    """APS frames, frame times and real events of davis346_street.aedat4 (first 20 frames)."""
-    try:
-        from snn_cl.assets import asset_path
+def davis_street(davis346_path):
+    """APS frames and times (first 20 frames) and all real events of davis346_street.aedat4."""
+    from snn_cl.events import read_recording
 
-        path = asset_path("davis346_street.aedat4")
-    except ImportError:  # snn_cl.assets not landed yet
-        import os
-        from pathlib import Path
-
-        path = Path(os.environ["SNN_CL_ASSETS"]) / "davis346_street.aedat4"
-    try:
-        from snn_cl.events import read_recording
-
-        recording = read_recording(path)
-        frames, times, events = recording.frames, recording.frame_times, recording.events
-    except ImportError:  # snn_cl.events.io not landed yet: decode with the aedat package
-        import aedat
-
-        from snn_cl.events import make_events
-
-        chunks, frame_list, time_list = [], [], []
-        for packet in aedat.Decoder(str(path)):
-            if "events" in packet:
-                chunks.append(packet["events"])
-            if "frame" in packet:
-                frame_list.append(packet["frame"]["pixels"])
-                time_list.append(packet["frame"]["t"])
-        raw = np.concatenate(chunks)
-        events = make_events(raw["t"].astype(np.int64), raw["x"], raw["y"], raw["on"].astype(np.int8))
-        frames, times = np.stack(frame_list), np.array(time_list, dtype=np.int64)
-    assert frames.shape == (59, 260, 346)
-    return frames[:20], times[:20], events
+    recording = read_recording(davis346_path)
+    assert recording.frames.shape == (59, 260, 346)
+    return recording.frames[:20], recording.frame_times[:20], recording.events
 
 
 def test_compare_to_real_reports_counts_and_correlation(davis_street):
@@ -243,6 +217,8 @@ def test_compare_to_real_reports_counts_and_correlation(davis_street):
     # a naive emulator overshoots the real event count (SPEC: 2.4x) yet correlates clearly
     assert report["count_ratio"] > 1.5
     assert 0.4 < report["correlation"] < 0.95
+    # the emulated event rate follows the real one over time (one step per 40 ms APS interval)
+    assert report["rate_step_us"] == 40_000 and report["rate_correlation"] > 0.5
 
 
 def test_calibration_matches_counts_without_losing_correlation(davis_street):
@@ -251,7 +227,7 @@ def test_calibration_matches_counts_without_losing_correlation(davis_street):
     frames, times, events = davis_street
     start = EmulatorParams(c_pos=0.2, c_neg=0.2)
     fitted, report = calibrate_thresholds(
-        frames, times, events, start, log_eps_grid=(0.02, 0.1), progress=False
+        frames, times, events, start, grid={"log_eps": (0.02, 0.1)}, progress=False
     )
     after, before = report["after"], report["before"]
     assert abs(after["count_ratio"] - 1) < 0.1

@@ -9,7 +9,7 @@ realistic the emulator is (SPEC sec. 3, "Emulator realism"):
 * :func:`calibrate_thresholds` — fits the contrast thresholds ``C±`` so that the emulated count
   of each polarity matches the real one (a secant search on log count vs log threshold, counts
   scale roughly as ``1/C``), for each value of a small grid over ``log_eps`` (and optionally
-  ``c_sigma``), and keeps the count-matched candidate with the highest correlation.
+  noise, refractory period, mismatch ...), and keeps the count-matched candidate with the highest correlation.
 
 ``python -m snn_cl.events.calibration [recording.aedat4]`` prints the before / after report for
 ``davis346_street.aedat4`` (the default).  Choices are recorded in ``docs/emulator.md``.
@@ -71,6 +71,7 @@ class RealComparison:
     def __init__(self, frames, frame_times, real_events, upsample: int = 1, progress: bool = False):
         frames, frame_times = _check_inputs(frames, frame_times, real_events)
         self.height, self.width = frames.shape[1], frames.shape[2]
+        source_interval_us = int(np.median(np.diff(frame_times)))
         if int(upsample) > 1:
             pairs = list(upsample_frames(frames, frame_times, factor=int(upsample)))
             frames = np.stack([frame for frame, _ in pairs])
@@ -88,8 +89,16 @@ class RealComparison:
         if self.n_real[0] == 0 or self.n_real[1] == 0:
             raise ValueError("the real events hold no ON or no OFF events inside the frame span")
         self.real_counts = {pol: _pixel_counts(real, self.height, self.width, pol) for pol in (None, 1, 0)}
+        # event rate over time per source frame interval (finer steps would see interpolation rhythm)
+        self.time_step_us = source_interval_us
+        self.real_rate = self._rate(real)
         self.span_us = int(frame_times[-1] - frame_times[0])
         self.n_evaluations = 0
+
+    def _rate(self, events) -> np.ndarray:
+        n_steps = max(1, (int(self.frame_times[-1] - self.frame_times[0]) - 1) // self.time_step_us + 1)
+        step = (events["t"] - self.frame_times[0] - 1) // self.time_step_us
+        return np.bincount(np.clip(step, 0, n_steps - 1), minlength=n_steps).astype(np.float64)
 
     def emulate(self, params: EmulatorParams) -> np.ndarray:
         emulator = DVSEmulator(self.height, self.width, params)
@@ -107,6 +116,8 @@ class RealComparison:
         for pol, suffix in ((None, ""), (1, "_on"), (0, "_off")):
             counts = _pixel_counts(emulated, self.height, self.width, pol)
             report[f"correlation{suffix}"] = _pearson(counts, self.real_counts[pol])
+        report["rate_correlation"] = _pearson(self._rate(emulated), self.real_rate)
+        report["rate_step_us"] = self.time_step_us
         report["upsample"] = self.upsample
         report["params"] = asdict(params)
         return report
@@ -118,6 +129,7 @@ def compare_to_real(frames, frame_times, real_events, params: EmulatorParams | N
     Returns a dict with ``correlation`` (Pearson over pixels of per-pixel event counts; also
     ``correlation_on`` / ``correlation_off``), ``count_ratio`` = emulated / real events inside
     ``(frame_times[0], frame_times[-1]]`` (also ``count_ratio_on`` / ``count_ratio_off``),
+    ``rate_correlation`` (Pearson over time of the event rate in ``rate_step_us`` steps),
     ``n_real``, ``n_emulated``, ``span_us`` and the ``params`` used.  ``upsample`` > 1
     interpolates that many steps per frame interval with DIS flow first.
     """
@@ -153,44 +165,57 @@ def _fit_counts(comparison: RealComparison, params: EmulatorParams, tol: float, 
     return params, report, bool(ok)
 
 
+DEFAULT_GRID = {"log_eps": (0.005, 0.02, 0.05, 0.1, 0.2)}
+_GRID_FIELDS = ("log_eps", "c_sigma", "noise_rate_hz", "refractory_us", "cutoff_hz", "leak_rate_hz")
+
+
 def calibrate_thresholds(
     frames,
     frame_times,
     real_events,
     params: EmulatorParams | None = None,
-    log_eps_grid=(0.005, 0.02, 0.05, 0.1, 0.2),
-    c_sigma_grid=None,
+    grid: dict | None = None,
     upsample: int = 1,
     tol: float = 0.02,
     max_iter: int = 12,
     progress: bool = True,
 ):
-    """Fit ``C±`` (and pick ``log_eps`` / ``c_sigma`` from small grids) to a real recording.
+    """Fit ``C+`` and ``C-`` (and pick other fields from a small grid) to a real recording.
 
-    For each grid point the thresholds are searched so that the emulated ON and OFF counts each
-    match the real ones within ``tol``; among the count-matched candidates the one with the
-    highest per-pixel correlation wins.  Other fields of ``params`` (refractory, noise, seed,
-    low-pass) are held fixed.  Returns ``(fitted_params, report)``; ``report`` holds ``before``
-    (``params`` as given), ``after`` (fitted), and ``candidates`` (one line per grid point).
+    ``grid`` maps ``EmulatorParams`` fields (``log_eps``, ``c_sigma``, ``noise_rate_hz``,
+    ``refractory_us``, ``cutoff_hz``, ``leak_rate_hz``) to the values to try; default
+    ``{"log_eps": (0.005, 0.02, 0.05, 0.1, 0.2)}``.  For every grid point the thresholds are
+    searched so that the emulated ON and OFF counts each match the real ones within ``tol``;
+    among the count-matched candidates the one with the highest per-pixel correlation wins.
+    Fields outside the grid keep their values from ``params``.  Returns
+    ``(fitted_params, report)``; ``report`` holds ``before`` (``params`` as given), ``after``
+    (fitted) and ``candidates`` (one line per grid point).
     """
+    import itertools
+
     from tqdm.auto import tqdm
 
     params = EmulatorParams() if params is None else params
+    grid = dict(DEFAULT_GRID if grid is None else grid)
+    unknown = set(grid) - set(_GRID_FIELDS)
+    if unknown:
+        raise ValueError(f"grid keys must be among {_GRID_FIELDS}, got {sorted(unknown)}")
+    if not grid or any(len(values) == 0 for values in grid.values()):
+        raise ValueError("grid must name at least one field, each with at least one value")
     comparison = RealComparison(frames, frame_times, real_events, upsample)
     before = comparison.evaluate(params)
-    grid = [(eps, sig) for eps in log_eps_grid for sig in (c_sigma_grid or (params.c_sigma,))]
-    if not grid:
-        raise ValueError("log_eps_grid and c_sigma_grid must not be empty")
+    names = list(grid)
+    points = list(itertools.product(*(grid[name] for name in names)))
     candidates = []
     best = None
-    for eps, sigma in tqdm(grid, disable=not progress, desc="calibrating", unit="candidate"):
-        start = params.replace(log_eps=float(eps), c_sigma=float(sigma))
+    for values in tqdm(points, disable=not progress, desc="calibrating", unit="candidate"):
+        start = params.replace(**dict(zip(names, values)))
         fitted, report, converged = _fit_counts(comparison, start, tol, max_iter)
-        line = {
-            "log_eps": float(eps), "c_sigma": float(sigma), "c_pos": fitted.c_pos, "c_neg": fitted.c_neg,
-            "count_ratio_on": report["count_ratio_on"], "count_ratio_off": report["count_ratio_off"],
-            "correlation": report["correlation"], "converged": converged,
-        }
+        line = dict(zip(names, values))
+        line.update(
+            c_pos=fitted.c_pos, c_neg=fitted.c_neg, count_ratio_on=report["count_ratio_on"],
+            count_ratio_off=report["count_ratio_off"], correlation=report["correlation"], converged=converged,
+        )
         candidates.append(line)
         score = (converged, report["correlation"])
         if best is None or score > best[0]:
@@ -199,6 +224,7 @@ def calibrate_thresholds(
     return fitted, {
         "before": before,
         "after": after,
+        "grid": {name: list(values) for name, values in grid.items()},
         "candidates": candidates,
         "n_emulations": comparison.n_evaluations,
         "upsample": comparison.upsample,
@@ -211,8 +237,9 @@ def _format(report: dict) -> str:
         p = r["params"]
         return (
             f"{name:<7} C+={p['c_pos']:.3f} C-={p['c_neg']:.3f} eps={p['log_eps']:<6g} sigma={p['c_sigma']:<5g} "
+            f"noise={p['noise_rate_hz']:<4g}Hz refr={p['refractory_us']}us "
             f"corr={r['correlation']:.3f} (on {r['correlation_on']:.3f}, off {r['correlation_off']:.3f})  "
-            f"count ratio={r['count_ratio']:.2f} (on {r['count_ratio_on']:.2f}, off {r['count_ratio_off']:.2f})  "
+            f"rate corr={r['rate_correlation']:.3f}  count ratio={r['count_ratio']:.2f} (on {r['count_ratio_on']:.2f}, off {r['count_ratio_off']:.2f})  "
             f"events {r['n_emulated']} vs real {r['n_real']}"
         )
 
@@ -221,12 +248,13 @@ def _format(report: dict) -> str:
         f"{report['before']['span_us'] / 1e6:.2f} s, {report['n_emulations']} emulations",
         row("before", report["before"]),
         row("after", report["after"]),
-        "candidates (log_eps, c_sigma -> C+, C-, corr, converged):",
+        f"candidates ({', '.join(report['grid'])} -> fitted C+, C-, correlation):",
     ]
     for c in report["candidates"]:
+        point = " ".join(f"{name}={c[name]:<6g}" for name in report["grid"])
         lines.append(
-            f"  eps={c['log_eps']:<6g} sigma={c['c_sigma']:<5g} -> C+={c['c_pos']:.3f} C-={c['c_neg']:.3f} "
-            f"corr={c['correlation']:.3f} {'ok' if c['converged'] else 'NOT converged'}"
+            f"  {point} -> C+={c['c_pos']:.3f} C-={c['c_neg']:.3f} corr={c['correlation']:.3f}"
+            f"{'' if c['converged'] else '  (counts NOT matched)'}"
         )
     return "\n".join(lines)
 
@@ -242,6 +270,12 @@ def main(argv=None) -> int:
     parser.add_argument("--upsample", type=int, default=4, help="DIS-flow steps per APS frame interval (default 4)")
     parser.add_argument("--frames", type=int, default=None, help="use only the first N frames")
     parser.add_argument("--c", type=float, default=0.2, help="starting (naive) threshold C+ = C- (default 0.2)")
+    parser.add_argument("--log-eps", type=float, nargs="+", default=list(DEFAULT_GRID["log_eps"]),
+                        help="log_eps values to try")
+    parser.add_argument("--noise", type=float, nargs="+", default=None,
+                        help="also try these background-noise rates (Hz per pixel)")
+    parser.add_argument("--refractory", type=int, nargs="+", default=None,
+                        help="also try these refractory periods (us)")
     parser.add_argument("--json", default=None, help="also write the full report to this JSON file")
     args = parser.parse_args(argv)
 
@@ -258,7 +292,12 @@ def main(argv=None) -> int:
     if args.frames:
         frames, times = frames[: args.frames], times[: args.frames]
     start = EmulatorParams(c_pos=args.c, c_neg=args.c)
-    _, report = calibrate_thresholds(frames, times, recording.events, start, upsample=args.upsample)
+    grid = {"log_eps": args.log_eps}
+    if args.noise:
+        grid["noise_rate_hz"] = args.noise
+    if args.refractory:
+        grid["refractory_us"] = args.refractory
+    _, report = calibrate_thresholds(frames, times, recording.events, start, grid=grid, upsample=args.upsample)
     print(_format(report))
     if args.json:
         import os
