@@ -234,3 +234,17 @@ def test_calibration_matches_counts_without_losing_correlation(davis_street):
     assert abs(after["count_ratio_on"] - 1) < 0.1 and abs(after["count_ratio_off"] - 1) < 0.1
     assert after["correlation"] >= before["correlation"]
     assert after["params"]["c_pos"] == fitted.c_pos and fitted.log_eps in (0.02, 0.1)
+
+
+def test_davis346_preset_still_matches_the_real_recording(davis346_path):
+    from snn_cl.events import read_recording
+    from snn_cl.events.calibration import compare_to_real
+
+    recording = read_recording(davis346_path)
+    report = compare_to_real(
+        recording.frames, recording.frame_times, recording.events, EmulatorParams.davis346(), upsample=4
+    )
+    assert abs(report["count_ratio_on"] - 1) < 0.05 and abs(report["count_ratio_off"] - 1) < 0.05
+    assert report["correlation"] > 0.9
+    naive = compare_to_real(recording.frames, recording.frame_times, recording.events, EmulatorParams())
+    assert naive["count_ratio"] > 2.0 and naive["correlation"] < report["correlation"] - 0.1

@@ -97,6 +97,19 @@ class EmulatorParams:
         if self.cutoff_hz is not None and not (math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
             raise ValueError(f"EmulatorParams.cutoff_hz must be None or a positive number, got {self.cutoff_hz!r}")
 
+    @classmethod
+    def davis346(cls, **changes) -> "EmulatorParams":
+        """Thresholds fitted to the real DAVIS346 recording ``davis346_street.aedat4``.
+
+        Result of ``python -m snn_cl.events.calibration`` (59 APS frames, DIS upsampling x4,
+        default grid): ``C+ = 0.209``, ``C- = 0.243`` at ``log_eps = 0.1``, which matches the
+        real ON / OFF counts within 1 % and raises the per-pixel count correlation from 0.755
+        (defaults) to 0.937.  One street scene only; refit for another sensor or bias setting.
+        """
+        fitted = dict(c_pos=0.209, c_neg=0.243, c_sigma=0.03, log_eps=0.1)
+        fitted.update(changes)
+        return cls(**fitted)
+
     def replace(self, **changes) -> "EmulatorParams":
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
