@@ -137,8 +137,8 @@ class EmulatorState(NamedTuple):
 def frame_to_intensity(frame) -> np.ndarray:
     """Grey intensity in [0, 1] as float64 ``[H, W]`` from a grey or 3-channel frame.
 
-    uint8 / uint16 frames are divided by their dtype's maximum; float frames are taken to be in
-    [0, 1] already.  Three-channel frames are read as BGR (OpenCV's order) and converted with
+    uint8 / uint16 frames are divided by their dtype's maximum; float frames must be in [0, 1]
+    already (anything else is refused, so that a 0..255 float image is not silently misread).  Three-channel frames are read as BGR (OpenCV's order) and converted with
     ``cv2.cvtColor``; pass ``frame[..., ::-1]`` for RGB.
     """
     frame = np.asarray(frame)
@@ -158,7 +158,14 @@ def frame_to_intensity(frame) -> np.ndarray:
     if frame.dtype == np.uint16:
         return frame.astype(np.float64) / 65535.0
     if np.issubdtype(frame.dtype, np.floating):
-        return frame.astype(np.float64)
+        intensity = frame.astype(np.float64)
+        low, high = intensity.min(), intensity.max()
+        if not (low >= 0.0 and high <= 1.0):  # also catches NaN
+            raise ValueError(
+                f"float frames must hold intensities in [0, 1], got values in [{low:g}, {high:g}]; "
+                "pass uint8 for 0..255 images (or divide by 255)"
+            )
+        return intensity
     raise ValueError(f"frame dtype must be uint8, uint16 or float, got {frame.dtype}")
 
 
