@@ -186,7 +186,7 @@ def test_bad_input_is_refused_with_a_clear_message():
         emulator.feed(np.zeros((5, 4), np.uint8), 200)
     with pytest.raises(ValueError, match="must increase strictly"):
         emulator.feed(np.zeros((4, 5), np.uint8), 100)
-    with pytest.raises(ValueError, match=r"intensities in \[0, 1\], got values in \[0, 200\]"):
+    with pytest.raises(ValueError, match=r"intensities in \[0, 1\], got values in \[200, 200\]"):
         emulator.feed(np.full((4, 5), 200.0), 300)
     with pytest.raises(ValueError, match="frames but"):
         emulate_frames(np.zeros((3, 4, 5), np.uint8), [0, 1], progress=False)
