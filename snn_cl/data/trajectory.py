@@ -11,13 +11,17 @@ covers ``[i, i + 1)``) by its top-left corner ``(x0, y0)`` and size ``(w, h)``.
   ``zoom_range``.
 * **Pan**: the window centre follows a seeded smooth curve in "free-range" coordinates
   ``u ∈ [0.05, 0.95]²`` (``x0 = u_x (W - w)``, so the window stays inside the source at every
-  zoom), a sum of three sinusoids per axis, travelled at a speed ``v(t) = v (1 + m sin(...))``
-  along the curve's arc length; ``v`` is tuned so that the realised **median speed of the
-  window centre** (source px/s, zoom-induced motion included) equals ``pan_speed_px_s``.
+  zoom), a sum of three sinusoids per axis whose parameter advances at ``v (1 + m sin(...))``
+  (so the camera slows down in tight turns and its speed varies slowly); ``v`` is tuned by
+  bisection so that the realised **median speed of the window centre** (source px/s,
+  zoom-induced motion included) equals ``pan_speed_px_s``.  Zooming about a point off the
+  source centre moves the window centre too; a requested speed below that floor warns and
+  gives a zoom-only trajectory.
 """
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -157,15 +161,9 @@ def smooth_crop_trajectory(
         return 0.5 + 0.45 * _sinusoid_sum(p, periods, phases, amps)
 
     def windows_for(v):
-        target = v * distance_unit  # path length travelled by time t
-        p_max = 2.0 * target[-1] + 16.0
-        while True:
-            p = np.arange(0.0, p_max + 0.25, 0.25)
-            arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(u_of(p, "x") * free_x), np.diff(u_of(p, "y") * free_y)))])
-            if arc[-1] >= target[-1]:
-                break
-            p_max *= 2.0
-        p_t = np.interp(target, arc, p)
+        # the curve's own parameter advances at v (1 + m sin(...)): the camera slows down in
+        # tight turns like a real one (a constant speed along the arc would jerk at cusps)
+        p_t = v * distance_unit
         x0 = u_of(p_t, "x") * (W - width)
         y0 = u_of(p_t, "y") * (H - height)
         return CropTrajectory(t, x0, y0, width, height, (W, H), tuple(view_size))
@@ -176,7 +174,13 @@ def smooth_crop_trajectory(
     # zoom moves the centre too (x0 = u (W - w)), so the realised median speed is not
     # proportional to v: bracket the target, then bisect (the median is continuous in v)
     target = float(pan_speed_px_s)
-    if target == 0 or median_speed(0.0) >= target:
+    if target == 0:
+        return windows_for(0.0)
+    floor = median_speed(0.0)
+    if floor >= target:
+        warnings.warn(
+            f"pan_speed_px_s={target} is below the {floor:.2f} px/s median centre speed that zooming over "
+            f"{tuple(zoom_range)} alone causes; the trajectory has no pan component", stacklevel=2)
         return windows_for(0.0)
     lo, hi = 0.0, target
     while median_speed(hi) < target:

@@ -1,0 +1,394 @@
+"""The vtest-drone benchmark (SPEC sec. 3): a virtual drone camera flying over ``vtest.avi``.
+
+OpenCV's sample clip ``vtest.avi`` (768×576, 10 fps, 795 frames, people walking, seen from
+above) is watched by a virtual DAVIS346: a smooth, seeded, zooming and panning crop window
+(:func:`snn_cl.data.trajectory.smooth_crop_trajectory`) rendered at 346×260.  The source video
+is upsampled 20× by optical-flow interpolation (:func:`snn_cl.events.flow.upsample_frames`,
+DIS flow), each interpolated source frame at time ``t`` is cropped with the window at time
+``t`` (the camera moves continuously) and fed to the DVS emulator
+(:class:`snn_cl.events.emulator.DVSEmulator`), which gives events at a 200 fps equivalent
+(dt = 5 ms).  For each *original* frame the crop window is cut from the native 768×576 RGB
+frame and resized to one fixed size per sequence (the window's mean native size), so the
+oracle detector sees the people at the source's resolution: at 346×260 SSDLite misses about
+half of them (SPEC sec. 3).
+
+Three sequences, source frames 0–264, 265–529 and 530–794 with trajectory seeds 0, 1, 2,
+mirror the paper's three f-wall acquisitions (folds: learn 0 → test 1, 1 → 2, 2 → 0).
+
+Command line (builds and caches all three, then prints their figures)::
+
+    python -m snn_cl.data.vtest_drone [--cache-dir DIR] [--rebuild] [--preview DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from snn_cl.events.types import EVENT_DTYPE, SensorSize, empty_events
+
+from .sequence import Sequence, content_hash, default_cache_dir, load_or_build
+from .trajectory import crop_window, smooth_crop_trajectory
+
+__all__ = [
+    "VTEST_DRONE_SPLITS",
+    "VTEST_DRONE_SEEDS",
+    "VtestDroneParams",
+    "build_vtest_drone",
+    "build_vtest_drone_sequence",
+    "load_vtest_drone",
+    "vtest_drone_figures",
+    "bins_set_fraction",
+]
+
+#: Source frame ranges ``[start, stop)`` of the three sequences.
+VTEST_DRONE_SPLITS = ((0, 265), (265, 530), (530, 795))
+#: Trajectory seed of each sequence.
+VTEST_DRONE_SEEDS = (0, 1, 2)
+SOURCE_SIZE = (768, 576)
+
+
+def _default_emulator_params():
+    from snn_cl.events.emulator import EmulatorParams
+
+    return EmulatorParams()
+
+
+@dataclass(frozen=True)
+class VtestDroneParams:
+    """Build parameters of a vtest-drone sequence (all enter the content hash).
+
+    Attributes:
+        sensor_width, sensor_height: the virtual sensor (DAVIS346: 346×260).
+        pan_speed_px_s: median speed of the crop-window centre, **source** pixels per second
+            (SPEC prototype: 17 px/s; ≈ 11 sensor px/s at the mean zoom).
+        zoom_range: ``(z_min, z_max)``, zoom 1 = the widest window of the sensor's aspect ratio
+            (766×576 source px); SPEC prototype 1.1–1.8.
+        speed_modulation: relative amplitude of the slow pan-speed variation (see
+            :func:`~snn_cl.data.trajectory.smooth_crop_trajectory`).
+        upsample_factor: interpolated steps per 100 ms source interval; 20 → 200 fps, dt 5 ms.
+        interpolation: ``"dis"`` (optical flow, the default) or ``"linear"`` (cross-fade).
+        flow_preset: DIS preset (``"ultrafast"``, ``"fast"``, ``"medium"``).
+        antialias: low-pass the source before shrinking it into the sensor view.
+        rgb_size: ``(width, height)`` of the oracle frames, or ``None`` for the mean native
+            window size of the sequence (aspect ratio of the sensor).
+        emulator: :class:`~snn_cl.events.emulator.EmulatorParams` (defaults of the emulator).
+    """
+
+    sensor_width: int = 346
+    sensor_height: int = 260
+    pan_speed_px_s: float = 17.0
+    zoom_range: tuple = (1.1, 1.8)
+    speed_modulation: float = 0.5
+    upsample_factor: int = 20
+    interpolation: str = "dis"
+    flow_preset: str = "medium"
+    antialias: bool = True
+    rgb_size: tuple | None = None
+    emulator: object = field(default_factory=_default_emulator_params)
+
+    def __post_init__(self):
+        for name in ("sensor_width", "sensor_height", "upsample_factor"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, np.integer)) and value >= 1):
+                raise ValueError(f"VtestDroneParams.{name} must be an integer >= 1, got {value!r}")
+        if self.interpolation not in ("dis", "linear"):
+            raise ValueError(f"VtestDroneParams.interpolation must be 'dis' or 'linear', got {self.interpolation!r}")
+        if self.rgb_size is not None and (len(self.rgb_size) != 2 or min(self.rgb_size) < 1):
+            raise ValueError(f"VtestDroneParams.rgb_size must be None or (width, height), got {self.rgb_size!r}")
+
+    @property
+    def sensor_size(self) -> SensorSize:
+        return SensorSize(self.sensor_width, self.sensor_height)
+
+    def replace(self, **changes) -> "VtestDroneParams":
+        return dataclasses.replace(self, **changes)
+
+
+def _vtest_path(video=None) -> Path:
+    if video is not None:
+        path = Path(video)
+    else:
+        try:
+            from snn_cl.assets import asset_path
+        except ImportError:  # the asset module is optional at import time
+            root = os.environ.get("SNN_CL_ASSETS")
+            if not root:
+                raise FileNotFoundError(
+                    "vtest.avi not found: set SNN_CL_ASSETS to the folder holding it, or pass video=PATH"
+                ) from None
+            path = Path(root) / "vtest.avi"
+        else:
+            path = Path(asset_path("vtest.avi"))
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: vtest.avi not found")
+    return path
+
+
+def _file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _read_source_frames(path: Path, start: int, stop: int):
+    """Yield BGR frames ``start .. stop-1`` of the video (sequential decode, exact frame index)."""
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise ValueError(f"{path}: OpenCV cannot open the video")
+    try:
+        index = 0
+        while index < stop:
+            ok, frame = capture.read()
+            if not ok:
+                raise ValueError(f"{path}: the video ended at frame {index}, frames {start}..{stop - 1} were asked for")
+            if index >= start:
+                yield frame
+            index += 1
+    finally:
+        capture.release()
+
+
+def _mean_window_size(trajectory, times_s, sensor: SensorSize) -> tuple[int, int]:
+    w = float(np.mean(trajectory.window_at(times_s)[:, 2]))
+    width = int(round(w))
+    return width, int(round(width * sensor.height / sensor.width))
+
+
+def build_vtest_drone_sequence(
+    frame_range=(0, 265),
+    seed: int = 0,
+    params: VtestDroneParams | None = None,
+    video=None,
+    progress: bool = True,
+    name: str | None = None,
+) -> Sequence:
+    """Build one vtest-drone sequence (no cache; see :func:`build_vtest_drone`).
+
+    Args:
+        frame_range: ``(start, stop)`` source frames, half-open.
+        seed: trajectory seed.
+        params: :class:`VtestDroneParams` (defaults: 346×260, 17 px/s, zoom 1.1–1.8, DIS 20×).
+        video: path of ``vtest.avi``; default ``snn_cl.assets.asset_path("vtest.avi")``.
+        progress: show a tqdm bar over the emulated frames.
+    """
+    from tqdm.auto import tqdm
+
+    from snn_cl.events.emulator import DVSEmulator
+    from snn_cl.events.flow import upsample_frames
+
+    params = VtestDroneParams() if params is None else params
+    start, stop = (int(v) for v in frame_range)
+    if not (0 <= start and stop - start >= 2):
+        raise ValueError(f"frame_range must be (start, stop) with 0 <= start and at least 2 frames, got {frame_range!r}")
+    path = _vtest_path(video)
+    capture = cv2.VideoCapture(str(path))
+    fps = capture.get(cv2.CAP_PROP_FPS) or 10.0
+    n_total = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    capture.release()
+    if n_total and stop > n_total:
+        raise ValueError(f"{path}: frame_range {frame_range!r} runs past the video's {n_total} frames")
+    t_build = time.perf_counter()
+    sensor = params.sensor_size
+    n = stop - start
+    frame_period_us = int(round(1e6 / fps))
+    frame_times = np.arange(n, dtype=np.int64) * frame_period_us
+    duration_s = float(frame_times[-1]) * 1e-6
+    trajectory = smooth_crop_trajectory(
+        duration_s, SOURCE_SIZE, (sensor.width, sensor.height), pan_speed_px_s=params.pan_speed_px_s,
+        zoom_range=params.zoom_range, speed_modulation=params.speed_modulation, seed=seed,
+    )
+    frame_windows = trajectory.window_at(frame_times * 1e-6)
+    rgb_size = tuple(params.rgb_size) if params.rgb_size is not None else _mean_window_size(
+        trajectory, frame_times * 1e-6, sensor)
+    rgb_frames = np.empty((n, rgb_size[1], rgb_size[0], 3), dtype=np.uint8)
+
+    def grey_source():
+        # the oracle's RGB crop of each original frame is cut as the frame streams past
+        for k, bgr in enumerate(_read_source_frames(path, start, stop)):
+            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            rgb_frames[k] = crop_window(rgb, frame_windows[k], rgb_size, antialias=params.antialias)
+            yield cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+
+    emulator = DVSEmulator(sensor.height, sensor.width, params.emulator)
+    chunks = []
+    total = (n - 1) * params.upsample_factor + 1
+    bar = tqdm(total=total, disable=not progress, desc=name or f"vtest-drone {start}-{stop - 1}", unit="frame")
+    upsampled = upsample_frames(grey_source(), frame_times, factor=params.upsample_factor,
+                                method=params.interpolation, **({"preset": params.flow_preset} if params.interpolation == "dis" else {}))
+    for frame, t_us in upsampled:
+        window = trajectory.window_at(t_us * 1e-6)
+        view = crop_window(frame.astype(np.float32) * (1.0 / 255.0), window, (sensor.width, sensor.height),
+                           antialias=params.antialias)
+        np.clip(view, 0.0, 1.0, out=view)  # bilinear/Gaussian rounding may overshoot 1 by an ulp
+        chunk = emulator.feed(view, int(t_us))
+        if chunk.size:
+            chunks.append(chunk)
+        bar.update(1)
+    bar.close()
+    events = np.concatenate(chunks) if chunks else empty_events(0)
+    if events.size and np.any(np.diff(events["t"]) < 0):
+        events = np.sort(events, order="t", kind="stable")
+    build_time = time.perf_counter() - t_build
+    scale_x = sensor.width / rgb_size[0]
+    scale_y = sensor.height / rgb_size[1]
+    frame_to_sensor = np.tile(np.array([[scale_x, 0.0, 0.0], [0.0, scale_y, 0.0]]), (n, 1, 1))
+    metadata = {
+        "source": "vtest.avi",
+        "builder": "vtest_drone",
+        "source_frames": [start, stop],
+        "source_fps": fps,
+        "seed": int(seed),
+        "params": dataclasses.asdict(params),
+        "emulator_params": dataclasses.asdict(params.emulator),
+        "trajectory": trajectory.summary(),
+        "frame_windows_source_px": frame_windows,
+        "rgb_size": list(rgb_size),
+        "build_time_s": build_time,
+        "notes": "frame_windows_source_px: crop window (x0, y0, w, h) of each RGB frame in the "
+                 "768x576 source; frames are that window resized to rgb_size",
+    }
+    return Sequence(events, sensor, rgb_frames, frame_times, None, frame_to_sensor, metadata,
+                    name or f"vtest-drone-{start:03d}-{stop - 1:03d}")
+
+
+def _build_params(frame_range, seed, params: VtestDroneParams, video_path: Path) -> dict:
+    return {
+        "builder": "vtest_drone",
+        "source_sha256": _file_sha256(video_path),
+        "frame_range": list(frame_range),
+        "seed": int(seed),
+        "params": dataclasses.asdict(params),
+    }
+
+
+def load_vtest_drone(
+    index: int,
+    cache_dir=None,
+    params: VtestDroneParams | None = None,
+    progress: bool = True,
+    rebuild: bool = False,
+    video=None,
+) -> Sequence:
+    """Sequence ``index`` (0, 1, 2) of the benchmark, from the cache or built and cached."""
+    if index not in (0, 1, 2):
+        raise ValueError(f"index must be 0, 1 or 2 (the three vtest-drone sequences), got {index!r}")
+    params = VtestDroneParams() if params is None else params
+    frame_range, seed = VTEST_DRONE_SPLITS[index], VTEST_DRONE_SEEDS[index]
+    path = _vtest_path(video)
+    name = f"vtest-drone-{index}"
+    build_params = _build_params(frame_range, seed, params, path)
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return load_or_build(
+        name, build_params,
+        lambda: build_vtest_drone_sequence(frame_range, seed, params, path, progress, name=name),
+        cache_dir=root, rebuild=rebuild,
+    )
+
+
+def build_vtest_drone(
+    cache_dir=None,
+    progress: bool = True,
+    params: VtestDroneParams | None = None,
+    rebuild: bool = False,
+    video=None,
+    indices=(0, 1, 2),
+) -> list[Sequence]:
+    """All three vtest-drone sequences, each reused from ``cache_dir`` when its build is identical.
+
+    The cache key is the sha256 of the build parameters, the source file's sha256 and
+    :data:`snn_cl.data.CODE_VERSION`; ``cache_dir`` defaults to
+    :func:`snn_cl.data.default_cache_dir`.
+    """
+    return [load_vtest_drone(i, cache_dir, params, progress, rebuild, video) for i in indices]
+
+
+# ---------------------------------------------------------------------- figures and command line
+def bins_set_fraction(events: np.ndarray, sensor_size, dt_us: int = 5000, downsample: int = 2,
+                      steps_per_chunk: int = 400) -> np.ndarray:
+    """Fraction of the ``2 × H × W`` input bins set in each ``dt_us`` step, after halving.
+
+    Uses :func:`snn_cl.events.binning.bin_events` in chunks of steps (bounded memory); the
+    figure SPEC sec. 3 quotes (~3 % per 5 ms step at 173×130 on the prototype).
+    """
+    from snn_cl.events.binning import bin_events, downsample_events
+
+    if events.size == 0:
+        return np.zeros(0)
+    small, small_sensor = downsample_events(events, sensor_size, downsample)
+    t0 = int(small["t"][0])
+    n_steps = (int(small["t"][-1]) - t0) // dt_us + 1
+    fractions = []
+    for first in range(0, n_steps, steps_per_chunk):
+        k = min(steps_per_chunk, n_steps - first)
+        lo = np.searchsorted(small["t"], t0 + first * dt_us)
+        hi = np.searchsorted(small["t"], t0 + (first + k) * dt_us)
+        spikes = bin_events(small[lo:hi], small_sensor, dt_us, t_start=t0 + first * dt_us, n_steps=k)
+        fractions.append(spikes.flatten(1).float().mean(1).numpy())
+    return np.concatenate(fractions)
+
+
+def vtest_drone_figures(sequence: Sequence) -> dict:
+    """Event count, events/s, bins set per 5 ms step (at half resolution), frame rhythm, trajectory."""
+    from snn_cl.events.flow import frame_rhythm_ratio
+
+    fraction = bins_set_fraction(sequence.events, sequence.sensor_size)
+    out = {
+        "name": sequence.name,
+        "events": int(sequence.events.size),
+        "on_fraction": float(sequence.events["p"].mean()) if sequence.events.size else 0.0,
+        "duration_s": sequence.duration_us * 1e-6,
+        "events_per_s": sequence.events_per_second,
+        "bins_set_mean": float(fraction.mean()) if fraction.size else 0.0,
+        "bins_set_p10": float(np.percentile(fraction, 10)) if fraction.size else 0.0,
+        "bins_set_p90": float(np.percentile(fraction, 90)) if fraction.size else 0.0,
+        "frame_rhythm_ratio": frame_rhythm_ratio(sequence.events, sequence.frame_times) if sequence.events.size else float("nan"),
+        "rgb_frame_size": list(sequence.frames.shape[1:3][::-1]) if sequence.frames is not None else None,
+        "build_time_s": sequence.metadata.get("build_time_s"),
+    }
+    out.update({f"trajectory_{k}": v for k, v in sequence.metadata.get("trajectory", {}).items()})
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m snn_cl.data.vtest_drone", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cache-dir", type=Path, default=None, help="cache folder (default: snn_cl.data.default_cache_dir())")
+    parser.add_argument("--rebuild", action="store_true", help="rebuild even when an identical cached build exists")
+    parser.add_argument("--indices", type=int, nargs="+", default=[0, 1, 2], help="which sequences (0 1 2)")
+    parser.add_argument("--preview", type=Path, default=None, help="write a preview strip PNG per sequence into this folder")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    for index in args.indices:
+        t0 = time.perf_counter()
+        sequence = load_vtest_drone(index, args.cache_dir, progress=not args.no_progress, rebuild=args.rebuild)
+        wall = time.perf_counter() - t0
+        figures = vtest_drone_figures(sequence)
+        print(f"{sequence.name}: {figures['events']:,} events over {figures['duration_s']:.1f} s = "
+              f"{figures['events_per_s'] / 1e6:.3f} M events/s (ON {figures['on_fraction']:.2f}); bins set per 5 ms "
+              f"step at half size: mean {100 * figures['bins_set_mean']:.2f}% (p10 {100 * figures['bins_set_p10']:.2f}%, "
+              f"p90 {100 * figures['bins_set_p90']:.2f}%); frame rhythm {figures['frame_rhythm_ratio']:.2f}x; "
+              f"pan median {figures['trajectory_pan_speed_median_px_s']:.1f} src px/s, zoom "
+              f"{figures['trajectory_zoom_min']:.2f}-{figures['trajectory_zoom_max']:.2f}; RGB frames "
+              f"{figures['rgb_frame_size'][0]}x{figures['rgb_frame_size'][1]}; build {figures['build_time_s']:.1f} s, "
+              f"this call {wall:.1f} s")
+        if args.preview is not None:
+            from .preview import render_strip
+
+            out = render_strip(sequence, args.preview / f"{sequence.name}.png")
+            print(f"  preview: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

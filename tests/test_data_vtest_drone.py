@@ -1,0 +1,162 @@
+"""The virtual-drone trajectory, crop geometry and a short vtest-drone build (never the full benchmark)."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from snn_cl.data import vtest_drone
+from snn_cl.data.trajectory import crop_window, smooth_crop_trajectory
+from snn_cl.data.vtest_drone import VtestDroneParams, build_vtest_drone, build_vtest_drone_sequence
+
+SMALL = VtestDroneParams(sensor_width=173, sensor_height=130, flow_preset="fast")
+
+
+@pytest.fixture(scope="module")
+def vtest_path():
+    from snn_cl.assets import AssetError, asset_path
+
+    try:
+        return asset_path("vtest.avi", download=False)
+    except AssetError as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="module")
+def short_sequence(vtest_path):
+    return build_vtest_drone_sequence((100, 110), seed=3, params=SMALL, video=vtest_path, progress=False)
+
+
+# ----------------------------------------------------------------------------- trajectory
+@pytest.mark.parametrize("seed,speed", [(0, 17.0), (1, 17.0), (2, 10.0), (3, 40.0)])
+def test_trajectory_stays_inside_and_realises_the_pan_speed(seed, speed):
+    tr = smooth_crop_trajectory(26.4, (768, 576), (346, 260), pan_speed_px_s=speed, zoom_range=(1.1, 1.8), seed=seed)
+    assert tr.x0.min() >= 0 and tr.y0.min() >= 0
+    assert (tr.x0 + tr.width).max() <= 768 + 1e-9 and (tr.y0 + tr.height).max() <= 576 + 1e-9
+    np.testing.assert_allclose(tr.height / tr.width, 260 / 346)
+    zoom = tr.zoom_at(tr.times_s)
+    assert zoom.min() >= 1.1 - 1e-9 and zoom.max() <= 1.8 + 1e-9
+    assert tr.summary()["pan_speed_median_px_s"] == pytest.approx(speed, rel=2e-3)
+
+
+def test_trajectory_is_smooth_and_seeded():
+    tr = smooth_crop_trajectory(26.4, (768, 576), (346, 260), seed=0)
+    t = np.arange(0, 26.4, 0.01)
+    w = tr.window_at(t)
+    centre = w[:, :2] + w[:, 2:] / 2
+    accel = np.abs(np.diff(centre, n=2, axis=0)) / 0.01**2
+    assert accel.max() < 60.0  # px/s²: no jumps, no jerks (a 17 px/s pan turning smoothly)
+    same = smooth_crop_trajectory(26.4, (768, 576), (346, 260), seed=0)
+    np.testing.assert_array_equal(same.x0, tr.x0)
+    other = smooth_crop_trajectory(26.4, (768, 576), (346, 260), seed=1)
+    assert np.abs(other.x0 - tr.x0).max() > 20.0
+
+
+def test_pan_speed_below_the_zoom_floor_warns():
+    with pytest.warns(UserWarning, match="zooming over"):
+        tr = smooth_crop_trajectory(26.4, (768, 576), (346, 260), pan_speed_px_s=1.0, seed=2)
+    static = smooth_crop_trajectory(10.0, (768, 576), (346, 260), pan_speed_px_s=0.0, zoom_range=(1.3, 1.3))
+    assert static.centre_speed().max() == 0.0 and tr.centre_speed().max() > 0.0
+
+
+def test_trajectory_validates_its_parameters():
+    with pytest.raises(ValueError, match="zoom_range"):
+        smooth_crop_trajectory(5.0, (768, 576), (346, 260), zoom_range=(0.9, 1.2))
+    with pytest.raises(ValueError, match="pan_speed_px_s"):
+        smooth_crop_trajectory(5.0, (768, 576), (346, 260), pan_speed_px_s=-1.0)
+    with pytest.raises(ValueError, match="duration_s"):
+        smooth_crop_trajectory(0.0, (768, 576), (346, 260))
+
+
+def test_crop_window_geometry_is_exact():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (120, 160), dtype=np.uint8)
+    # unit scale at an integer position is a plain crop
+    np.testing.assert_array_equal(crop_window(image, (10, 20, 50, 40), (50, 40)), image[20:60, 10:60])
+    # a half-pixel shift of a horizontal ramp reads the ramp half a pixel further
+    ramp = np.tile(np.arange(160, dtype=np.float32), (120, 1))
+    shifted = crop_window(ramp, (10.5, 20, 50, 40), (50, 40))
+    np.testing.assert_allclose(shifted[5:-5, 5:-5], ramp[25:55, 15:55] + 0.5, atol=1e-4)
+    # shrinking by 2: pixel k of the view covers source [2k, 2k+2): its centre is 2k + 0.5
+    half = crop_window(ramp, (0, 0, 160, 120), (80, 60))
+    expected = np.broadcast_to(2 * np.arange(80, dtype=np.float32)[10:-10] + 0.5, (40, 60))
+    np.testing.assert_allclose(half[10:-10, 10:-10], expected, atol=1e-3)
+
+
+# ----------------------------------------------------------------------------- short build
+def test_short_build_has_events_frames_and_times(short_sequence):
+    seq = short_sequence
+    assert seq.sensor_size.width == 173 and seq.sensor_size.height == 130
+    np.testing.assert_array_equal(seq.frame_times, np.arange(10) * 100_000)
+    assert seq.events.size > 10_000
+    t = seq.events["t"]
+    assert t.min() > 0 and t.max() <= 900_000 and np.all(np.diff(t) >= 0)
+    # the camera moves all the time: events in nearly every 5 ms step
+    steps = np.bincount(t // 5000, minlength=180)[:180]
+    assert (steps > 0).mean() > 0.95
+    # DIS interpolation keeps the 10 Hz rhythm mild (SPEC: 1.14x with flow, 1.4x with blending)
+    from snn_cl.events.flow import frame_rhythm_ratio
+
+    assert frame_rhythm_ratio(seq.events, seq.frame_times) < 1.35
+    assert 0.3 < seq.events["p"].mean() < 0.7
+    assert seq.metadata["source_frames"] == [100, 110] and seq.metadata["seed"] == 3
+
+
+def test_rgb_frames_are_the_native_resolution_crop_of_the_sensor_view(short_sequence, vtest_path):
+    seq = short_sequence
+    windows = np.array(seq.metadata["frame_windows_source_px"])
+    fh, fw = seq.frames.shape[1:3]
+    # one fixed size per sequence: the mean native window size, far larger than the sensor
+    assert fw == round(windows[:, 2].mean()) and fw > 2.4 * 173
+    np.testing.assert_allclose(seq.frame_to_sensor[:, 0, 0], 173 / fw)
+    capture = cv2.VideoCapture(str(vtest_path))
+    capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
+    for _ in range(105):
+        capture.read()
+    ok, bgr = capture.read()  # source frame 105 = sequence frame 5
+    capture.release()
+    assert ok
+    k = 5
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(seq.frames[k], crop_window(rgb, windows[k], (fw, fh)))
+    # the sensor view at that time shows the same content as the RGB frame, shrunk
+    grey_view = crop_window(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32), windows[k], (173, 130))
+    shrunk = cv2.cvtColor(cv2.resize(seq.frames[k], (173, 130), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2GRAY)
+    corr = np.corrcoef(grey_view.ravel(), shrunk.astype(np.float32).ravel())[0, 1]
+    assert corr > 0.99  # the window of another frame of this sequence gives 0.79-0.88
+    # events of the sequence land where the view has edges (a moved window would not match)
+    ev = seq.events_between(seq.frame_times[k] - 50_000, seq.frame_times[k] + 50_000)
+    edges = cv2.Sobel(grey_view, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(grey_view, cv2.CV_32F, 0, 1) ** 2
+    at_events = edges[ev["y"], ev["x"]].mean()
+    assert at_events > 7.0 * edges.mean()  # 9.3 here; 5.1-5.7 with the window of another frame
+
+
+def test_build_refuses_bad_ranges(vtest_path):
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        build_vtest_drone_sequence((5, 6), params=SMALL, video=vtest_path, progress=False)
+    with pytest.raises(ValueError, match="runs past the video's 795 frames"):
+        build_vtest_drone_sequence((790, 800), params=SMALL, video=vtest_path, progress=False)
+    with pytest.raises(ValueError, match="interpolation"):
+        VtestDroneParams(interpolation="cubic")
+
+
+def test_build_all_caches_and_reuses(tmp_path, monkeypatch, vtest_path):
+    monkeypatch.setattr(vtest_drone, "VTEST_DRONE_SPLITS", ((0, 4), (4, 8), (8, 12)))
+    calls = []
+    real = vtest_drone.build_vtest_drone_sequence
+
+    def counting(*args, **kwargs):
+        calls.append(args[0])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(vtest_drone, "build_vtest_drone_sequence", counting)
+    params = SMALL.replace(upsample_factor=4)
+    first = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1))
+    assert calls == [(0, 4), (4, 8)]
+    assert [s.metadata["seed"] for s in first] == [0, 1]
+    again = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1))
+    assert calls == [(0, 4), (4, 8)]  # reused from the cache
+    assert again[0] == first[0] and again[1] == first[1]
+    build_vtest_drone(cache_dir=tmp_path, params=params.replace(pan_speed_px_s=30.0), video=vtest_path,
+                      progress=False, indices=(0,))
+    assert calls == [(0, 4), (4, 8), (0, 4)]  # a different build is not served from the cache
