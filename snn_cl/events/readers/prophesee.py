@@ -35,6 +35,7 @@ _EVT2_TYPES = {0x0: "CD_OFF", 0x1: "CD_ON", 0x8: "EVT_TIME_HIGH", 0xA: "EXT_TRIG
 # EVT 3.0 word types (4 MSBs of a little-endian uint16)
 EVT_ADDR_Y, EVT_ADDR_X, VECT_BASE_X, VECT_12, VECT_8 = 0x0, 0x2, 0x3, 0x4, 0x5
 EVT_TIME_LOW, CONTINUED_4, EVT_TIME_HIGH, EXT_TRIGGER, OTHERS, CONTINUED_12 = 0x6, 0x7, 0x8, 0xA, 0xE, 0xF
+_POPCOUNT_12 = np.array([bin(v).count("1") for v in range(4096)], dtype=np.int64)
 _EVT3_KNOWN = np.zeros(16, dtype=bool)
 _EVT3_KNOWN[[EVT_ADDR_Y, EVT_ADDR_X, VECT_BASE_X, VECT_12, VECT_8, EVT_TIME_LOW, CONTINUED_4,
              EVT_TIME_HIGH, EXT_TRIGGER, OTHERS, CONTINUED_12]] = True
@@ -240,20 +241,38 @@ class Evt3Decoder:
         offset = advanced - width - np.where(has_base, advanced[safe_base], 0)
         vector_x = np.where(base_here >= 0, base_here + offset, -1)
 
-        # one row per event-carrying word, one column per bit (EVT_ADDR_X uses bit 0 only)
+        # events in stream order without a sort: each carrier word (EVT_ADDR_X: 1 event, vector:
+        # one per set bit) owns a slice of the output that starts at the running event count
         is_x = types == EVT_ADDR_X
         carriers = np.flatnonzero(is_x | (width > 0))
-        c_types = types[carriers]
-        c_payload = payload[carriers]
-        bits = np.where(c_types == EVT_ADDR_X, 1, np.where(c_types == VECT_12, c_payload, c_payload & 0xFF))
-        x0 = np.where(c_types == EVT_ADDR_X, c_payload & 0x7FF, vector_x[carriers])
-        p0 = np.where(c_types == EVT_ADDR_X, c_payload >> 11, base_p_here[carriers])
-        rows, cols = np.nonzero((bits[:, None] >> np.arange(12)) & 1)
-        t = time_of_word[carriers][rows]
-        y = y_of_word[carriers][rows]
-        x = x0[rows] + cols
-        p = p0[rows]
-        defined = (t >= 0) & (y >= 0) & (x0[rows] >= 0)
+        c_is_x = is_x[carriers]
+        mask = np.where(c_is_x, 1, np.where(types[carriers] == VECT_12, payload[carriers],
+                                            payload[carriers] & 0xFF))
+        counts = _POPCOUNT_12[mask]
+        first_out = np.cumsum(counts) - counts
+        total = int(counts.sum())
+        t = np.empty(total, dtype=np.int64)
+        x = np.empty(total, dtype=np.int64)
+        y = np.empty(total, dtype=np.int64)
+        p = np.empty(total, dtype=np.int64)
+        x_words = carriers[c_is_x]
+        at = first_out[c_is_x]
+        t[at] = time_of_word[x_words]
+        y[at] = y_of_word[x_words]
+        x[at] = payload[x_words] & 0x7FF
+        p[at] = payload[x_words] >> 11
+        vector_rows = np.flatnonzero(~c_is_x)
+        if vector_rows.size:
+            rows, bit = np.nonzero((mask[vector_rows, None] >> np.arange(12)) & 1)
+            words_v = carriers[vector_rows][rows]
+            # rank of each set bit inside its word = position in nonzero order - the word's first
+            rank = np.arange(rows.size) - (np.cumsum(counts[vector_rows]) - counts[vector_rows])[rows]
+            at_v = first_out[vector_rows][rows] + rank
+            t[at_v] = time_of_word[words_v]
+            y[at_v] = y_of_word[words_v]
+            x[at_v] = np.where(vector_x[words_v] >= 0, vector_x[words_v] + bit, -1)
+            p[at_v] = base_p_here[words_v]
+        defined = (t >= 0) & (y >= 0) & (x >= 0)
         if not defined.all():
             self.dropped += int((~defined).sum())
             t, x, y, p = t[defined], x[defined], y[defined], p[defined]
@@ -294,7 +313,7 @@ def read_all(path):
     n_words = _check_length(path, header)
     raw = _raw_header(path, header)
     if header.encoding == "evt3":
-        decoder, blocks = _evt3_blocks(path, header, n_words, 1 << 23)
+        decoder, blocks = _evt3_blocks(path, header, n_words, 1 << 20)
         columns = concat_columns(list(blocks))
         raw.metadata["evt3_dropped_undefined"] = decoder.dropped
     else:

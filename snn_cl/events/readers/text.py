@@ -228,17 +228,39 @@ def open_stream(path, chunk_events: int):
                                                f"{exc.reason})") from None
                 if not block:
                     return
-                table = _parse_block(layout, block, row0)
-                if table is None:
-                    continue
-                n = table.shape[0]
-                chunk = {"t": _time_ticks(path, table[:, layout.columns["t"]], layout.unit_pow10, row0)}
-                for key in ("x", "y", "p"):
-                    chunk[key] = _int_column(path, key, table[:, layout.columns[key]], row0)
-                row0 += n
-                yield chunk
+                chunk = _parse_integer_block(layout, block) if layout.unit_pow10 == 0 else None
+                if chunk is None:
+                    table = _parse_block(layout, block, row0)
+                    if table is None:
+                        continue
+                    chunk = {"t": _time_ticks(path, table[:, layout.columns["t"]], layout.unit_pow10, row0)}
+                    for key in ("x", "y", "p"):
+                        chunk[key] = _int_column(path, key, table[:, layout.columns[key]], row0)
+                row0 += len(chunk["t"])
+                if len(chunk["t"]):
+                    yield chunk
 
     return RawHeader(sensor, metadata), chunks()
+
+
+def _parse_integer_block(layout: _Layout, block: list):
+    """Fast path for all-integer blocks (µs files): ``np.loadtxt`` straight to int64.
+
+    Returns ``None`` when the block is not plain integers, so the exact text path can report
+    what is wrong with it."""
+    order = [layout.columns[key] for key in FIELDS]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            table = np.loadtxt(block, dtype=np.int64, delimiter=layout.delimiter, comments=("#", "%"),
+                               ndmin=2, encoding=None)
+        except (ValueError, OverflowError):
+            return None
+    if table.size == 0:
+        return {key: np.zeros(0, dtype=np.int64) for key in FIELDS}
+    if table.shape[1] < layout.n_columns:
+        return None
+    return {key: table[:, i] for key, i in zip(FIELDS, order)}
 
 
 def _parse_block(layout: _Layout, block: list, row0: int):
