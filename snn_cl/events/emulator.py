@@ -121,8 +121,9 @@ class EmulatorState(NamedTuple):
     ``signal`` is the (low-passed) log intensity at ``t_us`` plus the accumulated leak, so that
     the reference is a constant between events in that space; ``reference`` is the level of the
     last threshold crossing; ``last_event_t`` is the exact (float µs) time of the pixel's last
-    emitted event (``-inf`` before the first); ``log_filtered`` is the low-pass state,
-    ``leak_offset`` the accumulated leak and ``log_input`` the last frame's raw log intensity.
+    emitted event (``-inf`` before the first; tracked only when ``refractory_us > 0``);
+    ``log_filtered`` is the low-pass state, ``leak_offset`` the accumulated leak and
+    ``log_input`` the last frame's raw log intensity.
     """
 
     signal: np.ndarray
@@ -190,7 +191,7 @@ def initial_state(log_intensity: np.ndarray, t_us: int) -> EmulatorState:
     )
 
 
-def _crossing_events(state, signal_new, thresholds, polarity, t_new, refractory_us):
+def _crossing_events(state, signal_new, difference, thresholds, polarity, t_new, refractory_us):
     """Threshold crossings of one polarity in ``(state.t_us, t_new]``.
 
     Returns ``(pixel per event, float time per event, pixels that emitted, their last event
@@ -206,7 +207,7 @@ def _crossing_events(state, signal_new, thresholds, polarity, t_new, refractory_
     new = signal_new.ravel()
     c = thresholds.ravel()
     # k = number of crossings beyond the reference (reference stays within (-C_off, C_on) of signal)
-    excess = sign * (new - reference)
+    excess = difference if polarity == 1 else -difference
     candidates = np.flatnonzero(excess >= c)
     if candidates.size == 0:
         return None
@@ -272,17 +273,20 @@ def emulator_step(
     signal_new = log_filtered + leak_offset
 
     reference = state.reference.copy()
-    last_event_t = state.last_event_t.copy()
+    # last event times only matter (and are only tracked) with a refractory period
+    last_event_t = state.last_event_t.copy() if params.refractory_us > 0 else state.last_event_t
     pixels, times, polarities = [], [], []
+    difference = (signal_new - state.reference).ravel()
     for polarity, c_map in ((1, c_pos_map), (0, c_neg_map)):
-        found = _crossing_events(state, signal_new, c_map, polarity, t_us, params.refractory_us)
+        found = _crossing_events(state, signal_new, difference, c_map, polarity, t_us, params.refractory_us)
         if found is None:
             continue
         pix, t_float, pix_last, last_t, cand, n_cross, c = found
         sign = 1.0 if polarity == 1 else -1.0
         # every crossing moves the reference, dropped (refractory) ones too
         reference.ravel()[cand] += sign * n_cross * c
-        last_event_t.ravel()[pix_last] = last_t
+        if params.refractory_us > 0:
+            last_event_t.ravel()[pix_last] = last_t
         pixels.append(pix)
         times.append(t_float)
         polarities.append(np.full(pix.size, polarity, dtype=np.int8))
@@ -341,6 +345,7 @@ class DVSEmulator:
         self.rng = np.random.default_rng(self.params.seed)
         self.c_pos_map, self.c_neg_map = draw_thresholds((self.height, self.width), self.params, self.rng)
         self.state: EmulatorState | None = None
+        self._log_table = np.log(np.arange(256, dtype=np.float64) / 255.0 + self.params.log_eps)
 
     @property
     def t_us(self) -> int | None:
@@ -349,13 +354,23 @@ class DVSEmulator:
 
     def log_intensity(self, frame) -> np.ndarray:
         """``log(I + log_eps)`` of a frame, checked against the sensor size."""
+        frame = np.asarray(frame)
+        if frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3:
+            frame = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_BGR2GRAY)
+        if frame.dtype == np.uint8 and frame.ndim == 2:
+            self._check_shape(frame.shape)
+            # 256-entry table: same values as the formula, without a log per pixel
+            return self._log_table[frame]
         intensity = frame_to_intensity(frame)
-        if intensity.shape != (self.height, self.width):
+        self._check_shape(intensity.shape)
+        return np.log(intensity + self.params.log_eps)
+
+    def _check_shape(self, shape):
+        if shape != (self.height, self.width):
             raise ValueError(
-                f"frame shape {intensity.shape} does not match the emulator's sensor "
+                f"frame shape {shape} does not match the emulator's sensor "
                 f"(height, width) = ({self.height}, {self.width})"
             )
-        return np.log(intensity + self.params.log_eps)
 
     def feed(self, frame, t_us: int) -> np.ndarray:
         """Consume a frame taken at ``t_us`` (µs); return the events in ``(t_prev, t_us]``."""
