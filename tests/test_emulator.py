@@ -156,6 +156,15 @@ def test_bgr_frames_are_converted_to_grey():
     )
 
 
+def test_uint8_and_float_frames_give_the_same_events():
+    frames, times = moving_scene(n=6)
+    params = EmulatorParams(seed=3, refractory_us=50)
+    as_uint8 = emulate_frames(frames, times, params, progress=False)
+    as_float = emulate_frames(frames / 255.0, times, params, progress=False)
+    assert len(as_uint8) > 500
+    np.testing.assert_array_equal(as_uint8, as_float)
+
+
 def test_low_pass_delays_and_leak_adds_on_events():
     c = 0.2
     step = np.exp(np.log(0.1) + 4.5 * c)
