@@ -596,3 +596,24 @@ def test_uppercase_extension_and_spaces_in_path(davis346_path, tmp_path):
     copy = tmp_path / "copy of street.AEDAT4"
     shutil.copy(davis346_path, copy)
     assert_same_events(read_events(copy), read_events(davis346_path))
+
+
+def test_evt3_decoder_state_carries_across_any_block_border():
+    """Splitting the word stream anywhere (inside vector runs, between TIME_HIGH and TIME_LOW,
+    across a 24-bit wrap) gives the same events as decoding it whole."""
+    from snn_cl.events.readers.prophesee import Evt3Decoder
+
+    events = prophesee_events(60, seed=21, span=40_000_000)
+    runs = [make_events(np.full(23, t), np.arange(50, 73), np.full(23, 4), np.full(23, p))
+            for t, p in ((16_777_000, 1), (16_777_300, 0), (30_000_000, 1))]
+    events = np.concatenate([events, *runs])
+    events = events[np.argsort(events["t"], kind="stable")]
+    words = evt3_words(events)
+    whole = Evt3Decoder().decode(words)
+    assert whole["t"].tolist() == events["t"].tolist() and whole["x"].tolist() == events["x"].tolist()
+    for block in (1, 2, 3, 5, 7, 13, 64):
+        decoder = Evt3Decoder()
+        parts = [decoder.decode(words[i:i + block]) for i in range(0, words.size, block)]
+        for name in ("t", "x", "y", "p"):
+            np.testing.assert_array_equal(np.concatenate([part[name] for part in parts]), events[name])
+        assert decoder.dropped == 0
