@@ -11,7 +11,7 @@ halved to 130 x 173 (Table ``paramsdvstrain2``).  This module makes those tensor
   only the events of the current unfinished step, and give exactly what :func:`bin_events` gives on
   the concatenated stream.
 
-Conventions (see ``docs/binning.md`` for the reasons):
+Conventions (the reasons are in ``docs/assets.md``, section "Spike binning"):
 
 * channel 0 = OFF (p == 0), channel 1 = ON (p == 1);
 * step k covers the half-open interval ``[t_start + k*dt, t_start + (k+1)*dt)``;
@@ -264,6 +264,7 @@ class StreamingBinner:
             raise ValueError(f"downsample {downsample} is larger than the sensor {self.input_sensor_size}")
         self.sensor_size = SensorSize(w, h)
         self.device = device
+        self._empty_steps = None
         self.reset()
 
     def reset(self) -> None:
@@ -280,8 +281,11 @@ class StreamingBinner:
         return sum(chunk.shape[0] for chunk in self._pending)
 
     def _empty(self) -> torch.Tensor:
-        return torch.zeros((0, 2, *self.sensor_size.shape), dtype=torch.bool,
-                           device=torch.device("cpu") if self.device is None else self.device)
+        # one shared zero-length tensor: most pushes of small chunks complete no step
+        if self._empty_steps is None:
+            self._empty_steps = torch.zeros((0, 2, *self.sensor_size.shape), dtype=torch.bool,
+                                            device=torch.device("cpu") if self.device is None else self.device)
+        return self._empty_steps
 
     def _accept(self, chunk) -> np.ndarray:
         if self._flushed:
