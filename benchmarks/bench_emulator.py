@@ -1,13 +1,15 @@
 """Throughput of the DVS emulator and of optical-flow frame upsampling at 346x260.
 
 Prints ratios, not timings to assert: frames/s, events/s and the real-time factor
-(simulated seconds / wall seconds).  Figures on a shared 2-core machine are noisy.
+(simulated seconds / wall seconds), best of ``--repeat`` runs.  Figures on a shared 2-core
+machine are noisy.
 
     SNN_CL_ASSETS=/work/shared/data .venv/bin/python benchmarks/bench_emulator.py [--frames 40]
 """
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import time
 from pathlib import Path
@@ -45,13 +47,16 @@ def vtest_crops(n_frames: int) -> np.ndarray:
     return np.stack(frames)
 
 
-def bench(label, frames_iter, n_frames, simulated_s, params):
-    emulator = DVSEmulator(HEIGHT, WIDTH, params)
-    n_events = 0
-    start = time.perf_counter()
-    for frame, t in frames_iter:
-        n_events += len(emulator.feed(frame, t))
-    wall = time.perf_counter() - start
+def bench(label, make_frames, n_frames, simulated_s, params, repeat):
+    """Best of ``repeat`` runs (the least disturbed by other jobs on a shared machine)."""
+    wall = math.inf
+    for _ in range(repeat):
+        emulator = DVSEmulator(HEIGHT, WIDTH, params)
+        n_events = 0
+        start = time.perf_counter()
+        for frame, t in make_frames():
+            n_events += len(emulator.feed(frame, t))
+        wall = min(wall, time.perf_counter() - start)
     print(
         f"{label:<44} {n_frames / wall:8.1f} frames/s  {n_events / wall / 1e6:6.2f} M events/s  "
         f"{n_events / simulated_s / 1e6:5.2f} M events per simulated s  real-time factor {simulated_s / wall:6.2f}"
@@ -62,6 +67,7 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=40, help="source frames of vtest.avi (10 fps)")
     parser.add_argument("--factor", type=int, default=20, help="upsampling factor (20: 10 -> 200 fps)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per measurement; the best is shown")
     args = parser.parse_args()
     source = vtest_crops(args.frames)
     source_times = np.arange(len(source), dtype=np.int64) * 100_000
@@ -71,9 +77,11 @@ def main():
 
     # flow upsampling alone
     for method in ("linear", "dis"):
-        start = time.perf_counter()
-        upsampled = list(upsample_frames(source, source_times, factor=args.factor, method=method))
-        wall = time.perf_counter() - start
+        wall = math.inf
+        for _ in range(args.repeat):
+            start = time.perf_counter()
+            upsampled = list(upsample_frames(source, source_times, factor=args.factor, method=method))
+            wall = min(wall, time.perf_counter() - start)
         print(f"upsample_frames method={method:<7} {len(upsampled) / wall:8.1f} output frames/s  "
               f"{(len(source) - 1) / wall:6.1f} source pairs/s  real-time factor {simulated_s / wall:6.2f}")
     frames = np.stack([f for f, _ in upsampled])
@@ -81,14 +89,17 @@ def main():
 
     # emulator alone on the pre-computed 200 fps frames
     n = len(frames)
-    bench("emulator (C=0.2, no noise, no refractory)", zip(frames, times), n, simulated_s, EmulatorParams())
-    bench("emulator (+refr 100us, noise 0.1 Hz, LP 200 Hz)", zip(frames, times), n, simulated_s,
-          EmulatorParams(refractory_us=100, noise_rate_hz=0.1, cutoff_hz=200.0))
-    bench("emulator (calibrated: C+ .21 C- .24 eps .1)", zip(frames, times), n, simulated_s,
-          EmulatorParams(c_pos=0.21, c_neg=0.24, log_eps=0.1))
+    cases = [
+        ("emulator (C=0.2, no noise, no refractory)", EmulatorParams()),
+        ("emulator (+refr 100us, noise 0.1 Hz, LP 200 Hz)",
+         EmulatorParams(refractory_us=100, noise_rate_hz=0.1, cutoff_hz=200.0)),
+        ("emulator (EmulatorParams.davis346())", EmulatorParams.davis346()),
+    ]
+    for label, params in cases:
+        bench(label, lambda: zip(frames, times), n, simulated_s, params, args.repeat)
     # end to end: DIS upsampling streamed into the emulator
-    bench("DIS upsampling + emulator, streamed", upsample_frames(source, source_times, factor=args.factor),
-          n, simulated_s, EmulatorParams())
+    bench("DIS upsampling + emulator, streamed",
+          lambda: upsample_frames(source, source_times, factor=args.factor), n, simulated_s, EmulatorParams(), 1)
 
 
 if __name__ == "__main__":
