@@ -308,6 +308,18 @@ def evt3_words(events):
     return np.array(words, dtype="<u2")
 
 
+def evt3_words_fast(events):
+    """Spec EVT 3.0 like :func:`evt3_words`, vectorised, single events only (no vectors)."""
+    t = events["t"].astype(np.int64)
+    high = (t >> 12) & 0xFFF
+    new_high = np.concatenate(([True], high[1:] != high[:-1]))
+    words = np.stack([0x8000 | high, 0x6000 | (t & 0xFFF), events["y"].astype(np.int64),
+                      0x2000 | (events["p"].astype(np.int64) << 11) | events["x"]], axis=1)
+    keep = np.ones(words.shape, dtype=bool)
+    keep[:, 0] = new_high
+    return words[keep].astype("<u2")
+
+
 def prophesee_events(n, seed, width=640, height=480, span=60_000_000):
     rng = np.random.default_rng(seed)
     t = np.sort(rng.integers(0, span, n))
@@ -617,3 +629,40 @@ def test_evt3_decoder_state_carries_across_any_block_border():
         for name in ("t", "x", "y", "p"):
             np.testing.assert_array_equal(np.concatenate([part[name] for part in parts]), events[name])
         assert decoder.dropped == 0
+
+
+def test_writers_refuse_unsorted_events_with_a_hint(tmp_path):
+    events = random_events(20)[::-1]
+    with pytest.raises(EventFileError, match=r"u\.h5: timestamps go backwards .* sort them before writing"):
+        write_hdf5(tmp_path / "u.h5", events, SENSOR)
+    assert not (tmp_path / "u.h5").exists()
+
+
+def test_streaming_memory_is_bounded_by_the_chunk(tmp_path):
+    """iter_events must not load the file: the peak of numpy/h5py/zip allocations while streaming
+    a 1.5 M-event file (22 MB as events) in 20 k-event chunks stays far below the file's size."""
+    import tracemalloc
+
+    n = 1_500_000
+    events = prophesee_events(n, seed=31, span=600_000_000)
+    whole_bytes = events.nbytes
+    paths = [write_npz(tmp_path / "m.npz", events, SensorSize(640, 480)),
+             write_npz(tmp_path / "mc.npz", events, SensorSize(640, 480), compressed=True),
+             write_hdf5(tmp_path / "m.h5", events, SensorSize(640, 480), compression="lzf", chunk_events=20_000)]
+    np.save(tmp_path / "m.npy", events)
+    paths.append(tmp_path / "m.npy")
+    raw = tmp_path / "m.raw"
+    raw.write_bytes(b"% evt 2.0\n% geometry 640x480\n% end\n" + evt2_words(events).tobytes())
+    paths.append(raw)
+    raw3 = tmp_path / "m3.raw"
+    raw3.write_bytes(b"% evt 3.0\n% geometry 640x480\n% end\n" + evt3_words_fast(events).tobytes())
+    paths.append(raw3)
+    for path in paths:
+        tracemalloc.start()
+        try:
+            count = sum(chunk.size for chunk in iter_events(path, chunk_events=20_000))
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        assert count == n
+        assert peak < whole_bytes / 5, f"{path.name}: peak {peak / 1e6:.1f} MB for a {whole_bytes / 1e6:.1f} MB stream"

@@ -137,19 +137,24 @@ def _check_coordinate(name, column, limit, source, offset, what):
 def _polarity(column, source, offset) -> np.ndarray:
     if column.dtype.kind == "b" or column.size == 0:
         return column.astype(np.int8)
-    values = np.unique(column)
-    if values.size and np.isin(values, (0, 1)).all():
+    low, high = column.min(), column.max()
+    if low >= 0 and high <= 1:
         return column.astype(np.int8)
-    if values.size and np.isin(values, (-1, 1)).all():
+    if low == -1 and high == 1 and not (column == 0).any():
         # -1/+1 convention (e.g. many text datasets): OFF = -1
         return (column > 0).astype(np.int8)
+    values = np.unique(column)
     shown = ", ".join(str(v) for v in values[:8]) + (" ..." if values.size > 8 else "")
     bad = ~np.isin(column, (0, 1))
     raise EventFileError(source, f"{int(bad.sum())} events have polarity outside 0/1 (values found: {shown}; "
                                  f"first at event {offset + int(np.argmax(bad))}); expected 0/1, -1/+1 or bool")
 
 
-def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous_t=None, offset=0):
+_SORT_HINT = "pass sort=True to sort them (stable)"
+
+
+def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous_t=None, offset=0,
+              sort_hint: str = _SORT_HINT):
     columns = _columns(events, source)
     t = _integer_column("t", columns["t"], source, offset)
     x = _integer_column("x", columns["x"], source, offset)
@@ -186,7 +191,7 @@ def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous
                 first = int(np.argmax(backwards))
                 raise EventFileError(source, f"timestamps go backwards at {int(backwards.sum())} places (first at "
                                              f"event {offset + first + 1}: t={int(out['t'][first + 1])} after "
-                                             f"{int(out['t'][first])}); pass sort=True to sort them (stable)")
+                                             f"{int(out['t'][first])}); {sort_hint}")
             out = out[np.argsort(out["t"], kind="stable")]
         if previous_t is not None and out["t"][0] < previous_t:
             raise EventFileError(source, f"timestamps go backwards across a chunk border (event {offset}: "
@@ -212,7 +217,7 @@ def validate_events(events, sensor_size=None, source=None, sort: bool = False) -
 # -------------------------------------------------------------------------------------- readers
 def _check_path(path) -> tuple[Path, str]:
     try:
-        path = Path(os.fspath(path))
+        path = Path(os.fspath(path)).expanduser()
     except TypeError:
         raise EventFileError(None, f"path must be a str or os.PathLike, got {type(path).__name__}") from None
     suffix = path.suffix.lower()
@@ -426,11 +431,12 @@ def _commit(temp: Path, path: Path):
 
 
 def _prepare(path, events, sensor_size):
-    path = Path(os.fspath(path))
+    path = Path(os.fspath(path)).expanduser()
     sensor = _as_sensor_size(sensor_size, path)
     if sensor is None:
         raise EventFileError(path, "cannot write events without a sensor size (width, height)")
-    return path, sensor, _validate(events, sensor, path, sort=False)
+    hint = "sort them before writing, e.g. events[np.argsort(events['t'], kind='stable')]"
+    return path, sensor, _validate(events, sensor, path, sort=False, sort_hint=hint)
 
 
 def write_npz(path, events, sensor_size, *, compressed: bool = False) -> Path:

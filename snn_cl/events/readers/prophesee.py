@@ -26,7 +26,7 @@ import numpy as np
 from ..types import EventFileError, SensorSize
 from . import RawHeader, columns_of, concat_columns
 
-_HEADER_PROBE_BYTES = 1 << 20
+_HEADER_LINE_MAX = 1 << 16
 
 # EVT 2.0 word types (4 MSBs of a little-endian uint32), per Prophesee's EVT 2.0 specification
 _EVT2_TYPES = {0x0: "CD_OFF", 0x1: "CD_ON", 0x8: "EVT_TIME_HIGH", 0xA: "EXT_TRIGGER",
@@ -51,19 +51,22 @@ class PropheseeHeader:
 
 
 def parse_header(path, suffix: str) -> PropheseeHeader:
+    lines = []
     with open(path, "rb") as fh:
-        head = fh.read(_HEADER_PROBE_BYTES)
-    lines, pos = [], 0
-    # header lines start with '%'; a closing '% end' line is authoritative (a data byte may be 0x25)
-    while pos < len(head) and head[pos:pos + 1] == b"%":
-        end = head.find(b"\n", pos)
-        if end < 0:
-            raise EventFileError(path, "Prophesee header line is not terminated (truncated header?)")
-        line = head[pos + 1:end].decode("latin-1").strip()
-        lines.append(line)
-        pos = end + 1
-        if line.lower() == "end":
-            break
+        # header lines start with '%'; a closing '% end' line is authoritative (a data byte may be 0x25)
+        while True:
+            pos = fh.tell()
+            if fh.read(1) != b"%":
+                break
+            line = fh.readline(_HEADER_LINE_MAX)
+            if not line.endswith(b"\n"):
+                raise EventFileError(path, "Prophesee header line is not terminated (truncated header?)")
+            lines.append(line.decode("latin-1").strip())
+            if lines[-1].lower() == "end":
+                pos = fh.tell()
+                break
+        fh.seek(pos)
+        after_header = fh.read(2)
     text = {}
     for line in lines:
         key, _, value = line.partition(" ")
@@ -84,9 +87,9 @@ def parse_header(path, suffix: str) -> PropheseeHeader:
         raise EventFileError(path, f"Prophesee header gives an invalid geometry: {exc}") from None
 
     if suffix == ".dat":
-        if len(head) < pos + 2:
+        if len(after_header) < 2:
             raise EventFileError(path, "DAT file ends inside its header (no event type/size bytes)")
-        event_type, event_size = head[pos], head[pos + 1]
+        event_type, event_size = after_header[0], after_header[1]
         if event_size != 8:
             raise EventFileError(path, f"DAT event size is {event_size} bytes; only 8-byte CD events "
                                        f"(type 0x{event_type:02x}) are supported")
@@ -122,7 +125,7 @@ def _raw_header(path, header: PropheseeHeader) -> RawHeader:
 
 
 # ----------------------------------------------------------------------------------- EVT 2.0/DAT
-def _scan_evt2_types(path, header: PropheseeHeader, n_words: int, block: int = 1 << 22):
+def _scan_evt2_types(path, header: PropheseeHeader, n_words: int, block: int = 1 << 18):
     """Refuse unknown EVT 2.0 word types: expelliarmus stops at one and returns what it had."""
     if n_words == 0:
         return
@@ -191,15 +194,16 @@ class Evt3Decoder:
     def decode(self, words: np.ndarray) -> dict:
         words = np.asarray(words, dtype=np.uint16)
         n = words.shape[0]
-        types = (words >> 12).astype(np.int64)
-        payload = (words & 0x0FFF).astype(np.int64)
+        # narrow dtypes for the per-word arrays (a block is many words); times are int64
+        types = (words >> 12).astype(np.uint8)
+        payload = (words & 0x0FFF).astype(np.int32)
         known = _EVT3_KNOWN[types]
         if not known.all():
             first = int(np.argmin(known))
             raise EventFileError(self.path, f"{int((~known).sum())} EVT 3.0 words have unknown type (first "
                                             f"0x{int(types[first]):x} at word {self.words_done + first}): "
                                             f"corrupt data or not EVT 3.0")
-        index = np.arange(n)
+        index = np.arange(n, dtype=np.int32 if n < 2**31 else np.int64)
 
         def last_index(mask):
             # index of the last word with `mask` at or before each position, -1 where none yet
@@ -207,7 +211,7 @@ class Evt3Decoder:
 
         # time: wraps counted on decreases of EVT_TIME_HIGH, carried from the previous block
         is_high = types == EVT_TIME_HIGH
-        highs = payload[is_high]
+        highs = payload[is_high].astype(np.int64)
         previous = np.concatenate(([self.time_high], highs[:-1])) if highs.size else highs
         wraps = np.cumsum((highs < previous) & (previous >= 0)) + self.loops
         high_full = (wraps << 12) + highs
@@ -327,9 +331,9 @@ def open_stream(path, chunk_events: int):
     n_words = _check_length(path, header)
     raw = _raw_header(path, header)
     if header.encoding == "evt3":
-        # a CD event costs at least ~1 word (vectors pack up to 12 per word): blocks of
-        # chunk_events words keep memory at a few chunk sizes
-        _, blocks = _evt3_blocks(path, header, n_words, max(int(chunk_events), 4096))
+        # a CD event costs ~1-3 words (vectors pack up to 12 per word): blocks of
+        # chunk_events / 2 words keep the decoder's per-word temporaries near one chunk's size
+        _, blocks = _evt3_blocks(path, header, n_words, max(int(chunk_events) // 2, 4096))
         return raw, blocks
     if header.encoding == "evt2":
         _scan_evt2_types(path, header, n_words)
