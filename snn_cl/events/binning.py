@@ -136,10 +136,21 @@ def _window(events: np.ndarray, t_start: int, dt_us: int, n_steps: int):
 
 def _scatter(index: np.ndarray, n_steps: int, sensor: SensorSize, *, counts: bool, dtype, device):
     shape = (n_steps, 2, sensor.height, sensor.width)
+    size = n_steps * 2 * sensor.height * sensor.width
     device = torch.device("cpu") if device is None else torch.device(device)
-    # scatter on the target device: only the sparse index travels, never the dense tensor
+    if device.type == "cpu":
+        # numpy on the CPU: np.zeros is calloc (pages are zeroed lazily by the OS) and the scatter
+        # runs on one thread; torch.zeros fills with its thread pool, which costs milliseconds per
+        # call when the cores are busy
+        if counts:
+            out = np.zeros(size, dtype=torch.empty((), dtype=dtype).numpy().dtype)
+            np.add.at(out, index, 1)
+        else:
+            out = np.zeros(size, dtype=bool)
+            out[index] = True
+        return torch.from_numpy(out).view(shape)
+    # elsewhere, scatter on the device: only the sparse index travels, never the dense tensor
     flat_index = torch.from_numpy(np.ascontiguousarray(index, dtype=np.int64)).to(device)
-    size = int(np.prod(shape))
     if counts:
         out = torch.zeros(size, dtype=dtype, device=device)
         out.index_put_((flat_index,), torch.ones(1, dtype=dtype, device=device).expand(flat_index.shape[0]),
@@ -148,6 +159,22 @@ def _scatter(index: np.ndarray, n_steps: int, sensor: SensorSize, *, counts: boo
         out = torch.zeros(size, dtype=torch.bool, device=device)
         out[flat_index] = True
     return out.view(shape)
+
+
+def _concatenate(pieces: list[np.ndarray]) -> np.ndarray:
+    """np.concatenate for many small structured arrays of one dtype (it promotes field by field for
+    every piece, ~20 us each, which dominates streaming of tiny chunks)."""
+    if len(pieces) == 1:
+        return pieces[0]
+    dtype = pieces[0].dtype
+    if any(piece.dtype != dtype for piece in pieces):
+        return np.concatenate(pieces)
+    out = np.empty(sum(piece.shape[0] for piece in pieces), dtype=dtype)
+    start = 0
+    for piece in pieces:  # a loop over chunks, not events
+        out[start:start + piece.shape[0]] = piece
+        start += piece.shape[0]
+    return out
 
 
 def _resolve_window(events: np.ndarray, dt_us: int, t_start, n_steps):
@@ -319,7 +346,7 @@ class StreamingBinner:
             if open_step >= 0:
                 self._pending.append(chunk)  # may include events before t_start; dropped at emission
             return self._empty()
-        events = np.concatenate([*self._pending, chunk]) if self._pending else chunk
+        events = _concatenate([*self._pending, chunk])
         steps = _step_of(events["t"], self.t_start, self.dt_us)
         n_done = open_step - self.next_step
         done = (steps >= self.next_step) & (steps < open_step)
@@ -336,7 +363,7 @@ class StreamingBinner:
         if self._flushed:
             return self._empty()
         self._flushed = True
-        events = np.concatenate(self._pending) if self._pending else None
+        events = _concatenate(self._pending) if self._pending else None
         self._pending = []
         if events is None or events.shape[0] == 0 or self.t_start is None:
             return self._empty()
