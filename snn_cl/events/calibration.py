@@ -239,7 +239,8 @@ def _format(report: dict) -> str:
             f"{name:<7} C+={p['c_pos']:.3f} C-={p['c_neg']:.3f} eps={p['log_eps']:<6g} sigma={p['c_sigma']:<5g} "
             f"noise={p['noise_rate_hz']:<4g}Hz refr={p['refractory_us']}us "
             f"corr={r['correlation']:.3f} (on {r['correlation_on']:.3f}, off {r['correlation_off']:.3f})  "
-            f"rate corr={r['rate_correlation']:.3f}  count ratio={r['count_ratio']:.2f} (on {r['count_ratio_on']:.2f}, off {r['count_ratio_off']:.2f})  "
+            f"rate corr={r['rate_correlation']:.3f}  count ratio={r['count_ratio']:.2f} "
+            f"(on {r['count_ratio_on']:.2f}, off {r['count_ratio_off']:.2f})  "
             f"events {r['n_emulated']} vs real {r['n_real']}"
         )
 

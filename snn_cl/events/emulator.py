@@ -26,7 +26,7 @@ from typing import Iterable, NamedTuple
 import cv2
 import numpy as np
 
-from .types import EVENT_DTYPE, empty_events, make_events
+from .types import empty_events, make_events
 
 __all__ = [
     "EmulatorParams",
@@ -139,8 +139,9 @@ def frame_to_intensity(frame) -> np.ndarray:
     """Grey intensity in [0, 1] as float64 ``[H, W]`` from a grey or 3-channel frame.
 
     uint8 / uint16 frames are divided by their dtype's maximum; float frames must be in [0, 1]
-    already (anything else is refused, so that a 0..255 float image is not silently misread).  Three-channel frames are read as BGR (OpenCV's order) and converted with
-    ``cv2.cvtColor``; pass ``frame[..., ::-1]`` for RGB.
+    already (anything else is refused, so that a 0..255 float image is not silently misread).
+    Three-channel frames are read as BGR (OpenCV's order) and converted with ``cv2.cvtColor``;
+    pass ``frame[..., ::-1]`` for RGB.
     """
     frame = np.asarray(frame)
     if frame.ndim == 3 and frame.shape[2] in (3, 4):
