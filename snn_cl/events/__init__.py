@@ -27,6 +27,7 @@ _LAZY = {
     "DVSEmulator": "emulator",
     "emulate_frames": "emulator",
     "upsample_frames": "flow",
+    "frame_rhythm_ratio": "flow",
 }
 
 __all__ = ["EVENT_DTYPE", "EventFileError", "Recording", "SensorSize", "empty_events", "make_events", *_LAZY]
