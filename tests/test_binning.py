@@ -221,3 +221,14 @@ def test_bad_input_is_refused_with_clear_message():
         bin_events(np.zeros(2, dtype=[("t", "<i8"), ("x", "<u2"), ("y", "<u2")]), sensor)
     with pytest.raises(ValueError, match="chunk: x spans"):
         StreamingBinner(sensor).push(make_events([0], [9], [0], [1]))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_device_scatter_equals_cpu(street_events):
+    cpu = bin_event_counts(street_events, DAVIS346)
+    gpu = bin_event_counts(street_events, DAVIS346, device="cuda")
+    assert gpu.device.type == "cuda" and torch.equal(gpu.cpu(), cpu)
+    assert torch.equal(bin_events(street_events, DAVIS346, device="cuda").cpu(), cpu > 0)
+    n = street_events.shape[0]
+    streamed, _ = _stream(street_events, list(range(0, n, 5000)) + [n], device="cuda")
+    assert streamed.device.type == "cuda" and torch.equal(streamed.cpu(), cpu > 0)
