@@ -174,3 +174,18 @@ def test_load_or_build_reuses_only_identical_builds(tmp_path):
     (folder / "arrays.npz").unlink()
     rebuilt = load_or_build("unit", {"seed": 0}, build(0), cache_dir=tmp_path)
     assert calls == [0, 1, 0, 0] and rebuilt == first
+
+
+def test_from_a_real_davis346_recording_round_trips(tmp_path, davis346_path):
+    from snn_cl.events import read_recording
+
+    recording = read_recording(davis346_path)
+    seq = Sequence.from_recording(recording)
+    assert seq.events.size == 78_830 and seq.n_frames == 59
+    assert seq.frames.shape == (59, 260, 346, 3)
+    np.testing.assert_array_equal(seq.frames[7, :, :, 2], recording.frames[7])  # grey repeated into RGB
+    offset = seq.metadata["time_offset_us"]
+    assert offset == min(int(recording.events["t"].min()), int(recording.frame_times[0]))
+    np.testing.assert_array_equal(seq.frame_times + offset, recording.frame_times)
+    np.testing.assert_array_equal(seq.events["t"] + offset, np.sort(recording.events["t"], kind="stable"))
+    assert load_sequence(save_sequence(seq, tmp_path / "street")) == seq

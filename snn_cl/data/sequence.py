@@ -71,8 +71,10 @@ def _to_jsonable(value):
     if isinstance(value, dict):
         out = {}
         for key, item in value.items():
+            if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+                key = str(int(key))  # JSON object keys are strings
             if not isinstance(key, str):
-                raise TypeError(f"metadata keys must be strings, got {key!r}")
+                raise TypeError(f"metadata keys must be strings (or integers), got {key!r}")
             out[key] = _to_jsonable(item)
         return out
     if isinstance(value, (list, tuple)):
@@ -257,8 +259,12 @@ class Sequence:
         return Recording(self.events, self.sensor_size, self.frames, self.frame_times, None, dict(self.metadata))
 
     @classmethod
-    def from_recording(cls, recording: Recording, name: str | None = None) -> "Sequence":
-        """A sequence from a recording (e.g. an aedat4 file with APS frames; grey frames become RGB)."""
+    def from_recording(cls, recording: Recording, name: str | None = None, rebase_time: bool = True) -> "Sequence":
+        """A sequence from a recording (e.g. an aedat4 file with APS frames; grey frames become RGB).
+
+        With ``rebase_time`` the earliest event or frame time becomes 0 (files often carry epoch
+        µs); the subtracted offset is kept as ``metadata["time_offset_us"]``.
+        """
         events = _check_events(recording.events)
         if events.size and np.any(np.diff(events["t"]) < 0):
             events = np.sort(events, order="t", kind="stable")
@@ -273,12 +279,22 @@ class Sequence:
         if times is None:
             times = np.zeros(0, dtype=np.int64)
             frames = None
+        times = np.asarray(times, dtype=np.int64)
         meta = {"source": None if recording.source is None else str(recording.source)}
         meta.update(_to_jsonable(recording.metadata or {}))
+        offset = 0
+        if rebase_time:
+            starts = ([int(events["t"][0])] if events.size else []) + ([int(times[0])] if times.size else [])
+            offset = min(starts) if starts else 0
+            if offset:
+                events = events.copy()
+                events["t"] -= offset
+                times = times - offset
+        meta["time_offset_us"] = offset
         sensor = recording.sensor_size
         if sensor is None:
             raise ValueError("the recording has no sensor size; give Recording.sensor_size")
-        return cls(events, sensor, frames, np.asarray(times, dtype=np.int64), None, None, meta,
+        return cls(events, sensor, frames, times, None, None, meta,
                    name or (Path(recording.source).stem if recording.source else "recording"))
 
     # ------------------------------------------------------------------ comparison and I/O
