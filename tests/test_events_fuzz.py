@@ -1,6 +1,7 @@
 """Fuzz-style robustness: damaged files give a valid read or an EventFileError, nothing else.
 
-Random truncations and byte flips of the real aedat4 recording and of npz / h5 / EVT 3.0 / csv
+Random truncations and byte flips of the real aedat4 recording (anywhere, and inside its header)
+and of npz / h5 / EVT 3.0 / csv
 files are read in a child process (so that a crash or hang in a native decoder cannot take the
 test run down and is reported with the case that caused it).  Each case runs under a per-case
 alarm; the whole child under a wall-clock limit.  A read that succeeds must give events that
@@ -75,16 +76,20 @@ CHILD = textwrap.dedent(r"""
 """)
 
 
-def _cases(rng, name, source, target, n_truncations, n_flips, stream_every=4, seconds=10):
+def _cases(rng, name, source, target, n_truncations, n_flips, stream_every=4, seconds=10, flip_region=None,
+           extra_flips=()):
     size = len(source.read_bytes())
+    region = size if flip_region is None else min(size, flip_region)
     cases = []
     for i in range(n_truncations):
         length = int(rng.integers(0, size)) if i else 0
         cases.append({"name": f"{name}-cut{i}@{length}", "length": length, "flips": []})
     for i in range(n_flips):
         count = int(rng.integers(1, 12))
-        flips = [[int(rng.integers(0, size)), int(rng.integers(1, 256))] for _ in range(count)]
+        flips = [[int(rng.integers(0, region)), int(rng.integers(1, 256))] for _ in range(count)]
         cases.append({"name": f"{name}-flip{i}x{count}", "length": size, "flips": flips})
+    for i, flips in enumerate(extra_flips):
+        cases.append({"name": f"{name}-known{i}", "length": size, "flips": [list(f) for f in flips]})
     for i, case in enumerate(cases):
         case.update(source=str(source), target=str(target), seconds=seconds, stream=(i % stream_every == 1))
     return cases
@@ -113,13 +118,17 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
     raw = tmp_path / "src.raw"
     _evt3_file(raw, rng)
 
+    # aedat 2.3.0 aborts the process on this description damage unless the header is checked first
+    known_abort = [[(1569, 161)]]
     cases = (_cases(rng, "aedat4", davis346_path, tmp_path / "case.aedat4", 18, 22)
+             + _cases(rng, "aedat4hdr", davis346_path, tmp_path / "case.aedat4", 0, 12, flip_region=4000,
+                      extra_flips=known_abort)
              + _cases(rng, "npz", npz, tmp_path / "case.npz", 6, 8)
              + _cases(rng, "npz-deflate", npz_c, tmp_path / "case_c.npz", 4, 6)
              + _cases(rng, "h5", h5, tmp_path / "case.h5", 6, 10)
              + _cases(rng, "evt3", raw, tmp_path / "case.raw", 4, 6)
              + _cases(rng, "csv", csv, tmp_path / "case.csv", 4, 6))
-    assert 80 <= len(cases) <= 110
+    assert 90 <= len(cases) <= 120
 
     try:
         child = subprocess.run([sys.executable, "-c", CHILD], input=json.dumps(cases), capture_output=True,
@@ -142,7 +151,7 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
     assert not invalid, f"reads that passed but gave invalid events: {invalid[:5]}"
     # the damage must actually be noticed most of the time (a test that refuses nothing tests nothing)
     refused = {name: sum(o["kind"] == "refused" for o in outcomes if o["name"].startswith(name + "-"))
-               for name in ("aedat4", "npz", "h5", "evt3", "csv")}
+               for name in ("aedat4", "aedat4hdr", "npz", "h5", "evt3", "csv")}
     assert refused["aedat4"] >= 17, refused  # every truncation of the aedat4 file is detected
     assert all(count >= 3 for count in refused.values()), refused
     # the undamaged prefix cases of length 0 are refused for every format

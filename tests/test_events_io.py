@@ -474,6 +474,10 @@ def test_corrupt_headers_and_contents(tmp_path):
     bad2.write_bytes(b"% evt 2.0\n% end\n" + np.array([0x80000000, 0x10000000, 0x30000000], "<u4").tobytes())
     with pytest.raises(EventFileError, match=r"bad2\.raw: 1 EVT 2.0 words .* unknown type \(first 0x3"):
         read_events(bad2)
+    not_aedat = tmp_path / "text.aedat4"
+    not_aedat.write_text("hello")
+    with pytest.raises(EventFileError, match=r"text\.aedat4: not an AEDAT 4 file \(no '#!AER-DAT4.0' magic\)"):
+        read_events(not_aedat)
     garbage = tmp_path / "garbage.h5"
     garbage.write_bytes(os.urandom(2048))
     with pytest.raises(EventFileError, match=r"garbage\.h5: cannot read as hdf5"):

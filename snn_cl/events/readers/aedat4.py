@@ -23,9 +23,60 @@ def _decoder_error(path, exc: BaseException, where: str) -> EventFileError:
                                 f"{name}: {exc}")
 
 
+_MAGIC = b"#!AER-DAT4.0\r\n"
+
+
+def _check_header(path):
+    """Check the AEDAT 4 header before the Rust decoder sees it.
+
+    aedat 2.3.0 aborts the whole process (a pyo3 panic inside a destructor, not catchable) on
+    some descriptions that are not valid UTF-8, so the header is checked here first: the magic,
+    the IOHeader flatbuffer's bounds, and its ``infoNode`` description, which must be UTF-8 XML.
+    """
+    import struct
+    import xml.etree.ElementTree as ElementTree
+
+    with open(path, "rb") as fh:
+        start = fh.read(len(_MAGIC) + 4)
+        if len(start) < len(_MAGIC) + 4 or not start.startswith(_MAGIC):
+            raise EventFileError(path, "not an AEDAT 4 file (no '#!AER-DAT4.0' magic)")
+        size = struct.unpack_from("<I", start, len(_MAGIC))[0]
+        if size > (64 << 20):
+            raise EventFileError(path, f"aedat4 header claims {size} bytes (corrupt)")
+        header = fh.read(size)
+    if len(header) < size:
+        raise EventFileError(path, f"aedat4 file ends inside its {size}-byte header (truncated)")
+
+    def u32(offset, fmt="<I"):
+        if offset < 0 or offset + 4 > size:
+            raise EventFileError(path, "aedat4 header flatbuffer points outside the header (corrupt)")
+        return struct.unpack_from(fmt, header, offset)[0]
+
+    root = u32(0)
+    vtable = root - u32(root, "<i")
+    if vtable < 0 or vtable + 4 > size:
+        raise EventFileError(path, "aedat4 header flatbuffer points outside the header (corrupt)")
+    vtable_size = struct.unpack_from("<H", header, vtable)[0]
+    if vtable_size < 10 or vtable + vtable_size > size:
+        return  # no description field: the decoder reports what it misses
+    field = struct.unpack_from("<H", header, vtable + 8)[0]  # field 2: infoNode (string)
+    if field == 0:
+        return
+    at = root + field
+    text_at = at + u32(at)
+    length = u32(text_at)
+    if text_at + 4 + length > size:
+        raise EventFileError(path, "aedat4 header description runs past the header (corrupt)")
+    try:
+        ElementTree.fromstring(header[text_at + 4:text_at + 4 + length].decode("utf-8"))
+    except (UnicodeDecodeError, ElementTree.ParseError) as exc:
+        raise EventFileError(path, f"aedat4 header description is not UTF-8 XML (corrupt): {exc}") from None
+
+
 def _open(path):
     import aedat
 
+    _check_header(path)
     try:
         decoder = aedat.Decoder(str(path))
         streams = decoder.id_to_stream()
