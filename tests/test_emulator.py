@@ -156,6 +156,19 @@ def test_bgr_frames_are_converted_to_grey():
     )
 
 
+def test_rgb_channel_order_weights_red_and_blue_accordingly():
+    frames, times = moving_scene(n=5)
+    colour = np.stack([frames, frames // 2, frames // 4], axis=3)  # channel 0 bright, 2 dark
+    params = EmulatorParams(seed=1)
+    as_rgb = emulate_frames(colour, times, params, progress=False, channel_order="rgb")
+    as_bgr = emulate_frames(colour, times, params, progress=False, channel_order="bgr")
+    reference_rgb = emulate_frames(colour[..., ::-1], times, params, progress=False)
+    np.testing.assert_array_equal(as_rgb, reference_rgb)
+    assert not np.array_equal(as_rgb, as_bgr)
+    with pytest.raises(ValueError, match="channel_order must be"):
+        DVSEmulator(4, 4, channel_order="grb")
+
+
 def test_uint8_and_float_frames_give_the_same_events():
     frames, times = moving_scene(n=6)
     params = EmulatorParams(seed=3, refractory_us=50)

@@ -135,17 +135,30 @@ class EmulatorState(NamedTuple):
     t_us: int
 
 
-def frame_to_intensity(frame) -> np.ndarray:
+_GREY_CODES = {
+    "bgr": (cv2.COLOR_BGR2GRAY, cv2.COLOR_BGRA2GRAY),
+    "rgb": (cv2.COLOR_RGB2GRAY, cv2.COLOR_RGBA2GRAY),
+}
+
+
+def _check_channel_order(channel_order: str) -> str:
+    if channel_order not in _GREY_CODES:
+        raise ValueError(f"channel_order must be 'bgr' (OpenCV) or 'rgb', got {channel_order!r}")
+    return channel_order
+
+
+def frame_to_intensity(frame, channel_order: str = "bgr") -> np.ndarray:
     """Grey intensity in [0, 1] as float64 ``[H, W]`` from a grey or 3-channel frame.
 
     uint8 / uint16 frames are divided by their dtype's maximum; float frames must be in [0, 1]
     already (anything else is refused, so that a 0..255 float image is not silently misread).
-    Three-channel frames are read as BGR (OpenCV's order) and converted with ``cv2.cvtColor``;
-    pass ``frame[..., ::-1]`` for RGB.
+    Three-channel frames are converted with ``cv2.cvtColor``, read as BGR (OpenCV's order) or,
+    with ``channel_order="rgb"``, as RGB (the order of ``Recording.frames``).
     """
     frame = np.asarray(frame)
     if frame.ndim == 3 and frame.shape[2] in (3, 4):
-        code = cv2.COLOR_BGR2GRAY if frame.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        codes = _GREY_CODES[_check_channel_order(channel_order)]
+        code = codes[0] if frame.shape[2] == 3 else codes[1]
         if frame.dtype not in (np.uint8, np.uint16, np.float32):
             frame = frame.astype(np.float32)
         frame = cv2.cvtColor(np.ascontiguousarray(frame), code)
@@ -335,7 +348,9 @@ class DVSEmulator:
             events = emulator.feed(frame, t)
     """
 
-    def __init__(self, height: int, width: int, params: EmulatorParams | None = None):
+    def __init__(
+        self, height: int, width: int, params: EmulatorParams | None = None, channel_order: str = "bgr"
+    ):
         if int(height) <= 0 or int(width) <= 0:
             raise ValueError(f"sensor size must be positive, got height={height}, width={width}")
         self.height = int(height)
@@ -346,6 +361,7 @@ class DVSEmulator:
         self.rng = np.random.default_rng(self.params.seed)
         self.c_pos_map, self.c_neg_map = draw_thresholds((self.height, self.width), self.params, self.rng)
         self.state: EmulatorState | None = None
+        self.channel_order = _check_channel_order(channel_order)
         self._log_table = np.log(np.arange(256, dtype=np.float64) / 255.0 + self.params.log_eps)
 
     @property
@@ -357,12 +373,12 @@ class DVSEmulator:
         """``log(I + log_eps)`` of a frame, checked against the sensor size."""
         frame = np.asarray(frame)
         if frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3:
-            frame = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_BGR2GRAY)
+            frame = cv2.cvtColor(np.ascontiguousarray(frame), _GREY_CODES[self.channel_order][0])
         if frame.dtype == np.uint8 and frame.ndim == 2:
             self._check_shape(frame.shape)
             # 256-entry table: same values as the formula, without a log per pixel
             return self._log_table[frame]
-        intensity = frame_to_intensity(frame)
+        intensity = frame_to_intensity(frame, self.channel_order)
         self._check_shape(intensity.shape)
         return np.log(intensity + self.params.log_eps)
 
@@ -409,11 +425,14 @@ def emulate_frames(
     params: EmulatorParams | None = None,
     progress: bool = True,
     t_end_us: int | None = None,
+    channel_order: str = "bgr",
 ) -> np.ndarray:
     """Emulate a whole frame sequence; the concatenated events, sorted by time.
 
     ``frames`` is an ``[F, H, W]`` / ``[F, H, W, 3]`` array or any iterable of frames, with
-    ``times_us`` their strictly increasing times (µs).  ``progress`` shows a tqdm bar.
+    ``times_us`` their strictly increasing times (µs).  ``progress`` shows a tqdm bar;
+    ``t_end_us`` holds the last frame until then (see :meth:`DVSEmulator.flush`);
+    ``channel_order`` says how 3-channel frames are stored (``"bgr"`` or ``"rgb"``).
     """
     from tqdm.auto import tqdm
 
@@ -430,7 +449,7 @@ def emulate_frames(
         t = times_us[count]
         if emulator is None:
             first = np.asarray(frame)
-            emulator = DVSEmulator(first.shape[0], first.shape[1], params)
+            emulator = DVSEmulator(first.shape[0], first.shape[1], params, channel_order)
         chunks.append(emulator.feed(frame, int(t)))
         count += 1
     if count != total:
