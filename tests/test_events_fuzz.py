@@ -1,7 +1,7 @@
 """Fuzz-style robustness: damaged files give a valid read or an EventFileError, nothing else.
 
 Random truncations and byte flips of the real aedat4 recording (anywhere, and inside its header)
-and of npz / h5 / EVT 3.0 / csv
+and of npz / h5 / EVT 3.0 / EVT 2.0 / DAT / csv
 files are read in a child process (so that a crash or hang in a native decoder cannot take the
 test run down and is reported with the case that caused it).  Each case runs under a per-case
 alarm; the whole child under a wall-clock limit.  A read that succeeds must give events that
@@ -117,6 +117,11 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
     csv.write_text("t,x,y,p\n" + "\n".join(",".join(map(str, row)) for row in events[:1500].tolist()) + "\n")
     raw = tmp_path / "src.raw"
     _evt3_file(raw, rng)
+    from expelliarmus import Wizard
+
+    dat, evt2 = tmp_path / "src.dat", tmp_path / "src2.raw"
+    Wizard(encoding="dat").save(str(dat), events[:2000])
+    Wizard(encoding="evt2").save(str(evt2), events[:2000])
 
     # aedat 2.3.0 aborts the process on this description damage unless the header is checked first
     known_abort = [[(1569, 161)]]
@@ -127,8 +132,10 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
              + _cases(rng, "npz-deflate", npz_c, tmp_path / "case_c.npz", 4, 6)
              + _cases(rng, "h5", h5, tmp_path / "case.h5", 6, 10)
              + _cases(rng, "evt3", raw, tmp_path / "case.raw", 4, 6)
-             + _cases(rng, "csv", csv, tmp_path / "case.csv", 4, 6))
-    assert 90 <= len(cases) <= 120
+             + _cases(rng, "csv", csv, tmp_path / "case.csv", 4, 6)
+             + _cases(rng, "dat", dat, tmp_path / "case.dat", 3, 5)
+             + _cases(rng, "evt2", evt2, tmp_path / "case2.raw", 3, 5))
+    assert 100 <= len(cases) <= 130
 
     try:
         child = subprocess.run([sys.executable, "-c", CHILD], input=json.dumps(cases), capture_output=True,
@@ -151,7 +158,7 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
     assert not invalid, f"reads that passed but gave invalid events: {invalid[:5]}"
     # the damage must actually be noticed most of the time (a test that refuses nothing tests nothing)
     refused = {name: sum(o["kind"] == "refused" for o in outcomes if o["name"].startswith(name + "-"))
-               for name in ("aedat4", "aedat4hdr", "npz", "h5", "evt3", "csv")}
+               for name in ("aedat4", "aedat4hdr", "npz", "h5", "evt3", "csv", "dat", "evt2")}
     assert refused["aedat4"] >= 17, refused  # every truncation of the aedat4 file is detected
     assert all(count >= 3 for count in refused.values()), refused
     # the undamaged prefix cases of length 0 are refused for every format
