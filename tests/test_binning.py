@@ -95,19 +95,19 @@ def test_empty_input():
 
 
 def test_counts_sum_to_events_inside_window(street_events):
+    # dt = 50 ms keeps the int32 count tensors small (48 steps, 35 MB for the whole file)
     t0 = int(street_events["t"][0])
-    t_start, n_steps, dt = t0 + 123_457, 200, 5000
+    t_start, n_steps, dt = t0 + 123_457, 20, 50_000
     counts = bin_event_counts(street_events, DAVIS346, dt, t_start=t_start, n_steps=n_steps)
     t = street_events["t"]
-    inside = int(((t >= t_start) & (t < t_start + n_steps * dt)).sum())
-    assert 0 < inside < street_events.shape[0]
-    assert int(counts.sum()) == inside
-    # per polarity too
-    on = int(((t >= t_start) & (t < t_start + n_steps * dt) & (street_events["p"] == 1)).sum())
-    assert int(counts[:, 1].sum()) == on
-    whole = bin_event_counts(street_events, DAVIS346)
+    in_window = (t >= t_start) & (t < t_start + n_steps * dt)
+    assert 0 < int(in_window.sum()) < street_events.shape[0]
+    assert int(counts.sum()) == int(in_window.sum())
+    assert int(counts[:, 1].sum()) == int((in_window & (street_events["p"] == 1)).sum())  # ON channel
+    whole = bin_event_counts(street_events, DAVIS346, dt)
+    assert whole.shape[0] == (int(t[-1]) - t0) // dt + 1
     assert int(whole.sum()) == street_events.shape[0]
-    assert torch.equal(whole > 0, bin_events(street_events, DAVIS346))
+    assert torch.equal(whole > 0, bin_events(street_events, DAVIS346, dt))
 
 
 # --------------------------------------------------------------------------- downsampling
@@ -183,6 +183,17 @@ def test_iter_spike_steps_yields_each_step(street_events):
     down, size = downsample_events(street_events, DAVIS346, 2)
     assert all(s.shape == (2, 130, 173) for s in steps)
     assert torch.equal(torch.stack(steps), bin_events(down, size))
+
+
+@pytest.mark.parametrize("chunking", [{"chunk_us": 5000}, {"chunk_us": 12_345}, {"chunk_events": 3000}])
+def test_iter_spike_steps_on_file_stream(street_events, chunking):
+    # the file read chunk by chunk (chunk_us = dt puts every chunk border on a bin border)
+    from snn_cl.assets import asset_path
+    from snn_cl.events import iter_events
+
+    chunks = iter_events(asset_path("davis346_street.aedat4"), **chunking)
+    steps = torch.stack(list(iter_spike_steps(chunks, DAVIS346)))
+    assert torch.equal(steps, bin_events(street_events, DAVIS346))
 
 
 def test_streaming_refuses_going_back_in_time():
