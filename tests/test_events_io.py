@@ -670,3 +670,23 @@ def test_streaming_memory_is_bounded_by_the_chunk(tmp_path):
             tracemalloc.stop()
         assert count == n
         assert peak < whole_bytes / 5, f"{path.name}: peak {peak / 1e6:.1f} MB for a {whole_bytes / 1e6:.1f} MB stream"
+
+
+def test_hdf5_compound_and_npz_table_layouts(tmp_path):
+    events = random_events(1200, seed=41)
+    compound = tmp_path / "compound.h5"
+    with h5py.File(compound, "w") as fh:
+        fh["events"] = events
+        fh["events"].attrs["width"], fh["events"].attrs["height"] = 346, 260
+        fh.attrs["width"], fh.attrs["height"] = 346, 260
+    recording = read_recording(compound)
+    assert recording.sensor_size == SENSOR
+    assert_same_events(recording.events, events)
+    assert_same_events(np.concatenate(list(iter_events(compound, chunk_events=500))), events)
+    table = tmp_path / "table.npz"
+    np.savez(table, events=np.stack([events[f].astype(np.int64) for f in ("t", "x", "y", "p")], axis=1),
+             sensor_size=np.array([346, 260]))
+    recording = read_recording(table)
+    assert recording.sensor_size == SENSOR
+    assert_same_events(recording.events, events)
+    assert_same_events(np.concatenate(list(iter_events(table, chunk_events=500))), events)
