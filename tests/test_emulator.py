@@ -79,6 +79,36 @@ def test_refractory_period_respected_and_thins_fast_ramps():
     assert gaps.min() >= refractory
 
 
+def test_refractory_with_noise_is_the_greedy_selection_over_signal_and_noise():
+    rng = np.random.default_rng(8)
+    shape = (8, 8)
+    n = 30
+    logs = np.cumsum(rng.normal(0, 0.5, size=(n, *shape)), axis=0) - 3
+    frames = np.exp(np.clip(logs, -8, 0))
+    times = np.arange(n) * 2000
+    refractory = 400
+    # enough noise that most pixels see noise events close to their signal events
+    params = EmulatorParams(c_pos=0.2, c_neg=0.2, noise_rate_hz=300.0, refractory_us=refractory, seed=5, **EXACT)
+    kept = emulate_frames(frames, times, params, progress=False)
+    candidates = emulate_frames(frames, times, params.replace(refractory_us=0), progress=False)
+    as_set = lambda ev: {(int(e["x"]), int(e["y"]), int(e["t"]), int(e["p"])) for e in ev}
+    kept_set, all_set = as_set(kept), as_set(candidates)
+    assert kept_set <= all_set and len(kept) == len(kept_set)
+    n_noise_like = 0
+    for x in range(shape[1]):
+        for y in range(shape[0]):
+            mine = np.sort(kept["t"][(kept["x"] == x) & (kept["y"] == y)])
+            assert np.all(np.diff(mine) >= refractory)
+            others = np.sort(candidates["t"][(candidates["x"] == x) & (candidates["y"] == y)])
+            dropped = np.setdiff1d(others, mine)
+            # greedy: each dropped candidate has a kept event at most R before it (+1 µs rounding)
+            before = np.searchsorted(mine, dropped, side="right") - 1
+            assert np.all(before >= 0)  # a pixel's first event is always kept
+            assert np.all(dropped - mine[before] <= refractory)
+            n_noise_like += dropped.size
+    assert n_noise_like > 100  # the selection had work to do
+
+
 def test_static_scene_without_noise_emits_nothing():
     rng = np.random.default_rng(0)
     frame = rng.integers(0, 256, size=(30, 40), dtype=np.uint8)

@@ -53,7 +53,8 @@ class EmulatorParams:
         refractory_us: after an event, further threshold crossings of the same pixel within this
             many µs are dropped (their reference step still happens; see ``docs/emulator.md``).
         noise_rate_hz: background-activity noise, events per second per pixel (ON + OFF
-            together), a Poisson process with uniform timestamps, independent of the signal.
+            together), a Poisson process with uniform timestamps; noise events do not move the
+            reference but share the refractory period with the signal events.
         noise_on_fraction: fraction of the noise events that are ON.
         log_eps: offset in ``log(I + log_eps)`` with the intensity ``I`` scaled to [0, 1]
             (uint8 frames are divided by 255); it keeps the log finite at black and damps the
@@ -205,7 +206,7 @@ def initial_state(log_intensity: np.ndarray, t_us: int) -> EmulatorState:
     )
 
 
-def _crossing_events(state, signal_new, difference, thresholds, polarity, t_new, refractory_us):
+def _crossing_events(state, signal_new, difference, thresholds, polarity, t_new, refractory_us, every_crossing=None):
     """Threshold crossings of one polarity in ``(state.t_us, t_new]``.
 
     Returns ``(pixel per event, float time per event, pixels that emitted, their last event
@@ -213,7 +214,9 @@ def _crossing_events(state, signal_new, difference, thresholds, polarity, t_new,
     The signal is linear in time between the frames, so the crossings of one pixel are evenly
     spaced by ``Δ = dt·C/|ΔS|``; refractory selection then has a closed form (keep the first
     crossing at least ``refractory_us`` after the last event, then every ``ceil(R/Δ)``-th), which
-    lets the whole expansion run as ``np.repeat`` over pixels.
+    lets the whole expansion run as ``np.repeat`` over pixels.  Pixels flagged in the flat
+    boolean mask ``every_crossing`` return all their crossings (their refractory selection is
+    done later together with their noise events).
     """
     sign = 1.0 if polarity == 1 else -1.0
     signal_old = state.signal.ravel()
@@ -241,6 +244,10 @@ def _crossing_events(state, signal_new, difference, thresholds, polarity, t_new,
             skip = np.where(wait > 0, np.ceil(wait / spacing), 0.0)
         first_kept = 1 + skip.astype(np.int64)
         stride = np.maximum(np.ceil(refractory_us / spacing), 1.0).astype(np.int64)
+        if every_crossing is not None:
+            full = every_crossing[candidates]
+            first_kept[full] = 1
+            stride[full] = 1
     else:
         first_kept = np.ones_like(n_crossings)
         stride = np.ones_like(n_crossings)
@@ -255,6 +262,37 @@ def _crossing_events(state, signal_new, difference, thresholds, polarity, t_new,
     last_index = first_kept[has] + (n_kept[has] - 1) * stride[has]
     last_t = t_first[has] + (last_index - 1) * spacing[has]
     return candidates[owner], t_float, candidates[has], last_t, candidates, n_crossings, c
+
+
+def _refractory_with_noise(pixel, t, polarity, noisy, last_before, last_after, refractory_us):
+    """Greedy refractory selection for the pixels in ``noisy`` over their merged signal and noise
+    events: an event is kept when it comes at least ``refractory_us`` after the pixel's last
+    kept event.  One vectorised round per event rank within a pixel (noise is sparse, so the
+    groups are short).  Writes those pixels' last kept time into ``last_after``; returns the
+    kept events as one-element lists ``(pixels, times, polarities)``.
+    """
+    involved = noisy[pixel]
+    free = ~involved
+    p, tt, pol = pixel[involved], t[involved], polarity[involved]
+    order = np.lexsort((tt, p))
+    p, tt, pol = p[order], tt[order], pol[order]
+    starts = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+    sizes = np.diff(np.r_[starts, p.size])
+    group_pixel = p[starts]
+    last = last_before[group_pixel].copy()
+    keep = np.zeros(p.size, dtype=bool)
+    for rank in range(int(sizes.max())):
+        groups = np.flatnonzero(sizes > rank)
+        index = starts[groups] + rank
+        ok = tt[index] - last[groups] >= refractory_us
+        keep[index[ok]] = True
+        last[groups[ok]] = tt[index[ok]]
+    last_after[group_pixel] = last
+    return (
+        [np.concatenate([pixel[free], p[keep]])],
+        [np.concatenate([t[free], tt[keep]])],
+        [np.concatenate([polarity[free], pol[keep]])],
+    )
 
 
 def emulator_step(
@@ -290,9 +328,26 @@ def emulator_step(
     # last event times only matter (and are only tracked) with a refractory period
     last_event_t = state.last_event_t.copy() if params.refractory_us > 0 else state.last_event_t
     pixels, times, polarities = [], [], []
+    n_pixels = log_intensity.size
+    noise = None
+    if params.noise_rate_hz > 0:
+        n_noise = rng.poisson(params.noise_rate_hz * n_pixels * dt * 1e-6)
+        noise = (
+            rng.integers(0, n_pixels, size=n_noise),
+            # integer µs in (t_prev, t_us]; as float so that the ceil below keeps them
+            rng.integers(state.t_us + 1, t_us + 1, size=n_noise).astype(np.float64),
+            (rng.random(n_noise) < params.noise_on_fraction).astype(np.int8),
+        )
+    # pixels with noise events get their refractory selection over signal + noise together
+    noisy = None
+    if noise is not None and params.refractory_us > 0 and noise[0].size:
+        noisy = np.zeros(n_pixels, dtype=bool)
+        noisy[noise[0]] = True
     difference = (signal_new - state.reference).ravel()
     for polarity, c_map in ((1, c_pos_map), (0, c_neg_map)):
-        found = _crossing_events(state, signal_new, difference, c_map, polarity, t_us, params.refractory_us)
+        found = _crossing_events(
+            state, signal_new, difference, c_map, polarity, t_us, params.refractory_us, noisy
+        )
         if found is None:
             continue
         pix, t_float, pix_last, last_t, cand, n_cross, c = found
@@ -305,13 +360,15 @@ def emulator_step(
         times.append(t_float)
         polarities.append(np.full(pix.size, polarity, dtype=np.int8))
 
-    if params.noise_rate_hz > 0:
-        n_pixels = log_intensity.size
-        n_noise = rng.poisson(params.noise_rate_hz * n_pixels * dt * 1e-6)
-        pixels.append(rng.integers(0, n_pixels, size=n_noise))
-        # integer µs in (t_prev, t_us]; given as float so the ceil below keeps them
-        times.append(rng.integers(state.t_us + 1, t_us + 1, size=n_noise).astype(np.float64))
-        polarities.append((rng.random(n_noise) < params.noise_on_fraction).astype(np.int8))
+    if noise is not None:
+        pixels.append(noise[0])
+        times.append(noise[1])
+        polarities.append(noise[2])
+    if noisy is not None:
+        pixels, times, polarities = _refractory_with_noise(
+            np.concatenate(pixels), np.concatenate(times), np.concatenate(polarities),
+            noisy, state.last_event_t.ravel(), last_event_t.ravel(), params.refractory_us,
+        )
 
     new_state = EmulatorState(
         signal=signal_new,
