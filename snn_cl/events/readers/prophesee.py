@@ -194,8 +194,7 @@ class Evt3Decoder:
     def decode(self, words: np.ndarray) -> dict:
         words = np.asarray(words, dtype=np.uint16)
         n = words.shape[0]
-        # narrow dtypes for the per-word arrays (a block is many words); times are int64
-        types = (words >> 12).astype(np.uint8)
+        types = words >> 12
         payload = (words & 0x0FFF).astype(np.int32)
         known = _EVT3_KNOWN[types]
         if not known.all():
@@ -203,55 +202,59 @@ class Evt3Decoder:
             raise EventFileError(self.path, f"{int((~known).sum())} EVT 3.0 words have unknown type (first "
                                             f"0x{int(types[first]):x} at word {self.words_done + first}): "
                                             f"corrupt data or not EVT 3.0")
-        index = np.arange(n, dtype=np.int32 if n < 2**31 else np.int64)
-
-        def last_index(mask):
-            # index of the last word with `mask` at or before each position, -1 where none yet
-            return np.maximum.accumulate(np.where(mask, index, -1)) if n else index
+        # positions of the state-setting words; each event-carrying word looks up the last one
+        # before it (searchsorted over the carriers only: no per-word state arrays)
+        pos_high = np.flatnonzero(types == EVT_TIME_HIGH)
+        pos_low = np.flatnonzero(types == EVT_TIME_LOW)
+        pos_y = np.flatnonzero(types == EVT_ADDR_Y)
+        pos_base = np.flatnonzero(types == VECT_BASE_X)
+        carriers = np.flatnonzero((types == EVT_ADDR_X) | (types == VECT_12) | (types == VECT_8))
+        c_types = types[carriers]
+        c_payload = payload[carriers]
 
         # time: wraps counted on decreases of EVT_TIME_HIGH, carried from the previous block
-        is_high = types == EVT_TIME_HIGH
-        highs = payload[is_high].astype(np.int64)
-        previous = np.concatenate(([self.time_high], highs[:-1])) if highs.size else highs
+        highs = payload[pos_high].astype(np.int64)
+        previous = np.concatenate(([self.time_high], highs[:-1]))
         wraps = np.cumsum((highs < previous) & (previous >= 0)) + self.loops
         high_full = (wraps << 12) + highs
-        at_high = last_index(is_high)
-        high_of_word = np.full(n, ((self.loops << 12) + self.time_high) if self.time_high >= 0 else -1,
-                               dtype=np.int64)
-        seen_high = at_high >= 0
-        high_rank = np.cumsum(is_high) - 1
-        high_of_word[seen_high] = high_full[high_rank[seen_high]]
-
-        is_low = types == EVT_TIME_LOW
-        at_low = last_index(is_low)
+        state_high = ((self.loops << 12) + self.time_high) if self.time_high >= 0 else -1
+        i_high = np.searchsorted(pos_high, carriers, side="right") - 1
+        i_low = np.searchsorted(pos_low, carriers, side="right") - 1
+        high = np.where(i_high >= 0, high_full[np.maximum(i_high, 0)] if highs.size else -1, state_high)
+        last_high_pos = np.where(i_high >= 0, pos_high[np.maximum(i_high, 0)] if highs.size else -1, -1)
+        last_low_pos = np.where(i_low >= 0, pos_low[np.maximum(i_low, 0)] if pos_low.size else -1, -1)
         # a new EVT_TIME_HIGH starts its 4096 µs period at low = 0 until the next EVT_TIME_LOW
         # (the sensor sends one right after, so this only matters for damaged streams)
-        low_of_word = np.where(at_low > at_high, payload[np.maximum(at_low, 0)],
-                               np.where(at_high >= 0, 0, self.time_low))
-        time_of_word = np.where(high_of_word >= 0, (high_of_word << 12) + low_of_word, -1)
+        low = np.where(last_low_pos > last_high_pos, payload[np.maximum(last_low_pos, 0)],
+                       np.where(last_high_pos >= 0, 0, self.time_low))
+        time = np.where(high >= 0, (high << 12) + low, -1)
 
-        at_y = last_index(types == EVT_ADDR_Y)
-        y_of_word = np.where(at_y >= 0, payload[np.maximum(at_y, 0)] & 0x7FF, self.y)
+        i_y = np.searchsorted(pos_y, carriers, side="right") - 1
+        y_c = np.where(i_y >= 0, payload[pos_y[np.maximum(i_y, 0)]] & 0x7FF if pos_y.size else -1, self.y)
 
-        # vector base x: VECT_BASE_X sets it, each VECT_12 / VECT_8 advances it by 12 / 8
-        is_base = types == VECT_BASE_X
-        width = np.where(types == VECT_12, 12, np.where(types == VECT_8, 8, 0))
-        advanced = np.cumsum(width)
-        at_base = last_index(is_base)
-        has_base = at_base >= 0
-        safe_base = np.maximum(at_base, 0)
-        base_here = np.where(has_base, payload[safe_base] & 0x7FF, self.base_x)
-        base_p_here = np.where(has_base, payload[safe_base] >> 11, self.base_p)
-        offset = advanced - width - np.where(has_base, advanced[safe_base], 0)
-        vector_x = np.where(base_here >= 0, base_here + offset, -1)
+        # vectors: base x from the last VECT_BASE_X, advanced by 12 / 8 per vector word since
+        width = np.where(c_types == VECT_12, 12, np.where(c_types == VECT_8, 8, 0))
+        width_before = np.concatenate(([0], np.cumsum(width)))  # over carriers, exclusive
+        i_base = np.searchsorted(pos_base, carriers, side="right") - 1
+        if pos_base.size:
+            base_vals = payload[pos_base] & 0x7FF
+            base_ps = payload[pos_base] >> 11
+            width_at_base = width_before[np.searchsorted(carriers, pos_base)]
+            safe = np.maximum(i_base, 0)
+            has_base = i_base >= 0
+            base_x = np.where(has_base, base_vals[safe], self.base_x)
+            base_p = np.where(has_base, base_ps[safe], self.base_p)
+            since = width_before[:-1] - np.where(has_base, width_at_base[safe], 0)
+        else:
+            base_x = np.full(carriers.size, self.base_x)
+            base_p = np.full(carriers.size, self.base_p)
+            since = width_before[:-1]
+        vector_x = np.where(base_x >= 0, base_x + since, -1)
 
         # events in stream order without a sort: each carrier word (EVT_ADDR_X: 1 event, vector:
         # one per set bit) owns a slice of the output that starts at the running event count
-        is_x = types == EVT_ADDR_X
-        carriers = np.flatnonzero(is_x | (width > 0))
-        c_is_x = is_x[carriers]
-        mask = np.where(c_is_x, 1, np.where(types[carriers] == VECT_12, payload[carriers],
-                                            payload[carriers] & 0xFF))
+        c_is_x = c_types == EVT_ADDR_X
+        mask = np.where(c_is_x, 1, np.where(c_types == VECT_12, c_payload, c_payload & 0xFF))
         counts = _POPCOUNT_12[mask]
         first_out = np.cumsum(counts) - counts
         total = int(counts.sum())
@@ -259,23 +262,22 @@ class Evt3Decoder:
         x = np.empty(total, dtype=np.int64)
         y = np.empty(total, dtype=np.int64)
         p = np.empty(total, dtype=np.int64)
-        x_words = carriers[c_is_x]
         at = first_out[c_is_x]
-        t[at] = time_of_word[x_words]
-        y[at] = y_of_word[x_words]
-        x[at] = payload[x_words] & 0x7FF
-        p[at] = payload[x_words] >> 11
+        t[at] = time[c_is_x]
+        y[at] = y_c[c_is_x]
+        x[at] = c_payload[c_is_x] & 0x7FF
+        p[at] = c_payload[c_is_x] >> 11
         vector_rows = np.flatnonzero(~c_is_x)
         if vector_rows.size:
             rows, bit = np.nonzero((mask[vector_rows, None] >> np.arange(12)) & 1)
-            words_v = carriers[vector_rows][rows]
+            owner = vector_rows[rows]
             # rank of each set bit inside its word = position in nonzero order - the word's first
             rank = np.arange(rows.size) - (np.cumsum(counts[vector_rows]) - counts[vector_rows])[rows]
-            at_v = first_out[vector_rows][rows] + rank
-            t[at_v] = time_of_word[words_v]
-            y[at_v] = y_of_word[words_v]
-            x[at_v] = np.where(vector_x[words_v] >= 0, vector_x[words_v] + bit, -1)
-            p[at_v] = base_p_here[words_v]
+            at_v = first_out[owner] + rank
+            t[at_v] = time[owner]
+            y[at_v] = y_c[owner]
+            x[at_v] = np.where(vector_x[owner] >= 0, vector_x[owner] + bit, -1)
+            p[at_v] = base_p[owner]
         defined = (t >= 0) & (y >= 0) & (x >= 0)
         if not defined.all():
             self.dropped += int((~defined).sum())
@@ -285,12 +287,17 @@ class Evt3Decoder:
         if highs.size:
             self.time_high = int(highs[-1])
             self.loops = int(wraps[-1])
-        if n:
-            self.time_low = int(low_of_word[-1])
-            self.y = int(y_of_word[-1])
-            if base_here[-1] >= 0:
-                self.base_x = int(base_here[-1] + offset[-1] + width[-1])
-            self.base_p = int(base_p_here[-1])
+        if pos_low.size and (not pos_high.size or pos_low[-1] > pos_high[-1]):
+            self.time_low = int(payload[pos_low[-1]])
+        elif pos_high.size:
+            self.time_low = 0
+        if pos_y.size:
+            self.y = int(payload[pos_y[-1]] & 0x7FF)
+        if pos_base.size:
+            self.base_x = int(base_vals[-1] + width_before[-1] - width_at_base[-1])
+            self.base_p = int(base_ps[-1])
+        elif self.base_x >= 0:
+            self.base_x += int(width_before[-1])
         self.words_done += n
         return {"t": t, "x": x, "y": y, "p": p}
 
