@@ -1,0 +1,75 @@
+"""``snn-cl``: the command-line front door.
+
+Subcommands delegate to the modules that own the work, so each stays usable on its own
+(``python -m snn_cl.assets`` and ``snn-cl fetch-assets`` are the same code).  The main job, the
+Hydra application, is ``snn-cl-run`` (see :mod:`snn_cl.app`).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _info(args) -> int:
+    import numpy as np
+
+    from snn_cl.events import EventFileError, read_recording
+
+    status = 0
+    for path in args.paths:
+        try:
+            rec = read_recording(path, sort=args.sort)
+        except EventFileError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            status = 1
+            continue
+        ev = rec.events
+        size = rec.sensor_size
+        print(f"{path}")
+        print(f"  sensor      {size.width}x{size.height}" if size else "  sensor      unknown")
+        print(f"  events      {ev.size:,} ({int(ev['p'].sum()):,} ON)")
+        if ev.size:
+            span_s = (int(ev['t'][-1]) - int(ev['t'][0])) / 1e6
+            rate = ev.size / span_s if span_s > 0 else float("nan")
+            print(f"  time        {int(ev['t'][0])} .. {int(ev['t'][-1])} µs ({span_s:.3f} s, {rate:,.0f} events/s)")
+        if rec.frames is not None:
+            ft = np.asarray(rec.frame_times)
+            print(f"  frames      {rec.frames.shape[0]} of {'x'.join(map(str, rec.frames.shape[1:]))}"
+                  f", {int(ft[0])} .. {int(ft[-1])} µs")
+    return status
+
+
+def _delegate(module: str):
+    def run(args) -> int:
+        import importlib
+
+        return int(importlib.import_module(module).main(args.rest) or 0)
+
+    return run
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="snn-cl", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    info = sub.add_parser("info", help="summarise event recordings (any supported format)")
+    info.add_argument("paths", nargs="+")
+    info.add_argument("--sort", action="store_true", help="sort events by time instead of refusing")
+    info.set_defaults(func=_info)
+
+    for name, module, text in [
+        ("fetch-assets", "snn_cl.assets", "locate or fetch the real assets (vtest.avi, DAVIS346 clip, detector)"),
+        ("build-vtest-drone", "snn_cl.data.vtest_drone", "build (or reuse) the three vtest-drone sequences"),
+        ("preview", "snn_cl.data.preview", "render a sequence as an image strip or a video"),
+        ("calibrate-emulator", "snn_cl.events.calibration", "fit emulator thresholds to a real DAVIS recording"),
+    ]:
+        p = sub.add_parser(name, help=text, add_help=False)
+        p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(func=_delegate(module))
+
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
