@@ -212,15 +212,24 @@ def downsample_events(events: np.ndarray, sensor_size, factor: int = 2):
             f"expected factor <= {min(sensor.width, sensor.height)}"
         )
     new_sensor = SensorSize(new_width, new_height)
+    return _downsample(events, factor, new_sensor), new_sensor
+
+
+def _downsample(events: np.ndarray, factor: int, new_sensor: SensorSize) -> np.ndarray:
+    """downsample_events without the validation (callers have done it); always a new array."""
     if factor == 1:
-        return events.copy(), new_sensor
+        return events.copy()
     x = events["x"] // factor
     y = events["y"] // factor
-    keep = (x < new_width) & (y < new_height)
+    keep = (x < new_sensor.width) & (y < new_sensor.height)
+    if keep.all():  # sizes divisible by the factor (DAVIS346 / 2): nothing to drop
+        out = events.copy()
+        out["x"], out["y"] = x, y
+        return out
     out = events[keep]  # boolean indexing copies, so the caller's array is untouched
     out["x"] = x[keep]
     out["y"] = y[keep]
-    return out, new_sensor
+    return out
 
 
 def bin_events(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_start: int | None = None,
@@ -330,7 +339,7 @@ class StreamingBinner:
             )
         self._last_t = last
         if self.downsample > 1:
-            chunk, _ = downsample_events(chunk, self.input_sensor_size, self.downsample)
+            chunk = _downsample(chunk, self.downsample, self.sensor_size)
         return chunk
 
     def push(self, chunk: np.ndarray) -> torch.Tensor:
