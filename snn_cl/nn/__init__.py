@@ -1,0 +1,28 @@
+"""The SNN-STDP core of snn_cl: neurons, convolutional DLBP network, plasticity rules, TD feedback.
+
+Everything here is autograd-free: weights are ``nn.Parameter(requires_grad=False)`` and change only
+through the plasticity rules, under ``torch.no_grad()``. Equations cite the labels of the paper
+(Safa et al., ``paper/continual-snn-stdp-people-detection.tex``); choices are in ``docs/model.md``.
+"""
+from .dlbp import ConvDLBP, patch_grid
+from .functional import LIFParameters, PSCParameters, STDPParameters
+from .lateral import LateralSTDP
+from .neurons import LIF, PSC, LIFpp
+from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
+from .td_feedback import TDFeedbackSynapse
+
+
+def conv_dlbp(**overrides) -> ConvDLBP:
+    """Builder with the paper's defaults (Tables ``paramsdvstrain1`` / ``paramsdvstrain2``).
+
+    130 x 173 input, 2 polarity channels, 64 kernels of 30 x 30 at stride 5 (D = 21 x 29 patches),
+    eta_1 = 0.07, mu = 0.15, tau_m = 0.07 s, tau_s = 0.01 s, dt = 5 ms, Phi ~ N(0, 0.01^2).
+    Keyword arguments override any :class:`ConvDLBP` argument.
+    """
+    return ConvDLBP(**overrides)
+
+
+__all__ = [
+    "ConvDLBP", "conv_dlbp", "patch_grid", "LIF", "LIFpp", "PSC", "LIFParameters", "PSCParameters",
+    "STDPParameters", "PlasticityRule", "TraceSTDP", "RateSTDP", "LateralSTDP", "TDFeedbackSynapse",
+]

@@ -1,0 +1,355 @@
+"""Convolutional DLBP network (Fig. ``fig1``): coding layer, error layer, shared dictionary Phi.
+
+The network of Fig. ``fig1`` is swept over the ``P = D_x * D_y`` patches (eq. ``dimension``) of a
+``[B, C, H, W]`` binary input with one shared ``Phi`` (``N x M``, ``N = C * l * l``) and one lateral
+matrix ``W = eta_1 W~ - I`` (``M x M``). Per patch ``p`` and step ``k`` (the ISTA reading of SPEC
+section 2; all currents are PSC-filtered, eq. ``inee``)::
+
+    coding layer (eq. infer):  J_c = PSC{eta_1 Phi^T s}  +  PSC{-q W c_{k-1}}      c_k = LIF_pp{J_c}
+    error layer  (eq. eerr):   J_e = PSC{q Phi c_k - s}                             e_k = LIF_pp{J_e}
+
+``q`` (``spike_charge``) is the value a network spike carries (the unit convention, docs/model.md):
+``"step"`` (default, q = dt: coding rates counted per step, input rates in Hz) or ``"charge"``
+(q = tau_m * mu: the current that makes a non-leaky LIF fire at that rate; the push-pull LIF is then a
+unit-slope soft threshold and the fixed point is exactly the Lasso of eq. ``lassodefdivc`` with
+lambda_1 ~ mu / (2 eta_1)), or a float.
+
+Only the coding layer is needed for inference; the error layer exists for learning (STDP on Phi).
+
+Performance (SPEC section 6): the input is ~97 % zeros, so ``Phi^T s`` follows the active pixels (a
+precomputed pixel -> (patch, offset) table and ``embedding_bag``), the filters act after the weights on
+the small side, ``Phi c`` enters the error current incrementally, and the big error-layer state is
+updated in place with no per-step allocation of ``[P, N]`` temporaries.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .functional.lif import LIFParameters, lif_pp_step_
+from .functional.psc import PSCParameters
+from .functional.stdp import STDPParameters
+from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
+
+
+def _positive_int(name, value):
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ValueError(f"ConvDLBP: expected {name} to be a positive int, got {value!r}")
+    return value
+
+
+def patch_grid(height: int, width: int, kernel_size: int, stride: int) -> tuple[int, int]:
+    """Eq. ``dimension``: ``(D_x, D_y) = ((H - l) // d + 1, (W - l) // d + 1)`` (floor; 130x173 -> 21x29)."""
+    return (height - kernel_size) // stride + 1, (width - kernel_size) // stride + 1
+
+
+class ConvDLBP(nn.Module):
+    """Convolutional SNN-STDP dictionary-learning / basis-pursuit network (eqs. ``infer``, ``eerr``).
+
+    ``net(spikes)`` advances one step of ``dt`` on a ``[B, C, H, W]`` binary input (bool or 0/1) and
+    returns this step's signed coding spikes as ``[B, M, D_x, D_y]`` (a view of ``coding_spikes``,
+    ``[B, P, M]``, patch index ``p = i_x * D_y + i_y``). The state (membranes, PSC currents, step
+    count, the traces of attached rules) lives in buffers: :meth:`reset_state` sets it to rest and
+    ``state_dict`` / ``load_state_dict`` stop and resume a run bit for bit. ``phi`` and ``w_tilde`` are
+    ``nn.Parameter`` with ``requires_grad=False``: nothing here builds an autograd graph.
+
+    Args (defaults: Tables ``paramsdvstrain1`` / ``paramsdvstrain2``):
+        height, width, in_channels: input size (130 x 173, 2 polarities).
+        kernel_size, stride: patch size l = 30 and stride d = 5.
+        n_kernels: M = 64 coding neuron pairs per patch.
+        eta1: output convergence rate eta_1 = 0.07 (eq. ``infer``).
+        lif: LIF parameters (mu = 0.15, tau_m = 0.07 s, dt = 5 ms).
+        psc: PSC parameters (tau_s = 0.01 s).
+        spike_charge: ``"step"``, ``"charge"`` or a float (see module docstring).
+        lateral: ``"exact"`` (W~ = Phi^T Phi, recomputed whenever Phi changes) or ``"learned"``
+            (W~ changes only through a rule, e.g. :meth:`add_lateral_stdp`; starts at Phi^T Phi).
+        init_std: Phi ~ N(0, init_std^2) (0.01).
+        batch_size: B independent input streams (the state is per stream, the weights are shared and
+            learn from all streams; see docs/model.md).
+        error_layer: simulate the error layer (needed by STDP on Phi; inference does not need it).
+        dictionary: optional initial Phi ``[N, M]`` (overrides ``init_std``).
+        generator: torch.Generator for the initialisation.
+    """
+
+    def __init__(self, height: int = 130, width: int = 173, in_channels: int = 2, kernel_size: int = 30,
+                 stride: int = 5, n_kernels: int = 64, *, eta1: float = 0.07,
+                 lif: LIFParameters = LIFParameters(), psc: PSCParameters = PSCParameters(),
+                 spike_charge: str | float = "charge", lateral: str = "exact", init_std: float = 0.01,
+                 batch_size: int = 1, error_layer: bool = True, dictionary: torch.Tensor | None = None,
+                 generator: torch.Generator | None = None):
+        super().__init__()
+        self.height = _positive_int("height", height)
+        self.width = _positive_int("width", width)
+        self.in_channels = _positive_int("in_channels", in_channels)
+        self.kernel_size = _positive_int("kernel_size", kernel_size)
+        self.stride = _positive_int("stride", stride)
+        self.n_kernels = _positive_int("n_kernels", n_kernels)
+        self.batch_size = _positive_int("batch_size", batch_size)
+        if kernel_size > min(height, width):
+            raise ValueError(f"ConvDLBP: expected kernel_size <= min(height, width) = {min(height, width)}, "
+                             f"got {kernel_size}")
+        if not (isinstance(eta1, (int, float)) and math.isfinite(eta1) and eta1 > 0):
+            raise ValueError(f"ConvDLBP: expected a finite eta1 > 0, got {eta1!r}")
+        if abs(lif.dt - psc.dt) > 1e-12:
+            raise ValueError(f"ConvDLBP: expected the LIF and PSC to share dt, got {lif.dt} and {psc.dt}")
+        if isinstance(lif.v_th, torch.Tensor) or isinstance(lif.tau_mem, torch.Tensor):
+            raise ValueError("ConvDLBP: expected scalar LIF parameters (use the functional API for per-neuron ones)")
+        if lateral not in ("exact", "learned"):
+            raise ValueError(f"ConvDLBP: expected lateral 'exact' or 'learned', got {lateral!r}")
+        self.eta1 = float(eta1)
+        self.lif_params, self.psc_params = lif, psc
+        self.dt = float(lif.dt)
+        if spike_charge == "step":
+            q = self.dt
+        elif spike_charge == "charge":
+            q = float(lif.tau_mem) * float(lif.v_th)
+        elif isinstance(spike_charge, (int, float)) and not isinstance(spike_charge, bool) and spike_charge > 0:
+            q = float(spike_charge)
+        else:
+            raise ValueError(f"ConvDLBP: expected spike_charge 'step', 'charge' or a float > 0, got {spike_charge!r}")
+        self.spike_charge_mode = spike_charge
+        self.spike_charge = q
+        self.lateral = lateral
+        self.error_layer = bool(error_layer)
+
+        self.grid = patch_grid(height, width, kernel_size, stride)
+        self.n_patches = self.grid[0] * self.grid[1]
+        self.n_inputs = in_channels * kernel_size * kernel_size
+        N, M = self.n_inputs, self.n_kernels
+        if dictionary is not None:
+            dictionary = torch.as_tensor(dictionary, dtype=torch.float32)
+            if dictionary.shape != (N, M):
+                raise ValueError(f"ConvDLBP: expected dictionary of shape {(N, M)} (N = C*l*l, M), "
+                                 f"got {tuple(dictionary.shape)}")
+            phi = dictionary.clone()
+        else:
+            if not (init_std > 0):
+                raise ValueError(f"ConvDLBP: expected init_std > 0, got {init_std!r}")
+            phi = torch.randn(N, M, generator=generator) * init_std
+        self.phi = nn.Parameter(phi, requires_grad=False)
+        self.w_tilde = nn.Parameter(phi.t() @ phi, requires_grad=False)
+        self.plasticity = nn.ModuleDict()
+
+        self._build_pixel_table()
+        self._allocate_state()
+        self._cache_key = None
+
+    # ------------------------------------------------------------------ construction helpers
+    def _build_pixel_table(self):
+        C, H, W, l, d = self.in_channels, self.height, self.width, self.kernel_size, self.stride
+        Dx, Dy = self.grid
+        N = self.n_inputs
+        p = torch.arange(self.n_patches)
+        py, px = p // Dy, p % Dy
+        n = torch.arange(N)
+        ch, ky, kx = n // (l * l), (n // l) % l, n % l
+        pix = ch[None, :] * (H * W) + (py[:, None] * d + ky[None, :]) * W + (px[:, None] * d + kx[None, :])
+        flat_pair = (p[:, None] * N + n[None, :]).reshape(-1)
+        pix = pix.reshape(-1)
+        order = torch.argsort(pix, stable=True)
+        pix_sorted, pair_sorted = pix[order], flat_pair[order]
+        counts = torch.bincount(pix_sorted, minlength=C * H * W)
+        k_max = int(counts.max())
+        starts = torch.cumsum(counts, 0) - counts
+        slot = torch.arange(pix_sorted.numel()) - starts[pix_sorted]
+        table = torch.full((C * H * W, k_max), -1, dtype=torch.int64)
+        table[pix_sorted, slot] = pair_sorted
+        # pixel -> flat (patch * N + offset) pairs, -1 padded; up to ceil(l/d)^2 = 36 per pixel
+        self.register_buffer("_pair_table", table, persistent=False)
+
+    def _allocate_state(self):
+        B, P, M, N = self.batch_size, self.n_patches, self.n_kernels, self.n_inputs
+        z = lambda *shape: torch.zeros(*shape, dtype=torch.float32, device=self.phi.device)
+        self.register_buffer("step", torch.zeros((), dtype=torch.int64, device=self.phi.device))
+        self.register_buffer("input_current", z(B, P, M))      # PSC{eta_1 Phi^T s}
+        self.register_buffer("lateral_current", z(B, P, M))    # PSC{-q W c}
+        self.register_buffer("coding_v_pos", z(B, P, M))
+        self.register_buffer("coding_v_neg_negated", z(B, P, M))  # holds -v_neg (see lif_pp_step_)
+        self.register_buffer("coding_spikes", z(B, P, M), persistent=False)
+        self.register_buffer("_coding_current", z(B, P, M), persistent=False)
+        NE = N if self.error_layer else 0
+        self.register_buffer("error_current", z(B, P, NE))      # PSC{q Phi c - s}
+        self.register_buffer("error_v_pos", z(B, P, NE))
+        self.register_buffer("error_v_neg_negated", z(B, P, NE))
+        self._error_masks = (torch.zeros(B, P, NE, dtype=torch.bool), torch.zeros(B, P, NE, dtype=torch.bool))
+        self._error_spikes = z(B, P, NE)
+        self._error_spikes_step = -1
+        self.input_spikes = torch.zeros(B, self.in_channels, self.height, self.width, dtype=torch.bool)
+        self.input_pairs = torch.zeros(0, dtype=torch.int64)
+
+    def reset_state(self) -> None:
+        """Set membranes, currents, the step count and all attached rules' traces back to rest."""
+        for name in ("step", "input_current", "lateral_current", "coding_v_pos", "coding_v_neg_negated",
+                     "coding_spikes", "error_current", "error_v_pos", "error_v_neg_negated"):
+            getattr(self, name).zero_()
+        self._error_masks[0].zero_()
+        self._error_masks[1].zero_()
+        self._error_spikes_step = -1
+        self.input_spikes.zero_()
+        self.input_pairs = torch.zeros(0, dtype=torch.int64)
+        for rule in self.plasticity.values():
+            rule.reset_state()
+
+    # ------------------------------------------------------------------ derived quantities
+    @property
+    def lateral_weights(self) -> torch.Tensor:
+        """``W = eta_1 W~ - I_M`` (eq. ``infer``)."""
+        return self.eta1 * self.w_tilde - torch.eye(self.n_kernels, dtype=self.w_tilde.dtype)
+
+    def parameter_count(self) -> int:
+        """Number of learned values (Phi and W~): 64*1800 + 64*64 = 119,296 at the paper size."""
+        return self.phi.numel() + self.w_tilde.numel()
+
+    @property
+    def coding_spike_map(self) -> torch.Tensor:
+        """This step's coding spikes as ``[B, M, D_x, D_y]`` (a view of ``coding_spikes``)."""
+        B, (Dx, Dy), M = self.batch_size, self.grid, self.n_kernels
+        return self.coding_spikes.view(B, Dx, Dy, M).permute(0, 3, 1, 2)
+
+    @property
+    def error_spikes(self) -> torch.Tensor:
+        """This step's signed error spikes ``[B, P, N]`` (float, computed on first access per step)."""
+        if not self.error_layer:
+            raise RuntimeError("ConvDLBP: error_spikes needs error_layer=True")
+        if self._error_spikes_step != int(self.step):
+            e = self._error_spikes
+            e.copy_(self._error_masks[0])
+            e.sub_(self._error_masks[1].to(e.dtype))
+            self._error_spikes_step = int(self.step)
+        return self._error_spikes
+
+    def patch_input(self) -> torch.Tensor:
+        """This step's input unfolded per patch, ``[B, P, N]`` float 0/1 (the ``s`` each patch sees)."""
+        out = torch.zeros(self.batch_size * self.n_patches * self.n_inputs)
+        out[self.input_pairs] = 1.0
+        return out.view(self.batch_size, self.n_patches, self.n_inputs)
+
+    def _refresh(self) -> None:
+        key = (self.phi._version, self.w_tilde._version)
+        if key == self._cache_key:
+            return
+        with torch.no_grad():
+            if self.lateral == "exact":
+                torch.mm(self.phi.t(), self.phi, out=self.w_tilde.data)
+            g, q = self.psc_params.gain, self.spike_charge
+            self._phi_in = (g * self.eta1) * self.phi.detach()                    # rows gathered per active pixel
+            self._phi_out = ((g * q) * self.phi.detach().t()).contiguous()          # Phi c into the error current
+            self._lat_mat = (-(g * q) * self.lateral_weights.t()).contiguous()      # -q W c into the coding current
+        self._cache_key = (self.phi._version, self.w_tilde._version)
+
+    # ------------------------------------------------------------------ dynamics
+    def _check_input(self, spikes: torch.Tensor) -> torch.Tensor:
+        expected = (self.batch_size, self.in_channels, self.height, self.width)
+        if not isinstance(spikes, torch.Tensor):
+            raise ValueError(f"ConvDLBP: expected a torch.Tensor of shape {expected}, got {type(spikes).__name__}")
+        if tuple(spikes.shape) != expected:
+            raise ValueError(f"ConvDLBP: expected input spikes of shape [B, C, H, W] = {list(expected)}, "
+                             f"got {list(spikes.shape)}")
+        if spikes.dtype != torch.bool:
+            if spikes.is_floating_point() or spikes.dtype in (torch.int8, torch.uint8, torch.int16, torch.int32,
+                                                               torch.int64):
+                bad = (spikes != 0) & (spikes != 1)
+                if bool(bad.any()):
+                    raise ValueError("ConvDLBP: expected binary input spikes (bool or 0/1), got values other "
+                                     f"than 0 and 1 (e.g. {spikes[bad][0].item()})")
+                spikes = spikes != 0
+            else:
+                raise ValueError(f"ConvDLBP: expected bool or numeric input spikes, got dtype {spikes.dtype}")
+        return spikes
+
+    @torch.no_grad()
+    def forward(self, spikes: torch.Tensor) -> torch.Tensor:
+        s = self._check_input(spikes)
+        self._refresh()
+        B, P, M, N = self.batch_size, self.n_patches, self.n_kernels, self.n_inputs
+        CHW = self.in_channels * self.height * self.width
+        beta = self.psc_params.decay
+        p_lif = self.lif_params
+
+        # active pixels -> (patch, offset) pairs, sorted by (b, patch, offset)
+        self.input_spikes = s
+        active = s.reshape(-1).nonzero().squeeze(1)
+        if active.numel():
+            b, pix = active // CHW, active % CHW
+            pairs = self._pair_table[pix]
+            pairs = (pairs + (b * (P * N))[:, None])[pairs >= 0]
+            flat = torch.sort(pairs).values
+        else:
+            flat = torch.zeros(0, dtype=torch.int64)
+        self.input_pairs = flat
+
+        # coding layer: J_c = PSC{eta_1 Phi^T s} + PSC{-q W c_prev}
+        a_in = self.input_current.view(B * P, M)
+        a_in.mul_(beta)
+        if flat.numel():
+            bp = flat // N
+            n = flat - bp * N
+            offsets = torch.searchsorted(bp, torch.arange(B * P))
+            a_in.add_(F.embedding_bag(n, self._phi_in, offsets, mode="sum"))
+        j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
+        z_pos, z_neg = lif_pp_step_(j_c, self.coding_v_pos.view(B * P, M), self.coding_v_neg_negated.view(B * P, M),
+                                    float(p_lif.alpha), float(p_lif.v_th))
+        c = self.coding_spikes.view(B * P, M)
+        c.copy_(z_pos)
+        c.sub_(z_neg.to(c.dtype))
+        any_c = bool(z_pos.any()) or bool(z_neg.any())
+        lat = self.lateral_current.view(B * P, M)
+        lat.mul_(beta)
+        if any_c:
+            lat.addmm_(c, self._lat_mat)
+
+        # error layer: J_e = PSC{q Phi c - s}
+        if self.error_layer:
+            j_e = self.error_current.view(B * P, N)
+            j_e.mul_(beta)
+            if any_c:
+                j_e.addmm_(c, self._phi_out)
+            if flat.numel():
+                j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -self.psc_params.gain))
+            zp, zn = lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
+                                  float(p_lif.alpha), float(p_lif.v_th))
+            self._error_masks = (zp.view(B, P, N), zn.view(B, P, N))
+        self.step += 1
+        return self.coding_spike_map
+
+    def run(self, spike_steps, *, progress: bool = False):
+        """Feed ``[T, B, C, H, W]`` (or an iterable of steps) and return the coding spikes ``[T, B, P, M]`` (int8)."""
+        from tqdm.auto import tqdm
+
+        steps = list(spike_steps) if not isinstance(spike_steps, torch.Tensor) else spike_steps
+        out = torch.zeros(len(steps), self.batch_size, self.n_patches, self.n_kernels, dtype=torch.int8)
+        for k, s in enumerate(tqdm(steps, disable=not progress, desc="ConvDLBP", unit="step")):
+            self(s)
+            out[k] = self.coding_spikes.to(torch.int8)
+        return out
+
+    # ------------------------------------------------------------------ learning helpers
+    def add_phi_stdp(self, mode: str = "trace", *, negative: bool = False, strength: float = 1.0,
+                     params: STDPParameters = STDPParameters(), weight_decay: float | None = None,
+                     name: str | None = None) -> PlasticityRule:
+        """Attach STDP on Phi with the coding spikes as pre and the error spikes as post (eq. ``eerr``).
+
+        Standard STDP (``negative=False``) descends the reconstruction error,
+        ``E[dPhi] ~ -eta_2 (Phi c - s) c^T - eta_2 lambda_2 Phi``; negative STDP (amplitudes A/100)
+        ascends it (eq. ``negativeopt``). ``mode``: ``"trace"`` (eq. ``stdppp``) or ``"rate"`` (eq. ``approx``).
+        """
+        if not self.error_layer:
+            raise ValueError("ConvDLBP.add_phi_stdp: STDP on Phi needs error_layer=True")
+        cls = {"trace": TraceSTDP, "rate": RateSTDP}.get(mode)
+        if cls is None:
+            raise ValueError(f"ConvDLBP.add_phi_stdp: expected mode 'trace' or 'rate', got {mode!r}")
+        rule = cls("phi", "coding_spikes", "error_spikes", params, negative=negative, direction=-1.0,
+                   strength=strength, weight_decay=weight_decay)
+        return rule.attach(self, name or ("phi_negative_stdp" if negative else "phi_stdp"))
+
+    def add_lateral_stdp(self, *, eta: float | None = None, strength: float = 1.0) -> PlasticityRule:
+        """Attach the lateral rule that makes W~ track Phi^T Phi (eq. ``waytocompute``); needs ``lateral='learned'``."""
+        if self.lateral != "learned":
+            raise ValueError("ConvDLBP.add_lateral_stdp: expected lateral='learned' (with 'exact' W~ is set directly)")
+        from .lateral import LateralSTDP
+
+        rule = LateralSTDP(eta=STDPParameters().eta if eta is None else eta, strength=strength)
+        return rule.attach(self, "lateral_stdp")

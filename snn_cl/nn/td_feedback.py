@@ -1,0 +1,118 @@
+"""Task-driven feedback synapse (eqs. ``epsig``, ``firstlololffff``, ``stdprew1``).
+
+The readout (a later module) computes ``v = dL_sup / dc`` (eq. ``taskdrivcont``), ``M`` values per
+patch position. This module turns it into push-pull spike trains ``u = LIF_pp{v}`` (eq. ``epsig``)
+and applies the extra STDP terms to the shared dictionary:
+
+* error layer (eq. ``firstlololffff``): ``Phi_j,i -= lambda_s dw_STDP{post s_j, pre u_i}``;
+* coding layer (eq. ``stdprew1``): ``Phi^T_i,j -= lambda_s dw_STDP{post u_i, pre s_j}``.
+
+``Phi`` and ``Phi^T`` are one tensor here, so the two terms are averaged (each layer's copy would take
+its own step; their mean keeps the expected step of one copy): in expectation
+``dPhi = -lambda_s eta_2 K s v^T`` (SPEC: ``E[dPhi] ~ -s v^T``). ``u`` is used for learning only; it
+does not enter the coding or error currents.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .functional.lif import LIFParameters, lif_pp_step_
+from .functional.stdp import STDPParameters, spike_outer_sum
+
+
+class TDFeedbackSynapse(nn.Module):
+    """Carries the task-driven signal into STDP on ``net.phi`` (a :class:`~snn_cl.nn.dlbp.ConvDLBP`).
+
+    Call ``td(v)`` once per network step, after ``net(spikes)``: ``v`` is ``[B, M, D_x, D_y]`` (the
+    readout's layout) or ``[B, P, M]``; returns the signed TD spikes ``u`` ``[B, P, M]``.
+
+    Args:
+        net: the network whose ``phi`` learns; its current input spikes are the ``s`` of the rules.
+        strength: lambda_s (0.8, section ``antistd``).
+        lif: LIF parameters of the push-pull pair that encodes v (paper defaults).
+        v_gain: v is multiplied by this before the LIF (the scale of dL/dc is arbitrary).
+        params: STDP parameters (standard amplitudes; eta_2 = 0.05).
+        weight_decay: lambda_2 applied by this rule (default 0: the unsupervised rule already applies
+            ``-eta_2 lambda_2 Phi`` once per step, eq. ``taskdriveq``).
+        enabled: when False (e.g. pruned because L_sup < theta_th) u is still produced, Phi is untouched.
+    """
+
+    def __init__(self, net, *, strength: float = 0.8, lif: LIFParameters = LIFParameters(), v_gain: float = 1.0,
+                 params: STDPParameters = STDPParameters(), weight_decay: float = 0.0, enabled: bool = True):
+        super().__init__()
+        self.net = [net]  # not a child: the network's state_dict stays its own
+        self.strength, self.lif_params, self.v_gain = float(strength), lif, float(v_gain)
+        self.params, self.weight_decay, self.enabled = params, float(weight_decay), bool(enabled)
+        B, P, M = net.batch_size, net.n_patches, net.n_kernels
+        C, H, W = net.in_channels, net.height, net.width
+        z = lambda *s: torch.zeros(*s, dtype=torch.float32)
+        self.register_buffer("v_pos", z(B, P, M))
+        self.register_buffer("v_neg_negated", z(B, P, M))
+        self.register_buffer("u_pre_trace", z(B, P, M))     # tau+
+        self.register_buffer("u_post_trace", z(B, P, M))    # tau-
+        self.register_buffer("s_pre_trace", z(B, C, H, W))  # tau+, per pixel (patches share pixels)
+        self.register_buffer("s_post_trace", z(B, C, H, W))  # tau-
+        self.register_buffer("td_spikes", z(B, P, M), persistent=False)
+
+    def reset_state(self) -> None:
+        for buf in self.buffers():
+            buf.zero_()
+
+    def _as_rows(self, v: torch.Tensor) -> torch.Tensor:
+        net = self.net[0]
+        B, P, M, (Dx, Dy) = net.batch_size, net.n_patches, net.n_kernels, net.grid
+        if tuple(v.shape) == (B, M, Dx, Dy):
+            return v.permute(0, 2, 3, 1).reshape(B, P, M)
+        if tuple(v.shape) == (B, P, M):
+            return v
+        raise ValueError(f"TDFeedbackSynapse: expected v of shape [B, M, D_x, D_y] = {[B, M, Dx, Dy]} or "
+                         f"[B, P, M] = {[B, P, M]}, got {list(v.shape)}")
+
+    @torch.no_grad()
+    def forward(self, v: torch.Tensor) -> torch.Tensor:
+        net = self.net[0]
+        v = self._as_rows(v.detach()).to(torch.float32) * self.v_gain
+        p = self.lif_params
+        z_pos, z_neg = lif_pp_step_(v.contiguous(), self.v_pos, self.v_neg_negated, float(p.alpha), float(p.v_th))
+        u = self.td_spikes
+        u.copy_(z_pos)
+        u.sub_(z_neg.to(u.dtype))
+        sp = self.params
+        s = net.input_spikes.to(torch.float32)
+        self.u_pre_trace.mul_(sp.decay_plus).add_(u)      # includes this step (tau = 0 potentiates)
+        self.s_pre_trace.mul_(sp.decay_plus).add_(s)
+        self.u_post_trace.mul_(sp.decay_minus)              # strictly earlier spikes, decayed to now
+        self.s_post_trace.mul_(sp.decay_minus)
+        if self.enabled and self.strength != 0.0:
+            self._learn(net, u)
+        self.u_post_trace.add_(u)
+        self.s_post_trace.add_(s)
+        return u
+
+    def _learn(self, net, u):
+        sp = self.params
+        B, P, M, N = net.batch_size, net.n_patches, net.n_kernels, net.n_inputs
+        dw = torch.zeros(N, M)
+        flat = net.input_pairs
+        if flat.numel():
+            # post s (each active (patch, offset) pair), pre u: A+ x_u - A- y_u summed into row n
+            z_u = (sp.a_plus * self.u_pre_trace - sp.a_minus * self.u_post_trace).view(B * P, M)
+            bp = flat // N
+            n = flat - bp * N
+            order = torch.argsort(n, stable=True)
+            n_sorted = n[order]
+            offsets = torch.searchsorted(n_sorted, torch.arange(N))
+            dw += F.embedding_bag(bp[order], z_u, offsets, mode="sum")
+        u_rows = u.view(B * P, M)
+        if bool(u_rows.any()):
+            # post u, pre s: per-pixel traces unfolded to the patches that spiked in u
+            z_s = sp.a_plus * self.s_pre_trace - sp.a_minus * self.s_post_trace
+            z_s_unf = F.unfold(z_s, net.kernel_size, stride=net.stride)  # [B, N, P]
+            z_s_rows = z_s_unf.transpose(1, 2).reshape(B * P, N)
+            dw += spike_outer_sum(u_rows, z_s_rows).t()
+        phi = net.phi
+        if self.weight_decay:
+            phi.mul_(1.0 - sp.eta * self.weight_decay)
+        phi.sub_(dw, alpha=0.5 * self.strength * sp.eta / (B * P))
