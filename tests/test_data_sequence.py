@@ -189,3 +189,12 @@ def test_from_a_real_davis346_recording_round_trips(tmp_path, davis346_path):
     np.testing.assert_array_equal(seq.frame_times + offset, recording.frame_times)
     np.testing.assert_array_equal(seq.events["t"] + offset, np.sort(recording.events["t"], kind="stable"))
     assert load_sequence(save_sequence(seq, tmp_path / "street")) == seq
+
+
+def test_public_names_resolve_lazily():
+    import snn_cl.data as data
+
+    for name in data.__all__:
+        assert getattr(data, name) is not None
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        data.nope

@@ -50,6 +50,7 @@ __all__ = [
     "default_cache_dir",
     "load_or_build",
     "load_sequence",
+    "read_header",
     "save_sequence",
 ]
 

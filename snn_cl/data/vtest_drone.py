@@ -77,7 +77,9 @@ class VtestDroneParams:
             :func:`~snn_cl.data.trajectory.smooth_crop_trajectory`).
         upsample_factor: interpolated steps per 100 ms source interval; 20 → 200 fps, dt 5 ms.
         interpolation: ``"dis"`` (optical flow, the default) or ``"linear"`` (cross-fade).
-        flow_preset: DIS preset (``"ultrafast"``, ``"fast"``, ``"medium"``).
+        flow_preset: DIS preset (``"ultrafast"``, ``"fast"``, ``"medium"``).  ``"fast"``: on
+            frames 300–329 it gave a 1.15× frame-rate rhythm against 1.14× for ``"medium"``
+            (1.19× ``"ultrafast"``) at 0.56× the build time (docs/data.md).
         antialias: low-pass the source before shrinking it into the sensor view.
         rgb_size: ``(width, height)`` of the oracle frames, or ``None`` for the mean native
             window size of the sequence (aspect ratio of the sensor).
@@ -91,7 +93,7 @@ class VtestDroneParams:
     speed_modulation: float = 0.5
     upsample_factor: int = 20
     interpolation: str = "dis"
-    flow_preset: str = "medium"
+    flow_preset: str = "fast"
     antialias: bool = True
     rgb_size: tuple | None = None
     emulator: object = field(default_factory=_default_emulator_params)
