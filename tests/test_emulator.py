@@ -247,13 +247,19 @@ def test_bad_input_is_refused_with_a_clear_message():
 # --- calibration against the real DAVIS346 recording -----------------------------------------
 
 @pytest.fixture(scope="module")
-def davis_street(davis346_path):
-    """APS frames and times (first 20 frames) and all real events of davis346_street.aedat4."""
+def davis_recording(davis346_path):
+    """davis346_street.aedat4: 59 APS frames and the real events of the same scene."""
     from snn_cl.events import read_recording
 
     recording = read_recording(davis346_path)
     assert recording.frames.shape == (59, 260, 346)
-    return recording.frames[:20], recording.frame_times[:20], recording.events
+    return recording
+
+
+@pytest.fixture(scope="module")
+def davis_street(davis_recording):
+    """APS frames and times (first 20 frames) and all real events of davis346_street.aedat4."""
+    return davis_recording.frames[:20], davis_recording.frame_times[:20], davis_recording.events
 
 
 def test_compare_to_real_reports_counts_and_correlation(davis_street):
@@ -290,11 +296,10 @@ def test_calibration_matches_counts_without_losing_correlation(davis_street):
     assert after["params"]["c_pos"] == fitted.c_pos and fitted.log_eps in (0.02, 0.1)
 
 
-def test_davis346_preset_still_matches_the_real_recording(davis346_path):
-    from snn_cl.events import read_recording
+def test_davis346_preset_still_matches_the_real_recording(davis_recording):
     from snn_cl.events.calibration import compare_to_real
 
-    recording = read_recording(davis346_path)
+    recording = davis_recording
     report = compare_to_real(
         recording.frames, recording.frame_times, recording.events, EmulatorParams.davis346(), upsample=4
     )
