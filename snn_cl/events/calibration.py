@@ -286,7 +286,10 @@ def main(argv=None) -> int:
         from ..assets import asset_path
 
         args.recording = asset_path("davis346_street.aedat4")
-    recording = read_recording(args.recording)
+    try:
+        recording = read_recording(args.recording)
+    except (OSError, ValueError) as exc:  # EventFileError names the file and the problem
+        parser.exit(2, f"error: {exc}\n")
     if recording.frames is None or len(recording.frames) < 2:
         raise SystemExit(f"{args.recording}: the recording holds no APS frames to emulate from")
     frames, times = recording.frames, recording.frame_times
