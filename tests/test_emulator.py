@@ -307,3 +307,17 @@ def test_davis346_preset_still_matches_the_real_recording(davis_recording):
     assert report["correlation"] > 0.9
     naive = compare_to_real(recording.frames, recording.frame_times, recording.events, EmulatorParams())
     assert naive["count_ratio"] > 2.0 and naive["correlation"] < report["correlation"] - 0.1
+
+
+def test_calibration_refuses_bad_input_with_a_clear_message(davis_street):
+    from snn_cl.events.calibration import calibrate_thresholds, compare_to_real
+
+    frames, times, events = davis_street
+    with pytest.raises(ValueError, match="got 20 frames but 19 frame times"):
+        compare_to_real(frames, times[:-1], events)
+    with pytest.raises(ValueError, match="fields t, x, y, p"):
+        compare_to_real(frames, times, np.zeros((10, 4)))
+    with pytest.raises(ValueError, match="exceed the frame size"):
+        compare_to_real(frames[:, :100, :100], times, events)
+    with pytest.raises(ValueError, match="grid keys must be among"):
+        calibrate_thresholds(frames, times, events, grid={"threshold": (0.1,)}, progress=False)
