@@ -241,6 +241,9 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=100, help="source frames (default 100)")
     parser.add_argument("--scale", type=float, default=0.5, help="resize factor (default 0.5: 384x288)")
     parser.add_argument("--factor", type=int, default=20, help="upsampling factor (default 20)")
+    parser.add_argument("--pan", type=float, default=None, metavar="PX",
+                        help="instead of resizing, take a 346x260 window panning PX pixels per source "
+                             "frame (ego-motion like a drone camera; sub-pixel shifts by cv2.warpAffine)")
     parser.add_argument("--c-pos", type=float, default=None, help="ON threshold (default: EmulatorParams)")
     parser.add_argument("--c-neg", type=float, default=None, help="OFF threshold (default: EmulatorParams)")
     parser.add_argument("--log-eps", type=float, default=None, help="log offset (default: EmulatorParams)")
@@ -256,7 +259,11 @@ def main(argv=None) -> int:
         if not ok:
             break
         grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        frames.append(cv2.resize(grey, None, fx=args.scale, fy=args.scale, interpolation=cv2.INTER_AREA))
+        if args.pan is None:
+            frames.append(cv2.resize(grey, None, fx=args.scale, fy=args.scale, interpolation=cv2.INTER_AREA))
+        else:
+            shift = np.float32([[1, 0, -(100 + args.pan * len(frames))], [0, 1, -150]])
+            frames.append(cv2.warpAffine(grey, shift, (346, 260), flags=cv2.INTER_LINEAR))
     capture.release()
     times = np.arange(len(frames), dtype=np.int64) * 100_000  # vtest.avi is 10 fps
     print(f"vtest.avi: {len(frames)} frames at {frames[0].shape[1]}x{frames[0].shape[0]}, 10 fps -> "
