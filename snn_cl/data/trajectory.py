@@ -206,13 +206,14 @@ def window_affine(window, out_size) -> np.ndarray:
     return np.array([[sx, 0.0, x0 + 0.5 * sx - 0.5], [0.0, sy, y0 + 0.5 * sy - 0.5]])
 
 
-def crop_window(image: np.ndarray, window, out_size, antialias: bool = True) -> np.ndarray:
+def crop_window(image: np.ndarray, window, out_size, antialias: bool = True, to_float: float | None = None) -> np.ndarray:
     """Render the window ``(x0, y0, w, h)`` of ``image`` at ``out_size = (width, height)``.
 
     Sub-pixel window positions are honoured (bilinear ``cv2.warpAffine``); when the window is
     shrunk, the covered region is first low-passed with a Gaussian of σ = (scale − 1)/2 (the
     rule scikit-image's ``rescale`` uses) so that panning does not make aliasing flicker, which
-    a DVS emulator would turn into spurious events.
+    a DVS emulator would turn into spurious events.  ``to_float`` = ``s`` renders
+    ``float32(image) * s`` (converting only the covered region, not the whole image).
     """
     x0, y0, w, h = (float(v) for v in window)
     ow, oh = (int(v) for v in out_size)
@@ -224,6 +225,8 @@ def crop_window(image: np.ndarray, window, out_size, antialias: bool = True) -> 
     ix1 = min(int(math.ceil(x0 + w)) + margin, iw)
     iy1 = min(int(math.ceil(y0 + h)) + margin, ih)
     roi = image[iy0:iy1, ix0:ix1]
+    if to_float is not None:
+        roi = roi.astype(np.float32) * np.float32(to_float)
     if antialias and scale > 1.0 + 1e-6:
         roi = cv2.GaussianBlur(roi, (0, 0), sigmaX=(scale - 1.0) / 2.0, borderType=cv2.BORDER_REFLECT)
     affine = window_affine((x0 - ix0, y0 - iy0, w, h), (ow, oh))

@@ -231,8 +231,8 @@ def build_vtest_drone_sequence(
                                 method=params.interpolation, **({"preset": params.flow_preset} if params.interpolation == "dis" else {}))
     for frame, t_us in upsampled:
         window = trajectory.window_at(t_us * 1e-6)
-        view = crop_window(frame.astype(np.float32) * (1.0 / 255.0), window, (sensor.width, sensor.height),
-                           antialias=params.antialias)
+        view = crop_window(frame, window, (sensor.width, sensor.height), antialias=params.antialias,
+                           to_float=1.0 / 255.0)
         np.clip(view, 0.0, 1.0, out=view)  # bilinear/Gaussian rounding may overshoot 1 by an ulp
         chunk = emulator.feed(view, int(t_us))
         if chunk.size:
