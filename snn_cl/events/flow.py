@@ -247,10 +247,11 @@ def main(argv=None) -> int:
     parser.add_argument("--c-pos", type=float, default=None, help="ON threshold (default: EmulatorParams)")
     parser.add_argument("--c-neg", type=float, default=None, help="OFF threshold (default: EmulatorParams)")
     parser.add_argument("--log-eps", type=float, default=None, help="log offset (default: EmulatorParams)")
+    parser.add_argument("--cutoff", type=float, default=None, help="low-pass cutoff in Hz (default: off)")
     args = parser.parse_args(argv)
     from .emulator import EmulatorParams
 
-    changes = {"c_pos": args.c_pos, "c_neg": args.c_neg, "log_eps": args.log_eps}
+    changes = {"c_pos": args.c_pos, "c_neg": args.c_neg, "log_eps": args.log_eps, "cutoff_hz": args.cutoff}
     params = EmulatorParams(**{k: v for k, v in changes.items() if v is not None})
     capture = cv2.VideoCapture(str(asset_path("vtest.avi")))
     frames = []
@@ -267,7 +268,8 @@ def main(argv=None) -> int:
     capture.release()
     times = np.arange(len(frames), dtype=np.int64) * 100_000  # vtest.avi is 10 fps
     print(f"vtest.avi: {len(frames)} frames at {frames[0].shape[1]}x{frames[0].shape[0]}, 10 fps -> "
-          f"{10 * args.factor} fps, 5 ms steps, C+={params.c_pos} C-={params.c_neg} log_eps={params.log_eps}")
+          f"{10 * args.factor} fps, 5 ms steps, C+={params.c_pos} C-={params.c_neg} log_eps={params.log_eps} "
+          f"cutoff_hz={params.cutoff_hz}")
     for method in ("linear", "dis"):
         ratio, events = measure_frame_rhythm(frames, times, args.factor, method, params)
         counts, _ = frame_rhythm_profile(events, times, 5000)
