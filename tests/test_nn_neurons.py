@@ -9,6 +9,16 @@ from snn_cl.nn.functional import (LIFState, lif_interspike_steps, lif_pp_initial
                                   lif_step, psc_step, PSCState)
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # these networks are tiny: on a shared 2-core machine intra-op threads only add contention
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+
 def _spike_times(current: float, n_steps: int, p=LIFParameters()):
     state = LIFState(torch.zeros(1, dtype=torch.float64))
     times = []

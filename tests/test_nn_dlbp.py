@@ -1,0 +1,195 @@
+"""ConvDLBP network: sizes, memory, sparse paths vs dense references, Lasso reading, stop/resume."""
+import copy
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from sklearn.linear_model import Lasso
+
+from snn_cl.nn import ConvDLBP, LIFParameters, TDFeedbackSynapse, conv_dlbp, patch_grid
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # these networks are tiny: on a shared 2-core machine intra-op threads only add contention
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+
+def test_paper_configuration_sizes_memory_and_one_step():
+    net = conv_dlbp()
+    assert net.grid == (21, 29) and patch_grid(130, 173, 30, 5) == (21, 29)
+    assert net.n_patches == 609 and net.n_inputs == 1800
+    assert net.phi.shape == (1800, 64) and net.w_tilde.shape == (64, 64)
+    # SPEC section 2: Phi 64*2*30*30 = 115,200 + W 64*64 = 4,096
+    assert net.parameter_count() == 119_296
+    assert sum(p.numel() for p in net.parameters()) == 119_296
+    assert all(not p.requires_grad for p in net.parameters())
+    assert float(net.phi.std()) == pytest.approx(0.01, rel=0.02)
+    g = torch.Generator().manual_seed(0)
+    out = net(torch.rand(1, 2, 130, 173, generator=g) < 0.03)
+    assert out.shape == (1, 64, 21, 29)
+    assert out.grad_fn is None and not out.requires_grad
+    assert set(torch.unique(out).tolist()) <= {-1.0, 0.0, 1.0}
+
+
+def _small(**kw):
+    args = dict(height=20, width=24, in_channels=2, kernel_size=10, stride=5, n_kernels=8, batch_size=2)
+    args.update(kw)
+    return ConvDLBP(**args, generator=torch.Generator().manual_seed(7))
+
+
+def test_sparse_input_path_equals_dense_convolution():
+    net = _small(init_std=0.3)
+    g = torch.Generator().manual_seed(1)
+    s = torch.rand(2, 2, 20, 24, generator=g) < 0.1
+    net(s)
+    weight = net.phi.t().reshape(8, 2, 10, 10)
+    dense = F.conv2d(s.float(), weight, stride=5)                         # [B, M, Dx, Dy]
+    expected = net.psc_params.gain * net.eta1 * dense.permute(0, 2, 3, 1).reshape(2, -1, 8)
+    assert torch.allclose(net.input_current, expected, atol=1e-5)
+    # the patch-wise input is F.unfold of the frame
+    unf = F.unfold(s.float(), 10, stride=5).transpose(1, 2)
+    assert torch.equal(net.patch_input(), unf)
+
+
+def test_error_current_is_psc_of_phi_c_minus_s():
+    net = _small(init_std=0.5)
+    g = torch.Generator().manual_seed(2)
+    gain, beta, q = net.psc_params.gain, net.psc_params.decay, net.spike_charge
+    expected = torch.zeros(2, net.n_patches, net.n_inputs)
+    for _ in range(6):
+        s = torch.rand(2, 2, 20, 24, generator=g) < 0.2
+        net(s)
+        drive = q * net.coding_spikes @ net.phi.t() - net.patch_input()
+        expected = beta * expected + gain * drive
+        assert torch.allclose(net.error_current, expected, atol=1e-4)
+    assert float(net.coding_spikes.abs().sum()) > 0
+
+
+def test_lateral_exact_mode_tracks_phi():
+    net = _small()
+    with torch.no_grad():
+        net.phi.mul_(2.0)
+    net(torch.zeros(2, 2, 20, 24, dtype=torch.bool))
+    assert torch.allclose(net.w_tilde, net.phi.t() @ net.phi, atol=1e-6)
+    assert torch.allclose(net.lateral_weights, net.eta1 * net.phi.t() @ net.phi - torch.eye(8), atol=1e-6)
+
+
+def _code_rates(input_kind: str, T: int = 3000):
+    """One patch covering an 8x8 single-channel frame, fixed unit-norm random dictionary, exact W~."""
+    g = torch.Generator().manual_seed(1)
+    N, M = 64, 32
+    phi = torch.randn(N, M, generator=g)
+    phi /= phi.norm(dim=0, keepdim=True)
+    code = torch.zeros(M)
+    code[torch.randperm(M, generator=g)[:5]] = torch.rand(5, generator=g) + 0.5
+    rates = (phi @ code).clamp(min=0)
+    rates = rates / rates.max() * 100.0  # Hz
+    # units: mu = 15 makes one coding spike/s decode to q = tau_m mu = 1.05 (input in Hz); LIF dynamics
+    # are invariant under scaling J and mu together, so this is the paper's mu with a 100x dictionary
+    net = ConvDLBP(8, 8, 1, 8, 1, M, eta1=0.2, lif=LIFParameters(v_th=15.0), dictionary=phi, error_layer=False)
+    dt, burn = net.dt, T // 5
+    phase = torch.zeros(N)
+    count = torch.zeros(M)
+    for k in range(T):
+        if input_kind == "rate":  # regular spike trains at the given rates
+            phase += rates * dt
+            s = phase >= 1
+            phase[s] -= 1
+        else:  # Bernoulli spikes with p = rate * dt
+            s = torch.rand(N, generator=g) < rates * dt
+        net(s.view(1, 1, 8, 8))
+        if k >= burn:
+            count += net.coding_spikes.view(M)
+    return phi.double().numpy(), rates.double().numpy(), (count / ((T - burn) * dt)).double().numpy()
+
+
+@pytest.mark.parametrize("input_kind", ["rate", "bernoulli"])
+def test_coding_rates_match_sklearn_lasso(input_kind):
+    phi, s, rates = _code_rates(input_kind)
+    best, best_nnz = -1.0, 0
+    for alpha in np.logspace(-3, 1, 40) * s.std():
+        w = Lasso(alpha=alpha, fit_intercept=False, max_iter=50_000).fit(phi, s).coef_
+        if np.count_nonzero(w) == 0:
+            continue
+        corr = np.corrcoef(w, rates)[0, 1]
+        if corr > best:
+            best, best_nnz = corr, np.count_nonzero(w)
+    assert best >= 0.95
+    assert best_nnz >= 4  # not a trivial one-atom solution
+
+
+def test_stop_resume_is_bit_identical():
+    def build():
+        net = _small(init_std=0.3)
+        net.add_phi_stdp("trace", negative=True, strength=0.2)
+        return net
+
+    g = torch.Generator().manual_seed(3)
+    steps = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(30)]
+    v = torch.randn(2, 8, 3, 3, generator=g) * 0.5
+
+    straight = build()
+    td = TDFeedbackSynapse(straight, strength=0.8)
+    out_straight = []
+    for s in steps:
+        out_straight.append(straight(s).clone())
+        td(v)
+
+    first = build()
+    td1 = TDFeedbackSynapse(first, strength=0.8)
+    for s in steps[:18]:
+        first(s)
+        td1(v)
+    saved = copy.deepcopy(first.state_dict())
+    saved_td = copy.deepcopy(td1.state_dict())
+    resumed = build()
+    resumed.load_state_dict(saved)
+    td2 = TDFeedbackSynapse(resumed, strength=0.8)
+    td2.load_state_dict(saved_td)
+    out_resumed = [resumed(s).clone() for s in steps[18:19]]
+    td2(v)
+    for s in steps[19:]:
+        out_resumed.append(resumed(s).clone())
+        td2(v)
+    for a, b in zip(out_straight[18:], out_resumed):
+        assert torch.equal(a, b)
+    for key, value in straight.state_dict().items():
+        assert torch.equal(value, resumed.state_dict()[key]), key
+    assert int(resumed.step) == 30
+    assert float((straight.phi - build().phi).abs().max()) > 0  # learning happened
+
+
+def test_reset_state_returns_to_rest():
+    net = _small(init_std=0.3)
+    net.add_phi_stdp()
+    g = torch.Generator().manual_seed(4)
+    first = [net(torch.rand(2, 2, 20, 24, generator=g) < 0.2).clone() for _ in range(3)]
+    net.reset_state()
+    assert int(net.step) == 0 and float(net.error_current.abs().sum()) == 0.0
+    assert float(net.plasticity["phi_stdp"].pre_trace.abs().sum()) == 0.0
+
+
+@pytest.mark.parametrize("bad, message", [
+    (torch.zeros(1, 2, 20, 24), r"shape \[B, C, H, W\] = \[2, 2, 20, 24\], got \[1, 2, 20, 24\]"),
+    (torch.full((2, 2, 20, 24), 0.5), "binary input spikes"),
+    (np.zeros((2, 2, 20, 24)), "torch.Tensor"),
+])
+def test_bad_input_refused_with_clear_message(bad, message):
+    with pytest.raises(ValueError, match=message):
+        _small()(bad)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"kernel_size": 30}, "kernel_size <= min"), ({"stride": 0}, "stride to be a positive int"),
+    ({"lateral": "magic"}, "lateral 'exact' or 'learned'"), ({"spike_charge": "volts"}, "spike_charge"),
+    ({"dictionary": torch.zeros(3, 3)}, r"dictionary of shape \(200, 8\)"),
+])
+def test_bad_configuration_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        _small(**kwargs)
