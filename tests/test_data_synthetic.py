@@ -116,5 +116,7 @@ def test_parameters_are_validated():
         SyntheticParams(render_fps=500.0, rgb_fps=30.0)
     with pytest.raises(ValueError, match="world_scale"):
         SyntheticParams(world_scale=0.5)
+    with pytest.raises(ValueError, match="emulator must be an EmulatorParams"):
+        SyntheticParams(emulator={"c_pos": 0.2})
     with pytest.raises(ValueError, match="n_people"):
         SyntheticScene(1.0, n_people=-1)

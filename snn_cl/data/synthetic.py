@@ -67,9 +67,13 @@ class SyntheticParams:
     zoom_range: tuple = (1.0, 1.3)
     person_height: tuple = (0.38, 0.55)
     walk_speed: tuple = (0.5, 0.9)
-    emulator: object = field(default_factory=_default_emulator_params)
+    emulator: "EmulatorParams" = field(default_factory=_default_emulator_params)
 
     def __post_init__(self):
+        from snn_cl.events.emulator import EmulatorParams
+
+        if not isinstance(self.emulator, EmulatorParams):
+            raise ValueError(f"SyntheticParams.emulator must be an EmulatorParams, got {type(self.emulator).__name__}")
         for name in ("sensor_width", "sensor_height"):
             if not (isinstance(getattr(self, name), (int, np.integer)) and getattr(self, name) >= 8):
                 raise ValueError(f"SyntheticParams.{name} must be an integer >= 8, got {getattr(self, name)!r}")

@@ -96,9 +96,13 @@ class VtestDroneParams:
     flow_preset: str = "fast"
     antialias: bool = True
     rgb_size: tuple | None = None
-    emulator: object = field(default_factory=_default_emulator_params)
+    emulator: "EmulatorParams" = field(default_factory=_default_emulator_params)
 
     def __post_init__(self):
+        from snn_cl.events.emulator import EmulatorParams
+
+        if not isinstance(self.emulator, EmulatorParams):
+            raise ValueError(f"VtestDroneParams.emulator must be an EmulatorParams, got {type(self.emulator).__name__}")
         for name in ("sensor_width", "sensor_height", "upsample_factor"):
             value = getattr(self, name)
             if not (isinstance(value, (int, np.integer)) and value >= 1):
