@@ -150,7 +150,7 @@ def test_sparse_and_dense_outer_sum_agree():
     spikes = torch.zeros(300, 40)
     mask = torch.rand(300, 40, generator=g) < 0.01
     spikes[mask] = torch.randint(0, 2, (int(mask.sum()),), generator=g).float() * 2 - 1
-    dense = torch.randn(300, 17, generator=g)
+    dense = torch.randn(300, 70, generator=g)  # rows wider than the spike rows: sparse path eligible
     sparse_path = spike_outer_sum(spikes, dense, sparse_below=0.05)
     dense_path = spike_outer_sum(spikes, dense, sparse_below=0.0)
     assert torch.allclose(sparse_path, spikes.t() @ dense, atol=1e-5)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -174,7 +175,8 @@ class ConvDLBP(nn.Module):
         self.register_buffer("error_current", z(B, P, NE))      # PSC{q Phi c - s}
         self.register_buffer("error_v_pos", z(B, P, NE))
         self.register_buffer("error_v_neg_negated", z(B, P, NE))
-        self._error_masks = (torch.zeros(B, P, NE, dtype=torch.bool), torch.zeros(B, P, NE, dtype=torch.bool))
+        self._coding_z = (z(B * P, M), z(B * P, M))
+        self._error_z = (z(B * P, NE), z(B * P, NE))          # float 0/1 spike indicators of the pair
         self._error_spikes = z(B, P, NE)
         self._error_spikes_step = -1
         self.input_spikes = torch.zeros(B, self.in_channels, self.height, self.width, dtype=torch.bool)
@@ -185,8 +187,8 @@ class ConvDLBP(nn.Module):
         for name in ("step", "input_current", "lateral_current", "coding_v_pos", "coding_v_neg_negated",
                      "coding_spikes", "error_current", "error_v_pos", "error_v_neg_negated"):
             getattr(self, name).zero_()
-        self._error_masks[0].zero_()
-        self._error_masks[1].zero_()
+        for t in (*self._coding_z, *self._error_z):
+            t.zero_()
         self._error_spikes_step = -1
         self.input_spikes.zero_()
         self.input_pairs = torch.zeros(0, dtype=torch.int64)
@@ -215,9 +217,7 @@ class ConvDLBP(nn.Module):
         if not self.error_layer:
             raise RuntimeError("ConvDLBP: error_spikes needs error_layer=True")
         if self._error_spikes_step != int(self.step):
-            e = self._error_spikes
-            e.copy_(self._error_masks[0])
-            e.sub_(self._error_masks[1].to(e.dtype))
+            torch.sub(self._error_z[0], self._error_z[1], out=self._error_spikes.view(self._error_z[0].shape))
             self._error_spikes_step = int(self.step)
         return self._error_spikes
 
@@ -276,7 +276,7 @@ class ConvDLBP(nn.Module):
             b, pix = active // CHW, active % CHW
             pairs = self._pair_table[pix]
             pairs = (pairs + (b * (P * N))[:, None])[pairs >= 0]
-            flat = torch.sort(pairs).values
+            flat = torch.from_numpy(np.sort(pairs.numpy()))  # numpy's sort is ~4x torch's here
         else:
             flat = torch.zeros(0, dtype=torch.int64)
         self.input_pairs = flat
@@ -291,27 +291,26 @@ class ConvDLBP(nn.Module):
             a_in.add_(F.embedding_bag(n, self._phi_in, offsets, mode="sum"))
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
         z_pos, z_neg = lif_pp_step_(j_c, self.coding_v_pos.view(B * P, M), self.coding_v_neg_negated.view(B * P, M),
-                                    float(p_lif.alpha), float(p_lif.v_th))
-        c = self.coding_spikes.view(B * P, M)
-        c.copy_(z_pos)
-        c.sub_(z_neg.to(c.dtype))
-        any_c = bool(z_pos.any()) or bool(z_neg.any())
+                                    float(p_lif.alpha), float(p_lif.v_th), *self._coding_z)
+        c = torch.sub(z_pos, z_neg, out=self.coding_spikes.view(B * P, M))
+        any_c = bool(c.any())
         lat = self.lateral_current.view(B * P, M)
-        lat.mul_(beta)
         if any_c:
-            lat.addmm_(c, self._lat_mat)
+            lat.addmm_(c, self._lat_mat, beta=beta)  # beta * PSC + gain * (-q W c), one pass
+        else:
+            lat.mul_(beta)
 
         # error layer: J_e = PSC{q Phi c - s}
         if self.error_layer:
             j_e = self.error_current.view(B * P, N)
-            j_e.mul_(beta)
             if any_c:
-                j_e.addmm_(c, self._phi_out)
+                j_e.addmm_(c, self._phi_out, beta=beta)
+            else:
+                j_e.mul_(beta)
             if flat.numel():
                 j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -self.psc_params.gain))
-            zp, zn = lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
-                                  float(p_lif.alpha), float(p_lif.v_th))
-            self._error_masks = (zp.view(B, P, N), zn.view(B, P, N))
+            lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
+                         float(p_lif.alpha), float(p_lif.v_th), *self._error_z)
         self.step += 1
         return self.coding_spike_map
 

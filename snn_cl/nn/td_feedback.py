@@ -76,9 +76,7 @@ class TDFeedbackSynapse(nn.Module):
         v = self._as_rows(v.detach()).to(torch.float32) * self.v_gain
         p = self.lif_params
         z_pos, z_neg = lif_pp_step_(v.contiguous(), self.v_pos, self.v_neg_negated, float(p.alpha), float(p.v_th))
-        u = self.td_spikes
-        u.copy_(z_pos)
-        u.sub_(z_neg.to(u.dtype))
+        u = torch.sub(z_pos, z_neg, out=self.td_spikes)
         sp = self.params
         s = net.input_spikes.to(torch.float32)
         self.u_pre_trace.mul_(sp.decay_plus).add_(u)      # includes this step (tau = 0 potentiates)

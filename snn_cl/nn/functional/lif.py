@@ -109,19 +109,26 @@ def lif_pp_step(input_current: torch.Tensor, state: LIFppState, p: LIFParameters
 
 
 def lif_pp_step_(input_current: torch.Tensor, v_pos: torch.Tensor, v_neg_negated: torch.Tensor,
-                 alpha: float, v_th: float):
+                 alpha: float, v_th: float, z_pos: torch.Tensor | None = None,
+                 z_neg: torch.Tensor | None = None):
     """In-place push-pull step for the large layers (same arithmetic as :func:`lif_pp_step`, reset 0).
 
-    ``v_neg_negated`` holds ``-v_neg``: ``u + a (J - u) == -(v_neg + a (-J - v_neg))`` exactly in IEEE
+    ``v_neg_negated`` holds ``-v_neg``: ``lerp(u, J, a) == -lerp(v_neg, -J, a)`` exactly in IEEE
     arithmetic, so both membranes move with one ``lerp_`` towards ``J`` and no ``-J`` temporary is
-    needed. Returns the boolean spike masks ``(z_pos, z_neg)``; the membranes are updated in place.
+    needed. Spikes are written as float 0/1 indicators into ``z_pos`` / ``z_neg`` (allocated if None;
+    float comparisons and the reset ``v <- v - v * z`` avoid slow boolean kernels, and ``v - v = 0``
+    exactly). Returns ``(z_pos, z_neg)``; the membranes are updated in place.
     """
+    if z_pos is None:
+        z_pos = torch.empty_like(v_pos)
+    if z_neg is None:
+        z_neg = torch.empty_like(v_pos)
     v_pos.lerp_(input_current, alpha)  # same kernel as lif_step: bit-identical membranes
     v_neg_negated.lerp_(input_current, alpha)
-    z_pos = v_pos >= v_th
-    z_neg = v_neg_negated <= -v_th
-    v_pos.masked_fill_(z_pos, 0.0)
-    v_neg_negated.masked_fill_(z_neg, 0.0)
+    torch.ge(v_pos, v_th, out=z_pos)
+    torch.le(v_neg_negated, -v_th, out=z_neg)
+    v_pos.addcmul_(v_pos, z_pos, value=-1.0)
+    v_neg_negated.addcmul_(v_neg_negated, z_neg, value=-1.0)
     return z_pos, z_neg
 
 

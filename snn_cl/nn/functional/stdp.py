@@ -99,11 +99,15 @@ class STDPTraceState(NamedTuple):
 def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: float = 0.05) -> torch.Tensor:
     """``spikes^T @ dense`` summed over rows: ``[R, a]`` x ``[R, b]`` -> ``[a, b]``.
 
-    The spike factor is mostly zeros; below ``sparse_below`` density the cost follows the spike count
+    The spike factor is mostly zeros; when its rows are narrower than ``dense``'s (``a < b``, e.g.
+    coding spikes against error traces) and below ``sparse_below`` density, the cost follows the spike count
     (``embedding_bag`` sums the rows of ``dense`` at each spike, grouped by spike column, with the spike
     signs as weights, and allocates no ``[nnz, b]`` temporary), otherwise one GEMM.
     """
     a, b = spikes.shape[1], dense.shape[1]
+    if a >= b:
+        # gathering rows of length b < a does not beat the GEMM; skip even counting the spikes
+        return spikes.to(dense.dtype).t() @ dense
     nnz = int(torch.count_nonzero(spikes))
     if nnz == 0:
         return torch.zeros(a, b, dtype=dense.dtype, device=dense.device)
