@@ -39,16 +39,23 @@ def _info(args) -> int:
     return status
 
 
-def _delegate(module: str):
-    def run(args) -> int:
-        import importlib
-
-        return int(importlib.import_module(module).main(args.rest) or 0)
-
-    return run
+# subcommand -> (module whose main(argv) does the work, help text)
+DELEGATED = {
+    "fetch-assets": ("snn_cl.assets", "locate or fetch the real assets (vtest.avi, DAVIS346 clip, detector)"),
+    "build-vtest-drone": ("snn_cl.data.vtest_drone", "build (or reuse) the three vtest-drone sequences"),
+    "preview": ("snn_cl.data.preview", "render a sequence as an image strip or a video"),
+    "calibrate-emulator": ("snn_cl.events.calibration", "fit emulator thresholds to a real DAVIS recording"),
+}
 
 
 def main(argv=None) -> int:
+    import importlib
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in DELEGATED:
+        # the module parses its own options (argparse.REMAINDER would reject leading --flags)
+        return int(importlib.import_module(DELEGATED[argv[0]][0]).main(argv[1:]) or 0)
+
     parser = argparse.ArgumentParser(prog="snn-cl", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -57,15 +64,8 @@ def main(argv=None) -> int:
     info.add_argument("--sort", action="store_true", help="sort events by time instead of refusing")
     info.set_defaults(func=_info)
 
-    for name, module, text in [
-        ("fetch-assets", "snn_cl.assets", "locate or fetch the real assets (vtest.avi, DAVIS346 clip, detector)"),
-        ("build-vtest-drone", "snn_cl.data.vtest_drone", "build (or reuse) the three vtest-drone sequences"),
-        ("preview", "snn_cl.data.preview", "render a sequence as an image strip or a video"),
-        ("calibrate-emulator", "snn_cl.events.calibration", "fit emulator thresholds to a real DAVIS recording"),
-    ]:
-        p = sub.add_parser(name, help=text, add_help=False)
-        p.add_argument("rest", nargs=argparse.REMAINDER)
-        p.set_defaults(func=_delegate(module))
+    for name, (_, text) in DELEGATED.items():
+        sub.add_parser(name, help=f"{text} (options: snn-cl {name} --help)")
 
     args = parser.parse_args(argv)
     return args.func(args)
