@@ -114,13 +114,11 @@ def content_hash(params, code_version: str = CODE_VERSION) -> str:
 
 
 def default_cache_dir() -> Path:
-    """Where built sequences are cached: ``$SNN_CL_CACHE``, else ``$XDG_CACHE_HOME/snn_cl``,
-    else ``~/.cache/snn_cl``; with a ``sequences`` subfolder."""
-    root = os.environ.get("SNN_CL_CACHE")
-    if not root:
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        root = os.path.join(xdg, "snn_cl") if xdg else os.path.join(os.path.expanduser("~"), ".cache", "snn_cl")
-    return Path(root) / "sequences"
+    """Where built sequences are cached: ``snn_cl.assets.cache_dir() / "sequences"``, i.e.
+    ``$SNN_CL_CACHE``, else ``$XDG_CACHE_HOME/snn_cl``, else ``~/.cache/snn_cl``."""
+    from snn_cl.assets import cache_dir
+
+    return Path(cache_dir()) / "sequences"
 
 
 def _check_events(events) -> np.ndarray:
