@@ -175,23 +175,26 @@ class ConvDLBP(nn.Module):
         self.register_buffer("error_current", z(B, P, NE))      # PSC{q Phi c - s}
         self.register_buffer("error_v_pos", z(B, P, NE))
         self.register_buffer("error_v_neg_negated", z(B, P, NE))
-        self._coding_z = (z(B * P, M), z(B * P, M))
-        self._error_z = (z(B * P, NE), z(B * P, NE))          # float 0/1 spike indicators of the pair
-        self._error_spikes = z(B, P, NE)
+        # float 0/1 spike indicators of the push-pull pairs (non-persistent buffers: they follow .to())
+        for name, shape in (("_coding_z_pos", (B * P, M)), ("_coding_z_neg", (B * P, M)),
+                            ("_error_z_pos", (B * P, NE)), ("_error_z_neg", (B * P, NE)),
+                            ("_error_spikes", (B, P, NE))):
+            self.register_buffer(name, z(*shape), persistent=False)
         self._error_spikes_step = -1
-        self.input_spikes = torch.zeros(B, self.in_channels, self.height, self.width, dtype=torch.bool)
-        self.input_pairs = torch.zeros(0, dtype=torch.int64)
+        self.register_buffer("input_spikes", torch.zeros(B, self.in_channels, self.height, self.width,
+                                                         dtype=torch.bool), persistent=False)
+        self.register_buffer("input_pairs", torch.zeros(0, dtype=torch.int64), persistent=False)
 
     def reset_state(self) -> None:
         """Set membranes, currents, the step count and all attached rules' traces back to rest."""
         for name in ("step", "input_current", "lateral_current", "coding_v_pos", "coding_v_neg_negated",
                      "coding_spikes", "error_current", "error_v_pos", "error_v_neg_negated"):
             getattr(self, name).zero_()
-        for t in (*self._coding_z, *self._error_z):
+        for t in (self._coding_z_pos, self._coding_z_neg, self._error_z_pos, self._error_z_neg):
             t.zero_()
         self._error_spikes_step = -1
         self.input_spikes.zero_()
-        self.input_pairs = torch.zeros(0, dtype=torch.int64)
+        self.input_pairs = self.input_pairs[:0]
         for rule in self.plasticity.values():
             rule.reset_state()
 
@@ -199,7 +202,8 @@ class ConvDLBP(nn.Module):
     @property
     def lateral_weights(self) -> torch.Tensor:
         """``W = eta_1 W~ - I_M`` (eq. ``infer``)."""
-        return self.eta1 * self.w_tilde - torch.eye(self.n_kernels, dtype=self.w_tilde.dtype)
+        return self.eta1 * self.w_tilde - torch.eye(self.n_kernels, dtype=self.w_tilde.dtype,
+                                                          device=self.w_tilde.device)
 
     def parameter_count(self) -> int:
         """Number of learned values (Phi and W~): 64*1800 + 64*64 = 119,296 at the paper size."""
@@ -217,18 +221,18 @@ class ConvDLBP(nn.Module):
         if not self.error_layer:
             raise RuntimeError("ConvDLBP: error_spikes needs error_layer=True")
         if self._error_spikes_step != int(self.step):
-            torch.sub(self._error_z[0], self._error_z[1], out=self._error_spikes.view(self._error_z[0].shape))
+            torch.sub(self._error_z_pos, self._error_z_neg, out=self._error_spikes.view(self._error_z_pos.shape))
             self._error_spikes_step = int(self.step)
         return self._error_spikes
 
     def patch_input(self) -> torch.Tensor:
         """This step's input unfolded per patch, ``[B, P, N]`` float 0/1 (the ``s`` each patch sees)."""
-        out = torch.zeros(self.batch_size * self.n_patches * self.n_inputs)
+        out = torch.zeros(self.batch_size * self.n_patches * self.n_inputs, device=self.phi.device)
         out[self.input_pairs] = 1.0
         return out.view(self.batch_size, self.n_patches, self.n_inputs)
 
     def _refresh(self) -> None:
-        key = (self.phi._version, self.w_tilde._version)
+        key = (self.phi._version, self.w_tilde._version, self.phi.data_ptr(), self.w_tilde.data_ptr())
         if key == self._cache_key:
             return
         with torch.no_grad():
@@ -238,7 +242,7 @@ class ConvDLBP(nn.Module):
             self._phi_in = (g * self.eta1) * self.phi.detach()                    # rows gathered per active pixel
             self._phi_out = ((g * q) * self.phi.detach().t()).contiguous()          # Phi c into the error current
             self._lat_mat = (-(g * q) * self.lateral_weights.t()).contiguous()      # -q W c into the coding current
-        self._cache_key = (self.phi._version, self.w_tilde._version)
+        self._cache_key = (self.phi._version, self.w_tilde._version, self.phi.data_ptr(), self.w_tilde.data_ptr())
 
     # ------------------------------------------------------------------ dynamics
     def _check_input(self, spikes: torch.Tensor) -> torch.Tensor:
@@ -258,7 +262,7 @@ class ConvDLBP(nn.Module):
                 spikes = spikes != 0
             else:
                 raise ValueError(f"ConvDLBP: expected bool or numeric input spikes, got dtype {spikes.dtype}")
-        return spikes
+        return spikes.to(self.phi.device)
 
     @torch.no_grad()
     def forward(self, spikes: torch.Tensor) -> torch.Tensor:
@@ -276,9 +280,12 @@ class ConvDLBP(nn.Module):
             b, pix = active // CHW, active % CHW
             pairs = self._pair_table[pix]
             pairs = (pairs + (b * (P * N))[:, None])[pairs >= 0]
-            flat = torch.from_numpy(np.sort(pairs.numpy()))  # numpy's sort is ~4x torch's here
+            if pairs.is_cuda:
+                flat = torch.sort(pairs).values
+            else:
+                flat = torch.from_numpy(np.sort(pairs.numpy()))  # numpy's sort is ~4x torch's on CPU
         else:
-            flat = torch.zeros(0, dtype=torch.int64)
+            flat = self.input_pairs[:0]
         self.input_pairs = flat
 
         # coding layer: J_c = PSC{eta_1 Phi^T s} + PSC{-q W c_prev}
@@ -287,11 +294,11 @@ class ConvDLBP(nn.Module):
         if flat.numel():
             bp = flat // N
             n = flat - bp * N
-            offsets = torch.searchsorted(bp, torch.arange(B * P))
+            offsets = torch.searchsorted(bp, torch.arange(B * P, device=bp.device))
             a_in.add_(F.embedding_bag(n, self._phi_in, offsets, mode="sum"))
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
         z_pos, z_neg = lif_pp_step_(j_c, self.coding_v_pos.view(B * P, M), self.coding_v_neg_negated.view(B * P, M),
-                                    float(p_lif.alpha), float(p_lif.v_th), *self._coding_z)
+                                    float(p_lif.alpha), float(p_lif.v_th), self._coding_z_pos, self._coding_z_neg)
         c = torch.sub(z_pos, z_neg, out=self.coding_spikes.view(B * P, M))
         any_c = bool(c.any())
         lat = self.lateral_current.view(B * P, M)
@@ -308,9 +315,10 @@ class ConvDLBP(nn.Module):
             else:
                 j_e.mul_(beta)
             if flat.numel():
-                j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -self.psc_params.gain))
+                j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -self.psc_params.gain,
+                                                                  device=flat.device))
             lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
-                         float(p_lif.alpha), float(p_lif.v_th), *self._error_z)
+                         float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg)
         self.step += 1
         return self.coding_spike_map
 

@@ -37,7 +37,8 @@ class LateralSTDP(PlasticityRule):
 
     def _init_state(self, module):
         c = module.coding_spikes
-        self.register_buffer("code_rate", torch.zeros(c.reshape(-1, c.shape[-1]).shape, dtype=torch.float32))
+        self.register_buffer("code_rate", torch.zeros(c.reshape(-1, c.shape[-1]).shape, dtype=torch.float32,
+                                                             device=c.device))
 
     def update(self, module):
         f = self.rate_filter

@@ -47,7 +47,7 @@ class TDFeedbackSynapse(nn.Module):
         self.params, self.weight_decay, self.enabled = params, float(weight_decay), bool(enabled)
         B, P, M = net.batch_size, net.n_patches, net.n_kernels
         C, H, W = net.in_channels, net.height, net.width
-        z = lambda *s: torch.zeros(*s, dtype=torch.float32)
+        z = lambda *s: torch.zeros(*s, dtype=torch.float32, device=net.phi.device)
         self.register_buffer("v_pos", z(B, P, M))
         self.register_buffer("v_neg_negated", z(B, P, M))
         self.register_buffer("u_pre_trace", z(B, P, M))     # tau+
@@ -92,7 +92,7 @@ class TDFeedbackSynapse(nn.Module):
     def _learn(self, net, u):
         sp = self.params
         B, P, M, N = net.batch_size, net.n_patches, net.n_kernels, net.n_inputs
-        dw = torch.zeros(N, M)
+        dw = torch.zeros(N, M, device=net.phi.device)
         flat = net.input_pairs
         if flat.numel():
             # post s (each active (patch, offset) pair), pre u: A+ x_u - A- y_u summed into row n
@@ -101,7 +101,7 @@ class TDFeedbackSynapse(nn.Module):
             n = flat - bp * N
             order = torch.argsort(n, stable=True)
             n_sorted = n[order]
-            offsets = torch.searchsorted(n_sorted, torch.arange(N))
+            offsets = torch.searchsorted(n_sorted, torch.arange(N, device=n_sorted.device))
             dw += F.embedding_bag(bp[order], z_u, offsets, mode="sum")
         u_rows = u.view(B * P, M)
         if bool(u_rows.any()):
