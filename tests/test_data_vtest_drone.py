@@ -160,3 +160,35 @@ def test_build_all_caches_and_reuses(tmp_path, monkeypatch, vtest_path):
     build_vtest_drone(cache_dir=tmp_path, params=params.replace(pan_speed_px_s=30.0), video=vtest_path,
                       progress=False, indices=(0,))
     assert calls == [(0, 4), (4, 8), (0, 4)]  # a different build is not served from the cache
+
+
+def test_bins_set_fraction_counts_distinct_bins_after_halving():
+    from snn_cl.data.vtest_drone import bins_set_fraction
+    from snn_cl.events.types import SensorSize, make_events
+
+    # 8x6 sensor -> 4x3 after halving: 2 x 3 x 4 = 24 bins per 5 ms step
+    events = make_events(
+        [0, 1000, 4999, 10_000, 10_001, 12_000, 14_000],
+        [0, 1, 0, 7, 7, 2, 2],
+        [0, 1, 1, 5, 5, 2, 2],
+        [1, 1, 1, 0, 1, 1, 1],
+    )
+    fraction = bins_set_fraction(events, SensorSize(8, 6), dt_us=5000, steps_per_chunk=2)
+    np.testing.assert_allclose(fraction, [1 / 24, 0.0, 3 / 24])
+
+
+def test_command_line_builds_caches_and_reports(tmp_path, monkeypatch, capsys, vtest_path):
+    monkeypatch.setattr(vtest_drone, "VTEST_DRONE_SPLITS", ((0, 3), (3, 6), (6, 9)))
+    monkeypatch.setenv("SNN_CL_ASSETS", str(vtest_path.parent))
+    small = SMALL.replace(upsample_factor=4)
+    monkeypatch.setattr(vtest_drone, "VtestDroneParams", lambda: small)
+    args = ["--cache-dir", str(tmp_path / "cache"), "--indices", "1", "--no-progress", "--preview", str(tmp_path / "pv")]
+    assert vtest_drone.main(args) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("vtest-drone-1: ") and "M events/s" in out and "bins set per 5 ms" in out
+    assert (tmp_path / "pv" / "vtest-drone-1.png").is_file()
+    (folder,) = list((tmp_path / "cache").iterdir())
+    stamp = (folder / "sequence.json").stat().st_mtime_ns
+    assert vtest_drone.main(args) == 0  # second run: served from the cache, not rewritten
+    assert list((tmp_path / "cache").iterdir()) == [folder]
+    assert (folder / "sequence.json").stat().st_mtime_ns == stamp
