@@ -99,7 +99,8 @@ def main():
         bench(label, lambda: zip(frames, times), n, simulated_s, params, args.repeat)
     # end to end: DIS upsampling streamed into the emulator
     bench("DIS upsampling + emulator, streamed",
-          lambda: upsample_frames(source, source_times, factor=args.factor), n, simulated_s, EmulatorParams(), 1)
+          lambda: upsample_frames(source, source_times, factor=args.factor), n, simulated_s,
+          EmulatorParams(), args.repeat)
 
 
 if __name__ == "__main__":
