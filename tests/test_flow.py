@@ -37,6 +37,22 @@ def test_dis_middle_frame_beats_linear_cross_fade():
     assert err_dis < 0.3 * err_linear
 
 
+def test_dis_handles_sub_pixel_diagonal_motion():
+    big = texture()
+
+    def view(dx, dy):  # the texture seen through a window moved by (dx, dy) px
+        shift = np.float32([[1, 0, -(20 + dx)], [0, 1, -(12 + dy)]])
+        return cv2.warpAffine(big, shift, (128, 96), flags=cv2.INTER_CUBIC)
+
+    frame0, frame1, truth = view(0, 0), view(5, 3), view(2.5, 1.5)
+    err = {}
+    for method in ("dis", "linear"):
+        middle = list(upsample_frames([frame0, frame1], [0, 1000], factor=2, method=method))[1][0]
+        err[method] = np.abs(middle.astype(float) - truth.astype(float))[8:-8, 8:-8].mean()
+    assert err["linear"] > 4.0
+    assert err["dis"] < 0.25 * err["linear"]
+
+
 def test_timestamps_evenly_spaced_and_endpoints_are_the_source_frames():
     frame0, frame1, _ = translating_pair()
     frame2 = np.roll(frame1, 3, axis=1)
