@@ -186,6 +186,11 @@ def make_room_canvas(width: int, height: int, seed: int = 0) -> tuple[np.ndarray
 
 
 # ------------------------------------------------------------------------------ people
+# one step = the feet's spread at full swing: 2 · leg (0.5 h) · sin(28°) ≈ 0.47 h; a gait cycle is
+# two steps, so cadence = speed / (2 · step) keeps the stance foot nearly still on the floor
+_SWING = math.radians(28.0)  # hip angle at the ends of a step
+_STEP_LENGTH = 2 * 0.5 * math.sin(_SWING)
+
 @dataclass(frozen=True)
 class Walker:
     """One walking person, in canvas coordinates.
@@ -210,15 +215,32 @@ class Walker:
     hair: tuple
 
     def skeleton(self, t_s: float) -> dict:
-        """Joint positions (canvas px) at ``t_s``: the articulated gait."""
+        """Joint positions (canvas px) at ``t_s``: the articulated gait.
+
+        Each leg spends half of the gait cycle in stance — straight, its foot on the floor and
+        moving back relative to the hip at exactly the walking speed, so it stays still on the
+        ground — and half in swing, where the foot returns forward along a cosine while the knee
+        flexes up to 40°.  The hip rides on the straight stance leg (its natural bob); each arm
+        swings opposite to the leg on its side.
+        """
         x, facing = self._x_and_facing(t_s)
         h = self.height
-        phi = 2 * np.pi * self.cadence_hz * t_s + self.phase
-        bob = 0.012 * h * math.cos(2 * phi)
-        hip = np.array([x, self.foot_y - 0.50 * h + bob])
-        shoulder = np.array([x + facing * 0.02 * h, self.foot_y - 0.81 * h + bob])
-        head = np.array([x + facing * 0.03 * h, self.foot_y - 0.92 * h + bob])
-        swing = math.radians(28.0)
+        leg = 0.5 * h
+        half_step = leg * math.sin(_SWING)  # foot ahead of / behind the hip at the ends of a step
+        cycles = self.cadence_hz * t_s + self.phase / (2 * np.pi)
+        legs = {}
+        for side, offset in (("near", 0.0), ("far", 0.5)):
+            u = (cycles + offset) % 1.0
+            if u < 0.5:  # stance: the foot travels back linearly, -4·half_step·cadence = -speed
+                legs[side] = (half_step * (1.0 - 4.0 * u), 0.0, True)
+            else:  # swing: the foot comes forward smoothly, the knee flexes
+                progress = (u - 0.5) / 0.5
+                legs[side] = (-half_step * math.cos(np.pi * progress), math.radians(40.0) * math.sin(np.pi * progress), False)
+        stance_reach = next(reach for reach, _, on_floor in legs.values() if on_floor)
+        hip_y = self.foot_y - math.sqrt(leg * leg - stance_reach * stance_reach)
+        hip = np.array([x, hip_y])
+        shoulder = np.array([x + facing * 0.02 * h, hip_y - 0.31 * h])
+        head = np.array([x + facing * 0.03 * h, hip_y - 0.42 * h])
 
         def limb(root, angle, bend, l1, l2):
             # angles from the downward vertical, positive = forward (towards the facing side)
@@ -227,13 +249,12 @@ class Walker:
             return knee, end
 
         joints = {"hip": hip, "shoulder": shoulder, "head": head}
-        for side, sign in (("near", 1.0), ("far", -1.0)):
-            s = math.sin(phi) * sign
-            # the knee flexes while the leg swings forward (hip angle rising), the shin trails
-            knee_bend = math.radians(40.0) * max(0.0, sign * math.cos(phi))
-            joints[f"knee_{side}"], joints[f"foot_{side}"] = limb(hip, swing * s, knee_bend, 0.25 * h, 0.25 * h)
-            elbow_bend = math.radians(20.0 + 15.0 * max(0.0, -s))
-            joints[f"elbow_{side}"], joints[f"hand_{side}"] = limb(shoulder, -0.8 * swing * s, -elbow_bend, 0.16 * h, 0.15 * h)
+        for side, (reach, knee_bend, _) in legs.items():
+            thigh = math.asin(max(-1.0, min(1.0, reach / leg)))
+            joints[f"knee_{side}"], joints[f"foot_{side}"] = limb(hip, thigh, knee_bend, 0.25 * h, 0.25 * h)
+            arm = -0.8 * thigh  # opposite to the same side's leg
+            elbow_bend = math.radians(20.0 + 15.0 * max(0.0, arm / _SWING))
+            joints[f"elbow_{side}"], joints[f"hand_{side}"] = limb(shoulder, arm, -elbow_bend, 0.16 * h, 0.15 * h)
         return joints
 
     def _x_and_facing(self, t_s: float) -> tuple[float, int]:
@@ -358,7 +379,7 @@ class SyntheticScene:
             self.walkers.append(Walker(
                 x_start=rng.uniform(margin, cw - margin), foot_y=foot_y, height=height, speed=speed,
                 direction=int(rng.choice([-1, 1])), x_min=margin, x_max=cw - margin,
-                cadence_hz=speed / (0.8 * height), phase=rng.uniform(0, 2 * np.pi),
+                cadence_hz=speed / (2 * _STEP_LENGTH * height), phase=rng.uniform(0, 2 * np.pi),
                 skin=_colour(rng, 120, 240), shirt=_colour(rng, 20, 240), trousers=_colour(rng, 20, 160),
                 hair=_colour(rng, 10, 90),
             ))
