@@ -192,3 +192,17 @@ def test_command_line_builds_caches_and_reports(tmp_path, monkeypatch, capsys, v
     assert vtest_drone.main(args) == 0  # second run: served from the cache, not rewritten
     assert list((tmp_path / "cache").iterdir()) == [folder]
     assert (folder / "sequence.json").stat().st_mtime_ns == stamp
+
+
+def test_flow_on_the_window_region_matches_flow_on_the_full_frame(short_sequence, vtest_path):
+    full = build_vtest_drone_sequence((100, 110), seed=3, params=SMALL.replace(flow_region="full"), video=vtest_path,
+                                      progress=False)
+    region = short_sequence  # the default, flow_region="window"
+    np.testing.assert_array_equal(region.frames, full.frames)
+    assert region.events.size == pytest.approx(full.events.size, rel=0.02)
+    pixels = 173 * 130
+
+    def counts(seq):
+        return np.bincount(seq.events["y"].astype(np.int64) * 173 + seq.events["x"], minlength=pixels)
+
+    assert np.corrcoef(counts(region), counts(full))[0, 1] > 0.99

@@ -80,6 +80,9 @@ class VtestDroneParams:
         flow_preset: DIS preset (``"ultrafast"``, ``"fast"``, ``"medium"``).  ``"fast"``: on
             frames 300–329 it gave a 1.15× frame-rate rhythm against 1.14× for ``"medium"``
             (1.19× ``"ultrafast"``) at 0.56× the build time (docs/data.md).
+        flow_region: ``"window"`` interpolates each 100 ms interval only on the region the crop
+            window sweeps in it (plus ``flow_margin_px``), ``"full"`` on the whole 768×576 frame.
+        flow_margin_px: margin of that region, source pixels (DIS is less exact near borders).
         antialias: low-pass the source before shrinking it into the sensor view.
         rgb_size: ``(width, height)`` of the oracle frames, or ``None`` for the mean native
             window size of the sequence (aspect ratio of the sensor).
@@ -94,6 +97,8 @@ class VtestDroneParams:
     upsample_factor: int = 20
     interpolation: str = "dis"
     flow_preset: str = "fast"
+    flow_region: str = "window"
+    flow_margin_px: int = 32
     antialias: bool = True
     rgb_size: tuple | None = None
     emulator: "EmulatorParams" = field(default_factory=_default_emulator_params)
@@ -107,6 +112,10 @@ class VtestDroneParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, np.integer)) and value >= 1):
                 raise ValueError(f"VtestDroneParams.{name} must be an integer >= 1, got {value!r}")
+        if self.flow_region not in ("window", "full"):
+            raise ValueError(f"VtestDroneParams.flow_region must be 'window' or 'full', got {self.flow_region!r}")
+        if not (isinstance(self.flow_margin_px, (int, np.integer)) and self.flow_margin_px >= 0):
+            raise ValueError(f"VtestDroneParams.flow_margin_px must be an integer >= 0, got {self.flow_margin_px!r}")
         if self.interpolation not in ("dis", "linear"):
             raise ValueError(f"VtestDroneParams.interpolation must be 'dis' or 'linear', got {self.interpolation!r}")
         if self.rgb_size is not None and (len(self.rgb_size) != 2 or min(self.rgb_size) < 1):
@@ -172,6 +181,44 @@ def _mean_window_size(trajectory, times_s, sensor: SensorSize) -> tuple[int, int
     return width, int(round(width * sensor.height / sensor.width))
 
 
+def _upsampled_source(grey_frames, frame_times, trajectory, params, flow_options):
+    """Yield ``(frame, t_us, (x, y))``: upsampled source frames (or regions of them at offset ``(x, y)``).
+
+    ``flow_region="full"`` interpolates whole source frames in one stream.  ``"window"`` (the
+    default) interpolates each source interval on the region the crop window sweeps during it,
+    plus a margin, so optical flow runs on ~half the pixels; the source frames themselves are
+    yielded once each.
+    """
+    from snn_cl.events.flow import upsample_frames
+
+    factor = params.upsample_factor
+    if params.flow_region == "full":
+        for frame, t_us in upsample_frames(grey_frames, frame_times, factor=factor, method=params.interpolation,
+                                           **flow_options):
+            yield frame, t_us, (0, 0)
+        return
+    margin = params.flow_margin_px
+    previous = None
+    for k, frame in enumerate(grey_frames):
+        if previous is None:
+            yield frame, int(frame_times[0]), (0, 0)  # the first frame only sets the emulator's references
+            previous = frame
+            continue
+        t0, t1 = int(frame_times[k - 1]), int(frame_times[k])
+        windows = trajectory.window_at(np.linspace(t0, t1, factor + 1) * 1e-6)
+        height, width = frame.shape[:2]
+        x0 = max(int(np.floor(windows[:, 0].min())) - margin, 0)
+        y0 = max(int(np.floor(windows[:, 1].min())) - margin, 0)
+        x1 = min(int(np.ceil((windows[:, 0] + windows[:, 2]).max())) + margin, width)
+        y1 = min(int(np.ceil((windows[:, 1] + windows[:, 3]).max())) + margin, height)
+        pair = (np.ascontiguousarray(previous[y0:y1, x0:x1]), np.ascontiguousarray(frame[y0:y1, x0:x1]))
+        stream = upsample_frames(pair, (t0, t1), factor=factor, method=params.interpolation, **flow_options)
+        next(stream)  # the interval's first frame was yielded by the previous interval
+        for region, t_us in stream:
+            yield region, t_us, (x0, y0)
+        previous = frame
+
+
 def build_vtest_drone_sequence(
     frame_range=(0, 265),
     seed: int = 0,
@@ -192,7 +239,6 @@ def build_vtest_drone_sequence(
     from tqdm.auto import tqdm
 
     from snn_cl.events.emulator import DVSEmulator
-    from snn_cl.events.flow import upsample_frames
 
     params = VtestDroneParams() if params is None else params
     start, stop = (int(v) for v in frame_range)
@@ -231,10 +277,10 @@ def build_vtest_drone_sequence(
     chunks = []
     total = (n - 1) * params.upsample_factor + 1
     bar = tqdm(total=total, disable=not progress, desc=name or f"vtest-drone {start}-{stop - 1}", unit="frame")
-    upsampled = upsample_frames(grey_source(), frame_times, factor=params.upsample_factor,
-                                method=params.interpolation, **({"preset": params.flow_preset} if params.interpolation == "dis" else {}))
-    for frame, t_us in upsampled:
+    flow_options = {"preset": params.flow_preset} if params.interpolation == "dis" else {}
+    for frame, t_us, offset in _upsampled_source(grey_source(), frame_times, trajectory, params, flow_options):
         window = trajectory.window_at(t_us * 1e-6)
+        window[:2] -= offset  # the frame is a region of the source starting at offset
         view = crop_window(frame, window, (sensor.width, sensor.height), antialias=params.antialias,
                            to_float=1.0 / 255.0)
         np.clip(view, 0.0, 1.0, out=view)  # bilinear/Gaussian rounding may overshoot 1 by an ulp
