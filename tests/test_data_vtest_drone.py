@@ -206,3 +206,23 @@ def test_flow_on_the_window_region_matches_flow_on_the_full_frame(short_sequence
         return np.bincount(seq.events["y"].astype(np.int64) * 173 + seq.events["x"], minlength=pixels)
 
     assert np.corrcoef(counts(region), counts(full))[0, 1] > 0.99
+
+
+def test_events_pan_speed_correlation_reads_the_frame_windows():
+    from snn_cl.data.sequence import Sequence
+    from snn_cl.data.vtest_drone import _events_pan_speed_correlation
+    from snn_cl.events.types import SensorSize, make_events
+
+    # the window moves 0, 2, 6, 4 px per 100 ms (width 346 = sensor width: 1 view px per source px)
+    x0 = np.cumsum([0.0, 0.0, 2.0, 6.0, 4.0])
+    windows = np.stack([x0, np.zeros(5), np.full(5, 346.0), np.full(5, 260.0)], axis=1)
+    per_interval = [5, 25, 65, 45]  # 5 + speed in px/s (speeds 0, 20, 60, 40): perfectly linear
+    t = np.concatenate([k * 100_000 + 1 + np.arange(n) for k, n in enumerate(per_interval)])
+    events = make_events(t, np.zeros(t.size), np.zeros(t.size), np.ones(t.size))
+    seq = Sequence(events, SensorSize(346, 260), None, np.arange(5) * 100_000,
+                   metadata={"frame_windows_source_px": windows})
+    assert _events_pan_speed_correlation(seq) == pytest.approx(1.0)
+    reversed_counts = make_events(np.concatenate([k * 100_000 + 1 + np.arange(n) for k, n in enumerate(per_interval[::-1])]),
+                                  np.zeros(t.size), np.zeros(t.size), np.ones(t.size))
+    seq.events = reversed_counts
+    assert _events_pan_speed_correlation(seq) < 0.0

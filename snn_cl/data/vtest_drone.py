@@ -409,8 +409,25 @@ def vtest_drone_figures(sequence: Sequence) -> dict:
         "rgb_frame_size": list(sequence.frames.shape[1:3][::-1]) if sequence.frames is not None else None,
         "build_time_s": sequence.metadata.get("build_time_s"),
     }
+    out["events_pan_speed_corr"] = _events_pan_speed_correlation(sequence)
     out.update({f"trajectory_{k}": v for k, v in sequence.metadata.get("trajectory", {}).items()})
     return out
+
+
+def _events_pan_speed_correlation(sequence: Sequence) -> float:
+    """Pearson correlation, over source intervals, of the event count with the window-centre
+    speed in sensor px/s (SPEC sec. 3: background events track pan speed)."""
+    windows = np.asarray(sequence.metadata.get("frame_windows_source_px", []), dtype=np.float64)
+    if windows.shape[0] < 3 or sequence.events.size == 0:
+        return float("nan")
+    centre = windows[:, :2] + windows[:, 2:] / 2
+    view_scale = sequence.sensor_size.width / (0.5 * (windows[1:, 2] + windows[:-1, 2]))
+    dt_s = np.diff(sequence.frame_times) * 1e-6
+    speed = np.hypot(*np.diff(centre, axis=0).T) * view_scale / dt_s
+    counts = np.histogram(sequence.events["t"], bins=sequence.frame_times)[0]
+    if speed.std() == 0 or counts.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(counts, speed)[0, 1])
 
 
 def main(argv=None) -> int:
@@ -430,6 +447,7 @@ def main(argv=None) -> int:
               f"{figures['events_per_s'] / 1e6:.3f} M events/s (ON {figures['on_fraction']:.2f}); bins set per 5 ms "
               f"step at half size: mean {100 * figures['bins_set_mean']:.2f}% (p10 {100 * figures['bins_set_p10']:.2f}%, "
               f"p90 {100 * figures['bins_set_p90']:.2f}%); frame rhythm {figures['frame_rhythm_ratio']:.2f}x; "
+              f"corr(events, pan speed) {figures['events_pan_speed_corr']:.2f}; "
               f"pan median {figures['trajectory_pan_speed_median_px_s']:.1f} src px/s, zoom "
               f"{figures['trajectory_zoom_min']:.2f}-{figures['trajectory_zoom_max']:.2f}; RGB frames "
               f"{figures['rgb_frame_size'][0]}x{figures['rgb_frame_size'][1]}; build {figures['build_time_s']:.1f} s, "
