@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
-import math
 import os
 import sys
 import time
@@ -34,9 +33,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from snn_cl.events.types import EVENT_DTYPE, SensorSize, empty_events
+from snn_cl.events.types import SensorSize, empty_events
 
-from .sequence import Sequence, content_hash, default_cache_dir, load_or_build
+from .sequence import Sequence, default_cache_dir, load_or_build
 from .trajectory import crop_window, smooth_crop_trajectory
 
 __all__ = [
