@@ -198,3 +198,17 @@ def test_public_names_resolve_lazily():
         assert getattr(data, name) is not None
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         data.nope
+
+
+def test_slice_keeps_events_frames_and_boxes_of_the_interval():
+    seq = _sequence()
+    part = seq.slice(100_000, 250_000)
+    np.testing.assert_array_equal(part.frame_times, [100_000, 200_000])
+    np.testing.assert_array_equal(part.frames, seq.frames[1:3])
+    assert [len(b) for b in part.boxes] == [0, 1]
+    t = part.events["t"]
+    assert t.min() >= 100_000 and t.max() < 250_000
+    assert t.size == int(((seq.events["t"] >= 100_000) & (seq.events["t"] < 250_000)).sum())
+    assert part.metadata["slice_us"] == [100_000, 250_000]
+    with pytest.raises(ValueError, match="t_end > t_start"):
+        seq.slice(5, 5)

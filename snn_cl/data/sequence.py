@@ -253,6 +253,23 @@ class Sequence:
         t = self.events["t"]
         return self.events[np.searchsorted(t, t_start, "left") : np.searchsorted(t, t_end, "left")]
 
+    def slice(self, t_start: int, t_end: int) -> "Sequence":
+        """The part of the sequence with ``t_start <= t < t_end`` (events and frames; times kept)."""
+        if int(t_end) <= int(t_start):
+            raise ValueError(f"slice needs t_end > t_start, got [{t_start}, {t_end})")
+        keep = np.flatnonzero((self.frame_times >= t_start) & (self.frame_times < t_end))
+        meta = dict(self.metadata)
+        meta["slice_us"] = [int(t_start), int(t_end)]
+        windows = meta.get("frame_windows_source_px")
+        if isinstance(windows, list) and len(windows) == self.n_frames:
+            meta["frame_windows_source_px"] = [windows[k] for k in keep]
+        return Sequence(
+            self.events_between(t_start, t_end).copy(), self.sensor_size,
+            None if self.frames is None else self.frames[keep], self.frame_times[keep],
+            None if self.boxes is None else [self.boxes[k] for k in keep], self.frame_to_sensor[keep], meta,
+            f"{self.name}[{t_start / 1e6:g}-{t_end / 1e6:g}s]",
+        )
+
     def to_recording(self) -> Recording:
         """The events and frames as a :class:`~snn_cl.events.Recording`."""
         return Recording(self.events, self.sensor_size, self.frames, self.frame_times, None, dict(self.metadata))
