@@ -193,3 +193,23 @@ def test_bad_input_refused_with_clear_message(bad, message):
 def test_bad_configuration_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         _small(**kwargs)
+
+
+def test_batch_streams_are_independent_without_learning():
+    g = torch.Generator().manual_seed(5)
+    frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(25)]
+    batched = _small(init_std=0.3)
+    singles = [_small(init_std=0.3, batch_size=1) for _ in range(2)]
+    for s in frames:
+        out = batched(s)
+        for b, net in enumerate(singles):
+            assert torch.equal(net(s[b:b + 1])[0], out[b])
+    assert float(batched.coding_spikes.abs().sum()) > 0
+
+
+def test_run_returns_int8_spike_history():
+    net = _small(init_std=0.3)
+    g = torch.Generator().manual_seed(6)
+    history = net.run(torch.rand(5, 2, 2, 20, 24, generator=g) < 0.2)
+    assert history.shape == (5, 2, net.n_patches, 8) and history.dtype == torch.int8
+    assert torch.equal(history[-1].float(), net.coding_spikes)

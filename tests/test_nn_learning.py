@@ -27,7 +27,7 @@ def _bars():
     return atoms / atoms.norm(dim=0)
 
 
-def _train(n_steps, *, negative=False, lateral="exact", seed=0):
+def _train(n_steps, *, negative=False, lateral="exact", seed=0, mode="trace"):
     """B streams of 1-patch 6x6 frames; each holds 2 random bars for 40 steps, Bernoulli spikes <= 80 Hz.
 
     Units as in the Lasso test (mu = 15, q = tau_m mu ~ 1: a coding rate in Hz decodes to ~the input
@@ -39,7 +39,7 @@ def _train(n_steps, *, negative=False, lateral="exact", seed=0):
     k = atoms.shape[1]
     net = ConvDLBP(SIDE, SIDE, 1, SIDE, 1, k, eta1=0.2, lif=LIFParameters(v_th=15.0), init_std=0.3,
                    batch_size=BATCH, lateral=lateral, generator=g)
-    net.add_phi_stdp("trace", negative=negative)
+    net.add_phi_stdp(mode, negative=negative)
     if lateral == "learned":
         net.add_lateral_stdp()
     errors, num, den = [], 0.0, 0.0
@@ -89,3 +89,9 @@ def test_negative_stdp_keeps_weights_bounded_and_error_from_collapsing():
     # ascends the reconstruction error instead of descending it
     assert errors[-1] > errors[0] and errors[-1] > 0.7, errors
     assert float(_best_cosines(net.phi, atoms).mean()) < 0.6
+
+
+def test_rate_mode_stdp_also_descends():
+    errors, net, atoms = _train(3000, mode="rate", seed=1)
+    assert errors[-1] < 0.7 * errors[0], errors
+    assert torch.isfinite(net.phi).all()
