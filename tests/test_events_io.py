@@ -543,6 +543,25 @@ def test_polarity_values(tmp_path):
         read_events(path)
 
 
+def test_polarity_convention_is_kept_across_stream_chunks(tmp_path):
+    # a -1/+1 file streamed in chunks: a chunk of only OFF (-1) events maps like a whole read
+    events = random_events(12)
+    pm = np.array([-1] * 5 + [1] * 7)
+    path = _write_columns(tmp_path / "pm.npz", t=events["t"], x=events["x"], y=events["y"], p=pm)
+    expected = [0] * 5 + [1] * 7
+    assert read_events(path)["p"].tolist() == expected
+    for chunk_events in (1, 3, 5):
+        assert np.concatenate(list(iter_events(path, chunk_events=chunk_events)))["p"].tolist() == expected
+    # a file whose first half is 0/1 and second half -1/+1 is refused whole, and so in chunks
+    mixed = np.array([0, 1] * 3 + [-1, 1] * 3)
+    path = _write_columns(tmp_path / "switch.npz", t=events["t"], x=events["x"], y=events["y"], p=mixed)
+    with pytest.raises(EventFileError, match=r"switch\.npz: \d+ events have polarity outside 0/1"):
+        read_events(path)
+    with pytest.raises(EventFileError, match=r"switch\.npz: polarity convention changes inside the file: events "
+                                             r"before event 6 use 0/1, later ones -1/\+1 \(first at event 6\)"):
+        list(iter_events(path, chunk_events=6))
+
+
 def test_timestamps_backwards_refused_or_stably_sorted(tmp_path):
     t = np.array([10, 20, 15, 30, 30, 25], dtype=np.int64)
     x = np.arange(6)

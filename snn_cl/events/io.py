@@ -134,27 +134,43 @@ def _check_coordinate(name, column, limit, source, offset, what):
                                      f"(max {name} {int(high)}, first at event {offset + int(np.argmax(over))})")
 
 
-def _polarity(column, source, offset) -> np.ndarray:
+def _polarity(column, source, offset, stream_state=None) -> np.ndarray:
+    """Polarity as int8 0/1; ``-1/+1`` is mapped (OFF = -1).
+
+    ``stream_state`` (a dict shared by the chunks of one stream) remembers the convention once a
+    chunk shows it (a 0, or a -1): a chunk of only OFF events in a -1/+1 file is mapped like the
+    rest, and a stream that switches convention is refused, as a whole-file read refuses it.  A
+    chunk of only 1s fits either convention.
+    """
     if column.dtype.kind == "b" or column.size == 0:
         return column.astype(np.int8)
     low, high = column.min(), column.max()
     if low >= 0 and high <= 1:
-        return column.astype(np.int8)
-    if low == -1 and high == 1 and not (column == 0).any():
+        convention, mapped = ("0/1" if low == 0 else None), column.astype(np.int8)
+    elif low == -1 and high <= 1 and not (column == 0).any():
         # -1/+1 convention (e.g. many text datasets): OFF = -1
-        return (column > 0).astype(np.int8)
-    values = np.unique(column)
-    shown = ", ".join(str(v) for v in values[:8]) + (" ..." if values.size > 8 else "")
-    bad = ~np.isin(column, (0, 1))
-    raise EventFileError(source, f"{int(bad.sum())} events have polarity outside 0/1 (values found: {shown}; "
-                                 f"first at event {offset + int(np.argmax(bad))}); expected 0/1, -1/+1 or bool")
+        convention, mapped = "-1/+1", (column > 0).astype(np.int8)
+    else:
+        values = np.unique(column)
+        shown = ", ".join(str(v) for v in values[:8]) + (" ..." if values.size > 8 else "")
+        bad = ~np.isin(column, (0, 1))
+        raise EventFileError(source, f"{int(bad.sum())} events have polarity outside 0/1 (values found: {shown}; "
+                                     f"first at event {offset + int(np.argmax(bad))}); expected 0/1, -1/+1 or bool")
+    if stream_state is not None and convention is not None:
+        seen = stream_state.setdefault("polarity", convention)
+        if seen != convention:
+            first = offset + int(np.argmax(column == (0 if convention == "0/1" else -1)))
+            raise EventFileError(source, f"polarity convention changes inside the file: events before event "
+                                         f"{offset} use {seen}, later ones {convention} (first at event {first}); "
+                                         f"expected one of 0/1, -1/+1 or bool throughout")
+    return mapped
 
 
 _SORT_HINT = "pass sort=True to sort them (stable)"
 
 
 def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous_t=None, offset=0,
-              sort_hint: str = _SORT_HINT):
+              sort_hint: str = _SORT_HINT, stream_state=None):
     columns = _columns(events, source)
     t = _integer_column("t", columns["t"], source, offset)
     x = _integer_column("x", columns["x"], source, offset)
@@ -179,7 +195,7 @@ def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous
     else:
         _check_coordinate("x", x, _U16_MAX + 1, source, offset, "the uint16 limit")
         _check_coordinate("y", y, _U16_MAX + 1, source, offset, "the uint16 limit")
-    polarity = _polarity(p, source, offset)
+    polarity = _polarity(p, source, offset, stream_state)
 
     out = np.empty(n, dtype=EVENT_DTYPE)
     out["t"], out["x"], out["y"], out["p"] = t, x, y, polarity
@@ -368,11 +384,13 @@ def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
     header, chunks = _open_stream(path, kind, chunk_events)
     sensor = _resolve_sensor(header.sensor_size, given, {})
     previous_t, offset = None, 0
+    stream_state: dict = {}
     pending: list[np.ndarray] = []
     pending_count = 0
     t0, current_window = None, 0
     for raw in chunks:
-        events = _validate(raw, sensor, path, sort, previous_t=previous_t, offset=offset)
+        events = _validate(raw, sensor, path, sort, previous_t=previous_t, offset=offset,
+                           stream_state=stream_state)
         if events.size == 0:
             continue
         offset += events.size
