@@ -99,3 +99,19 @@ def test_command_line_on_a_saved_folder_and_on_synthetic(tmp_path, capsys):
     assert cv2.imread(str(tmp_path / "s.png")).shape[0] == 260 + 3 + 260
     assert (tmp_path / "s.gif").stat().st_size > 0
     assert "synthetic" in capsys.readouterr().out
+
+
+def test_command_line_reads_a_folder_named_like_a_cache_entry(tmp_path, monkeypatch, capsys):
+    from snn_cl.data import vtest_drone
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("a saved folder must be read, not a vtest-drone sequence built")
+
+    monkeypatch.setattr(vtest_drone, "load_vtest_drone", no_build)
+    save_sequence(_sequence(), tmp_path / "vtest-drone-1-0123456789abcdef")  # a cache folder's name
+    monkeypatch.chdir(tmp_path)
+    assert main(["vtest-drone-1-0123456789abcdef", "--out", "a.png", "--columns", "2"]) == 0
+    assert cv2.imread(str(tmp_path / "a.png")).shape == (63, 84, 3)
+    assert "tiny" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="K = 0, 1 or 2"):
+        main(["vtest-drone:7", "--out", "b.png"])

@@ -210,17 +210,23 @@ def render_video(sequence: Sequence, out, fps: float = 20.0, window_us: int | No
 
 
 def _resolve(source: str, args) -> Sequence:
+    from .sequence import load_sequence
+
+    # an existing folder is a saved sequence, even when its name starts like a keyword
+    # (cache folders are called vtest-drone-K-<hash>)
+    if Path(source).is_dir():
+        return load_sequence(source)
     if source == "synthetic":
         from .synthetic import make_synthetic_sequence
 
         return make_synthetic_sequence(args.duration, args.people, args.seed, progress=True)
-    if source.startswith("vtest-drone"):
+    if source == "vtest-drone" or source.startswith("vtest-drone:"):
         from .vtest_drone import load_vtest_drone
 
         _, _, index = source.partition(":")
+        if index not in ("", "0", "1", "2"):
+            raise SystemExit(f"error: {source!r}: expected vtest-drone:K with K = 0, 1 or 2")
         return load_vtest_drone(int(index or 0), args.cache_dir)
-    from .sequence import load_sequence
-
     return load_sequence(source)
 
 
