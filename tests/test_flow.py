@@ -107,3 +107,15 @@ def test_frame_rhythm_ratio_measures_peaks_at_frame_times():
     assert abs(frame_rhythm_ratio(ev, frame_times, 5000) - expected) < 1e-12
     # 10 burst steps of ~600 events and 10 plain of ~100 over a mean of 125: 350 / 125 = 2.8
     assert 2.6 < expected < 3.0
+
+
+def test_float_colour_frames_in_0_1_are_accepted_like_uint8():
+    frame0, frame1, truth = translating_pair()
+    bgr = lambda g: np.stack([g, 255 - g, g // 2], axis=2)
+    as_uint8 = list(upsample_frames([bgr(frame0), bgr(frame1)], [0, 10], factor=2))[1][0]
+    for dtype in (np.float64, np.float32):
+        floats = [(bgr(f) / 255.0).astype(dtype) for f in (frame0, frame1)]
+        middle = list(upsample_frames(floats, [0, 10], factor=2))[1][0]
+        assert middle.dtype == dtype and middle.shape == as_uint8.shape
+        # same flow (grey levels quantised alike), so the same frame up to uint8 rounding
+        assert np.abs(middle * 255.0 - as_uint8).max() <= 1.0

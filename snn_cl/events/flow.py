@@ -26,13 +26,14 @@ _PRESETS = {
 
 
 def _grey_uint8(frame: np.ndarray) -> np.ndarray:
+    # to uint8 before the colour conversion: cv2.cvtColor refuses float64 images
+    if np.issubdtype(frame.dtype, np.floating):
+        frame = np.clip(frame * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    elif frame.dtype != np.uint8:
+        frame = np.clip(frame, 0, 255).astype(np.uint8)
     if frame.ndim == 3:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.shape[2] == 3 else frame[..., 0]
-    if frame.dtype == np.uint8:
-        return np.ascontiguousarray(frame)
-    if np.issubdtype(frame.dtype, np.floating):
-        return np.clip(frame * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return np.clip(frame, 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(frame)
 
 
 def _check_frame(frame, shape=None) -> np.ndarray:
