@@ -4,12 +4,19 @@
 #   docker run --rm -v $PWD/outputs:/app/outputs snn-cl snn-cl-run   # the main job
 FROM python:3.11-slim
 
-# libgomp for torch's OpenMP CPU kernels; git so setuptools can read the checkout
-RUN apt-get update && apt-get install -y --no-install-recommends libgomp1 git \
+# libgomp for torch's OpenMP CPU kernels
+RUN apt-get update && apt-get install -y --no-install-recommends libgomp1 \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
-COPY . /app
+# only what the install and the tests need: `COPY .` would also copy a developer's .venv (GBs),
+# outputs/ and caches into the image (the repository has no .dockerignore)
+COPY pyproject.toml README.md /app/
+COPY snn_cl /app/snn_cl
+COPY configs /app/configs
+COPY tests /app/tests
+COPY benchmarks /app/benchmarks
+COPY docs /app/docs
 RUN python -m pip install --upgrade pip \
     && python -m pip install -e '.[dev]'
 
