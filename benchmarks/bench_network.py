@@ -11,8 +11,11 @@ Modes:
   learning       + negative trace STDP on Phi (lambda_u = 0.2) with the exact lateral W~ = Phi^T Phi
   learning+td    + the TD-feedback synapse driven by a fixed random v (lambda_s = 0.8)
 
-Prints steps/s, real-time factor (simulated s / wall s), input events/s processed and the peak
-resident memory of a fresh process per configuration (CPU) or the peak CUDA allocation.
+Prints steps/s, real-time factor (simulated s / wall s), input events/s processed, the peak
+resident memory of a fresh process per configuration (CPU; "import MB" is the same process right
+after importing torch and snn_cl) or the peak CUDA allocation, the size of the network's own
+tensors (parameters + state buffers + traces, "state MB") and the fraction of coding neurons
+spiking in the last step.
 
     python benchmarks/bench_network.py --densities 0.01 0.03 0.05 --steps 200
     python benchmarks/bench_network.py --device cuda
@@ -35,6 +38,7 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
 
     if threads:
         torch.set_num_threads(threads)
+    baseline_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # after importing torch
     g = torch.Generator(device="cpu").manual_seed(seed)
     net = conv_dlbp(error_layer=(mode != "inference")).to(device)
     td = None
@@ -43,6 +47,8 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
     if mode == "learning+td":
         td = TDFeedbackSynapse(net, strength=0.8)
         v = torch.randn(1, net.n_kernels, *net.grid, generator=g).to(device) * 0.3
+    tensors = list(net.parameters()) + list(net.buffers()) + (list(td.buffers()) if td is not None else [])
+    state_mb = sum(t.numel() * t.element_size() for t in tensors) / 2**20
     frames = (torch.rand(warmup + steps, 1, 2, 130, 173, generator=g) < density).to(device)
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
     if device.startswith("cuda"):
@@ -66,7 +72,8 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     queue.put(dict(mode=mode, density=density, device=device, threads=torch.get_num_threads(),
                    steps_per_s=steps / wall, realtime_factor=steps * net.dt / wall,
-                   events_per_s=events / wall, peak_mb=peak_mb,
+                   events_per_s=events / wall, peak_mb=peak_mb, state_mb=state_mb,
+                   baseline_mb=baseline_mb,
                    coding_spike_fraction=float(net.coding_spikes.abs().mean())))
 
 
@@ -84,7 +91,8 @@ def main(argv=None):
 
     ctx = mp.get_context("spawn")  # a fresh process per configuration: its peak RSS is its own
     results = []
-    print(f"{'mode':<12} {'density':>7} {'steps/s':>9} {'RTF':>6} {'Mev/s':>7} {'peak MB':>8} {'coding':>7}")
+    print(f"{'mode':<12} {'density':>7} {'steps/s':>9} {'RTF':>6} {'Mev/s':>7} {'peak MB':>8} {'import MB':>9} "
+          f"{'state MB':>8} {'coding':>7}")
     for density in args.densities:
         for mode in args.modes:
             q = ctx.Queue()
@@ -95,7 +103,8 @@ def main(argv=None):
             p.join()
             results.append(r)
             print(f"{mode:<12} {density:>7.3f} {r['steps_per_s']:>9.1f} {r['realtime_factor']:>6.2f} "
-                  f"{r['events_per_s'] / 1e6:>7.2f} {r['peak_mb']:>8.0f} {r['coding_spike_fraction']:>7.3f}",
+                  f"{r['events_per_s'] / 1e6:>7.2f} {r['peak_mb']:>8.0f} {r['baseline_mb']:>9.0f} "
+                  f"{r['state_mb']:>8.1f} {r['coding_spike_fraction']:>7.3f}",
                   flush=True)
     print(f"device={args.device} threads={results[0]['threads']}; real time = 200 steps/s (dt = 5 ms); "
           "RTF = simulated s / wall s")

@@ -143,6 +143,7 @@ class ConvDLBP(nn.Module):
         C, H, W, l, d = self.in_channels, self.height, self.width, self.kernel_size, self.stride
         Dx, Dy = self.grid
         N = self.n_inputs
+        P_N = self.n_patches * N * self.batch_size
         p = torch.arange(self.n_patches)
         py, px = p // Dy, p % Dy
         n = torch.arange(N)
@@ -156,8 +157,8 @@ class ConvDLBP(nn.Module):
         k_max = int(counts.max())
         starts = torch.cumsum(counts, 0) - counts
         slot = torch.arange(pix_sorted.numel()) - starts[pix_sorted]
-        table = torch.full((C * H * W, k_max), -1, dtype=torch.int64)
-        table[pix_sorted, slot] = pair_sorted
+        table = torch.full((C * H * W, k_max), -1, dtype=torch.int32 if P_N < 2**31 else torch.int64)
+        table[pix_sorted, slot] = pair_sorted.to(table.dtype)
         # pixel -> flat (patch * N + offset) pairs, -1 padded; up to ceil(l/d)^2 = 36 per pixel
         self.register_buffer("_pair_table", table, persistent=False)
 
@@ -278,7 +279,7 @@ class ConvDLBP(nn.Module):
         active = s.reshape(-1).nonzero().squeeze(1)
         if active.numel():
             b, pix = active // CHW, active % CHW
-            pairs = self._pair_table[pix]
+            pairs = self._pair_table[pix].to(torch.int64)
             pairs = (pairs + (b * (P * N))[:, None])[pairs >= 0]
             if pairs.is_cuda:
                 flat = torch.sort(pairs).values
