@@ -115,3 +115,18 @@ def test_command_line_reads_a_folder_named_like_a_cache_entry(tmp_path, monkeypa
     assert "tiny" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="K = 0, 1 or 2"):
         main(["vtest-drone:7", "--out", "b.png"])
+
+
+@pytest.mark.parametrize("suffix", [".png", ".gif"])
+def test_written_previews_get_the_usual_file_permissions(tmp_path, suffix):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    seq = _sequence()
+    if suffix == ".png":
+        out = render_strip(seq, tmp_path / "strip.png", frame_indices=[1, 2])
+    else:
+        out = render_video(seq, tmp_path / "v.gif", progress=False)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask

@@ -212,3 +212,18 @@ def test_slice_keeps_events_frames_and_boxes_of_the_interval():
     assert part.metadata["slice_us"] == [100_000, 250_000]
     with pytest.raises(ValueError, match="t_end > t_start"):
         seq.slice(5, 5)
+
+
+def test_saved_folders_get_the_usual_permissions_not_private_temp_ones(tmp_path):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    path = save_sequence(_sequence(), tmp_path / "seq")
+    save_sequence(_sequence(seed=1), path)  # the replace path too
+    modes = {p.relative_to(tmp_path).as_posix(): stat.S_IMODE(p.stat().st_mode) for p in [path, *path.rglob("*")]}
+    for name, mode in modes.items():
+        expected = (0o777 if (tmp_path / name).is_dir() else 0o666) & ~mask
+        assert mode == expected, f"{name}: {oct(mode)} instead of {oct(expected)}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seq"]

@@ -321,3 +321,27 @@ def test_calibration_refuses_bad_input_with_a_clear_message(davis_street):
         compare_to_real(frames[:, :100, :100], times, events)
     with pytest.raises(ValueError, match="grid keys must be among"):
         calibrate_thresholds(frames, times, events, grid={"threshold": (0.1,)}, progress=False)
+
+
+def test_calibration_command_prints_the_fit_and_writes_a_readable_json(davis346_path, tmp_path, capsys):
+    import json
+    import os
+    import stat
+
+    from snn_cl.events.calibration import main
+
+    out = tmp_path / "fit.json"
+    args = [str(davis346_path), "--frames", "10", "--upsample", "1", "--log-eps", "0.1", "--json", str(out)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("10 APS frames, flow upsampling x1") and "after " in text
+    report = json.loads(out.read_text())
+    assert abs(report["after"]["count_ratio_on"] - 1) < 0.02 and abs(report["after"]["count_ratio_off"] - 1) < 0.02
+    assert report["after"]["correlation"] > report["before"]["correlation"]
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask  # not a private temp file
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.json"]
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path / "missing.aedat4")])
+    assert exit_info.value.code == 2 and "missing.aedat4" in capsys.readouterr().err

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -29,7 +28,7 @@ import numpy as np
 
 from snn_cl.events.types import SensorSize
 
-from .sequence import Sequence
+from .sequence import Sequence, _fresh_sibling
 
 __all__ = ["ON_COLOUR", "OFF_COLOUR", "BACKGROUND", "event_frame", "render_strip", "render_video", "main"]
 
@@ -90,9 +89,9 @@ def _write_image_atomic(path: Path, image_rgb: np.ndarray) -> Path:
     ok, buf = cv2.imencode(path.suffix or ".png", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise ValueError(f"{path}: OpenCV cannot write images with suffix {path.suffix!r}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = _fresh_sibling(path, ".tmp")
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "xb") as f:
             f.write(buf.tobytes())
         os.replace(tmp, path)
     except BaseException:
@@ -164,8 +163,7 @@ def render_video(sequence: Sequence, out, fps: float = 20.0, window_us: int | No
     frames = []
     times = range(t0 + step_us, t1 + 1, step_us)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=suffix, dir=out.parent)
-    os.close(fd)
+    tmp = str(_fresh_sibling(out, suffix))  # the writers pick the format from the suffix
     writer = None
     try:
         for t in tqdm(times, disable=not progress, desc=f"preview {sequence.name}", unit="frame"):

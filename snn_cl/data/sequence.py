@@ -30,7 +30,7 @@ import json
 import math
 import os
 import shutil
-import tempfile
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -371,6 +371,13 @@ def _map_boxes(boxes: np.ndarray, affine: np.ndarray) -> np.ndarray:
     return np.stack([mx.min(1), my.min(1), mx.max(1), my.max(1)], axis=1)
 
 
+def _fresh_sibling(path: Path, suffix: str) -> Path:
+    """An unused hidden name beside ``path`` for write-then-rename.  Unlike ``tempfile``'s
+    mkstemp / mkdtemp (always private, 0600 / 0700), what is created there gets the umask's
+    usual permissions, so a saved sequence or cache entry is as readable as any other file."""
+    return path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}{suffix}"
+
+
 def save_sequence(sequence: Sequence, path) -> Path:
     """Write ``sequence`` to the folder ``path``: into a temporary sibling, then renamed in place.
 
@@ -378,7 +385,8 @@ def save_sequence(sequence: Sequence, path) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    tmp = _fresh_sibling(path, ".tmp")
+    tmp.mkdir()
     try:
         from snn_cl.events.io import write_events
 
@@ -395,6 +403,8 @@ def save_sequence(sequence: Sequence, path) -> Path:
             box_counts=counts if counts is not None else np.zeros(0, dtype=np.int64),
             boxes=flat.astype(np.float64),
         )
+        # write_events goes through mkstemp (0600): give it the permissions of its siblings
+        shutil.copymode(tmp / "arrays.npz", tmp / "events.npz")
         frame_shape = None
         if sequence.frames is not None:
             (tmp / "frames").mkdir()
@@ -416,7 +426,8 @@ def save_sequence(sequence: Sequence, path) -> Path:
         }
         (tmp / "sequence.json").write_text(json.dumps(header, indent=1, sort_keys=True, allow_nan=False))
         if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            old = _fresh_sibling(path, ".old")
+            old.mkdir()
             os.replace(path, old / "seq")
             os.replace(tmp, path)
             shutil.rmtree(old, ignore_errors=True)

@@ -305,12 +305,17 @@ def main(argv=None) -> int:
     print(_format(report))
     if args.json:
         import os
-        import tempfile
+        import uuid
 
-        folder = os.path.dirname(os.path.abspath(args.json))
-        with tempfile.NamedTemporaryFile("w", dir=folder, suffix=".tmp", delete=False) as handle:
-            json.dump(report, handle, indent=2, default=float)
-        os.replace(handle.name, args.json)
+        # a fresh name opened with "x", not tempfile (whose files are always private, 0600)
+        tmp = f"{os.path.abspath(args.json)}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp"
+        try:
+            with open(tmp, "x") as handle:
+                json.dump(report, handle, indent=2, default=float)
+            os.replace(tmp, args.json)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     return 0
 
 
