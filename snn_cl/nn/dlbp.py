@@ -265,36 +265,46 @@ class ConvDLBP(nn.Module):
                 raise ValueError(f"ConvDLBP: expected bool or numeric input spikes, got dtype {spikes.dtype}")
         return spikes.to(self.phi.device)
 
+    def _active_pairs(self, s: torch.Tensor):
+        """Sorted flat pair indices of this step's active inputs, with their rows and offsets."""
+        P, N = self.n_patches, self.n_inputs
+        CHW = self.in_channels * self.height * self.width
+        if s.is_cuda:
+            active = s.reshape(-1).nonzero().squeeze(1)
+            b, pix = active // CHW, active % CHW
+            pairs = self._pair_table[pix].to(torch.int64)
+            flat = torch.sort((pairs + (b * (P * N))[:, None])[pairs >= 0]).values
+            bp = flat // N
+            return flat, bp, flat - bp * N
+        # on the CPU numpy's small-array kernels (nonzero, masking, sort, division) are 2-4x torch's
+        active = np.flatnonzero(s.numpy().reshape(-1))
+        if active.size == 0:
+            empty = torch.zeros(0, dtype=torch.int64)
+            return empty, empty, empty
+        b, pix = np.divmod(active, CHW)
+        pairs = self._pair_table.numpy()[pix].astype(np.int64)
+        valid = pairs >= 0
+        flat = np.sort((pairs + (b * (P * N))[:, None])[valid])
+        bp, n = np.divmod(flat, N)
+        return torch.from_numpy(flat), torch.from_numpy(bp), torch.from_numpy(n)
+
     @torch.no_grad()
     def forward(self, spikes: torch.Tensor) -> torch.Tensor:
         s = self._check_input(spikes)
         self._refresh()
         B, P, M, N = self.batch_size, self.n_patches, self.n_kernels, self.n_inputs
-        CHW = self.in_channels * self.height * self.width
         beta = self.psc_params.decay
         p_lif = self.lif_params
 
-        # active pixels -> (patch, offset) pairs, sorted by (b, patch, offset)
+        # active pixels -> flat (b * P + patch) * N + offset pairs, sorted; bp = row, n = offset
         self.input_spikes = s
-        active = s.reshape(-1).nonzero().squeeze(1)
-        if active.numel():
-            b, pix = active // CHW, active % CHW
-            pairs = self._pair_table[pix].to(torch.int64)
-            pairs = (pairs + (b * (P * N))[:, None])[pairs >= 0]
-            if pairs.is_cuda:
-                flat = torch.sort(pairs).values
-            else:
-                flat = torch.from_numpy(np.sort(pairs.numpy()))  # numpy's sort is ~4x torch's on CPU
-        else:
-            flat = self.input_pairs[:0]
+        flat, bp, n = self._active_pairs(s)
         self.input_pairs = flat
 
         # coding layer: J_c = PSC{eta_1 Phi^T s} + PSC{-q W c_prev}
         a_in = self.input_current.view(B * P, M)
         a_in.mul_(beta)
         if flat.numel():
-            bp = flat // N
-            n = flat - bp * N
             offsets = torch.searchsorted(bp, torch.arange(B * P, device=bp.device))
             a_in.add_(F.embedding_bag(n, self._phi_in, offsets, mode="sum"))
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
