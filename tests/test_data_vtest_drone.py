@@ -59,6 +59,14 @@ def test_pan_speed_below_the_zoom_floor_warns():
     assert static.centre_speed().max() == 0.0 and tr.centre_speed().max() > 0.0
 
 
+@pytest.mark.parametrize("source_size", [(346, 260), (554, 416)])  # no room, 0.4 px of room
+def test_no_room_to_pan_warns_and_gives_a_still_window_not_nan_or_vibration(source_size):
+    with pytest.warns(UserWarning, match="room to pan"):
+        tr = smooth_crop_trajectory(5.0, source_size, (346, 260), pan_speed_px_s=25.0, zoom_range=(1.0, 1.0))
+    assert np.isfinite(tr.x0).all() and np.isfinite(tr.y0).all()
+    assert tr.centre_speed().max() == 0.0
+
+
 def test_trajectory_validates_its_parameters():
     with pytest.raises(ValueError, match="zoom_range"):
         smooth_crop_trajectory(5.0, (768, 576), (346, 260), zoom_range=(0.9, 1.2))

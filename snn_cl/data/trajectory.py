@@ -176,6 +176,15 @@ def smooth_crop_trajectory(
     target = float(pan_speed_px_s)
     if target == 0:
         return windows_for(0.0)
+    # the curve sweeps the free range, so with (almost) none the bisection below would find a
+    # sub-pixel vibration at ever higher frequency (and NaN windows with none at all)
+    room = max(W - float(width.min()), H - float(height.min()))
+    if room < 1.0:
+        warnings.warn(
+            f"the window has {room:.2f} px of room to pan over the {W:g}x{H:g} source at zoom_range "
+            f"{tuple(zoom_range)}; pan_speed_px_s={target} is ignored (zoom-only trajectory); raise the "
+            "zoom or the source size to pan", stacklevel=2)
+        return windows_for(0.0)
     floor = median_speed(0.0)
     if floor >= target:
         warnings.warn(
@@ -184,6 +193,8 @@ def smooth_crop_trajectory(
         return windows_for(0.0)
     lo, hi = 0.0, target
     while median_speed(hi) < target:
+        if hi > 1e6 * target:  # cannot happen with >= 1 px of room; never loop to inf / NaN
+            raise RuntimeError(f"pan_speed_px_s={target} could not be bracketed (median speed stays below it)")
         lo, hi = hi, 2.0 * hi
     for _ in range(40):
         mid = 0.5 * (lo + hi)
