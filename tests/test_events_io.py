@@ -422,10 +422,15 @@ def test_missing_file_and_unknown_extension(tmp_path):
     assert isinstance(EventFileError(None, "x"), ValueError)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root reads any file")
-def test_unreadable_file(tmp_path):
+def test_unreadable_file(tmp_path, monkeypatch):
     path = write_npz(tmp_path / "locked.npz", random_events(5), SENSOR)
     path.chmod(0)
+    if os.geteuid() == 0:  # root reads any file (CI, docker): make the permission check see a denial
+        import snn_cl.events.io as events_io
+
+        real_access = os.access
+        monkeypatch.setattr(events_io.os, "access",
+                            lambda p, mode, **kw: False if os.fspath(p) == os.fspath(path) else real_access(p, mode, **kw))
     try:
         with pytest.raises(EventFileError, match=r"locked\.npz: file is not readable"):
             read_events(path)
