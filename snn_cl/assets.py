@@ -421,6 +421,9 @@ def main(argv=None) -> int:
     parser.add_argument("--check", action="store_true", help="only report where each asset is; fetch nothing")
     args = parser.parse_args(argv)
     names = args.names or sorted(ASSETS)
+    unknown = [n for n in names if n not in ASSETS]
+    if unknown:
+        parser.error(f"unknown asset(s) {', '.join(map(repr, unknown))}; expected some of {sorted(ASSETS)}")
     if args.check:
         status = 0
         for name in names:

@@ -271,3 +271,10 @@ def test_cli_check_reports_each_asset(shared_data, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out == [f"vtest.avi\t{shared_data / 'vtest.avi'}",
                    f"tf_text_graph_ssd.py\t{shared_data / 'opencv-dnn-tools' / 'tf_text_graph_ssd.py'}"]
+
+
+def test_cli_refuses_unknown_names_without_a_traceback(capsys):
+    with pytest.raises(SystemExit) as info:
+        assets.main(["--check", "vtest.avi", "vtest.mp4"])
+    assert info.value.code == 2
+    assert "unknown asset(s) 'vtest.mp4'; expected some of" in capsys.readouterr().err
