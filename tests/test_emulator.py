@@ -345,3 +345,38 @@ def test_calibration_command_prints_the_fit_and_writes_a_readable_json(davis346_
     with pytest.raises(SystemExit) as exit_info:
         main([str(tmp_path / "missing.aedat4")])
     assert exit_info.value.code == 2 and "missing.aedat4" in capsys.readouterr().err
+
+
+def test_signals_landing_exactly_on_threshold_levels_keep_events_in_their_interval():
+    # log intensities on exact multiples of C (as uint8 frames without mismatch often give):
+    # float round-off used to leave a pixel a hair beyond its threshold, so the next interval
+    # put its crossing at the interval's start (an event in the previous chunk) or, for a pixel
+    # that did not move, at 0/0 = NaN µs (an int64-min timestamp)
+    rng = np.random.default_rng(0)
+    n_events = 0
+    for trial in range(40):
+        c = float(rng.choice([0.1, 0.2, 0.3, 0.15, 0.25]))
+        emulator = DVSEmulator(20, 20, EmulatorParams(c_pos=c, c_neg=c, c_sigma=0.0, log_eps=1e-12))
+        level = rng.integers(-30, 0, (20, 20)).astype(float)
+        t = 0
+        emulator.feed(np.exp(level * c), t)
+        for _ in range(30):
+            level = np.clip(level + rng.choice([0, 1, 2, -1, 0.5], size=level.shape), -40, 0)
+            t_next = t + int(rng.integers(1, 50))
+            with np.errstate(all="raise"):  # no 0/0 on the way
+                events = emulator.feed(np.exp(level * c), t_next)
+            assert np.all((events["t"] > t) & (events["t"] <= t_next))
+            n_events += events.size
+            t = t_next
+    assert n_events > 100_000
+
+
+def test_uint8_frames_without_mismatch_keep_events_in_their_interval():
+    frames, times = moving_scene(n=40, shape=(40, 60), seed=2)
+    frames = np.concatenate([frames, frames[::-1]])  # back and forth: pixels revisit grey levels
+    times = np.arange(len(frames), dtype=np.int64) * 2000
+    emulator = DVSEmulator(40, 60, EmulatorParams(c_sigma=0.0))
+    emulator.feed(frames[0], int(times[0]))
+    for k in range(1, len(frames)):
+        events = emulator.feed(frames[k], int(times[k]))
+        assert np.all((events["t"] > times[k - 1]) & (events["t"] <= times[k]))

@@ -232,6 +232,14 @@ def _crossing_events(state, signal_new, difference, thresholds, polarity, t_new,
     n_crossings = np.floor(excess[candidates] / c).astype(np.int64)
     # float error may put excess/c a hair under an integer; the invariant keeps k >= 1 here
     n_crossings = np.maximum(n_crossings, 1)
+    # ... and may leave the pixel a hair at or beyond its next threshold after the k steps (a
+    # signal landing exactly on a level, common with uint8 frames and no mismatch).  Count that
+    # crossing now (it is reached at the end of this interval), so that the invariant holds in
+    # float too; otherwise the next interval would see its first crossing at or before its start
+    # (an event in the previous interval) or, for a pixel that does not move, at 0/0 = NaN µs.
+    # The reference update in emulator_step uses this very expression, so the check is exact.
+    left = sign * (new[candidates] - (reference[candidates] + sign * n_crossings * c))
+    n_crossings += left >= c
     progress_old = sign * (signal_old[candidates] - reference[candidates])  # in (-C_other, C)
     change = sign * (new[candidates] - signal_old[candidates])  # > 0
     dt = float(t_new - state.t_us)
@@ -382,8 +390,9 @@ def emulator_step(
     if not pixels:
         return empty_events(0), new_state
     pixel = np.concatenate(pixels)
-    # ceil keeps times in (t_prev, t_us] and keeps gaps >= refractory_us for integer R
-    t_int = np.minimum(np.ceil(np.concatenate(times)), t_us).astype(np.int64)
+    # ceil keeps times in (t_prev, t_us] and keeps gaps >= refractory_us for integer R; the clip
+    # only acts on float round-off (a first crossing a few ulps after t_prev rounds to t_prev)
+    t_int = np.clip(np.ceil(np.concatenate(times)), state.t_us + 1, t_us).astype(np.int64)
     polarity = np.concatenate(polarities)
     order = np.lexsort((polarity, pixel, t_int))
     pixel = pixel[order]
