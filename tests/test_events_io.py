@@ -260,6 +260,16 @@ def test_text_whitespace_integer_microseconds_iter(tmp_path):
     assert_same_events(np.concatenate(list(iter_events(path, chunk_events=512))), events)
 
 
+def test_text_with_a_byte_order_mark(tmp_path):
+    # spreadsheet / pandas exports may start with a UTF-8 BOM: it is not part of the header or data
+    events = random_events(20, seed=10)
+    rows = "\n".join(",".join(map(str, row)) for row in events.tolist()) + "\n"
+    for name, text in (("bom_header.csv", "t,x,y,p\n" + rows), ("bom_plain.csv", rows)):
+        path = tmp_path / name
+        path.write_bytes(b"\xef\xbb\xbf" + text.encode())
+        assert_same_events(read_events(path), events)
+
+
 # ------------------------------------------------------------------------------------ Prophesee
 def evt2_words(events):
     """Spec EVT 2.0 (docs.prophesee.ai "EVT 2.0 Format"): 32-bit words, type in bits 31..28;

@@ -171,7 +171,8 @@ def _int_column(path, name: str, tokens: np.ndarray, row0: int) -> np.ndarray:
 
 
 def open_stream(path, chunk_events: int):
-    handle = open(path, "r", encoding="utf-8", newline=None)
+    # utf-8-sig: a byte-order mark (Excel, some pandas exports) is not part of the first line
+    handle = open(path, "r", encoding="utf-8-sig", newline=None)
     try:
         lines = handle  # iterated lazily; the sniffed head is put back in front
         head, sensor, header_tokens = [], None, None
