@@ -1,6 +1,7 @@
 """Synthetic scenes: exact boxes, articulated gait, events from people vs. ego-motion, seeding."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -120,3 +121,24 @@ def test_parameters_are_validated():
         SyntheticParams(emulator={"c_pos": 0.2})
     with pytest.raises(ValueError, match="n_people"):
         SyntheticScene(1.0, n_people=-1)
+
+
+@pytest.mark.parametrize("width,height", [(8, 8), (32, 24), (64, 48)])
+def test_small_sensors_get_a_room_too(width, height):
+    # the furniture is drawn in absolute pixels: a canvas under 140 px used to fail ("high <= 0")
+    params = SyntheticParams(sensor_width=width, sensor_height=height, pan_speed_px_s=0.0)
+    for seed in range(4):
+        seq = make_synthetic_sequence(0.1, n_people=1, seed=seed, params=params)
+        assert seq.frames.shape == (3, height, width, 3)  # RGB at 20 fps: 0, 50, 100 ms
+        assert seq.frames[0].std() > 5.0  # a textured room, not a flat fill
+        for frame, boxes in zip(seq.frames, seq.boxes):
+            assert np.all(boxes[:, [0, 2]] <= width) and np.all(boxes[:, [1, 3]] <= height)
+
+
+def test_room_canvas_above_the_minimum_is_drawn_directly():
+    from snn_cl.data.synthetic import make_room_canvas
+
+    canvas, floor_y = make_room_canvas(140, 100, seed=3)
+    small, small_floor = make_room_canvas(70, 50, seed=3)  # drawn at 140 x 100 and halved
+    np.testing.assert_allclose(small.astype(float), cv2.resize(canvas, (70, 50), interpolation=cv2.INTER_AREA), atol=0)
+    assert small_floor == round(floor_y / 2)

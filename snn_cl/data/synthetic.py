@@ -120,11 +120,24 @@ def _colour(rng, lo=40, hi=220):
     return tuple(int(c) for c in rng.integers(lo, hi, 3))
 
 
+#: narrowest canvas the furniture (benches up to 139 px, shelves up to 119 px wide) is drawn at
+_MIN_DRAW_WIDTH = 140
+
+
 def make_room_canvas(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, int]:
     """A procedural indoor-like RGB canvas: walls, panels, posters, shelves, benches, tiled floor.
 
     Returns ``(canvas uint8 [H, W, 3], floor_y)``, ``floor_y`` the row where the wall meets the floor.
+    A canvas narrower than 140 px (a small test sensor) is drawn at 140 px wide and shrunk.
     """
+    width, height = int(width), int(height)
+    if width < 1 or height < 1:
+        raise ValueError(f"canvas size must be positive, got {width}x{height}")
+    if width < _MIN_DRAW_WIDTH:
+        scale = _MIN_DRAW_WIDTH / width
+        big, big_floor = make_room_canvas(_MIN_DRAW_WIDTH, max(1, int(round(height * scale))), seed)
+        canvas = cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA)
+        return canvas, min(int(round(big_floor * height / big.shape[0])), height - 1)
     rng = np.random.default_rng(seed)
     canvas = np.zeros((height, width, 3), np.uint8)
     floor_y = int(height * rng.uniform(0.5, 0.6))
