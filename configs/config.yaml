@@ -7,7 +7,7 @@ defaults:
   - _self_
 
 seed: 0
-device: cpu
+threads: null           # torch CPU threads (null: torch's default); 1 is faster on a busy machine
 max_steps: null          # null = the whole sequence
 progress: true
 log_every: 50            # steps between TensorBoard scalars

@@ -102,6 +102,9 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     from snn_cl.events.binning import iter_spike_steps
 
     torch.manual_seed(int(cfg.seed))
+    if cfg.get("threads"):
+        # OpenMP threads spin against other processes on a shared machine; 1 thread is then faster
+        torch.set_num_threads(int(cfg.threads))
     out_dir.mkdir(parents=True, exist_ok=True)
     seq = load_sequence_from_config(cfg.data)
     factor = int(cfg.data.downsample)
