@@ -32,7 +32,8 @@ import time
 MODES = ("inference", "error-layer", "learning", "learning+td", "learning-bf16")
 
 
-def _run(mode: str, density: float, steps: int, warmup: int, device: str, threads: int | None, seed: int, queue):
+def _run(mode: str, density: float, steps: int, warmup: int, device: str, threads: int | None, seed: int,
+         fused: bool, queue):
     import torch
 
     from snn_cl.nn import TDFeedbackSynapse, conv_dlbp
@@ -42,7 +43,7 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
     baseline_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # after importing torch
     g = torch.Generator(device="cpu").manual_seed(seed)
     bf16 = mode.endswith("bf16")
-    net = conv_dlbp(error_layer=(mode != "inference"),
+    net = conv_dlbp(error_layer=(mode != "inference"), fused=fused and not bf16,
                     error_spike_dtype=torch.bfloat16 if bf16 else torch.float32).to(device)
     td = None
     if mode.startswith("learning"):
@@ -89,6 +90,7 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fused", action="store_true", help="fused C++ error-layer kernel (ConvDLBP(fused=True))")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     args = ap.parse_args(argv)
 
@@ -100,7 +102,7 @@ def main(argv=None):
         for mode in args.modes:
             q = ctx.Queue()
             p = ctx.Process(target=_run, args=(mode, density, args.steps, args.warmup, args.device, args.threads,
-                                               args.seed, q))
+                                               args.seed, args.fused, q))
             p.start()
             r = q.get()
             p.join()
@@ -109,7 +111,7 @@ def main(argv=None):
                   f"{r['events_per_s'] / 1e6:>7.2f} {r['peak_mb']:>8.0f} {r['baseline_mb']:>9.0f} "
                   f"{r['state_mb']:>8.1f} {r['coding_spike_fraction']:>7.3f}",
                   flush=True)
-    print(f"device={args.device} threads={results[0]['threads']}; real time = 200 steps/s (dt = 5 ms); "
+    print(f"device={args.device} threads={results[0]['threads']} fused={args.fused}; real time = 200 steps/s (dt = 5 ms); "
           "RTF = simulated s / wall s")
     if args.json:
         import os

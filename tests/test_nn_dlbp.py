@@ -235,3 +235,21 @@ def test_bf16_stdp_option_stays_close_to_float32():
     assert float((d_exact - d_approx).norm() / d_exact.norm()) < 0.02
     with pytest.raises(ValueError, match="matmul_dtype is an option of mode='trace'"):
         _small().add_phi_stdp("rate", matmul_dtype=torch.bfloat16)
+
+
+def test_fused_error_layer_is_bit_identical_to_eager():
+    from snn_cl.nn import _fused
+
+    if _fused.load() is None:
+        pytest.skip("the fused C++ kernel cannot be built here (no compiler)")
+    g = torch.Generator().manual_seed(9)
+    frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(25)]
+    eager, fused = _small(init_std=0.3), _small(init_std=0.3, fused=True)
+    for net in (eager, fused):
+        net.add_phi_stdp()
+    for s in frames:
+        assert torch.equal(eager(s), fused(s))
+        assert torch.equal(eager.error_spikes, fused.error_spikes)
+    assert float(eager.error_spikes.abs().sum()) > 0
+    for key, value in eager.state_dict().items():
+        assert torch.equal(value, fused.state_dict()[key]), key

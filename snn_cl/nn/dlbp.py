@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from . import _fused
 from .functional.lif import LIFParameters, lif_pp_step_
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters
@@ -73,6 +74,9 @@ class ConvDLBP(nn.Module):
         error_layer: simulate the error layer (needed by STDP on Phi; inference does not need it).
         dictionary: optional initial Phi ``[N, M]`` (overrides ``init_std``).
         generator: torch.Generator for the initialisation.
+        fused: run the error layer's push-pull update as one fused C++ kernel (``snn_cl.nn._fused``,
+            bit-identical to the eager kernels, ~2.5x faster; built on first use, ~30 s; CPU, float32
+            error spikes; falls back to eager with a warning if it cannot be built).
         error_spike_dtype: dtype of ``error_spikes`` (values in {-1, 0, 1}, so ``torch.bfloat16`` is
             lossless; it lets a bf16 STDP product use them without a cast).
     """
@@ -82,7 +86,8 @@ class ConvDLBP(nn.Module):
                  lif: LIFParameters = LIFParameters(), psc: PSCParameters = PSCParameters(),
                  spike_charge: str | float = "charge", lateral: str = "exact", init_std: float = 0.01,
                  batch_size: int = 1, error_layer: bool = True, dictionary: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None, error_spike_dtype: torch.dtype = torch.float32):
+                 generator: torch.Generator | None = None, error_spike_dtype: torch.dtype = torch.float32,
+                 fused: bool = False):
         super().__init__()
         self.height = _positive_int("height", height)
         self.width = _positive_int("width", width)
@@ -120,6 +125,9 @@ class ConvDLBP(nn.Module):
         if error_spike_dtype not in (torch.float32, torch.float64, torch.bfloat16, torch.float16):
             raise ValueError(f"ConvDLBP: expected a floating error_spike_dtype, got {error_spike_dtype}")
         self.error_spike_dtype = error_spike_dtype
+        if fused and error_spike_dtype != torch.float32:
+            raise ValueError("ConvDLBP: fused=True writes float32 error spikes; expected error_spike_dtype=float32")
+        self.fused = bool(fused)
 
         self.grid = patch_grid(height, width, kernel_size, stride)
         self.n_patches = self.grid[0] * self.grid[1]
@@ -334,8 +342,14 @@ class ConvDLBP(nn.Module):
             if flat.numel():
                 j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -self.psc_params.gain,
                                                                   device=flat.device))
-            lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
-                         float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg)
+            kernel = _fused.load() if (self.fused and not j_e.is_cuda) else None
+            if kernel is not None:
+                kernel.lif_pp_fused_(j_e, self.error_v_pos, self.error_v_neg_negated, self._error_spikes,
+                                     float(p_lif.alpha), float(p_lif.v_th))
+                self._error_spikes_step = int(self.step) + 1
+            else:
+                lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
+                             float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg)
         self.step += 1
         return self.coding_spike_map
 
