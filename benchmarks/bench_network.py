@@ -10,7 +10,6 @@ Modes:
   error-layer    coding and error layers, no learning
   learning       + negative trace STDP on Phi (lambda_u = 0.2) with the exact lateral W~ = Phi^T Phi
   learning+td    + the TD-feedback synapse driven by a fixed random v (lambda_s = 0.8)
-  learning-bf16  "learning" with the STDP outer products in bfloat16 (approximation option)
 
 Prints steps/s, real-time factor (simulated s / wall s), input events/s processed, the peak
 resident memory of a fresh process per configuration (CPU; "import MB" is the same process right
@@ -29,7 +28,7 @@ import multiprocessing as mp
 import resource
 import time
 
-MODES = ("inference", "error-layer", "learning", "learning+td", "learning-bf16")
+MODES = ("inference", "error-layer", "learning", "learning+td")
 
 
 def _run(mode: str, density: float, steps: int, warmup: int, device: str, threads: int | None, seed: int,
@@ -42,12 +41,10 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
         torch.set_num_threads(threads)
     baseline_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # after importing torch
     g = torch.Generator(device="cpu").manual_seed(seed)
-    bf16 = mode.endswith("bf16")
-    net = conv_dlbp(error_layer=(mode != "inference"), fused=fused and not bf16,
-                    error_spike_dtype=torch.bfloat16 if bf16 else torch.float32).to(device)
+    net = conv_dlbp(error_layer=(mode != "inference"), fused=fused).to(device)
     td = None
     if mode.startswith("learning"):
-        net.add_phi_stdp("trace", negative=True, strength=0.2, matmul_dtype=torch.bfloat16 if bf16 else None)
+        net.add_phi_stdp("trace", negative=True, strength=0.2)
     if mode == "learning+td":
         td = TDFeedbackSynapse(net, strength=0.8)
         v = torch.randn(1, net.n_kernels, *net.grid, generator=g).to(device) * 0.3
@@ -84,7 +81,7 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--densities", type=float, nargs="+", default=[0.01, 0.03, 0.05])
-    ap.add_argument("--modes", nargs="+", default=list(MODES[:4]), choices=MODES)
+    ap.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--device", default="cpu")

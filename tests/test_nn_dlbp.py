@@ -215,28 +215,6 @@ def test_run_returns_int8_spike_history():
     assert torch.equal(history[-1].float(), net.coding_spikes)
 
 
-def test_bf16_stdp_option_stays_close_to_float32():
-    g = torch.Generator().manual_seed(8)
-    frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(40)]
-    exact, approx = _small(init_std=0.3), _small(init_std=0.3, error_spike_dtype=torch.bfloat16)
-    exact.add_phi_stdp()
-    approx.add_phi_stdp(matmul_dtype=torch.bfloat16)
-    phi0 = exact.phi.clone()
-    for s in frames[:1]:
-        exact(s)
-        approx(s)
-        # bf16 error spikes are lossless
-        assert approx.error_spikes.dtype == torch.bfloat16
-        assert torch.equal(approx.error_spikes.float(), exact.error_spikes)
-    for s in frames[1:]:
-        exact(s)
-        approx(s)
-    d_exact, d_approx = exact.phi - phi0, approx.phi - phi0
-    assert float((d_exact - d_approx).norm() / d_exact.norm()) < 0.02
-    with pytest.raises(ValueError, match="matmul_dtype is an option of mode='trace'"):
-        _small().add_phi_stdp("rate", matmul_dtype=torch.bfloat16)
-
-
 def test_fused_error_layer_is_bit_identical_to_eager():
     from snn_cl.nn import _fused
 
@@ -253,3 +231,4 @@ def test_fused_error_layer_is_bit_identical_to_eager():
     assert float(eager.error_spikes.abs().sum()) > 0
     for key, value in eager.state_dict().items():
         assert torch.equal(value, fused.state_dict()[key]), key
+

@@ -18,22 +18,9 @@ _SOURCE = r"""
 #include <cmath>
 #include <ATen/Parallel.h>
 
-// push-pull LIF step over float32 tensors of equal size; e = z_pos - z_neg
-void lif_pp_fused_(torch::Tensor j, torch::Tensor v_pos, torch::Tensor v_neg_negated, torch::Tensor e,
-                   double alpha, double v_th) {
-  TORCH_CHECK(j.is_contiguous() && v_pos.is_contiguous() && v_neg_negated.is_contiguous() && e.is_contiguous(),
-              "lif_pp_fused_: expected contiguous tensors");
-  TORCH_CHECK(j.scalar_type() == at::kFloat && v_pos.scalar_type() == at::kFloat &&
-              v_neg_negated.scalar_type() == at::kFloat && e.scalar_type() == at::kFloat,
-              "lif_pp_fused_: expected float32 tensors");
-  const int64_t n = j.numel();
-  TORCH_CHECK(v_pos.numel() == n && v_neg_negated.numel() == n && e.numel() == n,
-              "lif_pp_fused_: expected tensors of equal size");
-  const float* J = j.data_ptr<float>();
-  float* V = v_pos.data_ptr<float>();
-  float* U = v_neg_negated.data_ptr<float>();
-  float* E = e.data_ptr<float>();
-  const float a = static_cast<float>(alpha), t = static_cast<float>(v_th);
+// push-pull LIF step over float32 membranes/current; e = z_pos - z_neg as float32 or bfloat16
+template <typename out_t>
+void lif_pp_kernel(const float* J, float* V, float* U, out_t* E, int64_t n, float a, float t) {
   // torch's own thread pool (respects torch.set_num_threads), vectorised inner loop
   at::parallel_for(0, n, 1 << 16, [&](int64_t begin, int64_t end) {
     #pragma omp simd
@@ -44,9 +31,31 @@ void lif_pp_fused_(torch::Tensor j, torch::Tensor v_pos, torch::Tensor v_neg_neg
       const float zn = u <= -t ? 1.f : 0.f;
       V[i] = v - v * zp;
       U[i] = u - u * zn;
-      E[i] = zp - zn;
+      E[i] = static_cast<out_t>(zp - zn);
     }
   });
+}
+
+void lif_pp_fused_(torch::Tensor j, torch::Tensor v_pos, torch::Tensor v_neg_negated, torch::Tensor e,
+                   double alpha, double v_th) {
+  TORCH_CHECK(j.is_contiguous() && v_pos.is_contiguous() && v_neg_negated.is_contiguous() && e.is_contiguous(),
+              "lif_pp_fused_: expected contiguous tensors");
+  TORCH_CHECK(j.scalar_type() == at::kFloat && v_pos.scalar_type() == at::kFloat &&
+              v_neg_negated.scalar_type() == at::kFloat,
+              "lif_pp_fused_: expected float32 current and membranes");
+  const int64_t n = j.numel();
+  TORCH_CHECK(v_pos.numel() == n && v_neg_negated.numel() == n && e.numel() == n,
+              "lif_pp_fused_: expected tensors of equal size");
+  const float a = static_cast<float>(alpha), t = static_cast<float>(v_th);
+  if (e.scalar_type() == at::kFloat) {
+    lif_pp_kernel<float>(j.data_ptr<float>(), v_pos.data_ptr<float>(), v_neg_negated.data_ptr<float>(),
+                         e.data_ptr<float>(), n, a, t);
+  } else if (e.scalar_type() == at::kBFloat16) {
+    lif_pp_kernel<c10::BFloat16>(j.data_ptr<float>(), v_pos.data_ptr<float>(), v_neg_negated.data_ptr<float>(),
+                                 e.data_ptr<c10::BFloat16>(), n, a, t);
+  } else {
+    TORCH_CHECK(false, "lif_pp_fused_: expected float32 or bfloat16 spikes");
+  }
 }
 """
 

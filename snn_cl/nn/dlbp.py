@@ -75,10 +75,8 @@ class ConvDLBP(nn.Module):
         dictionary: optional initial Phi ``[N, M]`` (overrides ``init_std``).
         generator: torch.Generator for the initialisation.
         fused: run the error layer's push-pull update as one fused C++ kernel (``snn_cl.nn._fused``,
-            bit-identical to the eager kernels, ~2.5x faster; built on first use, ~30 s; CPU, float32
-            error spikes; falls back to eager with a warning if it cannot be built).
-        error_spike_dtype: dtype of ``error_spikes`` (values in {-1, 0, 1}, so ``torch.bfloat16`` is
-            lossless; it lets a bf16 STDP product use them without a cast).
+            bit-identical to the eager kernels, ~3x faster; built on first use, ~30 s; CPU only;
+            falls back to eager with a warning if it cannot be built).
     """
 
     def __init__(self, height: int = 130, width: int = 173, in_channels: int = 2, kernel_size: int = 30,
@@ -86,8 +84,7 @@ class ConvDLBP(nn.Module):
                  lif: LIFParameters = LIFParameters(), psc: PSCParameters = PSCParameters(),
                  spike_charge: str | float = "charge", lateral: str = "exact", init_std: float = 0.01,
                  batch_size: int = 1, error_layer: bool = True, dictionary: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None, error_spike_dtype: torch.dtype = torch.float32,
-                 fused: bool = False):
+                 generator: torch.Generator | None = None, fused: bool = False):
         super().__init__()
         self.height = _positive_int("height", height)
         self.width = _positive_int("width", width)
@@ -122,11 +119,6 @@ class ConvDLBP(nn.Module):
         self.spike_charge = q
         self.lateral = lateral
         self.error_layer = bool(error_layer)
-        if error_spike_dtype not in (torch.float32, torch.float64, torch.bfloat16, torch.float16):
-            raise ValueError(f"ConvDLBP: expected a floating error_spike_dtype, got {error_spike_dtype}")
-        self.error_spike_dtype = error_spike_dtype
-        if fused and error_spike_dtype != torch.float32:
-            raise ValueError("ConvDLBP: fused=True writes float32 error spikes; expected error_spike_dtype=float32")
         self.fused = bool(fused)
 
         self.grid = patch_grid(height, width, kernel_size, stride)
@@ -194,7 +186,6 @@ class ConvDLBP(nn.Module):
                             ("_error_z_pos", (B * P, NE)), ("_error_z_neg", (B * P, NE)),
                             ("_error_spikes", (B, P, NE))):
             self.register_buffer(name, z(*shape), persistent=False)
-        self._error_spikes = self._error_spikes.to(self.error_spike_dtype)
         self._error_spikes_step = -1
         self.register_buffer("input_spikes", torch.zeros(B, self.in_channels, self.height, self.width,
                                                          dtype=torch.bool), persistent=False)
@@ -367,26 +358,20 @@ class ConvDLBP(nn.Module):
     # ------------------------------------------------------------------ learning helpers
     def add_phi_stdp(self, mode: str = "trace", *, negative: bool = False, strength: float = 1.0,
                      params: STDPParameters = STDPParameters(), weight_decay: float | None = None,
-                     matmul_dtype: torch.dtype | None = None, name: str | None = None) -> PlasticityRule:
+                     name: str | None = None) -> PlasticityRule:
         """Attach STDP on Phi with the coding spikes as pre and the error spikes as post (eq. ``eerr``).
 
         Standard STDP (``negative=False``) descends the reconstruction error,
         ``E[dPhi] ~ -eta_2 (Phi c - s) c^T - eta_2 lambda_2 Phi``; negative STDP (amplitudes A/100)
         ascends it (eq. ``negativeopt``). ``mode``: ``"trace"`` (eq. ``stdppp``) or ``"rate"`` (eq. ``approx``).
-        ``matmul_dtype=torch.bfloat16`` (trace mode; approximation option) runs the two outer products
-        in bf16 (exact spikes, traces rounded to 8 mantissa bits); use it with
-        ``error_spike_dtype=torch.bfloat16``. Measured effect in docs/model.md.
         """
         if not self.error_layer:
             raise ValueError("ConvDLBP.add_phi_stdp: STDP on Phi needs error_layer=True")
         cls = {"trace": TraceSTDP, "rate": RateSTDP}.get(mode)
         if cls is None:
             raise ValueError(f"ConvDLBP.add_phi_stdp: expected mode 'trace' or 'rate', got {mode!r}")
-        if matmul_dtype is not None and mode != "trace":
-            raise ValueError("ConvDLBP.add_phi_stdp: matmul_dtype is an option of mode='trace'")
-        extra = {"matmul_dtype": matmul_dtype} if mode == "trace" else {}
         rule = cls("phi", "coding_spikes", "error_spikes", params, negative=negative, direction=-1.0,
-                   strength=strength, weight_decay=weight_decay, **extra)
+                   strength=strength, weight_decay=weight_decay)
         return rule.attach(self, name or ("phi_negative_stdp" if negative else "phi_stdp"))
 
     def add_lateral_stdp(self, *, eta: float | None = None, strength: float = 1.0) -> PlasticityRule:

@@ -86,10 +86,8 @@ def _rows(t: torch.Tensor) -> torch.Tensor:
 class _STDPBase(PlasticityRule):
     def __init__(self, weight: str, pre: str, post: str, params: STDPParameters = STDPParameters(), *,
                  negative: bool = False, direction: float = 1.0, strength: float = 1.0,
-                 weight_decay: float | None = None, enabled: bool = True, matmul_dtype: torch.dtype | None = None):
+                 weight_decay: float | None = None, enabled: bool = True):
         super().__init__(weight, strength=strength, enabled=enabled)
-        # None: exact float32 products; torch.bfloat16: approximation option (docs/model.md)
-        self.matmul_dtype = matmul_dtype
         if direction not in (1, -1, 1.0, -1.0):
             raise ValueError(f"direction: expected +1 or -1, got {direction!r}")
         self.pre_name, self.post_name = pre, post
@@ -145,8 +143,8 @@ class TraceSTDP(_STDPBase):
         x, y = self.pre_trace, self.post_trace
         x.mul_(p.decay_plus).add_(pre)                      # includes this step: tau = 0 potentiates
         y.mul_(p.decay_minus)                               # strictly earlier posts, decayed to now
-        dw = spike_outer_sum(post, x, matmul_dtype=self.matmul_dtype) * p.a_plus
-        dw.sub_(spike_outer_sum(pre, y, matmul_dtype=self.matmul_dtype).t(), alpha=p.a_minus)
+        dw = spike_outer_sum(post, x) * p.a_plus
+        dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus)
         y.add_(post)
         self._apply(module, dw, pre.shape[0])
 

@@ -96,8 +96,7 @@ class STDPTraceState(NamedTuple):
     post_trace: torch.Tensor
 
 
-def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: float = 0.08,
-                    matmul_dtype: torch.dtype | None = None) -> torch.Tensor:
+def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: float = 0.08) -> torch.Tensor:
     """``spikes^T @ dense`` summed over rows: ``[R, a]`` x ``[R, b]`` -> ``[a, b]``.
 
     The spike factor is mostly zeros; when its rows are narrower than ``dense``'s (``a < b``, e.g.
@@ -106,16 +105,11 @@ def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: 
     signs as weights, and allocates no ``[nnz, b]`` temporary), otherwise one GEMM. The default
     threshold is the crossover measured at the paper size (609 x 64 spikes against 609 x 1800: the
     gather path took 0.62 ms at 5 % density and 1.49 ms at 14 % vs 1.15 ms for the GEMM, 1 thread).
-
-    ``matmul_dtype`` (e.g. ``torch.bfloat16``, an approximation option) runs the GEMM in that dtype:
-    spikes in {-1, 0, 1} are exact in bf16, the dense factor is rounded to 8 mantissa bits; the
-    result comes back in ``dense.dtype``. Pass spikes already in that dtype to avoid a cast.
     """
     a, b = spikes.shape[1], dense.shape[1]
 
     def gemm():
-        dtype = dense.dtype if matmul_dtype is None else matmul_dtype
-        return (spikes.to(dtype).t() @ dense.to(dtype)).to(dense.dtype)
+        return spikes.to(dense.dtype).t() @ dense
 
     if a >= b:
         # gathering rows of length b < a does not beat the GEMM; skip even counting the spikes
