@@ -32,6 +32,7 @@ from torch import nn
 
 from . import _fused
 from .functional.lif import LIFParameters, lif_pp_step_
+from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters
 from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
@@ -342,6 +343,9 @@ class ConvDLBP(nn.Module):
                 lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
                              float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg)
         self.step += 1
+        if int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
+            flush_tiny_(self.input_current, self.lateral_current, self.coding_v_pos, self.coding_v_neg_negated,
+                        self.error_current, self.error_v_pos, self.error_v_neg_negated)
         return self.coding_spike_map
 
     def run(self, spike_steps, *, progress: bool = False):

@@ -23,6 +23,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters, spike_outer_sum
 
@@ -38,6 +39,7 @@ class PlasticityRule(nn.Module):
         self.strength = float(strength)
         self.enabled = bool(enabled)
         self._handle = None
+        self.register_buffer("updates", torch.zeros((), dtype=torch.int64))  # schedules flush_tiny_
 
     def attach(self, module: nn.Module, name: str | None = None) -> "PlasticityRule":
         """Register this rule as a forward hook of ``module`` and as ``module.plasticity[name]``."""
@@ -67,6 +69,9 @@ class PlasticityRule(nn.Module):
         if self.enabled:
             with torch.no_grad():
                 self.update(module)
+                self.updates += 1
+                if int(self.updates) % FLUSH_EVERY == 0:
+                    flush_tiny_(*(b for name, b in self.named_buffers() if name != "updates"))
 
     def _init_state(self, module: nn.Module) -> None:  # pragma: no cover - overridden
         pass

@@ -19,6 +19,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .functional.lif import LIFParameters, lif_pp_step_
+from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.stdp import STDPParameters
 
 
@@ -55,6 +56,7 @@ class TDFeedbackSynapse(nn.Module):
         self.register_buffer("s_pre_trace", z(B, C, H, W))  # tau+, per pixel (patches share pixels)
         self.register_buffer("s_post_trace", z(B, C, H, W))  # tau-
         self.register_buffer("td_spikes", z(B, P, M), persistent=False)
+        self.register_buffer("steps", torch.zeros((), dtype=torch.int64, device=net.phi.device))
 
     def reset_state(self) -> None:
         for buf in self.buffers():
@@ -87,6 +89,10 @@ class TDFeedbackSynapse(nn.Module):
             self._learn(net, u)
         self.u_post_trace.add_(u)
         self.s_post_trace.add_(s)
+        self.steps += 1
+        if int(self.steps) % FLUSH_EVERY == 0:
+            flush_tiny_(self.v_pos, self.v_neg_negated, self.u_pre_trace, self.u_post_trace, self.s_pre_trace,
+                        self.s_post_trace)
         return u
 
     def _learn(self, net, u):

@@ -1,0 +1,30 @@
+"""Keeping subnormal floats out of the hot loop.
+
+Every state variable here decays geometrically when its input is silent (PSC currents by
+e^{-dt/tau_s} = 0.61 per step, STDP traces by 0.78 / 0.54, membranes towards their current). After
+~150-200 silent steps float32 values become subnormal, and subnormal arithmetic is slow on x86
+(measured at the paper size, 1 % input: 8.6 ms/step for the first 100 steps, 22 ms/step after 200
+steps; 8.4 ms/step throughout with flush-to-zero). Rather than changing the process-wide FTZ/DAZ CPU
+flags (a side effect on all other code, and per thread), the owners of the state call
+:func:`flush_tiny_` every ``FLUSH_EVERY = 64`` steps: magnitudes below ``TINY = 2**-60 ~ 8.7e-19``
+become exactly 0. The threshold is chosen so that nothing can decay from it into the subnormal range
+(< 2**-126) between two flushes: the fastest decay, 0.54 per step, needs 74 steps. 8.7e-19 is 17
+orders of magnitude below the threshold mu = 0.15 and below the float32 rounding unit of any value
+above 1e-11, so the flush changes no spike or weight in practice (it is nonetheless a deviation from
+the exact recursion for those tiny values, documented in docs/model.md). The schedule depends only on
+the saved step counters, so stop/resume stays bit-identical.
+"""
+from __future__ import annotations
+
+import torch
+
+TINY = 2.0 ** -60
+FLUSH_EVERY = 64
+
+
+@torch.no_grad()
+def flush_tiny_(*tensors: torch.Tensor, threshold: float = TINY) -> None:
+    """Set entries with ``|x| < threshold`` to zero, in place (floating tensors only)."""
+    for t in tensors:
+        if t.is_floating_point() and t.numel():
+            t.masked_fill_(t.abs() < threshold, 0.0)
