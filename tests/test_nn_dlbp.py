@@ -131,7 +131,8 @@ def test_stop_resume_is_bit_identical():
         return net
 
     g = torch.Generator().manual_seed(3)
-    steps = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(30)]
+    # 80 steps: the run crosses the step-64 flush of tiny state values (functional/numerics.py)
+    steps = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(80)]
     v = torch.randn(2, 8, 3, 3, generator=g) * 0.5
 
     straight = build()
@@ -143,7 +144,7 @@ def test_stop_resume_is_bit_identical():
 
     first = build()
     td1 = TDFeedbackSynapse(first, strength=0.8)
-    for s in steps[:18]:
+    for s in steps[:50]:
         first(s)
         td1(v)
     saved = copy.deepcopy(first.state_dict())
@@ -152,16 +153,17 @@ def test_stop_resume_is_bit_identical():
     resumed.load_state_dict(saved)
     td2 = TDFeedbackSynapse(resumed, strength=0.8)
     td2.load_state_dict(saved_td)
-    out_resumed = [resumed(s).clone() for s in steps[18:19]]
+    out_resumed = [resumed(s).clone() for s in steps[50:51]]
     td2(v)
-    for s in steps[19:]:
+    for s in steps[51:]:
         out_resumed.append(resumed(s).clone())
         td2(v)
-    for a, b in zip(out_straight[18:], out_resumed):
+    assert len(out_resumed) == 30
+    for a, b in zip(out_straight[50:], out_resumed):
         assert torch.equal(a, b)
     for key, value in straight.state_dict().items():
         assert torch.equal(value, resumed.state_dict()[key]), key
-    assert int(resumed.step) == 30
+    assert int(resumed.step) == 80
     assert float((straight.phi - build().phi).abs().max()) > 0  # learning happened
 
 
@@ -232,3 +234,24 @@ def test_fused_error_layer_is_bit_identical_to_eager():
     for key, value in eager.state_dict().items():
         assert torch.equal(value, fused.state_dict()[key]), key
 
+
+
+def test_silent_state_never_becomes_subnormal():
+    from snn_cl.nn.functional.numerics import TINY, flush_tiny_
+
+    t = torch.tensor([1e-20, -1e-20, 1e-17, -0.15, 0.0, 3e-39])
+    flush_tiny_(t)
+    assert t.tolist() == [0.0, 0.0, pytest.approx(1e-17), pytest.approx(-0.15), 0.0, 0.0]
+    assert TINY == 2.0 ** -60
+    net = _small(init_std=0.3)
+    net.add_phi_stdp()
+    g = torch.Generator().manual_seed(11)
+    for _ in range(10):
+        net(torch.rand(2, 2, 20, 24, generator=g) < 0.3)
+    for _ in range(300):
+        net(torch.zeros(2, 2, 20, 24, dtype=torch.bool))
+    tensors = list(net.state_dict().values())
+    smallest_normal = torch.finfo(torch.float32).tiny
+    for t in tensors:
+        if t.is_floating_point():
+            assert not bool(((t != 0) & (t.abs() < smallest_normal)).any())
