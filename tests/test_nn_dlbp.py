@@ -236,22 +236,30 @@ def test_fused_error_layer_is_bit_identical_to_eager():
 
 
 
-def test_silent_state_never_becomes_subnormal():
+def _subnormal_state_after_silence(silent_steps):
+    net = _small(init_std=0.3)
+    net.add_phi_stdp()
+    g = torch.Generator().manual_seed(11)
+    for _ in range(10):
+        net(torch.rand(2, 2, 20, 24, generator=g) < 0.3)
+    for _ in range(silent_steps):
+        net(torch.zeros(2, 2, 20, 24, dtype=torch.bool))
+    smallest_normal = torch.finfo(torch.float32).tiny
+    return sum(int(((t != 0) & (t.abs() < smallest_normal)).sum())
+               for t in net.state_dict().values() if t.is_floating_point())
+
+
+def test_silent_state_never_becomes_subnormal(monkeypatch):
+    from snn_cl.nn import dlbp, plasticity
     from snn_cl.nn.functional.numerics import TINY, flush_tiny_
 
     t = torch.tensor([1e-20, -1e-20, 1e-17, -0.15, 0.0, 3e-39])
     flush_tiny_(t)
     assert t.tolist() == [0.0, 0.0, pytest.approx(1e-17), pytest.approx(-0.15), 0.0, 0.0]
     assert TINY == 2.0 ** -60
-    net = _small(init_std=0.3)
-    net.add_phi_stdp()
-    g = torch.Generator().manual_seed(11)
-    for _ in range(10):
-        net(torch.rand(2, 2, 20, 24, generator=g) < 0.3)
-    for _ in range(300):
-        net(torch.zeros(2, 2, 20, 24, dtype=torch.bool))
-    tensors = list(net.state_dict().values())
-    smallest_normal = torch.finfo(torch.float32).tiny
-    for t in tensors:
-        if t.is_floating_point():
-            assert not bool(((t != 0) & (t.abs() < smallest_normal)).any())
+    # after 190 silent steps the error current (x 0.61 per step) sits in the subnormal range ...
+    assert _subnormal_state_after_silence(190) == 0
+    # ... as the control without the periodic flush shows
+    monkeypatch.setattr(dlbp, "FLUSH_EVERY", 10 ** 9)
+    monkeypatch.setattr(plasticity, "FLUSH_EVERY", 10 ** 9)
+    assert _subnormal_state_after_silence(190) > 100
