@@ -246,8 +246,6 @@ class ConvDLBP(nn.Module):
             if self.lateral == "exact":
                 torch.mm(self.phi.t(), self.phi, out=self.w_tilde.data)
             g, q = self.psc_params.gain, self.spike_charge
-            self._phi_in = (g * self.eta1) * self.phi.detach()                    # rows gathered per active pixel
-            self._phi_out = ((g * q) * self.phi.detach().t()).contiguous()          # Phi c into the error current
             self._lat_mat = (-(g * q) * self.lateral_weights.t()).contiguous()      # -q W c into the coding current
         self._cache_key = (self.phi._version, self.w_tilde._version, self.phi.data_ptr(), self.w_tilde.data_ptr())
 
@@ -312,7 +310,7 @@ class ConvDLBP(nn.Module):
         a_in.mul_(beta)
         if flat.numel():
             offsets = torch.searchsorted(bp, torch.arange(B * P, device=bp.device))
-            a_in.add_(F.embedding_bag(n, self._phi_in, offsets, mode="sum"))
+            a_in.add_(F.embedding_bag(n, self.phi, offsets, mode="sum"), alpha=self.psc_params.gain * self.eta1)
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
         z_pos, z_neg = lif_pp_step_(j_c, self.coding_v_pos.view(B * P, M), self.coding_v_neg_negated.view(B * P, M),
                                     float(p_lif.alpha), float(p_lif.v_th), self._coding_z_pos, self._coding_z_neg)
@@ -328,7 +326,8 @@ class ConvDLBP(nn.Module):
         if self.error_layer:
             j_e = self.error_current.view(B * P, N)
             if any_c:
-                j_e.addmm_(c, self._phi_out, beta=beta)
+                # BLAS reads Phi^T as a transposed view: no per-step copy of the changing Phi
+                j_e.addmm_(c, self.phi.t(), beta=beta, alpha=self.psc_params.gain * self.spike_charge)
             else:
                 j_e.mul_(beta)
             if flat.numel():

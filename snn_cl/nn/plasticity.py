@@ -147,10 +147,10 @@ class TraceSTDP(_STDPBase):
         p = self.params
         x, y = self.pre_trace, self.post_trace
         x.mul_(p.decay_plus).add_(pre)                      # includes this step: tau = 0 potentiates
-        y.mul_(p.decay_minus)                               # strictly earlier posts, decayed to now
         dw = spike_outer_sum(post, x) * p.a_plus
-        dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus)
-        y.add_(post)
+        # strictly earlier posts, decayed to now: (g- y)^T pre = g- (y^T pre), the decay on the small side
+        dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus * p.decay_minus)
+        torch.add(post, y, alpha=p.decay_minus, out=y)      # y <- g- y + post in one pass
         self._apply(module, dw, pre.shape[0])
 
 
