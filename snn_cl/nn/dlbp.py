@@ -8,11 +8,12 @@ section 2; all currents are PSC-filtered, eq. ``inee``)::
     coding layer (eq. infer):  J_c = PSC{eta_1 Phi^T s}  +  PSC{-q W c_{k-1}}      c_k = LIF_pp{J_c}
     error layer  (eq. eerr):   J_e = PSC{q Phi c_k - s}                             e_k = LIF_pp{J_e}
 
-``q`` (``spike_charge``) is the value a network spike carries (the unit convention, docs/model.md):
-``"step"`` (default, q = dt: coding rates counted per step, input rates in Hz) or ``"charge"``
-(q = tau_m * mu: the current that makes a non-leaky LIF fire at that rate; the push-pull LIF is then a
-unit-slope soft threshold and the fixed point is exactly the Lasso of eq. ``lassodefdivc`` with
-lambda_1 ~ mu / (2 eta_1)), or a float.
+Input rates are in Hz (unit-area PSC). ``q`` (``spike_charge``) is the value a network spike carries
+(the unit convention, docs/model.md): ``"charge"`` (default, q = tau_m * mu: the current that makes a
+non-leaky LIF fire at that rate; the push-pull LIF is then a unit-slope soft threshold and the rate
+fixed point is the Lasso of eq. ``lassodefdivc`` with lambda_1 ~ mu / (2 eta_1)), ``"step"``
+(q = dt: coding rates counted per step; an elastic net with a large ridge, kept for comparison) or a
+float.
 
 Only the coding layer is needed for inference; the error layer exists for learning (STDP on Phi).
 
@@ -66,7 +67,7 @@ class ConvDLBP(nn.Module):
         eta1: output convergence rate eta_1 = 0.07 (eq. ``infer``).
         lif: LIF parameters (mu = 0.15, tau_m = 0.07 s, dt = 5 ms).
         psc: PSC parameters (tau_s = 0.01 s).
-        spike_charge: ``"step"``, ``"charge"`` or a float (see module docstring).
+        spike_charge: ``"charge"`` (default), ``"step"`` or a float (see module docstring).
         lateral: ``"exact"`` (W~ = Phi^T Phi, recomputed whenever Phi changes) or ``"learned"``
             (W~ changes only through a rule, e.g. :meth:`add_lateral_stdp`; starts at Phi^T Phi).
         init_std: Phi ~ N(0, init_std^2) (0.01).
