@@ -14,8 +14,11 @@ psc:
 stdp:
   enabled: true
   mode: trace           # trace (eq. stdppp) or rate (eq. approx)
-  negative: false       # true: negative STDP (amplitudes A/100, eq. negativeopt)
-  strength: 1.0
+  # Default: the paper's unsupervised term alone, negative STDP (amplitudes A/100, eq. negativeopt)
+  # at lambda_u = 0.2 (eq. taskdriveq). Standard STDP alone (negative=false, strength=1) drifts at the
+  # paper's scale on vtest-drone: Phi grows 3-7x and the coding layer saturates (docs/model.md).
+  negative: true
+  strength: 0.2
   a_plus: 1.0
   a_minus: 0.8
   tau_plus: 0.02
