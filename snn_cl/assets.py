@@ -158,7 +158,8 @@ def _manual_hint(asset: Asset) -> str:
 
 
 # --------------------------------------------------------------------------- checksums and stamps
-def _sha256_of(path: Path) -> str:
+def file_sha256(path) -> str:
+    """SHA-256 hex digest of a file, read in 1 MiB blocks."""
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -205,7 +206,7 @@ def _verified(path: Path, asset: Asset) -> Path:
             stamp = None
         if stamp == {**key, "sha256": asset.sha256}:
             return path
-    actual = _sha256_of(path)
+    actual = file_sha256(path)
     if actual != asset.sha256:
         raise AssetError(asset.name, (
             f"asset {asset.name!r}: the file {path} has the wrong content (sha256 {actual}, "

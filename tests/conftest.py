@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
 
 
 def _asset(name: str) -> Path:
@@ -37,3 +38,13 @@ def davis346_path() -> Path:
 def vtest_path() -> Path:
     """OpenCV's ``vtest.avi`` pedestrian clip, checksum-verified."""
     return _asset("vtest.avi")
+
+
+@pytest.fixture
+def one_thread():
+    """Run a test with one torch thread: the nn tests' networks are tiny, and on a shared 2-core
+    machine intra-op threads only add contention."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)

@@ -100,8 +100,8 @@ def test_big_files_are_hashed_once_then_trusted_by_stamp(monkeypatch, tmp_path, 
     monkeypatch.setenv("SNN_CL_ASSETS", str(folder))
 
     hashed = []
-    real_sha = assets._sha256_of
-    monkeypatch.setattr(assets, "_sha256_of", lambda p: hashed.append(p) or real_sha(p))
+    real_sha = assets.file_sha256
+    monkeypatch.setattr(assets, "file_sha256", lambda p: hashed.append(p) or real_sha(p))
     assert asset_path("big.bin") == path and len(hashed) == 1
     assert asset_path("big.bin") == path and len(hashed) == 1  # stamp: no second hash
     # same size, new content, new mtime: the stamp no longer matches, the file is re-hashed and refused

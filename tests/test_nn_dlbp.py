@@ -10,13 +10,7 @@ from sklearn.linear_model import Lasso
 from snn_cl.nn import ConvDLBP, LIFParameters, TDFeedbackSynapse, conv_dlbp, patch_grid
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # these networks are tiny: on a shared 2-core machine intra-op threads only add contention
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 
@@ -171,7 +165,8 @@ def test_reset_state_returns_to_rest():
     net = _small(init_std=0.3)
     net.add_phi_stdp()
     g = torch.Generator().manual_seed(4)
-    first = [net(torch.rand(2, 2, 20, 24, generator=g) < 0.2).clone() for _ in range(3)]
+    for _ in range(3):
+        net(torch.rand(2, 2, 20, 24, generator=g) < 0.2)
     net.reset_state()
     assert int(net.step) == 0 and float(net.error_current.abs().sum()) == 0.0
     assert float(net.plasticity["phi_stdp"].pre_trace.abs().sum()) == 0.0

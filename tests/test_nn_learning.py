@@ -5,13 +5,7 @@ import torch
 from snn_cl.nn import ConvDLBP, LIFParameters
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # these networks are tiny: on a shared 2-core machine intra-op threads only add contention
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 SIDE, BATCH, HOLD, DT = 6, 32, 40, 0.005

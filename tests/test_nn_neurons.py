@@ -9,13 +9,7 @@ from snn_cl.nn.functional import (LIFState, lif_interspike_steps, lif_pp_initial
                                   lif_step, psc_step, PSCState)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # these networks are tiny: on a shared 2-core machine intra-op threads only add contention
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 

@@ -7,12 +7,7 @@ from snn_cl.nn import ConvDLBP, STDPParameters, TDFeedbackSynapse
 from snn_cl.nn.functional import lif_interspike_steps
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _net():

@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,6 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from snn_cl.assets import file_sha256
 from snn_cl.events.types import SensorSize, empty_events
 
 from .sequence import Sequence, default_cache_dir, load_or_build
@@ -132,28 +131,12 @@ def _vtest_path(video=None) -> Path:
     if video is not None:
         path = Path(video)
     else:
-        try:
-            from snn_cl.assets import asset_path
-        except ImportError:  # the asset module is optional at import time
-            root = os.environ.get("SNN_CL_ASSETS")
-            if not root:
-                raise FileNotFoundError(
-                    "vtest.avi not found: set SNN_CL_ASSETS to the folder holding it, or pass video=PATH"
-                ) from None
-            path = Path(root) / "vtest.avi"
-        else:
-            path = Path(asset_path("vtest.avi"))
+        from snn_cl.assets import asset_path
+
+        path = Path(asset_path("vtest.avi"))
     if not path.is_file():
         raise FileNotFoundError(f"{path}: vtest.avi not found")
     return path
-
-
-def _file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _read_source_frames(path: Path, start: int, stop: int):
@@ -317,7 +300,7 @@ def build_vtest_drone_sequence(
 def _build_params(frame_range, seed, params: VtestDroneParams, video_path: Path) -> dict:
     return {
         "builder": "vtest_drone",
-        "source_sha256": _file_sha256(video_path),
+        "source_sha256": file_sha256(video_path),
         "frame_range": list(frame_range),
         "seed": int(seed),
         "params": dataclasses.asdict(params),
