@@ -258,3 +258,31 @@ def test_silent_state_never_becomes_subnormal(monkeypatch):
     monkeypatch.setattr(dlbp, "FLUSH_EVERY", 10 ** 9)
     monkeypatch.setattr(plasticity, "FLUSH_EVERY", 10 ** 9)
     assert _subnormal_state_after_silence(190) > 100
+
+
+def test_reset_potential_other_than_zero_is_refused_not_ignored():
+    # the in-place layer kernels reset to 0; a v_reset != 0 used to be dropped silently
+    from snn_cl.nn import LIFParameters as LP
+    with pytest.raises(ValueError, match="v_reset"):
+        _small(lif=LP(v_reset=0.05))
+    net = _small()
+    with pytest.raises(ValueError, match="v_reset"):
+        TDFeedbackSynapse(net, lif=LP(v_reset=0.05))
+
+
+def test_rules_use_the_network_time_step():
+    # a 1 ms network: the rate and lateral rules' PSC rate estimates must be in Hz at dt = 1 ms
+    from snn_cl.nn import PSCParameters, STDPParameters
+    lif, psc = LIFParameters(dt=0.001), PSCParameters(dt=0.001)
+    net = _small(lif=lif, psc=psc, lateral="learned")
+    rule = net.add_phi_stdp("rate", params=STDPParameters(dt=0.001))
+    lateral = net.add_lateral_stdp()
+    for f in (rule.rate_filter, lateral.rate_filter):
+        assert f.dt == 0.001
+        assert f.gain / (1 - f.decay) * 0.001 == pytest.approx(1.0)  # one spike per step -> 1000 Hz
+    # STDP or TD parameters at another dt would give the wrong trace decays: refused, naming dt
+    with pytest.raises(ValueError, match=r"dt = 0.005 .* dt = 0.001"):
+        _small(lif=lif, psc=psc).add_phi_stdp("trace", params=STDPParameters())
+    with pytest.raises(ValueError, match="dt"):
+        TDFeedbackSynapse(net)
+    TDFeedbackSynapse(net, lif=lif, params=STDPParameters(dt=0.001))

@@ -104,6 +104,10 @@ class ConvDLBP(nn.Module):
             raise ValueError(f"ConvDLBP: expected the LIF and PSC to share dt, got {lif.dt} and {psc.dt}")
         if isinstance(lif.v_th, torch.Tensor) or isinstance(lif.tau_mem, torch.Tensor):
             raise ValueError("ConvDLBP: expected scalar LIF parameters (use the functional API for per-neuron ones)")
+        if isinstance(lif.v_reset, torch.Tensor) or float(lif.v_reset) != 0.0:
+            # the in-place layer kernels (lif_pp_step_, _fused) reset to 0, as eq. liff does
+            raise ValueError(f"ConvDLBP: expected LIF v_reset = 0 (eq. liff; the layer kernels reset to 0), "
+                             f"got {lif.v_reset!r}")
         if lateral not in ("exact", "learned"):
             raise ValueError(f"ConvDLBP: expected lateral 'exact' or 'learned', got {lateral!r}")
         self.eta1 = float(eta1)
@@ -374,8 +378,13 @@ class ConvDLBP(nn.Module):
         cls = {"trace": TraceSTDP, "rate": RateSTDP}.get(mode)
         if cls is None:
             raise ValueError(f"ConvDLBP.add_phi_stdp: expected mode 'trace' or 'rate', got {mode!r}")
+        if abs(params.dt - self.dt) > 1e-12:
+            raise ValueError(f"ConvDLBP.add_phi_stdp: expected STDP parameters at the network's time step, got "
+                             f"dt = {params.dt} for a network with dt = {self.dt}")
+        # the rate rule's PSC rate estimate must run at the network's dt to be in Hz
+        extra = {"rate_filter": PSCParameters(dt=self.dt)} if mode == "rate" else {}
         rule = cls("phi", "coding_spikes", "error_spikes", params, negative=negative, direction=-1.0,
-                   strength=strength, weight_decay=weight_decay)
+                   strength=strength, weight_decay=weight_decay, **extra)
         return rule.attach(self, name or ("phi_negative_stdp" if negative else "phi_stdp"))
 
     def add_lateral_stdp(self, *, eta: float | None = None, strength: float = 1.0) -> PlasticityRule:
@@ -384,5 +393,6 @@ class ConvDLBP(nn.Module):
             raise ValueError("ConvDLBP.add_lateral_stdp: expected lateral='learned' (with 'exact' W~ is set directly)")
         from .lateral import LateralSTDP
 
-        rule = LateralSTDP(eta=STDPParameters().eta if eta is None else eta, strength=strength)
+        rule = LateralSTDP(eta=STDPParameters().eta if eta is None else eta, strength=strength,
+                           rate_filter=PSCParameters(dt=self.dt))
         return rule.attach(self, "lateral_stdp")

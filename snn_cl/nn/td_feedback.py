@@ -43,6 +43,14 @@ class TDFeedbackSynapse(nn.Module):
     def __init__(self, net, *, strength: float = 0.8, lif: LIFParameters = LIFParameters(), v_gain: float = 1.0,
                  params: STDPParameters = STDPParameters(), weight_decay: float = 0.0, enabled: bool = True):
         super().__init__()
+        for what, dt in (("LIF", lif.dt), ("STDP", params.dt)):
+            if abs(dt - net.dt) > 1e-12:
+                raise ValueError(f"TDFeedbackSynapse: expected {what} parameters at the network's time step, got "
+                                 f"dt = {dt} for a network with dt = {net.dt}")
+        if isinstance(lif.v_th, torch.Tensor) or isinstance(lif.v_reset, torch.Tensor) or float(lif.v_reset) != 0.0:
+            # lif_pp_step_ resets to 0 and takes a scalar threshold
+            raise ValueError(f"TDFeedbackSynapse: expected a scalar v_th and v_reset = 0, got v_th={lif.v_th!r}, "
+                             f"v_reset={lif.v_reset!r}")
         self.net = [net]  # not a child: the network's state_dict stays its own
         self.strength, self.lif_params, self.v_gain = float(strength), lif, float(v_gain)
         self.params, self.weight_decay, self.enabled = params, float(weight_decay), bool(enabled)
