@@ -286,3 +286,30 @@ def test_rules_use_the_network_time_step():
     with pytest.raises(ValueError, match="dt"):
         TDFeedbackSynapse(net)
     TDFeedbackSynapse(net, lif=lif, params=STDPParameters(dt=0.001))
+
+
+def test_subnormal_flush_changes_no_spike_and_no_weight(monkeypatch):
+    # SPEC section 6: dropping tiny values must have a measured effect; here it is none
+    from snn_cl.nn import dlbp, plasticity, td_feedback
+
+    def run(flush_every):
+        for module in (dlbp, plasticity, td_feedback):
+            monkeypatch.setattr(module, "FLUSH_EVERY", flush_every)
+        g = torch.Generator().manual_seed(12)
+        net = _small(init_std=0.3)
+        net.add_phi_stdp("trace", negative=True, strength=0.2)
+        td = TDFeedbackSynapse(net, strength=0.8)
+        v = torch.randn(2, 8, 3, 3, generator=g) * 0.3
+        out = []
+        for k in range(400):  # 100 active steps, 100 silent ones, ...
+            density = 0.1 if (k // 100) % 2 == 0 else 0.0
+            out.append(net(torch.rand(2, 2, 20, 24, generator=g) < density).clone())
+            td(v)
+        return torch.stack(out), net.phi.clone(), int(net.plasticity["phi_negative_stdp"].updates), net.error_current
+
+    flushed, phi_flushed, n, current_flushed = run(64)
+    exact, phi_exact, _, current_exact = run(10 ** 9)
+    assert n == 400 and float(flushed.abs().sum()) > 1000
+    # the flush did act: after the last silent stretch the exact run holds tiny nonzero currents
+    assert int((current_flushed != 0).sum()) < int((current_exact != 0).sum())
+    assert torch.equal(flushed, exact) and torch.equal(phi_flushed, phi_exact)
