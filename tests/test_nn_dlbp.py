@@ -313,3 +313,21 @@ def test_subnormal_flush_changes_no_spike_and_no_weight(monkeypatch):
     # the flush did act: after the last silent stretch the exact run holds tiny nonzero currents
     assert int((current_flushed != 0).sum()) < int((current_exact != 0).sum())
     assert torch.equal(flushed, exact) and torch.equal(phi_flushed, phi_exact)
+
+
+def test_error_spikes_after_loading_an_earlier_state_into_a_used_network():
+    # rolling a running network back to a checkpoint must not serve the old run's cached error spikes
+    g = torch.Generator().manual_seed(13)
+    frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.2 for _ in range(4)]
+    net = _small(init_std=0.5)
+    net(frames[0])
+    checkpoint = copy.deepcopy(net.state_dict())
+    net(frames[1])
+    _ = net.error_spikes                       # cached for step 2 of the first run
+    net.load_state_dict(checkpoint)            # back to step 1
+    net(frames[2])                             # a different step 2
+    fresh = _small(init_std=0.5)
+    fresh.load_state_dict(checkpoint)
+    fresh(frames[2])
+    assert float(fresh.error_spikes.abs().sum()) > 0
+    assert torch.equal(net.error_spikes, fresh.error_spikes)

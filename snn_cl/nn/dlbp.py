@@ -346,6 +346,8 @@ class ConvDLBP(nn.Module):
             else:
                 lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
                              float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg)
+                # new spikes: the signed copy is stale (the step count alone can repeat after a load_state_dict)
+                self._error_spikes_step = -1
         self.step += 1
         if int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
             flush_tiny_(self.input_current, self.lateral_current, self.coding_v_pos, self.coding_v_neg_negated,
