@@ -63,6 +63,25 @@ _MODULE = None
 _FAILED = False
 
 
+def _cpu_tag() -> str:
+    """A short hash of this CPU's model and instruction-set flags.
+
+    The kernel is built with ``-march=native``; naming the extension after the CPU keeps a torch
+    extension cache shared between different machines (a network home, a container image) from
+    loading a binary built for instructions this CPU lacks.
+    """
+    import hashlib
+    import platform
+
+    info = platform.machine() + platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            info += "".join(line for line in f if line.startswith(("model name", "flags")))
+    except OSError:
+        pass
+    return hashlib.sha1(info.encode()).hexdigest()[:10]
+
+
 def load():
     """The compiled extension module (built on first call), or None if it cannot be built."""
     global _MODULE, _FAILED
@@ -71,7 +90,7 @@ def load():
     try:
         from torch.utils.cpp_extension import load_inline
 
-        _MODULE = load_inline("snn_cl_lif_pp_fused", cpp_sources=_SOURCE, functions=["lif_pp_fused_"],
+        _MODULE = load_inline(f"snn_cl_lif_pp_fused_{_cpu_tag()}", cpp_sources=_SOURCE, functions=["lif_pp_fused_"],
                               extra_cflags=["-O3", "-march=native", "-fopenmp-simd"], verbose=False)
     except Exception as exc:  # no compiler, no headers, ...: fall back to the eager kernels
         _FAILED = True
