@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 import matplotlib
@@ -22,6 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from snn_cl._atomic import atomic_path
 from snn_cl.assets import asset_path
 from snn_cl.events import EmulatorParams, read_recording
 from snn_cl.events.calibration import RealComparison, _pixel_counts
@@ -72,13 +72,10 @@ def main(argv=None) -> int:
     fig.suptitle("DVS emulator vs the real DAVIS346 recording of the same scene")
     fig.tight_layout()
     png = args.out / "emulator_realism.png"
-    tmp = png.with_name(".tmp_" + png.name)
-    fig.savefig(tmp, dpi=90, format="png")
-    os.replace(tmp, png)
-    out_json = args.out / "emulator_realism.json"
-    tmp = out_json.with_name(".tmp_" + out_json.name)
-    tmp.write_text(json.dumps(figures, indent=2))
-    os.replace(tmp, out_json)
+    with atomic_path(png) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    with atomic_path(args.out / "emulator_realism.json") as tmp:
+        tmp.write_text(json.dumps(figures, indent=2))
     print(json.dumps(figures, indent=2))
     print(f"wrote {png}")
     return 0

@@ -9,7 +9,6 @@ becomes the paper's learn-on-one / test-on-another protocol.
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -18,19 +17,14 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from ._atomic import atomic_path
+
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def _atomic_torch_save(obj, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+def _save_checkpoint(net, step: int, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        torch.save({"net": net.state_dict(), "step": step, "torch_rng": torch.get_rng_state()}, tmp)
 
 
 def load_sequence_from_config(data: DictConfig):
@@ -134,14 +128,14 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     window = torch.zeros(20, *net.coding_spike_map.shape[1:])
     coding_count = error_count = input_count = 0
     t_wall = time.perf_counter()
-    steps = iter_spike_steps([events], sensor, dt_us, t_start=t_start)
+    # on resume, bin only from the first step not yet run (the step grid stays anchored at t_start)
+    resume_t = t_start + start * dt_us
+    steps = iter_spike_steps([events[events["t"] >= resume_t]], sensor, dt_us, t_start=resume_t)
     bar = tqdm(total=n_steps, initial=start, desc="SNN-STDP", unit="step", disable=not cfg.progress)
-    k = 0
-    for k, s in enumerate(steps):
+    k = start - 1
+    for k, s in enumerate(steps, start=start):
         if k >= n_steps:
             break
-        if k < start:
-            continue
         c = net(s.unsqueeze(0))[0]
         window[k % 20] = c.abs()
         n_in = int(s.sum())
@@ -163,14 +157,18 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
             writer.add_image("coding/activity", act / act.max().clamp_min(1e-9), k)
             writer.add_figure("phi/atoms", dictionary_figure(net.phi, net.in_channels, net.kernel_size), k)
         if (k + 1) % int(cfg.checkpoint_every) == 0:
-            _atomic_torch_save({"net": net.state_dict(), "step": k + 1, "torch_rng": torch.get_rng_state()}, ckpt_path)
+            _save_checkpoint(net, k + 1, ckpt_path)
     bar.close()
-    done = min(n_steps, k + 1) if n_steps else 0
+    done = max(start, min(n_steps, k + 1))
     wall = time.perf_counter() - t_wall
     simulated = (done - start) * dt_us / 1e6
-    _atomic_torch_save({"net": net.state_dict(), "step": done, "torch_rng": torch.get_rng_state()}, ckpt_path)
+    _save_checkpoint(net, done, ckpt_path)
     fig = dictionary_figure(net.phi, net.in_channels, net.kernel_size)
-    fig.savefig(out_dir / "dictionary.png", dpi=100)
+    with atomic_path(out_dir / "dictionary.png") as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
     summary = {
         "sequence": seq.name,
         "sensor": [sensor.width, sensor.height],
@@ -184,7 +182,8 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         "error_spikes_per_neuron_step": error_count / max(1, (done - start) * net.n_patches * net.n_inputs),
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
-    _atomic_write_bytes(out_dir / "summary.json", json.dumps(summary, indent=2).encode())
+    with atomic_path(out_dir / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
     if writer is not None:
         writer.close()
     return summary
