@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -431,17 +432,17 @@ def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
 
 
 # -------------------------------------------------------------------------------------- writers
-def _atomic_target(path: Path):
+@contextmanager
+def _atomic_write(path: Path):
+    """Yield a temp file beside ``path``; it replaces ``path`` on success and is removed on failure."""
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise EventFileError(path, f"cannot write: folder {directory} does not exist")
     handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     os.close(handle)
-    return Path(temp)
-
-
-def _commit(temp: Path, path: Path):
+    temp = Path(temp)
     try:
+        yield temp
         os.replace(temp, path)
     except BaseException:
         temp.unlink(missing_ok=True)
@@ -465,16 +466,10 @@ def write_npz(path, events, sensor_size, *, compressed: bool = False) -> Path:
     the same array and sensor size.
     """
     path, sensor, events = _prepare(path, events, sensor_size)
-    temp = _atomic_target(path)
-    try:
-        save = np.savez_compressed if compressed else np.savez
-        with open(temp, "wb") as fh:
-            save(fh, t=events["t"], x=events["x"], y=events["y"], p=events["p"],
-                 sensor_size=np.array([sensor.width, sensor.height], dtype=np.int64))
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
-    _commit(temp, path)
+    save = np.savez_compressed if compressed else np.savez
+    with _atomic_write(path) as temp, open(temp, "wb") as fh:
+        save(fh, t=events["t"], x=events["x"], y=events["y"], p=events["p"],
+             sensor_size=np.array([sensor.width, sensor.height], dtype=np.int64))
     return path
 
 
@@ -489,20 +484,14 @@ def write_hdf5(path, events, sensor_size, *, compression: str | None = "gzip",
     import h5py
 
     path, sensor, events = _prepare(path, events, sensor_size)
-    temp = _atomic_target(path)
-    try:
-        with h5py.File(temp, "w") as fh:
-            fh.attrs["width"] = sensor.width
-            fh.attrs["height"] = sensor.height
-            group = fh.create_group("events")
-            chunks = (max(1, min(int(chunk_events), events.size)),) if events.size else None
-            for name in _FIELDS:
-                group.create_dataset(name, data=events[name], compression=compression if events.size else None,
-                                     chunks=chunks)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
-    _commit(temp, path)
+    with _atomic_write(path) as temp, h5py.File(temp, "w") as fh:
+        fh.attrs["width"] = sensor.width
+        fh.attrs["height"] = sensor.height
+        group = fh.create_group("events")
+        chunks = (max(1, min(int(chunk_events), events.size)),) if events.size else None
+        for name in _FIELDS:
+            group.create_dataset(name, data=events[name], compression=compression if events.size else None,
+                                 chunks=chunks)
     return path
 
 
