@@ -25,18 +25,13 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from snn_cl.events.emulator import DVSEmulator, EmulatorParams
 from snn_cl.events.types import SensorSize, empty_events
 
 from .sequence import Sequence
 from .trajectory import crop_window, smooth_crop_trajectory
 
 __all__ = ["SyntheticParams", "SyntheticScene", "Walker", "make_synthetic_sequence", "make_room_canvas"]
-
-
-def _default_emulator_params():
-    from snn_cl.events.emulator import EmulatorParams
-
-    return EmulatorParams()
 
 
 @dataclass(frozen=True)
@@ -67,11 +62,9 @@ class SyntheticParams:
     zoom_range: tuple = (1.0, 1.3)
     person_height: tuple = (0.38, 0.55)
     walk_speed: tuple = (0.5, 0.9)
-    emulator: "EmulatorParams" = field(default_factory=_default_emulator_params)
+    emulator: EmulatorParams = field(default_factory=EmulatorParams)
 
     def __post_init__(self):
-        from snn_cl.events.emulator import EmulatorParams
-
         if not isinstance(self.emulator, EmulatorParams):
             raise ValueError(f"SyntheticParams.emulator must be an EmulatorParams, got {type(self.emulator).__name__}")
         for name in ("sensor_width", "sensor_height"):
@@ -440,8 +433,6 @@ def make_synthetic_sequence(
     (from t = 0) is kept as an RGB frame with its boxes.
     """
     from tqdm.auto import tqdm
-
-    from snn_cl.events.emulator import DVSEmulator
 
     t_build = time.perf_counter()
     scene = SyntheticScene(duration_s, n_people, seed, params)

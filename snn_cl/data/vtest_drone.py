@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from snn_cl.assets import file_sha256
+from snn_cl.events.emulator import DVSEmulator, EmulatorParams
 from snn_cl.events.types import SensorSize, empty_events
 
 from .sequence import Sequence, default_cache_dir, load_or_build
@@ -53,12 +54,6 @@ VTEST_DRONE_SPLITS = ((0, 265), (265, 530), (530, 795))
 #: Trajectory seed of each sequence.
 VTEST_DRONE_SEEDS = (0, 1, 2)
 SOURCE_SIZE = (768, 576)
-
-
-def _default_emulator_params():
-    from snn_cl.events.emulator import EmulatorParams
-
-    return EmulatorParams()
 
 
 @dataclass(frozen=True)
@@ -99,11 +94,9 @@ class VtestDroneParams:
     flow_margin_px: int = 32
     antialias: bool = True
     rgb_size: tuple | None = None
-    emulator: "EmulatorParams" = field(default_factory=_default_emulator_params)
+    emulator: EmulatorParams = field(default_factory=EmulatorParams)
 
     def __post_init__(self):
-        from snn_cl.events.emulator import EmulatorParams
-
         if not isinstance(self.emulator, EmulatorParams):
             raise ValueError(f"VtestDroneParams.emulator must be an EmulatorParams, got {type(self.emulator).__name__}")
         for name in ("sensor_width", "sensor_height", "upsample_factor"):
@@ -219,8 +212,6 @@ def build_vtest_drone_sequence(
         progress: show a tqdm bar over the emulated frames.
     """
     from tqdm.auto import tqdm
-
-    from snn_cl.events.emulator import DVSEmulator
 
     params = VtestDroneParams() if params is None else params
     start, stop = (int(v) for v in frame_range)
