@@ -45,11 +45,10 @@ def load_sequence_from_config(data: DictConfig):
     raise ValueError(f"data.kind must be 'vtest_drone', 'synthetic' or 'recording', got {data.kind!r}")
 
 
-def build_network(model: DictConfig, height: int, width: int):
-    """The ConvDLBP network and its STDP rule from a ``model`` config."""
+def build_network(model: DictConfig, height: int, width: int, dt: float = 0.005):
+    """The ConvDLBP network and its STDP rule from a ``model`` config, simulated at step ``dt`` (s)."""
     from snn_cl.nn import LIFParameters, PSCParameters, STDPParameters, conv_dlbp
 
-    dt = 0.005
     net = conv_dlbp(
         height=height, width=width, kernel_size=int(model.kernel_size), stride=int(model.stride),
         n_kernels=int(model.n_kernels), eta1=float(model.eta1), init_std=float(model.init_std),
@@ -108,7 +107,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     n_total = int((int(events["t"][-1]) - t_start) // dt_us + 1) if events.size else 0
     n_steps = n_total if cfg.max_steps is None else min(n_total, int(cfg.max_steps))
 
-    net = build_network(cfg.model, sensor.height, sensor.width)
+    net = build_network(cfg.model, sensor.height, sensor.width, dt=dt_us / 1e6)
     ckpt_path = out_dir / "checkpoint.pt"
     start = 0
     if cfg.resume and ckpt_path.exists():
