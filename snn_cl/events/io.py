@@ -381,6 +381,10 @@ def iter_events(path, *, chunk_us: int | None = None, chunk_events: int = 1_000_
     return _iter_validated(path, kind, given, int(chunk_events), None if chunk_us is None else int(chunk_us), sort)
 
 
+def _joined(pieces: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(pieces) if len(pieces) > 1 else pieces[0]
+
+
 def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
     header, chunks = _open_stream(path, kind, chunk_events)
     sensor = _resolve_sensor(header.sensor_size, given, {})
@@ -400,7 +404,7 @@ def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
             pending.append(events)
             pending_count += events.size
             if pending_count >= chunk_events:
-                merged = np.concatenate(pending) if len(pending) > 1 else pending[0]
+                merged = _joined(pending)
                 cut = (merged.size // chunk_events) * chunk_events
                 for start in range(0, cut, chunk_events):
                     yield merged[start:start + chunk_events]
@@ -412,7 +416,7 @@ def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
         pending.append(events)
         if (int(events["t"][-1]) - t0) // chunk_us == current_window:
             continue
-        merged = np.concatenate(pending) if len(pending) > 1 else pending[0]
+        merged = _joined(pending)
         # window index of each event; all windows before the last event's are complete
         window = (merged["t"] - t0) // chunk_us
         current_window = int(window[-1])
@@ -425,10 +429,8 @@ def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
             start = stop
         rest = merged[complete:]
         pending = [rest] if rest.size else []
-    if pending:
-        merged = np.concatenate(pending) if len(pending) > 1 else pending[0]
-        if merged.size:
-            yield merged
+    if pending:  # only non-empty arrays are ever pending
+        yield _joined(pending)
 
 
 # -------------------------------------------------------------------------------------- writers
