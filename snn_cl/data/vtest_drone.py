@@ -35,7 +35,7 @@ from snn_cl.assets import file_sha256
 from snn_cl.events.emulator import DVSEmulator, EmulatorParams
 from snn_cl.events.types import SensorSize, empty_events
 
-from .sequence import Sequence, default_cache_dir, load_or_build
+from .sequence import Sequence, load_or_build
 from .trajectory import crop_window, smooth_crop_trajectory
 
 __all__ = [
@@ -314,11 +314,10 @@ def load_vtest_drone(
     path = _vtest_path(video)
     name = f"vtest-drone-{index}"
     build_params = _build_params(frame_range, seed, params, path)
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     return load_or_build(
         name, build_params,
         lambda: build_vtest_drone_sequence(frame_range, seed, params, path, progress, name=name),
-        cache_dir=root, rebuild=rebuild,
+        cache_dir=cache_dir, rebuild=rebuild,
     )
 
 
