@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .readers import FATAL as _FATAL, FIELDS as _FIELDS
 from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize
 
 __all__ = [
@@ -57,9 +58,7 @@ SUFFIXES = {
     ".txt": "text",
 }
 
-_FIELDS = ("t", "x", "y", "p")
 _U16_MAX = np.iinfo(np.uint16).max
-_FATAL = (KeyboardInterrupt, SystemExit, GeneratorExit, MemoryError)
 
 
 # ------------------------------------------------------------------------------------ validation

@@ -23,6 +23,10 @@ from ..types import SensorSize
 
 FIELDS = ("t", "x", "y", "p")
 
+#: exceptions never turned into EventFileError when a decoder's failure (which may be any
+#: BaseException: the Rust decoders panic with one) is translated
+FATAL = (KeyboardInterrupt, SystemExit, GeneratorExit, MemoryError)
+
 
 @dataclass
 class RawHeader:

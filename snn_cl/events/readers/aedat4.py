@@ -10,9 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import EventFileError, SensorSize
-from . import FIELDS, RawHeader, RawRecording, columns_of, concat_columns
-
-_FATAL = (KeyboardInterrupt, SystemExit, GeneratorExit, MemoryError)
+from . import FATAL, FIELDS, RawHeader, RawRecording, columns_of, concat_columns
 
 
 def _decoder_error(path, exc: BaseException, where: str) -> EventFileError:
@@ -81,7 +79,7 @@ def _open(path):
         decoder = aedat.Decoder(str(path))
         streams = decoder.id_to_stream()
     except BaseException as exc:  # noqa: BLE001 - PanicException derives from BaseException
-        if isinstance(exc, _FATAL):
+        if isinstance(exc, FATAL):
             raise
         raise _decoder_error(path, exc, "reading the file header") from None
     return decoder, streams
@@ -112,7 +110,7 @@ def _packets(path, decoder):
         except StopIteration:
             return
         except BaseException as exc:  # noqa: BLE001 - see _decoder_error
-            if isinstance(exc, _FATAL):
+            if isinstance(exc, FATAL):
                 raise
             raise _decoder_error(path, exc, f"at packet {index}") from None
         index += 1
