@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import EventFileError, SensorSize
-from . import RawHeader, columns_of, concat_columns
+from . import RawHeader, RawRecording, columns_of, concat_columns
 
 _HEADER_LINE_MAX = 1 << 16
 
@@ -120,8 +120,12 @@ def _check_length(path, header: PropheseeHeader) -> int:
     return size // header.word_bytes
 
 
-def _raw_header(path, header: PropheseeHeader) -> RawHeader:
-    return RawHeader(header.sensor_size, {"format": header.encoding, "header": header.lines})
+def _open(path) -> tuple[PropheseeHeader, int, RawHeader]:
+    """The parsed header, the number of data words, and what the header states for io."""
+    suffix = os.fspath(path).lower().rsplit(".", 1)[-1]
+    header = parse_header(path, "." + suffix)
+    n_words = _check_length(path, header)
+    return header, n_words, RawHeader(header.sensor_size, {"format": header.encoding, "header": header.lines})
 
 
 # ----------------------------------------------------------------------------------- EVT 2.0/DAT
@@ -149,10 +153,6 @@ def _wizard(path, encoding, **kwargs):
     return Wizard(encoding=encoding, fpath=os.fspath(path), **kwargs)
 
 
-def _expelliarmus_columns(array) -> dict:
-    return columns_of(array)
-
-
 def _read_expelliarmus(path, header, n_words):
     if header.encoding == "evt2":
         _scan_evt2_types(path, header, n_words)
@@ -164,7 +164,7 @@ def _read_expelliarmus(path, header, n_words):
             # only time-high / trigger words: a valid file without CD events
             return concat_columns([])
         raise EventFileError(path, "expelliarmus decoded no events from a non-empty DAT data section")
-    return _expelliarmus_columns(array)
+    return columns_of(array)
 
 
 # --------------------------------------------------------------------------------------- EVT 3.0
@@ -317,12 +317,7 @@ def _evt3_blocks(path, header: PropheseeHeader, n_words: int, block_words: int):
 
 # ---------------------------------------------------------------------------------- public entry
 def read_all(path):
-    from . import RawRecording
-
-    suffix = os.fspath(path).lower().rsplit(".", 1)[-1]
-    header = parse_header(path, "." + suffix)
-    n_words = _check_length(path, header)
-    raw = _raw_header(path, header)
+    header, n_words, raw = _open(path)
     if header.encoding == "evt3":
         decoder, blocks = _evt3_blocks(path, header, n_words, 1 << 20)
         columns = concat_columns(list(blocks))
@@ -333,10 +328,7 @@ def read_all(path):
 
 
 def open_stream(path, chunk_events: int):
-    suffix = os.fspath(path).lower().rsplit(".", 1)[-1]
-    header = parse_header(path, "." + suffix)
-    n_words = _check_length(path, header)
-    raw = _raw_header(path, header)
+    header, n_words, raw = _open(path)
     if header.encoding == "evt3":
         # a CD event costs ~1-3 words (vectors pack up to 12 per word): blocks of
         # chunk_events / 2 words keep the decoder's per-word temporaries near one chunk's size
@@ -350,6 +342,6 @@ def open_stream(path, chunk_events: int):
             return
         wizard = _wizard(path, header.encoding, chunk_size=int(max(chunk_events, 12)))
         for array in wizard.read_chunk():
-            yield _expelliarmus_columns(array)
+            yield columns_of(array)
 
     return raw, chunks()
