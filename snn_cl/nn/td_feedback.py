@@ -94,7 +94,7 @@ class TDFeedbackSynapse(nn.Module):
         self.u_post_trace.mul_(sp.decay_minus)              # strictly earlier spikes, decayed to now
         self.s_post_trace.mul_(sp.decay_minus)
         if self.enabled and self.strength != 0.0:
-            self._learn(net, u)
+            self._learn(net, u, s)
         self.u_post_trace.add_(u)
         self.s_post_trace.add_(s)
         self.steps += 1
@@ -103,7 +103,7 @@ class TDFeedbackSynapse(nn.Module):
                         self.s_post_trace)
         return u
 
-    def _learn(self, net, u):
+    def _learn(self, net, u, s):
         """Both TD terms in one dilated convolution (sum over patches = correlation over positions).
 
         ``dPhi[(c, ky, kx), m] = sum_{b, i, j} s[b, c, d i + ky, d j + kx] Z_u[b, m, i, j]
@@ -118,12 +118,10 @@ class TDFeedbackSynapse(nn.Module):
         to_map = lambda t: t.view(B, Dx, Dy, M).permute(0, 3, 1, 2)          # [B, M, Dx, Dy]
         z_u = sp.a_plus * self.u_pre_trace - sp.a_minus * self.u_post_trace
         z_s = sp.a_plus * self.s_pre_trace - sp.a_minus * self.s_post_trace
-        s = net.input_spikes.to(torch.float32)
         images = torch.stack([s, z_s], dim=1).reshape(2 * B, C, net.height, net.width).transpose(0, 1)
         maps = torch.stack([to_map(z_u), to_map(u)], dim=1).reshape(2 * B, M, Dx, Dy).transpose(0, 1)
         out = F.conv2d(images.contiguous(), maps.contiguous(), dilation=d)    # [C, M, >= l, >= l]
-        dw = out[:, :, :l, :l].permute(2, 3, 0, 1)                            # [l, l, C, M]
-        dw = dw.permute(2, 0, 1, 3).reshape(N, M)                             # n = (c, ky, kx)
+        dw = out[:, :, :l, :l].permute(0, 2, 3, 1).reshape(N, M)              # [C, l, l, M], n = (c, ky, kx)
         phi = net.phi
         if self.weight_decay:
             phi.mul_(1.0 - sp.eta * self.weight_decay)
