@@ -266,9 +266,6 @@ def build_vtest_drone_sequence(
     if events.size and np.any(np.diff(events["t"]) < 0):
         events = np.sort(events, order="t", kind="stable")
     build_time = time.perf_counter() - t_build
-    scale_x = sensor.width / rgb_size[0]
-    scale_y = sensor.height / rgb_size[1]
-    frame_to_sensor = np.tile(np.array([[scale_x, 0.0, 0.0], [0.0, scale_y, 0.0]]), (n, 1, 1))
     metadata = {
         "source": "vtest.avi",
         "builder": "vtest_drone",
@@ -284,7 +281,8 @@ def build_vtest_drone_sequence(
         "notes": "frame_windows_source_px: crop window (x0, y0, w, h) of each RGB frame in the "
                  "768x576 source; frames are that window resized to rgb_size",
     }
-    return Sequence(events, sensor, rgb_frames, frame_times, None, frame_to_sensor, metadata,
+    # frame_to_sensor: Sequence's default, the scale sensor / rgb_size
+    return Sequence(events, sensor, rgb_frames, frame_times, None, None, metadata,
                     name or f"vtest-drone-{start:03d}-{stop - 1:03d}")
 
 
