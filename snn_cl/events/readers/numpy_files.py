@@ -110,7 +110,7 @@ class _MemberReader:
 
 def open_npz_stream(path, chunk_events: int):
     archive = zipfile.ZipFile(path)
-    structured_array = None
+    whole = None  # columns of an 'events' array read whole
     try:
         names = {n[:-4] if n.endswith(".npy") else n: n for n in archive.namelist()}
         members = {key: (lambda n=name: _load_small(path, archive, n)) for key, name in names.items()
@@ -127,12 +127,10 @@ def open_npz_stream(path, chunk_events: int):
             if not structured.dtype.names or structured.fortran or len(structured.shape) != 1:
                 # an N x 4 plain array: read it whole (column slicing of a row-major stream
                 # needs whole rows anyway) via the non-streaming path
-                array = np.load(path, allow_pickle=False)["events"]
-                _columns_from_array(path, array)
-                readers, structured_array = None, array
+                whole = _columns_from_array(path, np.load(path, allow_pickle=False)["events"])
             else:
                 _columns_from_array(path, np.zeros(0, dtype=structured.dtype))
-                readers, structured_array = None, None
+            readers = None
             shapes = {"events": structured.shape}
         else:
             raise EventFileError(path, f"npz has arrays {sorted(names)}; expected t, x, y, p or 'events'")
@@ -148,10 +146,9 @@ def open_npz_stream(path, chunk_events: int):
                 for start in range(0, n, step):
                     count = min(step, n - start)
                     yield {key: reader.read(count) for key, reader in readers.items()}
-            elif structured_array is not None:
-                columns = _columns_from_array(path, structured_array)
+            elif whole is not None:
                 for start in range(0, n, step):
-                    yield {key: col[start:start + step] for key, col in columns.items()}
+                    yield {key: col[start:start + step] for key, col in whole.items()}
             else:
                 for start in range(0, n, step):
                     yield columns_of(structured.read(min(step, n - start)))
