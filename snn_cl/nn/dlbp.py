@@ -252,7 +252,7 @@ class ConvDLBP(nn.Module):
                 torch.mm(self.phi.t(), self.phi, out=self.w_tilde.data)
             g, q = self.psc_params.gain, self.spike_charge
             self._lat_mat = (-(g * q) * self.lateral_weights.t()).contiguous()      # -q W c into the coding current
-        self._cache_key = (self.phi._version, self.w_tilde._version, self.phi.data_ptr(), self.w_tilde.data_ptr())
+        self._cache_key = key  # writing through .data above leaves w_tilde's version as it was
 
     # ------------------------------------------------------------------ dynamics
     def _check_input(self, spikes: torch.Tensor) -> torch.Tensor:
