@@ -23,7 +23,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from .emulator import DVSEmulator, EmulatorParams
+from .emulator import EmulatorParams, emulate_frames
 from .flow import upsample_frames
 
 __all__ = ["RealComparison", "compare_to_real", "calibrate_thresholds", "main"]
@@ -68,7 +68,7 @@ class RealComparison:
     Real events are kept in ``(frame_times[0], frame_times[-1]]``, the span the emulator covers.
     """
 
-    def __init__(self, frames, frame_times, real_events, upsample: int = 1, progress: bool = False):
+    def __init__(self, frames, frame_times, real_events, upsample: int = 1):
         frames, frame_times = _check_inputs(frames, frame_times, real_events)
         self.height, self.width = frames.shape[1], frames.shape[2]
         source_interval_us = int(np.median(np.diff(frame_times)))
@@ -77,7 +77,6 @@ class RealComparison:
             frames = np.stack([frame for frame, _ in pairs])
             frame_times = np.array([t for _, t in pairs], dtype=np.int64)
         self.frames, self.frame_times, self.upsample = frames, frame_times, int(upsample)
-        self.progress = progress
         t = real_events["t"]
         inside = (t > frame_times[0]) & (t <= frame_times[-1])
         real = real_events[inside]
@@ -101,10 +100,9 @@ class RealComparison:
         return np.bincount(np.clip(step, 0, n_steps - 1), minlength=n_steps).astype(np.float64)
 
     def emulate(self, params: EmulatorParams) -> np.ndarray:
-        emulator = DVSEmulator(self.height, self.width, params)
-        chunks = [emulator.feed(frame, int(t)) for frame, t in zip(self.frames, self.frame_times)]
+        events = emulate_frames(self.frames, self.frame_times, params, progress=False)
         self.n_evaluations += 1
-        return np.concatenate(chunks)
+        return events
 
     def evaluate(self, params: EmulatorParams) -> dict:
         """Correlations and count ratios for ``params`` (keys as in :func:`compare_to_real`)."""
