@@ -189,6 +189,15 @@ def _resolve_window(events: np.ndarray, dt_us: int, t_start, n_steps):
     return t_start, n_steps
 
 
+def _bin(events, sensor: SensorSize, dt_us: int, t_start, n_steps, *, counts: bool, dtype, device):
+    """bin_events / bin_event_counts after their argument checks: check the events, window, scatter."""
+    events = _check_events(events, sensor)
+    t_start, n_steps = _resolve_window(events, dt_us, t_start, n_steps)
+    inside, steps = _window(events, t_start, dt_us, n_steps)
+    index = _flat_bin_index(inside, steps, sensor.height, sensor.width)
+    return _scatter(index, n_steps, sensor, counts=counts, dtype=dtype, device=device)
+
+
 # --------------------------------------------------------------------------- public API
 def downsample_events(events: np.ndarray, sensor_size, factor: int = 2):
     """Map events onto a grid ``factor`` times coarser: ``x // factor``, ``y // factor``.
@@ -247,11 +256,7 @@ def bin_events(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_start: i
     sensor = _check_sensor_size(sensor_size)
     dt_us = _check_positive_int(dt_us, "dt_us")
     t_start, n_steps = _check_window(t_start, n_steps)
-    events = _check_events(events, sensor)
-    t_start, n_steps = _resolve_window(events, dt_us, t_start, n_steps)
-    inside, steps = _window(events, t_start, dt_us, n_steps)
-    index = _flat_bin_index(inside, steps, sensor.height, sensor.width)
-    return _scatter(index, n_steps, sensor, counts=False, dtype=torch.bool, device=device)
+    return _bin(events, sensor, dt_us, t_start, n_steps, counts=False, dtype=torch.bool, device=device)
 
 
 def bin_event_counts(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_start: int | None = None,
@@ -266,11 +271,7 @@ def bin_event_counts(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_st
     t_start, n_steps = _check_window(t_start, n_steps)
     if dtype in (torch.bool, torch.uint8, torch.int8):
         raise ValueError(f"dtype {dtype} is too narrow for event counts; expected int16/int32/int64 or a float")
-    events = _check_events(events, sensor)
-    t_start, n_steps = _resolve_window(events, dt_us, t_start, n_steps)
-    inside, steps = _window(events, t_start, dt_us, n_steps)
-    index = _flat_bin_index(inside, steps, sensor.height, sensor.width)
-    return _scatter(index, n_steps, sensor, counts=True, dtype=dtype, device=device)
+    return _bin(events, sensor, dt_us, t_start, n_steps, counts=True, dtype=dtype, device=device)
 
 
 class StreamingBinner:
