@@ -523,4 +523,4 @@ def emulate_frames(
     if emulator is None:
         return empty_events(0)
     chunks.append(emulator.flush(t_end_us))
-    return np.concatenate(chunks) if chunks else empty_events(0)
+    return np.concatenate(chunks)
