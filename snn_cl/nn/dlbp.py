@@ -192,7 +192,7 @@ class ConvDLBP(nn.Module):
                             ("_error_z_pos", (B * P, NE)), ("_error_z_neg", (B * P, NE)),
                             ("_error_spikes", (B, P, NE))):
             self.register_buffer(name, z(*shape), persistent=False)
-        self._error_spikes_step = -1
+        self._error_spikes_current = False  # _error_spikes holds this step's z_pos - z_neg
         self.register_buffer("input_spikes", torch.zeros(B, self.in_channels, self.height, self.width,
                                                          dtype=torch.bool), persistent=False)
         self.register_buffer("input_pairs", torch.zeros(0, dtype=torch.int64), persistent=False)
@@ -204,7 +204,7 @@ class ConvDLBP(nn.Module):
             getattr(self, name).zero_()
         for t in (self._coding_z_pos, self._coding_z_neg, self._error_z_pos, self._error_z_neg):
             t.zero_()
-        self._error_spikes_step = -1
+        self._error_spikes_current = False
         self.input_spikes.zero_()
         self.input_pairs = self.input_pairs[:0]
         for rule in self.plasticity.values():
@@ -232,9 +232,9 @@ class ConvDLBP(nn.Module):
         """This step's signed error spikes ``[B, P, N]`` (float, computed on first access per step)."""
         if not self.error_layer:
             raise RuntimeError("ConvDLBP: error_spikes needs error_layer=True")
-        if self._error_spikes_step != int(self.step):
+        if not self._error_spikes_current:
             torch.sub(self._error_z_pos, self._error_z_neg, out=self._error_spikes.view(self._error_z_pos.shape))
-            self._error_spikes_step = int(self.step)
+            self._error_spikes_current = True
         return self._error_spikes
 
     def patch_input(self) -> torch.Tensor:
@@ -342,12 +342,11 @@ class ConvDLBP(nn.Module):
             if kernel is not None:
                 kernel.lif_pp_fused_(j_e, self.error_v_pos, self.error_v_neg_negated, self._error_spikes,
                                      float(p_lif.alpha), float(p_lif.v_th))
-                self._error_spikes_step = int(self.step) + 1
+                self._error_spikes_current = True
             else:
                 lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
                              float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg)
-                # new spikes: the signed copy is stale (the step count alone can repeat after a load_state_dict)
-                self._error_spikes_step = -1
+                self._error_spikes_current = False  # new spikes: the signed copy is stale
         self.step += 1
         if int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
             flush_tiny_(self.input_current, self.lateral_current, self.coding_v_pos, self.coding_v_neg_negated,
