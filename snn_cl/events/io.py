@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .readers import FATAL as _FATAL, FIELDS as _FIELDS
+from .readers import FATAL as _FATAL, FIELDS as _FIELDS, one_length_1d
 from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize
 
 __all__ = [
@@ -90,7 +90,7 @@ def _columns(events, source) -> dict:
         raise EventFileError(source, f"events lack the fields {missing} (expected t, x, y, p)")
     columns = {f: np.asarray(columns[f]) for f in _FIELDS}
     shapes = {f: c.shape for f, c in columns.items()}
-    if any(len(s) != 1 for s in shapes.values()) or len({s[0] for s in shapes.values()}) != 1:
+    if not one_length_1d(shapes):
         raise EventFileError(source, f"event columns must be 1-D of one length, got shapes {shapes}")
     return columns
 

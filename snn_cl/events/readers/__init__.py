@@ -46,6 +46,11 @@ class RawRecording:
     frame_times: np.ndarray | None = None
 
 
+def one_length_1d(shapes: dict) -> bool:
+    """Whether the column shapes ``{name: shape}`` are all 1-D and of one length."""
+    return all(len(s) == 1 for s in shapes.values()) and len({s[0] for s in shapes.values()}) == 1
+
+
 def columns_of(array: np.ndarray, names=FIELDS) -> dict:
     """Views of the fields ``names`` of a structured array, keyed by the project's names."""
     return {key: array[name] for key, name in zip(FIELDS, names)}

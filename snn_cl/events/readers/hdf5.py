@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import EventFileError, SensorSize
-from . import FIELDS, RawHeader
+from . import FIELDS, RawHeader, one_length_1d
 
 _ALIASES = {"t": ("t", "ts", "timestamp", "timestamps"), "x": ("x",), "y": ("y",),
             "p": ("p", "polarity", "pol")}
@@ -81,7 +81,7 @@ def open_stream(path, chunk_events: int):
         offset = _t_offset(path, group, handle)
         if columns is not None:
             lengths = {key: ds.shape for key, ds in columns.items()}
-            if any(len(shape) != 1 for shape in lengths.values()) or len({s[0] for s in lengths.values()}) != 1:
+            if not one_length_1d(lengths):
                 raise EventFileError(path, f"HDF5 event datasets must be 1-D of one length, got shapes {lengths}")
             n = lengths["t"][0]
         else:

@@ -16,7 +16,7 @@ import zipfile
 import numpy as np
 
 from ..types import EventFileError, SensorSize
-from . import FIELDS, RawHeader, RawRecording, columns_of, concat_columns
+from . import FIELDS, RawHeader, RawRecording, columns_of, concat_columns, one_length_1d
 
 
 def _columns_from_array(path, array: np.ndarray) -> dict:
@@ -119,7 +119,7 @@ def open_npz_stream(path, chunk_events: int):
         if all(key in names for key in FIELDS):
             readers = {key: _MemberReader(path, archive, names[key]) for key in FIELDS}
             shapes = {key: r.shape for key, r in readers.items()}
-            if any(len(s) != 1 for s in shapes.values()) or len({s[0] for s in shapes.values()}) != 1:
+            if not one_length_1d(shapes):
                 raise EventFileError(path, f"npz columns t, x, y, p must be 1-D of one length, got {shapes}")
             structured = None
         elif "events" in names:
