@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from snn_cl._atomic import atomic_path
 from snn_cl.events.types import SensorSize
 
 from .sequence import Sequence, _fresh_sibling
@@ -89,15 +90,8 @@ def _write_image_atomic(path: Path, image_rgb: np.ndarray) -> Path:
     ok, buf = cv2.imencode(path.suffix or ".png", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise ValueError(f"{path}: OpenCV cannot write images with suffix {path.suffix!r}")
-    tmp = _fresh_sibling(path, ".tmp")
-    try:
-        with open(tmp, "xb") as f:
-            f.write(buf.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "xb") as f:
+        f.write(buf.tobytes())
     return path
 
 
