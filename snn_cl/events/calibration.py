@@ -302,18 +302,10 @@ def main(argv=None) -> int:
     _, report = calibrate_thresholds(frames, times, recording.events, start, grid=grid, upsample=args.upsample)
     print(_format(report))
     if args.json:
-        import os
-        import uuid
+        from .._atomic import atomic_path
 
-        # a fresh name opened with "x", not tempfile (whose files are always private, 0600)
-        tmp = f"{os.path.abspath(args.json)}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp"
-        try:
-            with open(tmp, "x") as handle:
-                json.dump(report, handle, indent=2, default=float)
-            os.replace(tmp, args.json)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with atomic_path(args.json) as tmp, open(tmp, "x") as handle:
+            json.dump(report, handle, indent=2, default=float)
     return 0
 
 
