@@ -45,7 +45,7 @@ __all__ = [
     "SUFFIXES",
 ]
 
-#: extension -> (reader module, format name)
+#: extension -> reader kind (the key of the reader tables in _open_stream and _read_all)
 SUFFIXES = {
     ".aedat4": "aedat4",
     ".raw": "prophesee",
