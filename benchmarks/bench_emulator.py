@@ -10,31 +10,21 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
 
+from snn_cl.assets import asset_path
 from snn_cl.events.emulator import DVSEmulator, EmulatorParams
 from snn_cl.events.flow import upsample_frames
 
 WIDTH, HEIGHT = 346, 260
 
 
-def vtest_path() -> Path:
-    try:
-        from snn_cl.assets import asset_path
-
-        return asset_path("vtest.avi")
-    except ImportError:
-        return Path(os.environ["SNN_CL_ASSETS"]) / "vtest.avi"
-
-
 def vtest_crops(n_frames: int) -> np.ndarray:
     """The first frames of vtest.avi, a 346x260 grey window panning 2 px per source frame."""
-    capture = cv2.VideoCapture(str(vtest_path()))
+    capture = cv2.VideoCapture(str(asset_path("vtest.avi")))
     frames = []
     for i in range(n_frames):
         ok, frame = capture.read()
