@@ -25,7 +25,7 @@ from torch import nn
 
 from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.psc import PSCParameters
-from .functional.stdp import STDPParameters, spike_outer_sum
+from .functional.stdp import STDPParameters, spike_outer_sum, stdp_rate_update
 
 
 class PlasticityRule(nn.Module):
@@ -178,7 +178,5 @@ class RateSTDP(_STDPBase):
         f = self.rate_filter
         self.pre_rate.mul_(f.decay).add_(pre, alpha=f.gain)
         self.post_rate.mul_(f.decay).add_(post, alpha=f.gain)
-        p = self.params
-        dw = self.post_rate.t() @ self.pre_rate
-        dw.mul_(p.window_integral(self.window) * p.dt)
+        dw = stdp_rate_update(self.post_rate, self.pre_rate, self.params, self.window)
         self._apply(module, dw, pre.shape[0])

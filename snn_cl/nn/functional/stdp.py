@@ -149,4 +149,4 @@ def stdp_trace_step(pre_spikes: torch.Tensor, post_spikes: torch.Tensor, state: 
 def stdp_rate_update(post_rate: torch.Tensor, pre_rate: torch.Tensor, p: STDPParameters = STDPParameters(),
                      window: str = "discrete") -> torch.Tensor:
     """Eq. ``approx`` per step: ``K * dt * sum_r post_rate[r] (x) pre_rate[r]`` (rates in Hz, ``[R, n]``)."""
-    return (p.window_integral(window) * p.dt) * (post_rate.t() @ pre_rate)
+    return (post_rate.t() @ pre_rate).mul_(p.window_integral(window) * p.dt)  # scaled in place, no copy
