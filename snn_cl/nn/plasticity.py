@@ -147,7 +147,7 @@ class TraceSTDP(_STDPBase):
         p = self.params
         x, y = self.pre_trace, self.post_trace
         x.mul_(p.decay_plus).add_(pre)                      # includes this step: tau = 0 potentiates
-        dw = spike_outer_sum(post, x) * p.a_plus
+        dw = spike_outer_sum(post, x).mul_(p.a_plus)           # a fresh tensor: scaled in place
         # strictly earlier posts, decayed to now: (g- y)^T pre = g- (y^T pre), the decay on the small side
         dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus * p.decay_minus)
         torch.add(post, y, alpha=p.decay_minus, out=y)      # y <- g- y + post in one pass
