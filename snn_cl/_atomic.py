@@ -1,4 +1,8 @@
-"""Atomic file writes: write a sibling temp file, then ``os.replace`` it into place."""
+"""Atomic file writes: write a fresh sibling name, then ``os.replace`` it into place.
+
+The sibling is created by the writer itself, so it gets the umask's usual permissions; ``tempfile``'s
+mkstemp / mkdtemp would make it private (0600 / 0700) and every caller would have to fix that up.
+"""
 from __future__ import annotations
 
 import os
@@ -7,15 +11,19 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
-@contextmanager
-def atomic_path(path):
-    """Yield a fresh temp path beside ``path``; on success it replaces ``path`` in one step.
-
-    The temp file is created by the writer (so it gets the normal umask permissions, unlike
-    ``tempfile``'s private 0600 files) and is removed if the write fails.
-    """
+def fresh_sibling(path, suffix: str = ".tmp") -> Path:
+    """An unused hidden name beside ``path`` (``.name.<pid>.<random><suffix>``) for write-then-rename."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
+    return path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}{suffix}"
+
+
+@contextmanager
+def atomic_path(path, suffix: str = ".tmp"):
+    """Yield a fresh sibling path of ``path``; on success it replaces ``path`` in one step.
+
+    If the block raises, ``path`` is left as it was and the sibling is removed.
+    """
+    tmp = fresh_sibling(path, suffix)
     try:
         yield tmp
         os.replace(tmp, path)

@@ -33,6 +33,8 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from snn_cl._atomic import atomic_path
+
 __all__ = ["AssetError", "ASSETS", "asset_path", "fetch", "fetch_all", "cache_dir", "main"]
 
 ENV_ASSETS = "SNN_CL_ASSETS"
@@ -179,14 +181,8 @@ def _file_key(path: Path) -> dict:
 
 def _write_atomic(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def _remember_verified(path: Path, sha256: str) -> None:
@@ -280,10 +276,9 @@ def _copy_member(stream, asset: Asset, origin: str, on_bytes=None) -> Path:
     """Copy one archive member into the cache, hashing on the way; place it atomically."""
     target = cache_dir() / asset.name
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{asset.name}.", suffix=".part")
     digest = hashlib.sha256()
-    try:
-        with os.fdopen(fd, "wb") as out:
+    with atomic_path(target, ".part") as tmp:
+        with open(tmp, "wb") as out:
             for block in iter(lambda: stream.read(1 << 20), b""):
                 digest.update(block)
                 out.write(block)
@@ -294,11 +289,6 @@ def _copy_member(stream, asset: Asset, origin: str, on_bytes=None) -> Path:
                 f"asset {asset.name!r}: member {asset.member!r} of {origin} has sha256 "
                 f"{digest.hexdigest()}, expected {asset.sha256}; not placed in the cache. "
                 + _manual_hint(asset)))
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a cached asset is ordinary data
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     _remember_verified(target, asset.sha256)
     return target
 

@@ -26,10 +26,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from snn_cl._atomic import atomic_path
+from snn_cl._atomic import atomic_path, fresh_sibling
 from snn_cl.events.types import SensorSize
 
-from .sequence import Sequence, _fresh_sibling
+from .sequence import Sequence
 
 __all__ = ["ON_COLOUR", "OFF_COLOUR", "BACKGROUND", "event_frame", "render_strip", "render_video", "main"]
 
@@ -157,7 +157,7 @@ def render_video(sequence: Sequence, out, fps: float = 20.0, window_us: int | No
     frames = []
     times = range(t0 + step_us, t1 + 1, step_us)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = str(_fresh_sibling(out, suffix))  # the writers pick the format from the suffix
+    tmp = str(fresh_sibling(out, suffix))  # the writers pick the format from the suffix
     writer = None
     try:
         for t in tqdm(times, disable=not progress, desc=f"preview {sequence.name}", unit="frame"):

@@ -30,7 +30,6 @@ import json
 import math
 import os
 import shutil
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -38,6 +37,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from snn_cl._atomic import fresh_sibling
 from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events
 
 __all__ = [
@@ -371,13 +371,6 @@ def _map_boxes(boxes: np.ndarray, affine: np.ndarray) -> np.ndarray:
     return np.stack([mx.min(1), my.min(1), mx.max(1), my.max(1)], axis=1)
 
 
-def _fresh_sibling(path: Path, suffix: str) -> Path:
-    """An unused hidden name beside ``path`` for write-then-rename.  Unlike ``tempfile``'s
-    mkstemp / mkdtemp (always private, 0600 / 0700), what is created there gets the umask's
-    usual permissions, so a saved sequence or cache entry is as readable as any other file."""
-    return path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}{suffix}"
-
-
 def save_sequence(sequence: Sequence, path) -> Path:
     """Write ``sequence`` to the folder ``path``: into a temporary sibling, then renamed in place.
 
@@ -385,7 +378,7 @@ def save_sequence(sequence: Sequence, path) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _fresh_sibling(path, ".tmp")
+    tmp = fresh_sibling(path, ".tmp")
     tmp.mkdir()
     try:
         from snn_cl.events.io import write_events
@@ -403,8 +396,6 @@ def save_sequence(sequence: Sequence, path) -> Path:
             box_counts=counts if counts is not None else np.zeros(0, dtype=np.int64),
             boxes=flat.astype(np.float64),
         )
-        # write_events goes through mkstemp (0600): give it the permissions of its siblings
-        shutil.copymode(tmp / "arrays.npz", tmp / "events.npz")
         frame_shape = None
         if sequence.frames is not None:
             (tmp / "frames").mkdir()
@@ -426,7 +417,7 @@ def save_sequence(sequence: Sequence, path) -> Path:
         }
         (tmp / "sequence.json").write_text(json.dumps(header, indent=1, sort_keys=True, allow_nan=False))
         if path.exists():
-            old = _fresh_sibling(path, ".old")
+            old = fresh_sibling(path, ".old")
             old.mkdir()
             os.replace(path, old / "seq")
             os.replace(tmp, path)

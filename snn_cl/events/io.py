@@ -24,12 +24,13 @@ clipped or dropped silently.  Formats, defaults and the reasons for them: ``docs
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+
+from snn_cl._atomic import atomic_path
 
 from .readers import FATAL as _FATAL, FIELDS as _FIELDS, one_length_1d
 from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize
@@ -439,15 +440,8 @@ def _atomic_write(path: Path):
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise EventFileError(path, f"cannot write: folder {directory} does not exist")
-    handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    os.close(handle)
-    temp = Path(temp)
-    try:
+    with atomic_path(path) as temp:
         yield temp
-        os.replace(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
 
 
 def _prepare(path, events, sensor_size):
