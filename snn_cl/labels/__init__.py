@@ -1,0 +1,53 @@
+"""On-line labels: person oracles (detectors run on the RGB frames), label maps, labelling of sequences.
+
+The paper supervises the learner with a pre-trained YOLOv3 run on the RGB frames recorded beside the
+DVS data (section ``wherethresh``).  Every oracle implements :class:`PersonOracle`: a frame in, person
+boxes ``(x1, y1, x2, y2, score)`` in that frame's pixels out.  Public names are imported lazily so
+that ``import snn_cl.labels`` stays cheap (OpenCV DNN and torchvision load only when used).
+"""
+from __future__ import annotations
+
+import importlib
+
+# public name -> submodule that defines it
+_LAZY = {
+    "PersonOracle": "base",
+    "as_rgb": "base",
+    "check_boxes": "base",
+    "empty_boxes": "base",
+    "YOLOOracle": "yolo",
+    "TorchvisionOracle": "torchvision_oracle",
+    "SSDLiteOracle": "ssdlite",
+    "HOGOracle": "hog",
+    "GroundTruthOracle": "ground_truth",
+    "TiledOracle": "tiling",
+    "tile_windows": "tiling",
+    "ORACLES": "registry",
+    "make_oracle": "registry",
+    "default_oracle": "registry",
+    "oracle_names": "registry",
+    "GEOMETRIES": "maps",
+    "cell_centres": "maps",
+    "label_map": "maps",
+    "attention_to_input": "maps",
+    "scale_boxes": "maps",
+    "LABEL_CODE_VERSION": "labelling",
+    "VideoLabels": "labelling",
+    "default_label_cache_dir": "labelling",
+    "label_cache_key": "labelling",
+    "label_sequence": "labelling",
+    "label_video": "labelling",
+    "resolve_oracle": "labelling",
+    "sequence_identity": "labelling",
+}
+
+__all__ = list(_LAZY)
+
+
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'snn_cl.labels' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
