@@ -1,14 +1,17 @@
 """The SNN-STDP core of snn_cl: neurons, convolutional DLBP network, plasticity rules, TD feedback.
 
 Everything here is autograd-free: weights are ``nn.Parameter(requires_grad=False)`` and change only
-through the plasticity rules, under ``torch.no_grad()``. Equations cite the labels of the paper
+through the plasticity rules, under ``torch.no_grad()`` -- except the readout (``readout.py``,
+``losses.py``), whose Psi and b are ordinary autograd parameters of the focal loss. Equations cite the labels of the paper
 (Safa et al., ``paper/continual-snn-stdp-people-detection.tex``); choices are in ``docs/model.md``.
 """
 from .dlbp import ConvDLBP, patch_grid
 from .functional import LIFParameters, PSCParameters, STDPParameters
 from .lateral import LateralSTDP
+from .losses import focal_loss, median_frequency_weights
 from .neurons import LIF, PSC, LIFpp
 from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
+from .readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
 from .td_feedback import TDFeedbackSynapse
 
 
@@ -25,4 +28,6 @@ def conv_dlbp(**overrides) -> ConvDLBP:
 __all__ = [
     "ConvDLBP", "conv_dlbp", "patch_grid", "LIF", "LIFpp", "PSC", "LIFParameters", "PSCParameters",
     "STDPParameters", "PlasticityRule", "TraceSTDP", "RateSTDP", "LateralSTDP", "TDFeedbackSynapse",
+    "RateWindow", "channel_normalize", "OnlineStandardScaler", "AttentionReadout", "focal_loss",
+    "median_frequency_weights",
 ]

@@ -1,0 +1,280 @@
+"""The readout side (section ``Proposed bio-inspired SNN-STDP architecture``): rate window, eqs. ``norm``
+and ``norm2``, and the convolutional readout with its sigmoid attention map.
+
+Per step the coding spikes ``c`` (``[B, M, D_x, D_y]``, signed, from :class:`~snn_cl.nn.ConvDLBP`) go
+through::
+
+    T  = RateWindow(c)                 mean of c over the last N_s = 20 steps (signed)
+    T~ = channel_normalize(T)          eq. norm:  |T| / sum_c |T|
+    T* = OnlineStandardScaler(T~)      eq. norm2: (T~ - mu_c) / sigma_c, statistics estimated on line
+    A  = AttentionReadout.attention(T*)  sigmoid(Psi * T* + b), Psi: M -> 1, 12 x 12, "same" zero padding
+
+The state of the window and of the scaler lives in buffers (``state_dict`` resumes a run bit for
+bit); the readout's Psi and b are the only autograd parameters of the system (trained by Adam on the
+focal loss, :mod:`snn_cl.nn.losses`), and gradients reach T through ``channel_normalize`` and the
+scaler (the scaler's statistics are constants for autograd), giving the learner's
+``v = dL/dT`` (eq. ``taskdrivcont``; ``dT/dc_k = 1/N_s`` for the current step's spikes).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def _positive_int(where, name, value):
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ValueError(f"{where}: expected {name} to be a positive int, got {value!r}")
+    return value
+
+
+class RateWindow(nn.Module):
+    """Signed spike rate over a rolling window of ``N_s`` steps (``N_s = 20``, section ``Proposed ...``).
+
+    ``T = window(c)`` pushes this step's coding spikes ``c`` ``[B, M, D_x, D_y]`` and returns
+    ``T = (1/N_s) sum_{k = t - N_s + 1}^{t} c_k``, the signed mean of the last ``N_s`` steps (a new
+    float32 tensor outside autograd: call ``requires_grad_()`` on it to get ``v = dL/dT``).  The denominator is always ``N_s``: during the first ``N_s - 1`` steps after
+    construction or :meth:`reset_state` the steps not yet seen count as silent, so ``T`` ramps up
+    (after one step with a spike, ``T = 1/N_s`` there).
+
+    The window is a ring buffer of the last ``N_s`` maps plus their running sum (one subtraction and
+    one addition per step instead of summing the ring).  For spike-valued input (integers, |sum| <
+    2^24) every partial sum is an integer, so the running sum is exact in float32 and ``T`` is the
+    correctly rounded quotient, bit for bit the brute-force mean; once per lap the sum is recomputed
+    from the ring, so non-integer input cannot accumulate rounding drift.
+
+    Args:
+        n_kernels: M, the coding channels (64).
+        grid: ``(D_x, D_y)`` (``ConvDLBP.grid``, 21 x 29).
+        n_steps: N_s (20).
+        batch_size: B independent streams.
+    """
+
+    def __init__(self, n_kernels: int, grid, n_steps: int = 20, batch_size: int = 1):
+        super().__init__()
+        where = "RateWindow"
+        self.n_kernels = _positive_int(where, "n_kernels", n_kernels)
+        self.n_steps = _positive_int(where, "n_steps", n_steps)
+        self.batch_size = _positive_int(where, "batch_size", batch_size)
+        try:
+            rows, cols = grid
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: expected grid to be a (D_x, D_y) pair, got {grid!r}") from None
+        self.grid = (_positive_int(where, "grid D_x", rows), _positive_int(where, "grid D_y", cols))
+        shape = (self.batch_size, self.n_kernels, *self.grid)
+        self.register_buffer("history", torch.zeros(self.n_steps, *shape))  # slot k % N_s holds step k
+        self.register_buffer("total", torch.zeros(shape))                   # sum of the ring
+        self.register_buffer("steps", torch.zeros((), dtype=torch.int64))
+
+    def reset_state(self) -> None:
+        """Forget every step: the window is silent again and the step count is 0."""
+        self.history.zero_()
+        self.total.zero_()
+        self.steps.zero_()
+
+    @torch.no_grad()
+    def forward(self, spikes: torch.Tensor) -> torch.Tensor:
+        expected = [self.batch_size, self.n_kernels, *self.grid]
+        if not isinstance(spikes, torch.Tensor) or list(spikes.shape) != expected:
+            got = list(spikes.shape) if isinstance(spikes, torch.Tensor) else type(spikes).__name__
+            raise ValueError(f"RateWindow: expected coding spikes of shape [B, M, D_x, D_y] = {expected}, got {got}")
+        slot = int(self.steps) % self.n_steps
+        self.total.sub_(self.history[slot])
+        self.history[slot].copy_(spikes)
+        self.total.add_(self.history[slot])
+        self.steps += 1
+        if slot == self.n_steps - 1:  # a full lap: resynchronise (a no-op for integer-valued spikes)
+            torch.sum(self.history, dim=0, out=self.total)
+        return self.total / self.n_steps
+
+    def extra_repr(self) -> str:
+        return f"n_kernels={self.n_kernels}, grid={self.grid}, n_steps={self.n_steps}, batch_size={self.batch_size}"
+
+
+#: eq. ``norm``'s floor on the denominator: far below the smallest non-zero ``sum_c |T|`` of a rate
+#: window (one spike in N_s steps gives 1/N_s = 0.05), so every position with a spike is normalised
+#: exactly, and a silent position (all channels 0) gives 0 instead of 0/0.
+NORM_EPS = 1e-6
+
+
+def channel_normalize(rates: torch.Tensor, eps: float = NORM_EPS) -> torch.Tensor:
+    """Eq. ``norm``: ``T~ = |T| / max(sum_c |T|, eps)`` over the channel dimension 1 of ``[B, M, ...]``.
+
+    The channels of a position with any activity sum to 1 (invariance to event density); a silent
+    position stays 0 (its gradient is 0 too: ``|T|`` has the subgradient 0 at 0).  With ``eps``
+    below the smallest non-zero ``sum_c |T|`` (``NORM_EPS = 1e-6`` against 1/N_s = 0.05) the floor
+    never changes an active position, in any dtype: a position with one spike comes out exactly 1 in
+    that channel.  Differentiable (the learner's v = dL/dT passes through it).
+    """
+    if not isinstance(rates, torch.Tensor) or rates.ndim < 2:
+        raise ValueError(f"channel_normalize: expected a tensor [B, M, ...] (channels in dimension 1), got "
+                         f"{list(rates.shape) if isinstance(rates, torch.Tensor) else type(rates).__name__}")
+    if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
+        raise ValueError(f"channel_normalize: expected a finite eps > 0, got {eps!r}")
+    magnitude = rates.abs()
+    return magnitude / magnitude.sum(dim=1, keepdim=True).clamp_min(eps)
+
+
+class OnlineStandardScaler(nn.Module):
+    """Eq. ``norm2``: ``T* = (T~ - mu_c) / sqrt(sigma_c^2 + eps)`` with per-channel statistics estimated on line.
+
+    ``scaler(x)`` takes ``[B, C, ...]`` (channels in dimension 1).  While ``adapting`` (the default),
+    it first adds every entry of ``x`` (every stream and position of this step) to the statistics of
+    its channel, then scales ``x`` with them; with ``adapting = False`` the statistics are frozen and
+    the buffers are left untouched.  (Whether statistics keep adapting at test time is the learner's
+    choice; both work.)  The statistics are treated as constants by autograd.
+
+    Statistics (float64 buffers ``mean``, ``var``, ``count``; ``var`` is the population variance,
+    ``ddof = 0``, like scikit-learn's ``StandardScaler``):
+
+    * ``momentum=None``: cumulative, the mean and variance of everything seen so far (Chan et al.'s
+      parallel form of Welford's update, one combination per step: exact up to float64 rounding).
+    * ``momentum=alpha`` (a float in (0, 1]): exponential; the first step sets the statistics, each
+      later step mixes them with that step's statistics, past weighted ``1 - alpha`` and the step
+      ``alpha``: ``mean <- (1 - a) mean + a m``, ``var <- (1 - a) var + a v + a (1 - a) (m - mean)^2``
+      (the exact mean and variance of the mixture, i.e. of all samples weighted by ``a (1 - a)^age``).
+
+    Before any statistics exist (``count == 0``), ``mean = 0`` and ``var = 1``.
+
+    Args:
+        num_channels: C (M = 64).
+        momentum: None (cumulative) or alpha in (0, 1] (exponential).
+        eps: added to the variance (a constant channel gives ``(x - mu) / sqrt(eps)``, i.e. 0).
+        adapting: initial value of the ``adapting`` flag.
+    """
+
+    def __init__(self, num_channels: int, momentum: float | None = None, eps: float = 1e-5, adapting: bool = True):
+        super().__init__()
+        where = "OnlineStandardScaler"
+        self.num_channels = _positive_int(where, "num_channels", num_channels)
+        if momentum is not None and not (isinstance(momentum, (int, float)) and not isinstance(momentum, bool)
+                                         and 0.0 < momentum <= 1.0):
+            raise ValueError(f"{where}: expected momentum None (cumulative) or a float in (0, 1], got {momentum!r}")
+        if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps >= 0):
+            raise ValueError(f"{where}: expected a finite eps >= 0, got {eps!r}")
+        self.momentum = None if momentum is None else float(momentum)
+        self.eps = float(eps)
+        self.adapting = bool(adapting)
+        self.register_buffer("mean", torch.zeros(self.num_channels, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(self.num_channels, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.int64))  # samples per channel seen
+
+    def reset_state(self) -> None:
+        """Forget the statistics (``mean = 0``, ``var = 1``, ``count = 0``)."""
+        self.mean.zero_()
+        self.var.fill_(1.0)
+        self.count.zero_()
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Add every entry of ``x`` ``[B, C, ...]`` to the statistics of its channel."""
+        samples = self._check(x).detach().transpose(0, 1).reshape(self.num_channels, -1).to(torch.float64)
+        n = samples.shape[1]
+        if n == 0:
+            return
+        step_mean = samples.mean(dim=1)
+        step_var = samples.var(dim=1, correction=0)
+        seen = int(self.count)
+        if seen == 0:
+            self.mean.copy_(step_mean)
+            self.var.copy_(step_var)
+        elif self.momentum is None:
+            total = seen + n
+            delta = step_mean - self.mean
+            # Chan et al.: M2 = M2_a + M2_b + delta^2 n_a n_b / n, with var = M2 / n
+            self.var.mul_(seen / total).add_(step_var, alpha=n / total).add_(delta.square(), alpha=seen * n / total ** 2)
+            self.mean.add_(delta, alpha=n / total)
+        else:
+            a = self.momentum
+            delta = step_mean - self.mean
+            self.var.mul_(1.0 - a).add_(step_var, alpha=a).add_(delta.square(), alpha=a * (1.0 - a))
+            self.mean.add_(delta, alpha=a)
+        self.count += n
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self._check(x)
+        if self.adapting:
+            self.update(x)
+        shape = (1, self.num_channels) + (1,) * (x.ndim - 2)
+        mean = self.mean.to(x.dtype).view(shape)
+        scale = torch.rsqrt(self.var + self.eps).to(x.dtype).view(shape)
+        return (x - mean) * scale
+
+    def _check(self, x):
+        if not isinstance(x, torch.Tensor) or x.ndim < 2 or x.shape[1] != self.num_channels:
+            got = list(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__
+            raise ValueError(f"OnlineStandardScaler: expected a tensor [B, C = {self.num_channels}, ...], got {got}")
+        return x
+
+    def extra_repr(self) -> str:
+        return f"num_channels={self.num_channels}, momentum={self.momentum}, eps={self.eps}, adapting={self.adapting}"
+
+
+def same_padding(kernel_size: int) -> tuple[int, int]:
+    """``(before, after)`` zero padding that keeps the size under a stride-1 convolution: PyTorch's
+    ``padding="same"`` split, ``(k - 1) // 2`` before and the rest after (5 and 6 for k = 12)."""
+    return (kernel_size - 1) // 2, kernel_size - 1 - (kernel_size - 1) // 2
+
+
+class AttentionReadout(nn.Module):
+    """The convolutional readout: ``logits = Psi * T* + b``, ``A = sigmoid(logits)`` (eqs. ``foc1``, ``foc2``).
+
+    ``Conv2d(M -> 1, r x r, stride 1)`` with zero padding that keeps ``D_x x D_y`` (Table
+    ``paramsdvstrain2``: r = 12).  An even kernel cannot be centred: the padding is
+    :func:`same_padding`, 5 cells before and 6 after in both dimensions, the split of PyTorch's
+    ``F.conv2d(..., padding="same")`` (tested equal), so output cell ``(i, j)`` sees input cells
+    ``i - 5 .. i + 6`` and ``j - 5 .. j + 6``.
+
+    ``forward(T_star)`` takes ``[B, M, D_x, D_y]`` and returns the logits ``[B, 1, D_x, D_y]``;
+    :meth:`attention` the sigmoid.  ``weight`` (Psi, ``[1, M, r, r]``) and ``bias`` (b, ``[1]``) are
+    ordinary autograd parameters: 64 * 12 * 12 + 1 = 9,217 values at the paper size.
+
+    Initialisation (the paper is silent): PyTorch's default for ``nn.Conv2d``, Psi and b uniform in
+    ``+-1/sqrt(M r^2)`` (``kaiming_uniform_(a=sqrt(5))``; +-0.0104 at the paper size), drawn from
+    ``generator`` so that it is seedable.  Why not zeros: with Psi = 0 the gradient reaching T (the
+    learner's v, eq. ``taskdrivcont``) is exactly 0 until Adam has moved Psi, so the TD feedback would
+    start silent; with the default and unit-variance, independent T*, the logits start with a
+    standard deviation of about 0.58 away from the border (less near it, where the padding removes
+    terms): attention near 0.5, the sigmoid unsaturated.
+
+    Args:
+        n_kernels: M (64).
+        kernel_size: r (12).
+        generator: torch.Generator for the initialisation (None: torch's global generator).
+    """
+
+    def __init__(self, n_kernels: int = 64, kernel_size: int = 12, *, generator: torch.Generator | None = None):
+        super().__init__()
+        self.n_kernels = _positive_int("AttentionReadout", "n_kernels", n_kernels)
+        self.kernel_size = _positive_int("AttentionReadout", "kernel_size", kernel_size)
+        self.padding = same_padding(self.kernel_size)
+        self.weight = nn.Parameter(torch.empty(1, self.n_kernels, self.kernel_size, self.kernel_size))
+        self.bias = nn.Parameter(torch.empty(1))
+        self.reset_parameters(generator)
+
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """PyTorch's ``nn.Conv2d`` initialisation, from ``generator``."""
+        nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5), generator=generator)
+        bound = 1.0 / math.sqrt(self.n_kernels * self.kernel_size ** 2)
+        nn.init.uniform_(self.bias, -bound, bound, generator=generator)
+
+    def parameter_count(self) -> int:
+        """Number of learned values: ``M r^2 + 1`` (9,217 at the paper size)."""
+        return self.weight.numel() + self.bias.numel()
+
+    def forward(self, scaled_rates: torch.Tensor) -> torch.Tensor:
+        if not isinstance(scaled_rates, torch.Tensor) or scaled_rates.ndim != 4 or scaled_rates.shape[1] != self.n_kernels:
+            got = list(scaled_rates.shape) if isinstance(scaled_rates, torch.Tensor) else type(scaled_rates).__name__
+            raise ValueError(f"AttentionReadout: expected T* of shape [B, M = {self.n_kernels}, D_x, D_y], got {got}")
+        before, after = self.padding
+        padded = F.pad(scaled_rates, (before, after, before, after))  # (left, right, top, bottom): zeros
+        return F.conv2d(padded, self.weight, self.bias)
+
+    def attention(self, scaled_rates: torch.Tensor) -> torch.Tensor:
+        """The attention map ``A = sigmoid(logits)``, ``[B, 1, D_x, D_y]`` in (0, 1)."""
+        return torch.sigmoid(self(scaled_rates))
+
+    def extra_repr(self) -> str:
+        return f"n_kernels={self.n_kernels}, kernel_size={self.kernel_size}, padding={self.padding}"

@@ -1,0 +1,160 @@
+"""Label maps and their interpolation back to input pixels (section wherethresh), both geometries.
+
+Small grid used by the hand-computed cases: input 40 x 50, l = 10, d = 5 -> D = 7 x 9.
+Receptive centres: rows 5 i + 5 (5, 10, ..., 35), columns 5 j + 5 (5, ..., 45).
+Proportional centres: rows (i + 1/2) 40/7 = 2.86, 8.57, 14.29, 20, 25.71, 31.43, 37.14;
+columns (j + 1/2) 50/9 = 2.78, 8.33, 13.89, 19.44, 25, 30.56, 36.11, 41.67, 47.22.
+"""
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from snn_cl.events import SensorSize
+from snn_cl.labels import attention_to_input, cell_centres, label_map, scale_boxes
+
+SMALL = dict(input_size=(40, 50), kernel_size=10, stride=5)
+
+
+def _expected(rows, cols, shape=(7, 9)):
+    """A map with ones at the given (row set x column set) blocks, written by hand in the cases below."""
+    out = torch.zeros(shape)
+    for r, c in zip(rows, cols):
+        out[np.ix_(r, c)] = 1.0
+    return out
+
+
+@pytest.mark.parametrize("geometry, boxes, rows, cols", [
+    # box edges on cell centres: lower edges included, upper edges excluded (half-open)
+    ("receptive", [[10, 10, 25, 20]], [[1, 2]], [[1, 2, 3]]),
+    ("proportional", [[10, 10, 25, 20]], [[2]], [[2, 3]]),          # centres 20 (row 3) and 25 (col 4) excluded
+    ("receptive", [[25, 20, 30, 21]], [[3]], [[4]]),                 # y1 = 20, x1 = 25 are centres: included
+    ("proportional", [[25, 20, 30, 21]], [[3]], [[4]]),              # the same centres exist in this geometry
+    # smaller than a cell
+    ("receptive", [[11, 11, 14, 14]], [], []),                       # holds no centre
+    ("receptive", [[14, 14, 16, 16]], [[2]], [[2]]),                 # holds centre (15, 15)
+    ("proportional", [[14, 14, 16, 16]], [], []),                    # row 14.29 in, column 13.89 out
+    # two boxes
+    ("receptive", [[0, 0, 12, 12], [30, 25, 50, 40]], [[0, 1], [4, 5, 6]], [[0, 1], [5, 6, 7, 8]]),
+    ("proportional", [[0, 0, 12, 12], [30, 25, 50, 40]], [[0, 1], [4, 5, 6]], [[0, 1], [5, 6, 7, 8]]),
+    # partly and wholly outside the input
+    ("receptive", [[-20, 30, 7, 100]], [[5, 6]], [[0]]),
+    ("proportional", [[-20, 30, 7, 100]], [[5, 6]], [[0]]),
+    ("receptive", [[60, 0, 80, 10]], [], []),
+    # oracle boxes with a score column: the score is ignored
+    ("receptive", [[14, 14, 16, 16, 0.3]], [[2]], [[2]]),
+])
+def test_label_map_equals_hand_computed_map(geometry, boxes, rows, cols):
+    y = label_map(np.array(boxes, dtype=np.float64), geometry=geometry, **SMALL)
+    assert y.dtype == torch.float32 and y.shape == (7, 9)
+    assert torch.equal(y, _expected(rows, cols))
+
+
+@pytest.mark.parametrize("empty", [[], np.zeros((0, 4)), np.zeros((0, 5)), torch.zeros(0, 4)])
+def test_label_map_without_boxes_is_all_zero(empty):
+    assert torch.equal(label_map(empty, **SMALL), torch.zeros(7, 9))
+
+
+def test_paper_size_centres_and_geometry_offsets():
+    rows, cols = cell_centres((130, 173))
+    assert np.array_equal(rows, 5 * np.arange(21) + 15.0) and np.array_equal(cols, 5 * np.arange(29) + 15.0)
+    p_rows, p_cols = cell_centres((130, 173), geometry="proportional")
+    assert np.allclose(p_rows, 130 / 21 * np.arange(21) + 65 / 21) and np.isclose(p_rows[1] - p_rows[0], 6.19, atol=5e-3)
+    # the two geometries disagree most at the borders: 11.9 px in rows, 15.0 px in columns (docs/model.md)
+    assert np.isclose(np.abs(rows - p_rows).max(), 11.905, atol=1e-3)
+    assert np.isclose(np.abs(cols - p_cols).max(), 15.017, atol=1e-3)
+    assert label_map([[0, 0, 173, 130]]).shape == (21, 29)
+
+
+def test_receptive_upsampling_matches_grid_sample_and_hand_values():
+    g = torch.Generator().manual_seed(0)
+    a = torch.rand(2, 3, 7, 9, generator=g, dtype=torch.float64)
+    up = attention_to_input(a, geometry="receptive", **SMALL)
+    assert up.shape == (2, 3, 40, 50) and up.dtype == torch.float64
+    # hand values: pixel row 14 (centre 14.5) lies 0.9 of the way from centre 10 (cell 1) to 15 (cell 2);
+    # pixel row 0 (centre 0.5) is before the first centre 5: constant
+    # and pixel column 24 (centre 24.5) 0.9 of the way from centre 20 (cell 3) to 25 (cell 4)
+    expected = 0.01 * a[..., 1, 3] + 0.09 * a[..., 1, 4] + 0.09 * a[..., 2, 3] + 0.81 * a[..., 2, 4]
+    assert torch.allclose(up[..., 14, 24], expected, rtol=1e-12, atol=0)
+    assert torch.allclose(up[..., 0, 0], a[..., 0, 0])
+    assert torch.allclose(up[..., 39, 49], a[..., 6, 8])
+    # independent reference: bilinear grid_sample at the pixel centres mapped to cell coordinates, border-clamped
+    ys = (torch.arange(40, dtype=torch.float64) + 0.5 - 5) / 5 / 6 * 2 - 1
+    xs = (torch.arange(50, dtype=torch.float64) + 0.5 - 5) / 5 / 8 * 2 - 1
+    grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1).expand(6, 40, 50, 2)
+    ref = F.grid_sample(a.reshape(6, 1, 7, 9), grid, mode="bilinear", padding_mode="border", align_corners=True)
+    torch.testing.assert_close(up, ref.reshape(2, 3, 40, 50), rtol=1e-12, atol=1e-12)
+
+
+def test_proportional_upsampling_is_torch_bilinear():
+    a = torch.rand(1, 7, 9, generator=torch.Generator().manual_seed(1))
+    up = attention_to_input(a, geometry="proportional", **SMALL)
+    ref = F.interpolate(a[None], size=(40, 50), mode="bilinear", align_corners=False)[0]
+    assert torch.equal(up, ref)
+
+
+@pytest.mark.parametrize("geometry", ["receptive", "proportional"])
+def test_round_trip_recovers_the_box_within_half_a_cell(geometry):
+    """Label map -> attention_to_input -> >= 0.5 gives back the box (module docstring of snn_cl.labels.maps)."""
+    H, W = 130, 173
+    rows, cols = cell_centres((H, W), geometry=geometry)
+    s_y, s_x = rows[1] - rows[0], cols[1] - cols[0]
+    slack = 0.0 if geometry == "receptive" else 1.0  # c +- s/2 are pixel centres only in the receptive geometry
+    py, px = np.arange(H) + 0.5, np.arange(W) + 0.5
+    rng = np.random.default_rng(0)
+    tested = bounded = 0
+    while bounded < 25:
+        x1, x2 = np.sort(rng.uniform(0, W, 2))
+        y1, y2 = np.sort(rng.uniform(0, H, 2))
+        y = label_map([[x1, y1, x2, y2]], (H, W), geometry=geometry)
+        on_rows, on_cols = y.sum(1).nonzero().squeeze(1), y.sum(0).nonzero().squeeze(1)
+        if not len(on_rows) or not len(on_cols) or on_rows[0] == 0 or on_cols[0] == 0 \
+                or on_rows[-1] == len(rows) - 1 or on_cols[-1] == len(cols) - 1:
+            continue  # empty, or touching the border cells (there the ones extend to the image edge)
+        tested += 1
+        sel = (attention_to_input(y, (H, W), geometry=geometry) >= 0.5).numpy()
+        r, c = np.nonzero(sel)
+        # nothing s/2 or more outside the box is selected
+        assert py[r].min() >= y1 - s_y / 2 - 1e-9 and py[r].max() < y2 + s_y / 2 + 1e-9
+        assert px[c].min() >= x1 - s_x / 2 - 1e-9 and px[c].max() < x2 + s_x / 2 + 1e-9
+        # everything at least s inside is selected
+        deep = ((py >= y1 + s_y) & (py < y2 - s_y))[:, None] & ((px >= x1 + s_x) & (px < x2 - s_x))[None, :]
+        assert sel[deep].all()
+        if len(on_rows) < 2 or len(on_cols) < 2:
+            continue  # one cell wide: its profile peaks below 1 at the pixel centres (docstring)
+        # the selection's bounding box has its edges within s/2 of the box's (plus < 1 px off-lattice)
+        bounded += 1
+        for got, want, half in ((py[r].min(), y1, s_y / 2), (py[r].max(), y2, s_y / 2),
+                                (px[c].min(), x1, s_x / 2), (px[c].max(), x2, s_x / 2)):
+            assert abs(got - want) <= half + slack + 1e-9
+    assert tested > bounded  # some one-cell-wide boxes were checked for the first two properties too
+
+
+def test_scale_boxes_sensor_to_network_input():
+    boxes = np.array([[10.0, 20.0, 30.0, 41.0, 0.9]])
+    for sensor in ((260, 346), SensorSize(width=346, height=260)):
+        assert np.array_equal(scale_boxes(boxes, sensor, (130, 173)), [[5.0, 10.0, 15.0, 20.5, 0.9]])
+    assert np.array_equal(scale_boxes([[8, 8, 16, 16]], (100, 200), (50, 50)), [[2, 4, 4, 8]])
+    assert scale_boxes(np.zeros((0, 5)), (260, 346), (130, 173)).shape == (0, 5)
+
+
+def test_bad_inputs_are_refused_with_clear_messages():
+    with pytest.raises(ValueError, match="label_map: expected geometry 'receptive' or 'proportional'"):
+        label_map([[0, 0, 1, 1]], geometry="nearest")
+    with pytest.raises(ValueError, match=r"label_map: expected boxes of shape \[k, 4\]"):
+        label_map([[0, 0, 1]])
+    with pytest.raises(ValueError, match="label_map: expected boxes with x2 >= x1"):
+        label_map([[5, 0, 1, 1]])
+    with pytest.raises(ValueError, match="label_map: expected finite box coordinates"):
+        label_map([[0, 0, np.nan, 1]])
+    with pytest.raises(ValueError, match=r"label_map: expected kernel_size <= min\(height, width\) = 20"):
+        label_map([], input_size=(20, 30))
+    with pytest.raises(ValueError, match=r"expected input_size to be a \(height, width\) pair"):
+        label_map([], input_size=130)
+    with pytest.raises(ValueError, match=r"attention_to_input: expected attention of shape \[..., D_x, D_y\] = "
+                                         r"\[..., 21, 29\]"):
+        attention_to_input(torch.zeros(29, 21))
+    with pytest.raises(ValueError, match="attention_to_input: expected a floating-point torch.Tensor"):
+        attention_to_input(torch.zeros(21, 29, dtype=torch.int64))
+    with pytest.raises(ValueError, match="scale_boxes: expected from_size height to be a positive int"):
+        scale_boxes([[0, 0, 1, 1]], (0, 346), (130, 173))
