@@ -1,0 +1,26 @@
+"""Evaluation: attention maps -> detections (threshold + DBSCAN) -> scores (precision-recall, peak F1) -> plots.
+
+Paper sections ``postprocess`` and ``expres``, SPEC sections 2 and 4; conventions in docs/eval.md.
+The plotting functions (:mod:`snn_cl.eval.plots`, matplotlib) are imported on first use.
+"""
+from __future__ import annotations
+
+import importlib
+
+from .metrics import PRCurve, average_curves, box_attention_map, check_boxes, match, peak_f1, pr_curve
+from .postprocess import Detection, DetectionTable, check_attention, cluster_points, detect, detect_sweep, grid_offsets
+
+_PLOTS = ("attention_figure", "attention_montage", "attention_montage_figure", "plot_pr_curves", "pr_curves_figure")
+
+
+def __getattr__(name):
+    if name in _PLOTS:
+        return getattr(importlib.import_module(".plots", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [
+    "Detection", "DetectionTable", "PRCurve", "average_curves", "box_attention_map", "check_attention",
+    "check_boxes", "cluster_points", "detect", "detect_sweep", "grid_offsets", "match", "peak_f1", "pr_curve",
+    *_PLOTS,
+]

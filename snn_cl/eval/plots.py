@@ -1,0 +1,199 @@
+"""Figures of the evaluation: precision-recall curves (paper Figs. ``choosegamma``, ``chooselamu``,
+``comparefin``) and attention maps with their boxes (Fig. ``florilege``).
+
+Every figure is a plain :class:`matplotlib.figure.Figure` rendered by Agg, never a pyplot figure, so
+nothing here touches pyplot's global state or needs a display: the ``*_figure`` functions return
+one (e.g. for TensorBoard's ``SummaryWriter.add_figure``), the others write it to ``path`` through
+:func:`snn_cl._atomic.atomic_path` (a reader never sees half an image) and return the path.
+Images use the continuous pixel coordinates of the boxes: pixel ``(r, c)`` covers
+``[c, c + 1) x [r, r + 1)``.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from snn_cl._atomic import atomic_path
+
+from .metrics import PRCurve, check_boxes, peak_f1
+from .postprocess import Detection, check_attention, detect
+
+__all__ = [
+    "attention_figure",
+    "attention_montage",
+    "attention_montage_figure",
+    "montage_indices",
+    "plot_pr_curves",
+    "pr_curves_figure",
+]
+
+#: The F1 values of the faint iso-F1 lines behind the curves.
+ISO_F1 = (0.2, 0.4, 0.6, 0.8)
+
+
+def _save(figure: Figure, path, dpi: float) -> Path:
+    path = Path(path)
+    fmt = path.suffix[1:].lower()
+    if not fmt:
+        raise ValueError(f"expected path to end in an image suffix such as .png, got {str(path)!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        # the temporary name ends in .tmp: the format must be named
+        figure.savefig(tmp, format=fmt, dpi=dpi)
+    return path
+
+
+def pr_curves_figure(curves: dict[str, PRCurve], title: str = "Precision vs. recall",
+                     figsize: tuple[float, float] = (6.0, 5.0)) -> Figure:
+    """Overlaid precision-recall curves, one per name, each with its peak F1 in the legend and marked
+    on the curve; faint iso-F1 lines behind (recall on x, precision on y, as in the paper)."""
+    if not isinstance(curves, dict) or not curves:
+        raise ValueError("pr_curves_figure: expected curves to be a non-empty dict {name: PRCurve}")
+    for name, curve in curves.items():
+        if not isinstance(curve, PRCurve):
+            raise ValueError(f"pr_curves_figure: curves[{name!r}] is a {type(curve).__name__}, expected a PRCurve")
+    figure = Figure(figsize=figsize, layout="constrained")
+    ax = figure.add_subplot()
+    recall = np.linspace(0.01, 1.0, 200)
+    for f in ISO_F1:
+        r = recall[recall > f / 2]
+        ax.plot(r, f * r / (2 * r - f), color="0.85", lw=0.8, zorder=0)
+        ax.annotate(f"F1={f:g}", (1.0, f / (2 - f)), fontsize=7, color="0.6", ha="right", va="bottom")
+    for name, curve in curves.items():
+        i = curve.peak_index
+        (line,) = ax.plot(curve.recall, curve.precision, lw=1.6,
+                          label=f"{name} (peak F1 {peak_f1(curve):.3f} at d_th {curve.thresholds[i]:.2f})")
+        ax.plot(curve.recall[i], curve.precision[i], "o", color=line.get_color(), ms=6, mec="black", mew=0.6)
+    ax.set(xlim=(0, 1.02), ylim=(0, 1.02), xlabel="recall", ylabel="precision", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    return figure
+
+
+def plot_pr_curves(curves: dict[str, PRCurve], path, title: str = "Precision vs. recall", dpi: float = 100,
+                   figsize: tuple[float, float] = (6.0, 5.0)) -> Path:
+    """Write :func:`pr_curves_figure` to ``path`` (format from its suffix; ``figsize`` inches x ``dpi``
+    pixels, 600 x 500 by default) and return the path."""
+    return _save(pr_curves_figure(curves, title, figsize), path, dpi)
+
+
+def _event_image(events, shape, what: str) -> np.ndarray:
+    """An event frame ``[H, W]`` (signed, e.g. ON - OFF counts) or ``[C, H, W]`` (polarity channels,
+    summed) as a float ``[H, W]`` image."""
+    if hasattr(events, "detach"):
+        events = events.detach().cpu().numpy()
+    e = np.asarray(events, dtype=np.float64)
+    if e.ndim == 3:
+        e = np.abs(e).sum(axis=0)
+    if e.shape != shape:
+        raise ValueError(f"{what} must be [H, W] or [C, H, W] with H, W = {shape}, got shape {np.shape(events)}")
+    return e
+
+
+def _draw_attention(ax, attention: np.ndarray, boxes: np.ndarray, events, detections, title) -> object:
+    height, width = attention.shape
+    extent = (0, width, height, 0)
+    if events is not None:
+        low = float(events.min())
+        top = float(np.abs(events).max()) or 1.0
+        ax.imshow(events, cmap="gray", vmin=-top if low < 0 else 0.0, vmax=top, extent=extent,
+                  interpolation="nearest")
+    image = ax.imshow(attention, cmap="inferno", vmin=0.0, vmax=1.0, extent=extent, interpolation="nearest",
+                      alpha=0.6 if events is not None else 1.0)
+    for x1, y1, x2, y2 in boxes:
+        ax.add_patch(Rectangle((x1, y1), x2 - x1, y2 - y1, fill=False, edgecolor="lime", lw=1.2))
+    if detections:
+        ax.plot([d.x for d in detections], [d.y for d in detections], "+", color="cyan", ms=8, mew=1.5)
+    ax.set(xlim=(0, width), ylim=(height, 0), xticks=[], yticks=[])
+    if title:
+        ax.set_title(title, fontsize=8)
+    return image
+
+
+def _is_threshold(value) -> bool:
+    return isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
+
+
+def _resolve_detections(what: str, detections, attention: np.ndarray):
+    """``None``, a threshold d_th (detect at it) or a list of :class:`Detection` -> a list or ``None``."""
+    if detections is None:
+        return None
+    if _is_threshold(detections):
+        return detect(attention, float(detections))
+    found = list(detections)
+    if not all(isinstance(d, Detection) for d in found):
+        raise ValueError(f"{what} must be a list of snn_cl.eval.Detection or a threshold d_th")
+    return found
+
+
+def attention_figure(attention, boxes=None, events=None, detections=None, title: str | None = None,
+                     figsize: tuple[float, float] = (5.0, 4.0)) -> Figure:
+    """One attention map (0..1, inferno) with its ground-truth boxes (green), optionally over the
+    event frame (grey, ``[H, W]`` or ``[C, H, W]``) and with detections' centroids (cyan ``+``;
+    a list of :class:`Detection`, or a threshold d_th to detect at), and a colour bar."""
+    values = check_attention(attention, "attention_figure: attention")
+    boxes = check_boxes(np.zeros((0, 4)) if boxes is None else boxes, "attention_figure: boxes")
+    ev = None if events is None else _event_image(events, values.shape, "attention_figure: events")
+    found = _resolve_detections("attention_figure: detections", detections, values)
+    figure = Figure(figsize=figsize, layout="constrained")
+    ax = figure.add_subplot()
+    image = _draw_attention(ax, values, boxes, ev, found, title)
+    figure.colorbar(image, ax=ax, shrink=0.8, label="attention")
+    return figure
+
+
+def montage_indices(n_maps: int, n: int) -> np.ndarray:
+    """``min(n, n_maps)`` map indices spread evenly over ``0 .. n_maps - 1`` (first and last included)."""
+    return np.unique(np.linspace(0, n_maps - 1, min(n, n_maps)).round().astype(np.int64))
+
+
+def attention_montage_figure(maps, boxes_per_map, events=None, detections=None, n: int = 12,
+                             columns: int = 4, panel_width: float = 3.0) -> Figure:
+    """A grid of up to ``n`` attention maps spread evenly over the sequence, each with its boxes.
+
+    Args:
+        maps: ``[T, H, W]`` or a sequence of ``[H, W]`` attention maps.
+        boxes_per_map: one ``[k, 4]`` box array per map.
+        events: optional per-map event frames (``[T, H, W]`` or ``[T, C, H, W]``) drawn beneath.
+        detections: optional per-map lists of :class:`Detection`, or one threshold d_th to detect at;
+            their centroids are drawn.
+        n: the number of panels; ``columns`` per row, each ``panel_width`` inches wide.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"attention_montage: expected n to be a positive int, got {n!r}")
+    n_maps = len(maps)
+    if n_maps == 0:
+        raise ValueError("attention_montage: expected at least one map")
+    if len(boxes_per_map) != n_maps:
+        raise ValueError(f"attention_montage: expected one box array per map, got {len(boxes_per_map)} "
+                         f"for {n_maps} maps")
+    for name, per_map in (("events", events), ("detections", detections)):
+        if per_map is not None and not _is_threshold(per_map) and len(per_map) != n_maps:
+            raise ValueError(f"attention_montage: expected {name} for each of the {n_maps} maps, got {len(per_map)}")
+    indices = montage_indices(n_maps, int(n))
+    cols = min(columns, indices.shape[0])
+    rows = math.ceil(indices.shape[0] / cols)
+    panels = [check_attention(maps[i], f"attention_montage: maps[{i}]") for i in indices]
+    height, width = panels[0].shape
+    figure = Figure(figsize=(cols * panel_width, rows * (panel_width * height / width + 0.3)), layout="constrained")
+    axes = figure.subplots(rows, cols, squeeze=False)
+    for ax in axes.flat[indices.shape[0]:]:
+        ax.set_axis_off()
+    for ax, i, values in zip(axes.flat, indices, panels):
+        ev = None if events is None else _event_image(events[i], values.shape, f"attention_montage: events[{i}]")
+        _draw_attention(ax, values, check_boxes(boxes_per_map[i], f"attention_montage: boxes_per_map[{i}]"), ev,
+                        _resolve_detections(f"attention_montage: detections[{i}]",
+                                            detections if _is_threshold(detections) or detections is None
+                                            else detections[i], values), f"map {i}")
+    return figure
+
+
+def attention_montage(maps, boxes_per_map, path, events=None, detections=None, n: int = 12, dpi: float = 100,
+                      columns: int = 4, panel_width: float = 3.0) -> Path:
+    """Write :func:`attention_montage_figure` to ``path`` (format from its suffix) and return the path."""
+    return _save(attention_montage_figure(maps, boxes_per_map, events, detections, n, columns, panel_width),
+                 path, dpi)
