@@ -158,3 +158,14 @@ def test_rule_validation_messages():
         STDPParameters(eta=-1.0)
     with pytest.raises(ValueError, match="direction"):
         TraceSTDP("weight", "pre", "post", direction=2)
+
+
+def test_a_network_with_stdp_attached_moves_dtype_and_device_like_any_module():
+    """``.to()`` / ``.double()`` recurse into the rules: a rule must not shadow ``nn.Module._apply``."""
+    from snn_cl.nn import conv_dlbp
+
+    net = conv_dlbp(height=20, width=24, kernel_size=10, stride=5, n_kernels=4)
+    rule = net.add_phi_stdp("trace", negative=True, strength=0.2)
+    net.double()
+    assert net.phi.dtype == torch.float64
+    assert all(b.dtype == torch.float64 for b in rule.buffers() if b.is_floating_point())

@@ -115,7 +115,7 @@ class _STDPBase(PlasticityRule):
         post = getattr(module, self.post_name)
         return _rows(pre), _rows(post)
 
-    def _apply(self, module, dw: torch.Tensor, n_rows: int) -> None:
+    def _apply_update(self, module, dw: torch.Tensor, n_rows: int) -> None:
         w = getattr(module, self.weight_name)
         p = self.base_params
         if self.weight_decay:
@@ -151,7 +151,7 @@ class TraceSTDP(_STDPBase):
         # strictly earlier posts, decayed to now: (g- y)^T pre = g- (y^T pre), the decay on the small side
         dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus * p.decay_minus)
         torch.add(post, y, alpha=p.decay_minus, out=y)      # y <- g- y + post in one pass
-        self._apply(module, dw, pre.shape[0])
+        self._apply_update(module, dw, pre.shape[0])
 
 
 class RateSTDP(_STDPBase):
@@ -179,4 +179,4 @@ class RateSTDP(_STDPBase):
         self.pre_rate.mul_(f.decay).add_(pre, alpha=f.gain)
         self.post_rate.mul_(f.decay).add_(post, alpha=f.gain)
         dw = stdp_rate_update(self.post_rate, self.pre_rate, self.params, self.window)
-        self._apply(module, dw, pre.shape[0])
+        self._apply_update(module, dw, pre.shape[0])
