@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from snn_cl.data.preview import (
-    BACKGROUND, BOTH_COLOUR, BOX_COLOUR, OFF_COLOUR, ON_COLOUR, event_frame, main, render_strip, render_video,
-    strip_image,
+    BACKGROUND, BOTH_COLOUR, BOX_COLOUR, OFF_COLOUR, ON_COLOUR, ORACLE_BOX_COLOUR, event_frame, main, render_strip,
+    render_video, strip_image,
 )
 from snn_cl.data.sequence import Sequence, save_sequence
 from snn_cl.events.types import SensorSize, make_events
@@ -113,8 +113,6 @@ def test_command_line_reads_a_folder_named_like_a_cache_entry(tmp_path, monkeypa
     assert main(["vtest-drone-1-0123456789abcdef", "--out", "a.png", "--columns", "2"]) == 0
     assert cv2.imread(str(tmp_path / "a.png")).shape == (63, 84, 3)
     assert "tiny" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="K = 0, 1 or 2"):
-        main(["vtest-drone:7", "--out", "b.png"])
 
 
 @pytest.mark.parametrize("suffix", [".png", ".gif"])
@@ -130,3 +128,53 @@ def test_written_previews_get_the_usual_file_permissions(tmp_path, suffix):
     else:
         out = render_video(seq, tmp_path / "v.gif", progress=False)
     assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask
+
+
+@pytest.mark.parametrize("source,message", [
+    ("missing-folder", "no such sequence folder"),
+    ("vtest-drone:7", "K = 0, 1 or 2"),
+])
+def test_command_line_refuses_a_missing_folder_or_bad_source_with_exit_code_2(tmp_path, monkeypatch, capsys,
+                                                                              source, message):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main([source, "--out", "x.png"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and source in err and message in err and "Traceback" not in err
+    assert not (tmp_path / "x.png").exists()
+
+
+def _with_oracle_boxes(score=0.87):
+    seq = _sequence()
+    oracle = [np.zeros((0, 5)), np.zeros((0, 5)), np.array([[20.0, 12.0, 36.0, 28.0, score]])]
+    return Sequence(seq.events, SENSOR, seq.frames, seq.frame_times, seq.boxes, None, {}, "tiny", oracle)
+
+
+def test_oracle_boxes_are_drawn_apart_from_the_ground_truth_with_their_score():
+    assert len({ORACLE_BOX_COLOUR, BOX_COLOUR, ON_COLOUR, OFF_COLOUR, BOTH_COLOUR, BACKGROUND}) == 6
+    seq = _with_oracle_boxes()
+    strip = strip_image(seq, frame_indices=[2], window_us=50_000)
+    events, rgb = strip[:30], strip[33:]
+    for panel in (events, rgb):
+        # the oracle box's edges (sensor pixels 20..35 x 12..27, the RGB panel is at the sensor's scale)
+        assert tuple(panel[20, 20]) == ORACLE_BOX_COLOUR and tuple(panel[27, 35]) == ORACLE_BOX_COLOUR
+        assert tuple(panel[20, 28]) != ORACLE_BOX_COLOUR  # inside: not filled
+        assert tuple(panel[29, 39]) == BOX_COLOUR  # the ground-truth box of frame 2 keeps its colour
+    # the score is written above the box: yellowish text pixels in rows 2..11, and only there
+    text = events[2:12, 20:40].astype(int)
+    yellow = (text[..., 0] > 120) & (text[..., 1] > 100) & (text[..., 2] < 60)
+    assert yellow.sum() >= 10
+    other = strip_image(_with_oracle_boxes(score=0.11), frame_indices=[2], window_us=50_000)
+    assert not np.array_equal(other[2:12, 20:40], strip[2:12, 20:40])  # the digits differ
+    np.testing.assert_array_equal(other[12:30], strip[12:30])  # the rest of the event panel is the same
+
+
+def test_command_line_refuses_a_damaged_folder_with_exit_code_2(tmp_path, capsys):
+    folder = save_sequence(_sequence(), tmp_path / "seq")
+    (folder / "events.npz").unlink()
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(folder), "--out", str(tmp_path / "x.png")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "events.npz: missing file" in err and err.count("\n") == 1

@@ -227,3 +227,122 @@ def test_saved_folders_get_the_usual_permissions_not_private_temp_ones(tmp_path)
         expected = (0o777 if (tmp_path / name).is_dir() else 0o666) & ~mask
         assert mode == expected, f"{name}: {oct(mode)} instead of {oct(expected)}"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
+
+
+@pytest.mark.parametrize("column,problem", [("p", "polarity outside 0/1"), ("t", "non-integer t")])
+def test_load_validates_the_events_as_the_event_reader_does(tmp_path, column, problem):
+    path = save_sequence(_sequence(), tmp_path / "seq")
+    with np.load(path / "events.npz") as data:
+        columns = {key: data[key] for key in data.files}
+    if column == "p":
+        columns["p"] = columns["p"].copy()
+        columns["p"][3] = 5  # was accepted as an int8 polarity 5
+    else:
+        columns["t"] = columns["t"].astype(np.float64)
+        columns["t"][3] += 0.5  # was silently truncated to whole µs
+    np.savez(path / "events.npz", **columns)
+    with pytest.raises(SequenceFileError, match=rf"events\.npz: 1 events have (a )?{problem}"):
+        load_sequence(path)
+
+
+def _oracle_boxes(seed=0, n_frames=4):
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in (1, 3, 0, 2)[:n_frames]:
+        corner = rng.uniform(0, 20, (k, 2))
+        out.append(np.column_stack([corner, corner + rng.uniform(1, 10, (k, 2)), rng.uniform(0.3, 1, k)]))
+    return out
+
+
+def _labelled(seed=0, oracle_boxes=True):
+    seq = _sequence(seed=seed)
+    meta = {**seq.metadata, "oracle": {"identity": {"oracle": "fake", "config": {"t": 0.5}, "weights_sha256": None}}}
+    return Sequence(seq.events, seq.sensor_size, seq.frames, seq.frame_times, seq.boxes, None, meta, seq.name,
+                    _oracle_boxes(seed) if oracle_boxes else None)
+
+
+def test_oracle_boxes_round_trip_exactly_beside_the_ground_truth(tmp_path):
+    seq = _labelled()
+    loaded = load_sequence(save_sequence(seq, tmp_path / "seq"))
+    assert loaded == seq
+    assert [b.shape for b in loaded.oracle_boxes] == [(1, 5), (3, 5), (0, 5), (2, 5)]
+    for a, b in zip(loaded.oracle_boxes, seq.oracle_boxes):
+        np.testing.assert_array_equal(a, b)  # bit-exact, scores included
+    for a, b in zip(loaded.boxes, seq.boxes):
+        np.testing.assert_array_equal(a, b)  # the exact boxes stay what they were
+    assert loaded.metadata["oracle"]["identity"]["config"] == {"t": 0.5}
+    assert json.loads((tmp_path / "seq" / "sequence.json").read_text())["format_version"] == 2
+    # equality sees the oracle boxes: a changed score, or no oracle boxes, differ
+    other = _labelled()
+    other.oracle_boxes[1][2, 4] += 1e-9
+    assert other != seq
+    assert _labelled(oracle_boxes=False) != seq
+    assert "oracle_boxes=yes" in repr(seq) and "oracle_boxes=no" in repr(_sequence())
+
+
+def test_a_version_1_folder_still_loads_without_oracle_boxes(tmp_path):
+    seq = _sequence()
+    path = save_sequence(seq, tmp_path / "v1")
+    # rewrite it as version 1 wrote it: no oracle arrays, format_version 1
+    with np.load(path / "arrays.npz") as data:
+        arrays = {key: data[key] for key in data.files if "oracle" not in key}
+    np.savez(path / "arrays.npz", **arrays)
+    header = json.loads((path / "sequence.json").read_text())
+    header["format_version"] = 1
+    (path / "sequence.json").write_text(json.dumps(header))
+    loaded = load_sequence(path)
+    assert loaded == seq and loaded.oracle_boxes is None
+    header["format_version"] = 3
+    (path / "sequence.json").write_text(json.dumps(header))
+    with pytest.raises(SequenceFileError, match=r"format_version 3, this code reads \[1, 2\]"):
+        load_sequence(path)
+
+
+def test_a_version_2_folder_missing_its_oracle_arrays_is_refused(tmp_path):
+    path = save_sequence(_labelled(), tmp_path / "seq")
+    with np.load(path / "arrays.npz") as data:
+        arrays = {key: data[key] for key in data.files if key != "oracle_box_counts"}
+    np.savez(path / "arrays.npz", **arrays)
+    with pytest.raises(SequenceFileError, match=r"arrays\.npz: missing arrays \['oracle_box_counts'\]"):
+        load_sequence(path)
+
+
+def test_slice_keeps_the_oracle_boxes_of_the_interval():
+    seq = _labelled()
+    part = seq.slice(100_000, 250_000)
+    assert len(part.oracle_boxes) == 2
+    np.testing.assert_array_equal(part.oracle_boxes[0], seq.oracle_boxes[1])
+    np.testing.assert_array_equal(part.oracle_boxes[1], seq.oracle_boxes[2])
+    assert _sequence().slice(100_000, 250_000).oracle_boxes is None
+
+
+def test_label_boxes_gives_the_asked_source_or_says_how_to_get_it():
+    seq = _labelled()
+    oracle = seq.label_boxes()
+    assert [b.shape for b in oracle] == [(1, 4), (3, 4), (0, 4), (2, 4)]
+    for got, full in zip(oracle, seq.oracle_boxes):
+        np.testing.assert_array_equal(got, full[:, :4])  # the score column dropped
+    for got, exact in zip(seq.label_boxes("ground_truth"), seq.boxes):
+        np.testing.assert_array_equal(got, exact)
+    with pytest.raises(ValueError, match="'unit-seq' has no oracle boxes: label it first with "
+                                         "snn_cl.labels.label_sequence"):
+        _sequence().label_boxes("oracle")
+    with pytest.raises(ValueError, match="'unit-seq' has no ground-truth boxes"):
+        _sequence(with_boxes=False).label_boxes("ground_truth")
+    with pytest.raises(ValueError, match="source must be 'oracle' or 'ground_truth', got 'yolo'"):
+        seq.label_boxes("yolo")
+
+
+def test_bad_oracle_boxes_are_refused_naming_the_frame():
+    seq = _sequence()
+    args = (seq.events, seq.sensor_size, seq.frames, seq.frame_times, None, None, {}, "s")
+    with pytest.raises(ValueError, match=r"one \[k, 5\] array per frame \(4\), got 3"):
+        Sequence(*args, _oracle_boxes()[:3])
+    bad = _oracle_boxes()
+    bad[1] = bad[1][:, :4]
+    with pytest.raises(ValueError, match=r"oracle_boxes of frame 1 must be \[k, 5\]"):
+        Sequence(*args, bad)
+    bad = _oracle_boxes()
+    bad[3][0, 2] = bad[3][0, 0] - 1
+    with pytest.raises(ValueError, match="oracle_boxes of frame 3 must have x2 >= x1"):
+        Sequence(*args, bad)

@@ -8,8 +8,43 @@ import pytest
 from snn_cl.data import vtest_drone
 from snn_cl.data.trajectory import crop_window, smooth_crop_trajectory
 from snn_cl.data.vtest_drone import VtestDroneParams, build_vtest_drone, build_vtest_drone_sequence
+from snn_cl.events.emulator import EmulatorParams
+from snn_cl.labels.base import PersonOracle
 
 SMALL = VtestDroneParams(sensor_width=173, sensor_height=130, flow_preset="fast")
+FRAME_BOX = (10.0, 20.0, 110.0, 220.0, 0.9)
+
+
+class FixedBoxOracle(PersonOracle):
+    """Finds one fixed box (frame pixels) in every frame; counts its calls."""
+
+    name = "fixed-box"
+
+    def __init__(self):
+        self.calls = 0
+
+    def config(self):
+        return {"box": list(FRAME_BOX)}
+
+    def _detect(self, rgb):
+        self.calls += 1
+        return np.array([FRAME_BOX])
+
+
+def _fake_registry(monkeypatch):
+    """Oracle names resolve to a new FixedBoxOracle (the real registry is not needed here)."""
+    from snn_cl.labels import labelling
+
+    made = []
+
+    def resolve(oracle, **params):
+        if oracle is None or isinstance(oracle, PersonOracle):
+            return oracle
+        made.append(FixedBoxOracle())
+        return made[-1]
+
+    monkeypatch.setattr(labelling, "resolve_oracle", resolve)
+    return made
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +171,8 @@ def test_rgb_frames_are_the_native_resolution_crop_of_the_sensor_view(short_sequ
     ev = seq.events_between(seq.frame_times[k] - 50_000, seq.frame_times[k] + 50_000)
     edges = cv2.Sobel(grey_view, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(grey_view, cv2.CV_32F, 0, 1) ** 2
     at_events = edges[ev["y"], ev["x"]].mean()
-    assert at_events > 7.0 * edges.mean()  # 9.3 here; 5.1-5.7 with the window of another frame
+    # 9.8 here (9.3 with EmulatorParams()); 5.1-5.7 with the window of another frame
+    assert at_events > 7.0 * edges.mean()
 
 
 def test_build_refuses_bad_ranges(vtest_path):
@@ -159,14 +195,16 @@ def test_build_all_caches_and_reuses(tmp_path, monkeypatch, vtest_path):
 
     monkeypatch.setattr(vtest_drone, "build_vtest_drone_sequence", counting)
     params = SMALL.replace(upsample_factor=4)
-    first = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1))
+    first = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1),
+                              oracle=None)
     assert calls == [(0, 4), (4, 8)]
     assert [s.metadata["seed"] for s in first] == [0, 1]
-    again = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1))
+    again = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1),
+                              oracle=None)
     assert calls == [(0, 4), (4, 8)]  # reused from the cache
     assert again[0] == first[0] and again[1] == first[1]
     build_vtest_drone(cache_dir=tmp_path, params=params.replace(pan_speed_px_s=30.0), video=vtest_path,
-                      progress=False, indices=(0,))
+                      progress=False, indices=(0,), oracle=None)
     assert calls == [(0, 4), (4, 8), (0, 4)]  # a different build is not served from the cache
 
 
@@ -190,16 +228,22 @@ def test_command_line_builds_caches_and_reports(tmp_path, monkeypatch, capsys, v
     monkeypatch.setenv("SNN_CL_ASSETS", str(vtest_path.parent))
     small = SMALL.replace(upsample_factor=4)
     monkeypatch.setattr(vtest_drone, "VtestDroneParams", lambda: small)
+    oracles = _fake_registry(monkeypatch)
     args = ["--cache-dir", str(tmp_path / "cache"), "--indices", "1", "--no-progress", "--preview", str(tmp_path / "pv")]
     assert vtest_drone.main(args) == 0
     out = capsys.readouterr().out
     assert out.startswith("vtest-drone-1: ") and "M events/s" in out and "bins set per 5 ms" in out
+    assert "oracle fixed-box: people per frame mean 1.00 (min 1, max 1); " in out and " ms per frame" in out
+    assert oracles[-1].calls == 3
     assert (tmp_path / "pv" / "vtest-drone-1.png").is_file()
-    (folder,) = list((tmp_path / "cache").iterdir())
+    (folder,) = [p for p in (tmp_path / "cache").iterdir() if p.name != "labels"]
+    (labels,) = list((tmp_path / "cache" / "labels").iterdir())  # the boxes, cached beside the sequence
     stamp = (folder / "sequence.json").stat().st_mtime_ns
     assert vtest_drone.main(args) == 0  # second run: served from the cache, not rewritten
-    assert list((tmp_path / "cache").iterdir()) == [folder]
+    assert oracles[-1].calls == 0
+    assert sorted((tmp_path / "cache").iterdir()) == sorted([folder, tmp_path / "cache" / "labels"])
     assert (folder / "sequence.json").stat().st_mtime_ns == stamp
+    assert list((tmp_path / "cache" / "labels").iterdir()) == [labels]
 
 
 def test_flow_on_the_window_region_matches_flow_on_the_full_frame(short_sequence, vtest_path):
@@ -234,3 +278,68 @@ def test_events_pan_speed_correlation_reads_the_frame_windows():
                                   np.zeros(t.size), np.zeros(t.size), np.ones(t.size))
     seq.events = reversed_counts
     assert _events_pan_speed_correlation(seq) < 0.0
+
+
+@pytest.mark.parametrize("index", [True, False, 1.0, 2.0, -1, 3, "1", np.int64(5), None])
+def test_load_vtest_drone_accepts_only_the_integers_0_1_2(index):
+    with pytest.raises(ValueError, match=r"index must be the integer 0, 1 or 2 .*got " + repr_pattern(index)):
+        vtest_drone.load_vtest_drone(index, video="/nonexistent/vtest.avi", oracle=None)
+
+
+def repr_pattern(value):
+    import re
+
+    return re.escape(repr(value))
+
+
+@pytest.mark.parametrize("index", [2, np.int64(2), np.uint8(2)])
+def test_load_vtest_drone_takes_python_and_numpy_integers(index, monkeypatch, vtest_path):
+    seen = []
+    monkeypatch.setattr(vtest_drone, "load_or_build", lambda name, params, build, **kw: seen.append(params) or "seq")
+    assert vtest_drone.load_vtest_drone(index, video=vtest_path, oracle=None) == "seq"
+    assert seen[0]["frame_range"] == [530, 795] and seen[0]["seed"] == 2
+
+
+def test_load_vtest_drone_returns_the_sequence_with_its_cached_oracle_boxes(tmp_path, monkeypatch, vtest_path):
+    monkeypatch.setattr(vtest_drone, "VTEST_DRONE_SPLITS", ((0, 3), (3, 6), (6, 9)))
+    builds = []
+    real = vtest_drone.build_vtest_drone_sequence
+    monkeypatch.setattr(vtest_drone, "build_vtest_drone_sequence", lambda *a, **k: builds.append(a[0]) or real(*a, **k))
+    params = SMALL.replace(upsample_factor=4)
+    oracle = FixedBoxOracle()
+    seq = vtest_drone.load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=oracle)
+    assert builds == [(6, 9)] and oracle.calls == 3
+    # frame pixels -> sensor pixels: the scale 173 / w, 130 / h of the RGB frames
+    fh, fw = seq.frames.shape[1:3]
+    x1, y1, x2, y2, score = FRAME_BOX
+    expected = [x1 * 173 / fw, y1 * 130 / fh, x2 * 173 / fw, y2 * 130 / fh, score]
+    for boxes in seq.oracle_boxes:
+        np.testing.assert_allclose(boxes, [expected])
+    assert seq.boxes is None  # no exact boxes for a real video
+    assert seq.metadata["oracle"]["identity"]["oracle"] == "fixed-box"
+    assert [p.name for p in (tmp_path / "labels").iterdir()] == [
+        f"vtest-drone-2-{seq.metadata['oracle']['cache_key'][:16]}.npz"]
+    again_oracle = FixedBoxOracle()
+    again = vtest_drone.load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=again_oracle)
+    assert builds == [(6, 9)] and again_oracle.calls == 0  # neither built nor labelled again
+    assert again == seq
+    unlabelled = vtest_drone.load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=None)
+    assert unlabelled.oracle_boxes is None and builds == [(6, 9)]
+
+
+def test_version_2_defaults_to_the_davis346_emulator_and_keys_the_cache_on_it(vtest_path, monkeypatch):
+    from snn_cl.data.sequence import content_hash
+
+    assert VtestDroneParams().emulator == EmulatorParams.davis346()
+    textbook = VtestDroneParams(emulator=EmulatorParams())
+    assert textbook.emulator.c_pos == 0.2 and textbook.emulator.log_eps == 0.02
+
+    def key(params):
+        return content_hash(vtest_drone._build_params((0, 265), 0, params, vtest_path))
+
+    default = key(VtestDroneParams())
+    assert key(textbook) != default
+    assert key(VtestDroneParams(emulator=EmulatorParams.davis346(c_sigma=0.0))) != default
+    assert vtest_drone._build_params((0, 265), 0, VtestDroneParams(), vtest_path)["opencv_version"] == cv2.__version__
+    monkeypatch.setattr(cv2, "__version__", "4.99.0")
+    assert key(VtestDroneParams()) != default

@@ -58,7 +58,8 @@ def test_events_lie_inside_their_frame_interval_and_reference_moves_by_k_c():
     assert np.all(down["p"] == 0)
 
 
-def test_refractory_period_respected_and_thins_fast_ramps():
+@pytest.mark.parametrize("time_offset", [0, 0.37])  # integer and fractional frame times
+def test_refractory_period_respected_and_thins_fast_ramps(time_offset):
     rng = np.random.default_rng(3)
     refractory = 500
     shape = (16, 16)
@@ -66,7 +67,7 @@ def test_refractory_period_respected_and_thins_fast_ramps():
     n = 40
     logs = np.cumsum(rng.normal(0, 0.6, size=(n, *shape)), axis=0) - 3
     frames = np.exp(np.clip(logs, -8, 0))
-    times = np.arange(n) * 2000
+    times = np.arange(n) * 2000 + time_offset
     params = EmulatorParams(c_pos=0.15, c_neg=0.15, refractory_us=refractory, seed=1, **EXACT)
     with_refr = emulate_frames(frames, times, params, progress=False)
     without = emulate_frames(frames, times, params.replace(refractory_us=0), progress=False)
@@ -380,3 +381,65 @@ def test_uint8_frames_without_mismatch_keep_events_in_their_interval():
     for k in range(1, len(frames)):
         events = emulator.feed(frames[k], int(times[k]))
         assert np.all((events["t"] > times[k - 1]) & (events["t"] <= times[k]))
+
+
+def test_rate_correlation_bins_by_the_real_aps_intervals(davis_recording):
+    # one APS interval of the file is 40,001 µs: a fixed 40,000 µs grid added a 1 µs last bin,
+    # nearly empty in both series, which inflated the correlation
+    from snn_cl.events.calibration import RealComparison
+
+    recording = davis_recording
+    edges = recording.frame_times
+    assert sorted(set(np.diff(edges).tolist())) == [40_000, 40_001]
+    comparison = RealComparison(recording.frames, edges, recording.events)
+    params = EmulatorParams.davis346()
+    report = comparison.evaluate(params)
+    emulated = comparison.emulate(params)  # deterministic: the same events evaluate() scored
+
+    def rate(t):  # events per second in each APS interval (t_k, t_k+1]
+        counts = [int(((t > a) & (t <= b)).sum()) for a, b in zip(edges[:-1], edges[1:])]
+        return np.array(counts) / (np.diff(edges) * 1e-6)
+
+    expected = np.corrcoef(rate(emulated["t"]), rate(recording.events["t"]))[0, 1]
+    assert report["rate_bins"] == len(edges) - 1
+    assert report["rate_correlation"] == pytest.approx(expected, abs=1e-12)
+
+
+def test_fractional_frame_times_are_used_exactly_not_truncated():
+    c = 0.2
+    base = 0.1
+    params = EmulatorParams(c_pos=c, c_neg=c, **EXACT)
+    # rise 2.05 C over 10.9 µs crosses at 5.32 and 10.63 µs -> ticks 6 and 11 (ceil); truncating
+    # the frame time to 10 µs put the crossings at 4.88 and 9.76 -> 5 and 10
+    emulator = DVSEmulator(1, 1, params)
+    emulator.feed(np.full((1, 1), base), 0.0)
+    events = emulator.feed(np.full((1, 1), base * np.exp(2.05 * c)), 10.9)
+    np.testing.assert_array_equal(events["t"], [6, 11])
+    assert emulator.t_us == 10.9
+    # a fractional start: frames at 0.6 and 10.6 µs, rise 2.2 C: crossings at 5.15 and 9.69 -> 6, 10
+    # (truncated to 0 and 10 µs: 4.55 and 9.09 -> 5, 10)
+    emulator = DVSEmulator(1, 1, params)
+    emulator.feed(np.full((1, 1), base), 0.6)
+    events = emulator.feed(np.full((1, 1), base * np.exp(2.2 * c)), 10.6)
+    np.testing.assert_array_equal(events["t"], [6, 10])
+    with pytest.raises(ValueError, match="finite numbers of µs"):
+        emulator.feed(np.full((1, 1), base), float("nan"))
+
+
+def test_event_times_are_the_ceil_of_the_analytic_crossings_with_float_frame_times():
+    rng = np.random.default_rng(4)
+    c = 0.25
+    params = EmulatorParams(c_pos=c, c_neg=c, **EXACT)
+    checked = 0
+    for _ in range(200):
+        t_start = float(rng.uniform(0.0, 3.0))
+        t_end = t_start + float(rng.uniform(30.0, 5000.0))
+        rise = float(rng.uniform(1.1, 6.7)) * c
+        analytic = t_start + np.arange(1, int(rise / c) + 1) * c / rise * (t_end - t_start)
+        if np.any(np.abs(analytic - np.round(analytic)) < 1e-6):
+            continue  # a crossing on a tick: float round-off decides, not this test's subject
+        frames = [np.full((1, 1), 0.8 * np.exp(-rise)), np.full((1, 1), 0.8)]
+        events = emulate_frames(frames, np.array([t_start, t_end]), params, progress=False)
+        np.testing.assert_array_equal(events["t"], np.ceil(analytic).astype(np.int64))
+        checked += 1
+    assert checked > 190

@@ -9,6 +9,8 @@ import importlib
 # public name -> submodule that defines it
 _LAZY = {
     "CODE_VERSION": "sequence",
+    "FORMAT_VERSION": "sequence",
+    "LABEL_SOURCES": "sequence",
     "Sequence": "sequence",
     "SequenceFileError": "sequence",
     "content_hash": "sequence",

@@ -4,7 +4,8 @@
   blue (a pixel with both: the majority's colour, ties white) on a dark background.
 * :func:`render_strip`: an image strip (PNG), one column per chosen RGB frame: the event frame
   of the window before that frame's time on top, the RGB frame (resized to the sensor width)
-  below, ground-truth boxes drawn in green on both, the time written on top.
+  below, ground-truth boxes drawn in green and oracle boxes in yellow with their score on both,
+  the time written on top.
 * :func:`render_video`: the event frames and the latest RGB frame side by side as a video
   (``.mp4`` with OpenCV's ``mp4v`` writer, or ``.gif`` with Pillow).
 
@@ -13,8 +14,9 @@ Command line::
     python -m snn_cl.data.preview PATH_OR_NAME --out preview.png [--video preview.mp4]
 
 ``PATH_OR_NAME`` is a saved sequence folder, ``synthetic`` (a seeded synthetic scene; see
-``--seed``, ``--people``, ``--duration``) or ``vtest-drone:K`` (K = 0, 1, 2; built and cached
-if needed).
+``--seed``, ``--people``, ``--duration``) or ``vtest-drone:K`` (K = 0, 1, 2; built, labelled by
+``--oracle`` and cached if needed).  A missing folder or a bad name ends with a one-line error
+and exit code 2.
 """
 from __future__ import annotations
 
@@ -29,15 +31,17 @@ import numpy as np
 from snn_cl._atomic import atomic_path, fresh_sibling
 from snn_cl.events.types import SensorSize
 
-from .sequence import Sequence
+from .sequence import Sequence, SequenceFileError
 
-__all__ = ["ON_COLOUR", "OFF_COLOUR", "BACKGROUND", "event_frame", "render_strip", "render_video", "main"]
+__all__ = ["ON_COLOUR", "OFF_COLOUR", "BACKGROUND", "BOX_COLOUR", "ORACLE_BOX_COLOUR", "event_frame", "render_strip",
+           "render_video", "main"]
 
 ON_COLOUR = (255, 70, 50)
 OFF_COLOUR = (60, 140, 255)
 BOTH_COLOUR = (255, 255, 255)
 BACKGROUND = (24, 24, 24)
-BOX_COLOUR = (40, 255, 80)
+BOX_COLOUR = (40, 255, 80)  # exact ground-truth boxes
+ORACLE_BOX_COLOUR = (255, 215, 0)  # the oracle's boxes: yellow, apart from the event colours and green
 
 
 def event_frame(events: np.ndarray, sensor_size: SensorSize) -> np.ndarray:
@@ -54,11 +58,31 @@ def event_frame(events: np.ndarray, sensor_size: SensorSize) -> np.ndarray:
     return image
 
 
-def _draw_boxes(image: np.ndarray, boxes, scale_x: float = 1.0, scale_y: float = 1.0, thickness: int = 1):
-    for x1, y1, x2, y2 in np.asarray(boxes, dtype=np.float64).reshape(-1, 4):
+def _draw_boxes(image: np.ndarray, boxes, scale_x: float = 1.0, scale_y: float = 1.0, thickness: int = 1,
+                colour=BOX_COLOUR, scores=None):
+    """Rectangles around ``[k, 4]`` boxes (continuous pixel edges, scaled); ``scores`` written above them."""
+    for i, (x1, y1, x2, y2) in enumerate(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)):
         p1 = (int(round(x1 * scale_x)), int(round(y1 * scale_y)))
         p2 = (int(round(x2 * scale_x)) - 1, int(round(y2 * scale_y)) - 1)
-        cv2.rectangle(image, p1, p2, BOX_COLOUR, thickness)
+        cv2.rectangle(image, p1, p2, colour, thickness)
+        if scores is not None:
+            text = f"{scores[i]:.2f}"
+            (text_width, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.3, 1)
+            # above the box, inside its top edge when there is no room above; shifted left at the right border
+            origin = (max(min(p1[0] + 1, image.shape[1] - text_width - 1), 0), p1[1] - 2 if p1[1] >= 10 else p1[1] + 9)
+            cv2.putText(image, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.3, colour, 1, cv2.LINE_AA)
+    return image
+
+
+def _draw_sequence_boxes(image: np.ndarray, sequence: Sequence, k: int, to_panel=None, thickness: int = 1):
+    """Frame ``k``'s ground-truth (green) and oracle boxes (yellow, with scores) on an image;
+    ``to_panel(boxes)`` maps sensor-pixel boxes to the image (default: the image is the sensor)."""
+    to_panel = (lambda b: b) if to_panel is None else to_panel
+    if sequence.boxes is not None and len(sequence.boxes[k]):
+        _draw_boxes(image, to_panel(sequence.boxes[k]), thickness=thickness)
+    if sequence.oracle_boxes is not None and len(sequence.oracle_boxes[k]):
+        found = sequence.oracle_boxes[k]
+        _draw_boxes(image, to_panel(found[:, :4]), thickness=thickness, colour=ORACLE_BOX_COLOUR, scores=found[:, 4])
     return image
 
 
@@ -68,10 +92,8 @@ def _rgb_panel(sequence: Sequence, k: int, width: int) -> np.ndarray:
     fh, fw = frame.shape[:2]
     height = int(round(fh * width / fw))
     panel = np.ascontiguousarray(cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA))
-    if sequence.boxes is not None and len(sequence.boxes[k]):
-        in_frame = sequence.sensor_boxes_to_frame(sequence.boxes[k], k)
-        _draw_boxes(panel, in_frame, width / fw, height / fh, thickness=2)
-    return panel
+    scale = np.array([width / fw, height / fh, width / fw, height / fh])
+    return _draw_sequence_boxes(panel, sequence, k, lambda b: sequence.sensor_boxes_to_frame(b, k) * scale, thickness=2)
 
 
 def _default_window(sequence: Sequence) -> int:
@@ -111,9 +133,7 @@ def strip_image(sequence: Sequence, n_columns: int = 6, window_us: int | None = 
     columns = []
     for k in frame_indices:
         t = int(sequence.frame_times[k])
-        top = event_frame(sequence.events_between(t - window_us, t), sensor)
-        if sequence.boxes is not None:
-            _draw_boxes(top, sequence.boxes[k])
+        top = _draw_sequence_boxes(event_frame(sequence.events_between(t - window_us, t), sensor), sequence, k)
         _label(top, f"#{k} t={t / 1e6:.2f}s ev {window_us / 1e3:.0f}ms")
         bottom = _rgb_panel(sequence, k, sensor.width)
         columns.append(np.vstack([top, np.full((3, sensor.width, 3), 255, np.uint8), bottom]))
@@ -130,7 +150,8 @@ def render_strip(sequence: Sequence, out, n_columns: int = 6, window_us: int | N
     """Write an image strip of ``sequence`` to ``out`` (PNG; written atomically).
 
     Column ``k``: events in ``[t_k - window_us, t_k)`` (default: the frame period, at most
-    50 ms) over the RGB frame ``k``, boxes in green.
+    50 ms) over the RGB frame ``k``; ground-truth boxes in green, oracle boxes in yellow with
+    their score.
     """
     return _write_image_atomic(Path(out), strip_image(sequence, n_columns, window_us, frame_indices))
 
@@ -166,8 +187,7 @@ def render_video(sequence: Sequence, out, fps: float = 20.0, window_us: int | No
             panels = [left]
             if sequence.frames is not None and sequence.n_frames:
                 k = max(int(np.searchsorted(sequence.frame_times, t, "right")) - 1, 0)
-                if sequence.boxes is not None:
-                    _draw_boxes(left, sequence.boxes[k])
+                _draw_sequence_boxes(left, sequence, k)
                 rgb = _rgb_panel(sequence, k, sensor.width)
                 rgb = cv2.resize(rgb, (int(round(rgb.shape[1] * sensor.height / rgb.shape[0])), sensor.height))
                 panels.append(rgb)
@@ -201,7 +221,7 @@ def render_video(sequence: Sequence, out, fps: float = 20.0, window_us: int | No
     return out
 
 
-def _resolve(source: str, args) -> Sequence:
+def _resolve(source: str, args, parser: argparse.ArgumentParser) -> Sequence:
     from .sequence import load_sequence
 
     # an existing folder is a saved sequence, even when its name starts like a keyword
@@ -217,8 +237,11 @@ def _resolve(source: str, args) -> Sequence:
 
         _, _, index = source.partition(":")
         if index not in ("", "0", "1", "2"):
-            raise SystemExit(f"error: {source!r}: expected vtest-drone:K with K = 0, 1 or 2")
-        return load_vtest_drone(int(index or 0), args.cache_dir)
+            parser.exit(2, f"error: {source!r}: expected vtest-drone:K with K = 0, 1 or 2\n")
+        return load_vtest_drone(int(index or 0), args.cache_dir, oracle=None if args.oracle == "none" else args.oracle)
+    if not Path(source).exists():
+        parser.exit(2, f"error: {source}: no such sequence folder (expected a saved sequence folder, "
+                       "'synthetic' or 'vtest-drone:K')\n")
     return load_sequence(source)
 
 
@@ -234,8 +257,13 @@ def main(argv=None) -> int:
     parser.add_argument("--people", type=int, default=2)
     parser.add_argument("--duration", type=float, default=2.0)
     parser.add_argument("--cache-dir", type=Path, default=None)
+    parser.add_argument("--oracle", default="default",
+                        help="vtest-drone:K only: the oracle whose boxes are drawn ('none' for none)")
     args = parser.parse_args(argv)
-    sequence = _resolve(args.source, args)
+    try:
+        sequence = _resolve(args.source, args, parser)
+    except SequenceFileError as exc:  # names the file and the problem
+        parser.exit(2, f"error: {exc}\n")
     window_us = None if args.window_ms is None else int(round(args.window_ms * 1000))
     targets = [args.out] + ([args.video] if args.video is not None else [])
     for target in targets:

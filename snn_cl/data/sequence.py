@@ -2,22 +2,24 @@
 
 A sequence bundles what the paper's pipeline consumes (sec. ``expres``): the DVS events in the
 project layout, the sensor size, the RGB frames the oracle detector labels, with their
-timestamps, optional exact ground-truth person boxes per frame (synthetic data), the mapping
-from frame pixels to sensor pixels, and metadata (source, build parameters, seed, trajectory,
-emulator parameters).
+timestamps, optional exact ground-truth person boxes per frame (synthetic data), optional
+oracle boxes per frame (the on-line labels of sec. ``wherethresh``, made by
+:func:`snn_cl.labels.label_sequence`), the mapping from frame pixels to sensor pixels, and
+metadata (source, build parameters, seed, trajectory, emulator parameters, oracle identity).
 
 On disk a sequence is one folder::
 
     sequence.json     format version, name, sensor size, counts, metadata (JSON)
     events.npz        columns t, x, y, p and the sensor size (``snn_cl.events.write_events``)
-    arrays.npz        frame_times, frame_to_sensor, boxes (flattened + per-frame counts)
+    arrays.npz        frame_times, frame_to_sensor, boxes and oracle_boxes (flattened + per-frame counts)
     frames/000000.png RGB frames, one lossless PNG each (a person can open them)
 
 written into a temporary sibling folder and renamed into place, so a reader never sees half a
 sequence.  :func:`content_hash` and :func:`load_or_build` make a cache that is reused only when
 the build parameters and :data:`CODE_VERSION` are identical.
 
-Coordinates: boxes are ``x1, y1, x2, y2`` in continuous **sensor** pixel coordinates, where
+Coordinates: boxes (and oracle boxes, which add a score column) are ``x1, y1, x2, y2`` in
+continuous **sensor** pixel coordinates, where
 pixel ``(i, j)`` covers ``[i, i + 1) × [j, j + 1)``; a box holding pixel columns ``a..b`` has
 ``x1 = a, x2 = b + 1``.  ``frame_to_sensor[k]`` is the 2×3 affine map from frame ``k``'s
 continuous pixel coordinates to sensor coordinates (for vtest-drone a pure scale).
@@ -38,11 +40,13 @@ import cv2
 import numpy as np
 
 from snn_cl._atomic import fresh_sibling
-from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events
+from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize
+from snn_cl.labels.base import check_boxes
 
 __all__ = [
     "CODE_VERSION",
     "FORMAT_VERSION",
+    "LABEL_SOURCES",
     "Sequence",
     "SequenceFileError",
     "canonical_json",
@@ -56,9 +60,13 @@ __all__ = [
 
 #: Version of the builders' code: part of every content hash, bump it whenever a builder
 #: (vtest-drone, synthetic) would produce different output for the same parameters.
-CODE_VERSION = "snn_cl.data-1"
-#: Version of the on-disk folder layout.
-FORMAT_VERSION = 1
+CODE_VERSION = "snn_cl.data-2"
+#: Version of the on-disk folder layout written (2 added ``oracle_boxes``).
+FORMAT_VERSION = 2
+#: Layout versions this code reads (a version-1 folder has no oracle boxes).
+READABLE_FORMAT_VERSIONS = (1, 2)
+#: What :meth:`Sequence.label_boxes` can return.
+LABEL_SOURCES = ("oracle", "ground_truth")
 
 
 class SequenceFileError(EventFileError):
@@ -144,13 +152,17 @@ class Sequence:
             from the sensor (vtest-drone keeps the crop at the source's native resolution).
         frame_times: int64 µs, one per frame (the time of the label), strictly increasing.
         boxes: ``None`` or a list with one float64 ``[k, 4]`` array (x1, y1, x2, y2, sensor
-            pixels) per frame: the exact ground-truth person boxes.
+            pixels) per frame: the exact ground-truth person boxes (synthetic data).
         frame_to_sensor: float64 ``[F, 2, 3]`` affine maps from frame to sensor coordinates;
             defaults to the scale ``sensor / frame`` size (identity when the sizes agree).
         metadata: JSON-able dict (source, params, seed, build hash, emulator params,
             trajectory); normalised to plain JSON types on construction so that save/load
             round-trips it exactly (tuples become lists).
         name: a short name, used for cache folders and previews.
+        oracle_boxes: ``None`` or a list with one float64 ``[k, 5]`` array (x1, y1, x2, y2,
+            score; sensor pixels) per frame: what the oracle detector found on the RGB frames
+            (paper sec. ``wherethresh``); ``metadata["oracle"]`` then holds the oracle's
+            identity and the labelling parameters (:func:`snn_cl.labels.label_sequence`).
     """
 
     events: np.ndarray
@@ -161,6 +173,7 @@ class Sequence:
     frame_to_sensor: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
     name: str = "sequence"
+    oracle_boxes: list | None = None
 
     def __post_init__(self):
         self.events = _check_events(self.events)
@@ -216,6 +229,12 @@ class Sequence:
                     raise ValueError(f"boxes of frame {k} must be x1, y1, x2, y2 with x2 >= x1 and y2 >= y1")
                 checked.append(b)
             self.boxes = checked
+        if self.oracle_boxes is not None:
+            if len(self.oracle_boxes) != n:
+                raise ValueError(
+                    f"oracle_boxes must be a list with one [k, 5] array per frame ({n}), got {len(self.oracle_boxes)}"
+                )
+            self.oracle_boxes = [check_boxes(b, f"oracle_boxes of frame {k}") for k, b in enumerate(self.oracle_boxes)]
         self.metadata = json.loads(canonical_json(self.metadata or {}))
         self.name = str(self.name)
 
@@ -238,6 +257,31 @@ class Sequence:
     def events_per_second(self) -> float:
         d = self.duration_us
         return float(self.events.size) / (d * 1e-6) if d > 0 else 0.0
+
+    def label_boxes(self, source: str = "oracle") -> list[np.ndarray]:
+        """The person boxes to learn from or to score against: one float64 ``[k, 4]`` array
+        (x1, y1, x2, y2, sensor pixels) per frame.
+
+        ``source="oracle"``: the oracle's boxes (:attr:`oracle_boxes` without the score column),
+        the paper's on-line labels (sec. ``wherethresh``) and its ground truth on a test sequence
+        (sec. ``expres``); ``"ground_truth"``: the exact boxes (:attr:`boxes`, synthetic data).
+        """
+        if source not in LABEL_SOURCES:
+            raise ValueError(f"source must be 'oracle' or 'ground_truth', got {source!r}")
+        if source == "oracle":
+            if self.oracle_boxes is None:
+                raise ValueError(
+                    f"sequence {self.name!r} has no oracle boxes: label it first with "
+                    "snn_cl.labels.label_sequence(sequence, oracle) (vtest-drone: load_vtest_drone(k, oracle=...)), "
+                    "or ask for source='ground_truth' where exact boxes exist"
+                )
+            return [b[:, :4] for b in self.oracle_boxes]
+        if self.boxes is None:
+            raise ValueError(
+                f"sequence {self.name!r} has no ground-truth boxes (exact boxes exist for synthetic scenes); "
+                "ask for source='oracle' after labelling it with snn_cl.labels.label_sequence(sequence, oracle)"
+            )
+        return list(self.boxes)
 
     def frame_boxes_to_sensor(self, boxes, frame_index: int) -> np.ndarray:
         """Map ``[k, 4]`` boxes in frame ``frame_index``'s pixels to sensor pixels (for the oracle)."""
@@ -268,6 +312,7 @@ class Sequence:
             None if self.frames is None else self.frames[keep], self.frame_times[keep],
             None if self.boxes is None else [self.boxes[k] for k in keep], self.frame_to_sensor[keep], meta,
             f"{self.name}[{t_start / 1e6:g}-{t_end / 1e6:g}s]",
+            None if self.oracle_boxes is None else [self.oracle_boxes[k] for k in keep],
         )
 
     def to_recording(self) -> Recording:
@@ -328,11 +373,7 @@ class Sequence:
             self.frames is not None and not _same_array(self.frames, other.frames)
         ):
             return False
-        if (self.boxes is None) != (other.boxes is None):
-            return False
-        if self.boxes is not None:
-            return all(_same_array(a, b) for a, b in zip(self.boxes, other.boxes))
-        return True
+        return _same_box_lists(self.boxes, other.boxes) and _same_box_lists(self.oracle_boxes, other.oracle_boxes)
 
     __hash__ = None
 
@@ -350,7 +391,8 @@ class Sequence:
         return (
             f"Sequence(name={self.name!r}, events={self.events.size}, sensor={self.sensor_size.width}x"
             f"{self.sensor_size.height}, frames={frames}, duration={self.duration_us / 1e6:.3f}s, "
-            f"boxes={'yes' if self.boxes is not None else 'no'})"
+            f"boxes={'yes' if self.boxes is not None else 'no'}, "
+            f"oracle_boxes={'yes' if self.oracle_boxes is not None else 'no'})"
         )
 
 
@@ -358,6 +400,27 @@ def _same_array(a, b) -> bool:
     a = np.asarray(a)
     b = np.asarray(b)
     return a.dtype == b.dtype and a.shape == b.shape and bool(np.array_equal(a, b))
+
+
+def _same_box_lists(a, b) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return len(a) == len(b) and all(_same_array(x, y) for x, y in zip(a, b))
+
+
+def _flat_boxes(boxes, n_columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(per-frame counts, boxes stacked [N, n_columns])`` of a box list, or empty ones for ``None``."""
+    if boxes is None:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, n_columns))
+    counts = np.array([len(b) for b in boxes], dtype=np.int64)
+    flat = np.concatenate(boxes) if counts.sum() else np.zeros((0, n_columns))
+    return counts, flat.astype(np.float64)
+
+
+def _split_boxes(counts: np.ndarray, flat: np.ndarray, n_frames: int, file: Path, what: str) -> list:
+    if counts.shape[0] != n_frames or int(counts.sum()) != flat.shape[0]:
+        raise SequenceFileError(file, f"{what} counts do not match the stored {what}es")
+    return np.split(flat, np.cumsum(counts)[:-1]) if n_frames else []
 
 
 def _map_boxes(boxes: np.ndarray, affine: np.ndarray) -> np.ndarray:
@@ -386,15 +449,18 @@ def save_sequence(sequence: Sequence, path) -> Path:
         ev = sequence.events
         # the project's event file (columns t, x, y, p + sensor_size): snn_cl.events.read_events reads it too
         write_events(tmp / "events.npz", ev, sequence.sensor_size)
-        counts = np.array([len(b) for b in sequence.boxes], dtype=np.int64) if sequence.boxes is not None else None
-        flat = (np.concatenate(sequence.boxes) if counts is not None and counts.sum() else np.zeros((0, 4)))
+        box_counts, boxes = _flat_boxes(sequence.boxes, 4)
+        oracle_box_counts, oracle_boxes = _flat_boxes(sequence.oracle_boxes, 5)
         np.savez(
             tmp / "arrays.npz",
             frame_times=sequence.frame_times,
             frame_to_sensor=sequence.frame_to_sensor,
             has_boxes=np.array(sequence.boxes is not None),
-            box_counts=counts if counts is not None else np.zeros(0, dtype=np.int64),
-            boxes=flat.astype(np.float64),
+            box_counts=box_counts,
+            boxes=boxes,
+            has_oracle_boxes=np.array(sequence.oracle_boxes is not None),
+            oracle_box_counts=oracle_box_counts,
+            oracle_boxes=oracle_boxes,
         )
         frame_shape = None
         if sequence.frames is not None:
@@ -459,32 +525,49 @@ def read_header(path) -> dict:
         raise SequenceFileError(header_path, f"invalid JSON ({exc})") from exc
     if not isinstance(header, dict) or header.get("format") != "snn_cl.sequence":
         raise SequenceFileError(header_path, "not an snn_cl sequence header (format != 'snn_cl.sequence')")
-    if header.get("format_version") != FORMAT_VERSION:
+    if header.get("format_version") not in READABLE_FORMAT_VERSIONS:
         raise SequenceFileError(
-            header_path, f"format_version {header.get('format_version')!r}, this code reads {FORMAT_VERSION}"
+            header_path,
+            f"format_version {header.get('format_version')!r}, this code reads {list(READABLE_FORMAT_VERSIONS)}",
         )
     return header
 
 
 def load_sequence(path) -> Sequence:
-    """Read a sequence folder written by :func:`save_sequence`; exact round trip."""
+    """Read a sequence folder written by :func:`save_sequence` (layout version 1 or 2); exact round trip.
+
+    The events get the checks :func:`snn_cl.events.read_events` applies (integer µs times,
+    polarity 0/1, coordinates inside the sensor, sorted), failing with a
+    :class:`SequenceFileError` that names ``events.npz``.
+    """
+    from snn_cl.events.io import validate_events
+
     path = Path(path)
     header = read_header(path)
-    ev = _load_npz(path / "events.npz", ["t", "x", "y", "p", "sensor_size"])
+    width, height = (int(v) for v in header["sensor_size"])
+    events_file = path / "events.npz"
+    ev = _load_npz(events_file, ["t", "x", "y", "p", "sensor_size"])
     n_events = int(header["n_events"])
     if ev["t"].shape[0] != n_events:
-        raise SequenceFileError(path / "events.npz", f"holds {ev['t'].shape[0]} events, the header says {n_events}")
-    events = make_events(ev["t"], ev["x"], ev["y"], ev["p"]) if n_events else empty_events(0)
-    arrays = _load_npz(path / "arrays.npz", ["frame_times", "frame_to_sensor", "has_boxes", "box_counts", "boxes"])
+        raise SequenceFileError(events_file, f"holds {ev['t'].shape[0]} events, the header says {n_events}")
+    try:
+        events = validate_events({k: ev[k] for k in ("t", "x", "y", "p")}, (width, height), source=events_file)
+    except EventFileError as exc:
+        raise SequenceFileError(events_file, exc.problem) from exc
+    arrays_file = path / "arrays.npz"
+    keys = ["frame_times", "frame_to_sensor", "has_boxes", "box_counts", "boxes"]
+    if header["format_version"] >= 2:
+        keys += ["has_oracle_boxes", "oracle_box_counts", "oracle_boxes"]
+    arrays = _load_npz(arrays_file, keys)
     n = int(header["n_frames"])
     if arrays["frame_times"].shape[0] != n:
-        raise SequenceFileError(path / "arrays.npz", f"holds {arrays['frame_times'].shape[0]} frame times, the header says {n}")
+        raise SequenceFileError(arrays_file, f"holds {arrays['frame_times'].shape[0]} frame times, the header says {n}")
     boxes = None
     if bool(arrays["has_boxes"]):
-        counts = arrays["box_counts"]
-        if counts.shape[0] != n or int(counts.sum()) != arrays["boxes"].shape[0]:
-            raise SequenceFileError(path / "arrays.npz", "box counts do not match the stored boxes")
-        boxes = np.split(arrays["boxes"], np.cumsum(counts)[:-1]) if n else []
+        boxes = _split_boxes(arrays["box_counts"], arrays["boxes"], n, arrays_file, "box")
+    oracle_boxes = None
+    if bool(arrays.get("has_oracle_boxes", False)):
+        oracle_boxes = _split_boxes(arrays["oracle_box_counts"], arrays["oracle_boxes"], n, arrays_file, "oracle box")
     frames = None
     if header.get("frame_shape") is not None:
         shape = tuple(header["frame_shape"])
@@ -498,10 +581,10 @@ def load_sequence(path) -> Sequence:
                 got = None if img is None else img.shape
                 raise SequenceFileError(file, f"not a PNG of shape {shape[1:]} (decoded {got})")
             frames[k] = img[..., ::-1]
-    width, height = (int(v) for v in header["sensor_size"])
     try:
         return Sequence(events, SensorSize(width, height), frames, arrays["frame_times"], boxes,
-                        arrays["frame_to_sensor"], header.get("metadata") or {}, header.get("name", path.name))
+                        arrays["frame_to_sensor"], header.get("metadata") or {}, header.get("name", path.name),
+                        oracle_boxes)
     except ValueError as exc:
         raise SequenceFileError(path, f"inconsistent contents ({exc})") from exc
 

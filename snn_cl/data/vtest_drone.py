@@ -15,9 +15,15 @@ half of them (SPEC sec. 3).
 Three sequences, source frames 0–264, 265–529 and 530–794 with trajectory seeds 0, 1, 2,
 mirror the paper's three f-wall acquisitions (folds: learn 0 → test 1, 1 → 2, 2 → 0).
 
-Command line (builds and caches all three, then prints their figures)::
+Version 2 (``CODE_VERSION`` ``snn_cl.data-2``): the emulator defaults to
+:meth:`EmulatorParams.davis346` (thresholds fitted to a real DAVIS346), and
+:func:`load_vtest_drone` returns the sequence with the oracle's boxes (``oracle_boxes``, the
+paper's on-line labels, sec. ``wherethresh``), labelled by :func:`snn_cl.labels.label_sequence`
+and cached beside the sequence.
 
-    python -m snn_cl.data.vtest_drone [--cache-dir DIR] [--rebuild] [--preview DIR]
+Command line (builds and caches all three with their oracle boxes, then prints their figures)::
+
+    python -m snn_cl.data.vtest_drone [--cache-dir DIR] [--rebuild] [--oracle NAME] [--preview DIR]
 """
 from __future__ import annotations
 
@@ -79,7 +85,9 @@ class VtestDroneParams:
         antialias: low-pass the source before shrinking it into the sensor view.
         rgb_size: ``(width, height)`` of the oracle frames, or ``None`` for the mean native
             window size of the sequence (aspect ratio of the sensor).
-        emulator: :class:`~snn_cl.events.emulator.EmulatorParams` (defaults of the emulator).
+        emulator: :class:`~snn_cl.events.emulator.EmulatorParams`; default
+            :meth:`EmulatorParams.davis346() <snn_cl.events.emulator.EmulatorParams.davis346>`, the
+            thresholds fitted to a real DAVIS346 (``EmulatorParams()`` gives the textbook defaults).
     """
 
     sensor_width: int = 346
@@ -94,7 +102,7 @@ class VtestDroneParams:
     flow_margin_px: int = 32
     antialias: bool = True
     rgb_size: tuple | None = None
-    emulator: EmulatorParams = field(default_factory=EmulatorParams)
+    emulator: EmulatorParams = field(default_factory=EmulatorParams.davis346)
 
     def __post_init__(self):
         if not isinstance(self.emulator, EmulatorParams):
@@ -292,8 +300,16 @@ def _build_params(frame_range, seed, params: VtestDroneParams, video_path: Path)
         "source_sha256": file_sha256(video_path),
         "frame_range": list(frame_range),
         "seed": int(seed),
-        "params": dataclasses.asdict(params),
+        "params": dataclasses.asdict(params),  # the emulator's parameters included
+        # DIS flow, resizing and decoding are OpenCV's: another version may give other events
+        "opencv_version": cv2.__version__,
     }
+
+
+def _check_index(index) -> int:
+    if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)) or int(index) not in (0, 1, 2):
+        raise ValueError(f"index must be the integer 0, 1 or 2 (the three vtest-drone sequences), got {index!r}")
+    return int(index)
 
 
 def load_vtest_drone(
@@ -303,20 +319,42 @@ def load_vtest_drone(
     progress: bool = True,
     rebuild: bool = False,
     video=None,
+    oracle="default",
 ) -> Sequence:
-    """Sequence ``index`` (0, 1, 2) of the benchmark, from the cache or built and cached."""
-    if index not in (0, 1, 2):
-        raise ValueError(f"index must be 0, 1 or 2 (the three vtest-drone sequences), got {index!r}")
+    """Sequence ``index`` (0, 1, 2) of the benchmark, from the cache or built and cached, with its
+    oracle boxes.
+
+    Args:
+        index: 0, 1 or 2 (an ``int`` or numpy integer).
+        cache_dir: sequence cache (default :func:`snn_cl.data.default_cache_dir`); the oracle's
+            boxes are cached beside the sequences, in ``cache_dir / "labels"`` (default
+            :func:`snn_cl.labels.labelling.default_label_cache_dir`).
+        params: :class:`VtestDroneParams`.
+        progress: tqdm bars for the build and the labelling.
+        rebuild: rebuild the events even when an identical build is cached (the oracle's boxes of
+            identical frames stay valid and are reused).
+        video: path of ``vtest.avi``.
+        oracle: ``"default"`` (:func:`snn_cl.labels.registry.default_oracle`), another oracle
+            name, a :class:`~snn_cl.labels.PersonOracle`, or ``None`` for no oracle boxes.
+    """
+    index = _check_index(index)
     params = VtestDroneParams() if params is None else params
     frame_range, seed = VTEST_DRONE_SPLITS[index], VTEST_DRONE_SEEDS[index]
     path = _vtest_path(video)
     name = f"vtest-drone-{index}"
     build_params = _build_params(frame_range, seed, params, path)
-    return load_or_build(
+    sequence = load_or_build(
         name, build_params,
         lambda: build_vtest_drone_sequence(frame_range, seed, params, path, progress, name=name),
         cache_dir=cache_dir, rebuild=rebuild,
     )
+    from snn_cl.labels.labelling import label_sequence, resolve_oracle
+
+    oracle = resolve_oracle(oracle)
+    if oracle is None:
+        return sequence
+    labels_dir = None if cache_dir is None else Path(cache_dir) / "labels"
+    return label_sequence(sequence, oracle, cache_dir=labels_dir, progress=progress)
 
 
 def build_vtest_drone(
@@ -326,14 +364,20 @@ def build_vtest_drone(
     rebuild: bool = False,
     video=None,
     indices=(0, 1, 2),
+    oracle="default",
 ) -> list[Sequence]:
-    """All three vtest-drone sequences, each reused from ``cache_dir`` when its build is identical.
+    """All three vtest-drone sequences with their oracle boxes, each reused from ``cache_dir`` when
+    its build is identical (see :func:`load_vtest_drone`).
 
-    The cache key is the sha256 of the build parameters, the source file's sha256 and
-    :data:`snn_cl.data.CODE_VERSION`; ``cache_dir`` defaults to
-    :func:`snn_cl.data.default_cache_dir`.
+    The cache key is the sha256 of the build parameters (emulator parameters included), the source
+    file's sha256, ``cv2.__version__`` and :data:`snn_cl.data.CODE_VERSION`; ``cache_dir``
+    defaults to :func:`snn_cl.data.default_cache_dir`.  The oracle (resolved once) labels each
+    sequence through :func:`snn_cl.labels.label_sequence`, whose cache makes a rerun free.
     """
-    return [load_vtest_drone(i, cache_dir, params, progress, rebuild, video) for i in indices]
+    from snn_cl.labels.labelling import resolve_oracle
+
+    oracle = resolve_oracle(oracle)
+    return [load_vtest_drone(i, cache_dir, params, progress, rebuild, video, oracle) for i in indices]
 
 
 # ---------------------------------------------------------------------- figures and command line
@@ -379,6 +423,11 @@ def vtest_drone_figures(sequence: Sequence) -> dict:
         "rgb_frame_size": list(sequence.frames.shape[1:3][::-1]) if sequence.frames is not None else None,
         "build_time_s": sequence.metadata.get("build_time_s"),
     }
+    if sequence.oracle_boxes is not None:
+        people = np.array([len(b) for b in sequence.oracle_boxes])
+        out.update(people_per_frame_mean=float(people.mean()), people_per_frame_min=int(people.min()),
+                   people_per_frame_max=int(people.max()), oracle=sequence.metadata["oracle"]["identity"]["oracle"],
+                   oracle_ms_per_frame=sequence.metadata["oracle"]["ms_per_frame"])
     out["events_pan_speed_corr"] = _events_pan_speed_correlation(sequence)
     out.update({f"trajectory_{k}": v for k, v in sequence.metadata.get("trajectory", {}).items()})
     return out
@@ -406,11 +455,17 @@ def main(argv=None) -> int:
     parser.add_argument("--rebuild", action="store_true", help="rebuild even when an identical cached build exists")
     parser.add_argument("--indices", type=int, nargs="+", default=[0, 1, 2], help="which sequences (0 1 2)")
     parser.add_argument("--preview", type=Path, default=None, help="write a preview strip PNG per sequence into this folder")
+    parser.add_argument("--oracle", default="default",
+                        help="oracle that labels the RGB frames (snn_cl.labels.registry name; 'none' for no boxes)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    from snn_cl.labels.labelling import resolve_oracle
+
+    oracle = resolve_oracle(None if args.oracle == "none" else args.oracle)
     for index in args.indices:
         t0 = time.perf_counter()
-        sequence = load_vtest_drone(index, args.cache_dir, progress=not args.no_progress, rebuild=args.rebuild)
+        sequence = load_vtest_drone(index, args.cache_dir, progress=not args.no_progress, rebuild=args.rebuild,
+                                    oracle=oracle)
         wall = time.perf_counter() - t0
         figures = vtest_drone_figures(sequence)
         print(f"{sequence.name}: {figures['events']:,} events over {figures['duration_s']:.1f} s = "
@@ -422,6 +477,10 @@ def main(argv=None) -> int:
               f"{figures['trajectory_zoom_min']:.2f}-{figures['trajectory_zoom_max']:.2f}; RGB frames "
               f"{figures['rgb_frame_size'][0]}x{figures['rgb_frame_size'][1]}; build {figures['build_time_s']:.1f} s, "
               f"this call {wall:.1f} s")
+        if sequence.oracle_boxes is not None:
+            print(f"  oracle {figures['oracle']}: people per frame mean {figures['people_per_frame_mean']:.2f} "
+                  f"(min {figures['people_per_frame_min']}, max {figures['people_per_frame_max']}); "
+                  f"{figures['oracle_ms_per_frame']:.1f} ms per frame")
         if args.preview is not None:
             from .preview import render_strip
 

@@ -66,12 +66,18 @@ class RealComparison:
     many parameter sets; :meth:`evaluate` emulates with one ``EmulatorParams`` and compares.
 
     Real events are kept in ``(frame_times[0], frame_times[-1]]``, the span the emulator covers.
+    The event rate over time is binned by the given frame intervals ``(t_k, t_k+1]`` (events per
+    second in each), not on a fixed grid: a file's frame intervals jitter (davis346_street has one
+    of 40,001 µs among 40,000 µs ones), and a fixed grid then adds a sliver of a last bin, nearly
+    empty in both series, that inflates the correlation (0.861 instead of 0.685 for the preset).
     """
 
     def __init__(self, frames, frame_times, real_events, upsample: int = 1):
         frames, frame_times = _check_inputs(frames, frame_times, real_events)
         self.height, self.width = frames.shape[1], frames.shape[2]
-        source_interval_us = int(np.median(np.diff(frame_times)))
+        # event rate over time per source frame interval (finer steps would see interpolation rhythm)
+        self.rate_edges = frame_times
+        self.time_step_us = int(np.median(np.diff(frame_times)))
         if int(upsample) > 1:
             pairs = list(upsample_frames(frames, frame_times, factor=int(upsample)))
             frames = np.stack([frame for frame, _ in pairs])
@@ -88,16 +94,16 @@ class RealComparison:
         if self.n_real[0] == 0 or self.n_real[1] == 0:
             raise ValueError("the real events hold no ON or no OFF events inside the frame span")
         self.real_counts = {pol: _pixel_counts(real, self.height, self.width, pol) for pol in (None, 1, 0)}
-        # event rate over time per source frame interval (finer steps would see interpolation rhythm)
-        self.time_step_us = source_interval_us
         self.real_rate = self._rate(real)
         self.span_us = int(frame_times[-1] - frame_times[0])
         self.n_evaluations = 0
 
     def _rate(self, events) -> np.ndarray:
-        n_steps = max(1, (int(self.frame_times[-1] - self.frame_times[0]) - 1) // self.time_step_us + 1)
-        step = (events["t"] - self.frame_times[0] - 1) // self.time_step_us
-        return np.bincount(np.clip(step, 0, n_steps - 1), minlength=n_steps).astype(np.float64)
+        """Events per second in each source frame interval ``(t_k, t_k+1]`` (events lie in the span)."""
+        edges = self.rate_edges
+        interval = np.searchsorted(edges, events["t"], side="left") - 1
+        counts = np.bincount(interval, minlength=edges.shape[0] - 1)
+        return counts / (np.diff(edges) * 1e-6)
 
     def emulate(self, params: EmulatorParams) -> np.ndarray:
         events = emulate_frames(self.frames, self.frame_times, params, progress=False)
@@ -116,6 +122,7 @@ class RealComparison:
             report[f"correlation{suffix}"] = _pearson(counts, self.real_counts[pol])
         report["rate_correlation"] = _pearson(self._rate(emulated), self.real_rate)
         report["rate_step_us"] = self.time_step_us
+        report["rate_bins"] = int(self.rate_edges.shape[0] - 1)
         report["upsample"] = self.upsample
         report["params"] = asdict(params)
         return report
@@ -127,7 +134,8 @@ def compare_to_real(frames, frame_times, real_events, params: EmulatorParams | N
     Returns a dict with ``correlation`` (Pearson over pixels of per-pixel event counts; also
     ``correlation_on`` / ``correlation_off``), ``count_ratio`` = emulated / real events inside
     ``(frame_times[0], frame_times[-1]]`` (also ``count_ratio_on`` / ``count_ratio_off``),
-    ``rate_correlation`` (Pearson over time of the event rate in ``rate_step_us`` steps),
+    ``rate_correlation`` (Pearson over time of the event rate per frame interval: ``rate_bins``
+    intervals of median length ``rate_step_us``),
     ``n_real``, ``n_emulated``, ``span_us`` and the ``params`` used.  ``upsample`` > 1
     interpolates that many steps per frame interval with DIS flow first.
     """

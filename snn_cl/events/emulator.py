@@ -34,6 +34,7 @@ __all__ = [
     "DVSEmulator",
     "emulate_frames",
     "emulator_step",
+    "frame_time",
     "frame_to_intensity",
 ]
 
@@ -124,7 +125,8 @@ class EmulatorState(NamedTuple):
     last threshold crossing; ``last_event_t`` is the exact (float µs) time of the pixel's last
     emitted event (``-inf`` before the first; tracked only when ``refractory_us > 0``);
     ``log_filtered`` is the low-pass state, ``leak_offset`` the accumulated leak and
-    ``log_input`` the last frame's raw log intensity.
+    ``log_input`` the last frame's raw log intensity.  ``t_us`` is the last frame's exact time
+    (an ``int``, or a ``float`` when the frame time was fractional; see :func:`frame_time`).
     """
 
     signal: np.ndarray
@@ -133,7 +135,7 @@ class EmulatorState(NamedTuple):
     log_filtered: np.ndarray
     leak_offset: np.ndarray
     log_input: np.ndarray
-    t_us: int
+    t_us: int | float
 
 
 _GREY_CODES = {
@@ -192,7 +194,22 @@ def draw_thresholds(shape, params: EmulatorParams, rng: np.random.Generator):
     return np.maximum(c_pos, params.c_min), np.maximum(c_neg, params.c_min)
 
 
-def initial_state(log_intensity: np.ndarray, t_us: int) -> EmulatorState:
+def frame_time(t_us) -> int | float:
+    """A frame time in µs as given: integers stay exact ``int``, fractional times stay ``float``.
+
+    Crossing times are interpolated between the exact frame times; only the event timestamps
+    go onto the integer µs grid (``ceil``, see :func:`emulator_step`).  Truncating a fractional
+    frame time (``int(t)``) would shift every crossing of its interval.
+    """
+    if isinstance(t_us, (int, np.integer)):
+        return int(t_us)
+    value = float(t_us)
+    if not math.isfinite(value):
+        raise ValueError(f"frame times must be finite numbers of µs, got {t_us!r}")
+    return value
+
+
+def initial_state(log_intensity: np.ndarray, t_us: int | float) -> EmulatorState:
     """State after the first frame: references at its log intensity, no events yet."""
     zeros = np.zeros_like(log_intensity)
     return EmulatorState(
@@ -202,7 +219,7 @@ def initial_state(log_intensity: np.ndarray, t_us: int) -> EmulatorState:
         log_filtered=log_intensity.copy(),
         leak_offset=zeros,
         log_input=log_intensity,
-        t_us=int(t_us),
+        t_us=frame_time(t_us),
     )
 
 
@@ -314,12 +331,17 @@ def emulator_step(
 ) -> tuple[np.ndarray, EmulatorState]:
     """Advance the pixel array to a new frame; returns ``(events in (state.t_us, t_us], new state)``.
 
-    Pure in the model sense: the input state is not modified (the noise draws consume ``rng``).
+    An event's timestamp is the first µs tick at or after its exact crossing time (``ceil``), so
+    the events of the interval ``(t_prev, t]`` carry integer times in ``[floor(t_prev) + 1,
+    ceil(t)]`` (``(t_prev, t]`` itself for integer frame times).  Frame times may be fractional
+    (:func:`frame_time`).  Pure in the model sense: the input state is not modified (the noise
+    draws consume ``rng``).
     """
-    t_us = int(t_us)
-    if t_us <= state.t_us:
+    t_us = frame_time(t_us)
+    if not t_us > state.t_us:
         raise ValueError(f"frame times must increase strictly: got t_us={t_us} after {state.t_us}")
     dt = t_us - state.t_us
+    first_tick, last_tick = math.floor(state.t_us) + 1, math.ceil(t_us)
     width = log_intensity.shape[1]
     if params.cutoff_hz is not None:
         alpha = 1.0 - math.exp(-2.0 * math.pi * params.cutoff_hz * dt * 1e-6)
@@ -342,8 +364,8 @@ def emulator_step(
         n_noise = rng.poisson(params.noise_rate_hz * n_pixels * dt * 1e-6)
         noise = (
             rng.integers(0, n_pixels, size=n_noise),
-            # integer µs in (t_prev, t_us]; as float so that the ceil below keeps them
-            rng.integers(state.t_us + 1, t_us + 1, size=n_noise).astype(np.float64),
+            # integer µs ticks of the interval; as float so that the ceil below keeps them
+            rng.integers(first_tick, last_tick + 1, size=n_noise).astype(np.float64),
             (rng.random(n_noise) < params.noise_on_fraction).astype(np.int8),
         )
     # pixels with noise events get their refractory selection over signal + noise together
@@ -390,9 +412,11 @@ def emulator_step(
     if not pixels:
         return empty_events(0), new_state
     pixel = np.concatenate(pixels)
-    # ceil keeps times in (t_prev, t_us] and keeps gaps >= refractory_us for integer R; the clip
-    # only acts on float round-off (a first crossing a few ulps after t_prev rounds to t_prev)
-    t_int = np.clip(np.ceil(np.concatenate(times)), state.t_us + 1, t_us).astype(np.int64)
+    # ceil, the first µs tick at or after the crossing: never stamped before the crossing happened
+    # (as a sensor's clock stamps it), inside the interval's ticks, and integer gaps >= R stay >= R
+    # (round-half-even would make odd-R ties R - 1).  The clip only acts on float round-off (a first
+    # crossing a few ulps after an integer t_prev rounds onto it)
+    t_int = np.clip(np.ceil(np.concatenate(times)), first_tick, last_tick).astype(np.int64)
     polarity = np.concatenate(polarities)
     order = np.lexsort((polarity, pixel, t_int))
     pixel = pixel[order]
@@ -431,7 +455,7 @@ class DVSEmulator:
         self._log_table = np.log(np.arange(256, dtype=np.float64) / 255.0 + self.params.log_eps)
 
     @property
-    def t_us(self) -> int | None:
+    def t_us(self) -> int | float | None:
         """Time of the last frame (or flush) consumed, ``None`` before the first frame."""
         return None if self.state is None else self.state.t_us
 
@@ -455,8 +479,9 @@ class DVSEmulator:
                 f"(height, width) = ({self.height}, {self.width})"
             )
 
-    def feed(self, frame, t_us: int) -> np.ndarray:
-        """Consume a frame taken at ``t_us`` (µs); return the events in ``(t_prev, t_us]``."""
+    def feed(self, frame, t_us: int | float) -> np.ndarray:
+        """Consume a frame taken at ``t_us`` (µs, may be fractional); return the events in
+        ``(t_prev, t_us]`` (timestamps: see :func:`emulator_step`)."""
         log_intensity = self.log_intensity(frame)
         if self.state is None:
             self.state = initial_state(log_intensity, t_us)
@@ -473,7 +498,7 @@ class DVSEmulator:
         ``(t_last, t_end_us]`` yields background noise (and leak / low-pass settling events);
         without it there is nothing pending and an empty array is returned.
         """
-        if self.state is None or t_end_us is None or int(t_end_us) <= self.state.t_us:
+        if self.state is None or t_end_us is None or frame_time(t_end_us) <= self.state.t_us:
             return empty_events(0)
         events, self.state = emulator_step(
             self.state, self.state.log_input, t_end_us, self.c_pos_map, self.c_neg_map, self.params, self.rng
@@ -496,13 +521,16 @@ def emulate_frames(
     """Emulate a whole frame sequence; the concatenated events, sorted by time.
 
     ``frames`` is an ``[F, H, W]`` / ``[F, H, W, 3]`` array or any iterable of frames, with
-    ``times_us`` their strictly increasing times (µs).  ``progress`` shows a tqdm bar;
+    ``times_us`` their strictly increasing times (µs; fractional times are used exactly, not
+    truncated).  ``progress`` shows a tqdm bar;
     ``t_end_us`` holds the last frame until then (see :meth:`DVSEmulator.flush`);
     ``channel_order`` says how 3-channel frames are stored (``"bgr"`` or ``"rgb"``).
     """
     from tqdm.auto import tqdm
 
-    times_us = np.asarray(times_us, dtype=np.int64).ravel()
+    times_us = np.asarray(times_us).ravel()
+    if times_us.dtype.kind not in "iuf":
+        raise ValueError(f"times_us must be numbers of µs, got dtype {times_us.dtype}")
     chunks = []
     emulator = None
     count = 0
@@ -516,7 +544,7 @@ def emulate_frames(
         if emulator is None:
             first = np.asarray(frame)
             emulator = DVSEmulator(first.shape[0], first.shape[1], params, channel_order)
-        chunks.append(emulator.feed(frame, int(t)))
+        chunks.append(emulator.feed(frame, t))
         count += 1
     if count != total:
         raise ValueError(f"got {count} frames but {total} frame times; they must match one to one")
