@@ -1,19 +1,25 @@
-# Main job of snn_cl (snn-cl-run): stream a DVS sequence through the convolutional SNN-STDP
-# network (Fig. fig1) with on-line STDP, log to TensorBoard, checkpoint, and write a summary.
-# Sweep from the shell, e.g.  snn-cl-run -m model.stdp.mode=trace,rate data=synthetic
+# Main job of snn_cl (snn-cl-run): the paper's learn-on-one / test-on-another protocol (section expres).
+# Each fold learns once over one sequence with on-line oracle labels, then tests on another; the SNN's
+# attention maps and the event-density reference are scored by threshold + DBSCAN (peak F1).
+#   snn-cl-run                                   # 3 folds on vtest-drone, paper defaults
+#   snn-cl-run data=synthetic                    # procedural scenes with exact boxes, no downloads
+#   snn-cl-run -m learner.gamma=0,0.5,1,2        # a Hydra multirun sweep (one folder per run)
+#   snn-cl-run -m hydra/launcher=joblib learner.lambda_u=0,0.2 learner.lambda_s=1,0.8   # parallel
 defaults:
+  - oracle: yolov3_tiny   # before data: data=synthetic overrides it with ground_truth
   - data: vtest_drone
   - model: dlbp
+  - learner: paper
+  - eval: paper
   - _self_
 
 seed: 0
-threads: null           # torch CPU threads (null: torch's default); 1 is faster on a busy machine
-max_steps: null          # null = the whole sequence
+threads: null            # torch CPU threads (null: torch's default)
+max_steps: null          # per sequence (null = whole sequences); for quick checks
 progress: true
 log_every: 50            # steps between TensorBoard scalars
-image_every: 1000        # steps between TensorBoard images (events, coding activity, atoms)
-checkpoint_every: 1000   # steps between atomic checkpoints (resume with resume=true in the same run dir)
-resume: true             # continue from checkpoint.pt when the run dir holds one
+image_every: 1000        # steps between TensorBoard figures (attention with boxes, atoms)
+checkpoint_every: 1000   # steps between atomic checkpoints; a rerun in the same run dir resumes
 tensorboard: true
 
 hydra:

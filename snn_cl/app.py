@@ -1,15 +1,16 @@
-"""``snn-cl-run``: the main job, a Hydra application over ``configs/``.
+"""``snn-cl-run`` (also ``python -m snn_cl``): the main job, a Hydra application over ``configs/``.
 
-Today it streams a DVS sequence (the vtest-drone benchmark by default) through the convolutional
-SNN-STDP network of Fig. ``fig1`` with on-line STDP on Phi, logs scalars and images to TensorBoard,
-checkpoints atomically (a rerun in the same run dir resumes bit for bit), and writes
-``summary.json`` and ``dictionary.png``.  When the readout and the continual learner land it
-becomes the paper's learn-on-one / test-on-another protocol.
+It turns the config groups into objects and runs the paper's protocol
+(:func:`snn_cl.learn.protocol.run_protocol`): for each fold, a fresh continual learner learns once
+over one sequence with on-line oracle labels and is tested on another; the SNN's attention maps and
+the event-density reference are scored by threshold + DBSCAN. Groups: ``data`` (vtest_drone,
+synthetic, recording), ``model`` (the SNN and readout sizes), ``learner`` (the continual rules and
+their strengths), ``oracle`` (the labeller), ``eval`` (post-processing and matching). Every value
+is checked before any work; a bad one fails with a message naming its key.
 """
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import hydra
@@ -17,67 +18,194 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ._atomic import atomic_path
-
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
+# LearnerConfig field -> config key
+_MODEL_KEYS = {"kernel_size": "model.kernel_size", "stride": "model.stride", "n_kernels": "model.n_kernels",
+               "eta1": "model.eta1", "init_std": "model.init_std", "tau_mem": "model.lif.tau_mem",
+               "v_th": "model.lif.v_th", "tau_syn": "model.psc.tau_syn", "readout_kernel": "model.readout_kernel",
+               "window_steps": "model.window_steps", "fused": "model.fused"}
+_LEARNER_FIELDS = ("lambda_u", "lambda_s", "unsupervised", "stdp_mode", "gamma", "theta_th", "lr", "td_loss",
+                   "v_gain", "readout_every", "scaler_momentum", "scaler_adapts_in_eval", "label_geometry", "eta2",
+                   "weight_decay", "decay_mode", "a_plus", "a_minus", "tau_plus", "tau_minus", "freeze_phi")
+_KEYS = {**_MODEL_KEYS, **{f: f"learner.{f}" for f in _LEARNER_FIELDS}, "seed": "seed", "dt": "data.dt_us",
+         "height": "data (input height)", "width": "data (input width)"}
 
-def _save_checkpoint(net, step: int, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        torch.save({"net": net.state_dict(), "step": step, "torch_rng": torch.get_rng_state()}, tmp)
+
+class ConfigError(ValueError):
+    """A config value that cannot work; the message names its key."""
 
 
-def load_sequence_from_config(data: DictConfig):
-    """The :class:`snn_cl.data.Sequence` a ``data`` config names."""
+def _input_size(data: DictConfig) -> tuple[int, int] | None:
+    """(H, W) of the network input for data whose sensor is known without reading it."""
+    factor = int(data.downsample)
     if data.kind == "vtest_drone":
-        from snn_cl.data import load_vtest_drone
-
-        return load_vtest_drone(int(data.index), cache_dir=data.get("cache_dir"), progress=True)
+        return 260 // factor, 346 // factor
     if data.kind == "synthetic":
-        from snn_cl.data import make_synthetic_sequence
+        from snn_cl.data.synthetic import SyntheticParams
 
-        return make_synthetic_sequence(float(data.duration_s), int(data.n_people), int(data.seed), progress=True)
-    if data.kind == "recording":
-        from snn_cl.data import Sequence
-        from snn_cl.events import read_recording
-
-        return Sequence.from_recording(read_recording(data.path, sort=bool(data.get("sort", False))))
-    raise ValueError(f"data.kind must be 'vtest_drone', 'synthetic' or 'recording', got {data.kind!r}")
+        p = SyntheticParams()
+        return p.sensor_height // factor, p.sensor_width // factor
+    return None
 
 
-def build_network(model: DictConfig, height: int, width: int, dt: float = 0.005):
-    """The ConvDLBP network and its STDP rule from a ``model`` config, simulated at step ``dt`` (s)."""
-    from snn_cl.nn import LIFParameters, PSCParameters, STDPParameters, conv_dlbp
+def learner_config(cfg: DictConfig, input_size: tuple[int, int]):
+    """The :class:`~snn_cl.learn.LearnerConfig` of a run; a bad value raises :class:`ConfigError` naming its key."""
+    from snn_cl.learn import LearnerConfig
 
-    net = conv_dlbp(
-        height=height, width=width, kernel_size=int(model.kernel_size), stride=int(model.stride),
-        n_kernels=int(model.n_kernels), eta1=float(model.eta1), init_std=float(model.init_std),
-        lateral=str(model.lateral), lif=LIFParameters(tau_mem=float(model.lif.tau_mem), v_th=float(model.lif.v_th), dt=dt),
-        psc=PSCParameters(tau_syn=float(model.psc.tau_syn), dt=dt),
+    values = {f: OmegaConf.select(cfg, key) for f, key in _MODEL_KEYS.items()}
+    values.update({f: cfg.learner[f] for f in _LEARNER_FIELDS})
+    values.update(seed=int(cfg.seed), dt=int(cfg.data.dt_us) / 1e6, height=int(input_size[0]),
+                  width=int(input_size[1]))
+    try:
+        return LearnerConfig(**values)
+    except ValueError as exc:
+        text = str(exc)
+        for field_name, key in sorted(_KEYS.items(), key=lambda kv: -len(kv[0])):
+            if f"LearnerConfig.{field_name} " in text:
+                raise ConfigError(f"config key {key}: {text}") from None
+        raise ConfigError(f"config: {text}") from None
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Refuse, before any work, values that cannot work (naming the key)."""
+    from snn_cl.labels.registry import oracle_names
+
+    data = cfg.data
+    if data.kind not in ("vtest_drone", "synthetic", "recording"):
+        raise ConfigError(f"config key data.kind: expected vtest_drone, synthetic or recording, got {data.kind!r}")
+    for key in ("downsample", "dt_us"):
+        value = data[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"config key data.{key}: expected an integer >= 1, got {value!r}")
+    sequences = list(data.sequences)
+    if not sequences:
+        raise ConfigError("config key data.sequences: expected at least one sequence")
+    for i, fold in enumerate(data.folds):
+        if len(fold) != 2 or any(not isinstance(k, int) or not 0 <= k < len(sequences) for k in fold):
+            raise ConfigError(f"config key data.folds[{i}]: expected [learn, test] indices into data.sequences "
+                              f"(0..{len(sequences) - 1}), got {list(fold)!r}")
+    if data.kind == "vtest_drone":
+        if any(s not in (0, 1, 2) for s in sequences):
+            raise ConfigError(f"config key data.sequences: vtest-drone has sequences 0, 1, 2, got {sequences!r}")
+        if data.emulator not in ("davis346", "textbook"):
+            raise ConfigError(f"config key data.emulator: expected davis346 or textbook, got {data.emulator!r}")
+    if data.kind == "synthetic" and not float(data.duration_s) > 0:
+        raise ConfigError(f"config key data.duration_s: expected a duration > 0 s, got {data.duration_s!r}")
+    if cfg.oracle.name not in oracle_names():
+        raise ConfigError(f"config key oracle.name: unknown oracle {cfg.oracle.name!r}; expected one of "
+                          f"{oracle_names()}")
+    ev = cfg.eval
+    if not float(ev.eps) > 0:
+        raise ConfigError(f"config key eval.eps: expected eps > 0, got {ev.eps!r}")
+    if not (isinstance(ev.min_samples, int) and ev.min_samples >= 1):
+        raise ConfigError(f"config key eval.min_samples: expected an integer >= 1, got {ev.min_samples!r}")
+    if not (isinstance(ev.n_thresholds, int) and ev.n_thresholds >= 2):
+        raise ConfigError(f"config key eval.n_thresholds: expected an integer >= 2, got {ev.n_thresholds!r}")
+    if ev.match_method not in ("centroid", "iou"):
+        raise ConfigError(f"config key eval.match_method: expected centroid or iou, got {ev.match_method!r}")
+    if ev.assignment not in ("greedy", "optimal"):
+        raise ConfigError(f"config key eval.assignment: expected greedy or optimal, got {ev.assignment!r}")
+    if ev.label_source not in ("auto", "oracle", "ground_truth"):
+        raise ConfigError(f"config key eval.label_source: expected auto, oracle or ground_truth, got "
+                          f"{ev.label_source!r}")
+    for key in ("log_every", "image_every", "checkpoint_every"):
+        if not (isinstance(cfg[key], int) and cfg[key] >= 1):
+            raise ConfigError(f"config key {key}: expected an integer >= 1, got {cfg[key]!r}")
+    if cfg.threads is not None and not (isinstance(cfg.threads, int) and cfg.threads >= 1):
+        raise ConfigError(f"config key threads: expected null or an integer >= 1, got {cfg.threads!r}")
+    size = _input_size(data)
+    if size is not None:
+        learner_config(cfg, size)
+
+
+def make_oracle_from_config(oracle: DictConfig):
+    from snn_cl.labels.registry import make_oracle
+
+    params = OmegaConf.to_container(oracle.params, resolve=True) if oracle.get("params") else {}
+    tile = OmegaConf.to_container(oracle.tile, resolve=True) if isinstance(oracle.get("tile"), DictConfig) \
+        else oracle.get("tile")
+    return make_oracle(str(oracle.name), tile=tile, **params)
+
+
+def sequence_loaders(cfg: DictConfig) -> dict:
+    """``{index: callable}`` building (or loading from the caches) each sequence of ``data.sequences``, labelled."""
+    data = cfg.data
+    progress = bool(cfg.progress)
+
+    def oracle():
+        return make_oracle_from_config(cfg.oracle)
+
+    loaders = {}
+    for i, item in enumerate(data.sequences):
+        if data.kind == "vtest_drone":
+            def load(index=int(item)):
+                from snn_cl.data import VtestDroneParams, load_vtest_drone
+                from snn_cl.events.emulator import EmulatorParams
+
+                params = VtestDroneParams() if data.emulator == "davis346" else VtestDroneParams(emulator=EmulatorParams())
+                return load_vtest_drone(index, cache_dir=data.get("cache_dir"), params=params, progress=progress,
+                                        oracle=oracle())
+        elif data.kind == "synthetic":
+            def load(seed=int(item)):
+                from snn_cl.data import make_synthetic_sequence
+                from snn_cl.labels.labelling import label_sequence
+
+                seq = make_synthetic_sequence(float(data.duration_s), int(data.n_people), seed, progress=progress)
+                return label_sequence(seq, oracle(), progress=progress)
+        else:
+            def load(path=str(item)):
+                from snn_cl.data import Sequence, load_sequence
+                from snn_cl.events import read_recording
+                from snn_cl.labels.labelling import label_sequence
+
+                seq = load_sequence(path) if Path(path).is_dir() else Sequence.from_recording(
+                    read_recording(path, sort=bool(data.get("sort", False))))
+                return label_sequence(seq, oracle(), progress=progress)
+        loaders[i] = load
+    return loaders
+
+
+def run(cfg: DictConfig, out_dir: Path) -> dict:
+    """Run the configured protocol, writing into ``out_dir``; returns the metrics dict."""
+    from snn_cl.learn import ContinualDetector, EvalSettings, run_protocol
+
+    check_config(cfg)
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
+    torch.manual_seed(int(cfg.seed))
+    loaders = sequence_loaders(cfg)
+    size = _input_size(cfg.data)
+    if size is None:  # recordings: the sensor is known once the first one is read
+        first = loaders[0]()
+        loaders[0] = lambda seq=first: seq
+        f = int(cfg.data.downsample)
+        size = (first.sensor_size.height // f, first.sensor_size.width // f)
+    learner = learner_config(cfg, size)
+    ev = cfg.eval
+    settings = EvalSettings(float(ev.eps), int(ev.min_samples), int(ev.n_thresholds), str(ev.match_method),
+                            str(ev.assignment))
+    return run_protocol(
+        loaders, [tuple(f) for f in cfg.data.folds], lambda: ContinualDetector(learner), out_dir,
+        settings=settings, downsample=int(cfg.data.downsample), dt_us=int(cfg.data.dt_us),
+        label_source=str(ev.label_source), progress=bool(cfg.progress), tensorboard=bool(cfg.tensorboard),
+        checkpoint_every=int(cfg.checkpoint_every), max_steps=cfg.max_steps, log_every=int(cfg.log_every),
+        image_every=int(cfg.image_every), config=OmegaConf.to_container(cfg, resolve=True),
+        seeds={"seed": int(cfg.seed), "sequences": list(cfg.data.sequences)},
     )
-    s = model.stdp
-    if s.enabled:
-        params = STDPParameters(a_plus=float(s.a_plus), a_minus=float(s.a_minus), tau_plus=float(s.tau_plus),
-                                tau_minus=float(s.tau_minus), eta=float(s.eta), weight_decay=float(s.weight_decay), dt=dt)
-        net.add_phi_stdp(str(s.mode), negative=bool(s.negative), strength=float(s.strength), params=params)
-        if net.lateral == "learned":
-            net.add_lateral_stdp(eta=float(s.eta))
-    return net
 
 
 def dictionary_figure(phi: torch.Tensor, channels: int, kernel: int, n: int = 32):
     """A matplotlib figure of the first ``n`` atoms of Phi, ON minus OFF weights per pixel."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     atoms = phi.detach().cpu().t().reshape(-1, channels, kernel, kernel)
     img = atoms[:, -1] - atoms[:, 0] if channels == 2 else atoms.sum(1)
     n = min(n, img.shape[0])
     cols = 8
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(cols * 1.2, rows * 1.2))
+    fig = Figure(figsize=(cols * 1.2, rows * 1.2))
+    axes = fig.subplots(rows, cols)
     for k, ax in enumerate(np.atleast_1d(axes).ravel()):
         ax.axis("off")
         if k < n:
@@ -87,105 +215,17 @@ def dictionary_figure(phi: torch.Tensor, channels: int, kernel: int, n: int = 32
     return fig
 
 
-def run(cfg: DictConfig, out_dir: Path) -> dict:
-    """Run the configured job, writing into ``out_dir``; returns the summary dict."""
-    from tqdm.auto import tqdm
-
-    from snn_cl.events import downsample_events
-    from snn_cl.events.binning import iter_spike_steps
-
-    torch.manual_seed(int(cfg.seed))
-    if cfg.get("threads"):
-        # OpenMP threads spin against other processes on a shared machine; 1 thread is then faster
-        torch.set_num_threads(int(cfg.threads))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    seq = load_sequence_from_config(cfg.data)
-    factor = int(cfg.data.downsample)
-    events, sensor = downsample_events(seq.events, seq.sensor_size, factor) if factor > 1 else (seq.events, seq.sensor_size)
-    dt_us = int(cfg.data.dt_us)
-    t_start = int(events["t"][0]) if events.size else 0
-    n_total = int((int(events["t"][-1]) - t_start) // dt_us + 1) if events.size else 0
-    n_steps = n_total if cfg.max_steps is None else min(n_total, int(cfg.max_steps))
-
-    net = build_network(cfg.model, sensor.height, sensor.width, dt=dt_us / 1e6)
-    ckpt_path = out_dir / "checkpoint.pt"
-    start = 0
-    if cfg.resume and ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, weights_only=False)
-        net.load_state_dict(ckpt["net"])
-        start = int(ckpt["step"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        print(f"resuming {out_dir} at step {start}")
-
-    writer = None
-    if cfg.tensorboard:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(log_dir=str(out_dir / "tb"), purge_step=start)
-
-    # sliding window (N_s = 20 steps) of coding activity for the attention-like activity map
-    window = torch.zeros(20, *net.coding_spike_map.shape[1:])
-    coding_count = error_count = input_count = 0
-    t_wall = time.perf_counter()
-    # on resume, bin only from the first step not yet run (the step grid stays anchored at t_start)
-    resume_t = t_start + start * dt_us
-    steps = iter_spike_steps([events[events["t"] >= resume_t]], sensor, dt_us, t_start=resume_t)
-    bar = tqdm(total=n_steps, initial=start, desc="SNN-STDP", unit="step", disable=not cfg.progress)
-    k = start - 1
-    for k, s in enumerate(steps, start=start):
-        if k >= n_steps:
-            break
-        c = net(s.unsqueeze(0))[0]
-        window[k % 20] = c.abs()
-        n_in = int(s.sum())
-        n_c = int(c.abs().sum())
-        n_e = int(net.error_spikes.abs().sum()) if net.error_layer else 0
-        input_count += n_in
-        coding_count += n_c
-        error_count += n_e
-        bar.update(1)
-        if writer is not None and (k + 1) % int(cfg.log_every) == 0:
-            writer.add_scalar("input/density", n_in / s.numel(), k)
-            writer.add_scalar("coding/spikes_per_neuron", n_c / c.numel(), k)
-            writer.add_scalar("error/spikes_per_neuron", n_e / (net.n_patches * net.n_inputs), k)
-            writer.add_scalar("phi/frobenius", float(net.phi.norm()), k)
-        if writer is not None and (k + 1) % int(cfg.image_every) == 0:
-            ev = s.float()
-            writer.add_image("input/events", torch.stack([ev[1], torch.zeros_like(ev[0]), ev[0]]), k)
-            act = window.mean(0).sum(0, keepdim=True)
-            writer.add_image("coding/activity", act / act.max().clamp_min(1e-9), k)
-            writer.add_figure("phi/atoms", dictionary_figure(net.phi, net.in_channels, net.kernel_size), k)
-        if (k + 1) % int(cfg.checkpoint_every) == 0:
-            _save_checkpoint(net, k + 1, ckpt_path)
-    bar.close()
-    done = max(start, min(n_steps, k + 1))
-    wall = time.perf_counter() - t_wall
-    simulated = (done - start) * dt_us / 1e6
-    _save_checkpoint(net, done, ckpt_path)
-    fig = dictionary_figure(net.phi, net.in_channels, net.kernel_size)
-    with atomic_path(out_dir / "dictionary.png") as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    summary = {
-        "sequence": seq.name,
-        "sensor": [sensor.width, sensor.height],
-        "steps": done,
-        "steps_this_run": done - start,
-        "simulated_s": simulated,
-        "wall_s": wall,
-        "real_time_factor": simulated / wall if wall > 0 else None,
-        "input_density": input_count / max(1, (done - start) * 2 * sensor.width * sensor.height),
-        "coding_spikes_per_neuron_step": coding_count / max(1, (done - start) * net.n_patches * net.n_kernels),
-        "error_spikes_per_neuron_step": error_count / max(1, (done - start) * net.n_patches * net.n_inputs),
-        "config": OmegaConf.to_container(cfg, resolve=True),
-    }
-    with atomic_path(out_dir / "summary.json") as tmp:
-        tmp.write_text(json.dumps(summary, indent=2))
-    if writer is not None:
-        writer.close()
-    return summary
+def summary_lines(metrics: dict) -> list[str]:
+    """What the main job prints: peak F1 per fold and averaged, SNN and reference, and the plots."""
+    lines = []
+    for i, row in enumerate(metrics["folds"]):
+        lines.append(f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: peak F1 SNN "
+                     f"{row['snn_peak_f1']:.3f}, event-density reference {row['density_peak_f1']:.3f}")
+    lines.append(f"averaged PR curve: peak F1 SNN {metrics['snn_peak_f1']:.3f}, event-density reference "
+                 f"{metrics['density_peak_f1']:.3f}")
+    lines.append(f"PR plot: {metrics['plots']['pr']}")
+    lines.extend(f"montage: {m}" for m in metrics["plots"]["montages"])
+    return lines
 
 
 @hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
@@ -193,8 +233,9 @@ def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    summary = run(cfg, out_dir)
-    print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
+    metrics = run(cfg, out_dir)
+    print("\n".join(summary_lines(metrics)))
+    print(f"metrics: {out_dir / 'metrics.json'}")
 
 
 if __name__ == "__main__":

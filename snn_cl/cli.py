@@ -44,7 +44,9 @@ DELEGATED = {
     "fetch-assets": ("snn_cl.assets", "locate or fetch the real assets (vtest.avi, DAVIS346 clip, detector)"),
     "build-vtest-drone": ("snn_cl.data.vtest_drone", "build (or reuse) the three vtest-drone sequences"),
     "preview": ("snn_cl.data.preview", "render a sequence as an image strip or a video"),
+    "label": ("snn_cl.labels.labelling", "label a sequence or a video with a person oracle (cached)"),
     "calibrate-emulator": ("snn_cl.events.calibration", "fit emulator thresholds to a real DAVIS recording"),
+    "collect": ("snn_cl.eval.collect", "collect a snn-cl-run multirun folder into one table and PR plot"),
 }
 
 

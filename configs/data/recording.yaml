@@ -1,7 +1,9 @@
-# Any event recording snn_cl reads (aedat4, Prophesee raw/dat, hdf5, npz/npy, csv/txt):
-#   snn-cl-run data=recording data.path=/path/to/file.aedat4
+# Event recordings with RGB/APS frames (aedat4 with frames, or saved snn_cl sequence folders):
+#   snn-cl-run data=recording 'data.sequences=[a.aedat4,b.aedat4]' 'data.folds=[[0,1],[1,0]]'
+# Labels come from the oracle run on the recording's frames.
 kind: recording
-path: ???
+sequences: ???
+folds: [[0, 1]]
 downsample: 2
 dt_us: 5000
-sort: false         # sort events by time instead of refusing a file whose timestamps go back
+sort: false                   # sort events by time instead of refusing a file whose timestamps go back

@@ -1,7 +1,11 @@
-# Procedural indoor scene with walking articulated people (exact boxes); no downloads.
+# Procedural indoor scenes with walking articulated people and exact boxes; no downloads.
+# Labels are the exact boxes (oracle: ground_truth).
+defaults:
+  - override /oracle@_global_.oracle: ground_truth
 kind: synthetic
-duration_s: 4.0
+sequences: [0, 1]             # scene seeds
+folds: [[0, 1]]
+duration_s: 20.0
 n_people: 2
-seed: 0
 downsample: 2
 dt_us: 5000

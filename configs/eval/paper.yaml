@@ -1,0 +1,7 @@
+# Post-processing and scoring (sections postprocess, expres; SPEC section 4).
+eps: 5.0
+min_samples: 2
+n_thresholds: 101        # d_th = linspace(0, 1, n)
+match_method: centroid   # centroid (a cluster centroid inside the box) or iou
+assignment: greedy       # greedy (by cluster score) or optimal (maximum bipartite matching)
+label_source: auto       # auto, oracle, ground_truth: the boxes learned from and scored against

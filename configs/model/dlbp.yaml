@@ -1,0 +1,15 @@
+# Convolutional SNN-STDP network and readout (Tables paramsdvstrain1 / paramsdvstrain2); the input
+# size comes from the data after downsampling (130x173 for DAVIS346-sized data).
+kernel_size: 30
+stride: 5
+n_kernels: 64
+eta1: 0.07
+init_std: 0.01
+lif:
+  tau_mem: 0.07
+  v_th: 0.15
+psc:
+  tau_syn: 0.01
+readout_kernel: 12
+window_steps: 20
+fused: false             # fused C++ error-layer kernel (bit-identical; built on first use)

@@ -1,0 +1,3 @@
+name: hog
+params: {}
+tile: null

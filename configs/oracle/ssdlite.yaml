@@ -1,0 +1,3 @@
+name: ssdlite
+params: {}
+tile: null

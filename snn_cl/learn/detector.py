@@ -1,0 +1,370 @@
+"""``ContinualDetector``: the paper's whole system as one ``nn.Module`` (Fig. ``figarch2``).
+
+SNN (coding + error layers, shared Phi, negative STDP at lambda_u) -> rate window T (N_s = 20) ->
+eq. ``norm`` -> eq. ``norm2`` -> convolutional readout + sigmoid -> attention map; the readout's
+gradient v = dL_sup/dT (eq. ``taskdrivcont``) goes back through the TD-feedback synapse
+(eqs. ``epsig``, ``firstlololffff``, ``stdprew1``) into Phi, combined with the unsupervised term as
+eq. ``taskdriveq``.  The readout (Psi, b) learns by Adam on the focal loss (eqs. ``foc1``, ``foc2``)
+with median-frequency balancing; this is the only autograd in the system.
+
+One call of :meth:`ContinualDetector.step` is one simulation step of dt (5 ms).  Continual rules
+(section ``wherethresh``), all per step:
+
+* a label map given to ``step`` is **held** until the next one (the label of an RGB frame applies
+  from the first step at or after its time);
+* while the held label holds no person, Psi and b are frozen (the Adam step is skipped); Phi keeps
+  learning (unsupervised term, and the TD term when not pruned);
+* the TD term is pruned (the synapse still encodes v, Phi is untouched by it) while the weighted-mean
+  loss is below theta_th = 0.2;
+* ``readout_every="step"`` computes the loss, v and an Adam step every SNN step with the held label;
+  ``"label"`` only at the step a new label arrives (v is then held until the next label).
+
+Learning is on in ``train()`` mode and off in ``eval()`` mode (or with ``learning=False``): no
+plasticity, no Adam, scaler statistics frozen unless ``scaler_adapts_in_eval``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+from torch import nn
+
+from snn_cl.labels.maps import attention_to_input
+from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse
+from snn_cl.nn.losses import focal_loss, median_frequency_weights
+from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
+
+__all__ = ["LearnerConfig", "ContinualDetector"]
+
+
+@dataclass
+class LearnerConfig:
+    """Hyper-parameters of the continual learner; defaults are the paper's (Tables
+    ``paramsdvstrain1`` / ``paramsdvstrain2``, sections ``wherethresh``, ``expres``, ``antistd``)
+    except where docs/model.md ("Continual learner") records a measured choice.
+
+    Attributes:
+        lambda_u: strength of the unsupervised term (negative STDP, amplitudes A/100): 0.2.
+        lambda_s: strength of the supervised TD term and of L_sup for Psi: 0.8.
+        unsupervised: ``"negative"`` (the paper), ``"positive"`` (standard STDP, the paper's worse
+            ablation) or ``"none"``.
+        stdp_mode: ``"trace"`` (eq. ``stdppp``) or ``"rate"`` (eq. ``approx``).
+        gamma: focal-loss gamma (0.5, Fig. ``choosegamma``).
+        theta_th: TD pruning threshold on the weighted-mean loss (0.2).
+        lr: Adam learning rate of the readout (5e-6), default betas.
+        readout_kernel: r = 12.
+        window_steps: N_s = 20.
+        td_loss: the loss whose gradient drives the TD synapse: ``"sum"`` (the per-entry loss of
+            eq. ``foc1`` summed over the K outputs, weights included; the default, see docs) or
+            ``"mean"`` (the weighted mean used for theta_th and Adam).
+        v_gain: extra factor on v before the TD push-pull LIF.
+        readout_every: ``"step"`` or ``"label"`` (see module docstring).
+        scaler_momentum: None (cumulative statistics) or the exponential factor of eq. ``norm2``'s
+            on-line estimates.
+        scaler_adapts_in_eval: keep updating the scaler's statistics at test time.
+        norm_eps: epsilon of eq. ``norm`` for silent positions.
+        label_geometry: ``"receptive"`` or ``"proportional"`` (snn_cl.labels.maps).
+        weight_decay: lambda_2 (0.002) of the per-step decay -eta_2 lambda_2 Phi.
+        decay_mode: ``"step"``: ``-eta_2 lambda_2 Phi`` every step (the paper read literally; over a
+            2-minute sequence it shrinks Phi to 0.09 of its init and the coding layer falls silent);
+            ``"bounded"``: the same decay acts only on the part of each atom's norm above its norm at
+            initialisation, ``phi_j -= eta_2 lambda_2 max(0, 1 - n0_j / |phi_j|) phi_j``, so it still
+            bounds growth but cannot fade an atom below its init; ``"none"``: no decay. See
+            docs/model.md, "lambda_2 fade".
+        freeze_phi: Phi frozen (readout-only ablation).
+        fused: fused C++ error-layer kernel (bit-identical to eager).
+        seed: initialisation seed of Phi and the readout.
+    """
+
+    lambda_u: float = 0.2
+    lambda_s: float = 0.8
+    unsupervised: str = "negative"
+    stdp_mode: str = "trace"
+    gamma: float = 0.5
+    theta_th: float = 0.2
+    lr: float = 5e-6
+    readout_kernel: int = 12
+    window_steps: int = 20
+    td_loss: str = "sum"
+    v_gain: float = 1.0
+    readout_every: str = "step"
+    scaler_momentum: float | None = None
+    scaler_adapts_in_eval: bool = False
+    norm_eps: float = 1e-12
+    label_geometry: str = "receptive"
+    weight_decay: float = 0.002
+    decay_mode: str = "step"
+    freeze_phi: bool = False
+    fused: bool = False
+    seed: int = 0
+    # SNN (Table paramsdvstrain1/2)
+    height: int = 130
+    width: int = 173
+    in_channels: int = 2
+    kernel_size: int = 30
+    stride: int = 5
+    n_kernels: int = 64
+    eta1: float = 0.07
+    eta2: float = 0.05
+    v_th: float = 0.15
+    tau_mem: float = 0.07
+    tau_syn: float = 0.01
+    a_plus: float = 1.0
+    a_minus: float = 0.8
+    tau_plus: float = 0.02
+    tau_minus: float = 0.008
+    init_std: float = 0.01
+    dt: float = 0.005
+
+    def __post_init__(self):
+        for name in ("lambda_u", "lambda_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise ValueError(f"LearnerConfig.{name} must be in [0, 1], got {v!r}")
+        for name in ("gamma", "theta_th", "weight_decay", "v_gain"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"LearnerConfig.{name} must be a finite number >= 0, got {v!r}")
+        for name in ("lr", "eta1", "eta2", "v_th", "tau_mem", "tau_syn", "tau_plus", "tau_minus", "init_std", "dt"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"LearnerConfig.{name} must be a finite number > 0, got {v!r}")
+        choices = {"unsupervised": ("negative", "positive", "none"), "stdp_mode": ("trace", "rate"),
+                   "td_loss": ("sum", "mean"), "readout_every": ("step", "label"),
+                   "label_geometry": ("receptive", "proportional"), "decay_mode": ("step", "bounded", "none")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"LearnerConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("readout_kernel", "window_steps", "height", "width", "in_channels", "kernel_size", "stride",
+                     "n_kernels"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"LearnerConfig.{name} must be an integer >= 1, got {v!r}")
+        if self.kernel_size > min(self.height, self.width):
+            raise ValueError(f"LearnerConfig.kernel_size ({self.kernel_size}) must not exceed the input "
+                             f"({self.height}x{self.width})")
+        if self.scaler_momentum is not None and not (0.0 < self.scaler_momentum < 1.0):
+            raise ValueError(f"LearnerConfig.scaler_momentum must be None or in (0, 1), got {self.scaler_momentum!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class ContinualDetector(nn.Module):
+    """SNN + TD synapse + readout; ``step(spikes, label=None)`` returns the attention map.
+
+    Args:
+        config: :class:`LearnerConfig` (paper defaults), or keyword overrides of it.
+        learning_state: build the learning machinery (error layer, STDP, TD synapse, Adam). With
+            ``False`` it is an inference-only network (coding layer + readout), see
+            :meth:`export_inference`.
+
+    State (all in buffers or the optimiser, saved by :meth:`checkpoint_state`): the SNN's
+    membranes, currents and traces, the TD synapse, the rate window, the scaler's statistics, the
+    readout, Adam's moments, the held label and the held v.
+    """
+
+    def __init__(self, config: LearnerConfig | None = None, *, learning_state: bool = True, **overrides):
+        super().__init__()
+        cfg = config if config is not None else LearnerConfig(**overrides)
+        if config is not None and overrides:
+            cfg = LearnerConfig(**{**config.to_dict(), **overrides})
+        self.config = cfg
+        self.has_learning_state = bool(learning_state)
+        generator = torch.Generator().manual_seed(int(cfg.seed))
+        lif = LIFParameters(tau_mem=cfg.tau_mem, v_th=cfg.v_th, dt=cfg.dt)
+        self.snn = ConvDLBP(cfg.height, cfg.width, cfg.in_channels, cfg.kernel_size, cfg.stride, cfg.n_kernels,
+                            eta1=cfg.eta1, lif=lif, psc=PSCParameters(tau_syn=cfg.tau_syn, dt=cfg.dt),
+                            init_std=cfg.init_std, error_layer=self.has_learning_state, generator=generator,
+                            fused=cfg.fused)
+        grid = self.snn.grid
+        self.window = RateWindow(cfg.n_kernels, grid, n_steps=cfg.window_steps)
+        self.scaler = OnlineStandardScaler(cfg.n_kernels, momentum=cfg.scaler_momentum)
+        self.readout = AttentionReadout(cfg.n_kernels, cfg.readout_kernel, generator=generator)
+        self.register_buffer("held_label", torch.zeros(grid), persistent=True)
+        self.register_buffer("has_label", torch.zeros((), dtype=torch.bool))
+        self.register_buffer("new_label", torch.zeros((), dtype=torch.bool))
+        self.register_buffer("steps", torch.zeros((), dtype=torch.int64))
+        self.learning = True
+        self.stdp_rule = None
+        self.td = None
+        self.optimizer = None
+        if self.has_learning_state:
+            self._build_learning()
+        self.last_stats: dict = {}
+        self.last_rates: torch.Tensor | None = None
+
+    # ------------------------------------------------------------------ construction
+    def _build_learning(self):
+        cfg = self.config
+        stdp = STDPParameters(a_plus=cfg.a_plus, a_minus=cfg.a_minus, tau_plus=cfg.tau_plus,
+                              tau_minus=cfg.tau_minus, eta=cfg.eta2, weight_decay=cfg.weight_decay, dt=cfg.dt)
+        decay = cfg.weight_decay if cfg.decay_mode == "step" else 0.0
+        if cfg.unsupervised != "none" and not cfg.freeze_phi:
+            self.stdp_rule = self.snn.add_phi_stdp(cfg.stdp_mode, negative=cfg.unsupervised == "negative",
+                                                   strength=cfg.lambda_u, params=stdp, weight_decay=decay)
+        td_decay = decay if (self.stdp_rule is None and not cfg.freeze_phi) else 0.0
+        # the TD synapse applies the lambda_2 decay itself only when no unsupervised rule does
+        self.td = TDFeedbackSynapse(self.snn, strength=cfg.lambda_s,
+                                    lif=LIFParameters(tau_mem=cfg.tau_mem, v_th=cfg.v_th, dt=cfg.dt),
+                                    v_gain=cfg.v_gain, params=stdp, weight_decay=td_decay,
+                                    enabled=not cfg.freeze_phi)
+        self.register_buffer("held_v", torch.zeros(1, self.snn.n_patches, cfg.n_kernels))
+        # atom norms at initialisation: the floor of the bounded decay
+        self.register_buffer("phi_init_norms", self.snn.phi.detach().norm(dim=0).clone())
+        self.optimizer = torch.optim.Adam(self.readout.parameters(), lr=cfg.lr)
+
+    # ------------------------------------------------------------------ modes
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.learning = bool(mode) and self.has_learning_state
+        self.scaler.adapting = bool(mode) or self.config.scaler_adapts_in_eval
+        if self.stdp_rule is not None:
+            self.stdp_rule.enabled = self.learning
+        return self
+
+    @property
+    def grid(self) -> tuple[int, int]:
+        return self.snn.grid
+
+    def parameter_count(self) -> int:
+        """Phi + W~ + Psi + b: 128,513 values at the paper configuration (SPEC 2)."""
+        return self.snn.parameter_count() + sum(p.numel() for p in self.readout.parameters())
+
+    def parameter_bytes(self) -> int:
+        """Parameter memory in bytes (fp32): 514,052 at the paper configuration (the paper's "514 KB")."""
+        return 4 * self.parameter_count()
+
+    def reset_state(self) -> None:
+        """Dynamics back to rest (membranes, traces, window, held label and v); weights, scaler and Adam kept."""
+        self.snn.reset_state()
+        self.window.reset_state()
+        if self.td is not None:
+            self.td.reset_state()
+            self.held_v.zero_()
+        self.held_label.zero_()
+        self.has_label.zero_()
+        self.new_label.zero_()
+
+    # ------------------------------------------------------------------ labels
+    def label_from_boxes(self, boxes) -> torch.Tensor:
+        """Label map ``[D_x, D_y]`` from ``[k, 4+]`` boxes in network-input pixels (x1, y1, x2, y2)."""
+        from snn_cl.labels.maps import label_map
+
+        cfg = self.config
+        return label_map(boxes, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride, geometry=cfg.label_geometry)
+
+    def attention_to_input(self, attention: torch.Tensor) -> torch.Tensor:
+        """Attention ``[..., D_x, D_y]`` interpolated back to ``[..., H, W]`` with the labels' geometry."""
+        cfg = self.config
+        return attention_to_input(attention, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride,
+                                  geometry=cfg.label_geometry)
+
+    # ------------------------------------------------------------------ one step
+    def _readout_input(self, rates: torch.Tensor) -> torch.Tensor:
+        return self.scaler(channel_normalize(rates, eps=self.config.norm_eps))
+
+    def step(self, spikes: torch.Tensor, label: torch.Tensor | None = None) -> torch.Tensor:
+        """Advance one dt on ``[C, H, W]`` (or ``[1, C, H, W]``) binary spikes; return the attention ``[D_x, D_y]``.
+
+        ``label``: a new label map ``[D_x, D_y]`` (ones inside person boxes) that is held from this
+        step on, or None to keep the held one. Labels are used only while learning.
+        """
+        cfg = self.config
+        if spikes.dim() == 3:
+            spikes = spikes.unsqueeze(0)
+        if label is not None:
+            label = torch.as_tensor(label, dtype=torch.float32)
+            if tuple(label.shape) != tuple(self.grid):
+                raise ValueError(f"ContinualDetector.step: expected a label map of shape {tuple(self.grid)}, "
+                                 f"got {tuple(label.shape)}")
+            self.held_label.copy_(label)
+            self.has_label.fill_(True)
+            self.new_label.fill_(True)
+        coding = self.snn(spikes)                     # STDP hook (unsupervised term) runs inside
+        if self.learning and cfg.decay_mode == "bounded" and not cfg.freeze_phi:
+            self._bounded_decay()
+        rates = self.window(coding)                   # T, signed mean over N_s steps
+        self.last_rates = rates
+        stats = {}
+        supervise = self.learning and bool(self.has_label) and (
+            cfg.readout_every == "step" or bool(self.new_label))
+        if supervise:
+            attention, stats = self._supervised_step(rates)
+        else:
+            with torch.no_grad():
+                attention = torch.sigmoid(self.readout(self._readout_input(rates)))[0, 0]
+        if self.learning and self.td is not None:
+            self.td(self.held_v)
+        self.new_label.fill_(False)
+        self.steps += 1
+        self.last_stats = stats
+        return attention
+
+    @torch.no_grad()
+    def _bounded_decay(self) -> None:
+        phi = self.snn.phi
+        norms = phi.norm(dim=0)
+        excess = (1.0 - self.phi_init_norms / norms.clamp_min(1e-30)).clamp_min(0.0)
+        if bool(excess.any()):
+            phi.mul_(1.0 - self.config.eta2 * self.config.weight_decay * excess)
+
+    def _supervised_step(self, rates: torch.Tensor):
+        cfg = self.config
+        target = self.held_label[None, None]
+        leaf = rates.detach().requires_grad_(True)
+        logits = self.readout(self._readout_input(leaf))
+        weights = median_frequency_weights(target)
+        per_entry = focal_loss(logits, target, gamma=cfg.gamma, weights=weights, reduction="none")
+        loss_sum = per_entry.sum()
+        loss_mean = loss_sum / weights.sum()
+        has_person = bool(target.any())
+        self.optimizer.zero_grad(set_to_none=True)
+        # one backward of the weighted mean: Psi's gradient (Adam is invariant to a constant factor
+        # such as lambda_s, so lambda_s acts on the TD term only) and dL_mean/dT on the detached leaf
+        loss_mean.backward()
+        v_grad = leaf.grad
+        if cfg.td_loss == "sum":
+            v_grad = v_grad * weights.sum()   # d(sum_i w_i L_i)/dT: the weights do not depend on T
+        if has_person:
+            self.optimizer.step()
+        pruned = float(loss_mean.detach()) < cfg.theta_th
+        if self.td is not None:
+            # v = dL/dT per (patch, kernel), the TD synapse's [B, P, M] layout
+            self.held_v.copy_(v_grad.detach().permute(0, 2, 3, 1).reshape_as(self.held_v))
+            self.td.enabled = not (pruned or cfg.freeze_phi)
+        attention = torch.sigmoid(logits.detach())[0, 0]
+        return attention, {"loss": float(loss_mean.detach()), "pruned": pruned, "psi_frozen": not has_person,
+                           "v_abs_max": float(v_grad.abs().max())}
+
+    # ------------------------------------------------------------------ state
+    def checkpoint_state(self) -> dict:
+        """Everything needed to resume bit for bit: module state, Adam, flags, RNG."""
+        return {"module": self.state_dict(),
+                "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+                "td_enabled": None if self.td is None else self.td.enabled,
+                "learning": self.learning,
+                "config": self.config.to_dict()}
+
+    def load_checkpoint_state(self, state: dict) -> None:
+        self.load_state_dict(state["module"])
+        if self.optimizer is not None and state.get("optimizer") is not None:
+            self.optimizer.load_state_dict(state["optimizer"])
+        if self.td is not None and state.get("td_enabled") is not None:
+            self.td.enabled = bool(state["td_enabled"])
+        self.train(bool(state.get("learning", True)))
+
+    def inference_state_dict(self) -> dict:
+        """The learned weights and the scaler's statistics, for an inference-only network."""
+        keep = ("snn.phi", "snn.w_tilde", "readout.", "scaler.")
+        return {k: v.clone() for k, v in self.state_dict().items() if k.startswith(keep)}
+
+    def export_inference(self) -> "ContinualDetector":
+        """An inference-only copy (coding layer + readout, ``error_layer=False``) with the learned weights."""
+        net = ContinualDetector(self.config, learning_state=False)
+        missing, unexpected = net.load_state_dict(self.inference_state_dict(), strict=False)
+        bad = [k for k in missing if k.startswith(("snn.phi", "snn.w_tilde", "readout.", "scaler."))]
+        if bad or unexpected:
+            raise RuntimeError(f"export_inference: state mismatch (missing {bad}, unexpected {unexpected})")
+        return net.eval()

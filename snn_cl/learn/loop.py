@@ -1,0 +1,288 @@
+"""Learn once over a sequence, then run a test sequence: the paper's continual protocol (sec. ``expres``).
+
+:func:`learn_sequence` shows a :class:`~snn_cl.data.Sequence` to a :class:`ContinualDetector` once,
+in its natural order: events are halved to the network's input, binned into dt steps, and the label
+map of each RGB frame (oracle boxes, or exact boxes for synthetic data) is handed to the detector at
+the first step at or after the frame's time, then held.  It logs to TensorBoard, shows the live loss
+on a progress bar, and checkpoints the whole state atomically (resume = an uninterrupted run, bit
+for bit).
+
+:func:`test_sequence` runs a test sequence with learning off and returns, at each label time, the
+attention map interpolated back to H x W, the event-density reference map (events per pixel in the
+same N_s-step window, normalised by its maximum: no learning), and the boxes to score against.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from snn_cl._atomic import atomic_path
+from snn_cl.events.binning import bin_events, downsample_events
+
+from .detector import ContinualDetector
+
+__all__ = ["SequenceInput", "prepare_input", "learn_sequence", "test_sequence", "TestResult", "LearnSummary"]
+
+CHUNK_STEPS = 200  # steps binned at once (bounded memory, exact: bins do not depend on the chunking)
+
+
+@dataclass
+class SequenceInput:
+    """A sequence as the network sees it: halved events, the step grid and the label schedule."""
+
+    name: str
+    events: np.ndarray
+    input_size: tuple[int, int]          # (H, W)
+    dt_us: int
+    t_start: int
+    n_steps: int
+    label_steps: np.ndarray              # step index of each RGB frame's label
+    frame_times: np.ndarray
+    boxes: list                          # per frame: [k, 4] network-input pixels (x1, y1, x2, y2)
+    label_source: str
+
+    def steps(self, first: int = 0):
+        """Yield ``(k, spikes [2, H, W] bool)`` for steps ``first .. n_steps - 1``."""
+        H, W = self.input_size
+        from snn_cl.events.types import SensorSize
+
+        sensor = SensorSize(W, H)
+        t = self.events["t"]
+        for c0 in range(first, self.n_steps, CHUNK_STEPS):
+            k = min(CHUNK_STEPS, self.n_steps - c0)
+            a = self.t_start + c0 * self.dt_us
+            lo, hi = np.searchsorted(t, a, "left"), np.searchsorted(t, a + k * self.dt_us, "left")
+            block = bin_events(self.events[lo:hi], sensor, self.dt_us, t_start=a, n_steps=k)
+            for j in range(k):
+                yield c0 + j, block[j]
+
+
+def prepare_input(sequence, *, downsample: int = 2, dt_us: int = 5000, label_source: str = "auto",
+                  input_size: tuple[int, int] | None = None) -> SequenceInput:
+    """Halve (``downsample``) and schedule a sequence for the network.
+
+    ``label_source``: ``"oracle"`` (``sequence.oracle_boxes``), ``"ground_truth"`` (``sequence.boxes``)
+    or ``"auto"`` (oracle boxes when present, else ground truth). Boxes are mapped from sensor pixels
+    to network-input pixels by the downsampling scale.
+    """
+    if isinstance(downsample, bool) or not isinstance(downsample, int) or downsample < 1:
+        raise ValueError(f"downsample must be an integer >= 1, got {downsample!r}")
+    if isinstance(dt_us, bool) or not isinstance(dt_us, int) or dt_us < 1:
+        raise ValueError(f"dt_us must be an integer >= 1 (µs), got {dt_us!r}")
+    if downsample > 1:
+        events, sensor = downsample_events(sequence.events, sequence.sensor_size, downsample)
+    else:
+        events, sensor = sequence.events, sequence.sensor_size
+    if input_size is not None and tuple(input_size) != (sensor.height, sensor.width):
+        raise ValueError(f"{sequence.name}: the network expects {input_size[0]}x{input_size[1]} (H x W) input, the "
+                         f"sequence gives {sensor.height}x{sensor.width} after downsampling by {downsample}")
+    if label_source == "auto":
+        label_source = "oracle" if getattr(sequence, "oracle_boxes", None) is not None else "ground_truth"
+    boxes = sequence.label_boxes(label_source)
+    sx = sensor.width / sequence.sensor_size.width
+    sy = sensor.height / sequence.sensor_size.height
+    scaled = [np.asarray(b, dtype=np.float64).reshape(-1, np.shape(b)[1] if np.size(b) else 4)[:, :4]
+              * np.array([sx, sy, sx, sy]) for b in boxes]
+    times = [int(events["t"][0])] if events.size else []
+    if sequence.n_frames:
+        times.append(int(sequence.frame_times[0]))
+    t_start = min(times) if times else 0
+    t_end = int(events["t"][-1]) + 1 if events.size else t_start
+    if sequence.n_frames:
+        t_end = max(t_end, int(sequence.frame_times[-1]) + 1)
+    n_steps = int(math.ceil((t_end - t_start) / dt_us))
+    # the label of a frame applies from the first step at or after its time
+    label_steps = np.ceil((sequence.frame_times - t_start) / dt_us).astype(np.int64)
+    return SequenceInput(sequence.name, events, (sensor.height, sensor.width), dt_us, t_start, n_steps, label_steps,
+                         np.asarray(sequence.frame_times), scaled, label_source)
+
+
+@dataclass
+class LearnSummary:
+    steps: int
+    steps_this_run: int
+    wall_s: float
+    simulated_s: float
+    real_time_factor: float | None
+    mean_loss: float | None
+    pruned_fraction: float | None
+    psi_frozen_fraction: float | None
+    td_spike_rate: float | None
+    coding_rate: float
+    phi_norm_start: float
+    phi_norm_end: float
+    history: dict = field(default_factory=dict)
+
+
+@dataclass
+class TestResult:
+    """What a test run gives the evaluation: one entry per label frame of the test sequence."""
+
+    name: str
+    frame_times: np.ndarray
+    attention: np.ndarray          # [F, H, W] float32, attention interpolated back to the input size
+    attention_cells: np.ndarray    # [F, D_x, D_y] float32, the readout's map
+    density: np.ndarray            # [F, H, W] float32, the event-density reference (no learning)
+    boxes: list                    # per frame [k, 4], network-input pixels
+    event_frames: np.ndarray       # [F, H, W] int8: ON - OFF counts in the window (for montages)
+    real_time_factor: float | None = None
+
+
+def _save_checkpoint(path: Path, detector: ContinualDetector, step: int, extra: dict) -> None:
+    with atomic_path(path) as tmp:
+        torch.save({"detector": detector.checkpoint_state(), "step": step, "extra": extra,
+                    "torch_rng": torch.get_rng_state()}, tmp)
+
+
+def _phi_stats(detector: ContinualDetector) -> dict:
+    phi = detector.snn.phi
+    gram = phi.t() @ phi
+    lam_max = float(torch.linalg.eigvalsh(gram)[-1])
+    return {"phi_norm": float(phi.norm()), "eta1_lambda_max": detector.config.eta1 * lam_max}
+
+
+def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2, dt_us: int = 5000,
+                   label_source: str = "auto", progress: bool = True, writer=None, checkpoint: Path | None = None,
+                   checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
+                   image_every: int = 1000, tag: str = "learn") -> LearnSummary:
+    """Show ``sequence`` to ``detector`` once, in order, learning on line (see module docstring).
+
+    With ``checkpoint`` set, the whole state is saved there atomically every ``checkpoint_every``
+    steps and at the end; if the file exists the run resumes from it.
+    """
+    from tqdm.auto import tqdm
+
+    cfg = detector.config
+    data = prepare_input(sequence, downsample=downsample, dt_us=dt_us, label_source=label_source,
+                         input_size=(cfg.height, cfg.width))
+    n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
+    label_at = {int(k): i for i, k in enumerate(data.label_steps)}
+    start, history = 0, {"loss": [], "pruned": [], "psi_frozen": [], "td_spikes": [], "coding": [], "steps": 0}
+    phi_start = float(detector.snn.phi.norm())
+    held = None  # index of the frame whose label is held
+    if checkpoint is not None and Path(checkpoint).exists():
+        ckpt = torch.load(checkpoint, weights_only=False)
+        detector.load_checkpoint_state(ckpt["detector"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        start, history, phi_start, held = ckpt["step"], ckpt["extra"]["history"], ckpt["extra"]["phi_start"], \
+            ckpt["extra"]["held"]
+    detector.train()
+    bar = tqdm(total=n_steps, initial=start, desc=f"learn {data.name}", unit="step", disable=not progress)
+    t_wall = time.perf_counter()
+    k = start - 1
+    for k, spikes in data.steps(start):
+        if k >= n_steps:
+            break
+        frame = label_at.get(k)  # on resume the held label is in the detector's state
+        label = None
+        if frame is not None:
+            held = frame
+            label = detector.label_from_boxes(data.boxes[frame])
+        attention = detector.step(spikes, label)
+        st = detector.last_stats
+        if st:
+            history["loss"].append(st["loss"])
+            history["pruned"].append(st["pruned"])
+            history["psi_frozen"].append(st["psi_frozen"])
+        td_rate = float(detector.td.td_spikes.abs().mean()) if detector.td is not None else 0.0
+        coding_rate = float(detector.snn.coding_spikes.abs().mean())
+        history["td_spikes"].append(td_rate)
+        history["coding"].append(coding_rate)
+        bar.update(1)
+        if st and (k % 20 == 0):
+            bar.set_postfix(loss=f"{st['loss']:.3f}", pruned=st["pruned"])
+        if writer is not None and (k + 1) % log_every == 0:
+            recent = slice(-log_every, None)
+            if history["loss"]:
+                writer.add_scalar(f"{tag}/loss", float(np.mean(history["loss"][recent])), k)
+                writer.add_scalar(f"{tag}/pruned_fraction", float(np.mean(history["pruned"][recent])), k)
+            writer.add_scalar(f"{tag}/td_spike_rate", float(np.mean(history["td_spikes"][recent])), k)
+            writer.add_scalar(f"{tag}/coding_rate", float(np.mean(history["coding"][recent])), k)
+            if detector.snn.error_layer:
+                writer.add_scalar(f"{tag}/error_rate", float(detector.snn.error_spikes.abs().mean()), k)
+            writer.add_scalar(f"{tag}/coding_saturated_fraction",
+                              float((detector.last_rates.abs() >= 1.0).float().mean()), k)
+            for name, value in _phi_stats(detector).items():
+                writer.add_scalar(f"{tag}/{name}", value, k)
+        if writer is not None and (k + 1) % image_every == 0:
+            from snn_cl.eval.plots import attention_figure
+
+            boxes = data.boxes[held] if held is not None else np.zeros((0, 4))
+            full = detector.attention_to_input(attention)
+            writer.add_figure(f"{tag}/attention", attention_figure(full.numpy(), boxes, spikes.float().numpy()), k)
+            from snn_cl.app import dictionary_figure
+
+            writer.add_figure(f"{tag}/phi_atoms", dictionary_figure(detector.snn.phi, cfg.in_channels, cfg.kernel_size), k)
+        if checkpoint is not None and (k + 1) % checkpoint_every == 0:
+            _save_checkpoint(Path(checkpoint), detector, k + 1,
+                             {"history": history, "phi_start": phi_start, "held": held})
+    bar.close()
+    done = max(start, min(n_steps, k + 1))
+    wall = time.perf_counter() - t_wall
+    if checkpoint is not None:
+        _save_checkpoint(Path(checkpoint), detector, done, {"history": history, "phi_start": phi_start, "held": held})
+    simulated = (done - start) * dt_us / 1e6
+    mean = lambda key: float(np.mean(history[key])) if history[key] else None
+    return LearnSummary(done, done - start, wall, simulated, simulated / wall if wall > 0 else None, mean("loss"),
+                        mean("pruned"), mean("psi_frozen"), mean("td_spikes"), mean("coding") or 0.0, phi_start,
+                        float(detector.snn.phi.norm()), history)
+
+
+@torch.no_grad()
+def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2, dt_us: int = 5000,
+                  label_source: str = "auto", progress: bool = True, max_steps: int | None = None,
+                  reset: bool = True) -> TestResult:
+    """Run ``sequence`` with learning off; collect attention and event-density maps at each label time.
+
+    The network state is reset to rest first (``reset``): the test sequence is a different
+    acquisition. The event-density reference is the count of input spikes per pixel over the same
+    N_s-step window as the rate window, summed over polarities and divided by its maximum.
+    """
+    from tqdm.auto import tqdm
+
+    cfg = detector.config
+    data = prepare_input(sequence, downsample=downsample, dt_us=dt_us, label_source=label_source,
+                         input_size=(cfg.height, cfg.width))
+    n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
+    detector.eval()
+    if reset:
+        detector.reset_state()
+    H, W = data.input_size
+    n_w = cfg.window_steps
+    ring = torch.zeros(n_w, 2, H, W, dtype=torch.int16)
+    count = torch.zeros(2, H, W, dtype=torch.int32)
+    wanted = {}
+    for i, k in enumerate(data.label_steps):
+        if 0 <= k < n_steps:
+            wanted.setdefault(int(k), []).append(i)
+    frames = sorted(i for v in wanted.values() for i in v)
+    slot = {i: j for j, i in enumerate(frames)}
+    Dx, Dy = detector.grid
+    att = np.zeros((len(frames), H, W), np.float32)
+    cells = np.zeros((len(frames), Dx, Dy), np.float32)
+    dens = np.zeros((len(frames), H, W), np.float32)
+    evf = np.zeros((len(frames), H, W), np.int8)
+    t_wall = time.perf_counter()
+    for k, spikes in tqdm(data.steps(0), total=n_steps, desc=f"test {data.name}", unit="step", disable=not progress):
+        if k >= n_steps:
+            break
+        a = detector.step(spikes)
+        s16 = spikes.to(torch.int16)
+        count += s16 - ring[k % n_w]
+        ring[k % n_w] = s16
+        for i in wanted.get(k, ()):
+            j = slot[i]
+            cells[j] = a.numpy()
+            att[j] = detector.attention_to_input(a).numpy()
+            total = count.sum(0).float()
+            dens[j] = (total / total.max().clamp_min(1)).numpy()
+            evf[j] = (count[1] - count[0]).clamp(-127, 127).to(torch.int8).numpy()
+    wall = time.perf_counter() - t_wall
+    simulated = n_steps * dt_us / 1e6
+    return TestResult(data.name, data.frame_times[frames], att, cells, dens, [data.boxes[i] for i in frames], evf,
+                      simulated / wall if wall > 0 else None)

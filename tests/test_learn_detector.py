@@ -1,0 +1,185 @@
+"""The continual learner: continual rules, the TD signal, whole-state resume, export, parameter memory."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from snn_cl.learn import ContinualDetector, LearnerConfig, learn_sequence, prepare_input
+from snn_cl.nn.losses import focal_loss, median_frequency_weights
+from snn_cl.nn.readout import channel_normalize
+
+# a small network: 40 x 50 input, 10 x 10 kernels at stride 5 -> 7 x 9 cells, 8 kernels, 4 x 4 readout
+SMALL = dict(height=40, width=50, kernel_size=10, stride=5, n_kernels=8, readout_kernel=4, init_std=0.05)
+
+
+def _spikes(steps, density=0.08, seed=0, shape=(2, 40, 50)):
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(steps, *shape, generator=g) < density
+
+
+def _label(grid, rows=slice(2, 5), cols=slice(3, 6)):
+    y = torch.zeros(grid)
+    y[rows, cols] = 1.0
+    return y
+
+
+def test_parameter_bytes_at_the_paper_configuration():
+    det = ContinualDetector()
+    assert det.grid == (21, 29)
+    assert det.parameter_count() == 64 * 2 * 30 * 30 + 64 * 64 + 64 * 12 * 12 + 1 == 128_513
+    assert det.parameter_bytes() == 514_052
+
+
+def test_config_refuses_bad_values_naming_the_key():
+    with pytest.raises(ValueError, match="lambda_u"):
+        LearnerConfig(lambda_u=1.5)
+    with pytest.raises(ValueError, match="lr"):
+        LearnerConfig(lr=-1.0)
+    with pytest.raises(ValueError, match="kernel_size"):
+        LearnerConfig(height=20, width=20, kernel_size=30)
+    with pytest.raises(ValueError, match="readout_every"):
+        LearnerConfig(readout_every="sometimes")
+
+
+def test_psi_is_frozen_while_the_label_holds_no_person_and_phi_still_learns(one_thread):
+    det = ContinualDetector(**SMALL)
+    psi0 = [p.detach().clone() for p in det.readout.parameters()]
+    phi0 = det.snn.phi.clone()
+    empty = torch.zeros(det.grid)
+    for k, s in enumerate(_spikes(60)):
+        det.step(s, empty if k == 0 else None)
+        assert det.last_stats["psi_frozen"]
+    for p, q in zip(det.readout.parameters(), psi0):
+        assert torch.equal(p, q)
+    assert not torch.equal(det.snn.phi, phi0)
+    # a label with a person unfreezes the readout
+    det.step(_spikes(1, seed=5)[0], _label(det.grid))
+    assert any(not torch.equal(p, q) for p, q in zip(det.readout.parameters(), psi0))
+
+
+def _run_phi(steps, **overrides):
+    det = ContinualDetector(**{**SMALL, **overrides})
+    lab = _label(det.grid)
+    det.td_spike_total = 0.0
+    for k, s in enumerate(steps):
+        det.step(s, lab if k == 0 else None)
+        det.td_spike_total += float(det.td.td_spikes.abs().sum())
+    return det
+
+
+def test_td_term_is_zero_while_the_loss_is_below_theta(one_thread):
+    steps = _spikes(80, seed=1)
+    # theta above any loss: the TD term is pruned every step, so Phi moves only by the unsupervised
+    # rule and equals a run whose TD strength is 0
+    pruned = _run_phi(steps, theta_th=1e9)
+    no_td = _run_phi(steps, theta_th=1e9, lambda_s=0.0)
+    assert all(torch.equal(a, b) for a, b in zip(pruned.snn.phi, no_td.snn.phi))
+    # theta = 0: never pruned, the TD term changes Phi once u spikes
+    live = _run_phi(steps, theta_th=0.0, v_gain=50.0)
+    assert live.td_spike_total > 0  # u spiked
+    assert not torch.equal(live.snn.phi, pruned.snn.phi)
+
+
+def test_v_equals_a_finite_difference_estimate_of_the_summed_loss_gradient():
+    torch.manual_seed(0)
+    det = ContinualDetector(**SMALL).double()
+    det.scaler.adapting = False
+    M, (Dx, Dy) = SMALL["n_kernels"], det.grid
+    rates = (torch.randint(-3, 4, (1, M, Dx, Dy)).double() / 20.0)
+    target = _label(det.grid).double()[None, None]
+    det.held_label.copy_(target[0, 0])
+    det.has_label.fill_(True)
+    det.train()
+    det.scaler.adapting = False
+    det.optimizer.param_groups[0]["lr"] = 0.0  # keep Psi fixed so the function below is the same one
+    det._supervised_step(rates)
+    v = det.held_v.view(Dx, Dy, M).permute(2, 0, 1)  # back to [M, Dx, Dy]
+
+    def loss_sum(r):
+        logits = det.readout(det.scaler(channel_normalize(r, eps=det.config.norm_eps)))
+        w = median_frequency_weights(target)
+        return float(focal_loss(logits, target, gamma=det.config.gamma, weights=w, reduction="sum"))
+
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for _ in range(12):
+        m, i, j = int(rng.integers(M)), int(rng.integers(Dx)), int(rng.integers(Dy))
+        if rates[0, m, i, j] == 0:
+            continue  # |T| has a kink at 0
+        up, down = rates.clone(), rates.clone()
+        up[0, m, i, j] += h
+        down[0, m, i, j] -= h
+        fd = (loss_sum(up) - loss_sum(down)) / (2 * h)
+        assert float(v[m, i, j]) == pytest.approx(fd, rel=1e-5, abs=1e-9)
+
+
+def test_label_of_a_frame_applies_from_the_first_step_at_or_after_its_time():
+    from snn_cl.data import Sequence
+    from snn_cl.events.types import SensorSize, make_events
+
+    ev = make_events(np.array([0, 12_000, 30_000]), np.array([1, 2, 3]), np.array([1, 1, 1]), np.array([1, 0, 1]))
+    frames = np.zeros((3, 20, 20, 3), np.uint8)
+    seq = Sequence(ev, SensorSize(20, 20), frames, np.array([0, 10_000, 12_500]),
+                   [np.zeros((0, 4))] * 3, name="t")
+    data = prepare_input(seq, downsample=1, dt_us=5000)
+    assert data.label_steps.tolist() == [0, 2, 3]
+    assert data.n_steps == 7  # last event at 30 ms -> step 6
+
+
+def _tiny_sequence(seed=0, duration=0.6):
+    from snn_cl.data.synthetic import SyntheticParams, make_synthetic_sequence
+
+    p = SyntheticParams(sensor_width=100, sensor_height=80)
+    return make_synthetic_sequence(duration, 1, seed, params=p)
+
+
+def test_whole_state_resume_equals_an_uninterrupted_run(tmp_path, one_thread):
+    seq = _tiny_sequence()
+    straight = ContinualDetector(**SMALL)
+    learn_sequence(straight, seq, progress=False)
+    first = ContinualDetector(**SMALL)
+    ckpt = tmp_path / "ckpt.pt"
+    learn_sequence(first, seq, progress=False, checkpoint=ckpt, checkpoint_every=17, max_steps=53)
+    resumed = ContinualDetector(**SMALL)  # a fresh process would build the same object
+    learn_sequence(resumed, seq, progress=False, checkpoint=ckpt, checkpoint_every=17)
+    a, b = straight.state_dict(), resumed.state_dict()
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    sa, sb = straight.optimizer.state_dict()["state"], resumed.optimizer.state_dict()["state"]
+    for i in sa:
+        for name in sa[i]:
+            assert torch.equal(torch.as_tensor(sa[i][name]), torch.as_tensor(sb[i][name])), (i, name)
+
+
+def test_export_to_an_inference_network_gives_the_same_attention(one_thread):
+    det = ContinualDetector(**SMALL)
+    lab = _label(det.grid)
+    for k, s in enumerate(_spikes(40, seed=2)):
+        det.step(s, lab if k == 0 else None)
+    inference = det.export_inference()
+    assert not inference.snn.error_layer and inference.td is None and inference.optimizer is None
+    with pytest.raises(RuntimeError, match="error_current|Unexpected key"):
+        # today's learning state (error layer, TD synapse, rules' traces) does not fit it
+        det.export_inference().load_state_dict(det.state_dict(), strict=True)
+    det.eval()
+    det.reset_state()
+    for s in _spikes(30, seed=3):
+        a = det.step(s)
+        b = inference.step(s)
+        assert torch.equal(a, b)
+
+
+def test_eval_mode_does_not_learn(one_thread):
+    det = ContinualDetector(**SMALL)
+    det.eval()
+    phi0 = det.snn.phi.clone()
+    psi0 = [p.detach().clone() for p in det.readout.parameters()]
+    stats0 = {k: v.clone() for k, v in det.scaler.state_dict().items()}
+    lab = _label(det.grid)
+    for k, s in enumerate(_spikes(30, seed=4)):
+        det.step(s, lab if k == 0 else None)
+    assert torch.equal(det.snn.phi, phi0)
+    assert all(torch.equal(p, q) for p, q in zip(det.readout.parameters(), psi0))
+    assert all(torch.equal(v, stats0[k]) for k, v in det.scaler.state_dict().items())
