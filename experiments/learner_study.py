@@ -119,9 +119,18 @@ def main(argv=None) -> int:
         for _ in range(args.repeat):
             summaries.append(learn_sequence(det, learn, label_source=source, max_steps=args.max_steps,
                                             progress=not args.quiet))
+        learned = det.checkpoint_state()
         res = test_sequence(det, test, label_source=source, max_steps=args.max_steps, progress=not args.quiet)
         figures = score(res)
         curves = figures.pop("curves")
+        # the same learned weights tested with eq. norm2's statistics still adapting (issue: decide by measurement)
+        det.load_checkpoint_state(learned)
+        det.config.scaler_adapts_in_eval = True
+        adapting = score(test_sequence(det, test, label_source=source, max_steps=args.max_steps, progress=False))
+        det.config.scaler_adapts_in_eval = False
+        figures["snn_peak_f1_scaler_adapting"] = adapting["snn_peak_f1"]
+        figures["snn_inside_scaler_adapting"] = adapting["snn_inside"]
+        figures["snn_outside_scaler_adapting"] = adapting["snn_outside"]
         s = summaries[-1]
         losses = [x for sm in summaries for x in sm.history["loss"]]
         n = max(1, len(losses) // 10)
@@ -135,12 +144,15 @@ def main(argv=None) -> int:
             "phi_norm_start": summaries[0].phi_norm_start, "phi_norm_end": s.phi_norm_end,
             "learn_real_time_factor": float(np.mean([sm.real_time_factor for sm in summaries])),
             "test_real_time_factor": res.real_time_factor, "wall_s": time.perf_counter() - t0,
+            "phi_norm_history": [float(x) for x in s.history.get("phi_norm", [])],
+            "coding_rate_per_second": [float(np.mean(s.history["coding"][i:i + 200]))
+                                       for i in range(0, len(s.history["coding"]), 200)],
             "test_frames": len(res.boxes), "test_boxes": int(sum(len(b) for b in res.boxes)),
         }
         results["variants"][name] = row
         print(f"{name}: peak F1 SNN {row['snn_peak_f1']:.3f} vs density {row['density_peak_f1']:.3f}; attention in/out "
               f"{row['snn_inside']:.3f}/{row['snn_outside']:.3f} (density {row['density_inside']:.3f}/"
-              f"{row['density_outside']:.3f}); loss {row['loss_first_10pct']:.3f}->{row['loss_last_10pct']:.3f}; "
+              f"{row['density_outside']:.3f}); adapting-scaler test F1 {row['snn_peak_f1_scaler_adapting']:.3f}; loss {row['loss_first_10pct']:.3f}->{row['loss_last_10pct']:.3f}; "
               f"pruned {row['pruned_fraction']:.2f}; u rate {row['td_spike_rate']:.4f}; |Phi| "
               f"{row['phi_norm_start']:.2f}->{row['phi_norm_end']:.2f}; coding {row['coding_rate']:.3f} "
               f"(last 10% {row['coding_rate_last_10pct']:.3f}); learn RTF {row['learn_real_time_factor']:.2f}",

@@ -99,7 +99,7 @@ def test_v_equals_a_finite_difference_estimate_of_the_summed_loss_gradient():
     def loss_sum(r):
         logits = det.readout(det.scaler(channel_normalize(r, eps=det.config.norm_eps)))
         w = median_frequency_weights(target)
-        return float(focal_loss(logits, target, gamma=det.config.gamma, weights=w, reduction="sum"))
+        return float(focal_loss(logits, target, gamma=det.config.gamma, weights=w, reduction="sum").detach())
 
     rng = np.random.default_rng(0)
     h = 1e-6

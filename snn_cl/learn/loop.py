@@ -193,6 +193,8 @@ def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2
         coding_rate = float(detector.snn.coding_spikes.abs().mean())
         history["td_spikes"].append(td_rate)
         history["coding"].append(coding_rate)
+        if k % 200 == 0:  # once per simulated second at dt = 5 ms
+            history.setdefault("phi_norm", []).append(float(detector.snn.phi.norm()))
         bar.update(1)
         if st and (k % 20 == 0):
             bar.set_postfix(loss=f"{st['loss']:.3f}", pruned=st["pruned"])
