@@ -5,7 +5,7 @@ submodule can be used on its own.
 """
 from __future__ import annotations
 
-import importlib
+from snn_cl._lazy import lazy_getattr
 
 from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events
 
@@ -33,10 +33,4 @@ _LAZY = {
 __all__ = ["EVENT_DTYPE", "EventFileError", "Recording", "SensorSize", "empty_events", "make_events", *_LAZY]
 
 
-def __getattr__(name):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'snn_cl.events' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())

@@ -7,7 +7,7 @@ that ``import snn_cl.labels`` stays cheap (OpenCV DNN and torchvision load only 
 """
 from __future__ import annotations
 
-import importlib
+from snn_cl._lazy import lazy_getattr
 
 # public name -> submodule that defines it
 _LAZY = {
@@ -44,10 +44,4 @@ _LAZY = {
 __all__ = list(_LAZY)
 
 
-def __getattr__(name):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'snn_cl.labels' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())

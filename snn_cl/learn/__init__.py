@@ -4,7 +4,7 @@ Public names are imported lazily so that ``import snn_cl.learn`` stays cheap.
 """
 from __future__ import annotations
 
-import importlib
+from snn_cl._lazy import lazy_getattr
 
 _LAZY = {
     "ContinualDetector": "detector",
@@ -23,10 +23,4 @@ _LAZY = {
 __all__ = list(_LAZY)
 
 
-def __getattr__(name):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'snn_cl.learn' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())
