@@ -34,6 +34,9 @@ VARIANTS = {
     "lambda_u0": {"lambda_u": 0.0, "lambda_s": 1.0},    # no unsupervised term (paper's gamma study setting)
     "positive": {"unsupervised": "positive"},           # standard instead of negative STDP
     "phi_frozen": {"freeze_phi": True},                 # readout only
+    "readout_label": {"readout_every": "label"},        # readout / v updated once per label frame
+    "td_mean": {"td_loss": "mean"},                     # v from the weighted-mean loss (the review's setting)
+    "bounded_decay": {"decay_mode": "bounded"},         # lambda_2 decay only above the init norms
 }
 
 
