@@ -17,6 +17,11 @@ after importing torch and snn_cl) or the peak CUDA allocation, the size of the n
 tensors (parameters + state buffers + traces, "state MB") and the fraction of coding neurons
 spiking in the last step.
 
+The network runs with its defaults (the fused C++ error-layer kernel, ``ConvDLBP(fused=True)``);
+``--eager`` runs the eager reference kernels, ``--sparse`` the opt-in spike-driven kernels
+(``ConvDLBP(sparse_kernels=True)``: error layer, trace STDP, TD synapse).  For the whole learner on
+real input see ``benchmarks/bench_learner.py``.
+
     python benchmarks/bench_network.py --densities 0.01 0.03 0.05 --steps 200
     python benchmarks/bench_network.py --device cuda
 """
@@ -32,7 +37,7 @@ MODES = ("inference", "error-layer", "learning", "learning+td")
 
 
 def _run(mode: str, density: float, steps: int, warmup: int, device: str, threads: int | None, seed: int,
-         fused: bool, queue):
+         fused: bool, sparse: bool, queue):
     import torch
 
     from snn_cl.nn import TDFeedbackSynapse, conv_dlbp
@@ -41,7 +46,7 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
         torch.set_num_threads(threads)
     baseline_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # after importing torch
     g = torch.Generator(device="cpu").manual_seed(seed)
-    net = conv_dlbp(error_layer=(mode != "inference"), fused=fused).to(device)
+    net = conv_dlbp(error_layer=(mode != "inference"), fused=fused, sparse_kernels=sparse).to(device)
     td = None
     if mode.startswith("learning"):
         net.add_phi_stdp("trace", negative=True, strength=0.2)
@@ -87,7 +92,8 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--fused", action="store_true", help="fused C++ error-layer kernel (ConvDLBP(fused=True))")
+    ap.add_argument("--eager", action="store_true", help="the eager kernels (ConvDLBP(fused=False))")
+    ap.add_argument("--sparse", action="store_true", help="the opt-in spike-driven kernels (sparse_kernels=True)")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     args = ap.parse_args(argv)
 
@@ -99,7 +105,7 @@ def main(argv=None):
         for mode in args.modes:
             q = ctx.Queue()
             p = ctx.Process(target=_run, args=(mode, density, args.steps, args.warmup, args.device, args.threads,
-                                               args.seed, args.fused, q))
+                                               args.seed, not args.eager, args.sparse, q))
             p.start()
             r = q.get()
             p.join()
@@ -108,7 +114,8 @@ def main(argv=None):
                   f"{r['events_per_s'] / 1e6:>7.2f} {r['peak_mb']:>8.0f} {r['baseline_mb']:>9.0f} "
                   f"{r['state_mb']:>8.1f} {r['coding_spike_fraction']:>7.3f}",
                   flush=True)
-    print(f"device={args.device} threads={results[0]['threads']} fused={args.fused}; real time = 200 steps/s (dt = 5 ms); "
+    print(f"device={args.device} threads={results[0]['threads']} fused={not args.eager} sparse={args.sparse}; "
+          "real time = 200 steps/s (dt = 5 ms); "
           "RTF = simulated s / wall s")
     if args.json:
         import os

@@ -219,15 +219,30 @@ def test_fused_error_layer_is_bit_identical_to_eager():
         pytest.skip("the fused C++ kernel cannot be built here (no compiler)")
     g = torch.Generator().manual_seed(9)
     frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(25)]
-    eager, fused = _small(init_std=0.3), _small(init_std=0.3, fused=True)
+    eager, fused = _small(init_std=0.3, fused=False), _small(init_std=0.3)
+    assert fused.fused and not eager.fused  # fused is the default
     for net in (eager, fused):
         net.add_phi_stdp()
     for s in frames:
         assert torch.equal(eager(s), fused(s))
+        assert torch.equal(eager.input_pairs, fused.input_pairs)  # C++ counting sort = numpy's sort
         assert torch.equal(eager.error_spikes, fused.error_spikes)
     assert float(eager.error_spikes.abs().sum()) > 0
     for key, value in eager.state_dict().items():
         assert torch.equal(value, fused.state_dict()[key]), key
+
+
+def test_without_a_compiler_the_default_runs_the_eager_kernels(monkeypatch):
+    from snn_cl.nn import _fused
+
+    g = torch.Generator().manual_seed(10)
+    frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(10)]
+    eager = _small(init_std=0.3, fused=False)
+    monkeypatch.setattr(_fused, "load", lambda: None)   # what load() returns when the build failed
+    fallback = _small(init_std=0.3)
+    for s in frames:
+        assert torch.equal(eager(s), fallback(s))
+        assert torch.equal(eager.error_spikes, fallback.error_spikes)
 
 
 

@@ -58,3 +58,26 @@ def test_td_refuses_badly_shaped_v():
     net = _net()
     with pytest.raises(ValueError, match=r"expected v of shape \[B, M, D_x, D_y\] = \[2, 4, 3, 3\]"):
         TDFeedbackSynapse(net)(torch.zeros(2, 4, 4, 4))
+
+
+def test_fused_td_synapse_is_bit_identical_to_eager():
+    from snn_cl.nn import _fused
+
+    if _fused.load() is None:
+        pytest.skip("the C++ kernels cannot be built here (no compiler)")
+    g = torch.Generator().manual_seed(3)
+    v = torch.randn(2, 4, 3, 3, generator=g)
+    nets = [ConvDLBP(12, 12, 1, 6, 3, 4, batch_size=2, error_layer=False, init_std=0.3, fused=fused,
+                     generator=torch.Generator().manual_seed(0)) for fused in (False, True)]
+    tds = [TDFeedbackSynapse(net, strength=0.8, weight_decay=0.002) for net in nets]
+    spikes = 0.0
+    for k in range(80):
+        s = torch.rand(2, 1, 12, 12, generator=g) < 0.2
+        tds[0].enabled = tds[1].enabled = (k % 10) < 7          # both branches: learning and pruned
+        outs = [td(v * (1 + k % 3)) for net, td in zip(nets, tds) if net(s) is not None]
+        assert torch.equal(outs[0], outs[1])
+        spikes += float(outs[0].abs().sum())
+    assert spikes > 0
+    assert torch.equal(nets[0].phi, nets[1].phi)
+    for key, value in tds[0].state_dict().items():
+        assert torch.equal(value, tds[1].state_dict()[key]), key

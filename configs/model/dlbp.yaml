@@ -12,4 +12,4 @@ psc:
   tau_syn: 0.01
 readout_kernel: 12
 window_steps: 20
-fused: false             # fused C++ error-layer kernel (bit-identical; built on first use)
+fused: true              # fused C++ kernels (bit-identical to eager; built once per machine on first use)

@@ -34,6 +34,7 @@ from snn_cl.labels.maps import attention_to_input
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
+from snn_cl.runtime import adapt_threads
 
 __all__ = ["LearnerConfig", "ContinualDetector"]
 
@@ -96,7 +97,7 @@ class LearnerConfig:
     weight_decay: float = 0.002
     decay_mode: str = "step"
     freeze_phi: bool = False
-    fused: bool = False
+    fused: bool = True
     seed: int = 0
     # SNN (Table paramsdvstrain1/2)
     height: int = 130
@@ -272,6 +273,7 @@ class ContinualDetector(nn.Module):
         step on, or None to keep the held one. Labels are used only while learning.
         """
         cfg = self.config
+        adapt_threads()  # torch's thread count from the machine's load (snn_cl.runtime)
         if spikes.dim() == 3:
             spikes = spikes.unsqueeze(0)
         if label is not None:

@@ -17,10 +17,13 @@ float.
 
 Only the coding layer is needed for inference; the error layer exists for learning (STDP on Phi).
 
-Performance (SPEC section 6): the input is ~97 % zeros, so ``Phi^T s`` follows the active pixels (a
-precomputed pixel -> (patch, offset) table and ``embedding_bag``), the filters act after the weights on
-the small side, ``Phi c`` enters the error current incrementally, and the big error-layer state is
-updated in place with no per-step allocation of ``[P, N]`` temporaries.
+Performance (SPEC section 6, docs/model.md): the input is ~97 % zeros, so ``Phi^T s`` follows the
+active pixels (a precomputed pixel -> (patch, offset) table, a C++ counting sort and ``embedding_bag``),
+the filters act after the weights on the small side, ``Phi c`` enters the error current
+incrementally, and the big error-layer state is updated in place with no per-step allocation of
+``[P, N]`` temporaries.  By default the push-pull updates run as fused C++ passes bit-identical to
+the eager kernels (``fused=True``); ``sparse_kernels=True`` (opt-in) makes the learning path follow
+the spikes, equal to the default only to rounding.
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ from torch import nn
 
 from . import _fused
 from .functional.lif import LIFParameters, lif_pp_step_
-from .functional.numerics import FLUSH_EVERY, flush_tiny_
+from .functional.numerics import FLUSH_EVERY, flush_tiny_, single_threaded
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters
 from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
@@ -77,8 +80,15 @@ class ConvDLBP(nn.Module):
         dictionary: optional initial Phi ``[N, M]`` (overrides ``init_std``).
         generator: torch.Generator for the initialisation.
         fused: run the error layer's push-pull update as one fused C++ kernel (``snn_cl.nn._fused``,
-            bit-identical to the eager kernels, ~3x faster; built on first use, ~30 s; CPU only;
-            falls back to eager with a warning if it cannot be built).
+            bit-identical to the eager kernels, ~3x faster; the default; built once per machine on
+            first use, ~40 s, with a notice; CPU only; falls back to eager with a warning if it cannot
+            be built). ``False`` runs the eager kernels (the reference the fused one is tested against).
+        sparse_kernels: opt-in spike-driven C++ kernels for the learning path (``snn_cl.nn._fused``):
+            the error current's ``Phi c`` over each patch's coding spikes fused with the push-pull
+            update, and, through the rules that follow this flag (:class:`TraceSTDP` on the error
+            layer, :class:`TDFeedbackSynapse`), their outer products over the spikes. The same sums
+            in another order than the BLAS/oneDNN calls of the default path: results agree with it to
+            float32 rounding, not bit for bit (docs/model.md, "Performance", for the measured effect).
     """
 
     def __init__(self, height: int = 130, width: int = 173, in_channels: int = 2, kernel_size: int = 30,
@@ -86,7 +96,7 @@ class ConvDLBP(nn.Module):
                  lif: LIFParameters = LIFParameters(), psc: PSCParameters = PSCParameters(),
                  spike_charge: str | float = "charge", lateral: str = "exact", init_std: float = 0.01,
                  batch_size: int = 1, error_layer: bool = True, dictionary: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None, fused: bool = False):
+                 generator: torch.Generator | None = None, fused: bool = True, sparse_kernels: bool = False):
         super().__init__()
         self.height = _positive_int("height", height)
         self.width = _positive_int("width", width)
@@ -126,6 +136,7 @@ class ConvDLBP(nn.Module):
         self.lateral = lateral
         self.error_layer = bool(error_layer)
         self.fused = bool(fused)
+        self.sparse_kernels = bool(sparse_kernels)
 
         self.grid = patch_grid(height, width, kernel_size, stride)
         self.n_patches = self.grid[0] * self.grid[1]
@@ -142,7 +153,8 @@ class ConvDLBP(nn.Module):
                 raise ValueError(f"ConvDLBP: expected init_std > 0, got {init_std!r}")
             phi = torch.randn(N, M, generator=generator) * init_std
         self.phi = nn.Parameter(phi, requires_grad=False)
-        self.w_tilde = nn.Parameter(phi.t() @ phi, requires_grad=False)
+        with single_threaded():
+            self.w_tilde = nn.Parameter(phi.t() @ phi, requires_grad=False)
         self.plasticity = nn.ModuleDict()
 
         self._build_pixel_table()
@@ -244,14 +256,18 @@ class ConvDLBP(nn.Module):
         return out.view(self.batch_size, self.n_patches, self.n_inputs)
 
     def _refresh(self) -> None:
-        key = (self.phi._version, self.w_tilde._version, self.phi.data_ptr(), self.w_tilde.data_ptr())
+        key = (self.phi._version, self.w_tilde._version, self.phi.data_ptr(), self.w_tilde.data_ptr(),
+               self.sparse_kernels)
         if key == self._cache_key:
             return
         with torch.no_grad():
             if self.lateral == "exact":
-                torch.mm(self.phi.t(), self.phi, out=self.w_tilde.data)
+                with single_threaded():  # the same bits for any thread count (functional/numerics.py)
+                    torch.mm(self.phi.t(), self.phi, out=self.w_tilde.data)
             g, q = self.psc_params.gain, self.spike_charge
             self._lat_mat = (-(g * q) * self.lateral_weights.t()).contiguous()      # -q W c into the coding current
+            # the spike-driven error layer reads Phi's columns as contiguous rows
+            self._phi_t = self.phi.t().contiguous() if self.sparse_kernels else None
         self._cache_key = key  # writing through .data above leaves w_tilde's version as it was
 
     # ------------------------------------------------------------------ dynamics
@@ -274,8 +290,9 @@ class ConvDLBP(nn.Module):
                 raise ValueError(f"ConvDLBP: expected bool or numeric input spikes, got dtype {spikes.dtype}")
         return spikes.to(self.phi.device)
 
-    def _active_pairs(self, s: torch.Tensor):
-        """Sorted flat pair indices of this step's active inputs, with their rows and offsets."""
+    def _active_pairs(self, s: torch.Tensor, kernels=None):
+        """Sorted flat pair indices of this step's active inputs, with their rows, offsets and the first
+        pair of each row (rows without active inputs start where the next one does)."""
         P, N = self.n_patches, self.n_inputs
         CHW = self.in_channels * self.height * self.width
         if s.is_cuda:
@@ -284,74 +301,99 @@ class ConvDLBP(nn.Module):
             pairs = self._pair_table[pix].to(torch.int64)
             flat = torch.sort((pairs + (b * (P * N))[:, None])[pairs >= 0]).values
             bp = flat // N
-            return flat, bp, flat - bp * N
+            return flat, bp, flat - bp * N, torch.searchsorted(bp, torch.arange(self.batch_size * P, device=bp.device))
+        if kernels is not None:
+            # a counting sort by row in C++, the patches of each pixel by arithmetic: the same integers
+            # as the numpy path below (tested), without its gathers from the 6.5 MB pixel table
+            return tuple(kernels.active_pairs(s.contiguous(), self.kernel_size, self.stride, *self.grid))
         # on the CPU numpy's small-array kernels (nonzero, masking, sort, division) are 2-4x torch's
         active = np.flatnonzero(s.numpy().reshape(-1))
         if active.size == 0:
             empty = torch.zeros(0, dtype=torch.int64)
-            return empty, empty, empty
+            return empty, empty, empty, torch.zeros(self.batch_size * P, dtype=torch.int64)
         b, pix = np.divmod(active, CHW)
         pairs = self._pair_table.numpy()[pix].astype(np.int64)
         valid = pairs >= 0
         flat = np.sort((pairs + (b * (P * N))[:, None])[valid])
         bp, n = np.divmod(flat, N)
-        return torch.from_numpy(flat), torch.from_numpy(bp), torch.from_numpy(n)
+        bp = torch.from_numpy(bp)
+        return torch.from_numpy(flat), bp, torch.from_numpy(n), torch.searchsorted(bp, torch.arange(self.batch_size * P))
 
     @torch.no_grad()
     def forward(self, spikes: torch.Tensor) -> torch.Tensor:
         s = self._check_input(spikes)
         self._refresh()
-        B, P, M, N = self.batch_size, self.n_patches, self.n_kernels, self.n_inputs
+        B, P, M = self.batch_size, self.n_patches, self.n_kernels
         beta = self.psc_params.decay
         p_lif = self.lif_params
 
+        kernels = _fused.load() if ((self.fused or self.sparse_kernels) and not s.is_cuda) else None
         # active pixels -> flat (b * P + patch) * N + offset pairs, sorted; bp = row, n = offset
-        self.input_spikes = s
-        flat, bp, n = self._active_pairs(s)
-        self.input_pairs = flat
+        flat, bp, n, offsets = self._active_pairs(s, kernels)
+        # per-step buffers set through _buffers: Module.__setattr__ costs ~20 us a call here
+        self._buffers["input_spikes"] = s
+        self._buffers["input_pairs"] = flat
 
         # coding layer: J_c = PSC{eta_1 Phi^T s} + PSC{-q W c_prev}
         a_in = self.input_current.view(B * P, M)
         a_in.mul_(beta)
         if flat.numel():
-            offsets = torch.searchsorted(bp, torch.arange(B * P, device=bp.device))
             a_in.add_(F.embedding_bag(n, self.phi, offsets, mode="sum"), alpha=self.psc_params.gain * self.eta1)
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
-        z_pos, z_neg = lif_pp_step_(j_c, self.coding_v_pos.view(B * P, M), self.coding_v_neg_negated.view(B * P, M),
-                                    float(p_lif.alpha), float(p_lif.v_th), self._coding_z_pos, self._coding_z_neg)
-        c = torch.sub(z_pos, z_neg, out=self.coding_spikes.view(B * P, M))
-        any_c = bool(c.any())
+        c = self.coding_spikes.view(B * P, M)
+        if kernels is not None:  # the push-pull update and c = z_pos - z_neg in one pass (bit-identical)
+            any_c = kernels.lif_pp_fused_(j_c, self.coding_v_pos.view(B * P, M),
+                                          self.coding_v_neg_negated.view(B * P, M), c, float(p_lif.alpha),
+                                          float(p_lif.v_th), True) > 0
+        else:
+            z_pos, z_neg = lif_pp_step_(j_c, self.coding_v_pos.view(B * P, M),
+                                        self.coding_v_neg_negated.view(B * P, M), float(p_lif.alpha),
+                                        float(p_lif.v_th), self._coding_z_pos, self._coding_z_neg)
+            torch.sub(z_pos, z_neg, out=c)
+            any_c = bool(c.any())
         lat = self.lateral_current.view(B * P, M)
         if any_c:
-            lat.addmm_(c, self._lat_mat, beta=beta)  # beta * PSC + gain * (-q W c), one pass
+            with single_threaded():  # MKL's two-thread rounding of this small product differs
+                lat.addmm_(c, self._lat_mat, beta=beta)  # beta * PSC + gain * (-q W c), one pass
         else:
             lat.mul_(beta)
 
-        # error layer: J_e = PSC{q Phi c - s}
         if self.error_layer:
-            j_e = self.error_current.view(B * P, N)
-            if any_c:
-                # BLAS reads Phi^T as a transposed view: no per-step copy of the changing Phi
-                j_e.addmm_(c, self.phi.t(), beta=beta, alpha=self.psc_params.gain * self.spike_charge)
-            else:
-                j_e.mul_(beta)
-            if flat.numel():
-                j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -self.psc_params.gain,
-                                                                  device=flat.device))
-            kernel = _fused.load() if (self.fused and not j_e.is_cuda) else None
-            if kernel is not None:
-                kernel.lif_pp_fused_(j_e, self.error_v_pos, self.error_v_neg_negated, self._error_spikes,
-                                     float(p_lif.alpha), float(p_lif.v_th))
-                self._error_spikes_current = True
-            else:
-                lif_pp_step_(j_e, self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N),
-                             float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg)
-                self._error_spikes_current = False  # new spikes: the signed copy is stale
-        self.step += 1
+            self._error_layer_step(c, flat, offsets, any_c, kernels)
+        self.step.add_(1)  # in place: "self.step += 1" would go through Module.__setattr__
         if int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
             flush_tiny_(self.input_current, self.lateral_current, self.coding_v_pos, self.coding_v_neg_negated,
                         self.error_current, self.error_v_pos, self.error_v_neg_negated)
         return self.coding_spike_map
+
+    def _error_layer_step(self, c, flat, offsets, any_c, kernels):
+        """Error layer (eq. ``eerr``): ``J_e = PSC{q Phi c - s}``, ``e = LIF_pp{J_e}``."""
+        B, P, N = self.batch_size, self.n_patches, self.n_inputs
+        beta, gain, p_lif = self.psc_params.decay, self.psc_params.gain, self.lif_params
+        j_e = self.error_current.view(B * P, N)
+        v_pos, v_neg_negated = self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N)
+        if kernels is not None and self.sparse_kernels:
+            # J_e <- beta J_e + g q Phi c - g s over each patch's coding spikes, then the push-pull update
+            kernels.error_layer_sparse_(j_e, v_pos, v_neg_negated, self._error_spikes.view(B * P, N), c, self._phi_t,
+                                        flat, offsets, beta, gain * self.spike_charge, gain, float(p_lif.alpha),
+                                        float(p_lif.v_th))
+            self._error_spikes_current = True
+            return
+        if any_c:
+            # BLAS reads Phi^T as a transposed view: no per-step copy of the changing Phi
+            j_e.addmm_(c, self.phi.t(), beta=beta, alpha=gain * self.spike_charge)
+        else:
+            j_e.mul_(beta)
+        if flat.numel():
+            j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -gain, device=flat.device))
+        if kernels is not None:
+            kernels.lif_pp_fused_(j_e, v_pos, v_neg_negated, self._error_spikes.view(B * P, N), float(p_lif.alpha),
+                                  float(p_lif.v_th), False)
+            self._error_spikes_current = True
+        else:
+            lif_pp_step_(j_e, v_pos, v_neg_negated, float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos,
+                         self._error_z_neg)
+            self._error_spikes_current = False  # new spikes: the signed copy is stale
 
     def run(self, spike_steps, *, progress: bool = False):
         """Feed ``[T, B, C, H, W]`` (or an iterable of steps) and return the coding spikes ``[T, B, P, M]`` (int8)."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from . import _fused
 from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters, spike_outer_sum, stdp_rate_update
@@ -69,7 +70,7 @@ class PlasticityRule(nn.Module):
         if self.enabled:
             with torch.no_grad():
                 self.update(module)
-                self.updates += 1
+                self.updates.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
                 if int(self.updates) % FLUSH_EVERY == 0:
                     flush_tiny_(*(b for name, b in self.named_buffers() if name != "updates"))
 
@@ -86,6 +87,15 @@ class PlasticityRule(nn.Module):
 
 def _rows(t: torch.Tensor) -> torch.Tensor:
     return t.reshape(-1, t.shape[-1])
+
+
+def spike_kernels(module: nn.Module, tensor: torch.Tensor):
+    """The spike-driven C++ kernels (``snn_cl.nn._fused``) when ``module`` asks for them with its
+    ``sparse_kernels`` flag (opt-in, see :class:`~snn_cl.nn.dlbp.ConvDLBP`) and ``tensor`` is a CPU
+    float32 tensor; None otherwise (and where they cannot be built)."""
+    if not getattr(module, "sparse_kernels", False) or tensor.is_cuda or tensor.dtype != torch.float32:
+        return None
+    return _fused.load()
 
 
 class _STDPBase(PlasticityRule):
@@ -135,6 +145,11 @@ class TraceSTDP(_STDPBase):
     ``pre`` / ``post`` name the module attributes holding this step's spikes, shaped ``[..., n_pre]``
     and ``[..., n_post]`` with the same leading (row) dimensions; the weight is ``[n_post, n_pre]``.
     Signed spikes are allowed (a pair counts with the product of its signs).
+
+    With the module's ``sparse_kernels`` flag on (opt-in) both outer products and the post-trace
+    update run as one C++ pass over the spikes (``trace_stdp_sparse_``: the depression term over
+    the pre spikes, the potentiation term over the post spikes, rows summed in order, so the same
+    result for any thread count); the default is two GEMMs, the reference it is tested against.
     """
 
     def _init_state(self, module):
@@ -147,6 +162,12 @@ class TraceSTDP(_STDPBase):
         p = self.params
         x, y = self.pre_trace, self.post_trace
         x.mul_(p.decay_plus).add_(pre)                      # includes this step: tau = 0 potentiates
+        kernels = spike_kernels(module, x)
+        if kernels is not None and pre.is_contiguous() and post.is_contiguous():
+            dw = kernels.trace_stdp_sparse_(pre.float(), post.float(), x, y, p.a_plus, p.a_minus * p.decay_minus,
+                                            p.decay_minus)  # also y <- g- y + post
+            self._apply_update(module, dw, pre.shape[0])
+            return
         dw = spike_outer_sum(post, x).mul_(p.a_plus)           # a fresh tensor: scaled in place
         # strictly earlier posts, decayed to now: (g- y)^T pre = g- (y^T pre), the decay on the small side
         dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus * p.decay_minus)

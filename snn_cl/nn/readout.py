@@ -23,6 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from . import _fused
+
 
 def _positive_int(where, name, value):
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
@@ -84,7 +86,7 @@ class RateWindow(nn.Module):
         self.total.sub_(self.history[slot])
         self.history[slot].copy_(spikes)
         self.total.add_(self.history[slot])
-        self.steps += 1
+        self.steps.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
         if slot == self.n_steps - 1:  # a full lap: resynchronise (a no-op for integer-valued spikes)
             torch.sum(self.history, dim=0, out=self.total)
         return self.total / self.n_steps
@@ -191,7 +193,7 @@ class OnlineStandardScaler(nn.Module):
             delta = step_mean - self.mean
             self.var.mul_(1.0 - a).add_(step_var, alpha=a).add_(delta.square(), alpha=a * (1.0 - a))
             self.mean.add_(delta, alpha=a)
-        self.count += n
+        self.count.add_(n)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self._check(x)
@@ -239,14 +241,23 @@ class AttentionReadout(nn.Module):
     standard deviation of about 0.58 away from the border (less near it, where the padding removes
     terms): attention near 0.5, the sigmoid unsaturated.
 
+    Speed: oneDNN computes this one-output convolution with the output channel padded to a block
+    of 16 (measured 1.5 ms forward and 3.5 ms backward per step at the paper size, 1 thread), the
+    largest cost of inference.  ``direct=True`` (opt-in) runs it as a direct C++ loop instead
+    (``snn_cl.nn._fused``: forward, and the gradients for T* and Psi), the same sums in another
+    order: equal to rounding, not bit for bit; float32 on the CPU only, elsewhere it is oneDNN.
+
     Args:
         n_kernels: M (64).
         kernel_size: r (12).
         generator: torch.Generator for the initialisation (None: torch's global generator).
+        direct: the direct C++ convolution (see above); an attribute, may be changed later.
     """
 
-    def __init__(self, n_kernels: int = 64, kernel_size: int = 12, *, generator: torch.Generator | None = None):
+    def __init__(self, n_kernels: int = 64, kernel_size: int = 12, *, generator: torch.Generator | None = None,
+                 direct: bool = False):
         super().__init__()
+        self.direct = bool(direct)
         self.n_kernels = _positive_int("AttentionReadout", "n_kernels", n_kernels)
         self.kernel_size = _positive_int("AttentionReadout", "kernel_size", kernel_size)
         self.padding = same_padding(self.kernel_size)
@@ -270,6 +281,10 @@ class AttentionReadout(nn.Module):
             raise ValueError(f"AttentionReadout: expected T* of shape [B, M = {self.n_kernels}, D_x, D_y], got {got}")
         before, after = self.padding
         padded = F.pad(scaled_rates, (before, after, before, after))  # (left, right, top, bottom): zeros
+        if self.direct and not padded.is_cuda and padded.dtype == self.weight.dtype == torch.float32:
+            kernels = _fused.load()
+            if kernels is not None:
+                return _DirectConvolution.apply(padded, self.weight, self.bias, kernels)
         return F.conv2d(padded, self.weight, self.bias)
 
     def attention(self, scaled_rates: torch.Tensor) -> torch.Tensor:
@@ -277,4 +292,25 @@ class AttentionReadout(nn.Module):
         return torch.sigmoid(self(scaled_rates))
 
     def extra_repr(self) -> str:
-        return f"n_kernels={self.n_kernels}, kernel_size={self.kernel_size}, padding={self.padding}"
+        return f"n_kernels={self.n_kernels}, kernel_size={self.kernel_size}, padding={self.padding}, direct={self.direct}"
+
+
+class _DirectConvolution(torch.autograd.Function):
+    """The readout's convolution (padded input, one output channel) with the C++ kernels of
+    ``snn_cl.nn._fused``; first-order gradients for the input, Psi and b."""
+
+    @staticmethod
+    def forward(ctx, padded, weight, bias, kernels):
+        padded, weight = padded.contiguous(), weight.contiguous()
+        ctx.save_for_backward(padded, weight)
+        ctx.kernels = kernels
+        return kernels.readout_forward(padded, weight, bias.contiguous())
+
+    @staticmethod
+    def backward(ctx, grad):
+        padded, weight = ctx.saved_tensors
+        need_input, need_weight, need_bias = ctx.needs_input_grad[:3]
+        grad_input, grad_weight = ctx.kernels.readout_backward(grad.contiguous(), padded, weight, need_input,
+                                                               need_weight)
+        grad_bias = grad.sum().reshape(1) if need_bias else None
+        return (grad_input if need_input else None, grad_weight if need_weight else None, grad_bias, None)

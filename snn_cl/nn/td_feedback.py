@@ -18,9 +18,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from . import _fused
 from .functional.lif import LIFParameters, lif_pp_step_
 from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.stdp import STDPParameters
+from .plasticity import spike_kernels
 
 
 class TDFeedbackSynapse(nn.Module):
@@ -38,6 +40,10 @@ class TDFeedbackSynapse(nn.Module):
         weight_decay: lambda_2 applied by this rule (default 0: the unsupervised rule already applies
             ``-eta_2 lambda_2 Phi`` once per step, eq. ``taskdriveq``).
         enabled: when False (e.g. pruned because L_sup < theta_th) u is still produced, Phi is untouched.
+
+    Kernels follow the network's: with ``net.fused`` (the default) the push-pull step and the four
+    trace steps run as C++ passes with the eager arithmetic (bit-identical, tested); with the opt-in
+    ``net.sparse_kernels`` the update of Phi follows the active inputs and the TD spikes.
     """
 
     def __init__(self, net, *, strength: float = 0.8, lif: LIFParameters = LIFParameters(), v_gain: float = 1.0,
@@ -83,46 +89,76 @@ class TDFeedbackSynapse(nn.Module):
     @torch.no_grad()
     def forward(self, v: torch.Tensor) -> torch.Tensor:
         net = self.net[0]
-        v = self._as_rows(v.detach()).to(torch.float32) * self.v_gain
-        p = self.lif_params
-        z_pos, z_neg = lif_pp_step_(v.contiguous(), self.v_pos, self.v_neg_negated, float(p.alpha), float(p.v_th))
-        u = torch.sub(z_pos, z_neg, out=self.td_spikes)
-        sp = self.params
+        v = self._as_rows(v.detach()).to(torch.float32)
+        if self.v_gain != 1.0:  # v * 1 is v: skip the copy
+            v = v * self.v_gain
+        p, sp = self.lif_params, self.params
         s = net.input_spikes.to(torch.float32)
-        self.u_pre_trace.mul_(sp.decay_plus).add_(u)      # includes this step (tau = 0 potentiates)
-        self.s_pre_trace.mul_(sp.decay_plus).add_(s)
-        self.u_post_trace.mul_(sp.decay_minus)              # strictly earlier spikes, decayed to now
-        self.s_post_trace.mul_(sp.decay_minus)
-        if self.enabled and self.strength != 0.0:
-            self._learn(net, u, s)
-        self.u_post_trace.add_(u)
-        self.s_post_trace.add_(s)
-        self.steps += 1
+        learn = self.enabled and self.strength != 0.0
+        kernels = _fused.load() if (getattr(net, "fused", False) and not v.is_cuda) else None
+        if kernels is not None:
+            # the same arithmetic as the eager branch, in three passes instead of ~20 kernels (bit-identical)
+            u = self.td_spikes
+            kernels.lif_pp_fused_(v.contiguous(), self.v_pos, self.v_neg_negated, u, float(p.alpha), float(p.v_th),
+                                  False)
+            z_u = torch.empty_like(u) if learn else None
+            z_s = torch.empty_like(s) if learn else None
+            kernels.trace_step_(u, self.u_pre_trace, self.u_post_trace, z_u, sp.decay_plus, sp.decay_minus,
+                                sp.a_plus, sp.a_minus)
+            kernels.trace_step_(s, self.s_pre_trace, self.s_post_trace, z_s, sp.decay_plus, sp.decay_minus,
+                                sp.a_plus, sp.a_minus)
+            if learn:
+                self._learn(net, u, s, z_u, z_s)
+        else:
+            z_pos, z_neg = lif_pp_step_(v.contiguous(), self.v_pos, self.v_neg_negated, float(p.alpha), float(p.v_th))
+            u = torch.sub(z_pos, z_neg, out=self.td_spikes)
+            self.u_pre_trace.mul_(sp.decay_plus).add_(u)      # includes this step (tau = 0 potentiates)
+            self.s_pre_trace.mul_(sp.decay_plus).add_(s)
+            self.u_post_trace.mul_(sp.decay_minus)              # strictly earlier spikes, decayed to now
+            self.s_post_trace.mul_(sp.decay_minus)
+            if learn:
+                z_u = sp.a_plus * self.u_pre_trace - sp.a_minus * self.u_post_trace
+                z_s = sp.a_plus * self.s_pre_trace - sp.a_minus * self.s_post_trace
+                self._learn(net, u, s, z_u, z_s)
+            self.u_post_trace.add_(u)
+            self.s_post_trace.add_(s)
+        self.steps.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
         if int(self.steps) % FLUSH_EVERY == 0:
             flush_tiny_(self.v_pos, self.v_neg_negated, self.u_pre_trace, self.u_post_trace, self.s_pre_trace,
                         self.s_post_trace)
         return u
 
-    def _learn(self, net, u, s):
-        """Both TD terms in one dilated convolution (sum over patches = correlation over positions).
-
-        ``dPhi[(c, ky, kx), m] = sum_{b, i, j} s[b, c, d i + ky, d j + kx] Z_u[b, m, i, j]
+    def _learn(self, net, u, s, z_u, z_s):
+        """``dPhi[(c, ky, kx), m] = sum_{b, i, j} s[b, c, d i + ky, d j + kx] Z_u[b, m, i, j]
         + Z_s[b, c, d i + ky, d j + kx] u[b, m, i, j]`` with ``Z_u = A+ x_u - A- y_u`` (post s, pre u)
-        and ``Z_s = A+ x_s - A- y_s`` (post u, pre s): a ``conv2d`` of the ``[C, 2B, H, W]`` stack
-        (s, Z_s) with the ``[M, 2B, D_x, D_y]`` stack (Z_u, u) at dilation d, cropped to l x l. It
-        reads the per-pixel traces directly (no ``[P, N]`` unfold); 3x faster than unfold + GEMM here.
+        and ``Z_s = A+ x_s - A- y_s`` (post u, pre s), applied as ``Phi -= lambda_s eta_2 / (2 R) dPhi``.
+
+        Default: one dilated convolution (:meth:`_conv_update`). With the network's opt-in
+        ``sparse_kernels`` the same two sums run over the active inputs (``net.input_pairs``) and
+        the TD spikes (C++ ``td_sparse_update``): equal to rounding, not bit for bit.
         """
         sp = self.params
-        B, M, N = net.batch_size, net.n_kernels, net.n_inputs
-        C, l, d, (Dx, Dy) = net.in_channels, net.kernel_size, net.stride, net.grid
-        to_map = lambda t: t.view(B, Dx, Dy, M).permute(0, 3, 1, 2)          # [B, M, Dx, Dy]
-        z_u = sp.a_plus * self.u_pre_trace - sp.a_minus * self.u_post_trace
-        z_s = sp.a_plus * self.s_pre_trace - sp.a_minus * self.s_post_trace
-        images = torch.stack([s, z_s], dim=1).reshape(2 * B, C, net.height, net.width).transpose(0, 1)
-        maps = torch.stack([to_map(z_u), to_map(u)], dim=1).reshape(2 * B, M, Dx, Dy).transpose(0, 1)
-        out = F.conv2d(images.contiguous(), maps.contiguous(), dilation=d)    # [C, M, >= l, >= l]
-        dw = out[:, :, :l, :l].permute(0, 2, 3, 1).reshape(N, M)              # [C, l, l, M], n = (c, ky, kx)
+        B, P, M = net.batch_size, net.n_patches, net.n_kernels
+        l, d, Dy = net.kernel_size, net.stride, net.grid[1]
+        kernels = spike_kernels(net, z_u)
+        if kernels is not None:
+            dw = kernels.td_sparse_update(net.input_pairs, z_u.view(B * P, M), u.view(B * P, M), z_s, Dy, l, d)
+        else:
+            dw = self._conv_update(net, u, s, z_u, z_s)
         phi = net.phi
         if self.weight_decay:
             phi.mul_(1.0 - sp.eta * self.weight_decay)
-        phi.sub_(dw, alpha=0.5 * self.strength * sp.eta / (B * net.n_patches))
+        phi.sub_(dw, alpha=0.5 * self.strength * sp.eta / (B * P))
+
+    def _conv_update(self, net, u, s, z_u, z_s):
+        """Both TD terms as one ``conv2d`` (sum over patches = correlation over positions): the
+        ``[C, 2B, H, W]`` stack (s, Z_s) with the ``[M, 2B, D_x, D_y]`` stack (Z_u, u) at dilation d,
+        cropped to l x l. It reads the per-pixel traces directly (no ``[P, N]`` unfold); 3x faster
+        than unfold + GEMM here."""
+        B, M, N = net.batch_size, net.n_kernels, net.n_inputs
+        C, l, d, (Dx, Dy) = net.in_channels, net.kernel_size, net.stride, net.grid
+        to_map = lambda t: t.view(B, Dx, Dy, M).permute(0, 3, 1, 2)          # [B, M, Dx, Dy]
+        images = torch.stack([s, z_s], dim=1).reshape(2 * B, C, net.height, net.width).transpose(0, 1)
+        maps = torch.stack([to_map(z_u), to_map(u)], dim=1).reshape(2 * B, M, Dx, Dy).transpose(0, 1)
+        out = F.conv2d(images.contiguous(), maps.contiguous(), dilation=d)    # [C, M, >= l, >= l]
+        return out[:, :, :l, :l].permute(0, 2, 3, 1).reshape(N, M)            # [C, l, l, M], n = (c, ky, kx)

@@ -16,6 +16,8 @@ the saved step counters, so stop/resume stays bit-identical.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import torch
 
 TINY = 2.0 ** -60
@@ -28,3 +30,25 @@ def flush_tiny_(*tensors: torch.Tensor, threshold: float = TINY) -> None:
     for t in tensors:
         if t.is_floating_point() and t.numel():
             t.masked_fill_(t.abs() < threshold, 0.0)
+
+
+@contextmanager
+def single_threaded():
+    """Run the enclosed torch calls on one intra-op thread, then restore the thread count.
+
+    For products whose rounding depends on the thread count: MKL splits some small products over
+    its threads differently from one thread (the 64 x 64 Gram matrix Phi^T Phi, a sum over
+    N = 1800, and the lateral ``[P, M] x [M, M]`` product), so their last bits changed with
+    ``torch.set_num_threads`` (measured: 6e-8 and 1e-6 apart, enough for two runs to part).  One
+    thread gives the same bits whatever the process uses (and was faster on a loaded machine:
+    the Gram matrix took 0.1 ms on one thread and 8 ms on two).  Setting the count costs < 1 us.
+    """
+    threads = torch.get_num_threads()
+    if threads == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
