@@ -265,3 +265,24 @@ def test_sparse_learner_stays_close_to_the_default(one_thread):
     change = (default.snn.phi - phi0).double()
     err = float((sparse.snn.phi - default.snn.phi).abs().max())
     assert err < 1e-3 * float(change.abs().max()), (err, float(change.abs().max()))
+
+
+def test_prebuild_and_concurrent_loads_share_one_build(monkeypatch):
+    """The app starts the kernel build in a thread; a kernel call meanwhile waits for that build."""
+    calls = []
+    real = _fused._load_locked
+
+    def counting():
+        if _fused._MODULE is None and not _fused._FAILED:
+            calls.append(1)
+        return real()
+
+    monkeypatch.setattr(_fused, "_MODULE", None)
+    monkeypatch.setattr(_fused, "_FAILED", False)
+    monkeypatch.setattr(_fused, "_load_locked", counting)
+    thread = _fused.prebuild()
+    module = _fused.load()  # races the thread: one of them builds (or loads the cache), once
+    thread.join(timeout=300)
+    assert not thread.is_alive()
+    assert len(calls) == 1
+    assert _fused.load() is module

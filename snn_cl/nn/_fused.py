@@ -31,6 +31,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import threading
 import warnings
 
 _SOURCE = r"""
@@ -616,19 +617,26 @@ _FUNCTIONS = ["lif_pp_fused_", "trace_step_", "active_pairs", "error_layer_spars
               "readout_backward"]
 _MODULE = None
 _FAILED = False
+# one build at a time: prebuild()'s thread and a first kernel call must not compile twice
+_LOCK = threading.Lock()
 
 
-def _cpu_tag() -> str:
-    """A short hash of this CPU's model and instruction-set flags.
+def _build_tag() -> str:
+    """A short hash of this CPU's model and instruction-set flags and of the torch installation.
 
     The kernels are built with ``-march=native``; naming the extension after the CPU keeps a torch
     extension cache shared between different machines (a network home, a container image) from
-    loading a binary built for instructions this CPU lacks.
+    loading a binary built for instructions this CPU lacks.  The torch installation's path is in
+    the name too: torch writes its include paths into the build file, so two virtual environments
+    sharing one name would rebuild the extension in turn (~30 s each time) and could replace the
+    library under a running process.
     """
     import hashlib
     import platform
 
-    info = platform.machine() + platform.processor()
+    import torch
+
+    info = platform.machine() + platform.processor() + os.path.dirname(os.path.abspath(torch.__file__))
     try:
         with open("/proc/cpuinfo") as f:
             info += "".join(line for line in f if line.startswith(("model name", "flags")))
@@ -637,12 +645,30 @@ def _cpu_tag() -> str:
     return hashlib.sha1(info.encode()).hexdigest()[:10]
 
 
+def prebuild() -> threading.Thread:
+    """Start building (or loading) the extension in a background thread; returns the thread.
+
+    The compiler runs as a subprocess, so the build overlaps with whatever the caller does next
+    (the main job builds its first sequence meanwhile); the first :func:`load` waits for it.
+    """
+    thread = threading.Thread(target=load, name="snn_cl-kernel-build", daemon=True)
+    thread.start()
+    return thread
+
+
 def load():
     """The compiled extension module (built on first call), or None if it cannot be built."""
+    if _MODULE is not None or _FAILED:
+        return _MODULE
+    with _LOCK:
+        return _load_locked()
+
+
+def _load_locked():
     global _MODULE, _FAILED
     if _MODULE is not None or _FAILED:
         return _MODULE
-    name = f"snn_cl_kernels_{_cpu_tag()}"
+    name = f"snn_cl_kernels_{_build_tag()}"
     # torch logs a CUDA_HOME line when the CUDA build of torch imports cpp_extension on a machine
     # without CUDA; it says nothing about these CPU kernels
     ext_log = logging.getLogger("torch.utils.cpp_extension")
