@@ -23,9 +23,9 @@ first point, so both give the same labels.
 Sweeps (:func:`detect_sweep`, used by :func:`snn_cl.eval.pr_curve`).  The point set at a higher
 threshold is a subset of the set at a lower one, so the sweep adds pixels from the highest threshold
 down and merges components: each edge ``(p, q)`` of the stencil exists from the threshold level
-``min(level(p), level(q))`` downwards, so every edge is handled once per map, and one
-``connected_components`` call per threshold runs on a small graph of the components the new edges
-touch (a union-find whose unions are batched per threshold).  Per-component sums, extremes and
+``min(level(p), level(q))`` downwards, so every edge is handled once per map: a union-find whose
+unions are batched per threshold (the components the new edges touch are merged by min-label
+propagation on that small graph; ``_find_roots`` walks the forest with path compression).  Per-component sums, extremes and
 counts are merged along, which gives every threshold's detections without relabelling the map.
 """
 from __future__ import annotations
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from numbers import Real
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 __all__ = [
@@ -301,6 +301,39 @@ def _check_thresholds(caller: str, thresholds) -> np.ndarray:
     return t
 
 
+def _find_roots(parent: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """The roots of ``nodes`` in the union-find forest ``parent``; the chains walked are shortened."""
+    roots = parent[nodes]
+    while True:
+        up = parent[roots]
+        if np.array_equal(up, roots):
+            break
+        roots = up
+    parent[nodes] = roots  # path compression for the nodes asked about
+    return roots
+
+
+def _smallest_in_component(a: np.ndarray, b: np.ndarray, n_nodes: int) -> np.ndarray:
+    """For each node ``0..n_nodes-1`` of the graph with edges ``a -- b``, the smallest node of its component.
+
+    Min-label propagation with pointer jumping: ``label[i]`` is always a node of ``i``'s component
+    not larger than ``i``; at the fixed point the label is equal across every edge and points to
+    itself, i.e. it is the component's minimum.  The graphs here are the few components one
+    threshold's new edges touch, where this beats building a sparse matrix for csgraph (measured on
+    vtest-drone attention maps, also on the few large graphs of event-density maps).
+    """
+    label = np.arange(n_nodes, dtype=a.dtype)
+    while True:
+        low = np.minimum(label[a], label[b])
+        lowered = label.copy()
+        np.minimum.at(lowered, a, low)
+        np.minimum.at(lowered, b, low)
+        lowered = lowered[lowered]
+        if np.array_equal(lowered, label):
+            return label
+        label = lowered
+
+
 def _sweep_tables(values: np.ndarray, thresholds: np.ndarray, eps: float, min_samples: int) -> list[DetectionTable]:
     """The detections of ``values`` at every threshold, incrementally (module docstring; min_samples <= 2)."""
     width = values.shape[1]
@@ -316,8 +349,11 @@ def _sweep_tables(values: np.ndarray, thresholds: np.ndarray, eps: float, min_sa
     by_level = np.argsort(edge_levels, kind="stable")  # radix sort for small integer levels
     heads, tails = heads[by_level], tails[by_level]
     edge_bounds = np.concatenate([[0], np.cumsum(np.bincount(edge_levels, minlength=n_levels + 1))])
-
     level = level.ravel()
+    if min_samples <= 1:  # single pixels are clusters too: they enter at their level
+        by_pixel_level = np.argsort(level, kind="stable").astype(index_dtype)
+        pixel_bounds = np.concatenate([[0], np.cumsum(np.bincount(level, minlength=n_levels + 1))])
+
     rows, cols = np.divmod(np.arange(n, dtype=np.float64), width)
     # per-component aggregates, valid at each component's root (its smallest flat index), as 1-D
     # columns (ufunc.at is several times slower on the rows of a 2-D array):
@@ -325,37 +361,32 @@ def _sweep_tables(values: np.ndarray, thresholds: np.ndarray, eps: float, min_sa
     sums = (np.ones(n), cols + 0.5, rows + 0.5, values.ravel().copy())
     lows = (cols.copy(), rows.copy())
     highs = (cols.copy(), rows.copy(), values.ravel().copy())
-    root = np.arange(n, dtype=index_dtype)
-    is_root = np.ones(n, dtype=bool)
-    identity = np.arange(n, dtype=index_dtype)
+    parent = np.arange(n, dtype=index_dtype)  # union-find forest; a root is its component's smallest index
+    # roots of the components that are clusters at the current level (in the cloud, >= min_samples)
+    active = np.zeros(n, dtype=bool)
     touched = np.zeros(n, dtype=bool)
     position = np.zeros(n, dtype=index_dtype)
 
     tables: list[DetectionTable | None] = [None] * n_levels
     for k in range(n_levels - 1, -1, -1):
+        if min_samples <= 1:
+            active[by_pixel_level[pixel_bounds[k + 1]:pixel_bounds[k + 2]]] = True
         # edges whose both ends reach ascending[k] but not ascending[k + 1]
         lo, hi = edge_bounds[k + 1], edge_bounds[k + 2]
         if hi > lo:
-            ru, rv = root[heads[lo:hi]], root[tails[lo:hi]]
+            ru, rv = _find_roots(parent, heads[lo:hi]), _find_roots(parent, tails[lo:hi])
             new = ru != rv
             if np.any(new):
                 ends = np.concatenate([ru[new], rv[new]])
                 # the roots these edges touch, ascending (a mark array: cheaper than np.unique here)
                 touched[ends] = True
-                nodes = np.flatnonzero(touched)
+                nodes = np.flatnonzero(touched).astype(index_dtype)
                 touched[nodes] = False
-                position[nodes] = np.arange(nodes.shape[0])
+                position[nodes] = np.arange(nodes.shape[0], dtype=index_dtype)
                 local = position[ends]
                 m = ends.shape[0] // 2
-                # a CSR graph with float64 weights, what csgraph works on (a COO one costs two conversions)
-                by_head = np.argsort(local[:m], kind="stable")
-                indptr = np.concatenate([[0], np.cumsum(np.bincount(local[:m], minlength=nodes.shape[0]))])
-                graph = csr_matrix((np.ones(m), local[m:][by_head], indptr), shape=(nodes.shape[0], nodes.shape[0]))
-                n_components, component = connected_components(graph, directed=False)
-                # the new root of a component: its smallest root
-                smallest = np.full(n_components, n, dtype=index_dtype)
-                np.minimum.at(smallest, component, nodes)
-                target = smallest[component]
+                # the new root of a component: its smallest root (nodes are ascending)
+                target = nodes[_smallest_in_component(local[:m], local[m:], nodes.shape[0])]
                 moved = nodes != target
                 src, dst = nodes[moved], target[moved]
                 for column in sums:
@@ -364,11 +395,10 @@ def _sweep_tables(values: np.ndarray, thresholds: np.ndarray, eps: float, min_sa
                     np.minimum.at(column, dst, column[src])
                 for column in highs:
                     np.maximum.at(column, dst, column[src])
-                is_root[src] = False
-                remap = identity.copy()
-                remap[src] = dst
-                root = remap[root]
-        roots = np.flatnonzero(is_root & (level > k) & (sums[0] >= min_samples))
+                parent[src] = dst
+                active[src] = False
+                active[dst] = sums[0][dst] >= min_samples
+        roots = np.flatnonzero(active)
         c, sum_x, sum_y, sum_v = (column[roots] for column in sums)
         # the box covering the pixels
         boxes = np.stack([lows[0][roots], lows[1][roots], highs[0][roots] + 1.0, highs[1][roots] + 1.0], axis=1)
