@@ -14,7 +14,8 @@ defaults:
   - _self_
 
 seed: 0
-threads: null            # torch CPU threads (null: torch's default)
+threads: null            # torch CPU threads (null: chosen from the machine's load, snn_cl.runtime)
+prepare_workers: 3       # vtest-drone: processes that build and label the sequences at once (1: lazily, in turn)
 max_steps: null          # per sequence (null = whole sequences); for quick checks
 progress: true
 log_every: 50            # steps between TensorBoard scalars

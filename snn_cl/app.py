@@ -114,6 +114,8 @@ def check_config(cfg: DictConfig) -> None:
             raise ConfigError(f"config key {key}: expected an integer >= 1, got {cfg[key]!r}")
     if cfg.threads is not None and not (isinstance(cfg.threads, int) and cfg.threads >= 1):
         raise ConfigError(f"config key threads: expected null or an integer >= 1, got {cfg.threads!r}")
+    if not (isinstance(cfg.prepare_workers, int) and cfg.prepare_workers >= 1):
+        raise ConfigError(f"config key prepare_workers: expected an integer >= 1, got {cfg.prepare_workers!r}")
     size = _input_size(data)
     if size is not None:
         learner_config(cfg, size)
@@ -166,6 +168,53 @@ def sequence_loaders(cfg: DictConfig) -> dict:
     return loaders
 
 
+def _prepare_sequence(config: dict, index: int):
+    """Worker process of :func:`prepare_sequences`: build (or load) and label one sequence, one thread."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    cfg = OmegaConf.create(config)
+    cfg.progress = False
+    return sequence_loaders(cfg)[index]()
+
+
+def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
+    """Build (or load) and label the sequences in ``cfg.prepare_workers`` processes at once.
+
+    A vtest-drone build (optical flow, emulator) keeps ~1.3 cores busy and the oracle ~1.6, each with
+    idle stretches; one single-threaded process per sequence fills both cores (docs/eval.md has the
+    measured first run). The sequences are the same as built one after another (builds and labels
+    are deterministic and land in the same caches; tested). ``prepare_workers: 1`` keeps the lazy
+    loaders (a fold loads its sequence when it first needs it). Returns loaders that hand out the
+    prepared sequences.
+    """
+    import multiprocessing
+
+    workers = min(int(cfg.prepare_workers), len(loaders))
+    # inside a launcher's worker process (joblib's loky, ...) the launcher already runs jobs in
+    # parallel, and its start method need not be one a child can use: load lazily there
+    if workers <= 1 or multiprocessing.parent_process() is not None:
+        return loaders
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm.auto import tqdm
+
+    from snn_cl.assets import asset_path
+
+    # the assets once, here: workers fetching the same missing file at once would race
+    if cfg.data.kind == "vtest_drone":
+        asset_path("vtest.avi")
+    make_oracle_from_config(cfg.oracle)
+    config = OmegaConf.to_container(cfg, resolve=True)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_prepare_sequence, config, key): key for key in loaders}
+        bar = tqdm(as_completed(futures), total=len(futures), disable=not bool(cfg.progress), unit="sequence",
+                   desc=f"building and labelling {len(futures)} sequences ({workers} processes)")
+        prepared = {futures[f]: f.result() for f in bar}
+    return {key: (lambda seq=prepared[key]: seq) for key in loaders}
+
+
 def run(cfg: DictConfig, out_dir: Path) -> dict:
     """Run the configured protocol, writing into ``out_dir``; returns the metrics dict."""
     from snn_cl.learn import ContinualDetector, EvalSettings, run_protocol
@@ -174,7 +223,13 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(int(cfg.seed))
-    loaders = sequence_loaders(cfg)
+    if bool(cfg.model.get("fused", False)):
+        # the first run on a machine compiles the C++ kernels (~30-40 s): do it while the first
+        # sequence is built and labelled instead of at the first learning step
+        from snn_cl.nn import _fused
+
+        _fused.prebuild()
+    loaders = prepare_sequences(cfg, sequence_loaders(cfg))
     size = _input_size(cfg.data)
     if size is None:  # recordings: the sensor is known once the first one is read
         first = loaders[0]()

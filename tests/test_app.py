@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
@@ -17,8 +18,10 @@ QUICK = ["data=synthetic", "data.duration_s=0.5", "progress=false", "log_every=1
 
 
 def _cfg(*overrides):
+    # in-process runs load their two tiny sequences lazily unless a test asks for worker processes
+    lazy = [] if any(o.startswith("prepare_workers=") for o in overrides) else ["prepare_workers=1"]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name="config", overrides=[*QUICK, *overrides])
+        return compose(config_name="config", overrides=[*QUICK, *lazy, *overrides])
 
 
 def test_defaults_are_the_papers():
@@ -63,11 +66,28 @@ def test_protocol_writes_metrics_plots_and_tensorboard_and_a_rerun_reuses_finish
     ("eval.eps=0", "eval.eps"),
     ("data.folds=[[0,5]]", "data.folds"),
     ("learner.readout_every=sometimes", "learner.readout_every"),
+    ("prepare_workers=0", "prepare_workers"),
 ])
 def test_a_bad_config_value_is_refused_before_any_work_naming_its_key(tmp_path, override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         run(_cfg(override), tmp_path / "run")
     assert not (tmp_path / "run").exists()  # nothing was built or written
+
+
+def test_sequences_prepared_in_worker_processes_equal_the_lazily_loaded_ones():
+    from snn_cl.app import prepare_sequences, sequence_loaders
+
+    cfg = _cfg("prepare_workers=2")
+    lazy = sequence_loaders(cfg)
+    prepared = prepare_sequences(cfg, sequence_loaders(cfg))
+    assert sorted(prepared) == sorted(lazy) == [0, 1]
+    for key in lazy:
+        a, b = lazy[key](), prepared[key]()
+        assert a.name == b.name and a.events.size > 0
+        assert np.array_equal(a.events, b.events)
+        assert len(a.oracle_boxes) == len(b.oracle_boxes)
+        assert all(np.array_equal(x, y) for x, y in zip(a.oracle_boxes, b.oracle_boxes))
+    assert prepare_sequences(_cfg(), lazy) is lazy  # prepare_workers=1: the lazy loaders themselves
 
 
 def _snn_cl_run(args, cwd, timeout=900):
