@@ -24,7 +24,8 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 _MODEL_KEYS = {"kernel_size": "model.kernel_size", "stride": "model.stride", "n_kernels": "model.n_kernels",
                "eta1": "model.eta1", "init_std": "model.init_std", "tau_mem": "model.lif.tau_mem",
                "v_th": "model.lif.v_th", "tau_syn": "model.psc.tau_syn", "readout_kernel": "model.readout_kernel",
-               "window_steps": "model.window_steps", "fused": "model.fused"}
+               "window_steps": "model.window_steps", "fused": "model.fused",
+               "sparse_kernels": "model.sparse_kernels"}
 _LEARNER_FIELDS = ("lambda_u", "lambda_s", "unsupervised", "stdp_mode", "gamma", "theta_th", "lr", "td_loss",
                    "v_gain", "readout_every", "scaler_momentum", "scaler_adapts_in_eval", "label_geometry", "eta2",
                    "weight_decay", "decay_mode", "a_plus", "a_minus", "tau_plus", "tau_minus", "freeze_phi")
@@ -223,7 +224,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(int(cfg.seed))
-    if bool(cfg.model.get("fused", False)):
+    if bool(cfg.model.get("fused", False)) or bool(cfg.model.get("sparse_kernels", False)):
         # the first run on a machine compiles the C++ kernels (~30-40 s): do it while the first
         # sequence is built and labelled instead of at the first learning step
         from snn_cl.nn import _fused

@@ -255,9 +255,9 @@ def test_sparse_learner_stays_close_to_the_default(one_thread):
     # the spike-driven learner is a different rounding of the same sums: over a short run the
     # spikes agree while the dynamics have not yet amplified the rounding
     frames = _frames(25, (2, 40, 50), 0.08, 2)
-    default, sparse = ContinualDetector(**SMALL), ContinualDetector(**SMALL)
-    sparse.snn.sparse_kernels = True
-    sparse.readout.direct = True
+    default, sparse = ContinualDetector(**SMALL), ContinualDetector(**SMALL, sparse_kernels=True)
+    assert sparse.snn.sparse_kernels and sparse.readout.direct  # the option reaches both parts
+    assert not (default.snn.sparse_kernels or default.readout.direct)
     phi0 = default.snn.phi.clone()
     a, b = _learn(default, frames), _learn(sparse, frames)
     agree = sum(float((x[0] == y[0]).float().mean()) for x, y in zip(a, b)) / len(a)

@@ -13,3 +13,4 @@ psc:
 readout_kernel: 12
 window_steps: 20
 fused: true              # fused C++ kernels (bit-identical to eager; built once per machine on first use)
+sparse_kernels: false    # opt-in spike-driven kernels (~1.6x faster learner; equal to float32 rounding, not bit for bit)

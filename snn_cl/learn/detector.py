@@ -75,6 +75,10 @@ class LearnerConfig:
             docs/model.md, "lambda_2 fade".
         freeze_phi: Phi frozen (readout-only ablation).
         fused: fused C++ error-layer kernel (bit-identical to eager).
+        sparse_kernels: the opt-in spike-driven C++ kernels of the SNN, the TD synapse and the
+            readout (``ConvDLBP(sparse_kernels=True)``, ``AttentionReadout(direct=True)``): ~1.6x the
+            learner's speed, equal to the default to float32 rounding only, so runs part after a
+            hundred steps (docs/model.md, "Opt-in spike-driven kernels", has the measured F1).
         seed: initialisation seed of Phi and the readout.
     """
 
@@ -98,6 +102,7 @@ class LearnerConfig:
     decay_mode: str = "step"
     freeze_phi: bool = False
     fused: bool = True
+    sparse_kernels: bool = False
     seed: int = 0
     # SNN (Table paramsdvstrain1/2)
     height: int = 130
@@ -178,11 +183,12 @@ class ContinualDetector(nn.Module):
         self.snn = ConvDLBP(cfg.height, cfg.width, cfg.in_channels, cfg.kernel_size, cfg.stride, cfg.n_kernels,
                             eta1=cfg.eta1, lif=lif, psc=PSCParameters(tau_syn=cfg.tau_syn, dt=cfg.dt),
                             init_std=cfg.init_std, error_layer=self.has_learning_state, generator=generator,
-                            fused=cfg.fused)
+                            fused=cfg.fused, sparse_kernels=cfg.sparse_kernels)
         grid = self.snn.grid
         self.window = RateWindow(cfg.n_kernels, grid, n_steps=cfg.window_steps)
         self.scaler = OnlineStandardScaler(cfg.n_kernels, momentum=cfg.scaler_momentum)
-        self.readout = AttentionReadout(cfg.n_kernels, cfg.readout_kernel, generator=generator)
+        self.readout = AttentionReadout(cfg.n_kernels, cfg.readout_kernel, generator=generator,
+                                        direct=cfg.sparse_kernels)
         self.register_buffer("held_label", torch.zeros(grid), persistent=True)
         self.register_buffer("has_label", torch.zeros((), dtype=torch.bool))
         self.register_buffer("new_label", torch.zeros((), dtype=torch.bool))
