@@ -1,0 +1,164 @@
+"""Why does a fold score what it scores?  Diagnostics of a finished main-job run (``snn-cl-run``).
+
+Reads a run folder (``metrics.json``, ``fold<i>/test.npz``, ``fold<i>/checkpoint.pt``) and scores,
+with the run's own post-processing settings, on each fold's test label frames:
+
+* ``snn`` / ``density``: the run's two maps (the figures the main job printed);
+* ``snn_max_norm``: the SNN's map divided by its per-frame maximum, as the density reference is
+  (does the fixed threshold fail across frames, i.e. calibration rather than ranking?);
+* ``density_on_grid``: the density reference at the SNN's resolution, events summed over each
+  cell's receptive field (l x l at stride d) and interpolated back to pixels like the attention map
+  (what the reference scores at the resolution the SNN works with);
+* ``label_grid``: the readout's own target, the oracle boxes' label map on the grid, interpolated
+  back the same way (the best any readout on that grid can score: a ceiling, not an estimate);
+* mean attention inside / outside the boxes, and of the boxes the SNN misses at its peak
+  threshold, how many lie under a detection whose centroid fell elsewhere (merged with a
+  neighbour) and how many under no detection at all.
+
+``--cross`` also tests each fold's learned weights (the final checkpoint) on every sequence of the
+run, its own learning sequence included: is a weak fold the learner's or the test sequence's?
+
+    python experiments/protocol_diagnostics.py outputs/2026-12-16/15-59-03 [--cross] [--out D.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+
+def _inside_mask(shape, boxes_per_frame) -> np.ndarray:
+    inside = np.zeros(shape, bool)
+    for t, boxes in enumerate(boxes_per_frame):
+        for x1, y1, x2, y2 in np.asarray(boxes, dtype=np.float64).reshape(-1, 4)[:, :4]:
+            inside[t, int(max(y1, 0)):int(np.ceil(y2)), int(max(x1, 0)):int(np.ceil(x2))] = True
+    return inside
+
+
+def _peak(curve) -> dict:
+    p, r = curve.precision, curve.recall
+    f1 = np.where(p + r > 0, 2 * p * r / np.maximum(p + r, 1e-300), 0.0)
+    k = int(np.argmax(f1))
+    return {"peak_f1": round(float(f1[k]), 3), "threshold": round(float(curve.thresholds[k]), 3),
+            "precision": round(float(p[k]), 3), "recall": round(float(r[k]), 3)}
+
+
+def _missed_boxes(attention, boxes_per_frame, threshold, eps, min_samples) -> dict:
+    from snn_cl.eval import detect
+
+    merged = dark = 0
+    for att, boxes in zip(attention, boxes_per_frame):
+        dets = detect(att, threshold, eps, min_samples)
+        cx = np.array([d.x for d in dets])
+        cy = np.array([d.y for d in dets])
+        for x1, y1, x2, y2 in np.asarray(boxes, dtype=np.float64).reshape(-1, 4):
+            if np.any((cx >= x1) & (cx < x2) & (cy >= y1) & (cy < y2)):
+                continue  # a centroid lies in the box (greedy matching may still give it to another box)
+            mx, my = (x1 + x2) / 2, (y1 + y2) / 2
+            if any(d.x1 <= mx <= d.x2 and d.y1 <= my <= d.y2 for d in dets):
+                merged += 1
+            else:
+                dark += 1
+    return {"missed_under_a_detection": merged, "missed_under_none": dark}
+
+
+def fold_diagnostics(run: Path, fold: int, config: dict) -> dict:
+    from snn_cl.eval import pr_curve
+    from snn_cl.labels.maps import attention_to_input, label_map
+
+    ev, model = config["eval"], config["model"]
+    kw = dict(eps=float(ev["eps"]), min_samples=int(ev["min_samples"]),
+              thresholds=np.linspace(0.0, 1.0, int(ev["n_thresholds"])), match_method=str(ev["match_method"]),
+              assignment=str(ev["assignment"]))
+    data = np.load(run / f"fold{fold}" / "test.npz", allow_pickle=True)
+    boxes = np.split(data["boxes"], np.cumsum(data["box_counts"])[:-1])
+    att, den = data["attention"], data["density"]
+    H, W = att.shape[1:]
+    l, d = int(model["kernel_size"]), int(model["stride"])
+    geometry = str(config["learner"].get("label_geometry", "receptive"))
+    maps = {
+        "snn": att,
+        "snn_max_norm": att / np.maximum(att.max(axis=(1, 2), keepdims=True), 1e-12),
+        "density": den,
+    }
+    pooled = F.avg_pool2d(torch.from_numpy(den)[:, None], l, d)
+    pooled = pooled / pooled.amax(dim=(2, 3), keepdim=True).clamp_min(1e-12)
+    maps["density_on_grid"] = attention_to_input(pooled, (H, W), l, d, geometry=geometry)[:, 0].numpy()
+    labels = torch.stack([label_map(b, (H, W), l, d, geometry=geometry) for b in boxes])
+    maps["label_grid"] = attention_to_input(labels[:, None], (H, W), l, d, geometry=geometry)[:, 0].numpy()
+    inside = _inside_mask(att.shape, boxes)
+    row = {"test_frames": len(boxes), "boxes": int(data["box_counts"].sum()),
+           "boxes_per_frame": round(float(data["box_counts"].mean()), 2),
+           "box_area_fraction": round(float(inside.mean()), 4)}
+    for name, m in maps.items():
+        row[name] = _peak(pr_curve(list(m), boxes, **kw))
+        row[name]["inside"] = round(float(m[inside].mean()), 3)
+        row[name]["outside"] = round(float(m[~inside].mean()), 3)
+    row["snn"].update(_missed_boxes(att, boxes, row["snn"]["threshold"], kw["eps"], kw["min_samples"]))
+    return row
+
+
+def cross_matrix(run: Path, config: dict) -> list[dict]:
+    from omegaconf import OmegaConf
+
+    from snn_cl.app import learner_config, sequence_loaders
+    from snn_cl.eval import peak_f1, pr_curve
+    from snn_cl.learn import ContinualDetector
+    from snn_cl.learn.loop import test_sequence
+
+    cfg = OmegaConf.create(config)
+    cfg.progress = False
+    loaders = sequence_loaders(cfg)
+    sequences = {key: load() for key, load in loaders.items()}
+    f = int(cfg.data.downsample)
+    first = next(iter(sequences.values()))
+    size = (first.sensor_size.height // f, first.sensor_size.width // f)
+    rows = []
+    for i, (learn, _) in enumerate(cfg.data.folds):
+        det = ContinualDetector(learner_config(cfg, size))
+        det.load_checkpoint_state(torch.load(run / f"fold{i}" / "checkpoint.pt", weights_only=False)["detector"])
+        for key, seq in sequences.items():
+            r = test_sequence(det, seq, downsample=f, dt_us=int(cfg.data.dt_us), progress=False)
+            inside = _inside_mask(r.attention.shape, r.boxes)
+            rows.append({"fold": i, "learned_on": int(learn), "tested_on": int(key),
+                         "snn_peak_f1": round(peak_f1(pr_curve(list(r.attention), r.boxes)), 3),
+                         "density_peak_f1": round(peak_f1(pr_curve(list(r.density), r.boxes)), 3),
+                         "snn_inside": round(float(r.attention[inside].mean()), 3),
+                         "snn_outside": round(float(r.attention[~inside].mean()), 3)})
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("run", type=Path, help="a main-job run folder (with metrics.json)")
+    parser.add_argument("--cross", action="store_true", help="test every fold's weights on every sequence")
+    parser.add_argument("--out", type=Path, help="write the figures as JSON")
+    args = parser.parse_args(argv)
+    metrics_file = args.run / "metrics.json"
+    if not metrics_file.is_file():
+        print(f"{args.run}: no metrics.json (not a finished main-job run)", file=sys.stderr)
+        return 2
+    config = json.loads(metrics_file.read_text())["config"]
+    result = {"run": str(args.run), "folds": []}
+    for i in range(len(config["data"]["folds"])):
+        row = fold_diagnostics(args.run, i, config)
+        result["folds"].append(row)
+        print(f"fold {i}: " + json.dumps(row), flush=True)
+    if args.cross:
+        result["cross"] = cross_matrix(args.run, config)
+    if args.out:
+        from snn_cl._atomic import atomic_path
+
+        with atomic_path(args.out) as tmp:
+            tmp.write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
