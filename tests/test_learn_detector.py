@@ -183,3 +183,19 @@ def test_eval_mode_does_not_learn(one_thread):
     assert torch.equal(det.snn.phi, phi0)
     assert all(torch.equal(p, q) for p, q in zip(det.readout.parameters(), psi0))
     assert all(torch.equal(v, stats0[k]) for k, v in det.scaler.state_dict().items())
+
+
+def test_class_weights_follow_the_held_label(one_thread):
+    # the median-frequency weights are computed once per new label, not per step: a learner that
+    # recomputes them every step must stay equal, across labels with and without a person
+    labels = {0: _label((7, 9)), 7: _label((7, 9), slice(0, 2), slice(0, 9)), 13: torch.zeros(7, 9),
+              19: _label((7, 9), slice(4, 7), slice(6, 9))}
+    cached, fresh = ContinualDetector(**SMALL), ContinualDetector(**SMALL)
+    for k, s in enumerate(_spikes(26, seed=3)):
+        fresh.__dict__["_label_weights"] = None
+        a = cached.step(s, labels.get(k))
+        b = fresh.step(s, labels.get(k))
+        assert torch.equal(a, b), k
+    assert torch.equal(cached.readout.weight, fresh.readout.weight)
+    assert torch.equal(cached.snn.phi, fresh.snn.phi)
+    assert torch.equal(cached.__dict__["_label_weights"], median_frequency_weights(labels[19][None, None]))

@@ -253,6 +253,7 @@ class ContinualDetector(nn.Module):
         self.held_label.zero_()
         self.has_label.zero_()
         self.new_label.zero_()
+        self.__dict__["_label_weights"] = None
 
     # ------------------------------------------------------------------ labels
     def label_from_boxes(self, boxes) -> torch.Tensor:
@@ -288,6 +289,7 @@ class ContinualDetector(nn.Module):
                 raise ValueError(f"ContinualDetector.step: expected a label map of shape {tuple(self.grid)}, "
                                  f"got {tuple(label.shape)}")
             self.held_label.copy_(label)
+            self.__dict__["_label_weights"] = None  # the held label's class weights, computed on first use
             self.has_label.fill_(True)
             self.new_label.fill_(True)
         coding = self.snn(spikes)                     # STDP hook (unsupervised term) runs inside
@@ -323,7 +325,10 @@ class ContinualDetector(nn.Module):
         target = self.held_label[None, None]
         leaf = rates.detach().requires_grad_(True)
         logits = self.readout(self._readout_input(leaf))
-        weights = median_frequency_weights(target)
+        weights = self.__dict__.get("_label_weights")
+        if weights is None:  # they change only with the held label (every 20th step)
+            weights = median_frequency_weights(target)
+            self.__dict__["_label_weights"] = weights
         per_entry = focal_loss(logits, target, gamma=cfg.gamma, weights=weights, reduction="none")
         loss_sum = per_entry.sum()
         loss_mean = loss_sum / weights.sum()
@@ -357,6 +362,7 @@ class ContinualDetector(nn.Module):
 
     def load_checkpoint_state(self, state: dict) -> None:
         self.load_state_dict(state["module"])
+        self.__dict__["_label_weights"] = None
         if self.optimizer is not None and state.get("optimizer") is not None:
             self.optimizer.load_state_dict(state["optimizer"])
         if self.td is not None and state.get("td_enabled") is not None:
