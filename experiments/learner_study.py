@@ -15,7 +15,10 @@ Examples::
     python experiments/learner_study.py --data vtest --learn 0 --test 1 --variants paper,phi_frozen
     python experiments/learner_study.py --data vtest --set readout_every=label --variants paper
 
-``--set key=value`` overrides any :class:`snn_cl.learn.LearnerConfig` field for every variant.
+``--set key=value`` overrides any :class:`snn_cl.learn.LearnerConfig` field for every variant
+(``--set seed=S``, ``--set sparse_kernels=true``); ``--opt-in snn|readout`` turns on one part of the
+opt-in kernels only, ``--perturb-phi 1e-6`` starts from a Phi perturbed at the rounding scale (the
+spread of runs that differ only by rounding; docs/model.md, "Opt-in spike-driven kernels").
 """
 from __future__ import annotations
 
@@ -104,6 +107,12 @@ def main(argv=None) -> int:
     parser.add_argument("--max-steps", type=int, default=None)
     parser.add_argument("--repeat", type=int, default=1, help="learn the learning sequence this many times back to back")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--opt-in", choices=("snn", "readout"), default=None,
+                        help="one part of the opt-in kernels only: the SNN's spike-driven kernels, or the direct "
+                             "readout (--set sparse_kernels=true sets both)")
+    parser.add_argument("--perturb-phi", type=float, default=0.0, metavar="REL",
+                        help="multiply Phi at initialisation by 1 + REL * N(0, 1) (drawn from seed 1000 + the "
+                             "learner's seed): how far runs that differ at the rounding scale part")
     parser.add_argument("--out", type=Path, default=None, help="JSON results (and montage PNGs beside it)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -117,6 +126,14 @@ def main(argv=None) -> int:
     for name in args.variants.split(","):
         cfg = {**VARIANTS[name], **overrides}
         det = ContinualDetector(**cfg)
+        if args.opt_in == "snn":
+            det.snn.sparse_kernels = True
+        elif args.opt_in == "readout":
+            det.readout.direct = True
+        if args.perturb_phi:
+            with torch.no_grad():
+                g = torch.Generator().manual_seed(1000 + det.config.seed)
+                det.snn.phi.mul_(1 + args.perturb_phi * torch.randn(det.snn.phi.shape, generator=g))
         t0 = time.perf_counter()
         summaries = []
         for _ in range(args.repeat):

@@ -23,6 +23,7 @@ import torch
 
 from snn_cl._atomic import atomic_path
 from snn_cl.events.binning import bin_events, downsample_events
+from snn_cl.events.types import SensorSize
 
 from .detector import ContinualDetector
 
@@ -44,13 +45,11 @@ class SequenceInput:
     label_steps: np.ndarray              # step index of each RGB frame's label
     frame_times: np.ndarray
     boxes: list                          # per frame: [k, 4] network-input pixels (x1, y1, x2, y2)
-    label_source: str
+    label_source: str                    # the boxes' source ("oracle" or "ground_truth"), as resolved
 
     def steps(self, first: int = 0):
         """Yield ``(k, spikes [2, H, W] bool)`` for steps ``first .. n_steps - 1``."""
         H, W = self.input_size
-        from snn_cl.events.types import SensorSize
-
         sensor = SensorSize(W, H)
         t = self.events["t"]
         for c0 in range(first, self.n_steps, CHUNK_STEPS):
