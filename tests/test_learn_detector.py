@@ -192,10 +192,12 @@ def test_class_weights_follow_the_held_label(one_thread):
               19: _label((7, 9), slice(4, 7), slice(6, 9))}
     cached, fresh = ContinualDetector(**SMALL), ContinualDetector(**SMALL)
     for k, s in enumerate(_spikes(26, seed=3)):
-        fresh.__dict__["_label_weights"] = None
+        fresh.__dict__.pop("_label_weights_cache", None)
         a = cached.step(s, labels.get(k))
         b = fresh.step(s, labels.get(k))
         assert torch.equal(a, b), k
     assert torch.equal(cached.readout.weight, fresh.readout.weight)
     assert torch.equal(cached.snn.phi, fresh.snn.phi)
-    assert torch.equal(cached.__dict__["_label_weights"], median_frequency_weights(labels[19][None, None]))
+    assert torch.equal(cached._label_weights(), median_frequency_weights(labels[19][None, None]))
+    cached.reset_state()  # a reset (and a checkpoint load) writes the buffer in place: weights follow
+    assert torch.equal(cached._label_weights(), median_frequency_weights(torch.zeros(1, 1, 7, 9)))

@@ -253,7 +253,6 @@ class ContinualDetector(nn.Module):
         self.held_label.zero_()
         self.has_label.zero_()
         self.new_label.zero_()
-        self.__dict__["_label_weights"] = None
 
     # ------------------------------------------------------------------ labels
     def label_from_boxes(self, boxes) -> torch.Tensor:
@@ -289,7 +288,6 @@ class ContinualDetector(nn.Module):
                 raise ValueError(f"ContinualDetector.step: expected a label map of shape {tuple(self.grid)}, "
                                  f"got {tuple(label.shape)}")
             self.held_label.copy_(label)
-            self.__dict__["_label_weights"] = None  # the held label's class weights, computed on first use
             self.has_label.fill_(True)
             self.new_label.fill_(True)
         coding = self.snn(spikes)                     # STDP hook (unsupervised term) runs inside
@@ -320,15 +318,25 @@ class ContinualDetector(nn.Module):
         if bool(excess.any()):
             phi.mul_(1.0 - self.config.eta2 * self.config.weight_decay * excess)
 
+    def _label_weights(self) -> torch.Tensor:
+        """The held label's median-frequency class weights, computed again only when it changed.
+
+        Keyed by the buffer's version counter (every in-place write to it: a new label, a reset, a
+        checkpoint load), as ``ConvDLBP`` keys W~ on Phi's; a new label comes every 20th step.
+        """
+        key = (self.held_label._version, self.held_label.data_ptr())
+        cached = self.__dict__.get("_label_weights_cache")
+        if cached is None or cached[0] != key:
+            cached = (key, median_frequency_weights(self.held_label[None, None]))
+            self.__dict__["_label_weights_cache"] = cached  # not through Module.__setattr__ (~20 us)
+        return cached[1]
+
     def _supervised_step(self, rates: torch.Tensor):
         cfg = self.config
         target = self.held_label[None, None]
         leaf = rates.detach().requires_grad_(True)
         logits = self.readout(self._readout_input(leaf))
-        weights = self.__dict__.get("_label_weights")
-        if weights is None:  # they change only with the held label (every 20th step)
-            weights = median_frequency_weights(target)
-            self.__dict__["_label_weights"] = weights
+        weights = self._label_weights()
         per_entry = focal_loss(logits, target, gamma=cfg.gamma, weights=weights, reduction="none")
         loss_sum = per_entry.sum()
         loss_mean = loss_sum / weights.sum()
@@ -362,7 +370,6 @@ class ContinualDetector(nn.Module):
 
     def load_checkpoint_state(self, state: dict) -> None:
         self.load_state_dict(state["module"])
-        self.__dict__["_label_weights"] = None
         if self.optimizer is not None and state.get("optimizer") is not None:
             self.optimizer.load_state_dict(state["optimizer"])
         if self.td is not None and state.get("td_enabled") is not None:
