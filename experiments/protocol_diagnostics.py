@@ -33,19 +33,16 @@ import torch.nn.functional as F
 
 
 def _inside_mask(shape, boxes_per_frame) -> np.ndarray:
-    inside = np.zeros(shape, bool)
-    for t, boxes in enumerate(boxes_per_frame):
-        for x1, y1, x2, y2 in np.asarray(boxes, dtype=np.float64).reshape(-1, 4)[:, :4]:
-            inside[t, int(max(y1, 0)):int(np.ceil(y2)), int(max(x1, 0)):int(np.ceil(x2))] = True
-    return inside
+    """Pixels whose centre lies in a box, per frame (the rule of ``snn_cl.eval.box_attention_map``)."""
+    from snn_cl.eval import box_attention_map
+
+    return np.stack([box_attention_map(b, tuple(shape[1:])) > 0 for b in boxes_per_frame])
 
 
 def _peak(curve) -> dict:
-    p, r = curve.precision, curve.recall
-    f1 = np.where(p + r > 0, 2 * p * r / np.maximum(p + r, 1e-300), 0.0)
-    k = int(np.argmax(f1))
-    return {"peak_f1": round(float(f1[k]), 3), "threshold": round(float(curve.thresholds[k]), 3),
-            "precision": round(float(p[k]), 3), "recall": round(float(r[k]), 3)}
+    k = curve.peak_index
+    return {"peak_f1": round(float(curve.f1[k]), 3), "threshold": round(float(curve.thresholds[k]), 3),
+            "precision": round(float(curve.precision[k]), 3), "recall": round(float(curve.recall[k]), 3)}
 
 
 def _missed_boxes(attention, boxes_per_frame, threshold, eps, min_samples) -> dict:
