@@ -86,6 +86,17 @@ class PersonOracle(abc.ABC):
         """sha256 of the weights file(s) (None for oracles without weights)."""
         return None
 
+    def _file_sha256(self, path) -> str:
+        """sha256 of one of this oracle's files, read once per oracle (the loaded network does not
+        change if the file does)."""
+        digests = self.__dict__.setdefault("_file_digests", {})
+        key = str(path)
+        if key not in digests:
+            from snn_cl.assets import file_sha256
+
+            digests[key] = file_sha256(path)
+        return digests[key]
+
     def identity(self) -> dict:
         """The cache key of this oracle's outputs: name, parameters and weights checksum."""
         return {"oracle": self.name, "config": self.config(), "weights_sha256": self.weights_sha256()}

@@ -163,7 +163,6 @@ class SSDLiteOracle(PersonOracle):
         except cv2.error as exc:
             raise ValueError(f"SSDLiteOracle: OpenCV cannot read the TF graph {self.graph_path} with the text graph "
                              f"{self.text_graph_path}: {str(exc).strip()}") from None
-        self._weights_sha256 = None
 
     def _detect(self, rgb: np.ndarray) -> np.ndarray:
         h, w = rgb.shape[:2]
@@ -185,19 +184,13 @@ class SSDLiteOracle(PersonOracle):
         return out
 
     def weights_sha256(self) -> str:
-        if self._weights_sha256 is None:
-            from snn_cl.assets import file_sha256
-
-            self._weights_sha256 = file_sha256(self.graph_path)
-        return self._weights_sha256
+        return self._file_sha256(self.graph_path)
 
     def config(self) -> dict:
-        from snn_cl.assets import file_sha256
-
         return {
             "input_size": self.input_size,
             "score_threshold": self.score_threshold,
             "person_label": self.person_label,
             "nms_threshold": self.nms_threshold,
-            "text_graph_sha256": file_sha256(self.text_graph_path),
+            "text_graph_sha256": self._file_sha256(self.text_graph_path),
         }

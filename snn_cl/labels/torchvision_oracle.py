@@ -78,7 +78,6 @@ class TorchvisionOracle(PersonOracle):
         net = builder(weights=None, weights_backbone=None, num_classes=self.num_classes, **self.model_kwargs)
         net.load_state_dict(self._read_state_dict(net))
         self.model = net.eval().to(self.device)
-        self._weights_sha256 = None
 
     def _read_state_dict(self, net) -> Mapping:
         path = self.weights_path
@@ -119,11 +118,7 @@ class TorchvisionOracle(PersonOracle):
         return torch.cat([boxes, scores[:, None]], dim=1).double().cpu().numpy()
 
     def weights_sha256(self) -> str:
-        if self._weights_sha256 is None:
-            from snn_cl.assets import file_sha256
-
-            self._weights_sha256 = file_sha256(self.weights_path)
-        return self._weights_sha256
+        return self._file_sha256(self.weights_path)
 
     def config(self) -> dict:
         return {

@@ -216,8 +216,6 @@ class YOLOOracle(PersonOracle):
             self.net = self._read_darknet(text)
         self._check_class_count(self.n_classes)
         self._output_names = list(self.net.getUnconnectedOutLayersNames())
-        self._weights_sha256 = None
-        self._cfg_sha256 = None
 
     # ------------------------------------------------------------------ loading
     def _read_darknet(self, text: str):
@@ -311,20 +309,12 @@ class YOLOOracle(PersonOracle):
 
     # ------------------------------------------------------------------ identity
     def weights_sha256(self) -> str:
-        if self._weights_sha256 is None:
-            from snn_cl.assets import file_sha256
-
-            self._weights_sha256 = file_sha256(self.weights_path)
-        return self._weights_sha256
+        return self._file_sha256(self.weights_path)
 
     def config(self) -> dict:
-        if self._cfg_sha256 is None and self.cfg_path is not None:
-            from snn_cl.assets import file_sha256
-
-            self._cfg_sha256 = file_sha256(self.cfg_path)
         return {
             "format": self.format,
-            "cfg_sha256": self._cfg_sha256,
+            "cfg_sha256": None if self.cfg_path is None else self._file_sha256(self.cfg_path),
             "person_class": self.person_class,
             "input_size": list(self.input_size),
             "conf_threshold": self.conf_threshold,
