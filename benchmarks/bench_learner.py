@@ -74,7 +74,8 @@ def vtest_drone_steps(sequence: int, first: int, n_steps: int, grid_config):
             break
         frame = frames.get(k, frames.get(held) if k == first else None)
         label = None if frame is None else label_map(data.boxes[frame], (cfg.height, cfg.width), cfg.kernel_size,
-                                                     cfg.stride, geometry=cfg.label_geometry)
+                                                     cfg.stride, geometry=cfg.label_geometry,
+                                                     rule=cfg.label_rule)
         out.append((s, label))
     return out
 

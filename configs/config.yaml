@@ -13,7 +13,7 @@ defaults:
   - eval: paper
   - _self_
 
-seed: 0
+seeds: [0]               # learner seeds: a list, or a count n for 0..n-1 (10 seeds: ~10x the learning time)
 threads: null            # torch CPU threads (null: chosen from the machine's load, snn_cl.runtime)
 prepare_workers: 3       # vtest-drone: processes that build and label the sequences at once (1: lazily, in turn)
 max_steps: null          # per sequence (null = whole sequences); for quick checks

@@ -78,6 +78,7 @@ def fold_diagnostics(run: Path, fold: int, config: dict) -> dict:
     H, W = att.shape[1:]
     l, d = int(model["kernel_size"]), int(model["stride"])
     geometry = str(config["learner"].get("label_geometry", "receptive"))
+    rule = str(config["learner"].get("label_rule", "centre"))
     maps = {
         "snn": att,
         "snn_max_norm": att / np.maximum(att.max(axis=(1, 2), keepdims=True), 1e-12),
@@ -86,7 +87,7 @@ def fold_diagnostics(run: Path, fold: int, config: dict) -> dict:
     pooled = F.avg_pool2d(torch.from_numpy(den)[:, None], l, d)
     pooled = pooled / pooled.amax(dim=(2, 3), keepdim=True).clamp_min(1e-12)
     maps["density_on_grid"] = attention_to_input(pooled, (H, W), l, d, geometry=geometry)[:, 0].numpy()
-    labels = torch.stack([label_map(b, (H, W), l, d, geometry=geometry) for b in boxes])
+    labels = torch.stack([label_map(b, (H, W), l, d, geometry=geometry, rule=rule) for b in boxes])
     maps["label_grid"] = attention_to_input(labels[:, None], (H, W), l, d, geometry=geometry)[:, 0].numpy()
     inside = _inside_mask(att.shape, boxes)
     row = {"test_frames": len(boxes), "boxes": int(data["box_counts"].sum()),

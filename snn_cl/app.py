@@ -11,6 +11,7 @@ is checked before any work; a bad one fails with a message naming its key.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import hydra
@@ -18,19 +19,39 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from snn_cl._validation import Check, Interval, IntList, NoneOr, Options, check_value
+from snn_cl.eval.settings import EVAL_CONSTRAINTS
+from snn_cl.events.types import SensorSize
+from snn_cl.learn.protocol import seed_list
+
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
-# LearnerConfig field -> config key
-_MODEL_KEYS = {"kernel_size": "model.kernel_size", "stride": "model.stride", "n_kernels": "model.n_kernels",
-               "eta1": "model.eta1", "init_std": "model.init_std", "tau_mem": "model.lif.tau_mem",
-               "v_th": "model.lif.v_th", "tau_syn": "model.psc.tau_syn", "readout_kernel": "model.readout_kernel",
-               "window_steps": "model.window_steps", "fused": "model.fused",
-               "sparse_kernels": "model.sparse_kernels"}
-_LEARNER_FIELDS = ("lambda_u", "lambda_s", "unsupervised", "stdp_mode", "gamma", "theta_th", "lr", "td_loss",
-                   "v_gain", "readout_every", "scaler_momentum", "scaler_adapts_in_eval", "label_geometry", "eta2",
-                   "weight_decay", "decay_mode", "a_plus", "a_minus", "tau_plus", "tau_minus", "freeze_phi")
-_KEYS = {**_MODEL_KEYS, **{f: f"learner.{f}" for f in _LEARNER_FIELDS}, "seed": "seed", "dt": "data.dt_us",
-         "height": "data (input height)", "width": "data (input width)"}
+# config key -> LearnerConfig field; the constraint of each is the library's own (LEARNER_CONSTRAINTS)
+LEARNER_KEYS = {
+    "model.kernel_size": "kernel_size", "model.stride": "stride", "model.n_kernels": "n_kernels",
+    "model.eta1": "eta1", "model.init_std": "init_std", "model.lif.tau_mem": "tau_mem", "model.lif.v_th": "v_th",
+    "model.psc.tau_syn": "tau_syn", "model.readout_kernel": "readout_kernel", "model.window_steps": "window_steps",
+    "model.fused": "fused", "model.sparse_kernels": "sparse_kernels",
+    **{f"learner.{name}": name for name in (
+        "lambda_u", "lambda_s", "unsupervised", "stdp_mode", "gamma", "theta_th", "lr", "td_loss", "v_gain",
+        "readout_every", "scaler_momentum", "scaler_adapts_in_eval", "label_geometry", "label_rule", "eta2",
+        "weight_decay", "decay_mode", "a_plus", "a_minus", "tau_plus", "tau_minus", "freeze_phi")},
+}
+_COUNT, _FLAG = Interval(int, 1, None), Options((True, False))
+#: the app's own values (the data and run settings), checked the same way
+APP_CONSTRAINTS = {
+    "seeds": Check(lambda v: bool(seed_list(v)), "a count >= 1 or a list of distinct integers >= 0"),
+    "threads": NoneOr(_COUNT), "prepare_workers": _COUNT, "max_steps": NoneOr(_COUNT), "progress": _FLAG,
+    "log_every": _COUNT, "image_every": _COUNT, "checkpoint_every": _COUNT, "tensorboard": _FLAG,
+    "data.kind": Options(("vtest_drone", "synthetic", "recording")),
+    "data.downsample": _COUNT, "data.dt_us": _COUNT,
+    "data.emulator": Options(("davis346", "textbook")),
+    "data.trajectory_seeds": NoneOr(IntList(0)),
+    "data.duration_s": Interval(float, 0.0, None, closed="neither"), "data.n_people": Interval(int, 0, None),
+    "data.sort": _FLAG,
+    "eval.label_source": Options(("auto", "oracle", "ground_truth")),
+    **{f"eval.{name}": c for name, c in EVAL_CONSTRAINTS.items()},
+}
 
 
 class ConfigError(ValueError):
@@ -41,82 +62,72 @@ def _input_size(data: DictConfig) -> tuple[int, int] | None:
     """(H, W) of the network input for data whose sensor is known without reading it."""
     factor = int(data.downsample)
     if data.kind == "vtest_drone":
-        return 260 // factor, 346 // factor
-    if data.kind == "synthetic":
+        from snn_cl.data import VtestDroneParams
+
+        sensor = VtestDroneParams().sensor_size
+    elif data.kind == "synthetic":
         from snn_cl.data.synthetic import SyntheticParams
 
         p = SyntheticParams()
-        return p.sensor_height // factor, p.sensor_width // factor
-    return None
+        sensor = SensorSize(p.sensor_width, p.sensor_height)
+    else:
+        return None
+    return sensor.height // factor, sensor.width // factor
 
 
-def learner_config(cfg: DictConfig, input_size: tuple[int, int]):
-    """The :class:`~snn_cl.learn.LearnerConfig` of a run; a bad value raises :class:`ConfigError` naming its key."""
+def learner_config(cfg: DictConfig, input_size: tuple[int, int], seed: int = 0):
+    """The :class:`~snn_cl.learn.LearnerConfig` of a run for ``seed``; a bad value raises
+    :class:`ConfigError` naming its key."""
     from snn_cl.learn import LearnerConfig
 
-    values = {f: OmegaConf.select(cfg, key) for f, key in _MODEL_KEYS.items()}
-    values.update({f: cfg.learner[f] for f in _LEARNER_FIELDS})
-    values.update(seed=int(cfg.seed), dt=int(cfg.data.dt_us) / 1e6, height=int(input_size[0]),
-                  width=int(input_size[1]))
+    values = {name: OmegaConf.select(cfg, key) for key, name in LEARNER_KEYS.items()}
+    height, width = int(input_size[0]), int(input_size[1])
+    if values["kernel_size"] > min(height, width):
+        raise ConfigError(f"config key model.kernel_size: expected at most the input's smaller side "
+                          f"({height}x{width} after data.downsample), got {values['kernel_size']}")
     try:
-        return LearnerConfig(**values)
+        return LearnerConfig(**values, seed=int(seed), dt=int(cfg.data.dt_us) / 1e6, height=height, width=width)
+    except ValueError as exc:  # every single value was checked by its key: this is a bug, not a typo
+        raise ConfigError(f"config: {exc}") from None
+
+
+def _check_key(cfg: DictConfig, key: str, constraint) -> None:
+    if OmegaConf.select(cfg, key, default="__missing__") == "__missing__":
+        return  # a key this data kind does not have
+    try:
+        check_value(f"config key {key}", OmegaConf.select(cfg, key), constraint)
     except ValueError as exc:
-        text = str(exc)
-        for field_name, key in sorted(_KEYS.items(), key=lambda kv: -len(kv[0])):
-            if f"LearnerConfig.{field_name} " in text:
-                raise ConfigError(f"config key {key}: {text}") from None
-        raise ConfigError(f"config: {text}") from None
+        raise ConfigError(str(exc)) from None
 
 
 def check_config(cfg: DictConfig) -> None:
-    """Refuse, before any work, values that cannot work (naming the key)."""
+    """Refuse, before any work, values that cannot work (naming the key): each value against its
+    constraint (the library's own for the learner and the scorer), then the values that depend on
+    each other."""
     from snn_cl.labels.registry import oracle_names
+    from snn_cl.learn.detector import LEARNER_CONSTRAINTS
 
+    for key, name in LEARNER_KEYS.items():
+        _check_key(cfg, key, LEARNER_CONSTRAINTS[name])
+    for key, constraint in APP_CONSTRAINTS.items():
+        _check_key(cfg, key, constraint)
+    _check_key(cfg, "oracle.name", Options(tuple(oracle_names())))
     data = cfg.data
-    if data.kind not in ("vtest_drone", "synthetic", "recording"):
-        raise ConfigError(f"config key data.kind: expected vtest_drone, synthetic or recording, got {data.kind!r}")
-    for key in ("downsample", "dt_us"):
-        value = data[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ConfigError(f"config key data.{key}: expected an integer >= 1, got {value!r}")
     sequences = list(data.sequences)
     if not sequences:
         raise ConfigError("config key data.sequences: expected at least one sequence")
     for i, fold in enumerate(data.folds):
-        if len(fold) != 2 or any(not isinstance(k, int) or not 0 <= k < len(sequences) for k in fold):
+        if len(fold) != 2 or any(isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(sequences)
+                                 for k in fold):
             raise ConfigError(f"config key data.folds[{i}]: expected [learn, test] indices into data.sequences "
                               f"(0..{len(sequences) - 1}), got {list(fold)!r}")
     if data.kind == "vtest_drone":
         if any(s not in (0, 1, 2) for s in sequences):
             raise ConfigError(f"config key data.sequences: vtest-drone has sequences 0, 1, 2, got {sequences!r}")
-        if data.emulator not in ("davis346", "textbook"):
-            raise ConfigError(f"config key data.emulator: expected davis346 or textbook, got {data.emulator!r}")
-    if data.kind == "synthetic" and not float(data.duration_s) > 0:
-        raise ConfigError(f"config key data.duration_s: expected a duration > 0 s, got {data.duration_s!r}")
-    if cfg.oracle.name not in oracle_names():
-        raise ConfigError(f"config key oracle.name: unknown oracle {cfg.oracle.name!r}; expected one of "
-                          f"{oracle_names()}")
-    ev = cfg.eval
-    if not float(ev.eps) > 0:
-        raise ConfigError(f"config key eval.eps: expected eps > 0, got {ev.eps!r}")
-    if not (isinstance(ev.min_samples, int) and ev.min_samples >= 1):
-        raise ConfigError(f"config key eval.min_samples: expected an integer >= 1, got {ev.min_samples!r}")
-    if not (isinstance(ev.n_thresholds, int) and ev.n_thresholds >= 2):
-        raise ConfigError(f"config key eval.n_thresholds: expected an integer >= 2, got {ev.n_thresholds!r}")
-    if ev.match_method not in ("centroid", "iou"):
-        raise ConfigError(f"config key eval.match_method: expected centroid or iou, got {ev.match_method!r}")
-    if ev.assignment not in ("greedy", "optimal"):
-        raise ConfigError(f"config key eval.assignment: expected greedy or optimal, got {ev.assignment!r}")
-    if ev.label_source not in ("auto", "oracle", "ground_truth"):
-        raise ConfigError(f"config key eval.label_source: expected auto, oracle or ground_truth, got "
-                          f"{ev.label_source!r}")
-    for key in ("log_every", "image_every", "checkpoint_every"):
-        if not (isinstance(cfg[key], int) and cfg[key] >= 1):
-            raise ConfigError(f"config key {key}: expected an integer >= 1, got {cfg[key]!r}")
-    if cfg.threads is not None and not (isinstance(cfg.threads, int) and cfg.threads >= 1):
-        raise ConfigError(f"config key threads: expected null or an integer >= 1, got {cfg.threads!r}")
-    if not (isinstance(cfg.prepare_workers, int) and cfg.prepare_workers >= 1):
-        raise ConfigError(f"config key prepare_workers: expected an integer >= 1, got {cfg.prepare_workers!r}")
+        trajectories = data.get("trajectory_seeds")
+        if trajectories is not None and len(trajectories) != len(sequences):
+            raise ConfigError(f"config key data.trajectory_seeds: expected one seed per entry of data.sequences "
+                              f"({len(sequences)}), got {list(trajectories)!r}")
     size = _input_size(data)
     if size is not None:
         learner_config(cfg, size)
@@ -142,13 +153,15 @@ def sequence_loaders(cfg: DictConfig) -> dict:
     loaders = {}
     for i, item in enumerate(data.sequences):
         if data.kind == "vtest_drone":
-            def load(index=int(item)):
+            trajectories = data.get("trajectory_seeds")
+
+            def load(index=int(item), trajectory=None if trajectories is None else int(trajectories[i])):
                 from snn_cl.data import VtestDroneParams, load_vtest_drone
                 from snn_cl.events.emulator import EmulatorParams
 
                 params = VtestDroneParams() if data.emulator == "davis346" else VtestDroneParams(emulator=EmulatorParams())
                 return load_vtest_drone(index, cache_dir=data.get("cache_dir"), params=params, progress=progress,
-                                        oracle=oracle())
+                                        oracle=oracle(), trajectory_seed=trajectory)
         elif data.kind == "synthetic":
             def load(seed=int(item)):
                 from snn_cl.data import make_synthetic_sequence
@@ -218,12 +231,14 @@ def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
     """Run the configured protocol, writing into ``out_dir``; returns the metrics dict."""
-    from snn_cl.learn import ContinualDetector, EvalSettings, run_protocol
+    from dataclasses import replace
+
+    from snn_cl.eval import EvalSettings
+    from snn_cl.learn import ContinualDetector, run_protocol
 
     check_config(cfg)
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
-    torch.manual_seed(int(cfg.seed))
     if bool(cfg.model.get("fused", False)) or bool(cfg.model.get("sparse_kernels", False)):
         # the first run on a machine compiles the C++ kernels (~30-40 s): do it while the first
         # sequence is built and labelled instead of at the first learning step
@@ -239,48 +254,40 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         size = (first.sensor_size.height // f, first.sensor_size.width // f)
     learner = learner_config(cfg, size)
     ev = cfg.eval
-    settings = EvalSettings(float(ev.eps), int(ev.min_samples), int(ev.n_thresholds), str(ev.match_method),
-                            str(ev.assignment))
+    settings = EvalSettings(**{name: ev[name] for name in EVAL_CONSTRAINTS})
     return run_protocol(
-        loaders, [tuple(f) for f in cfg.data.folds], lambda: ContinualDetector(learner), out_dir,
-        settings=settings, downsample=int(cfg.data.downsample), dt_us=int(cfg.data.dt_us),
-        label_source=str(ev.label_source), progress=bool(cfg.progress), tensorboard=bool(cfg.tensorboard),
-        checkpoint_every=int(cfg.checkpoint_every), max_steps=cfg.max_steps, log_every=int(cfg.log_every),
-        image_every=int(cfg.image_every), config=OmegaConf.to_container(cfg, resolve=True),
-        seeds={"seed": int(cfg.seed), "sequences": list(cfg.data.sequences)},
+        loaders, [tuple(f) for f in cfg.data.folds], lambda seed: ContinualDetector(replace(learner, seed=seed)),
+        out_dir, seeds=seed_list(cfg.seeds), settings=settings, downsample=int(cfg.data.downsample),
+        dt_us=int(cfg.data.dt_us), label_source=str(ev.label_source), progress=bool(cfg.progress),
+        tensorboard=bool(cfg.tensorboard), checkpoint_every=int(cfg.checkpoint_every), max_steps=cfg.max_steps,
+        log_every=int(cfg.log_every), image_every=int(cfg.image_every),
+        config=OmegaConf.to_container(cfg, resolve=True),
     )
 
 
-def dictionary_figure(phi: torch.Tensor, channels: int, kernel: int, n: int = 32):
-    """A matplotlib figure of the first ``n`` atoms of Phi, ON minus OFF weights per pixel."""
-    from matplotlib.figure import Figure
-
-    atoms = phi.detach().cpu().t().reshape(-1, channels, kernel, kernel)
-    img = atoms[:, -1] - atoms[:, 0] if channels == 2 else atoms.sum(1)
-    n = min(n, img.shape[0])
-    cols = 8
-    rows = (n + cols - 1) // cols
-    fig = Figure(figsize=(cols * 1.2, rows * 1.2))
-    axes = fig.subplots(rows, cols)
-    for k, ax in enumerate(np.atleast_1d(axes).ravel()):
-        ax.axis("off")
-        if k < n:
-            v = float(img[k].abs().max()) or 1.0
-            ax.imshow(img[k].numpy(), cmap="seismic", vmin=-v, vmax=v)
-    fig.suptitle("Phi atoms (ON - OFF)")
-    return fig
+def _interval(summary: dict) -> str:
+    if summary["ci_low"] is None:
+        return f"{summary['mean']:.3f}"
+    return f"{summary['mean']:.3f} [{summary['ci_low']:.3f}, {summary['ci_high']:.3f}]"
 
 
 def summary_lines(metrics: dict) -> list[str]:
-    """What the main job prints: peak F1 per fold and averaged, SNN and reference, and the plots."""
-    lines = []
+    """What the main job prints: peak F1 per fold and of the 3-fold averaged curve, SNN and
+    reference, as means over seeds with 95 % intervals (Student t), the paired difference, the plots."""
+    n = len(metrics["seeds"])
+    over = f"mean of {n} seeds [95 % interval]" if n > 1 else f"1 seed ({metrics['seeds'][0]}): no interval"
+    lines = [f"peak F1, {over}:"]
     for i, row in enumerate(metrics["folds"]):
-        lines.append(f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: peak F1 SNN "
-                     f"{row['snn_peak_f1']:.3f}, event-density reference {row['density_peak_f1']:.3f}")
-    lines.append(f"averaged PR curve: peak F1 SNN {metrics['snn_peak_f1']:.3f}, event-density reference "
-                 f"{metrics['density_peak_f1']:.3f}")
+        lines.append(f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: SNN "
+                     f"{_interval(row['snn'])}, event-density reference {_interval(row['density'])}")
+    summary = metrics["summary"]
+    lines.append(f"averaged PR curve: SNN {_interval(summary['snn'])}, event-density reference "
+                 f"{_interval(summary['density'])}, SNN - reference (paired) {_interval(summary['difference'])}")
     lines.append(f"PR plot: {metrics['plots']['pr']}")
-    lines.extend(f"montage: {m}" for m in metrics["plots"]["montages"])
+    montages = metrics["plots"]["montages"]
+    lines.extend(f"montage: {m}" for m in montages[:3])
+    if len(montages) > 3:
+        lines.append(f"... and {len(montages) - 3} more montages (one per seed and fold)")
     return lines
 
 
@@ -289,7 +296,11 @@ def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    metrics = run(cfg, out_dir)
+    try:
+        metrics = run(cfg, out_dir)
+    except ConfigError as exc:  # one line naming the key, not a traceback; nothing was learned or written
+        print(f"snn-cl-run: {exc}", file=sys.stderr)
+        sys.exit(2)
     print("\n".join(summary_lines(metrics)))
     print(f"metrics: {out_dir / 'metrics.json'}")
 

@@ -146,13 +146,16 @@ def test_torch_input_equals_numpy():
     assert detect(torch.tensor(values, dtype=torch.float64), 0.4) == detect(values, 0.4)
 
 
-def test_min_samples_above_2_runs_on_sklearn_only():
+def test_min_samples_above_2_runs_on_sklearn():
     values = smooth_map(5)
+    # the fast path is exact only for min_samples <= 2: asked for by name it refuses, "auto" (the
+    # default) hands the job to scikit-learn
     with pytest.raises(ValueError, match="min_samples <= 2.*method='sklearn'"):
-        detect(values, 0.5, min_samples=3)
+        detect(values, 0.5, min_samples=3, method="fast")
     with pytest.raises(ValueError, match="min_samples <= 2"):
         detect_sweep(values, [0.5], min_samples=3)
-    points, labels = cluster_points(values, 0.5, min_samples=4, method="sklearn")
+    assert detect(values, 0.5, min_samples=3) == detect(values, 0.5, min_samples=3, method="sklearn")
+    points, labels = cluster_points(values, 0.5, min_samples=4)
     np.testing.assert_array_equal(labels, sklearn_labels(values >= 0.5, 5.0, 4)[1])
 
 

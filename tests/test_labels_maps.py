@@ -11,7 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from snn_cl.events import SensorSize
-from snn_cl.labels import attention_to_input, cell_centres, label_map, scale_boxes
+from snn_cl.labels import attention_to_input, boxes_without_cells, cell_centres, label_map, scale_boxes
 
 SMALL = dict(input_size=(40, 50), kernel_size=10, stride=5)
 
@@ -158,3 +158,52 @@ def test_bad_inputs_are_refused_with_clear_messages():
         attention_to_input(torch.zeros(21, 29, dtype=torch.int64))
     with pytest.raises(ValueError, match="scale_boxes: expected from_size height to be a positive int"):
         scale_boxes([[0, 0, 1, 1]], (0, 346), (130, 173))
+
+
+# boxes in the border band the receptive fields' centres (15..115 rows, 15..155 columns at 130 x 173)
+# do not reach: every side, every corner, and one narrower than the 5-px spacing in the middle
+BAND_BOXES = {
+    "top": [60.0, 0.0, 75.0, 12.0], "bottom": [60.0, 118.0, 75.0, 130.0],
+    "left": [0.0, 40.0, 13.0, 80.0], "right": [158.0, 40.0, 173.0, 80.0],
+    "top-left": [0.0, 0.0, 12.0, 12.0], "top-right": [161.0, 0.0, 173.0, 11.0],
+    "bottom-left": [0.0, 120.0, 10.0, 130.0], "bottom-right": [165.0, 122.0, 173.0, 130.0],
+    "thin": [51.0, 52.0, 54.0, 58.0],
+}
+
+
+@pytest.mark.parametrize("where", sorted(BAND_BOXES))
+def test_every_box_rule_gives_band_people_the_cells_whose_receptive_fields_hold_them(where):
+    box = np.array([BAND_BOXES[where]])
+    assert label_map(box).sum() == 0  # the centre rule shows the learner nobody here
+    assert boxes_without_cells(box).tolist() == [True]
+    y = label_map(box, rule="every_box")
+    assert boxes_without_cells(box, rule="every_box").tolist() == [False]
+    rows, cols = np.nonzero(y.numpy())
+    assert len(rows) >= 1
+    x1, y1, x2, y2 = box[0]
+    # each cell set is the nearest one to the box's centre along the axis the box missed, and its
+    # 30 x 30 receptive field [5i, 5i + 30) overlaps the box
+    for i, j in zip(rows, cols):
+        assert 5 * i < y2 and 5 * i + 30 > y1 and 5 * j < x2 and 5 * j + 30 > x1
+    centres_r, centres_c = cell_centres((130, 173))
+    assert set(rows) == {int(np.abs(centres_r - (y1 + y2) / 2).argmin())} or (centres_r[rows] >= y1).all()
+    assert set(cols) == {int(np.abs(centres_c - (x1 + x2) / 2).argmin())} or (centres_c[cols] >= x1).all()
+
+
+def test_every_box_rule_keeps_the_centre_cells_of_boxes_that_hold_some():
+    inner = np.array([[40.0, 30.0, 80.0, 100.0]])
+    assert torch.equal(label_map(inner, rule="every_box"), label_map(inner))
+    # a wide person in the top band: all columns its centres cover, in the top row of cells
+    wide = np.array([[40.0, 2.0, 80.0, 12.0]])
+    y = label_map(wide, rule="every_box")
+    rows, cols = np.nonzero(y.numpy())
+    assert set(rows) == {0}
+    assert sorted(set(cols)) == [j for j in range(29) if 40 <= 5 * j + 15 < 80]
+
+
+def test_every_box_rule_gives_nothing_to_a_box_outside_the_image():
+    outside = np.array([[-20.0, 10.0, -5.0, 40.0], [180.0, 10.0, 200.0, 40.0]])
+    assert label_map(outside, rule="every_box").sum() == 0
+    assert boxes_without_cells(outside, rule="every_box").tolist() == [True, True]
+    with pytest.raises(ValueError, match="rule 'centre' or 'every_box'"):
+        label_map(outside, rule="nearest")

@@ -3,6 +3,7 @@
 kind: vtest_drone
 sequences: [0, 1, 2]          # frames 0-264, 265-529, 530-794
 folds: [[0, 1], [1, 2], [2, 0]]   # the paper's 3 folds: learn -> test
+trajectory_seeds: null        # null: the benchmark's drone trajectories (seeds 0, 1, 2); data=vtest_drone_tune flies others
 emulator: davis346            # davis346 (calibrated preset) or textbook (the emulator's defaults)
 cache_dir: null               # default: snn_cl.data.default_cache_dir()
 downsample: 2

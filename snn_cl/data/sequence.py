@@ -49,7 +49,9 @@ __all__ = [
     "LABEL_SOURCES",
     "Sequence",
     "SequenceFileError",
+    "WALL_CLOCK_KEYS",
     "canonical_json",
+    "comparable_metadata",
     "content_hash",
     "default_cache_dir",
     "load_or_build",
@@ -67,6 +69,18 @@ FORMAT_VERSION = 2
 READABLE_FORMAT_VERSIONS = (1, 2)
 #: What :meth:`Sequence.label_boxes` can return.
 LABEL_SOURCES = ("oracle", "ground_truth")
+#: Metadata entries that are wall-clock measurements (how long a build or an oracle took): kept for
+#: the record, never part of what :meth:`Sequence.content_digest` and ``==`` compare
+WALL_CLOCK_KEYS = frozenset({"build_time_s", "ms_per_frame"})
+
+
+def comparable_metadata(value):
+    """``value`` (metadata) without its :data:`WALL_CLOCK_KEYS`, at any depth."""
+    if isinstance(value, dict):
+        return {k: comparable_metadata(v) for k, v in value.items() if k not in WALL_CLOCK_KEYS}
+    if isinstance(value, list):
+        return [comparable_metadata(v) for v in value]
+    return value
 
 
 class SequenceFileError(EventFileError):
@@ -363,7 +377,8 @@ class Sequence:
         """Exact equality of every field (arrays compared by dtype, shape and value)."""
         if not isinstance(other, Sequence):
             return NotImplemented
-        if self.sensor_size != other.sensor_size or self.name != other.name or self.metadata != other.metadata:
+        if self.sensor_size != other.sensor_size or self.name != other.name or \
+                comparable_metadata(self.metadata) != comparable_metadata(other.metadata):
             return False
         if not _same_array(self.events, other.events) or not _same_array(self.frame_times, other.frame_times):
             return False
@@ -376,6 +391,27 @@ class Sequence:
         return _same_box_lists(self.boxes, other.boxes) and _same_box_lists(self.oracle_boxes, other.oracle_boxes)
 
     __hash__ = None
+
+    def content_digest(self) -> str:
+        """sha256 (hex) of what a learner and a scorer read: name, sensor size, events, frame times
+        and frame maps, exact and oracle boxes, and the metadata less its wall-clock figures.
+
+        The RGB frames are left out (their only use downstream is the oracle boxes, which are in);
+        two builds of the same sequence with the same labels give the same digest.  About 0.1 s for
+        a 26-s vtest-drone sequence (12 M events).
+        """
+        digest = hashlib.sha256()
+        digest.update(canonical_json({"name": self.name, "sensor": [self.sensor_size.width, self.sensor_size.height],
+                                      "metadata": comparable_metadata(self.metadata)}).encode())
+        for array in (self.events, self.frame_times, self.frame_to_sensor, *_flat_boxes(self.boxes, 4),
+                      *_flat_boxes(self.oracle_boxes, 5)):
+            if array is None:
+                digest.update(b"none")
+                continue
+            a = np.ascontiguousarray(array)
+            digest.update(f"{a.dtype.descr}{a.shape}".encode())
+            digest.update(a)  # the raw buffer, no copy
+        return digest.hexdigest()
 
     def save(self, path) -> Path:
         """Write this sequence to the folder ``path`` atomically (see :func:`save_sequence`)."""

@@ -320,6 +320,7 @@ def load_vtest_drone(
     rebuild: bool = False,
     video=None,
     oracle="default",
+    trajectory_seed: int | None = None,
 ) -> Sequence:
     """Sequence ``index`` (0, 1, 2) of the benchmark, from the cache or built and cached, with its
     oracle boxes.
@@ -336,12 +337,24 @@ def load_vtest_drone(
         video: path of ``vtest.avi``.
         oracle: ``"default"`` (:func:`snn_cl.labels.registry.default_oracle`), another oracle
             name, a :class:`~snn_cl.labels.PersonOracle`, or ``None`` for no oracle boxes.
+        trajectory_seed: the drone's trajectory seed; ``None`` for the benchmark's
+            (:data:`VTEST_DRONE_SEEDS`).  Other seeds fly other trajectories over the same source
+            frames: the tuning split (``data=vtest_drone_tune``) uses them, so that defaults are
+            chosen on sequences the reported folds never see (docs/data.md).  Such a sequence is
+            named ``vtest-drone-<index>-t<seed>``.
     """
     index = _check_index(index)
     params = VtestDroneParams() if params is None else params
     frame_range, seed = VTEST_DRONE_SPLITS[index], VTEST_DRONE_SEEDS[index]
-    path = _vtest_path(video)
     name = f"vtest-drone-{index}"
+    if trajectory_seed is not None:
+        if isinstance(trajectory_seed, (bool, np.bool_)) or not isinstance(trajectory_seed, (int, np.integer)) \
+                or trajectory_seed < 0:
+            raise ValueError(f"trajectory_seed must be None or an integer >= 0, got {trajectory_seed!r}")
+        if int(trajectory_seed) != seed:
+            seed = int(trajectory_seed)
+            name = f"vtest-drone-{index}-t{seed}"
+    path = _vtest_path(video)
     build_params = _build_params(frame_range, seed, params, path)
     sequence = load_or_build(
         name, build_params,

@@ -8,9 +8,12 @@ from __future__ import annotations
 import importlib
 
 from .metrics import PRCurve, average_curves, box_attention_map, check_boxes, match, peak_f1, pr_curve
+from .stats import SeedSummary, mean_interval, paired_difference
+from .settings import EVAL_CONSTRAINTS, EvalSettings
 from .postprocess import Detection, DetectionTable, check_attention, cluster_points, detect, detect_sweep, grid_offsets
 
-_PLOTS = ("attention_figure", "attention_montage", "attention_montage_figure", "plot_pr_curves", "pr_curves_figure")
+_PLOTS = ("attention_figure", "attention_montage", "attention_montage_figure", "dictionary_figure", "plot_pr_curves",
+          "plot_seed_pr_curves", "pr_curves_figure", "seed_pr_curves_figure")
 
 
 def __getattr__(name):
@@ -22,5 +25,5 @@ def __getattr__(name):
 __all__ = [
     "Detection", "DetectionTable", "PRCurve", "average_curves", "box_attention_map", "check_attention",
     "check_boxes", "cluster_points", "detect", "detect_sweep", "grid_offsets", "match", "peak_f1", "pr_curve",
-    *_PLOTS,
+    "SeedSummary", "mean_interval", "paired_difference", "EvalSettings", "EVAL_CONSTRAINTS", *_PLOTS,
 ]

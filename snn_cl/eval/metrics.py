@@ -31,7 +31,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
-from .postprocess import (Detection, DetectionTable, _check_params, _check_thresholds, _sweep_tables,
+from .postprocess import (Detection, DetectionTable, _check_params, resolve_method, _check_thresholds, _sweep_tables,
                           _table_from_labels, check_attention, cluster_points)
 
 __all__ = [
@@ -259,7 +259,7 @@ def _iter_maps(caller: str, attention_maps):
 
 def pr_curve(attention_maps, boxes_per_map, thresholds=None, eps: float = 5.0, min_samples: int = 2,
              match_method: str = "centroid", *, assignment: str = "greedy", iou_threshold: float = 0.5,
-             method: str = "fast") -> PRCurve:
+             method: str = "auto") -> PRCurve:
     """Precision-recall over thresholds d_th for a sequence of attention maps (SPEC sec. 4).
 
     Args:
@@ -270,13 +270,15 @@ def pr_curve(attention_maps, boxes_per_map, thresholds=None, eps: float = 5.0, m
         thresholds: the d_th values, any order; default ``np.linspace(0, 1, 101)``.
         eps, min_samples: DBSCAN's parameters (the paper's 5 and 2).
         match_method, assignment, iou_threshold: as in :func:`match`.
-        method: ``"fast"`` (incremental exact sweep, :func:`~snn_cl.eval.detect_sweep`) or
+        method: ``"auto"`` (``"fast"`` for min_samples <= 2, else ``"sklearn"``), ``"fast"``
+            (incremental exact sweep, :func:`~snn_cl.eval.detect_sweep`) or
             ``"sklearn"`` (scikit-learn's DBSCAN at every threshold: the reference, slow).
 
     Returns:
         A :class:`PRCurve` with P and R from the totals over all maps at each threshold.
     """
     eps, min_samples = _check_params("pr_curve", eps, min_samples, method)
+    method = resolve_method(method, min_samples)
     _check_choice("pr_curve", "match_method", match_method, MATCH_METHODS)
     _check_choice("pr_curve", "assignment", assignment, ASSIGNMENTS)
     iou_threshold = _check_iou_threshold("pr_curve", iou_threshold)

@@ -27,8 +27,11 @@ __all__ = [
     "attention_montage",
     "attention_montage_figure",
     "montage_indices",
+    "dictionary_figure",
     "plot_pr_curves",
+    "plot_seed_pr_curves",
     "pr_curves_figure",
+    "seed_pr_curves_figure",
 ]
 
 #: The F1 values of the faint iso-F1 lines behind the curves.
@@ -58,11 +61,7 @@ def pr_curves_figure(curves: dict[str, PRCurve], title: str = "Precision vs. rec
             raise ValueError(f"pr_curves_figure: curves[{name!r}] is a {type(curve).__name__}, expected a PRCurve")
     figure = Figure(figsize=figsize, layout="constrained")
     ax = figure.add_subplot()
-    recall = np.linspace(0.01, 1.0, 200)
-    for f in ISO_F1:
-        r = recall[recall > f / 2]
-        ax.plot(r, f * r / (2 * r - f), color="0.85", lw=0.8, zorder=0)
-        ax.annotate(f"F1={f:g}", (1.0, f / (2 - f)), fontsize=7, color="0.6", ha="right", va="bottom")
+    _iso_f1_lines(ax)
     for name, curve in curves.items():
         i = curve.peak_index
         (line,) = ax.plot(curve.recall, curve.precision, lw=1.6,
@@ -79,6 +78,86 @@ def plot_pr_curves(curves: dict[str, PRCurve], path, title: str = "Precision vs.
     """Write :func:`pr_curves_figure` to ``path`` (format from its suffix; ``figsize`` inches x ``dpi``
     pixels, 600 x 500 by default) and return the path."""
     return _save(pr_curves_figure(curves, title, figsize), path, dpi)
+
+
+def _iso_f1_lines(ax) -> None:
+    recall = np.linspace(0.01, 1.0, 200)
+    for f in ISO_F1:
+        r = recall[recall > f / 2]
+        ax.plot(r, f * r / (2 * r - f), color="0.85", lw=0.8, zorder=0)
+        ax.annotate(f"F1={f:g}", (1.0, f / (2 - f)), fontsize=7, color="0.6", ha="right", va="bottom")
+
+
+def _precision_at(curve: PRCurve, recall: np.ndarray) -> np.ndarray:
+    """The curve's precision as a function of recall, linearly interpolated on ``recall`` (NaN
+    outside the recall the curve reaches)."""
+    order = np.argsort(curve.recall, kind="stable")
+    r, p = curve.recall[order], curve.precision[order]
+    out = np.interp(recall, r, p)
+    out[(recall < r[0]) | (recall > r[-1])] = np.nan
+    return out
+
+
+def seed_pr_curves_figure(curves: dict[str, list], title: str = "Precision vs. recall over seeds",
+                          figsize: tuple[float, float] = (6.0, 5.0), confidence: float = 0.95) -> Figure:
+    """For each name, the mean over seeds of the given curves (P and R averaged at each d_th) and a
+    band: the Student-t ``confidence`` interval over seeds of the precision at each recall (where
+    at least two seeds reach it).  The legend gives the seeds' mean peak F1 with its interval."""
+    from .metrics import average_curves
+    from .stats import mean_interval
+
+    if not isinstance(curves, dict) or not curves or any(not list(v) for v in curves.values()):
+        raise ValueError("seed_pr_curves_figure: expected a non-empty dict {name: [PRCurve per seed]}")
+    figure = Figure(figsize=figsize, layout="constrained")
+    ax = figure.add_subplot()
+    _iso_f1_lines(ax)
+    grid = np.linspace(0.0, 1.0, 201)
+    for name, per_seed in curves.items():
+        per_seed = list(per_seed)
+        mean = average_curves(per_seed)
+        peaks = mean_interval([peak_f1(c) for c in per_seed], confidence)
+        (line,) = ax.plot(mean.recall, mean.precision, lw=1.8,
+                          label=f"{name}: peak F1 {peaks.text()} over {peaks.n} seed(s)")
+        if len(per_seed) > 1:
+            from scipy.stats import t
+
+            p = np.stack([_precision_at(c, grid) for c in per_seed])
+            n = np.sum(~np.isnan(p), axis=0)
+            ok = n >= 2  # recall reached by at least two seeds
+            if ok.any():
+                q, n = p[:, ok], n[ok]
+                m, sd = np.nanmean(q, axis=0), np.nanstd(q, axis=0, ddof=1)
+                half = t.ppf(0.5 + confidence / 2, n - 1) * sd / np.sqrt(n)
+                ax.fill_between(grid[ok], m - half, m + half, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set(xlim=(0, 1.02), ylim=(0, 1.02), xlabel="recall", ylabel="precision", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    return figure
+
+
+def plot_seed_pr_curves(curves: dict[str, list], path, title: str = "Precision vs. recall over seeds",
+                        dpi: float = 100, figsize: tuple[float, float] = (6.0, 5.0)) -> Path:
+    """Write :func:`seed_pr_curves_figure` to ``path`` and return the path."""
+    return _save(seed_pr_curves_figure(curves, title, figsize), path, dpi)
+
+
+def dictionary_figure(phi, channels: int, kernel: int, n: int = 32) -> Figure:
+    """The first ``n`` atoms of Phi (``[channels * kernel * kernel, M]``), ON minus OFF weights per
+    pixel (the sum over channels for other channel counts)."""
+    atoms = phi.detach().cpu().t().reshape(-1, channels, kernel, kernel)
+    img = atoms[:, -1] - atoms[:, 0] if channels == 2 else atoms.sum(1)
+    n = min(n, img.shape[0])
+    cols = 8
+    rows = (n + cols - 1) // cols
+    fig = Figure(figsize=(cols * 1.2, rows * 1.2))
+    axes = fig.subplots(rows, cols)
+    for k, ax in enumerate(np.atleast_1d(axes).ravel()):
+        ax.axis("off")
+        if k < n:
+            v = float(img[k].abs().max()) or 1.0
+            ax.imshow(img[k].numpy(), cmap="seismic", vmin=-v, vmax=v)
+    fig.suptitle("Phi atoms (ON - OFF)")
+    return fig
 
 
 def _event_image(events, shape, what: str) -> np.ndarray:

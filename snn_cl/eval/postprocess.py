@@ -48,7 +48,7 @@ __all__ = [
     "grid_offsets",
 ]
 
-METHODS = ("fast", "sklearn")
+METHODS = ("auto", "fast", "sklearn")
 
 
 @dataclass(frozen=True)
@@ -122,6 +122,13 @@ def check_attention(attention, what: str = "attention") -> np.ndarray:
     if not np.all(np.isfinite(values)):
         raise ValueError(f"{what} must be finite, got {int(np.count_nonzero(~np.isfinite(values)))} NaN/inf values")
     return values
+
+
+def resolve_method(method: str, min_samples: int) -> str:
+    """``"auto"`` -> ``"fast"`` where the grid path is exact (min_samples <= 2), else ``"sklearn"``."""
+    if method == "auto":
+        return "fast" if min_samples <= 2 else "sklearn"
+    return method
 
 
 def _check_params(caller: str, eps, min_samples, method=None) -> tuple[float, int]:
@@ -222,16 +229,18 @@ def _fast_labels(mask: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
 
 
 def cluster_points(attention, threshold: float, eps: float = 5.0, min_samples: int = 2,
-                   method: str = "fast") -> tuple[np.ndarray, np.ndarray]:
+                   method: str = "auto") -> tuple[np.ndarray, np.ndarray]:
     """The point cloud of ``attention >= threshold`` and its DBSCAN labels.
 
     Returns ``(points, labels)``: ``points`` float64 ``[n, 2]`` pixel centres ``(x, y)`` of the
     pixels at or above ``threshold`` in row-major order, ``labels`` int64 ``[n]``, ``-1`` for noise,
     clusters numbered ``0, 1, ...`` by their first point, exactly as
     ``sklearn.cluster.DBSCAN(eps, min_samples=min_samples).fit_predict(points)`` (``method="sklearn"``
-    runs it; ``method="fast"`` is the exact grid path of the module docstring, min_samples <= 2).
+    runs it; ``method="fast"`` is the exact grid path of the module docstring, min_samples <= 2;
+    ``"auto"``, the default, takes the fast path where it is exact and scikit-learn elsewhere).
     """
     eps, min_samples = _check_params("cluster_points", eps, min_samples, method)
+    method = resolve_method(method, min_samples)
     values = check_attention(attention)
     mask = values >= _check_threshold("cluster_points", threshold)
     rows, cols = np.nonzero(mask)
@@ -275,14 +284,15 @@ def _sorted_table(x, y, boxes, score, mean_score, n_pixels) -> DetectionTable:
 
 
 def detect(attention, threshold: float, eps: float = 5.0, min_samples: int = 2,
-           method: str = "fast") -> list[Detection]:
+           method: str = "auto") -> list[Detection]:
     """Detections of one attention map at threshold ``d_th`` (paper sec. ``postprocess``).
 
     Args:
         attention: the attention map ``[H, W]`` (numpy or torch), finite.
         threshold: d_th; pixels with ``attention >= threshold`` form the point cloud.
         eps, min_samples: DBSCAN's parameters (the paper's 5 and 2).
-        method: ``"fast"`` (exact grid path, min_samples <= 2) or ``"sklearn"`` (the reference).
+        method: ``"auto"`` (the default: fast where exact), ``"fast"`` (exact grid path,
+            min_samples <= 2) or ``"sklearn"`` (the reference).
 
     Returns:
         One :class:`Detection` per cluster (noise points dropped), by descending ``score`` (the

@@ -53,10 +53,13 @@ import torch.nn.functional as F
 from snn_cl.events.types import SensorSize
 from snn_cl.nn.dlbp import patch_grid
 
-__all__ = ["GEOMETRIES", "cell_centres", "label_map", "attention_to_input", "scale_boxes"]
+__all__ = ["GEOMETRIES", "LABEL_RULES", "cell_centres", "label_map", "boxes_without_cells", "attention_to_input",
+           "scale_boxes"]
 
 #: the two ways of placing the grid's cells on the input (module docstring)
 GEOMETRIES = ("receptive", "proportional")
+#: which cells a box sets (:func:`label_map`)
+LABEL_RULES = ("centre", "every_box")
 
 
 def _positive_int(where, name, value):
@@ -120,8 +123,24 @@ def _as_boxes(where, boxes) -> np.ndarray:
     return b
 
 
+def _cells_of_boxes(b, rows, cols, height, width, rule):
+    """``(in_rows [k, D_x], in_cols [k, D_y])``: the rows and columns of cells each box sets."""
+    in_rows = (b[:, 1:2] <= rows) & (rows < b[:, 3:4])      # [k, D_x]
+    in_cols = (b[:, 0:1] <= cols) & (cols < b[:, 2:3])      # [k, D_y]
+    if rule == "every_box" and len(b):
+        # a box that holds no cell centre along an axis takes the cell nearest to its centre on that
+        # axis (of the box clipped to the image); a box wholly outside the image takes none
+        on_image = (b[:, 2] > 0) & (b[:, 0] < width) & (b[:, 3] > 0) & (b[:, 1] < height)
+        for inside, centres, lo, hi, size in ((in_rows, rows, 1, 3, height), (in_cols, cols, 0, 2, width)):
+            mid = (np.clip(b[:, lo], 0, size) + np.clip(b[:, hi], 0, size)) / 2
+            nearest = np.abs(mid[:, None] - centres[None, :]).argmin(axis=1)
+            empty = ~inside.any(axis=1) & on_image
+            inside[empty, nearest[empty]] = True
+    return in_rows, in_cols
+
+
 def label_map(boxes, input_size=(130, 173), kernel_size: int = 30, stride: int = 5,
-              geometry: str = "receptive", *, device=None) -> torch.Tensor:
+              geometry: str = "receptive", *, rule: str = "centre", device=None) -> torch.Tensor:
     """The label map ``y`` (section ``wherethresh``): float32 ``[D_x, D_y]``, 1 inside a box, 0 outside.
 
     Args:
@@ -131,18 +150,37 @@ def label_map(boxes, input_size=(130, 173), kernel_size: int = 30, stride: int =
         input_size: ``(H, W)`` of the network input (130, 173).
         kernel_size, stride: the SNN's l and d (30, 5), which set ``D_x x D_y`` (eq. ``dimension``).
         geometry: ``"receptive"`` or ``"proportional"`` (module docstring).
-
-    Cell ``(i, j)`` is 1 when its centre ``(y_c, x_c)`` satisfies ``x1 <= x_c < x2`` and
-    ``y1 <= y_c < y2`` for some box.
+        rule: ``"centre"``: cell ``(i, j)`` is 1 when its centre ``(y_c, x_c)`` satisfies
+            ``x1 <= x_c < x2`` and ``y1 <= y_c < y2`` for some box.  ``"every_box"``: the same, and
+            along each axis on which a box holds no cell centre (a person in the border band the
+            receptive fields' centres do not reach, rows < 15 or >= 115 and columns < 15 or >= 155
+            at the paper's sizes, or one narrower than the 5-px spacing), the box takes the row
+            (column) of cells nearest to its centre, so every person in the image has a cell whose
+            receptive field holds part of it (docs/model.md, "Labels for every person").
     """
     where = "label_map"
     height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)
+    if rule not in LABEL_RULES:
+        raise ValueError(f"{where}: expected rule 'centre' or 'every_box', got {rule!r}")
     b = _as_boxes(where, boxes)
     rows, cols = _centres(height, width, kernel_size, stride, geometry)
-    in_rows = (b[:, 1:2] <= rows) & (rows < b[:, 3:4])      # [k, D_x]
-    in_cols = (b[:, 0:1] <= cols) & (cols < b[:, 2:3])      # [k, D_y]
+    in_rows, in_cols = _cells_of_boxes(b, rows, cols, height, width, rule)
     inside = (in_rows[:, :, None] & in_cols[:, None, :]).any(axis=0)  # k = 0: all False
     return torch.from_numpy(inside.astype(np.float32)).to(device)
+
+
+def boxes_without_cells(boxes, input_size=(130, 173), kernel_size: int = 30, stride: int = 5,
+                        geometry: str = "receptive", *, rule: str = "centre") -> np.ndarray:
+    """bool ``[k]``: which boxes set no cell of the label map under ``rule`` (the people a learner is
+    never shown but the scorer counts)."""
+    where = "boxes_without_cells"
+    height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)
+    if rule not in LABEL_RULES:
+        raise ValueError(f"{where}: expected rule 'centre' or 'every_box', got {rule!r}")
+    b = _as_boxes(where, boxes)
+    in_rows, in_cols = _cells_of_boxes(b, *_centres(height, width, kernel_size, stride, geometry), height, width,
+                                       rule)
+    return ~(in_rows.any(axis=1) & in_cols.any(axis=1))
 
 
 def _interpolation_matrix(n_pixels, centres, dtype, device) -> torch.Tensor:

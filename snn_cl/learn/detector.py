@@ -30,13 +30,38 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
+from snn_cl._validation import Interval, NoneOr, Options, validate
 from snn_cl.labels.maps import attention_to_input
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
 from snn_cl.runtime import adapt_threads
 
-__all__ = ["LearnerConfig", "ContinualDetector"]
+__all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS"]
+
+_RATE = Interval(float, 0.0, 1.0)
+_NON_NEGATIVE = Interval(float, 0.0, None)
+_POSITIVE = Interval(float, 0.0, None, closed="neither")
+_COUNT = Interval(int, 1, None)
+_FLAG = Options((True, False))
+
+#: one constraint per LearnerConfig field (the app checks its config keys against the same objects)
+LEARNER_CONSTRAINTS = {
+    "lambda_u": _RATE, "lambda_s": _RATE,
+    "unsupervised": Options(("negative", "positive", "none")), "stdp_mode": Options(("trace", "rate")),
+    "gamma": _NON_NEGATIVE, "theta_th": _NON_NEGATIVE, "lr": _POSITIVE,
+    "readout_kernel": _COUNT, "window_steps": _COUNT,
+    "td_loss": Options(("sum", "mean")), "v_gain": _NON_NEGATIVE, "readout_every": Options(("step", "label")),
+    "scaler_momentum": NoneOr(Interval(float, 0.0, 1.0, closed="neither")), "scaler_adapts_in_eval": _FLAG,
+    "norm_eps": _POSITIVE, "label_geometry": Options(("receptive", "proportional")),
+    "label_rule": Options(("centre", "every_box")), "weight_decay": _NON_NEGATIVE,
+    "decay_mode": Options(("step", "bounded", "none")), "freeze_phi": _FLAG, "fused": _FLAG,
+    "sparse_kernels": _FLAG, "seed": Interval(int, 0, None),
+    "height": _COUNT, "width": _COUNT, "in_channels": _COUNT, "kernel_size": _COUNT, "stride": _COUNT,
+    "n_kernels": _COUNT, "eta1": _POSITIVE, "eta2": _POSITIVE, "v_th": _POSITIVE, "tau_mem": _POSITIVE,
+    "tau_syn": _POSITIVE, "a_plus": _NON_NEGATIVE, "a_minus": _NON_NEGATIVE, "tau_plus": _POSITIVE,
+    "tau_minus": _POSITIVE, "init_std": _POSITIVE, "dt": _POSITIVE,
+}
 
 
 @dataclass
@@ -66,6 +91,9 @@ class LearnerConfig:
         scaler_adapts_in_eval: keep updating the scaler's statistics at test time.
         norm_eps: epsilon of eq. ``norm`` for silent positions.
         label_geometry: ``"receptive"`` or ``"proportional"`` (snn_cl.labels.maps).
+        label_rule: ``"centre"`` (cells whose centre lies in a box) or ``"every_box"`` (also the
+            nearest cells of a box that holds no centre: people in the border band), see
+            :func:`snn_cl.labels.maps.label_map`.
         weight_decay: lambda_2 (0.002) of the per-step decay -eta_2 lambda_2 Phi.
         decay_mode: ``"step"``: ``-eta_2 lambda_2 Phi`` every step (the paper read literally; over a
             2-minute sequence it shrinks Phi to 0.09 of its init and the coding layer falls silent);
@@ -98,6 +126,7 @@ class LearnerConfig:
     scaler_adapts_in_eval: bool = False
     norm_eps: float = 1e-12
     label_geometry: str = "receptive"
+    label_rule: str = "centre"
     weight_decay: float = 0.002
     decay_mode: str = "step"
     freeze_phi: bool = False
@@ -124,34 +153,10 @@ class LearnerConfig:
     dt: float = 0.005
 
     def __post_init__(self):
-        for name in ("lambda_u", "lambda_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
-                raise ValueError(f"LearnerConfig.{name} must be in [0, 1], got {v!r}")
-        for name in ("gamma", "theta_th", "weight_decay", "v_gain"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"LearnerConfig.{name} must be a finite number >= 0, got {v!r}")
-        for name in ("lr", "eta1", "eta2", "v_th", "tau_mem", "tau_syn", "tau_plus", "tau_minus", "init_std", "dt"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"LearnerConfig.{name} must be a finite number > 0, got {v!r}")
-        choices = {"unsupervised": ("negative", "positive", "none"), "stdp_mode": ("trace", "rate"),
-                   "td_loss": ("sum", "mean"), "readout_every": ("step", "label"),
-                   "label_geometry": ("receptive", "proportional"), "decay_mode": ("step", "bounded", "none")}
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"LearnerConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("readout_kernel", "window_steps", "height", "width", "in_channels", "kernel_size", "stride",
-                     "n_kernels"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"LearnerConfig.{name} must be an integer >= 1, got {v!r}")
+        validate(self, LEARNER_CONSTRAINTS)
         if self.kernel_size > min(self.height, self.width):
-            raise ValueError(f"LearnerConfig.kernel_size ({self.kernel_size}) must not exceed the input "
-                             f"({self.height}x{self.width})")
-        if self.scaler_momentum is not None and not (0.0 < self.scaler_momentum < 1.0):
-            raise ValueError(f"LearnerConfig.scaler_momentum must be None or in (0, 1), got {self.scaler_momentum!r}")
+            raise ValueError(f"LearnerConfig.kernel_size: expected at most the input's smaller side "
+                             f"({self.height}x{self.width}), got {self.kernel_size}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -260,7 +265,8 @@ class ContinualDetector(nn.Module):
         from snn_cl.labels.maps import label_map
 
         cfg = self.config
-        return label_map(boxes, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride, geometry=cfg.label_geometry)
+        return label_map(boxes, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride, geometry=cfg.label_geometry,
+                         rule=cfg.label_rule)
 
     def attention_to_input(self, attention: torch.Tensor) -> torch.Tensor:
         """Attention ``[..., D_x, D_y]`` interpolated back to ``[..., H, W]`` with the labels' geometry."""

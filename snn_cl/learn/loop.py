@@ -14,6 +14,7 @@ same N_s-step window, normalised by its maximum: no learning), and the boxes to 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -148,11 +149,13 @@ def _phi_stats(detector: ContinualDetector) -> dict:
 def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2, dt_us: int = 5000,
                    label_source: str = "auto", progress: bool = True, writer=None, checkpoint: Path | None = None,
                    checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
-                   image_every: int = 1000, tag: str = "learn") -> LearnSummary:
+                   image_every: int = 1000, tag: str = "learn", fingerprint: str | None = None) -> LearnSummary:
     """Show ``sequence`` to ``detector`` once, in order, learning on line (see module docstring).
 
     With ``checkpoint`` set, the whole state is saved there atomically every ``checkpoint_every``
-    steps and at the end; if the file exists the run resumes from it.
+    steps and at the end; if the file exists the run resumes from it, unless ``fingerprint`` is
+    given and the checkpoint carries another one (a run of another configuration, code or data:
+    it is then ignored, with a one-line notice, and replaced).
     """
     from tqdm.auto import tqdm
 
@@ -164,8 +167,13 @@ def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2
     start, history = 0, {"loss": [], "pruned": [], "psi_frozen": [], "td_spikes": [], "coding": [], "steps": 0}
     phi_start = float(detector.snn.phi.norm())
     held = None  # index of the frame whose label is held
-    if checkpoint is not None and Path(checkpoint).exists():
-        ckpt = torch.load(checkpoint, weights_only=False)
+    ckpt = torch.load(checkpoint, weights_only=False) if checkpoint is not None and Path(checkpoint).exists() \
+        else None
+    if ckpt is not None and fingerprint is not None and ckpt["extra"].get("fingerprint") != fingerprint:
+        print(f"{tag}: {checkpoint} holds a run of another configuration, code or data: starting afresh",
+              file=sys.stderr, flush=True)
+        ckpt = None
+    if ckpt is not None:
         detector.load_checkpoint_state(ckpt["detector"])
         torch.set_rng_state(ckpt["torch_rng"])
         start, history, phi_start, held = ckpt["step"], ckpt["extra"]["history"], ckpt["extra"]["phi_start"], \
@@ -216,17 +224,19 @@ def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2
             boxes = data.boxes[held] if held is not None else np.zeros((0, 4))
             full = detector.attention_to_input(attention)
             writer.add_figure(f"{tag}/attention", attention_figure(full.numpy(), boxes, spikes.float().numpy()), k)
-            from snn_cl.app import dictionary_figure
+            from snn_cl.eval.plots import dictionary_figure
 
             writer.add_figure(f"{tag}/phi_atoms", dictionary_figure(detector.snn.phi, cfg.in_channels, cfg.kernel_size), k)
         if checkpoint is not None and (k + 1) % checkpoint_every == 0:
             _save_checkpoint(Path(checkpoint), detector, k + 1,
-                             {"history": history, "phi_start": phi_start, "held": held})
+                             {"history": history, "phi_start": phi_start, "held": held,
+                              "fingerprint": fingerprint})
     bar.close()
     done = max(start, min(n_steps, k + 1))
     wall = time.perf_counter() - t_wall
     if checkpoint is not None:
-        _save_checkpoint(Path(checkpoint), detector, done, {"history": history, "phi_start": phi_start, "held": held})
+        _save_checkpoint(Path(checkpoint), detector, done, {"history": history, "phi_start": phi_start, "held": held,
+                              "fingerprint": fingerprint})
     simulated = (done - start) * dt_us / 1e6
     mean = lambda key: float(np.mean(history[key])) if history[key] else None
     return LearnSummary(done, done - start, wall, simulated, simulated / wall if wall > 0 else None, mean("loss"),

@@ -1,28 +1,44 @@
-"""The paper's learn-on-one / test-on-another protocol (section ``expres``), with its references and outputs.
+"""The paper's learn-on-one / test-on-another protocol (section ``expres``), over seeds, with its
+reference and its outputs.
 
-For each fold ``(learn, test)`` a fresh :class:`ContinualDetector` is shown the learning sequence
-once, in order, then learning stops and the test sequence is run; at each test label time the
-attention map (interpolated back to H x W) and the **event-density reference** (events per pixel in
-the same N_s-step window, normalised; no learning) are scored by the same post-processing
-(threshold d_th + DBSCAN, :mod:`snn_cl.eval`). The averaged PR curve is the mean of the folds' P and R
-at each d_th (paper); the peak F1 is read off the averaged curve, and per fold.
+For each seed and each fold ``(learn, test)`` a fresh :class:`ContinualDetector` (initialised from
+that seed) is shown the learning sequence once, in order, then learning stops and the test sequence
+is run; at each test label time the attention map (interpolated back to H x W) and the
+**event-density reference** (events per pixel in the same N_s-step window, normalised; no learning)
+are scored by the same post-processing (threshold d_th + DBSCAN, :mod:`snn_cl.eval`).  Per seed,
+the averaged PR curve is the mean of the folds' P and R at each d_th (paper) and its peak F1 is that
+seed's 3-fold figure.  Over seeds, every figure is a mean with a 95 % Student-t interval, and SNN -
+reference a paired difference (:mod:`snn_cl.eval.stats`): one learning run's peak F1 moves by about
++-0.06 with a rounding-level change (docs/model.md), so a single seed is an anecdote.
 
 Outputs in ``out_dir`` (all written atomically; a rerun resumes):
 
-* ``fold<i>/checkpoint.pt`` — the learner's whole state while it learns (resume mid-sequence);
-* ``fold<i>/test.npz`` — the test maps, density maps and boxes (a finished fold is not rerun);
-* ``fold<i>/pr.png``, ``fold<i>/montage.png`` — the fold's PR curves and attention montage;
-* ``pr.png`` — the averaged curves of the SNN and of the reference, with the folds;
-* ``metrics.json`` — peak F1 (averaged and per fold, SNN and reference), P/R arrays, config,
-  code version, seeds;
+* ``seed<s>/fold<i>/checkpoint.pt`` — the learner's whole state while it learns (resume mid-sequence);
+* ``seed<s>/fold<i>/test.npz`` — the test maps, density maps and boxes;
+* ``seed<s>/fold<i>/learn.json`` — the learning run's summary;
+* ``seed<s>/fold<i>/pr.png``, ``montage.png`` — the fold's PR curves and attention montage;
+* ``pr.png`` — the seed-mean averaged curves of the SNN and of the reference with 95 % bands;
+* ``metrics.json`` — every (seed, fold) peak F1 of the SNN and the reference, each seed's
+  averaged-curve peak, means with intervals and the paired difference, P/R arrays, config, code
+  version, seeds;
 * ``tb/`` — TensorBoard scalars, attention figures, PR curves.
+
+**Results are keyed to what made them.**  Each of a fold's files carries a fingerprint: a sha256
+of the learner's whole configuration (seed included), the learning sequence's content digest
+(events, boxes, labels: :meth:`snn_cl.data.Sequence.content_digest`), the input settings
+(downsampling, dt, label source, step limit) and the digest of the package's source code
+(:func:`code_digest`); ``test.npz`` adds the test sequence's digest.  A file is reused only when its
+fingerprint matches; otherwise it is recomputed, with a one-line notice, and replaced.  Scores are
+always recomputed from ``test.npz``, so a change of the ``eval`` settings only rescores.
 """
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import subprocess
+import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -30,40 +46,30 @@ import numpy as np
 import torch
 
 from snn_cl._atomic import atomic_path
+from snn_cl.eval.settings import EvalSettings
 
 from .detector import ContinualDetector
 from .loop import TestResult, learn_sequence, test_sequence
 
-__all__ = ["EvalSettings", "run_protocol", "code_version", "PAPER_FOLDS"]
+__all__ = ["EvalSettings", "run_protocol", "code_version", "code_digest", "fold_fingerprints", "PAPER_FOLDS",
+           "seed_list"]
 
 #: the paper's 3 folds on three acquisitions: learn 0 -> test 1, 1 -> 2, 2 -> 0
 PAPER_FOLDS = ((0, 1), (1, 2), (2, 0))
-
-
-@dataclass(frozen=True)
-class EvalSettings:
-    """Post-processing and scoring (sections ``postprocess``, ``expres``)."""
-
-    eps: float = 5.0
-    min_samples: int = 2
-    n_thresholds: int = 101
-    match_method: str = "centroid"
-    assignment: str = "greedy"
-
-    @property
-    def thresholds(self) -> np.ndarray:
-        return np.linspace(0.0, 1.0, self.n_thresholds)
+_PACKAGE = Path(__file__).resolve().parents[1]
 
 
 def code_version() -> dict:
-    """The package version and, when run from a git checkout, the commit (and whether it is dirty)."""
+    """The package version, the source digest and, when run from a git checkout, the commit (and
+    whether it is dirty)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
         out = {"package": version("snn-cl")}
     except PackageNotFoundError:
         out = {"package": None}
-    root = Path(__file__).resolve().parents[2]
+    out["source_sha256"] = code_digest()
+    root = _PACKAGE.parent
     try:
         commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 timeout=10).stdout.strip()
@@ -75,7 +81,46 @@ def code_version() -> dict:
     return out
 
 
-def _save_test(path: Path, result: TestResult) -> None:
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """sha256 (hex) of the package's source files (``snn_cl/**/*.py`` and kernel sources), read once
+    per process: part of every result's fingerprint, so results of other code are never reused."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in _PACKAGE.rglob("*") if p.suffix in (".py", ".cpp", ".h") and p.is_file()):
+        digest.update(str(path.relative_to(_PACKAGE)).encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _sha256_json(value) -> str:
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def fold_fingerprints(learner: dict, learn_sequence_digest: str, test_sequence_digest: str,
+                      inputs: dict) -> tuple[str, str]:
+    """``(learn, test)`` fingerprints of one (seed, fold): see the module docstring."""
+    learn = _sha256_json({"learner": learner, "learn_sequence": learn_sequence_digest, "inputs": inputs,
+                          "code": code_digest()})
+    return learn, _sha256_json({"learn": learn, "test_sequence": test_sequence_digest})
+
+
+def seed_list(seeds) -> list[int]:
+    """``seeds`` as a list: an int ``n`` means ``0 .. n - 1``; a list is kept (distinct ints >= 0)."""
+    if isinstance(seeds, bool):
+        raise ValueError(f"seeds: expected a count >= 1 or a list of distinct integers >= 0, got {seeds!r}")
+    if isinstance(seeds, (int, np.integer)):
+        if seeds < 1:
+            raise ValueError(f"seeds: expected a count >= 1 or a list of distinct integers >= 0, got {seeds!r}")
+        return list(range(int(seeds)))
+    values = list(seeds)
+    if not values or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0 for v in values) \
+            or len(set(values)) != len(values):
+        raise ValueError(f"seeds: expected a count >= 1 or a list of distinct integers >= 0, got {seeds!r}")
+    return [int(v) for v in values]
+
+
+def _save_test(path: Path, result: TestResult, fingerprint: str) -> None:
     counts = np.array([len(b) for b in result.boxes], dtype=np.int64)
     flat = np.concatenate([np.asarray(b, dtype=np.float64).reshape(-1, 4) for b in result.boxes]) if counts.sum() \
         else np.zeros((0, 4))
@@ -84,10 +129,23 @@ def _save_test(path: Path, result: TestResult) -> None:
                             attention_cells=result.attention_cells, density=result.density, box_counts=counts,
                             boxes=flat, event_frames=result.event_frames,
                             real_time_factor=np.array(np.nan if result.real_time_factor is None
-                                                      else result.real_time_factor))
+                                                      else result.real_time_factor),
+                            fingerprint=np.array(fingerprint))
 
 
-def _load_test(path: Path) -> TestResult:
+def _stored_fingerprint(path: Path) -> str | None:
+    """The fingerprint a fold file carries (None: missing, unreadable, or from before fingerprints)."""
+    try:
+        if path.suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                return str(z["fingerprint"]) if "fingerprint" in z.files else None
+        return json.loads(path.read_text()).get("fingerprint")
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def load_test(path) -> TestResult:
+    """A fold's ``test.npz`` as a :class:`TestResult`."""
     with np.load(path, allow_pickle=False) as z:
         counts = z["box_counts"]
         boxes = np.split(z["boxes"], np.cumsum(counts)[:-1]) if len(counts) else []
@@ -108,22 +166,60 @@ def _add_pr_curve(writer, tag: str, curve, step: int = 0) -> None:
                             num_thresholds=n)
 
 
-def run_protocol(sequences: dict, folds, make_detector: Callable[[], ContinualDetector], out_dir, *,
-                 settings: EvalSettings = EvalSettings(), downsample: int = 2, dt_us: int = 5000,
+_LEARN_FIELDS = ("steps", "wall_s", "simulated_s", "real_time_factor", "mean_loss", "pruned_fraction",
+                 "psi_frozen_fraction", "td_spike_rate", "coding_rate", "phi_norm_start", "phi_norm_end")
+
+
+def _run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, inputs: dict,
+              progress: bool, writer, checkpoint_every: int, log_every: int, image_every: int, tag: str, detector):
+    """Learn and test one (seed, fold), or reuse its files when their fingerprints match."""
+    learn_key, test_key = fingerprints
+    test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
+    if test_file.exists():
+        if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
+            return load_test(test_file), json.loads(learn_file.read_text())
+        print(f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
+              file=sys.stderr, flush=True)
+        test_file.unlink()
+    torch.manual_seed(seed)  # every random draw of the (seed, fold) follows the seed
+    summary = learn_sequence(detector, learn_seq, progress=progress, writer=writer,
+                             checkpoint=fold_dir / "checkpoint.pt", checkpoint_every=checkpoint_every,
+                             log_every=log_every, image_every=image_every, tag=f"{tag}/learn", fingerprint=learn_key,
+                             **inputs)
+    learn_row = {k: getattr(summary, k) for k in _LEARN_FIELDS}
+    learn_row["fingerprint"] = learn_key
+    with atomic_path(learn_file) as tmp:
+        tmp.write_text(json.dumps(learn_row, indent=1))
+    result = test_sequence(detector, test_seq, progress=progress, **inputs)
+    _save_test(test_file, result, test_key)
+    return result, learn_row
+
+
+def _summaries(snn, ref) -> dict:
+    from snn_cl.eval.stats import mean_interval, paired_difference
+
+    return {"snn": mean_interval(snn).as_dict(), "density": mean_interval(ref).as_dict(),
+            "difference": paired_difference(snn, ref).as_dict()}
+
+
+def run_protocol(sequences: dict, folds, make_detector: Callable[[int], ContinualDetector], out_dir, *,
+                 seeds=(0,), settings: EvalSettings = EvalSettings(), downsample: int = 2, dt_us: int = 5000,
                  label_source: str = "auto", progress: bool = True, tensorboard: bool = True,
                  checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
-                 image_every: int = 1000, config: dict | None = None, seeds: dict | None = None) -> dict:
-    """Run the folds and write the outputs listed in the module docstring; returns the metrics dict.
+                 image_every: int = 1000, config: dict | None = None) -> dict:
+    """Run every (seed, fold) and write the outputs listed in the module docstring; returns the metrics dict.
 
     Args:
         sequences: ``{key: Sequence or zero-argument callable returning one}`` (callables are
             called once, when a fold first needs that sequence).
         folds: ``[(learn_key, test_key), ...]``.
-        make_detector: builds a fresh learner for each fold (same seed each time).
+        make_detector: ``make_detector(seed)`` builds a fresh learner initialised from ``seed``.
+        seeds: a list of seeds, or a count ``n`` for ``0 .. n - 1``.
     """
     from snn_cl.eval import average_curves, peak_f1, pr_curve
-    from snn_cl.eval.plots import attention_montage, plot_pr_curves
+    from snn_cl.eval.plots import attention_montage, plot_pr_curves, plot_seed_pr_curves
 
+    seeds = seed_list(seeds)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     writer = None
@@ -131,85 +227,100 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[], ContinualDe
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(log_dir=str(out_dir / "tb"))
-    cache = {}
+    cache, digests, density_curves = {}, {}, {}
 
     def get(key):
         if key not in cache:
             value = sequences[key]
             cache[key] = value() if callable(value) else value
+            digests[key] = cache[key].content_digest()
         return cache[key]
 
-    fold_rows, snn_curves, ref_curves = [], [], []
-    t0 = time.perf_counter()
-    for i, (learn_key, test_key) in enumerate(folds):
-        fold_dir = out_dir / f"fold{i}"
-        fold_dir.mkdir(exist_ok=True)
-        test_file = fold_dir / "test.npz"
-        learn_row = None
-        if test_file.exists():
-            result = _load_test(test_file)
-            summary_file = fold_dir / "learn.json"
-            learn_row = json.loads(summary_file.read_text()) if summary_file.exists() else None
-        else:
-            detector = make_detector()
-            summary = learn_sequence(detector, get(learn_key), downsample=downsample, dt_us=dt_us,
-                                     label_source=label_source, progress=progress, writer=writer,
-                                     checkpoint=fold_dir / "checkpoint.pt", checkpoint_every=checkpoint_every,
-                                     max_steps=max_steps, log_every=log_every, image_every=image_every,
-                                     tag=f"fold{i}/learn")
-            learn_row = {k: getattr(summary, k) for k in (
-                "steps", "wall_s", "simulated_s", "real_time_factor", "mean_loss", "pruned_fraction",
-                "psi_frozen_fraction", "td_spike_rate", "coding_rate", "phi_norm_start", "phi_norm_end")}
-            with atomic_path(fold_dir / "learn.json") as tmp:
-                tmp.write_text(json.dumps(learn_row, indent=1))
-            result = test_sequence(detector, get(test_key), downsample=downsample, dt_us=dt_us,
-                                   label_source=label_source, progress=progress, max_steps=max_steps)
-            _save_test(test_file, result)
-        kw = dict(thresholds=settings.thresholds, eps=settings.eps, min_samples=settings.min_samples,
-                  match_method=settings.match_method, assignment=settings.assignment)
-        snn = pr_curve(list(result.attention), result.boxes, **kw)
-        ref = pr_curve(list(result.density), result.boxes, **kw)
-        snn_curves.append(snn)
-        ref_curves.append(ref)
-        row = {"learn_sequence": str(learn_key), "test_sequence": str(test_key), "test_name": result.name,
-               "snn_peak_f1": peak_f1(snn), "density_peak_f1": peak_f1(ref), "test_frames": len(result.boxes),
-               "test_boxes": int(sum(len(b) for b in result.boxes)), "test_real_time_factor": result.real_time_factor,
-               "learn_stats": learn_row, "snn_curve": _curve_json(snn), "density_curve": _curve_json(ref)}
-        fold_rows.append(row)
-        plot_pr_curves({"SNN (learned)": snn, "event density (no learning)": ref}, fold_dir / "pr.png",
-                       title=f"fold {i}: learn {learn_key} -> test {test_key}")
-        attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
-        if writer is not None:
-            writer.add_scalar(f"fold{i}/snn_peak_f1", row["snn_peak_f1"], 0)
-            writer.add_scalar(f"fold{i}/density_peak_f1", row["density_peak_f1"], 0)
-            _add_pr_curve(writer, f"fold{i}/snn", snn)
-            _add_pr_curve(writer, f"fold{i}/density", ref)
-            from snn_cl.eval.plots import attention_montage_figure
+    inputs = dict(downsample=downsample, dt_us=dt_us, label_source=label_source, max_steps=max_steps)
+    kw = settings.pr_kwargs()
+    runs, t0 = [], time.perf_counter()
+    per_seed = {seed: {"snn": [], "density": []} for seed in seeds}
+    for seed in seeds:
+        for i, (learn_key, test_key) in enumerate(folds):
+            tag = f"seed{seed}/fold{i}"
+            fold_dir = out_dir / f"seed{seed}" / f"fold{i}"
+            fold_dir.mkdir(parents=True, exist_ok=True)
+            learn_seq, test_seq = get(learn_key), get(test_key)
+            detector = make_detector(seed)
+            fingerprints = fold_fingerprints(detector.config.to_dict(), digests[learn_key], digests[test_key],
+                                             inputs)
+            result, learn_row = _run_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
+                                          inputs=inputs, progress=progress, writer=writer,
+                                          checkpoint_every=checkpoint_every, log_every=log_every,
+                                          image_every=image_every, tag=tag, detector=detector)
+            snn = pr_curve(list(result.attention), result.boxes, **kw)
+            # the reference learns nothing: one curve per test sequence and window, whatever the seed
+            ref_key = (digests[test_key], detector.config.window_steps)
+            if ref_key not in density_curves:
+                density_curves[ref_key] = pr_curve(list(result.density), result.boxes, **kw)
+            ref = density_curves[ref_key]
+            per_seed[seed]["snn"].append(snn)
+            per_seed[seed]["density"].append(ref)
+            runs.append({"seed": seed, "fold": i, "learn_sequence": str(learn_key), "test_sequence": str(test_key),
+                         "test_name": result.name, "snn_peak_f1": peak_f1(snn), "density_peak_f1": peak_f1(ref),
+                         "test_frames": len(result.boxes), "test_boxes": int(sum(len(b) for b in result.boxes)),
+                         "test_real_time_factor": result.real_time_factor, "learn_stats": learn_row,
+                         "snn_curve": _curve_json(snn), "density_curve": _curve_json(ref)})
+            plot_pr_curves({"SNN (learned)": snn, "event density (no learning)": ref}, fold_dir / "pr.png",
+                           title=f"seed {seed}, fold {i}: learn {learn_key} -> test {test_key}")
+            attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
+            if writer is not None:
+                from snn_cl.eval.plots import attention_montage_figure
 
-            writer.add_figure(f"fold{i}/test_attention",
-                              attention_montage_figure(result.attention, result.boxes, events=result.event_frames), 0)
-        print(f"fold {i} (learn {learn_key} -> test {test_key}): peak F1 SNN {row['snn_peak_f1']:.3f}, "
-              f"event density {row['density_peak_f1']:.3f}", flush=True)
-    snn_mean, ref_mean = average_curves(snn_curves), average_curves(ref_curves)
-    curves = {"SNN, averaged": snn_mean, "event density, averaged": ref_mean}
-    if len(folds) > 1:
-        curves.update({f"SNN fold {i}": c for i, c in enumerate(snn_curves)})
-    plot_pr_curves(curves, out_dir / "pr.png", title=f"{len(folds)}-fold precision vs. recall")
+                writer.add_scalar(f"{tag}/snn_peak_f1", runs[-1]["snn_peak_f1"], 0)
+                writer.add_scalar(f"{tag}/density_peak_f1", runs[-1]["density_peak_f1"], 0)
+                _add_pr_curve(writer, f"{tag}/snn", snn)
+                _add_pr_curve(writer, f"{tag}/density", ref)
+                writer.add_figure(f"{tag}/test_attention",
+                                  attention_montage_figure(result.attention, result.boxes, events=result.event_frames), 0)
+            print(f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 SNN "
+                  f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}", flush=True)
+    # per seed: the folds' averaged curve (paper); over seeds: means, intervals, paired differences
+    seed_rows, snn_means, ref_means = [], [], []
+    for seed in seeds:
+        snn_mean, ref_mean = average_curves(per_seed[seed]["snn"]), average_curves(per_seed[seed]["density"])
+        snn_means.append(snn_mean)
+        ref_means.append(ref_mean)
+        seed_rows.append({"seed": seed, "snn_peak_f1": peak_f1(snn_mean), "density_peak_f1": peak_f1(ref_mean),
+                          "snn_peak_f1_per_fold": [peak_f1(c) for c in per_seed[seed]["snn"]],
+                          "density_peak_f1_per_fold": [peak_f1(c) for c in per_seed[seed]["density"]]})
+    snn_all, ref_all = [r["snn_peak_f1"] for r in seed_rows], [r["density_peak_f1"] for r in seed_rows]
+    fold_rows = []
+    for i, (learn_key, test_key) in enumerate(folds):
+        snn_i = [r["snn_peak_f1_per_fold"][i] for r in seed_rows]
+        ref_i = [r["density_peak_f1_per_fold"][i] for r in seed_rows]
+        fold_rows.append({"learn_sequence": str(learn_key), "test_sequence": str(test_key),
+                          "snn_peak_f1": float(np.mean(snn_i)), "density_peak_f1": float(np.mean(ref_i)),
+                          **_summaries(snn_i, ref_i)})
+    summary = _summaries(snn_all, ref_all)
+    plot_seed_pr_curves({"SNN": snn_means, "event density": ref_means}, out_dir / "pr.png",
+                        title=f"{len(folds)}-fold precision vs. recall, {len(seeds)} seed(s)")
+    seed_mean_snn, seed_mean_ref = average_curves(snn_means), average_curves(ref_means)
     if writer is not None:
-        _add_pr_curve(writer, "mean/snn", snn_mean)
-        _add_pr_curve(writer, "mean/density", ref_mean)
-        writer.add_scalar("mean/snn_peak_f1", peak_f1(snn_mean), 0)
-        writer.add_scalar("mean/density_peak_f1", peak_f1(ref_mean), 0)
+        _add_pr_curve(writer, "mean/snn", seed_mean_snn)
+        _add_pr_curve(writer, "mean/density", seed_mean_ref)
+        writer.add_scalar("mean/snn_peak_f1", summary["snn"]["mean"], 0)
+        writer.add_scalar("mean/density_peak_f1", summary["density"]["mean"], 0)
         writer.close()
     metrics = {
-        "snn_peak_f1": peak_f1(snn_mean), "density_peak_f1": peak_f1(ref_mean),
+        # the 3-fold figure: per seed the peak of the folds' averaged curve; here its mean over seeds
+        "snn_peak_f1": summary["snn"]["mean"], "density_peak_f1": summary["density"]["mean"],
+        "summary": summary,
         "snn_peak_f1_per_fold": [r["snn_peak_f1"] for r in fold_rows],
         "density_peak_f1_per_fold": [r["density_peak_f1"] for r in fold_rows],
-        "snn_curve": _curve_json(snn_mean), "density_curve": _curve_json(ref_mean),
-        "folds": fold_rows, "eval": settings.__dict__, "config": config or {}, "seeds": seeds or {},
+        "per_seed": seed_rows, "folds": fold_rows, "runs": runs,
+        # P and R of the seeds' averaged curves, averaged over seeds at each d_th
+        "snn_curve": _curve_json(seed_mean_snn), "density_curve": _curve_json(seed_mean_ref),
+        "seeds": seeds, "eval": settings.__dict__, "config": config or {},
         "code_version": code_version(), "wall_s": time.perf_counter() - t0,
         "plots": {"pr": str(out_dir / "pr.png"),
-                  "montages": [str(out_dir / f"fold{i}" / "montage.png") for i in range(len(folds))]},
+                  "montages": [str(out_dir / f"seed{s}" / f"fold{i}" / "montage.png") for s in seeds
+                               for i in range(len(folds))]},
     }
     with atomic_path(out_dir / "metrics.json") as tmp:
         tmp.write_text(json.dumps(metrics, indent=1, default=float))
