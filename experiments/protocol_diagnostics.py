@@ -1,6 +1,6 @@
 """Why does a fold score what it scores?  Diagnostics of a finished main-job run (``snn-cl-run``).
 
-Reads a run folder (``metrics.json``, ``fold<i>/test.npz``, ``fold<i>/checkpoint.pt``) and scores,
+Reads a run folder (``metrics.json``, ``seed<s>/fold<i>/test.npz`` and ``checkpoint.pt`` of one seed) and scores,
 with the run's own post-processing settings, on each fold's test label frames:
 
 * ``snn`` / ``density``: the run's two maps (the figures the main job printed);
@@ -64,7 +64,7 @@ def _missed_boxes(attention, boxes_per_frame, threshold, eps, min_samples) -> di
     return {"missed_under_a_detection": merged, "missed_under_none": dark}
 
 
-def fold_diagnostics(run: Path, fold: int, config: dict) -> dict:
+def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
     from snn_cl.eval import pr_curve
     from snn_cl.labels.maps import attention_to_input, label_map
 
@@ -72,7 +72,7 @@ def fold_diagnostics(run: Path, fold: int, config: dict) -> dict:
     kw = dict(eps=float(ev["eps"]), min_samples=int(ev["min_samples"]),
               thresholds=np.linspace(0.0, 1.0, int(ev["n_thresholds"])), match_method=str(ev["match_method"]),
               assignment=str(ev["assignment"]))
-    data = np.load(run / f"fold{fold}" / "test.npz", allow_pickle=True)
+    data = np.load(run / f"seed{seed}" / f"fold{fold}" / "test.npz", allow_pickle=True)
     boxes = np.split(data["boxes"], np.cumsum(data["box_counts"])[:-1])
     att, den = data["attention"], data["density"]
     H, W = att.shape[1:]
@@ -101,7 +101,7 @@ def fold_diagnostics(run: Path, fold: int, config: dict) -> dict:
     return row
 
 
-def cross_matrix(run: Path, config: dict) -> list[dict]:
+def cross_matrix(run: Path, config: dict, seed: int = 0) -> list[dict]:
     from omegaconf import OmegaConf
 
     from snn_cl.app import learner_config, sequence_loaders
@@ -118,12 +118,13 @@ def cross_matrix(run: Path, config: dict) -> list[dict]:
     size = (first.sensor_size.height // f, first.sensor_size.width // f)
     rows = []
     for i, (learn, _) in enumerate(cfg.data.folds):
-        det = ContinualDetector(learner_config(cfg, size))
-        det.load_checkpoint_state(torch.load(run / f"fold{i}" / "checkpoint.pt", weights_only=False)["detector"])
+        det = ContinualDetector(learner_config(cfg, size, seed))
+        checkpoint = run / f"seed{seed}" / f"fold{i}" / "checkpoint.pt"
+        det.load_checkpoint_state(torch.load(checkpoint, weights_only=False)["detector"])
         for key, seq in sequences.items():
             r = test_sequence(det, seq, downsample=f, dt_us=int(cfg.data.dt_us), progress=False)
             inside = _inside_mask(r.attention.shape, r.boxes)
-            rows.append({"fold": i, "learned_on": int(learn), "tested_on": int(key),
+            rows.append({"seed": seed, "fold": i, "learned_on": int(learn), "tested_on": int(key),
                          "snn_peak_f1": round(peak_f1(pr_curve(list(r.attention), r.boxes)), 3),
                          "density_peak_f1": round(peak_f1(pr_curve(list(r.density), r.boxes)), 3),
                          "snn_inside": round(float(r.attention[inside].mean()), 3),
@@ -136,20 +137,26 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="a main-job run folder (with metrics.json)")
     parser.add_argument("--cross", action="store_true", help="test every fold's weights on every sequence")
+    parser.add_argument("--seed", type=int, default=None, help="which of the run's seeds (default: its first)")
     parser.add_argument("--out", type=Path, help="write the figures as JSON")
     args = parser.parse_args(argv)
     metrics_file = args.run / "metrics.json"
     if not metrics_file.is_file():
         print(f"{args.run}: no metrics.json (not a finished main-job run)", file=sys.stderr)
         return 2
-    config = json.loads(metrics_file.read_text())["config"]
-    result = {"run": str(args.run), "folds": []}
+    metrics = json.loads(metrics_file.read_text())
+    config = metrics["config"]
+    seed = metrics["seeds"][0] if args.seed is None else args.seed
+    if seed not in metrics["seeds"]:
+        print(f"{args.run}: the run has seeds {metrics['seeds']}, not {seed}", file=sys.stderr)
+        return 2
+    result = {"run": str(args.run), "seed": seed, "folds": []}
     for i in range(len(config["data"]["folds"])):
-        row = fold_diagnostics(args.run, i, config)
+        row = fold_diagnostics(args.run, i, config, seed)
         result["folds"].append(row)
         print(f"fold {i}: " + json.dumps(row), flush=True)
     if args.cross:
-        result["cross"] = cross_matrix(args.run, config)
+        result["cross"] = cross_matrix(args.run, config, seed)
     if args.out:
         from snn_cl._atomic import atomic_path
 

@@ -35,43 +35,99 @@ def test_defaults_are_the_papers():
     assert _cfg().oracle.name == "ground-truth"  # synthetic data learns from its exact boxes
 
 
-def test_protocol_writes_metrics_plots_and_tensorboard_and_a_rerun_reuses_finished_folds(tmp_path, capsys):
-    metrics = run(_cfg(), tmp_path)
+def test_protocol_writes_every_seed_with_intervals_and_a_rerun_reuses_finished_folds(tmp_path):
+    metrics = run(_cfg("seeds=[3,5]"), tmp_path)
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
-    assert on_disk["snn_peak_f1"] == pytest.approx(metrics["snn_peak_f1"])
-    for key in ("snn_peak_f1", "density_peak_f1"):
-        assert 0.0 <= on_disk[key] <= 1.0
-    assert len(on_disk["snn_peak_f1_per_fold"]) == 1 and len(on_disk["snn_curve"]["precision"]) == 101
-    assert on_disk["config"]["data"]["kind"] == "synthetic" and on_disk["seeds"]["seed"] == 0
-    assert "package" in on_disk["code_version"]
-    fold = tmp_path / "fold0"
-    for name in ("checkpoint.pt", "test.npz", "learn.json", "pr.png", "montage.png"):
-        assert (fold / name).stat().st_size > 0, name
+    assert on_disk["seeds"] == [3, 5] and on_disk["config"]["data"]["kind"] == "synthetic"
+    assert [(r["seed"], r["fold"]) for r in on_disk["runs"]] == [(3, 0), (5, 0)]
+    # one fold: each seed's 3-fold figure is its fold's peak; the summary is their mean and t-interval
+    per_seed = [r["snn_peak_f1"] for r in on_disk["per_seed"]]
+    assert per_seed == [r["snn_peak_f1"] for r in on_disk["runs"]]
+    from scipy import stats
+
+    mean, half = np.mean(per_seed), stats.t.ppf(0.975, 1) * np.std(per_seed, ddof=1) / np.sqrt(2)
+    snn = on_disk["summary"]["snn"]
+    assert snn["mean"] == pytest.approx(mean) and on_disk["snn_peak_f1"] == pytest.approx(mean)
+    assert (snn["ci_low"], snn["ci_high"]) == pytest.approx((mean - half, mean + half))
+    ref = [r["density_peak_f1"] for r in on_disk["per_seed"]]
+    assert ref[0] == ref[1]  # the reference learns nothing: the same for every seed
+    diff = on_disk["summary"]["difference"]
+    assert diff["mean"] == pytest.approx(mean - ref[0]) and diff["ci_high"] - diff["ci_low"] == pytest.approx(2 * half)
+    assert on_disk["folds"][0]["snn"]["mean"] == pytest.approx(mean)
+    # the two seeds are two learners: different initial Phi, different maps
+    a, b = (np.load(tmp_path / f"seed{s}" / "fold0" / "test.npz")["attention"] for s in (3, 5))
+    assert not np.array_equal(a, b)
+    for seed in (3, 5):
+        fold = tmp_path / f"seed{seed}" / "fold0"
+        for name in ("checkpoint.pt", "test.npz", "learn.json", "pr.png", "montage.png"):
+            assert (fold / name).stat().st_size > 0, name
     assert (tmp_path / "pr.png").stat().st_size > 0 and any((tmp_path / "tb").iterdir())
     lines = summary_lines(on_disk)
-    assert "fold 0: learn 0 -> test 1" in lines[0] and "averaged PR curve" in lines[1]
-    stamp = (fold / "test.npz").stat().st_mtime_ns
-    again = run(_cfg(), tmp_path)
-    assert (fold / "test.npz").stat().st_mtime_ns == stamp  # the finished fold was not rerun
-    assert again["snn_peak_f1"] == metrics["snn_peak_f1"]
+    assert "mean of 2 seeds" in lines[0] and "fold 0: learn 0 -> test 1" in lines[1]
+    assert f"SNN {mean:.3f} [{mean - half:.3f}, {mean + half:.3f}]" in lines[2]
+    stamp = (tmp_path / "seed3" / "fold0" / "test.npz").stat().st_mtime_ns
+    again = run(_cfg("seeds=[3,5]"), tmp_path)
+    assert (tmp_path / "seed3" / "fold0" / "test.npz").stat().st_mtime_ns == stamp  # not rerun
+    assert again["summary"] == metrics["summary"]
+
+
+def test_seeds_as_a_count_and_bad_seeds_are_refused():
+    from snn_cl.learn.protocol import seed_list
+
+    assert seed_list(3) == [0, 1, 2] and seed_list([4, 1]) == [4, 1]
+    for bad in (0, -1, True, [], [1, 1], [0, -2], ["a"]):
+        with pytest.raises(ValueError, match="seeds"):
+            seed_list(bad)
 
 
 @pytest.mark.parametrize("override,key", [
     ("learner.lambda_u=1.5", "learner.lambda_u"),
     ("learner.lambda_s=-0.1", "learner.lambda_s"),
     ("learner.lr=-1", "learner.lr"),
+    ("learner.label_rule=nearest", "learner.label_rule"),
+    ("learner.scaler_momentum=1.5", "learner.scaler_momentum"),
     ("model.lif.tau_mem=-0.07", "model.lif.tau_mem"),
     ("model.kernel_size=200", "model.kernel_size"),
+    ("model.fused=maybe", "model.fused"),
     ("oracle.name=yolov9", "oracle.name"),
     ("eval.eps=0", "eval.eps"),
+    ("eval.min_samples=0", "eval.min_samples"),
+    ("eval.n_thresholds=1", "eval.n_thresholds"),
+    ("eval.match_method=nearest", "eval.match_method"),
     ("data.folds=[[0,5]]", "data.folds"),
+    ("data.dt_us=0", "data.dt_us"),
     ("learner.readout_every=sometimes", "learner.readout_every"),
     ("prepare_workers=0", "prepare_workers"),
+    ("seeds=[1,1]", "seeds"),
+    ("seeds=0", "seeds"),
+    ("max_steps=-5", "max_steps"),
 ])
 def test_a_bad_config_value_is_refused_before_any_work_naming_its_key(tmp_path, override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         run(_cfg(override), tmp_path / "run")
     assert not (tmp_path / "run").exists()  # nothing was built or written
+
+
+def test_the_command_line_refuses_a_bad_value_in_one_line_with_exit_status_2(tmp_path):
+    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-m", "snn_cl", "learner.lambda_u=2", f"hydra.run.dir={tmp_path / 'run'}"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "snn-cl-run: config key learner.lambda_u: expected a finite number in [0.0, 1.0], got 2"]
+    assert "Traceback" not in proc.stdout + proc.stderr
+    # Hydra's own record of the call is all there is: nothing was built, learned or scored
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hydra", "app.log"]
+
+
+def test_min_samples_above_2_is_scored_by_scikit_learn_through_the_app(tmp_path):
+    metrics = run(_cfg("eval.min_samples=3", "tensorboard=false"), tmp_path)
+    from snn_cl.eval import pr_curve
+    from snn_cl.learn.protocol import load_test
+
+    result = load_test(tmp_path / "seed0" / "fold0" / "test.npz")
+    curve = pr_curve(list(result.density), result.boxes, min_samples=3, method="sklearn")
+    assert metrics["runs"][0]["density_curve"]["tp"] == curve.tp.tolist()
 
 
 def test_sequences_prepared_in_worker_processes_equal_the_lazily_loaded_ones():

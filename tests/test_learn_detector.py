@@ -201,3 +201,36 @@ def test_class_weights_follow_the_held_label(one_thread):
     assert torch.equal(cached._label_weights(), median_frequency_weights(labels[19][None, None]))
     cached.reset_state()  # a reset (and a checkpoint load) writes the buffer in place: weights follow
     assert torch.equal(cached._label_weights(), median_frequency_weights(torch.zeros(1, 1, 7, 9)))
+
+
+def _person_stimulus(steps, seed):
+    """Sparse background events (2 % of bins) and a dense 'person' (30 %) on input rows 12-27,
+    columns 18-32: inside the 10 x 10 receptive fields of cells rows 2-4, columns 3-5."""
+    g = torch.Generator().manual_seed(seed)
+    s = torch.rand(steps, 2, 40, 50, generator=g) < 0.02
+    s[:, :, 12:28, 18:33] |= torch.rand(steps, 2, 16, 15, generator=g) < 0.3
+    return s
+
+
+def _mean_attention(det, steps, seed):
+    det.eval()
+    det.reset_state()
+    maps = [det.step(s) for s in _person_stimulus(steps, seed)]
+    return torch.stack(maps[det.config.window_steps:]).mean(0)  # once the rate window is full
+
+
+def test_the_learner_learns_to_attend_to_the_labelled_person_on_held_out_input(one_thread):
+    # learn 400 steps (2 s) with the label held, then test with learning off on another draw
+    det = ContinualDetector(**SMALL, lr=1e-3)  # a test-sized budget: 400 Adam steps instead of ~5,000
+    label = _label(det.grid)
+    inside = label.bool()
+    before = _mean_attention(det, 60, seed=1)
+    det.train()
+    for k, s in enumerate(_person_stimulus(400, seed=0)):
+        det.step(s, label if k % 20 == 0 else None)
+    after = _mean_attention(det, 60, seed=1)
+    margin_before = float(before[inside].mean() - before[~inside].mean())
+    margin_after = float(after[inside].mean() - after[~inside].mean())
+    assert abs(margin_before) < 0.1          # a fresh readout does not know where the person is
+    assert margin_after > 0.4                # measured 0.62 (0.82 inside, 0.20 outside)
+    assert float(after[inside].min()) > float(after[~inside].median())

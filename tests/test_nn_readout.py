@@ -199,6 +199,40 @@ def test_parameter_memory_is_the_papers_514_kb():
     assert sum(t.numel() * t.element_size() for t in tensors) == 514_052
 
 
+def _readout_run(readout, x0, threads):
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        x = x0.clone().requires_grad_(True)
+        readout.zero_grad()
+        y = readout(x)
+        (y * torch.linspace(-1, 1, y.numel()).reshape_as(y)).sum().backward()
+        return y.detach(), x.grad.clone(), readout.weight.grad.clone(), readout.bias.grad.clone()
+    finally:
+        torch.set_num_threads(previous)
+
+
+def test_readout_gradients_do_not_depend_on_the_thread_count_and_match_float64():
+    # oneDNN's backward-data kernel gave other bits at 1 and 2 threads on an AVX2 CPU (AMD EPYC):
+    # the gradient for T* is a forward convolution instead; Psi's and b's are autograd's own call
+    g = torch.Generator().manual_seed(0)
+    readout = AttentionReadout(64, 12, generator=g)
+    x0 = torch.randn(1, 64, 21, 29, generator=g)
+    one, two = _readout_run(readout, x0, 1), _readout_run(readout, x0, 2)
+    for name, a, b in zip(("logits", "dT", "dPsi", "db"), one, two):
+        assert torch.equal(a, b), name
+    w = readout.weight.detach().clone().requires_grad_(True)
+    b = readout.bias.detach().clone().requires_grad_(True)
+    x = x0.clone().requires_grad_(True)
+    y = F.conv2d(F.pad(x, (5, 6, 5, 6)), w, b)
+    (y * torch.linspace(-1, 1, y.numel()).reshape_as(y)).sum().backward()
+    assert torch.equal(one[0], y.detach()) and torch.equal(one[2], w.grad) and torch.equal(one[3], b.grad)
+    xd = x0.double().requires_grad_(True)
+    yd = F.conv2d(F.pad(xd, (5, 6, 5, 6)), w.detach().double(), b.detach().double())
+    (yd * torch.linspace(-1, 1, yd.numel(), dtype=torch.float64).reshape_as(yd)).sum().backward()
+    assert (one[1].double() - xd.grad).abs().max() < 1e-6 * xd.grad.abs().max()
+
+
 def test_readout_refuses_the_wrong_channel_count():
     with pytest.raises(ValueError, match=r"AttentionReadout: expected T\* of shape \[B, M = 64, D_x, D_y\], got \[64, 21, 29\]"):
         AttentionReadout()(torch.zeros(64, 21, 29))

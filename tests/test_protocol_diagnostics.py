@@ -37,20 +37,56 @@ def test_diagnostics_reproduce_the_runs_scores_and_account_for_every_box(tiny_ru
     assert script.main([str(tiny_run), "--cross", "--out", str(tmp_path / "d.json")]) == 0
     result = json.loads((tmp_path / "d.json").read_text())
     metrics = json.loads((tiny_run / "metrics.json").read_text())
-    for row, fold in zip(result["folds"], metrics["folds"]):
+    for row, fold in zip(result["folds"], metrics["runs"]):
         assert row["snn"]["peak_f1"] == round(fold["snn_peak_f1"], 3)
         assert row["density"]["peak_f1"] == round(fold["density_peak_f1"], 3)
         assert row["boxes"] == fold["test_boxes"]
         missed = row["snn"]["missed_under_a_detection"] + row["snn"]["missed_under_none"]
         # a box with no centroid in it is a false negative; greedy matching can add more
         assert missed <= round(row["boxes"] * (1 - row["snn"]["recall"]))
-        for name in ("snn_max_norm", "density_on_grid", "label_grid"):
-            assert 0.0 <= row[name]["peak_f1"] <= 1.0
     # the cross matrix re-tests each fold's final weights; on the fold's own test sequence it is
     # the run's test again (same checkpoint, state reset), so the score is the same
     for fold, (learn, test) in enumerate(metrics["config"]["data"]["folds"]):
         same = [r for r in result["cross"] if r["fold"] == fold and r["tested_on"] == test]
         assert len(same) == 1 and same[0]["snn_peak_f1"] == round(metrics["folds"][fold]["snn_peak_f1"], 3)
+
+
+def test_diagnostics_of_a_hand_made_run_equal_the_values_computed_by_hand(tmp_path):
+    """A 40 x 50 test map, 10 x 10 fields at stride 5 (7 x 9 cells), two frames, two boxes each:
+    the SNN lights box A exactly (1 inside, 0 elsewhere) and misses box B; the density lights B."""
+    import numpy as np
+
+    from snn_cl.learn.loop import TestResult
+    from snn_cl.learn.protocol import _save_test
+
+    H, W = 40, 50
+    box_a, box_b = [5.0, 5.0, 20.0, 20.0], [30.0, 20.0, 45.0, 35.0]
+    att, den = np.zeros((2, H, W), np.float32), np.zeros((2, H, W), np.float32)
+    att[:, 5:20, 5:20] = 1.0          # rows y1..y2-1, columns x1..x2-1 of box A
+    den[:, 20:35, 30:45] = 0.5        # box B at half the maximum
+    den[:, 0:2, 48:50] = 1.0          # and a small bright blob away from both boxes
+    boxes = [np.array([box_a, box_b])] * 2
+    fold = tmp_path / "seed0" / "fold0"
+    fold.mkdir(parents=True)
+    _save_test(fold / "test.npz", TestResult("hand", np.array([0, 1]), att, np.zeros((2, 7, 9), np.float32), den,
+                                             boxes, np.zeros((2, H, W), np.int8)), "hand-made")
+    config = {"eval": {"eps": 5.0, "min_samples": 2, "n_thresholds": 101, "match_method": "centroid",
+                       "assignment": "greedy"},
+              "model": {"kernel_size": 10, "stride": 5}, "learner": {}, "data": {"folds": [[0, 1]]}}
+    (tmp_path / "metrics.json").write_text(json.dumps({"config": config, "seeds": [0]}))
+    script = _load_script()
+    assert script.main([str(tmp_path), "--out", str(tmp_path / "d.json")]) == 0
+    row = json.loads((tmp_path / "d.json").read_text())["folds"][0]
+    # SNN: one cluster per frame, its centroid in A: P = 1, R = 1/2, F1 = 2/3, at every d_th in (0, 1]
+    assert (row["snn"]["precision"], row["snn"]["recall"], row["snn"]["peak_f1"]) == (1.0, 0.5, 0.667)
+    assert row["snn"]["missed_under_none"] == 2 and row["snn"]["missed_under_a_detection"] == 0
+    # pixels inside the boxes: 2 x 225 per frame; A's are all 1 -> inside mean 0.5, outside 0
+    assert (row["snn"]["inside"], row["snn"]["outside"]) == (0.5, 0.0)
+    assert row["box_area_fraction"] == round(450 / 2000, 4) and row["boxes"] == 4
+    # density: at d_th <= 0.5 the B cluster (TP) and the blob (FP): P = R = 1/2; above 0.5 only the
+    # blob: no TP. Peak F1 = 1/2
+    assert (row["density"]["precision"], row["density"]["recall"], row["density"]["peak_f1"]) == (0.5, 0.5, 0.5)
+    assert row["density"]["inside"] == 0.25 and row["density"]["outside"] == round(4 / (2000 - 450), 3)
 
 
 def test_a_folder_without_a_finished_run_is_refused(tmp_path, capsys):

@@ -286,3 +286,17 @@ def test_prebuild_and_concurrent_loads_share_one_build(monkeypatch):
     assert not thread.is_alive()
     assert len(calls) == 1
     assert _fused.load() is module
+
+
+def test_kernel_isa_follows_the_avx2_settings_and_names_the_build(monkeypatch):
+    monkeypatch.delenv("SNN_CL_KERNEL_ISA", raising=False)
+    monkeypatch.delenv("ATEN_CPU_CAPABILITY", raising=False)
+    assert _fused.kernel_isa() == "native"
+    native = _fused._build_tag()
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx2")
+    assert _fused.kernel_isa() == "avx2" and _fused._build_tag() != native  # another extension, not a mix
+    monkeypatch.setenv("SNN_CL_KERNEL_ISA", "native")
+    assert _fused.kernel_isa() == "native" and _fused._build_tag() == native
+    monkeypatch.setenv("SNN_CL_KERNEL_ISA", "avx512")
+    with pytest.raises(ValueError, match="SNN_CL_KERNEL_ISA: expected native or avx2"):
+        _fused.kernel_isa()

@@ -1,13 +1,19 @@
-"""Collect a Hydra sweep folder into one table (CSV and Markdown) and one overlaid PR plot.
+"""Collect a Hydra sweep folder into one table (CSV and Markdown) and one PR plot, seeds pooled.
 
-A multirun (``snn-cl-run -m learner.gamma=0,0.5,1,2``) writes one folder per run, each holding the
-run's ``metrics.json`` and Hydra's ``.hydra/overrides.yaml``. :func:`collect_sweep` reads them all
-and writes, into the sweep folder:
+A multirun (``snn-cl-run -m learner.gamma=0,0.5,1,2 'seeds=[0],[1],[2]'``) writes one folder per
+run, each holding the run's ``metrics.json`` (with one row per seed it ran) and Hydra's
+``.hydra/overrides.yaml``.  :func:`collect_sweep` groups the runs by configuration, i.e. by their
+overrides less ``seeds=...`` (a run of several seeds and several runs of one seed each pool alike),
+and writes into the sweep folder:
 
-* ``sweep.csv`` and ``sweep.md`` — one row per run: its folder, the overrides that differ between runs, the peak F1 of the
-  averaged curve (SNN and event-density reference) and per fold;
-* ``sweep_pr.png`` — the averaged SNN PR curve of every run, overlaid (labelled by its overrides),
-  with the first run's event-density reference.
+* ``sweep.csv`` and ``sweep.md`` — one row per configuration: the overrides that differ between
+  configurations, the seeds, the mean 3-fold peak F1 of the SNN and of its own event-density
+  reference with 95 % Student-t intervals over seeds, the paired difference SNN - reference with its
+  interval, and the per-fold means;
+* ``sweep_pr.png`` — each configuration's seed-mean averaged SNN curve with its band, and each
+  configuration's own reference.
+
+A seed that two runs of one configuration both hold is refused (which of the two would count?).
 
 Command line: ``snn-cl collect MULTIRUN_DIR`` (or ``python -m snn_cl.eval.collect``).
 """
@@ -28,7 +34,9 @@ __all__ = ["SweepRow", "read_sweep", "collect_sweep", "main"]
 
 
 class SweepRow(dict):
-    """One run: ``folder``, ``overrides`` (text), ``snn_peak_f1``, ``density_peak_f1``, per-fold values."""
+    """One configuration: ``overrides`` (text), ``seeds``, ``runs`` (folders), the summaries
+    ``snn``, ``density``, ``difference`` (mean, ci_low, ci_high, ...), per-fold means, and
+    ``_curves`` (per-seed averaged SNN and reference curves)."""
 
 
 def _overrides(run_dir: Path) -> list[str]:
@@ -41,80 +49,125 @@ def _overrides(run_dir: Path) -> list[str]:
     return [str(v) for v in values]
 
 
+def _read_run(metrics_file: Path) -> dict:
+    try:
+        metrics = json.loads(metrics_file.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{metrics_file}: not valid JSON ({exc})") from exc
+    for key in ("per_seed", "runs", "folds"):
+        if key not in metrics:
+            raise ValueError(f"{metrics_file}: not an snn-cl-run metrics file with seeds (no {key!r}); "
+                             "files written before seeds were part of the protocol cannot be pooled")
+    return metrics
+
+
 def read_sweep(folder) -> list[SweepRow]:
-    """The runs of a sweep folder (every sub-folder with a ``metrics.json``), in folder order."""
+    """The configurations of a sweep folder (runs = sub-folders with a ``metrics.json``), seeds pooled."""
+    from snn_cl.eval.metrics import PRCurve, average_curves
+    from snn_cl.eval.stats import mean_interval, paired_difference
+
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such sweep folder")
-    rows = []
+    groups: dict[tuple, dict] = {}
     for metrics_file in sorted(folder.glob("*/metrics.json"), key=lambda p: (len(p.parent.name), p.parent.name)):
-        try:
-            metrics = json.loads(metrics_file.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{metrics_file}: not valid JSON ({exc})") from exc
-        for key in ("snn_peak_f1", "density_peak_f1", "snn_curve"):
-            if key not in metrics:
-                raise ValueError(f"{metrics_file}: not an snn-cl-run metrics file (no {key!r})")
-        row = SweepRow(folder=metrics_file.parent.name, overrides=_overrides(metrics_file.parent),
-                       snn_peak_f1=float(metrics["snn_peak_f1"]), density_peak_f1=float(metrics["density_peak_f1"]))
-        for i, value in enumerate(metrics.get("snn_peak_f1_per_fold", [])):
-            row[f"snn_peak_f1_fold{i}"] = float(value)
-        for i, value in enumerate(metrics.get("density_peak_f1_per_fold", [])):
-            row[f"density_peak_f1_fold{i}"] = float(value)
-        row["_curves"] = (metrics["snn_curve"], metrics["density_curve"])
-        rows.append(row)
-    if not rows:
+        metrics = _read_run(metrics_file)
+        overrides = tuple(o for o in _overrides(metrics_file.parent) if not o.startswith("seeds="))
+        group = groups.setdefault(overrides, {"runs": [], "seeds": {}, "n_folds": len(metrics["folds"])})
+        group["runs"].append(metrics_file.parent.name)
+        by_seed_fold = {(r["seed"], r["fold"]): r for r in metrics["runs"]}
+        for row in metrics["per_seed"]:
+            seed = row["seed"]
+            if seed in group["seeds"]:
+                raise ValueError(f"{folder}: seed {seed} of the configuration {' '.join(overrides) or 'defaults'} "
+                                 f"is in two runs ({group['seeds'][seed]['run']} and {metrics_file.parent.name})")
+
+            def curves(kind, seed=seed):
+                return [PRCurve(**{k: np.asarray(v) for k, v in by_seed_fold[(seed, i)][kind].items()})
+                        for i in range(len(metrics["folds"]))]
+
+            group["seeds"][seed] = {"run": metrics_file.parent.name, "row": row,
+                                    "snn_curve": average_curves(curves("snn_curve")),
+                                    "density_curve": average_curves(curves("density_curve"))}
+    if not groups:
         raise ValueError(f"{folder}: no run folder with a metrics.json (is it a finished snn-cl-run -m sweep?)")
-    # a row shows the overrides that differ between runs; those shared by all are the sweep's setting
-    common = set.intersection(*(set(r["overrides"]) for r in rows))
-    for row in rows:
+    common = set.intersection(*(set(k) for k in groups))
+    rows = []
+    for overrides, group in groups.items():
+        seeds = sorted(group["seeds"])
+        per = [group["seeds"][s]["row"] for s in seeds]
+        snn, ref = [r["snn_peak_f1"] for r in per], [r["density_peak_f1"] for r in per]
+        row = SweepRow(overrides=" ".join(o for o in overrides if o not in common), seeds=seeds,
+                       runs=group["runs"], snn=mean_interval(snn).as_dict(), density=mean_interval(ref).as_dict(),
+                       difference=paired_difference(snn, ref).as_dict())
+        for i in range(group["n_folds"]):
+            row[f"snn_fold{i}"] = float(np.mean([r["snn_peak_f1_per_fold"][i] for r in per]))
+            row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
         row["_common"] = sorted(common)
-        row["overrides"] = " ".join(o for o in row["overrides"] if o not in common)
+        row["_curves"] = ([group["seeds"][s]["snn_curve"] for s in seeds],
+                          [group["seeds"][s]["density_curve"] for s in seeds])
+        rows.append(row)
     return rows
 
 
-def _columns(rows) -> list[str]:
-    cols = ["folder", "overrides", "snn_peak_f1", "density_peak_f1"]
-    for row in rows:
-        cols += [k for k in row if k not in cols and not k.startswith("_")]
-    return cols
+def _interval(summary: dict) -> str:
+    if summary["ci_low"] is None:
+        return f"{summary['mean']:.4f}"
+    return f"{summary['mean']:.4f} [{summary['ci_low']:.4f}, {summary['ci_high']:.4f}]"
 
 
-def _fmt(value) -> str:
-    return f"{value:.4f}" if isinstance(value, float) else str(value)
+def _fold_columns(rows) -> list[str]:
+    return [k for k in rows[0] if k.startswith(("snn_fold", "density_fold"))]
+
+
+def _cells(row: SweepRow) -> dict:
+    out = {"overrides": row["overrides"] or "defaults", "n_seeds": str(len(row["seeds"])),
+           "snn_peak_f1": _interval(row["snn"]), "density_peak_f1": _interval(row["density"]),
+           "snn_minus_density": _interval(row["difference"])}
+    out.update({k: f"{v:.4f}" for k, v in row.items() if k.startswith(("snn_fold", "density_fold"))})
+    return out
 
 
 def collect_sweep(folder, plot: bool = True) -> dict:
     """Write ``sweep.csv``, ``sweep.md`` and ``sweep_pr.png`` into ``folder``; return their paths and the rows."""
-    from snn_cl.eval.metrics import PRCurve
-
     folder = Path(folder)
     rows = read_sweep(folder)
-    cols = _columns(rows)
+    folds = _fold_columns(rows)
+    cols = ["overrides", "n_seeds", "snn_peak_f1", "density_peak_f1", "snn_minus_density", *folds]
     text = io.StringIO()
-    out = csv.DictWriter(text, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
-    out.writeheader()
+    out = csv.writer(text, lineterminator="\n")
+    header = ["overrides", "seeds"]
+    for key in ("snn", "density", "difference"):
+        header += [f"{key}_mean", f"{key}_ci_low", f"{key}_ci_high"]
+    header += folds
+    out.writerow(header)
     for row in rows:
-        out.writerow({k: _fmt(row[k]) if k in row else "" for k in cols})
+        values = [row["overrides"] or "defaults", " ".join(map(str, row["seeds"]))]
+        for key in ("snn", "density", "difference"):
+            values += [f"{row[key][k]:.4f}" if row[key][k] is not None else "" for k in ("mean", "ci_low", "ci_high")]
+        values += [f"{row[c]:.4f}" for c in folds]
+        out.writerow(values)
     with atomic_path(folder / "sweep.csv") as tmp:
         tmp.write_text(text.getvalue())
-    lines = [f"Sweep {folder}; overrides shared by every run: {' '.join(rows[0]['_common']) or 'none'}", "",
+    lines = [f"Sweep {folder}; overrides shared by every run: {' '.join(rows[0]['_common']) or 'none'}",
+             "Peak F1 of the 3-fold averaged curve: mean over seeds [95 % Student-t interval]; SNN - density is "
+             "paired on the same seeds.", "",
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for row in sorted(rows, key=lambda r: -r["snn_peak_f1"]):
-        lines.append("| " + " | ".join(_fmt(row.get(k, "")) for k in cols) + " |")
+    for row in sorted(rows, key=lambda r: -r["snn"]["mean"]):
+        cells = _cells(row)
+        lines.append("| " + " | ".join(cells.get(k, "") for k in cols) + " |")
     with atomic_path(folder / "sweep.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     paths = {"csv": folder / "sweep.csv", "markdown": folder / "sweep.md", "rows": rows}
     if plot:
-        from snn_cl.eval.plots import plot_pr_curves
+        from snn_cl.eval.plots import plot_seed_pr_curves
 
-        def curve(d):
-            return PRCurve(np.asarray(d["thresholds"]), np.asarray(d["precision"]), np.asarray(d["recall"]),
-                           np.asarray(d["tp"]), np.asarray(d["fp"]), np.asarray(d["fn"]))
-
-        curves = {f"{r['folder']}: {r['overrides'] or 'defaults'}": curve(r["_curves"][0]) for r in rows}
-        curves["event density (run 0)"] = curve(rows[0]["_curves"][1])
-        paths["plot"] = plot_pr_curves(curves, folder / "sweep_pr.png", title=f"sweep {folder.name}")
+        curves = {}
+        for row in rows:
+            name = row["overrides"] or "defaults"
+            curves[f"SNN {name}"] = row["_curves"][0]
+            curves[f"event density ({name})"] = row["_curves"][1]
+        paths["plot"] = plot_seed_pr_curves(curves, folder / "sweep_pr.png", title=f"sweep {folder.name}")
     return paths
 
 

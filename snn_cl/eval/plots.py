@@ -128,7 +128,8 @@ def seed_pr_curves_figure(curves: dict[str, list], title: str = "Precision vs. r
                 q, n = p[:, ok], n[ok]
                 m, sd = np.nanmean(q, axis=0), np.nanstd(q, axis=0, ddof=1)
                 half = t.ppf(0.5 + confidence / 2, n - 1) * sd / np.sqrt(n)
-                ax.fill_between(grid[ok], m - half, m + half, color=line.get_color(), alpha=0.2, lw=0)
+                ax.fill_between(grid[ok], np.clip(m - half, 0, 1), np.clip(m + half, 0, 1), color=line.get_color(),
+                                alpha=0.2, lw=0)
     ax.set(xlim=(0, 1.02), ylim=(0, 1.02), xlabel="recall", ylabel="precision", title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)

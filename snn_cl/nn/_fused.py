@@ -621,10 +621,27 @@ _FAILED = False
 _LOCK = threading.Lock()
 
 
+def kernel_isa() -> str:
+    """The instruction set the kernels are built for: ``"native"`` (``-march=native``) or ``"avx2"``
+    (``-march=native -mno-avx512f``: no AVX-512, as on AMD EPYC and older Intel CPUs).
+
+    ``SNN_CL_KERNEL_ISA=native|avx2`` chooses; unset, ``ATEN_CPU_CAPABILITY=avx2`` (or ``default``),
+    which makes torch's own kernels behave like an AVX2 machine's, builds ours without AVX-512 too,
+    so that one variable reproduces an AVX2 machine on an AVX-512 one.
+    """
+    isa = os.environ.get("SNN_CL_KERNEL_ISA", "").strip().lower()
+    if isa:
+        if isa not in ("native", "avx2"):
+            raise ValueError(f"SNN_CL_KERNEL_ISA: expected native or avx2, got {isa!r}")
+        return isa
+    return "avx2" if os.environ.get("ATEN_CPU_CAPABILITY", "").strip().lower() in ("avx2", "default") else "native"
+
+
 def _build_tag() -> str:
     """A short hash of this CPU's model and instruction-set flags and of the torch installation.
 
-    The kernels are built with ``-march=native``; naming the extension after the CPU keeps a torch
+    The kernels are built with ``-march=native`` (less AVX-512 for :func:`kernel_isa` ``"avx2"``,
+    which is in the name too); naming the extension after the CPU keeps a torch
     extension cache shared between different machines (a network home, a container image) from
     loading a binary built for instructions this CPU lacks.  The torch installation's path is in
     the name too: torch writes its include paths into the build file, so two virtual environments
@@ -636,7 +653,7 @@ def _build_tag() -> str:
 
     import torch
 
-    info = platform.machine() + platform.processor() + os.path.dirname(os.path.abspath(torch.__file__))
+    info = platform.machine() + platform.processor() + os.path.dirname(os.path.abspath(torch.__file__)) + kernel_isa()
     try:
         with open("/proc/cpuinfo") as f:
             info += "".join(line for line in f if line.startswith(("model name", "flags")))
@@ -683,7 +700,8 @@ def _load_locked():
         # -fopenmp: at::parallel_for is OpenMP in torch's CPU build and runs serially without it (the
         # extension then shares torch's libgomp, already loaded under the same soname)
         _MODULE = load_inline(name, cpp_sources=_SOURCE, functions=_FUNCTIONS,
-                              extra_cflags=["-O3", "-march=native", "-fopenmp", "-ffp-contract=off"],
+                              extra_cflags=["-O3", "-march=native", *(["-mno-avx512f"] if kernel_isa() == "avx2" else []),
+                                            "-fopenmp", "-ffp-contract=off"],
                               extra_ldflags=["-fopenmp"], verbose=False)
     except Exception as exc:  # no compiler, no headers, ...: fall back to the eager kernels
         _FAILED = True

@@ -241,8 +241,13 @@ class AttentionReadout(nn.Module):
     standard deviation of about 0.58 away from the border (less near it, where the padding removes
     terms): attention near 0.5, the sigmoid unsaturated.
 
+    Gradient for T* (the learner's v): computed as a *forward* convolution (:class:`_Convolution`),
+    not by oneDNN's backward-data kernel, whose result depends on the thread count on AVX2 CPUs (it
+    differed in the last bits between 1 and 2 threads on an AMD EPYC, so a learner's run depended on
+    the machine's load) and which took 4.9 ms per step there against 0.3 ms for the forward form.
+
     Speed: oneDNN computes this one-output convolution with the output channel padded to a block
-    of 16 (measured 1.5 ms forward and 3.5 ms backward per step at the paper size, 1 thread), the
+    of 16 (measured 1.5 ms forward per step at the paper size, 1 thread, on an Intel Xeon), the
     largest cost of inference.  ``direct=True`` (opt-in) runs it as a direct C++ loop instead
     (``snn_cl.nn._fused``: forward, and the gradients for T* and Psi), the same sums in another
     order: equal to rounding, not bit for bit; float32 on the CPU only, elsewhere it is oneDNN.
@@ -285,7 +290,7 @@ class AttentionReadout(nn.Module):
             kernels = _fused.load()
             if kernels is not None:
                 return _DirectConvolution.apply(padded, self.weight, self.bias, kernels)
-        return F.conv2d(padded, self.weight, self.bias)
+        return _Convolution.apply(padded, self.weight, self.bias)
 
     def attention(self, scaled_rates: torch.Tensor) -> torch.Tensor:
         """The attention map ``A = sigmoid(logits)``, ``[B, 1, D_x, D_y]`` in (0, 1)."""
@@ -293,6 +298,33 @@ class AttentionReadout(nn.Module):
 
     def extra_repr(self) -> str:
         return f"n_kernels={self.n_kernels}, kernel_size={self.kernel_size}, padding={self.padding}, direct={self.direct}"
+
+
+class _Convolution(torch.autograd.Function):
+    """``F.conv2d(padded, weight, bias)`` (one output channel) whose input gradient is a forward
+    convolution: the full correlation of the output gradient with the flipped kernel,
+    ``conv2d(pad(g, r - 1), flip(Psi)^T)``, which gives the same bits for any thread count (tested)
+    and agrees with oneDNN's backward-data kernel to float32 rounding.  Psi's and b's gradients are the
+    call autograd makes for them (bit-identical to it, and thread-independent)."""
+
+    @staticmethod
+    def forward(ctx, padded, weight, bias):
+        ctx.save_for_backward(padded, weight)
+        return F.conv2d(padded, weight, bias)
+
+    @staticmethod
+    def backward(ctx, grad):
+        padded, weight = ctx.saved_tensors
+        need_input, need_weight, need_bias = ctx.needs_input_grad
+        grad_input = grad_weight = grad_bias = None
+        if need_input:
+            k = weight.shape[-1] - 1
+            grad_input = F.conv2d(F.pad(grad, (k, k, k, k)), weight.flip(-1, -2).transpose(0, 1))
+        if need_weight or need_bias:  # the call autograd makes, for Psi and b only (thread-independent, tested)
+            _, grad_weight, grad_bias = torch.ops.aten.convolution_backward(
+                grad, padded, weight, [weight.shape[0]], [1, 1], [0, 0], [1, 1], False, [0, 0], 1,
+                [False, bool(need_weight), bool(need_bias)])
+        return grad_input, grad_weight, grad_bias
 
 
 class _DirectConvolution(torch.autograd.Function):

@@ -1,0 +1,102 @@
+"""Results are keyed to what made them: a fold's files are reused only for the same learner, data,
+inputs and code; a changed eval setting only rescores; reordered folds and foreign checkpoints are
+recomputed."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from snn_cl.data import make_synthetic_sequence
+from snn_cl.eval import EvalSettings
+from snn_cl.learn import ContinualDetector, LearnerConfig, run_protocol
+
+# a small network on the synthetic scenes downsampled by 8 (32 x 43 input -> 5 x 7 cells)
+SMALL = dict(kernel_size=10, stride=5, n_kernels=8, readout_kernel=4, init_std=0.05)
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return {0: make_synthetic_sequence(0.3, 1, seed=0, progress=False),
+            1: make_synthetic_sequence(0.3, 1, seed=1, progress=False)}
+
+
+def _config(scenes, **changes):
+    sensor = scenes[0].sensor_size
+    return LearnerConfig(height=sensor.height // 8, width=sensor.width // 8, **{**SMALL, **changes})
+
+
+def _run(scenes, out, folds=((0, 1),), settings=EvalSettings(), **changes):
+    config = _config(scenes, **changes)
+
+    def make(seed):
+        return ContinualDetector(config, seed=seed)
+
+    return run_protocol(scenes, folds, make, out, seeds=[0], settings=settings, downsample=8, progress=False,
+                        tensorboard=False, checkpoint_every=20)
+
+
+def _stamp(out, fold=0):
+    return (out / "seed0" / f"fold{fold}" / "test.npz").stat().st_mtime_ns
+
+
+def test_same_config_reuses_a_changed_learner_value_recomputes(scenes, tmp_path, capsys):
+    first = _run(scenes, tmp_path)
+    stamp = _stamp(tmp_path)
+    assert _run(scenes, tmp_path)["runs"][0]["snn_curve"] == first["runs"][0]["snn_curve"]
+    assert _stamp(tmp_path) == stamp and "recomputing" not in capsys.readouterr().err
+    changed = _run(scenes, tmp_path, gamma=2.0)
+    assert _stamp(tmp_path) != stamp
+    assert "another configuration" in capsys.readouterr().err
+    # the stored results are the new configuration's: a fresh run of it gives the same maps
+    fresh = _run(scenes, tmp_path / "fresh", gamma=2.0)
+    assert changed["runs"][0]["snn_curve"] == fresh["runs"][0]["snn_curve"]
+    stored = json.loads((tmp_path / "seed0" / "fold0" / "learn.json").read_text())
+    assert stored["fingerprint"] == json.loads((tmp_path / "fresh" / "seed0" / "fold0" / "learn.json")
+                                               .read_text())["fingerprint"]
+
+
+def test_a_changed_eval_setting_only_rescores(scenes, tmp_path):
+    first = _run(scenes, tmp_path)
+    stamp = _stamp(tmp_path)
+    coarse = _run(scenes, tmp_path, settings=EvalSettings(n_thresholds=11))
+    assert _stamp(tmp_path) == stamp  # nothing learned or tested again
+    assert len(coarse["runs"][0]["snn_curve"]["thresholds"]) == 11
+    fine = np.array(first["runs"][0]["snn_curve"]["tp"])[::10]
+    assert coarse["runs"][0]["snn_curve"]["tp"] == fine.tolist()  # the same maps, scored on a subgrid
+
+
+def test_reordered_folds_are_recomputed(scenes, tmp_path, capsys):
+    _run(scenes, tmp_path, folds=((0, 1),))
+    swapped = _run(scenes, tmp_path, folds=((1, 0),))
+    assert "another configuration" in capsys.readouterr().err
+    fresh = _run(scenes, tmp_path / "fresh", folds=((1, 0),))
+    assert swapped["runs"][0]["snn_curve"] == fresh["runs"][0]["snn_curve"]
+    assert swapped["runs"][0]["test_name"] == scenes[0].name
+
+
+def test_a_checkpoint_of_another_config_is_not_resumed(scenes, tmp_path, capsys):
+    _run(scenes, tmp_path / "other", gamma=2.0)
+    fold = tmp_path / "run" / "seed0" / "fold0"
+    fold.mkdir(parents=True)
+    shutil.copy(tmp_path / "other" / "seed0" / "fold0" / "checkpoint.pt", fold / "checkpoint.pt")
+    resumed = _run(scenes, tmp_path / "run")
+    assert "holds a run of another configuration" in capsys.readouterr().err
+    fresh = _run(scenes, tmp_path / "fresh")
+    assert resumed["runs"][0]["snn_curve"] == fresh["runs"][0]["snn_curve"]
+
+
+def test_identical_builds_of_a_sequence_are_equal_and_share_a_digest(scenes):
+    from dataclasses import replace
+
+    again = make_synthetic_sequence(0.3, 1, seed=0, progress=False)
+    # wall-clock figures (build time, the oracle's ms per frame) are kept out of the comparison
+    again = replace(again, metadata={**again.metadata, "build_time_s": 123.0,
+                                     "oracle": {"cache_key": "k", "ms_per_frame": 9.0}})
+    same = replace(scenes[0], metadata={**scenes[0].metadata, "oracle": {"cache_key": "k", "ms_per_frame": 1.0}})
+    assert again == same and again.content_digest() == same.content_digest()
+    other = replace(same, metadata={**same.metadata, "oracle": {"cache_key": "other", "ms_per_frame": 1.0}})
+    assert other != same and other.content_digest() != same.content_digest()
+    assert scenes[1].content_digest() != scenes[0].content_digest()
