@@ -91,9 +91,10 @@ class LearnerConfig:
         scaler_adapts_in_eval: keep updating the scaler's statistics at test time.
         norm_eps: epsilon of eq. ``norm`` for silent positions.
         label_geometry: ``"receptive"`` or ``"proportional"`` (snn_cl.labels.maps).
-        label_rule: ``"centre"`` (cells whose centre lies in a box) or ``"every_box"`` (also the
-            nearest cells of a box that holds no centre: people in the border band), see
-            :func:`snn_cl.labels.maps.label_map`.
+        label_rule: ``"every_box"`` (default: cells whose centre lies in a box, and the nearest
+            cells of a box that holds no centre, e.g. people in the border band, so the learner is
+            shown every person the scorer counts) or ``"centre"`` (the former only), see
+            :func:`snn_cl.labels.maps.label_map` and docs/model.md, "Labels for every person".
         weight_decay: lambda_2 (0.002) of the per-step decay -eta_2 lambda_2 Phi.
         decay_mode: ``"step"``: ``-eta_2 lambda_2 Phi`` every step (the paper read literally; over a
             2-minute sequence it shrinks Phi to 0.09 of its init and the coding layer falls silent);
@@ -126,7 +127,7 @@ class LearnerConfig:
     scaler_adapts_in_eval: bool = False
     norm_eps: float = 1e-12
     label_geometry: str = "receptive"
-    label_rule: str = "centre"
+    label_rule: str = "every_box"
     weight_decay: float = 0.002
     decay_mode: str = "step"
     freeze_phi: bool = False
