@@ -10,12 +10,10 @@ is checked before any work; a bad one fails with a message naming its key.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import hydra
-import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 

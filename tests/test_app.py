@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,6 +107,41 @@ def test_a_bad_config_value_is_refused_before_any_work_naming_its_key(tmp_path, 
     assert not (tmp_path / "run").exists()  # nothing was built or written
 
 
+def test_every_config_key_is_checked_against_one_constraint_table():
+    from dataclasses import fields
+
+    from omegaconf import OmegaConf
+
+    from snn_cl.app import APP_CONSTRAINTS, LEARNER_KEYS
+    from snn_cl.eval import EVAL_CONSTRAINTS, EvalSettings
+    from snn_cl.learn import LearnerConfig
+    from snn_cl.learn.detector import LEARNER_CONSTRAINTS
+
+    def keys(node, prefix):
+        out = []
+        for k, v in node.items():
+            out += keys(v, f"{prefix}.{k}") if OmegaConf.is_dict(v) else [f"{prefix}.{k}"]
+        return out
+
+    cfg = _cfg()
+    # every model and learner key of the YAML is a LearnerConfig field, checked by the library's table
+    assert set(keys(cfg.model, "model")) | set(keys(cfg.learner, "learner")) == set(LEARNER_KEYS)
+    assert set(LEARNER_CONSTRAINTS) == {f.name for f in fields(LearnerConfig)}
+    assert set(LEARNER_KEYS.values()) <= set(LEARNER_CONSTRAINTS)
+    assert set(EVAL_CONSTRAINTS) == {f.name for f in fields(EvalSettings)}
+    assert set(keys(cfg.eval, "eval")) <= set(APP_CONSTRAINTS)
+    top = {k for k in cfg if not OmegaConf.is_dict(cfg[k])}
+    assert top <= set(APP_CONSTRAINTS)
+
+
+def test_a_tuning_split_with_the_wrong_number_of_trajectories_is_refused(tmp_path):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["data=vtest_drone_tune", "data.trajectory_seeds=[100,101]"])
+    with pytest.raises(ConfigError, match=r"data\.trajectory_seeds: expected one seed per entry"):
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
 def test_the_command_line_refuses_a_bad_value_in_one_line_with_exit_status_2(tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, "-m", "snn_cl", "learner.lambda_u=2", f"hydra.run.dir={tmp_path / 'run'}"],
@@ -155,20 +189,42 @@ def _snn_cl_run(args, cwd, timeout=900):
 
 
 @pytest.mark.slow
-def test_joblib_multirun_and_the_collector(tmp_path):
+def test_joblib_multirun_and_the_collector_pooling_seeds(tmp_path):
     sweep = tmp_path / "sweep"
     _snn_cl_run(["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={sweep}",
-                 *QUICK, "tensorboard=false", "learner.gamma=0,2"], tmp_path)
-    assert sorted(p.name for p in sweep.iterdir() if (p / "metrics.json").exists()) == ["0", "1"]
+                 *QUICK, "tensorboard=false", "learner.gamma=0,2", "seeds=[0],[1,2]"], tmp_path)
+    assert sorted(p.name for p in sweep.iterdir() if (p / "metrics.json").exists()) == ["0", "1", "2", "3"]
     from snn_cl.eval.collect import collect_sweep
+    from snn_cl.eval.stats import mean_interval, paired_difference
 
     paths = collect_sweep(sweep)
-    rows = paths["rows"]
-    assert sorted(r["overrides"] for r in rows) == ["learner.gamma=0", "learner.gamma=2"]
+    rows = {r["overrides"]: r for r in paths["rows"]}
+    assert sorted(rows) == ["learner.gamma=0", "learner.gamma=2"]
+    for name, row in rows.items():
+        # the run of seed 0 and the run of seeds 1 and 2 pool into one configuration of three seeds
+        assert row["seeds"] == [0, 1, 2] and len(row["runs"]) == 2
+        per_seed = {}
+        for run_dir in row["runs"]:
+            metrics = json.loads((sweep / run_dir / "metrics.json").read_text())
+            per_seed.update({r["seed"]: r for r in metrics["per_seed"]})
+        snn = [per_seed[s]["snn_peak_f1"] for s in (0, 1, 2)]
+        ref = [per_seed[s]["density_peak_f1"] for s in (0, 1, 2)]
+        assert row["snn"] == mean_interval(snn).as_dict()
+        assert row["difference"] == paired_difference(snn, ref).as_dict()
     table = paths["csv"].read_text().splitlines()
-    assert table[0].startswith("folder,overrides,snn_peak_f1,density_peak_f1") and len(table) == 3
+    assert table[0].startswith("overrides,seeds,snn_mean,snn_ci_low,snn_ci_high,density_mean") and len(table) == 3
     assert paths["markdown"].read_text().count("learner.gamma=") == 2
     assert paths["plot"].stat().st_size > 0
+
+
+def test_collector_refuses_a_seed_held_by_two_runs_of_one_configuration(tmp_path):
+    metrics = run(_cfg("tensorboard=false"), tmp_path / "0")
+    (tmp_path / "1").mkdir()
+    (tmp_path / "1" / "metrics.json").write_text(json.dumps(metrics, default=float))
+    from snn_cl.eval.collect import collect_sweep
+
+    with pytest.raises(ValueError, match="seed 0 of the configuration defaults is in two runs"):
+        collect_sweep(tmp_path)
 
 
 @pytest.mark.slow

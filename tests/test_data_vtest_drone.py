@@ -300,6 +300,32 @@ def test_load_vtest_drone_takes_python_and_numpy_integers(index, monkeypatch, vt
     assert seen[0]["frame_range"] == [530, 795] and seen[0]["seed"] == 2
 
 
+def test_the_tuning_split_flies_other_trajectories_under_other_names(monkeypatch, vtest_path):
+    seen = []
+    monkeypatch.setattr(vtest_drone, "load_or_build", lambda name, params, build, **kw: seen.append((name, params)))
+    vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None, trajectory_seed=101)
+    vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None, trajectory_seed=1)  # the benchmark's own
+    vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None)
+    (tune_name, tune), (own_name, own), (name, default) = seen
+    assert tune_name == "vtest-drone-1-t101" and tune["seed"] == 101 and tune["frame_range"] == [265, 530]
+    assert own_name == name == "vtest-drone-1" and own == default and default["seed"] == 1
+    with pytest.raises(ValueError, match="trajectory_seed must be None or an integer >= 0"):
+        vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None, trajectory_seed=-3)
+
+
+def test_the_tuning_split_config_names_three_other_trajectories():
+    from hydra import compose, initialize_config_dir
+
+    from snn_cl.app import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        tune = compose(config_name="config", overrides=["data=vtest_drone_tune"]).data
+        reported = compose(config_name="config").data
+    assert reported.trajectory_seeds is None  # the benchmark's 0, 1, 2
+    assert list(tune.trajectory_seeds) == [100, 101, 102] and not set(tune.trajectory_seeds) & {0, 1, 2}
+    assert [list(f) for f in tune.folds] == [list(f) for f in reported.folds]
+
+
 def test_load_vtest_drone_returns_the_sequence_with_its_cached_oracle_boxes(tmp_path, monkeypatch, vtest_path):
     monkeypatch.setattr(vtest_drone, "VTEST_DRONE_SPLITS", ((0, 3), (3, 6), (6, 9)))
     builds = []

@@ -100,3 +100,25 @@ def test_identical_builds_of_a_sequence_are_equal_and_share_a_digest(scenes):
     other = replace(same, metadata={**same.metadata, "oracle": {"cache_key": "other", "ms_per_frame": 1.0}})
     assert other != same and other.content_digest() != same.content_digest()
     assert scenes[1].content_digest() != scenes[0].content_digest()
+
+
+def test_a_test_run_on_the_exported_inference_network_equals_the_learner_in_eval_mode(scenes, one_thread):
+    from snn_cl.learn import learn_sequence, test_sequence
+    from snn_cl.learn.loop import prepare_input
+
+    det = ContinualDetector(_config(scenes))
+    learn_sequence(det, scenes[0], downsample=8, progress=False)
+    result = test_sequence(det, scenes[1], downsample=8, progress=False)
+    # the same test by hand on the learning network itself, learning off
+    det.eval()
+    det.reset_state()
+    data = prepare_input(scenes[1], downsample=8)
+    wanted = {int(k): i for i, k in enumerate(data.label_steps)}
+    maps = {}
+    for k, spikes in data.steps():
+        a = det.step(spikes)
+        if k in wanted:
+            maps[wanted[k]] = a.numpy()
+    assert len(maps) == len(result.attention_cells) > 0
+    for i, cells in enumerate(result.attention_cells):
+        np.testing.assert_array_equal(cells, maps[i])

@@ -24,8 +24,7 @@ plasticity, no Adam, scaler statistics frozen unless ``scaler_adapts_in_eval``.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn

@@ -251,7 +251,8 @@ def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2,
     """Run ``sequence`` with learning off; collect attention and event-density maps at each label time.
 
     The network state is reset to rest first (``reset``): the test sequence is a different
-    acquisition. The event-density reference is the count of input spikes per pixel over the same
+    acquisition; it then runs on :meth:`ContinualDetector.export_inference` (the same maps, without
+    the learning machinery). With ``reset=False`` the detector itself continues from its state. The event-density reference is the count of input spikes per pixel over the same
     N_s-step window as the rate window, summed over polarities and divided by its maximum.
     """
     from tqdm.auto import tqdm
@@ -263,6 +264,10 @@ def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2,
     detector.eval()
     if reset:
         detector.reset_state()
+        if detector.has_learning_state:
+            # the learned weights in an inference-only network (no error layer, rules or TD synapse):
+            # the same attention bit for bit (tested), in a fraction of the time
+            detector = detector.export_inference()
     H, W = data.input_size
     n_w = cfg.window_steps
     ring = torch.zeros(n_w, 2, H, W, dtype=torch.int16)
