@@ -92,3 +92,15 @@ def test_diagnostics_of_a_hand_made_run_equal_the_values_computed_by_hand(tmp_pa
 def test_a_folder_without_a_finished_run_is_refused(tmp_path, capsys):
     assert _load_script().main([str(tmp_path)]) == 2
     assert "no metrics.json" in capsys.readouterr().err
+
+
+def test_retest_with_the_runs_own_setting_reproduces_its_scores_and_refuses_learning_fields(tiny_run, tmp_path):
+    spec = importlib.util.spec_from_file_location("retest", ROOT / "experiments" / "retest.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main([str(tiny_run), "--set", "scaler_adapts_in_eval=false", "--json", str(tmp_path / "r.json")]) == 0
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert [r["retested"] for r in result["rows"]] == [r["stored"] for r in result["rows"]]
+    assert result["difference"]["mean"] == 0.0
+    with pytest.raises(SystemExit, match="only test-time fields"):
+        script.main([str(tiny_run), "--set", "gamma=2"])

@@ -116,8 +116,8 @@ def seed_pr_curves_figure(curves: dict[str, list], title: str = "Precision vs. r
         per_seed = list(per_seed)
         mean = average_curves(per_seed)
         peaks = mean_interval([peak_f1(c) for c in per_seed], confidence)
-        (line,) = ax.plot(mean.recall, mean.precision, lw=1.8,
-                          label=f"{name}: peak F1 {peaks.text()} over {peaks.n} seed(s)")
+        over = f"{peaks.text()}, {peaks.n} seeds" if peaks.n > 1 else f"{peaks.mean:.3f}, 1 seed"
+        (line,) = ax.plot(mean.recall, mean.precision, lw=1.8, label=f"{name}: peak F1 {over}")
         if len(per_seed) > 1:
             from scipy.stats import t
 
