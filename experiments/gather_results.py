@@ -1,7 +1,7 @@
 """Copy the small files of finished runs (``metrics.json``, ``.hydra/overrides.yaml``) into a
 committed results folder, one sub-folder per run, and collect it (``snn-cl collect``).
 
-    python experiments/gather_results.py results/2026-12-17-default-vtest-drone multirun/<a> [multirun/<b> ...]
+    python experiments/gather_results.py results/2026-12-17-default-vtest-drone multirun/<a> [multirun/<b> ...] [--baseline B]
 
 A run already there (same source folder name and sweep) is replaced; runs of several sweeps get
 distinct names ``<sweep>-<job>``.
@@ -34,12 +34,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("target", type=Path)
     parser.add_argument("sweeps", nargs="+", type=Path)
+    parser.add_argument("--baseline", default=None, help="passed to snn-cl collect")
     args = parser.parse_args(argv)
     copied = gather(args.target, args.sweeps)
     print(f"{len(copied)} runs in {args.target}")
     from snn_cl.eval.collect import main as collect
 
-    return collect([str(args.target)])
+    return collect([str(args.target)] + (["--baseline", args.baseline] if args.baseline else []))
 
 
 if __name__ == "__main__":

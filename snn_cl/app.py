@@ -1,12 +1,14 @@
 """``snn-cl-run`` (also ``python -m snn_cl``): the main job, a Hydra application over ``configs/``.
 
 It turns the config groups into objects and runs the paper's protocol
-(:func:`snn_cl.learn.protocol.run_protocol`): for each fold, a fresh continual learner learns once
-over one sequence with on-line oracle labels and is tested on another; the SNN's attention maps and
-the event-density reference are scored by threshold + DBSCAN. Groups: ``data`` (vtest_drone,
-synthetic, recording), ``model`` (the SNN and readout sizes), ``learner`` (the continual rules and
-their strengths), ``oracle`` (the labeller), ``eval`` (post-processing and matching). Every value
-is checked before any work; a bad one fails with a message naming its key.
+(:func:`snn_cl.learn.protocol.run_protocol`): for each learner seed (``seeds``) and each fold, a fresh
+continual learner learns once over one sequence with on-line oracle labels and is tested on another;
+the SNN's attention maps and the event-density reference are scored by threshold + DBSCAN, and the
+figures are reported as means over seeds with 95 % intervals. Groups: ``data`` (vtest_drone,
+vtest_drone_tune, synthetic, recording), ``model`` (the SNN and readout sizes), ``learner`` (the
+continual rules and their strengths), ``oracle`` (the labeller), ``eval`` (post-processing and
+matching). Every value is checked before any work against one constraint table (the library's own
+for the learner and the scorer); a bad one ends the app with one line naming its key (exit status 2).
 """
 from __future__ import annotations
 

@@ -215,6 +215,14 @@ def test_joblib_multirun_and_the_collector_pooling_seeds(tmp_path):
     assert table[0].startswith("overrides,seeds,snn_mean,snn_ci_low,snn_ci_high,density_mean") and len(table) == 3
     assert paths["markdown"].read_text().count("learner.gamma=") == 2
     assert paths["plot"].stat().st_size > 0
+    # a paired comparison with a baseline configuration, over the seeds both ran
+    compared = {r["overrides"]: r for r in collect_sweep(sweep, plot=False, baseline="learner.gamma=0")["rows"]}
+    a = compared["learner.gamma=2"]["_per_seed_snn"]
+    b = compared["learner.gamma=0"]["_per_seed_snn"]
+    expected = paired_difference([a[s] for s in (0, 1, 2)], [b[s] for s in (0, 1, 2)]).as_dict()
+    assert compared["learner.gamma=2"]["snn_minus_baseline"] == {**expected, "seeds": [0, 1, 2]}
+    with pytest.raises(ValueError, match="baseline 'learner.gamma=1' is none of the configurations"):
+        collect_sweep(sweep, plot=False, baseline="learner.gamma=1")
 
 
 def test_collector_refuses_a_seed_held_by_two_runs_of_one_configuration(tmp_path):

@@ -14,6 +14,9 @@ and writes into the sweep folder:
   configuration's own reference.
 
 A seed that two runs of one configuration both hold is refused (which of the two would count?).
+With ``baseline`` (``--baseline "learner.label_rule=centre"``, the overrides as the table shows them,
+or ``defaults``) every configuration is also compared with that one: the paired difference of the
+3-fold peak F1 over the seeds both ran, with its interval (``snn_minus_baseline``).
 
 Command line: ``snn-cl collect MULTIRUN_DIR`` (or ``python -m snn_cl.eval.collect``).
 """
@@ -104,6 +107,7 @@ def read_sweep(folder) -> list[SweepRow]:
             row[f"snn_fold{i}"] = float(np.mean([r["snn_peak_f1_per_fold"][i] for r in per]))
             row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
         row["_common"] = sorted(common)
+        row["_per_seed_snn"] = dict(zip(seeds, snn))
         row["_curves"] = ([group["seeds"][s]["snn_curve"] for s in seeds],
                           [group["seeds"][s]["density_curve"] for s in seeds])
         rows.append(row)
@@ -116,6 +120,22 @@ def _interval(summary: dict) -> str:
     return f"{summary['mean']:.4f} [{summary['ci_low']:.4f}, {summary['ci_high']:.4f}]"
 
 
+def compare_with(rows, baseline: str) -> None:
+    """Add ``snn_minus_baseline`` (paired over the seeds both hold) to every row."""
+    from snn_cl.eval.stats import paired_difference
+
+    names = {r["overrides"] or "defaults": r for r in rows}
+    if baseline not in names:
+        raise ValueError(f"baseline {baseline!r} is none of the configurations: {sorted(names)}")
+    base = names[baseline]["_per_seed_snn"]
+    for row in rows:
+        shared = sorted(set(row["_per_seed_snn"]) & set(base))
+        if shared:
+            row["snn_minus_baseline"] = paired_difference([row["_per_seed_snn"][s] for s in shared],
+                                                          [base[s] for s in shared]).as_dict()
+            row["snn_minus_baseline"]["seeds"] = shared
+
+
 def _fold_columns(rows) -> list[str]:
     return [k for k in rows[0] if k.startswith(("snn_fold", "density_fold"))]
 
@@ -125,33 +145,44 @@ def _cells(row: SweepRow) -> dict:
            "snn_peak_f1": _interval(row["snn"]), "density_peak_f1": _interval(row["density"]),
            "snn_minus_density": _interval(row["difference"])}
     out.update({k: f"{v:.4f}" for k, v in row.items() if k.startswith(("snn_fold", "density_fold"))})
+    if "snn_minus_baseline" in row:
+        out["snn_minus_baseline"] = f"{_interval(row['snn_minus_baseline'])} (n = {row['snn_minus_baseline']['n']})"
     return out
 
 
-def collect_sweep(folder, plot: bool = True) -> dict:
+def collect_sweep(folder, plot: bool = True, baseline: str | None = None) -> dict:
     """Write ``sweep.csv``, ``sweep.md`` and ``sweep_pr.png`` into ``folder``; return their paths and the rows."""
     folder = Path(folder)
     rows = read_sweep(folder)
+    if baseline is not None:
+        compare_with(rows, baseline)
     folds = _fold_columns(rows)
-    cols = ["overrides", "n_seeds", "snn_peak_f1", "density_peak_f1", "snn_minus_density", *folds]
+    cols = ["overrides", "n_seeds", "snn_peak_f1", "density_peak_f1", "snn_minus_density",
+            *(["snn_minus_baseline"] if baseline is not None else []), *folds]
     text = io.StringIO()
     out = csv.writer(text, lineterminator="\n")
     header = ["overrides", "seeds"]
     for key in ("snn", "density", "difference"):
         header += [f"{key}_mean", f"{key}_ci_low", f"{key}_ci_high"]
+    if baseline is not None:
+        header += ["minus_baseline_mean", "minus_baseline_ci_low", "minus_baseline_ci_high"]
     header += folds
     out.writerow(header)
     for row in rows:
         values = [row["overrides"] or "defaults", " ".join(map(str, row["seeds"]))]
         for key in ("snn", "density", "difference"):
             values += [f"{row[key][k]:.4f}" if row[key][k] is not None else "" for k in ("mean", "ci_low", "ci_high")]
+        if baseline is not None:
+            d = row.get("snn_minus_baseline", {})
+            values += [f"{d[k]:.4f}" if d.get(k) is not None else "" for k in ("mean", "ci_low", "ci_high")]
         values += [f"{row[c]:.4f}" for c in folds]
         out.writerow(values)
     with atomic_path(folder / "sweep.csv") as tmp:
         tmp.write_text(text.getvalue())
     lines = [f"Sweep {folder}; overrides shared by every run: {' '.join(rows[0]['_common']) or 'none'}",
              "Peak F1 of the 3-fold averaged curve: mean over seeds [95 % Student-t interval]; SNN - density is "
-             "paired on the same seeds.", "",
+             "paired on the same seeds" + (f"; minus baseline: paired on the seeds shared with {baseline}"
+                                           if baseline is not None else "") + ".", "",
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for row in sorted(rows, key=lambda r: -r["snn"]["mean"]):
         cells = _cells(row)
@@ -175,9 +206,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="snn-cl collect", description=__doc__.split("\n\n")[0])
     parser.add_argument("folder", type=Path, help="a multirun sweep folder (multirun/<date>/<time>)")
     parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument("--baseline", default=None,
+                        help="compare every configuration with this one (its overrides as in the table, or defaults)")
     args = parser.parse_args(argv)
     try:
-        paths = collect_sweep(args.folder, plot=not args.no_plot)
+        paths = collect_sweep(args.folder, plot=not args.no_plot, baseline=args.baseline)
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
