@@ -4,7 +4,7 @@ A test sequence of vtest-drone has ~264 label frames; the evaluation scores each
 map (130 x 173, the network input size) at 101 thresholds d_th.  The maps here are synthetic and
 attention-like (``--kind smooth``): a 21 x 29 readout grid of logits N(-3, 1.2) with a few people
 (bright 3 x 1-cell columns, one box each, moving slowly from frame to frame), sigmoid, bilinearly
-upsampled to 130 x 173 as the readout's map is (SPEC sec. 2); ``--kind uniform`` takes i.i.d.
+upsampled to 130 x 173 as the readout's map is; ``--kind uniform`` takes i.i.d.
 uniform maps instead (a worst case for the sweep: no smoothness, so fewer links are pruned).
 
 Printed first: how many stencil links of map 0 the sweep keeps (links that two shorter ones replace

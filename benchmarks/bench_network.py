@@ -3,7 +3,7 @@
 Paper configuration (Tables paramsdvstrain1/2): 130 x 173 input, 2 polarity channels, 64 kernels of
 30 x 30 at stride 5 (609 patches x 1800 error-neuron pairs), dt = 5 ms, so real time = 200 steps/s.
 Input: each step, every one of the 2 x 130 x 173 bins is set independently with probability
-``density`` (vtest-drone has ~3 % per step, SPEC section 3).
+``density`` (vtest-drone has ~3 % per step, docs/data.md).
 
 Modes:
   inference      coding layer only (what inference needs)

@@ -137,7 +137,7 @@ def test_short_build_has_events_frames_and_times(short_sequence):
     # the camera moves all the time: events in nearly every 5 ms step
     steps = np.bincount(t // 5000, minlength=180)[:180]
     assert (steps > 0).mean() > 0.95
-    # DIS interpolation keeps the 10 Hz rhythm mild (SPEC: 1.14x with flow, 1.4x with blending)
+    # DIS interpolation keeps the 10 Hz rhythm mild (the prototype: 1.14x with flow, 1.4x with blending)
     from snn_cl.events.flow import frame_rhythm_ratio
 
     assert frame_rhythm_ratio(seq.events, seq.frame_times) < 1.35

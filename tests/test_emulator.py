@@ -275,7 +275,7 @@ def test_compare_to_real_reports_counts_and_correlation(davis_street):
     n_emulated_on = report["count_ratio_on"] * n_on
     n_emulated_off = report["count_ratio_off"] * (report["n_real"] - n_on)
     assert n_emulated_on + n_emulated_off == pytest.approx(report["n_emulated"])
-    # a naive emulator overshoots the real event count (SPEC: 2.4x) yet correlates clearly
+    # a naive emulator overshoots the real event count (the prototype: 2.4x) yet correlates clearly
     assert report["count_ratio"] > 1.5
     assert 0.4 < report["correlation"] < 0.95
     # the emulated event rate follows the real one over time (one step per 40 ms APS interval)

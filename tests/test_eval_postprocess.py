@@ -12,7 +12,7 @@ from snn_cl.eval import Detection, cluster_points, detect, detect_sweep, grid_of
 
 def smooth_map(seed: int, height: int = 40, width: int = 52) -> np.ndarray:
     """An attention-like map: a coarse readout grid with a few bright cells, sigmoid, bilinearly
-    upsampled (as the readout's map is, SPEC sec. 2)."""
+    upsampled (as the readout's map is)."""
     rng = np.random.default_rng(seed)
     cells = rng.normal(-3.0, 1.2, (8, 10))
     for _ in range(3):

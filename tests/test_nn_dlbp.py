@@ -19,7 +19,7 @@ def test_paper_configuration_sizes_memory_and_one_step():
     assert net.grid == (21, 29) and patch_grid(130, 173, 30, 5) == (21, 29)
     assert net.n_patches == 609 and net.n_inputs == 1800
     assert net.phi.shape == (1800, 64) and net.w_tilde.shape == (64, 64)
-    # SPEC section 2: Phi 64*2*30*30 = 115,200 + W 64*64 = 4,096
+    # the paper's 514 KB: Phi 64*2*30*30 = 115,200 + W 64*64 = 4,096
     assert net.parameter_count() == 119_296
     assert sum(p.numel() for p in net.parameters()) == 119_296
     assert all(not p.requires_grad for p in net.parameters())
@@ -304,7 +304,7 @@ def test_rules_use_the_network_time_step():
 
 
 def test_subnormal_flush_changes_no_spike_and_no_weight(monkeypatch):
-    # SPEC section 6: dropping tiny values must have a measured effect; here it is none
+    # dropping tiny values must have a measured effect; here it is none
     from snn_cl.nn import dlbp, plasticity, td_feedback
 
     def run(flush_every):

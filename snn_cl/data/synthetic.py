@@ -1,6 +1,6 @@
 """Procedural synthetic scenes: an indoor-like room under camera ego-motion with walking people.
 
-Download-free data with **exact** ground truth, for tests and quick demos (SPEC sec. 3):
+Download-free data with **exact** ground truth, for tests and quick demos (docs/data.md):
 
 * a textured background canvas larger than the view (walls with panels and posters, shelves
   with objects, benches, a tiled floor, multi-scale noise texture), generated from the seed;

@@ -1,6 +1,6 @@
 """Smooth, seeded camera trajectories: a zooming, panning crop window over a larger image.
 
-The virtual drone of the vtest-drone benchmark (SPEC sec. 3) and the ego-motion of the
+The virtual drone of the vtest-drone benchmark (docs/data.md) and the ego-motion of the
 synthetic scenes are both a crop window of the sensor's aspect ratio moving over a larger
 source image.  The window is described in continuous source-pixel coordinates (pixel ``i``
 covers ``[i, i + 1)``) by its top-left corner ``(x0, y0)`` and size ``(w, h)``.

@@ -1,4 +1,4 @@
-"""The vtest-drone benchmark (SPEC sec. 3): a virtual drone camera flying over ``vtest.avi``.
+"""The vtest-drone benchmark (docs/data.md): a virtual drone camera flying over ``vtest.avi``.
 
 OpenCV's sample clip ``vtest.avi`` (768×576, 10 fps, 795 frames, people walking, seen from
 above) is watched by a virtual DAVIS346: a smooth, seeded, zooming and panning crop window
@@ -10,7 +10,7 @@ DIS flow), each interpolated source frame at time ``t`` is cropped with the wind
 (dt = 5 ms).  For each *original* frame the crop window is cut from the native 768×576 RGB
 frame and resized to one fixed size per sequence (the window's mean native size), so the
 oracle detector sees the people at the source's resolution: at 346×260 SSDLite misses about
-half of them (SPEC sec. 3).
+half of them (docs/labels.md).
 
 Three sequences, source frames 0–264, 265–529 and 530–794 with trajectory seeds 0, 1, 2,
 mirror the paper's three f-wall acquisitions (folds: learn 0 → test 1, 1 → 2, 2 → 0).
@@ -69,9 +69,9 @@ class VtestDroneParams:
     Attributes:
         sensor_width, sensor_height: the virtual sensor (DAVIS346: 346×260).
         pan_speed_px_s: median speed of the crop-window centre, **source** pixels per second
-            (SPEC prototype: 17 px/s; ≈ 11 sensor px/s at the mean zoom).
+            (the prototype's 17 px/s; ≈ 11 sensor px/s at the mean zoom).
         zoom_range: ``(z_min, z_max)``, zoom 1 = the widest window of the sensor's aspect ratio
-            (766×576 source px); SPEC prototype 1.1–1.8.
+            (766×576 source px); the prototype's 1.1–1.8.
         speed_modulation: relative amplitude of the slow pan-speed variation (see
             :func:`~snn_cl.data.trajectory.smooth_crop_trajectory`).
         upsample_factor: interpolated steps per 100 ms source interval; 20 → 200 fps, dt 5 ms.
@@ -399,7 +399,7 @@ def bins_set_fraction(events: np.ndarray, sensor_size, dt_us: int = 5000, downsa
     """Fraction of the ``2 × H × W`` input bins set in each ``dt_us`` step, after halving.
 
     Uses :func:`snn_cl.events.binning.bin_events` in chunks of steps (bounded memory); the
-    figure SPEC sec. 3 quotes (~3 % per 5 ms step at 173×130 on the prototype).
+    figure the prototype measured (~3 % per 5 ms step at 173×130 on the prototype).
     """
     from snn_cl.events.binning import bin_events, downsample_events
 
@@ -448,7 +448,7 @@ def vtest_drone_figures(sequence: Sequence) -> dict:
 
 def _events_pan_speed_correlation(sequence: Sequence) -> float:
     """Pearson correlation, over source intervals, of the event count with the window-centre
-    speed in sensor px/s (SPEC sec. 3: background events track pan speed)."""
+    speed in sensor px/s (the prototype: background events track pan speed, correlation 0.90)."""
     windows = np.asarray(sequence.metadata.get("frame_windows_source_px", []), dtype=np.float64)
     if windows.shape[0] < 3 or sequence.events.size == 0:
         return float("nan")

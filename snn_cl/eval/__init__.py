@@ -1,6 +1,6 @@
 """Evaluation: attention maps -> detections (threshold + DBSCAN) -> scores (precision-recall, peak F1) -> plots.
 
-Paper sections ``postprocess`` and ``expres``, SPEC sections 2 and 4; conventions in docs/eval.md.
+Paper sections ``postprocess`` and ``expres`` (docs/equations.md); conventions in docs/eval.md.
 The plotting functions (:mod:`snn_cl.eval.plots`, matplotlib) are imported on first use.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Scores (SPEC sec. 4, paper sec. ``expres``): detections vs ground-truth boxes, precision-recall, peak F1.
+"""Scores (paper sec. ``expres``, docs/eval.md): detections vs ground-truth boxes, precision-recall, peak F1.
 
 At each label time of the test sequence the attention map gives clusters {C_k} at threshold d_th
 (:mod:`snn_cl.eval.postprocess`).  A ground-truth box is a true positive when a cluster's centroid
@@ -14,7 +14,7 @@ Conventions (choices, docs/eval.md):
   ``[c, c + 1) x [r, r + 1)``), closed: a centroid on an edge is inside;
 * ``P = 1`` when there are no detections (nothing was claimed wrongly), ``R = 1`` when there are no
   boxes (nothing was missed), ``F1 = 0`` when there is no true positive;
-* greedy matching (the default, SPEC sec. 4): clusters by descending score (their maximum attention),
+* greedy matching (the default, docs/eval.md "Conventions"): clusters by descending score (their maximum attention),
   each to the first unmatched box (in the given order: an oracle's boxes come by descending
   confidence) that holds its centroid.  With overlapping boxes the order can cost true positives:
   ``assignment="optimal"`` takes a maximum bipartite matching instead
@@ -143,7 +143,7 @@ def _check_iou_threshold(caller: str, iou_threshold) -> float:
 
 def match(detections, boxes, method: str = "centroid", *, assignment: str = "greedy",
           iou_threshold: float = 0.5) -> tuple[int, int, int]:
-    """``(tp, fp, fn)`` of one map's detections against its ground-truth boxes (SPEC sec. 4).
+    """``(tp, fp, fn)`` of one map's detections against its ground-truth boxes (docs/eval.md, "Conventions").
 
     Args:
         detections: a list of :class:`~snn_cl.eval.Detection` (any order: they are taken by
@@ -260,7 +260,7 @@ def _iter_maps(caller: str, attention_maps):
 def pr_curve(attention_maps, boxes_per_map, thresholds=None, eps: float = 5.0, min_samples: int = 2,
              match_method: str = "centroid", *, assignment: str = "greedy", iou_threshold: float = 0.5,
              method: str = "auto") -> PRCurve:
-    """Precision-recall over thresholds d_th for a sequence of attention maps (SPEC sec. 4).
+    """Precision-recall over thresholds d_th for a sequence of attention maps (paper sec. ``expres``).
 
     Args:
         attention_maps: ``[T, H, W]`` array / tensor or a sequence of ``[H, W]`` maps (one per label

@@ -57,7 +57,7 @@ class Detection:
 
     Attributes:
         x, y: the centroid (mean of the cluster's pixel centres; x = column, y = row); it is what
-            the evaluation protocol matches against ground-truth boxes (SPEC sec. 4).
+            the evaluation protocol matches against ground-truth boxes (docs/eval.md).
         x1, y1, x2, y2: the box covering the cluster's pixels (a cluster holding pixel columns
             ``a..b`` has ``x1 = a, x2 = b + 1``: the box convention of :class:`snn_cl.data.Sequence`).
         score: the maximum attention in the cluster (what orders detections when matching).

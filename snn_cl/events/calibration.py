@@ -2,7 +2,7 @@
 
 A DAVIS sensor records intensity (APS) frames and events of the same scene through the same
 pixels, so emulating events from its frames and comparing them with its real events measures how
-realistic the emulator is (SPEC sec. 3, "Emulator realism"):
+realistic the emulator is (docs/emulator.md, "Calibration against the real DAVIS346"):
 
 * :func:`compare_to_real` — per-pixel event-count correlation (Pearson, over pixels) and the
   count ratio emulated / real inside the frame span, overall and per polarity;

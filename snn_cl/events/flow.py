@@ -5,8 +5,8 @@ in between makes the log-intensity change (and so the event stream) follow the m
 :func:`upsample_frames` interpolates with OpenCV's DIS optical flow (``cv2.DISOpticalFlow``),
 bidirectional backward warping with ``cv2.remap`` and an occlusion-aware blend, or with a plain
 cross-fade (``method="linear"``) for comparison.  Interpolation leaves a rhythm at the source
-frame rate in the emulated event rate; :func:`frame_rhythm_ratio` measures it (SPEC sec. 3,
-"Interpolation artefacts").  Choices are recorded in ``docs/emulator.md``.
+frame rate in the emulated event rate; :func:`frame_rhythm_ratio` measures it (docs/emulator.md,
+"The frame-rate rhythm artefact").  Choices are recorded in ``docs/emulator.md``.
 """
 from __future__ import annotations
 
@@ -203,7 +203,7 @@ def frame_rhythm_ratio(events: np.ndarray, frame_times, dt_us: int = 5000) -> fl
 
     A step counts as "at a frame time" when its centre lies within ``dt_us / 2`` of a source
     frame time (with steps aligned to the frames: the step ending and the step starting there).
-    SPEC sec. 3: 10 → 200 fps gave 1.4 with linear blending and 1.14 with DIS flow.
+    The prototype of vtest-drone measured 1.4 with linear blending and 1.14 with DIS flow at 10 → 200 fps.
     """
     counts, distance = frame_rhythm_profile(events, frame_times, dt_us)
     if counts.sum() == 0:

@@ -2,7 +2,7 @@
 
 A detector resizes its input to a fixed network size (YOLOv3-tiny 608, SSDLite 300), so a person
 60 px tall in a 768 x 576 frame is ~25 px tall at SSDLite's input: too small.  Run on a tile, the
-same person fills several times more of the input (SPEC section 3: 3 x 3 tiles with overlap + NMS
+same person fills several times more of the input (docs/labels.md: 3 x 3 tiles with overlap + NMS
 with the full frame found ~4.5 people per vtest-drone frame where the whole crop gave half).
 
 Geometry (:func:`tile_windows`): along an axis of ``L`` pixels with ``n`` tiles and overlap

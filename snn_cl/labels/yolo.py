@@ -10,7 +10,7 @@ Pipeline of :meth:`YOLOOracle.detect`, and the choices made:
 * **Input**: the RGB frame is resized to the network input (default 608 x 608) with
   ``cv2.resize(INTER_LINEAR)`` and scaled to [0, 1].  ``resize="stretch"`` (default) resizes each
   axis on its own, like ``cv2.dnn.blobFromImage`` and AlexeyAB's Darknet; it reproduces the
-  reference measurement of SPEC section 1 (vtest frame 200 at 608: 7 people with boxes 52-96 px
+  reference measurement of the vtest-drone design (docs/labels.md) (vtest frame 200 at 608: 7 people with boxes 52-96 px
   tall, one false alarm).  ``resize="letterbox"`` keeps the aspect ratio and pads with grey 0.5,
   centred, as the original Darknet ``test_detector`` does.
 * **Decoding** is OpenCV's ``Region`` layer: each row of a ``[yolo]`` output is

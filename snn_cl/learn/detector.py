@@ -241,7 +241,7 @@ class ContinualDetector(nn.Module):
         return self.snn.grid
 
     def parameter_count(self) -> int:
-        """Phi + W~ + Psi + b: 128,513 values at the paper configuration (SPEC 2)."""
+        """Phi + W~ + Psi + b: 128,513 values at the paper configuration (Tables ``paramsdvstrain1/2``: the paper's "514 KB")."""
         return self.snn.parameter_count() + sum(p.numel() for p in self.readout.parameters())
 
     def parameter_bytes(self) -> int:

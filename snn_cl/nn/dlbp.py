@@ -2,8 +2,8 @@
 
 The network of Fig. ``fig1`` is swept over the ``P = D_x * D_y`` patches (eq. ``dimension``) of a
 ``[B, C, H, W]`` binary input with one shared ``Phi`` (``N x M``, ``N = C * l * l``) and one lateral
-matrix ``W = eta_1 W~ - I`` (``M x M``). Per patch ``p`` and step ``k`` (the ISTA reading of SPEC
-section 2; all currents are PSC-filtered, eq. ``inee``)::
+matrix ``W = eta_1 W~ - I`` (``M x M``). Per patch ``p`` and step ``k`` (the ISTA reading of eq. ``infer``,
+docs/equations.md; all currents are PSC-filtered, eq. ``inee``)::
 
     coding layer (eq. infer):  J_c = PSC{eta_1 Phi^T s}  +  PSC{-q W c_{k-1}}      c_k = LIF_pp{J_c}
     error layer  (eq. eerr):   J_e = PSC{q Phi c_k - s}                             e_k = LIF_pp{J_e}
@@ -17,7 +17,7 @@ float.
 
 Only the coding layer is needed for inference; the error layer exists for learning (STDP on Phi).
 
-Performance (SPEC section 6, docs/model.md): the input is ~97 % zeros, so ``Phi^T s`` follows the
+Performance (docs/model.md, "Performance"): the input is ~97 % zeros, so ``Phi^T s`` follows the
 active pixels (a precomputed pixel -> (patch, offset) table, a C++ counting sort and ``embedding_bag``),
 the filters act after the weights on the small side, ``Phi c`` enters the error current
 incrementally, and the big error-layer state is updated in place with no per-step allocation of

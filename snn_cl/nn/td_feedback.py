@@ -9,7 +9,7 @@ and applies the extra STDP terms to the shared dictionary:
 
 ``Phi`` and ``Phi^T`` are one tensor here, so the two terms are averaged (each layer's copy would take
 its own step; their mean keeps the expected step of one copy): in expectation
-``dPhi = -lambda_s eta_2 K s v^T`` (SPEC: ``E[dPhi] ~ -s v^T``). ``u`` is used for learning only; it
+``dPhi = -lambda_s eta_2 K s v^T`` (the TD term descends L_sup: ``E[dPhi] ~ -s v^T``, docs/equations.md, ``finalparts``). ``u`` is used for learning only; it
 does not enter the coding or error currents.
 """
 from __future__ import annotations
