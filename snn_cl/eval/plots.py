@@ -89,20 +89,23 @@ def _iso_f1_lines(ax) -> None:
 
 
 def _precision_at(curve: PRCurve, recall: np.ndarray) -> np.ndarray:
-    """The curve's precision as a function of recall, linearly interpolated on ``recall`` (NaN
-    outside the recall the curve reaches)."""
+    """The curve's interpolated precision at each ``recall``: the best precision among its points
+    with recall >= r (monotone in r; NaN beyond the largest recall the curve reaches)."""
     order = np.argsort(curve.recall, kind="stable")
     r, p = curve.recall[order], curve.precision[order]
-    out = np.interp(recall, r, p)
-    out[(recall < r[0]) | (recall > r[-1])] = np.nan
+    best_from = np.maximum.accumulate(p[::-1])[::-1]          # max precision over recall >= r[i]
+    index = np.searchsorted(r, recall, side="left")
+    out = np.full(recall.shape, np.nan)
+    ok = index < len(r)
+    out[ok] = best_from[index[ok]]
     return out
 
 
 def seed_pr_curves_figure(curves: dict[str, list], title: str = "Precision vs. recall over seeds",
                           figsize: tuple[float, float] = (6.0, 5.0), confidence: float = 0.95) -> Figure:
     """For each name, the mean over seeds of the given curves (P and R averaged at each d_th) and a
-    band: the Student-t ``confidence`` interval over seeds of the precision at each recall (where
-    at least two seeds reach it).  The legend gives the seeds' mean peak F1 with its interval."""
+    band: the Student-t ``confidence`` interval over seeds of the interpolated precision (the best
+    precision at recall >= r) at each recall that at least two seeds reach.  The legend gives the seeds' mean peak F1 with its interval."""
     from .metrics import average_curves
     from .stats import mean_interval
 
