@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from snn_cl._validation import Check, Interval, IntList, NoneOr, Options, check_value
 from snn_cl.eval.settings import EVAL_CONSTRAINTS
+from snn_cl.eval.stats import interval_text
 from snn_cl.events.types import SensorSize
 from snn_cl.learn.protocol import seed_list
 
@@ -265,12 +266,6 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     )
 
 
-def _interval(summary: dict) -> str:
-    if summary["ci_low"] is None:
-        return f"{summary['mean']:.3f}"
-    return f"{summary['mean']:.3f} [{summary['ci_low']:.3f}, {summary['ci_high']:.3f}]"
-
-
 def summary_lines(metrics: dict) -> list[str]:
     """What the main job prints: peak F1 per fold and of the 3-fold averaged curve, SNN and
     reference, as means over seeds with 95 % intervals (Student t), the paired difference, the plots."""
@@ -279,10 +274,10 @@ def summary_lines(metrics: dict) -> list[str]:
     lines = [f"peak F1, {over}:"]
     for i, row in enumerate(metrics["folds"]):
         lines.append(f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: SNN "
-                     f"{_interval(row['snn'])}, event-density reference {_interval(row['density'])}")
+                     f"{interval_text(row['snn'])}, event-density reference {interval_text(row['density'])}")
     summary = metrics["summary"]
-    lines.append(f"averaged PR curve: SNN {_interval(summary['snn'])}, event-density reference "
-                 f"{_interval(summary['density'])}, SNN - reference (paired) {_interval(summary['difference'])}")
+    lines.append(f"averaged PR curve: SNN {interval_text(summary['snn'])}, event-density reference "
+                 f"{interval_text(summary['density'])}, SNN - reference (paired) {interval_text(summary['difference'])}")
     lines.append(f"PR plot: {metrics['plots']['pr']}")
     montages = metrics["plots"]["montages"]
     lines.extend(f"montage: {m}" for m in montages[:3])

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from snn_cl._atomic import atomic_path
+from snn_cl.eval.stats import interval_text, snn_vs_reference
 
 __all__ = ["SweepRow", "read_sweep", "collect_sweep", "main"]
 
@@ -67,7 +68,6 @@ def _read_run(metrics_file: Path) -> dict:
 def read_sweep(folder) -> list[SweepRow]:
     """The configurations of a sweep folder (runs = sub-folders with a ``metrics.json``), seeds pooled."""
     from snn_cl.eval.metrics import PRCurve, average_curves
-    from snn_cl.eval.stats import mean_interval, paired_difference
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -101,8 +101,7 @@ def read_sweep(folder) -> list[SweepRow]:
         per = [group["seeds"][s]["row"] for s in seeds]
         snn, ref = [r["snn_peak_f1"] for r in per], [r["density_peak_f1"] for r in per]
         row = SweepRow(overrides=" ".join(o for o in overrides if o not in common), seeds=seeds,
-                       runs=group["runs"], snn=mean_interval(snn).as_dict(), density=mean_interval(ref).as_dict(),
-                       difference=paired_difference(snn, ref).as_dict())
+                       runs=group["runs"], **snn_vs_reference(snn, ref))
         for i in range(group["n_folds"]):
             row[f"snn_fold{i}"] = float(np.mean([r["snn_peak_f1_per_fold"][i] for r in per]))
             row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
@@ -115,9 +114,7 @@ def read_sweep(folder) -> list[SweepRow]:
 
 
 def _interval(summary: dict) -> str:
-    if summary["ci_low"] is None:
-        return f"{summary['mean']:.4f}"
-    return f"{summary['mean']:.4f} [{summary['ci_low']:.4f}, {summary['ci_high']:.4f}]"
+    return interval_text(summary, 4)
 
 
 def compare_with(rows, baseline: str) -> None:

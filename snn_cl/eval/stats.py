@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SeedSummary", "mean_interval", "paired_difference"]
+__all__ = ["SeedSummary", "mean_interval", "paired_difference", "snn_vs_reference", "interval_text"]
 
 
 @dataclass(frozen=True)
@@ -63,3 +63,17 @@ def paired_difference(a, b, confidence: float = 0.95) -> SeedSummary:
     if a.shape != b.shape:
         raise ValueError(f"paired_difference: expected one value per seed in both, got {a.size} and {b.size}")
     return mean_interval(a - b, confidence)
+
+
+def snn_vs_reference(snn, reference, confidence: float = 0.95) -> dict:
+    """``{"snn", "density", "difference"}``: the two means with intervals and the paired SNN -
+    reference, as dicts (:meth:`SeedSummary.as_dict`), one value per seed in each."""
+    return {"snn": mean_interval(snn, confidence).as_dict(), "density": mean_interval(reference, confidence).as_dict(),
+            "difference": paired_difference(snn, reference, confidence).as_dict()}
+
+
+def interval_text(summary: dict, digits: int = 3) -> str:
+    """``mean [low, high]`` of an :meth:`SeedSummary.as_dict` dict (``mean`` alone without an interval)."""
+    if summary["ci_low"] is None:
+        return f"{summary['mean']:.{digits}f}"
+    return f"{summary['mean']:.{digits}f} [{summary['ci_low']:.{digits}f}, {summary['ci_high']:.{digits}f}]"

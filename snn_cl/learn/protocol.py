@@ -47,6 +47,7 @@ import torch
 
 from snn_cl._atomic import atomic_path
 from snn_cl.eval.settings import EvalSettings
+from snn_cl.eval.stats import snn_vs_reference
 
 from .detector import ContinualDetector
 from .loop import TestResult, learn_sequence, test_sequence
@@ -195,13 +196,6 @@ def _run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, i
     return result, learn_row
 
 
-def _summaries(snn, ref) -> dict:
-    from snn_cl.eval.stats import mean_interval, paired_difference
-
-    return {"snn": mean_interval(snn).as_dict(), "density": mean_interval(ref).as_dict(),
-            "difference": paired_difference(snn, ref).as_dict()}
-
-
 def run_protocol(sequences: dict, folds, make_detector: Callable[[int], ContinualDetector], out_dir, *,
                  seeds=(0,), settings: EvalSettings = EvalSettings(), downsample: int = 2, dt_us: int = 5000,
                  label_source: str = "auto", progress: bool = True, tensorboard: bool = True,
@@ -296,8 +290,8 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
         ref_i = [r["density_peak_f1_per_fold"][i] for r in seed_rows]
         fold_rows.append({"learn_sequence": str(learn_key), "test_sequence": str(test_key),
                           "snn_peak_f1": float(np.mean(snn_i)), "density_peak_f1": float(np.mean(ref_i)),
-                          **_summaries(snn_i, ref_i)})
-    summary = _summaries(snn_all, ref_all)
+                          **snn_vs_reference(snn_i, ref_i)})
+    summary = snn_vs_reference(snn_all, ref_all)
     plot_seed_pr_curves({"SNN": snn_means, "event density": ref_means}, out_dir / "pr.png",
                         title=f"{len(folds)}-fold precision vs. recall, {len(seeds)} seed(s)")
     seed_mean_snn, seed_mean_ref = average_curves(snn_means), average_curves(ref_means)
