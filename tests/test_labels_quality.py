@@ -1,31 +1,17 @@
 """Oracle quality on real frames (issue 7): the default oracle against the hand-made vtest reference.
 
-The scoring, reference and crop code is ``experiments/oracle_quality.py`` (loaded from its file, so
+The scoring, reference and crop code is ``experiments/oracle_quality.py`` (imported as a module, so
 the test measures exactly what the experiment reports); the reference is
 ``tests/data/vtest_person_centres.json`` (how it was made: ``tests/data/README.md``).
 """
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load_experiment():
-    spec = importlib.util.spec_from_file_location("oracle_quality", ROOT / "experiments" / "oracle_quality.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    spec.loader.exec_module(module)
-    return module
-
-
-oq = _load_experiment()
+from experiments import oracle_quality as oq
 
 # measured with `python experiments/oracle_quality.py` (docs/labels.md, "Oracle quality"): the
 # default oracle (YOLOv3-tiny at 608, untiled) on the 9 reference frames, found / centres and

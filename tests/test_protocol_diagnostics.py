@@ -1,25 +1,19 @@
 """experiments/protocol_diagnostics.py on a tiny finished run: it reproduces the run's own scores."""
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
 
 from snn_cl.app import CONFIG_DIR, run
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("protocol_diagnostics", ROOT / "experiments" / "protocol_diagnostics.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    from experiments import protocol_diagnostics
+
+    return protocol_diagnostics
 
 
 @pytest.fixture(scope="module")
@@ -95,9 +89,8 @@ def test_a_folder_without_a_finished_run_is_refused(tmp_path, capsys):
 
 
 def test_retest_with_the_runs_own_setting_reproduces_its_scores_and_refuses_learning_fields(tiny_run, tmp_path):
-    spec = importlib.util.spec_from_file_location("retest", ROOT / "experiments" / "retest.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    from experiments import retest as script
+
     assert script.main([str(tiny_run), "--set", "scaler_adapts_in_eval=false", "--json", str(tmp_path / "r.json")]) == 0
     result = json.loads((tmp_path / "r.json").read_text())
     assert [r["retested"] for r in result["rows"]] == [r["stored"] for r in result["rows"]]
