@@ -305,12 +305,16 @@ def pr_curve(attention_maps, boxes_per_map, thresholds=None, eps: float = 5.0, m
     return PRCurve(thresholds, precision, recall, tp, fp, fn)
 
 
-def box_attention_map(boxes, size) -> np.ndarray:
-    """The CNN-baseline attention map (paper sec. ``expres``): ones inside the boxes, zeros elsewhere.
+def box_attention_map(boxes, size, fill: str = "ones") -> np.ndarray:
+    """The CNN-baseline attention map (paper sec. ``expres``): the boxes filled in, zeros elsewhere.
 
     Args:
         boxes: ``[k, 4]`` (or ``[k, 5]``) predicted boxes in the map's continuous pixel coordinates.
         size: the map's ``(height, width)`` (numpy order), or a :class:`snn_cl.events.SensorSize`.
+        fill: ``"ones"``: every box filled with 1 (the paper's convention: one operating point, so a
+            d_th sweep gives one precision-recall point); ``"score"``: each box filled with its
+            score (the fifth column, required), the per-pixel maximum where boxes overlap, so that
+            sweeping d_th keeps the boxes scoring at least d_th and traces a curve.
 
     Returns:
         float32 ``[height, width]``: a pixel is 1 when its centre ``(c + 0.5, r + 0.5)`` lies in a box
@@ -325,12 +329,22 @@ def box_attention_map(boxes, size) -> np.ndarray:
             or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s > 0 for s in size)):
         raise ValueError(f"box_attention_map: expected size to be (height, width) positive ints, got {size!r}")
     height, width = int(size[0]), int(size[1])
+    _check_choice("box_attention_map", "fill", fill, ("ones", "score"))
+    if fill == "score":
+        raw = np.asarray(boxes, dtype=np.float64)
+        if raw.size and (raw.ndim != 2 or raw.shape[1] != 5):
+            raise ValueError(f"box_attention_map: fill='score' needs [k, 5] boxes (x1, y1, x2, y2, score), "
+                             f"got shape {raw.shape}")
+        scores = raw[:, 4] if raw.size else np.zeros(0)
+        if not np.all(np.isfinite(scores)):
+            raise ValueError("box_attention_map: the scores (fifth column) must be finite")
     boxes = check_boxes(boxes, "box_attention_map: boxes")
+    values = scores if fill == "score" else np.ones(boxes.shape[0])
     out = np.zeros((height, width), dtype=np.float32)
-    for x1, y1, x2, y2 in boxes:
+    for (x1, y1, x2, y2), value in zip(boxes, values):
         # the columns c with x1 <= c + 0.5 <= x2, clipped to the map (an empty range outside it)
         c0, c1 = max(0, math.ceil(x1 - 0.5)), min(width, math.floor(x2 - 0.5) + 1)
         r0, r1 = max(0, math.ceil(y1 - 0.5)), min(height, math.floor(y2 - 0.5) + 1)
         if c1 > c0 and r1 > r0:
-            out[r0:r1, c0:c1] = 1.0
+            np.maximum(out[r0:r1, c0:c1], np.float32(value), out=out[r0:r1, c0:c1])
     return out

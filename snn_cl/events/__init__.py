@@ -22,6 +22,7 @@ _LAZY = {
     "bin_events": "binning",
     "StreamingBinner": "binning",
     "bin_event_counts": "binning",
+    "event_count_frames": "binning",
     "iter_spike_steps": "binning",
     "EmulatorParams": "emulator",
     "DVSEmulator": "emulator",

@@ -39,6 +39,7 @@ __all__ = [
     "downsample_events",
     "bin_events",
     "bin_event_counts",
+    "event_count_frames",
     "StreamingBinner",
     "iter_spike_steps",
 ]
@@ -272,6 +273,39 @@ def bin_event_counts(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_st
     if dtype in (torch.bool, torch.uint8, torch.int8):
         raise ValueError(f"dtype {dtype} is too narrow for event counts; expected int16/int32/int64 or a float")
     return _bin(events, sensor, dt_us, t_start, n_steps, counts=True, dtype=dtype, device=device)
+
+
+def event_count_frames(events: np.ndarray, sensor_size, frame_times, window_us: int = 33_333) -> np.ndarray:
+    """DVS frames: per-polarity event counts in the window ending at each frame time, ``[F, 2, H, W]`` float32.
+
+    Frame ``i`` counts the events with ``frame_times[i] - window_us < t <= frame_times[i]`` (the
+    window *ends* at the frame, so a frame holds only what the camera had seen by then; it includes
+    an event exactly at the frame time and excludes one exactly ``window_us`` earlier, so frames
+    ``window_us`` apart never count an event twice).  Channel 0 is OFF, 1 is ON, as in
+    :func:`bin_events`.  The default window is one frame at 30 FPS (33.3 ms): the "DVS frames" of the
+    paper's CNN baseline (sec. ``expres``: event data averaged over time into 30-FPS frames).
+    Events need not be sorted.
+    """
+    sensor = _check_sensor_size(sensor_size)
+    window_us = _check_positive_int(window_us, "window_us")
+    events = _check_events(events, sensor)
+    times = np.asarray(frame_times)
+    if times.ndim != 1 or (times.size and not np.issubdtype(times.dtype, np.integer)):
+        raise ValueError(f"frame_times must be a 1-D integer array (µs), got shape {times.shape} dtype {times.dtype}")
+    times = times.astype(np.int64)
+    out = np.zeros((times.size, 2, sensor.height, sensor.width), np.float32)
+    if events.size == 0 or times.size == 0:
+        return out
+    order = np.argsort(events["t"], kind="stable")
+    t = events["t"][order].astype(np.int64)
+    pixel = (events["p"][order].astype(np.int64) * sensor.height + events["y"][order]) * sensor.width + events["x"][order]
+    first = np.searchsorted(t, times - window_us, side="right")   # t > frame - window
+    last = np.searchsorted(t, times, side="right")                # t <= frame
+    plane = 2 * sensor.height * sensor.width
+    for i, (a, b) in enumerate(zip(first, last)):
+        if b > a:
+            out[i] = np.bincount(pixel[a:b], minlength=plane).reshape(2, sensor.height, sensor.width)
+    return out
 
 
 class StreamingBinner:
