@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from . import _fused
+from . import backend
 from .functional.lif import LIFParameters, lif_pp_step_
 from .functional.numerics import FLUSH_EVERY, flush_tiny_, single_threaded
 from .functional.psc import PSCParameters
@@ -79,16 +79,18 @@ class ConvDLBP(nn.Module):
         error_layer: simulate the error layer (needed by STDP on Phi; inference does not need it).
         dictionary: optional initial Phi ``[N, M]`` (overrides ``init_std``).
         generator: torch.Generator for the initialisation.
-        fused: run the error layer's push-pull update as one fused C++ kernel (``snn_cl.nn._fused``,
+        fused: run the error layer's push-pull update as one fused C++ kernel (``snn_cl/nn/csrc``,
             bit-identical to the eager kernels, ~3x faster; the default; built once per machine on
             first use, ~40 s, with a notice; CPU only; falls back to eager with a warning if it cannot
             be built). ``False`` runs the eager kernels (the reference the fused one is tested against).
-        sparse_kernels: opt-in spike-driven C++ kernels for the learning path (``snn_cl.nn._fused``):
+        sparse_kernels: opt-in spike-driven C++ kernels for the learning path (``snn_cl/nn/csrc``):
             the error current's ``Phi c`` over each patch's coding spikes fused with the push-pull
             update, and, through the rules that follow this flag (:class:`TraceSTDP` on the error
             layer, :class:`TDFeedbackSynapse`), their outer products over the spikes. The same sums
             in another order than the BLAS/oneDNN calls of the default path: results agree with it to
             float32 rounding, not bit for bit (docs/model.md, "Performance", for the measured effect).
+            Both flags are this module's choice; :func:`snn_cl.nn.backend.use` (or ``SNN_CL_KERNELS``)
+            can turn every C++ kernel off, and :func:`snn_cl.nn.backend.kernels` decides.
     """
 
     def __init__(self, height: int = 130, width: int = 173, in_channels: int = 2, kernel_size: int = 30,
@@ -115,7 +117,7 @@ class ConvDLBP(nn.Module):
         if isinstance(lif.v_th, torch.Tensor) or isinstance(lif.tau_mem, torch.Tensor):
             raise ValueError("ConvDLBP: expected scalar LIF parameters (use the functional API for per-neuron ones)")
         if isinstance(lif.v_reset, torch.Tensor) or float(lif.v_reset) != 0.0:
-            # the in-place layer kernels (lif_pp_step_, _fused) reset to 0, as eq. liff does
+            # the in-place layer kernels (lif_pp_step_, lif_pp_fused_) reset to 0, as eq. liff does
             raise ValueError(f"ConvDLBP: expected LIF v_reset = 0 (eq. liff; the layer kernels reset to 0), "
                              f"got {lif.v_reset!r}")
         if lateral not in ("exact", "learned"):
@@ -327,7 +329,7 @@ class ConvDLBP(nn.Module):
         beta = self.psc_params.decay
         p_lif = self.lif_params
 
-        kernels = _fused.load() if ((self.fused or self.sparse_kernels) and not s.is_cuda) else None
+        kernels = backend.kernels(self, "exact", s)  # fused or sparse_kernels, on the CPU (backend.py)
         # active pixels -> flat (b * P + patch) * N + offset pairs, sorted; bp = row, n = offset
         flat, bp, n, offsets = self._active_pairs(s, kernels)
         # per-step buffers set through _buffers: Module.__setattr__ costs ~20 us a call here
@@ -372,7 +374,7 @@ class ConvDLBP(nn.Module):
         beta, gain, p_lif = self.psc_params.decay, self.psc_params.gain, self.lif_params
         j_e = self.error_current.view(B * P, N)
         v_pos, v_neg_negated = self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N)
-        if kernels is not None and self.sparse_kernels:
+        if kernels is not None and backend.kernels(self, "spike", j_e) is not None:
             # J_e <- beta J_e + g q Phi c - g s over each patch's coding spikes, then the push-pull update
             kernels.error_layer_sparse_(j_e, v_pos, v_neg_negated, self._error_spikes.view(B * P, N), c, self._phi_t,
                                         flat, offsets, beta, gain * self.spike_charge, gain, float(p_lif.alpha),

@@ -23,7 +23,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from . import _fused
+from . import backend
 from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters, spike_outer_sum, stdp_rate_update
@@ -90,12 +90,10 @@ def _rows(t: torch.Tensor) -> torch.Tensor:
 
 
 def spike_kernels(module: nn.Module, tensor: torch.Tensor):
-    """The spike-driven C++ kernels (``snn_cl.nn._fused``) when ``module`` asks for them with its
-    ``sparse_kernels`` flag (opt-in, see :class:`~snn_cl.nn.dlbp.ConvDLBP`) and ``tensor`` is a CPU
-    float32 tensor; None otherwise (and where they cannot be built)."""
-    if not getattr(module, "sparse_kernels", False) or tensor.is_cuda or tensor.dtype != torch.float32:
-        return None
-    return _fused.load()
+    """The spike-driven C++ kernels when ``module`` asks for them with its ``sparse_kernels`` flag
+    (opt-in, see :class:`~snn_cl.nn.dlbp.ConvDLBP`) and ``tensor`` is a CPU float32 tensor; None
+    otherwise (and where they cannot be built): :func:`snn_cl.nn.backend.kernels`, family ``"spike"``."""
+    return backend.kernels(module, "spike", tensor)
 
 
 class _STDPBase(PlasticityRule):

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from . import _fused
+from . import backend
 
 
 def _positive_int(where, name, value):
@@ -249,7 +249,7 @@ class AttentionReadout(nn.Module):
     Speed: oneDNN computes this one-output convolution with the output channel padded to a block
     of 16 (measured 1.5 ms forward per step at the paper size, 1 thread, on an Intel Xeon), the
     largest cost of inference.  ``direct=True`` (opt-in) runs it as a direct C++ loop instead
-    (``snn_cl.nn._fused``: forward, and the gradients for T* and Psi), the same sums in another
+    (``snn_cl/nn/csrc/readout.cpp``: forward, and the gradients for T* and Psi), the same sums in another
     order: equal to rounding, not bit for bit; float32 on the CPU only, elsewhere it is oneDNN.
 
     Args:
@@ -286,10 +286,9 @@ class AttentionReadout(nn.Module):
             raise ValueError(f"AttentionReadout: expected T* of shape [B, M = {self.n_kernels}, D_x, D_y], got {got}")
         before, after = self.padding
         padded = F.pad(scaled_rates, (before, after, before, after))  # (left, right, top, bottom): zeros
-        if self.direct and not padded.is_cuda and padded.dtype == self.weight.dtype == torch.float32:
-            kernels = _fused.load()
-            if kernels is not None:
-                return _DirectConvolution.apply(padded, self.weight, self.bias, kernels)
+        kernels = backend.kernels(self, "readout", padded, self.weight)  # direct, CPU float32 (backend.py)
+        if kernels is not None:
+            return _DirectConvolution.apply(padded, self.weight, self.bias, kernels)
         return _Convolution.apply(padded, self.weight, self.bias)
 
     def attention(self, scaled_rates: torch.Tensor) -> torch.Tensor:
@@ -329,7 +328,7 @@ class _Convolution(torch.autograd.Function):
 
 class _DirectConvolution(torch.autograd.Function):
     """The readout's convolution (padded input, one output channel) with the C++ kernels of
-    ``snn_cl.nn._fused``; first-order gradients for the input, Psi and b."""
+    ``snn_cl/nn/csrc/readout.cpp``; first-order gradients for the input, Psi and b."""
 
     @staticmethod
     def forward(ctx, padded, weight, bias, kernels):

@@ -18,11 +18,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from . import _fused
+from . import backend
 from .functional.lif import LIFParameters, lif_pp_step_
 from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.stdp import STDPParameters
-from .plasticity import spike_kernels
 
 
 class TDFeedbackSynapse(nn.Module):
@@ -41,9 +40,11 @@ class TDFeedbackSynapse(nn.Module):
             ``-eta_2 lambda_2 Phi`` once per step, eq. ``taskdriveq``).
         enabled: when False (e.g. pruned because L_sup < theta_th) u is still produced, Phi is untouched.
 
-    Kernels follow the network's: with ``net.fused`` (the default) the push-pull step and the four
-    trace steps run as C++ passes with the eager arithmetic (bit-identical, tested); with the opt-in
-    ``net.sparse_kernels`` the update of Phi follows the active inputs and the TD spikes.
+    Kernels follow the network's flags (:func:`snn_cl.nn.backend.kernels`): with ``net.fused`` (the
+    default) or ``net.sparse_kernels`` the push-pull step and the four trace steps run as C++ passes
+    with the eager arithmetic (bit-identical, tested), as the network's own push-pull updates do;
+    with the opt-in ``net.sparse_kernels`` the update of Phi follows the active inputs and the TD
+    spikes.
     """
 
     def __init__(self, net, *, strength: float = 0.8, lif: LIFParameters = LIFParameters(), v_gain: float = 1.0,
@@ -95,7 +96,7 @@ class TDFeedbackSynapse(nn.Module):
         p, sp = self.lif_params, self.params
         s = net.input_spikes.to(torch.float32)
         learn = self.enabled and self.strength != 0.0
-        kernels = _fused.load() if (getattr(net, "fused", False) and not v.is_cuda) else None
+        kernels = backend.kernels(net, "exact", v)  # the network's fused or sparse_kernels (backend.py)
         if kernels is not None:
             # the same arithmetic as the eager branch, in three passes instead of ~20 kernels (bit-identical)
             u = self.td_spikes
@@ -140,7 +141,7 @@ class TDFeedbackSynapse(nn.Module):
         sp = self.params
         B, P, M = net.batch_size, net.n_patches, net.n_kernels
         l, d, Dy = net.kernel_size, net.stride, net.grid[1]
-        kernels = spike_kernels(net, z_u)
+        kernels = backend.kernels(net, "spike", z_u)
         if kernels is not None:
             dw = kernels.td_sparse_update(net.input_pairs, z_u.view(B * P, M), u.view(B * P, M), z_s, Dy, l, d)
         else:
