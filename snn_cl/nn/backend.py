@@ -38,7 +38,8 @@ readout    ``readout_forward`` / ``readout_backward``         ``AttentionReadout
 The learner's ``fused`` / ``sparse_kernels`` (``LearnerConfig``, the app's ``model.*`` keys) set
 these flags.
 
-**The build.** ``torch.utils.cpp_extension.load`` of the sources in ``csrc/`` (``-O3
+**The build.** ``torch.utils.cpp_extension.load`` of ``csrc/extension.cpp``, which includes the
+kernels' sources (``csrc/*.cpp``, split by what they do) as one translation unit (``-O3
 -march=native -fopenmp -ffp-contract=off``, less AVX-512 for :func:`kernel_isa` ``"avx2"``), once
 per machine (~1 min, a one-line notice on stderr), cached by torch in its extension directory
 (``TORCH_EXTENSIONS_DIR``, default ``~/.cache/torch_extensions``) under :func:`build_name`, which
@@ -63,10 +64,12 @@ MODES = ("auto", "eager")
 ENV = "SNN_CL_KERNELS"
 
 _CSRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), "csrc")
-# the translation units, split by what the kernels do (kernels.h declares them for bindings.cpp)
+# the kernels, in files by what they do (kernels.h declares them for bindings.cpp); extension.cpp
+# includes them all: one translation unit, since the torch headers are most of each file's compile time
 SOURCES = ("push_pull.cpp", "active_pairs.cpp", "td_synapse.cpp", "error_layer.cpp", "stdp.cpp", "readout.cpp",
            "bindings.cpp")
 HEADERS = ("kernels.h",)
+UNIT = "extension.cpp"
 
 _FLAGS = {"exact": ("fused", "sparse_kernels"), "spike": ("sparse_kernels",), "readout": ("direct",)}
 
@@ -160,8 +163,9 @@ def _cflags() -> list[str]:
 
 
 def source_paths() -> list[str]:
-    """The C++ sources the extension is built from (shipped with the package)."""
-    return [os.path.join(_CSRC, name) for name in SOURCES]
+    """The C++ sources the extension is built from (shipped with the package): ``extension.cpp``,
+    which includes the others."""
+    return [os.path.join(_CSRC, UNIT)]
 
 
 def build_name(csrc: str | None = None) -> str:
@@ -189,7 +193,7 @@ def build_name(csrc: str | None = None) -> str:
     except OSError:
         pass
     digest = hashlib.sha1(info.encode())
-    for name in (*SOURCES, *HEADERS):
+    for name in (UNIT, *SOURCES, *HEADERS):
         with open(os.path.join(csrc or _CSRC, name), "rb") as f:
             digest.update(name.encode() + b"\0" + f.read() + b"\0")
     return f"snn_cl_kernels_{digest.hexdigest()[:10]}"
