@@ -213,9 +213,9 @@ def test_run_returns_int8_spike_history():
 
 
 def test_fused_error_layer_is_bit_identical_to_eager():
-    from snn_cl.nn import _fused
+    from snn_cl.nn import backend
 
-    if _fused.load() is None:
+    if not backend.available():
         pytest.skip("the fused C++ kernel cannot be built here (no compiler)")
     g = torch.Generator().manual_seed(9)
     frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(25)]
@@ -232,17 +232,20 @@ def test_fused_error_layer_is_bit_identical_to_eager():
         assert torch.equal(value, fused.state_dict()[key]), key
 
 
-def test_without_a_compiler_the_default_runs_the_eager_kernels(monkeypatch):
-    from snn_cl.nn import _fused
+def test_with_the_eager_backend_the_default_runs_the_eager_kernels():
+    # what the layers do where the C++ kernels cannot be built (tested with no compiler in
+    # tests/test_speed_paths.py) or are turned off by snn_cl.nn.backend.use("eager") / SNN_CL_KERNELS
+    from snn_cl.nn import backend
 
     g = torch.Generator().manual_seed(10)
     frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(10)]
     eager = _small(init_std=0.3, fused=False)
-    monkeypatch.setattr(_fused, "load", lambda: None)   # what load() returns when the build failed
     fallback = _small(init_std=0.3)
-    for s in frames:
-        assert torch.equal(eager(s), fallback(s))
-        assert torch.equal(eager.error_spikes, fallback.error_spikes)
+    with backend.use("eager"):
+        assert backend.kernels(fallback, "exact", frames[0]) is None
+        for s in frames:
+            assert torch.equal(eager(s), fallback(s))
+            assert torch.equal(eager.error_spikes, fallback.error_spikes)
 
 
 

@@ -61,9 +61,9 @@ def test_td_refuses_badly_shaped_v():
 
 
 def test_fused_td_synapse_is_bit_identical_to_eager():
-    from snn_cl.nn import _fused
+    from snn_cl.nn import backend
 
-    if _fused.load() is None:
+    if not backend.available():
         pytest.skip("the C++ kernels cannot be built here (no compiler)")
     g = torch.Generator().manual_seed(3)
     v = torch.randn(2, 4, 3, 3, generator=g)

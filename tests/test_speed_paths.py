@@ -8,13 +8,13 @@ import torch
 
 from snn_cl import runtime
 from snn_cl.learn import ContinualDetector
-from snn_cl.nn import ConvDLBP, STDPParameters, TDFeedbackSynapse, _fused
+from snn_cl.nn import ConvDLBP, STDPParameters, TDFeedbackSynapse, backend
 from snn_cl.nn.readout import AttentionReadout
 
 # 40 x 50 input, 10 x 10 kernels at stride 5 -> 7 x 9 cells, 8 kernels, 4 x 4 readout
 SMALL = dict(height=40, width=50, kernel_size=10, stride=5, n_kernels=8, readout_kernel=4, init_std=0.05)
 
-needs_kernels = pytest.mark.skipif(_fused.load() is None, reason="the C++ kernels cannot be built here (no compiler)")
+needs_kernels = pytest.mark.skipif(not backend.available(), reason="the C++ kernels cannot be built here (no compiler)")
 
 
 def _frames(steps, shape, density, seed):
@@ -193,7 +193,7 @@ def test_sparse_trace_stdp_equals_the_dense_outer_products(one_thread, threads):
     post = ((torch.rand(R, Bn, generator=g) < 0.25).float() * (2 * torch.randint(0, 2, (R, Bn), generator=g) - 1))
     x, y = torch.rand(R, A, generator=g), torch.rand(R, Bn, generator=g)
     p = STDPParameters()
-    kernels = _fused.load()
+    kernels = backend.load()
     results = []
     for n_threads in (1, 2):
         torch.set_num_threads(n_threads)
@@ -267,36 +267,116 @@ def test_sparse_learner_stays_close_to_the_default(one_thread):
     assert err < 1e-3 * float(change.abs().max()), (err, float(change.abs().max()))
 
 
-def test_prebuild_and_concurrent_loads_share_one_build(monkeypatch):
-    """The app starts the kernel build in a thread; a kernel call meanwhile waits for that build."""
-    calls = []
-    real = _fused._load_locked
+# ------------------------------------------------------------------ the backend (snn_cl/nn/backend.py)
+_NO_COMPILER = r"""
+import sys, torch
+from snn_cl.nn import ConvDLBP, backend
 
-    def counting():
-        if _fused._MODULE is None and not _fused._FAILED:
-            calls.append(1)
-        return real()
+thread = backend.prebuild()
+module = backend.load()  # races the thread: one of them tries the build, once
+thread.join(timeout=300)
+assert module is None and not thread.is_alive() and not backend.available()
+g = torch.Generator().manual_seed(10)
+frames = [torch.rand(2, 2, 20, 24, generator=g) < 0.15 for _ in range(10)]
+nets = [ConvDLBP(20, 24, 2, 10, 5, 8, batch_size=2, init_std=0.3, fused=fused, sparse_kernels=sparse,
+                 generator=torch.Generator().manual_seed(1)) for fused, sparse in ((False, False), (True, False),
+                                                                                  (True, True))]
+for s in frames:
+    out = [net(s) for net in nets]
+    assert all(torch.equal(out[0], o) for o in out[1:])
+    assert all(torch.equal(nets[0].error_spikes, net.error_spikes) for net in nets[1:])
+print("eager-ok", file=sys.stderr)
+"""
 
-    monkeypatch.setattr(_fused, "_MODULE", None)
-    monkeypatch.setattr(_fused, "_FAILED", False)
-    monkeypatch.setattr(_fused, "_load_locked", counting)
-    thread = _fused.prebuild()
-    module = _fused.load()  # races the thread: one of them builds (or loads the cache), once
-    thread.join(timeout=300)
-    assert not thread.is_alive()
-    assert len(calls) == 1
-    assert _fused.load() is module
+
+def test_without_a_compiler_one_build_is_tried_with_a_warning_and_the_layers_run_eager(tmp_path):
+    """The app starts the build in a thread (``prebuild``) while a kernel call may come: one build is
+    tried, and where it fails (here: CXX names no compiler, in a fresh extension folder) one warning
+    says so and every layer runs the eager kernels, with the eager results."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, CXX=str(tmp_path / "no-such-compiler"), TORCH_EXTENSIONS_DIR=str(tmp_path / "ext"),
+               PYTHONPATH=os.pathsep.join(p for p in sys.path if p), OMP_NUM_THREADS="1")
+    env.pop(backend.ENV, None)
+    done = subprocess.run([sys.executable, "-W", "always::RuntimeWarning", "-c", _NO_COMPILER], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stderr.count("snn_cl.nn: building the C++ kernels") == 1, done.stderr[-3000:]
+    assert done.stderr.count("RuntimeWarning: snn_cl.nn: the C++ kernels could not be built") == 1, done.stderr[-3000:]
+    assert "eager-ok" in done.stderr
+
+
+def test_the_switch_turns_every_kernel_off_and_back(monkeypatch):
+    monkeypatch.delenv(backend.ENV, raising=False)
+    net = ConvDLBP(20, 24, 2, 10, 5, 8, batch_size=2, sparse_kernels=True)
+    readout = AttentionReadout(8, 4, direct=True)
+    x = torch.zeros(2, 8, 7, 9)
+    assert backend.mode() == "auto"
+    with backend.use("eager"):
+        assert backend.mode() == "eager" and backend.load() is None and not backend.available()
+        assert all(backend.kernels(m, family, x) is None
+                   for m, family in ((net, "exact"), (net, "spike"), (readout, "readout")))
+        with backend.use("auto"):
+            assert backend.mode() == "auto"
+        assert backend.mode() == "eager"
+    assert backend.mode() == "auto"
+    monkeypatch.setenv(backend.ENV, "eager")
+    assert backend.mode() == "eager" and backend.kernels(net, "exact", x) is None
+    with backend.use("auto"):  # the call wins over the variable
+        assert backend.mode() == "auto"
+    monkeypatch.setenv(backend.ENV, "gpu")
+    with pytest.raises(ValueError, match="SNN_CL_KERNELS: expected one of auto, eager, got 'gpu'"):
+        backend.mode()
+    with pytest.raises(ValueError, match="backend.use: expected one of auto, eager"):
+        backend.use("fast")
+    with pytest.raises(ValueError, match="expected a family"):
+        backend.kernels(net, "sparse", x)
+
+
+@needs_kernels
+def test_one_function_reads_the_module_flags(monkeypatch):
+    """The per-module flags keep their meaning: fused (default) or sparse_kernels -> the exact passes
+    (the TD synapse follows its network's); sparse_kernels -> the spike-driven ones; direct -> the
+    readout's; CPU tensors only, float32 for the opt-in ones."""
+    monkeypatch.delenv(backend.ENV, raising=False)
+    x, x64 = torch.zeros(3), torch.zeros(3, dtype=torch.float64)
+    default, eager = ConvDLBP(20, 24, 2, 10, 5, 8), ConvDLBP(20, 24, 2, 10, 5, 8, fused=False)
+    sparse_only = ConvDLBP(20, 24, 2, 10, 5, 8, fused=False, sparse_kernels=True)
+    module = backend.load()
+    assert backend.kernels(default, "exact", x) is module and backend.kernels(default, "spike", x) is None
+    assert backend.kernels(eager, "exact", x) is None
+    assert backend.kernels(sparse_only, "exact", x) is module and backend.kernels(sparse_only, "spike", x) is module
+    assert backend.kernels(sparse_only, "spike", x64) is None and backend.kernels(default, "exact", x64) is module
+    assert backend.kernels(AttentionReadout(8, 4), "readout", x) is None
+    assert backend.kernels(AttentionReadout(8, 4, direct=True), "readout", x) is module
+    assert backend.kernels(AttentionReadout(8, 4, direct=True), "readout", x64) is None
+    assert backend.kernels(ContinualDetector(**SMALL).readout, "readout", x) is None
+    assert backend.kernels(ContinualDetector(**SMALL, sparse_kernels=True).readout, "readout", x) is module
+
+
+def test_the_build_name_follows_the_sources_content(tmp_path):
+    import os
+    import shutil
+
+    csrc = tmp_path / "csrc"
+    shutil.copytree(os.path.dirname(backend.source_paths()[0]), csrc)
+    assert backend.build_name(str(csrc)) == backend.build_name()
+    header = csrc / backend.HEADERS[0]
+    header.write_text(header.read_text() + "\n// an edit\n")
+    assert backend.build_name(str(csrc)) != backend.build_name()   # an edit builds a new extension beside
 
 
 def test_kernel_isa_follows_the_avx2_settings_and_names_the_build(monkeypatch):
     monkeypatch.delenv("SNN_CL_KERNEL_ISA", raising=False)
     monkeypatch.delenv("ATEN_CPU_CAPABILITY", raising=False)
-    assert _fused.kernel_isa() == "native"
-    native = _fused._build_tag()
+    assert backend.kernel_isa() == "native"
+    native = backend.build_name()
     monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx2")
-    assert _fused.kernel_isa() == "avx2" and _fused._build_tag() != native  # another extension, not a mix
+    assert backend.kernel_isa() == "avx2" and backend.build_name() != native  # another extension, not a mix
     monkeypatch.setenv("SNN_CL_KERNEL_ISA", "native")
-    assert _fused.kernel_isa() == "native" and _fused._build_tag() == native
+    assert backend.kernel_isa() == "native" and backend.build_name() == native
     monkeypatch.setenv("SNN_CL_KERNEL_ISA", "avx512")
     with pytest.raises(ValueError, match="SNN_CL_KERNEL_ISA: expected native or avx2"):
-        _fused.kernel_isa()
+        backend.kernel_isa()
