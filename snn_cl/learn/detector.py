@@ -34,7 +34,6 @@ from snn_cl.labels.maps import attention_to_input
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
-from snn_cl.runtime import adapt_threads
 
 __all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS"]
 
@@ -283,9 +282,13 @@ class ContinualDetector(nn.Module):
 
         ``label``: a new label map ``[D_x, D_y]`` (ones inside person boxes) that is held from this
         step on, or None to keep the held one. Labels are used only while learning.
+
+        The step leaves the process's threads alone: a loop of your own that should follow the
+        machine's load calls :func:`snn_cl.runtime.adapt_threads` before each step (what
+        :func:`~snn_cl.learn.learn_sequence` and :func:`~snn_cl.learn.test_sequence` do), or fixes
+        them once with :func:`snn_cl.runtime.set_threads`.
         """
         cfg = self.config
-        adapt_threads()  # torch's thread count from the machine's load (snn_cl.runtime)
         if spikes.dim() == 3:
             spikes = spikes.unsqueeze(0)
         if label is not None:

@@ -3,18 +3,21 @@
 :func:`learn_sequence` shows a :class:`~snn_cl.data.Sequence` to a :class:`ContinualDetector` once,
 in its natural order: events are halved to the network's input, binned into dt steps, and the label
 map of each RGB frame (oracle boxes, or exact boxes for synthetic data) is handed to the detector at
-the first step at or after the frame's time, then held.  It logs to TensorBoard, shows the live loss
-on a progress bar, and checkpoints the whole state atomically (resume = an uninterrupted run, bit
-for bit).
+the first step at or after the frame's time, then held.  It is a plain step loop,
+:func:`run_learning`, and observers (:mod:`snn_cl.learn.observers`): the history of losses and
+rates, the progress bar with the live loss, TensorBoard, and atomic checkpoints of the whole state
+(resume = an uninterrupted run, bit for bit).
 
 :func:`test_sequence` runs a test sequence with learning off and returns, at each label time, the
 attention map interpolated back to H x W, the event-density reference map (events per pixel in the
 same N_s-step window, normalised by its maximum: no learning), and the boxes to score against.
+
+Both loops call the thread policy (:func:`snn_cl.runtime.adapt_threads`) once per step;
+:meth:`ContinualDetector.step` itself leaves the process's threads alone.
 """
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,13 +25,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from snn_cl._atomic import atomic_path
 from snn_cl.events.binning import bin_events, downsample_events
 from snn_cl.events.types import SensorSize
+from snn_cl.runtime import adapt_threads
 
 from .detector import ContinualDetector
+from .observers import Checkpoints, History, Observer, ProgressBar, TensorBoardLog
 
-__all__ = ["SequenceInput", "prepare_input", "learn_sequence", "test_sequence", "TestResult", "LearnSummary"]
+__all__ = ["SequenceInput", "prepare_input", "LearnRun", "run_learning", "learn_sequence", "learn_summary",
+           "test_sequence", "TestResult", "LearnSummary", "Observer"]
 
 CHUNK_STEPS = 200  # steps binned at once (bounded memory, exact: bins do not depend on the chunking)
 
@@ -133,115 +138,114 @@ class TestResult:
     real_time_factor: float | None = None
 
 
-def _save_checkpoint(path: Path, detector: ContinualDetector, step: int, extra: dict) -> None:
-    with atomic_path(path) as tmp:
-        torch.save({"detector": detector.checkpoint_state(), "step": step, "extra": extra,
-                    "torch_rng": torch.get_rng_state()}, tmp)
+@dataclass
+class LearnRun:
+    """One learning pass as its observers see it (:mod:`snn_cl.learn.observers`)."""
+
+    detector: ContinualDetector
+    data: SequenceInput
+    n_steps: int                          # the pass ends before this step
+    start: int = 0                        # first step of this run (> 0 when resumed)
+    done: int = 0                         # steps done, this run's and the resumed ones
+    held: int | None = None               # index of the frame whose label is held
+    wall_s: float = 0.0                   # wall time of this run's steps (set at the end)
 
 
-def _phi_stats(detector: ContinualDetector) -> dict:
-    phi = detector.snn.phi
-    gram = phi.t() @ phi
-    lam_max = float(torch.linalg.eigvalsh(gram)[-1])
-    return {"phi_norm": float(phi.norm()), "eta1_lambda_max": detector.config.eta1 * lam_max}
+def run_learning(detector: ContinualDetector, data: SequenceInput, observers=(), *, n_steps: int | None = None,
+                 start: int = 0, held: int | None = None) -> LearnRun:
+    """Step ``detector`` (learning on) over ``data`` from step ``start`` to ``n_steps``, handing each
+    frame's label at its step, and call the observers' hooks (:mod:`snn_cl.learn.observers`).
+
+    The loop owns the thread policy: :func:`snn_cl.runtime.adapt_threads` runs once before every step
+    (it changes only torch's thread count, which changes no result).  ``held``: the frame whose label
+    the detector already holds (on resume the label itself is in the detector's state).
+    """
+    n_steps = data.n_steps if n_steps is None else n_steps
+    run = LearnRun(detector, data, n_steps, start, start, held)
+    label_at = {int(k): i for i, k in enumerate(data.label_steps)}
+    detector.train()
+    for observer in observers:
+        observer.on_start(run)
+    t_wall = time.perf_counter()
+    for k, spikes in data.steps(start):
+        if k >= n_steps:
+            break
+        frame = label_at.get(k)
+        label = None
+        if frame is not None:
+            run.held = frame
+            label = detector.label_from_boxes(data.boxes[frame])
+            for observer in observers:
+                observer.on_label(run, k, frame)
+        adapt_threads()
+        attention = detector.step(spikes, label)
+        run.done = k + 1
+        for observer in observers:
+            observer.on_step(run, k, spikes, attention)
+    run.wall_s = time.perf_counter() - t_wall
+    for observer in observers:
+        observer.on_end(run)
+    return run
+
+
+def learn_summary(run: LearnRun, history: History) -> LearnSummary:
+    """A pass's :class:`LearnSummary` from its run and its history."""
+    steps_this_run = run.done - run.start
+    simulated = steps_this_run * run.data.dt_us / 1e6
+    wall = run.wall_s
+    return LearnSummary(run.done, steps_this_run, wall, simulated, simulated / wall if wall > 0 else None,
+                        history.mean("loss"), history.mean("pruned"), history.mean("psi_frozen"),
+                        history.mean("td_spikes"), history.mean("coding") or 0.0, history.phi_start,
+                        float(run.detector.snn.phi.norm()), history.values)
 
 
 def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2, dt_us: int = 5000,
                    label_source: str = "auto", progress: bool = True, writer=None, checkpoint: Path | None = None,
                    checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
-                   image_every: int = 1000, tag: str = "learn", fingerprint: str | None = None) -> LearnSummary:
+                   image_every: int = 1000, tag: str = "learn", fingerprint: str | None = None,
+                   observers=()) -> LearnSummary:
     """Show ``sequence`` to ``detector`` once, in order, learning on line (see module docstring).
+
+    Composed of :func:`run_learning` and the observers of :mod:`snn_cl.learn.observers`, in this
+    order: :class:`History`, :class:`ProgressBar` (``progress``), :class:`TensorBoardLog` (with a
+    ``writer``: scalars every ``log_every`` steps, figures every ``image_every``), :class:`Checkpoints`
+    (with a ``checkpoint`` path), then your own ``observers``.
 
     With ``checkpoint`` set, the whole state is saved there atomically every ``checkpoint_every``
     steps and at the end; if the file exists the run resumes from it, unless ``fingerprint`` is
     given and the checkpoint carries another one (a run of another configuration, code or data:
     it is then ignored, with a one-line notice, and replaced).
-    """
-    from tqdm.auto import tqdm
 
+    An observer of your own, e.g. the mean attention at each new label::
+
+        class LabelAttention(Observer):
+            def __init__(self):
+                self.means, self.pending = [], False
+            def on_label(self, run, k, frame):
+                self.pending = True
+            def on_step(self, run, k, spikes, attention):
+                if self.pending:
+                    self.means.append(float(attention.mean()))
+                    self.pending = False
+
+        seen = LabelAttention()
+        learn_sequence(detector, sequence, observers=[seen])
+    """
     cfg = detector.config
     data = prepare_input(sequence, downsample=downsample, dt_us=dt_us, label_source=label_source,
                          input_size=(cfg.height, cfg.width))
     n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
-    label_at = {int(k): i for i, k in enumerate(data.label_steps)}
-    start, history = 0, {"loss": [], "pruned": [], "psi_frozen": [], "td_spikes": [], "coding": [], "steps": 0}
-    phi_start = float(detector.snn.phi.norm())
-    held = None  # index of the frame whose label is held
-    ckpt = torch.load(checkpoint, weights_only=False) if checkpoint is not None and Path(checkpoint).exists() \
-        else None
-    if ckpt is not None and fingerprint is not None and ckpt["extra"].get("fingerprint") != fingerprint:
-        print(f"{tag}: {checkpoint} holds a run of another configuration, code or data: starting afresh",
-              file=sys.stderr, flush=True)
-        ckpt = None
-    if ckpt is not None:
-        detector.load_checkpoint_state(ckpt["detector"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        start, history, phi_start, held = ckpt["step"], ckpt["extra"]["history"], ckpt["extra"]["phi_start"], \
-            ckpt["extra"]["held"]
-    detector.train()
-    bar = tqdm(total=n_steps, initial=start, desc=f"learn {data.name}", unit="step", disable=not progress)
-    t_wall = time.perf_counter()
-    k = start - 1
-    for k, spikes in data.steps(start):
-        if k >= n_steps:
-            break
-        frame = label_at.get(k)  # on resume the held label is in the detector's state
-        label = None
-        if frame is not None:
-            held = frame
-            label = detector.label_from_boxes(data.boxes[frame])
-        attention = detector.step(spikes, label)
-        st = detector.last_stats
-        if st:
-            history["loss"].append(st["loss"])
-            history["pruned"].append(st["pruned"])
-            history["psi_frozen"].append(st["psi_frozen"])
-        td_rate = float(detector.td.td_spikes.abs().mean()) if detector.td is not None else 0.0
-        coding_rate = float(detector.snn.coding_spikes.abs().mean())
-        history["td_spikes"].append(td_rate)
-        history["coding"].append(coding_rate)
-        if k % 200 == 0:  # once per simulated second at dt = 5 ms
-            history.setdefault("phi_norm", []).append(float(detector.snn.phi.norm()))
-        bar.update(1)
-        if st and (k % 20 == 0):
-            bar.set_postfix(loss=f"{st['loss']:.3f}", pruned=st["pruned"])
-        if writer is not None and (k + 1) % log_every == 0:
-            recent = slice(-log_every, None)
-            if history["loss"]:
-                writer.add_scalar(f"{tag}/loss", float(np.mean(history["loss"][recent])), k)
-                writer.add_scalar(f"{tag}/pruned_fraction", float(np.mean(history["pruned"][recent])), k)
-            writer.add_scalar(f"{tag}/td_spike_rate", float(np.mean(history["td_spikes"][recent])), k)
-            writer.add_scalar(f"{tag}/coding_rate", float(np.mean(history["coding"][recent])), k)
-            if detector.snn.error_layer:
-                writer.add_scalar(f"{tag}/error_rate", float(detector.snn.error_spikes.abs().mean()), k)
-            writer.add_scalar(f"{tag}/coding_saturated_fraction",
-                              float((detector.last_rates.abs() >= 1.0).float().mean()), k)
-            for name, value in _phi_stats(detector).items():
-                writer.add_scalar(f"{tag}/{name}", value, k)
-        if writer is not None and (k + 1) % image_every == 0:
-            from snn_cl.eval.plots import attention_figure
-
-            boxes = data.boxes[held] if held is not None else np.zeros((0, 4))
-            full = detector.attention_to_input(attention)
-            writer.add_figure(f"{tag}/attention", attention_figure(full.numpy(), boxes, spikes.float().numpy()), k)
-            from snn_cl.eval.plots import dictionary_figure
-
-            writer.add_figure(f"{tag}/phi_atoms", dictionary_figure(detector.snn.phi, cfg.in_channels, cfg.kernel_size), k)
-        if checkpoint is not None and (k + 1) % checkpoint_every == 0:
-            _save_checkpoint(Path(checkpoint), detector, k + 1,
-                             {"history": history, "phi_start": phi_start, "held": held,
-                              "fingerprint": fingerprint})
-    bar.close()
-    done = max(start, min(n_steps, k + 1))
-    wall = time.perf_counter() - t_wall
+    history = History(detector)
+    parts = [history, ProgressBar(progress)]
+    if writer is not None:
+        parts.append(TensorBoardLog(writer, history, tag, log_every=log_every, image_every=image_every))
+    start, held = 0, None
     if checkpoint is not None:
-        _save_checkpoint(Path(checkpoint), detector, done, {"history": history, "phi_start": phi_start, "held": held,
-                              "fingerprint": fingerprint})
-    simulated = (done - start) * dt_us / 1e6
-    mean = lambda key: float(np.mean(history[key])) if history[key] else None
-    return LearnSummary(done, done - start, wall, simulated, simulated / wall if wall > 0 else None, mean("loss"),
-                        mean("pruned"), mean("psi_frozen"), mean("td_spikes"), mean("coding") or 0.0, phi_start,
-                        float(detector.snn.phi.norm()), history)
+        saver = Checkpoints(checkpoint, history, every=checkpoint_every, fingerprint=fingerprint, tag=tag)
+        start, held = saver.resume(detector)
+        parts.append(saver)
+    run = run_learning(detector, data, [*parts, *observers], n_steps=n_steps, start=start, held=held)
+    return learn_summary(run, history)
 
 
 @torch.no_grad()
@@ -287,6 +291,7 @@ def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2,
     for k, spikes in tqdm(data.steps(0), total=n_steps, desc=f"test {data.name}", unit="step", disable=not progress):
         if k >= n_steps:
             break
+        adapt_threads()  # the loop owns the thread policy (snn_cl.runtime)
         a = detector.step(spikes)
         s16 = spikes.to(torch.int16)
         count += s16 - ring[k % n_w]

@@ -1,0 +1,203 @@
+"""What watches a learning pass: observers that :func:`snn_cl.learn.loop.run_learning` calls.
+
+The learning loop only steps the detector; everything else a pass does is an observer with four
+hooks, each given the pass's :class:`~snn_cl.learn.loop.LearnRun` (detector, input, step counts,
+held label):
+
+* ``on_start(run)`` — once, before the first step (after a resume: ``run.start > 0``);
+* ``on_label(run, k, frame)`` — a new label (``run.data.boxes[frame]``) is handed to the detector
+  with step ``k``'s spikes (called before that step);
+* ``on_step(run, k, spikes, attention)`` — after step ``k``;
+* ``on_end(run)`` — once, after the last step (``run.done``, ``run.wall_s`` are final).
+
+Observers are called in the order given, so one that reads another's record (the TensorBoard log and
+the checkpoints read the :class:`History`) comes after it.  :class:`Observer` is the do-nothing base:
+subclass it and override the hooks you need.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from snn_cl._atomic import atomic_path
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .detector import ContinualDetector
+    from .loop import LearnRun
+
+__all__ = ["Observer", "History", "ProgressBar", "TensorBoardLog", "Checkpoints"]
+
+#: steps per phi-norm sample: once per simulated second at dt = 5 ms
+PHI_NORM_EVERY = 200
+#: steps between two updates of the progress bar's loss
+POSTFIX_EVERY = 20
+
+
+class Observer:
+    """A learning pass's observer that does nothing: override the hooks you need."""
+
+    def on_start(self, run: "LearnRun") -> None:
+        pass
+
+    def on_label(self, run: "LearnRun", k: int, frame: int) -> None:
+        pass
+
+    def on_step(self, run: "LearnRun", k: int, spikes: torch.Tensor, attention: torch.Tensor) -> None:
+        pass
+
+    def on_end(self, run: "LearnRun") -> None:
+        pass
+
+
+def empty_history() -> dict:
+    """The per-step record of a pass, as checkpoints and :class:`~snn_cl.learn.loop.LearnSummary` keep it."""
+    return {"loss": [], "pruned": [], "psi_frozen": [], "td_spikes": [], "coding": [], "steps": 0}
+
+
+class History(Observer):
+    """Records every step's loss, pruned flag, frozen-Psi flag (steps with a readout update), TD and
+    coding spike rates, and the Phi norm once per :data:`PHI_NORM_EVERY` steps.
+
+    ``phi_start`` is Phi's norm when the pass began (taken at construction, i.e. before any resume;
+    :class:`Checkpoints` restores the first run's value).
+    """
+
+    def __init__(self, detector: "ContinualDetector"):
+        self.values = empty_history()
+        self.phi_start = float(detector.snn.phi.norm())
+
+    def on_step(self, run, k, spikes, attention):
+        detector, values = run.detector, self.values
+        stats = detector.last_stats
+        if stats:
+            values["loss"].append(stats["loss"])
+            values["pruned"].append(stats["pruned"])
+            values["psi_frozen"].append(stats["psi_frozen"])
+        values["td_spikes"].append(float(detector.td.td_spikes.abs().mean()) if detector.td is not None else 0.0)
+        values["coding"].append(float(detector.snn.coding_spikes.abs().mean()))
+        if k % PHI_NORM_EVERY == 0:
+            values.setdefault("phi_norm", []).append(float(detector.snn.phi.norm()))
+
+    def mean(self, key: str) -> float | None:
+        """The mean of one record over the whole pass (resumed parts included), None when empty."""
+        return float(np.mean(self.values[key])) if self.values[key] else None
+
+    def recent_mean(self, key: str, n: int) -> float:
+        """The mean of one record's last ``n`` entries."""
+        return float(np.mean(self.values[key][-n:]))
+
+
+class ProgressBar(Observer):
+    """A tqdm bar over the pass's steps, with the live loss and pruned flag."""
+
+    def __init__(self, enabled: bool = True, desc: str | None = None):
+        self.enabled, self.desc, self.bar = enabled, desc, None
+
+    def on_start(self, run):
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=run.n_steps, initial=run.start, desc=self.desc or f"learn {run.data.name}",
+                        unit="step", disable=not self.enabled)
+
+    def on_step(self, run, k, spikes, attention):
+        self.bar.update(1)
+        stats = run.detector.last_stats
+        if stats and k % POSTFIX_EVERY == 0:
+            self.bar.set_postfix(loss=f"{stats['loss']:.3f}", pruned=stats["pruned"])
+
+    def on_end(self, run):
+        self.bar.close()
+
+
+def phi_stats(detector: "ContinualDetector") -> dict:
+    """Phi's Frobenius norm and eta1 * lambda_max(Phi^T Phi) (the unsupervised rule's step size)."""
+    phi = detector.snn.phi
+    lam_max = float(torch.linalg.eigvalsh(phi.t() @ phi)[-1])
+    return {"phi_norm": float(phi.norm()), "eta1_lambda_max": detector.config.eta1 * lam_max}
+
+
+class TensorBoardLog(Observer):
+    """Scalars every ``log_every`` steps (means over those steps from ``history``), the attention map
+    and the Phi atoms every ``image_every`` steps, under ``tag/``."""
+
+    def __init__(self, writer, history: History, tag: str = "learn", log_every: int = 50, image_every: int = 1000):
+        self.writer, self.history, self.tag = writer, history, tag
+        self.log_every, self.image_every = log_every, image_every
+
+    def on_step(self, run, k, spikes, attention):
+        if (k + 1) % self.log_every == 0:
+            self._scalars(run.detector, k)
+        if (k + 1) % self.image_every == 0:
+            self._figures(run, k, spikes, attention)
+
+    def _scalars(self, detector, k):
+        add, tag, n, history = self.writer.add_scalar, self.tag, self.log_every, self.history
+        if history.values["loss"]:
+            add(f"{tag}/loss", history.recent_mean("loss", n), k)
+            add(f"{tag}/pruned_fraction", history.recent_mean("pruned", n), k)
+        add(f"{tag}/td_spike_rate", history.recent_mean("td_spikes", n), k)
+        add(f"{tag}/coding_rate", history.recent_mean("coding", n), k)
+        if detector.snn.error_layer:
+            add(f"{tag}/error_rate", float(detector.snn.error_spikes.abs().mean()), k)
+        add(f"{tag}/coding_saturated_fraction", float((detector.last_rates.abs() >= 1.0).float().mean()), k)
+        for name, value in phi_stats(detector).items():
+            add(f"{tag}/{name}", value, k)
+
+    def _figures(self, run, k, spikes, attention):
+        from snn_cl.eval.plots import attention_figure, dictionary_figure
+
+        detector, cfg = run.detector, run.detector.config
+        boxes = run.data.boxes[run.held] if run.held is not None else np.zeros((0, 4))
+        full = detector.attention_to_input(attention)
+        self.writer.add_figure(f"{self.tag}/attention", attention_figure(full.numpy(), boxes, spikes.float().numpy()),
+                               k)
+        self.writer.add_figure(f"{self.tag}/phi_atoms",
+                               dictionary_figure(detector.snn.phi, cfg.in_channels, cfg.kernel_size), k)
+
+
+class Checkpoints(Observer):
+    """The pass's whole state (detector, step, ``history``, held label, torch's RNG) saved atomically to
+    ``path`` every ``every`` steps and at the end; :meth:`resume` continues from it.
+
+    ``fingerprint`` (optional) is stored with the state; a file carrying another one is a run of
+    another configuration, code or data and is not resumed (one-line notice; it is then replaced).
+    """
+
+    def __init__(self, path, history: History, every: int = 1000, fingerprint: str | None = None,
+                 tag: str = "learn"):
+        self.path, self.history, self.every = Path(path), history, every
+        self.fingerprint, self.tag = fingerprint, tag
+
+    def resume(self, detector: "ContinualDetector") -> tuple[int, int | None]:
+        """Load the saved state into ``detector``, torch's RNG and the history; returns ``(first step,
+        held frame)``, ``(0, None)`` when there is nothing of this run to resume."""
+        if not self.path.exists():
+            return 0, None
+        saved = torch.load(self.path, weights_only=False)
+        if self.fingerprint is not None and saved["extra"].get("fingerprint") != self.fingerprint:
+            print(f"{self.tag}: {self.path} holds a run of another configuration, code or data: starting afresh",
+                  file=sys.stderr, flush=True)
+            return 0, None
+        detector.load_checkpoint_state(saved["detector"])
+        torch.set_rng_state(saved["torch_rng"])
+        extra = saved["extra"]
+        self.history.values, self.history.phi_start = extra["history"], extra["phi_start"]
+        return saved["step"], extra["held"]
+
+    def on_step(self, run, k, spikes, attention):
+        if (k + 1) % self.every == 0:
+            self.save(run.detector, k + 1, run.held)
+
+    def on_end(self, run):
+        self.save(run.detector, run.done, run.held)
+
+    def save(self, detector: "ContinualDetector", step: int, held: int | None) -> None:
+        extra = {"history": self.history.values, "phi_start": self.history.phi_start, "held": held,
+                 "fingerprint": self.fingerprint}
+        with atomic_path(self.path) as tmp:
+            torch.save({"detector": detector.checkpoint_state(), "step": step, "extra": extra,
+                        "torch_rng": torch.get_rng_state()}, tmp)
