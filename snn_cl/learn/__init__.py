@@ -23,6 +23,9 @@ _LAZY = {
     "LearnSummary": "loop",
     "TestResult": "loop",
     "run_protocol": "protocol",
+    "run_fold": "protocol",
+    "score_fold": "protocol",
+    "write_report": "protocol",
     "EvalSettings": "protocol",
     "PAPER_FOLDS": "protocol",
 }

@@ -39,6 +39,7 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -52,8 +53,8 @@ from snn_cl.eval.stats import snn_vs_reference
 from .detector import ContinualDetector
 from .loop import TestResult, learn_sequence, test_sequence
 
-__all__ = ["EvalSettings", "run_protocol", "code_version", "code_digest", "fold_fingerprints", "PAPER_FOLDS",
-           "seed_list"]
+__all__ = ["EvalSettings", "run_protocol", "run_fold", "score_fold", "FoldScore", "write_fold_report", "summarize",
+           "write_report", "code_version", "code_digest", "fold_fingerprints", "PAPER_FOLDS", "seed_list", "load_test"]
 
 #: the paper's 3 folds on three acquisitions: learn 0 -> test 1, 1 -> 2, 2 -> 0
 PAPER_FOLDS = ((0, 1), (1, 2), (2, 0))
@@ -171,9 +172,15 @@ _LEARN_FIELDS = ("steps", "wall_s", "simulated_s", "real_time_factor", "mean_los
                  "psi_frozen_fraction", "td_spike_rate", "coding_rate", "phi_norm_start", "phi_norm_end")
 
 
-def _run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, inputs: dict,
-              progress: bool, writer, checkpoint_every: int, log_every: int, image_every: int, tag: str, detector):
-    """Learn and test one (seed, fold), or reuse its files when their fingerprints match."""
+def run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, inputs: dict,
+             progress: bool, writer, checkpoint_every: int, log_every: int, image_every: int, tag: str,
+             detector: ContinualDetector) -> tuple[TestResult, dict]:
+    """Learn and test one (seed, fold): returns its test result and learning row.
+
+    ``fold_dir``'s ``test.npz`` and ``learn.json`` are reused when both carry ``fingerprints``
+    (``(learn, test)``, :func:`fold_fingerprints`); otherwise they are recomputed, with a one-line
+    notice, and the learning resumes from ``checkpoint.pt`` when that carries the learn fingerprint.
+    """
     learn_key, test_key = fingerprints
     test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
     if test_file.exists():
@@ -196,12 +203,142 @@ def _run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, i
     return result, learn_row
 
 
+@dataclass(frozen=True)
+class FoldScore:
+    """One (seed, fold)'s PR curves: the SNN's attention and the event-density reference's."""
+
+    snn: object        # PRCurve
+    density: object    # PRCurve
+
+
+def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), density=None) -> FoldScore:
+    """Score a fold's test maps (threshold + DBSCAN, :func:`snn_cl.eval.pr_curve`) with ``settings``.
+
+    Scores come only from the test result (a fold's ``test.npz``), so a change of the eval settings
+    rescores without learning or testing again.  ``density``: the reference's curve when already
+    scored (it learns nothing: one curve per test sequence and window, whatever the seed).
+    """
+    from snn_cl.eval import pr_curve
+
+    kw = settings.pr_kwargs()
+    snn = pr_curve(list(result.attention), result.boxes, **kw)
+    if density is None:
+        density = pr_curve(list(result.density), result.boxes, **kw)
+    return FoldScore(snn, density)
+
+
+def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, learn_row: dict,
+             score: FoldScore) -> dict:
+    """A (seed, fold)'s entry of ``metrics.json``'s ``runs``."""
+    from snn_cl.eval import peak_f1
+
+    return {"seed": seed, "fold": fold, "learn_sequence": str(learn_key), "test_sequence": str(test_key),
+            "test_name": result.name, "snn_peak_f1": peak_f1(score.snn), "density_peak_f1": peak_f1(score.density),
+            "test_frames": len(result.boxes), "test_boxes": int(sum(len(b) for b in result.boxes)),
+            "test_real_time_factor": result.real_time_factor, "learn_stats": learn_row,
+            "snn_curve": _curve_json(score.snn), "density_curve": _curve_json(score.density)}
+
+
+def write_fold_report(fold_dir: Path, tag: str, title: str, result: TestResult, score: FoldScore, writer=None) -> None:
+    """A fold's ``pr.png`` and ``montage.png``, and (with a ``writer``) its TensorBoard peaks, curves
+    and attention montage."""
+    from snn_cl.eval import peak_f1
+    from snn_cl.eval.plots import attention_montage, plot_pr_curves
+
+    plot_pr_curves({"SNN (learned)": score.snn, "event density (no learning)": score.density}, fold_dir / "pr.png",
+                   title=title)
+    attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
+    if writer is not None:
+        from snn_cl.eval.plots import attention_montage_figure
+
+        writer.add_scalar(f"{tag}/snn_peak_f1", peak_f1(score.snn), 0)
+        writer.add_scalar(f"{tag}/density_peak_f1", peak_f1(score.density), 0)
+        _add_pr_curve(writer, f"{tag}/snn", score.snn)
+        _add_pr_curve(writer, f"{tag}/density", score.density)
+        writer.add_figure(f"{tag}/test_attention",
+                          attention_montage_figure(result.attention, result.boxes, events=result.event_frames), 0)
+
+
+def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
+    """Per seed the folds' averaged curve (paper) and its peak; over seeds the means, intervals and
+    paired differences.  ``scores``: ``{seed: [FoldScore per fold]}``.
+
+    Returns ``(entries, seed_curves)``: the metrics' score entries (``snn_peak_f1`` ... ``folds``)
+    and ``{"SNN": [...], "event density": [...]}``, each seed's averaged curve."""
+    from snn_cl.eval import average_curves, peak_f1
+
+    seed_rows, snn_means, ref_means = [], [], []
+    for seed in seeds:
+        snn = [score.snn for score in scores[seed]]
+        ref = [score.density for score in scores[seed]]
+        snn_mean, ref_mean = average_curves(snn), average_curves(ref)
+        snn_means.append(snn_mean)
+        ref_means.append(ref_mean)
+        seed_rows.append({"seed": seed, "snn_peak_f1": peak_f1(snn_mean), "density_peak_f1": peak_f1(ref_mean),
+                          "snn_peak_f1_per_fold": [peak_f1(c) for c in snn],
+                          "density_peak_f1_per_fold": [peak_f1(c) for c in ref]})
+    fold_rows = []
+    for i, (learn_key, test_key) in enumerate(folds):
+        snn_i = [r["snn_peak_f1_per_fold"][i] for r in seed_rows]
+        ref_i = [r["density_peak_f1_per_fold"][i] for r in seed_rows]
+        fold_rows.append({"learn_sequence": str(learn_key), "test_sequence": str(test_key),
+                          "snn_peak_f1": float(np.mean(snn_i)), "density_peak_f1": float(np.mean(ref_i)),
+                          **snn_vs_reference(snn_i, ref_i)})
+    summary = snn_vs_reference([r["snn_peak_f1"] for r in seed_rows], [r["density_peak_f1"] for r in seed_rows])
+    return {
+        # the 3-fold figure: per seed the peak of the folds' averaged curve; here its mean over seeds
+        "snn_peak_f1": summary["snn"]["mean"], "density_peak_f1": summary["density"]["mean"],
+        "summary": summary,
+        "snn_peak_f1_per_fold": [r["snn_peak_f1"] for r in fold_rows],
+        "density_peak_f1_per_fold": [r["density_peak_f1"] for r in fold_rows],
+        "per_seed": seed_rows, "folds": fold_rows,
+    }, {"SNN": snn_means, "event density": ref_means}
+
+
+def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None) -> dict:
+    """The protocol's ``pr.png`` (seed-mean curves with 95 % bands over ``seed_curves``:
+    ``{"SNN": [...], "event density": [...]}``, one averaged curve per seed), the TensorBoard means
+    (with a ``writer``, then closed) and ``metrics.json``; returns ``metrics``."""
+    from snn_cl.eval import average_curves
+    from snn_cl.eval.plots import plot_seed_pr_curves
+
+    n_folds = len(metrics["folds"])
+    plot_seed_pr_curves(seed_curves, out_dir / "pr.png",
+                        title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)")
+    if writer is not None:
+        _add_pr_curve(writer, "mean/snn", average_curves(seed_curves["SNN"]))
+        _add_pr_curve(writer, "mean/density", average_curves(seed_curves["event density"]))
+        writer.add_scalar("mean/snn_peak_f1", metrics["summary"]["snn"]["mean"], 0)
+        writer.add_scalar("mean/density_peak_f1", metrics["summary"]["density"]["mean"], 0)
+        writer.close()
+    with atomic_path(out_dir / "metrics.json") as tmp:
+        tmp.write_text(json.dumps(metrics, indent=1, default=float))
+    return metrics
+
+
+class _Sequences:
+    """The protocol's sequences, each built (when given as a callable) and digested once, when first needed."""
+
+    def __init__(self, sequences: dict):
+        self.given, self.built, self.digests = sequences, {}, {}
+
+    def __getitem__(self, key):
+        if key not in self.built:
+            value = self.given[key]
+            self.built[key] = value() if callable(value) else value
+            self.digests[key] = self.built[key].content_digest()
+        return self.built[key]
+
+
 def run_protocol(sequences: dict, folds, make_detector: Callable[[int], ContinualDetector], out_dir, *,
                  seeds=(0,), settings: EvalSettings = EvalSettings(), downsample: int = 2, dt_us: int = 5000,
                  label_source: str = "auto", progress: bool = True, tensorboard: bool = True,
                  checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
                  image_every: int = 1000, config: dict | None = None) -> dict:
     """Run every (seed, fold) and write the outputs listed in the module docstring; returns the metrics dict.
+
+    Each (seed, fold) is :func:`run_fold` (learn and test, or reuse), :func:`score_fold` and
+    :func:`write_fold_report`; then :func:`summarize` and :func:`write_report`.
 
     Args:
         sequences: ``{key: Sequence or zero-argument callable returning one}`` (callables are
@@ -210,8 +347,7 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
         make_detector: ``make_detector(seed)`` builds a fresh learner initialised from ``seed``.
         seeds: a list of seeds, or a count ``n`` for ``0 .. n - 1``.
     """
-    from snn_cl.eval import average_curves, peak_f1, pr_curve
-    from snn_cl.eval.plots import attention_montage, plot_pr_curves, plot_seed_pr_curves
+    from snn_cl.eval import average_curves
 
     seeds = seed_list(seeds)
     out_dir = Path(out_dir)
@@ -221,101 +357,43 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(log_dir=str(out_dir / "tb"))
-    cache, digests, density_curves = {}, {}, {}
-
-    def get(key):
-        if key not in cache:
-            value = sequences[key]
-            cache[key] = value() if callable(value) else value
-            digests[key] = cache[key].content_digest()
-        return cache[key]
-
+    seqs = _Sequences(sequences)
     inputs = dict(downsample=downsample, dt_us=dt_us, label_source=label_source, max_steps=max_steps)
-    kw = settings.pr_kwargs()
     runs, t0 = [], time.perf_counter()
-    per_seed = {seed: {"snn": [], "density": []} for seed in seeds}
+    scores = {seed: [] for seed in seeds}
+    density_curves = {}  # (test sequence digest, window) -> the reference's curve
     for seed in seeds:
         for i, (learn_key, test_key) in enumerate(folds):
             tag = f"seed{seed}/fold{i}"
             fold_dir = out_dir / f"seed{seed}" / f"fold{i}"
             fold_dir.mkdir(parents=True, exist_ok=True)
-            learn_seq, test_seq = get(learn_key), get(test_key)
+            learn_seq, test_seq = seqs[learn_key], seqs[test_key]
             detector = make_detector(seed)
-            fingerprints = fold_fingerprints(detector.config.to_dict(), digests[learn_key], digests[test_key],
-                                             inputs)
-            result, learn_row = _run_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
-                                          inputs=inputs, progress=progress, writer=writer,
-                                          checkpoint_every=checkpoint_every, log_every=log_every,
-                                          image_every=image_every, tag=tag, detector=detector)
-            snn = pr_curve(list(result.attention), result.boxes, **kw)
-            # the reference learns nothing: one curve per test sequence and window, whatever the seed
-            ref_key = (digests[test_key], detector.config.window_steps)
-            if ref_key not in density_curves:
-                density_curves[ref_key] = pr_curve(list(result.density), result.boxes, **kw)
-            ref = density_curves[ref_key]
-            per_seed[seed]["snn"].append(snn)
-            per_seed[seed]["density"].append(ref)
-            runs.append({"seed": seed, "fold": i, "learn_sequence": str(learn_key), "test_sequence": str(test_key),
-                         "test_name": result.name, "snn_peak_f1": peak_f1(snn), "density_peak_f1": peak_f1(ref),
-                         "test_frames": len(result.boxes), "test_boxes": int(sum(len(b) for b in result.boxes)),
-                         "test_real_time_factor": result.real_time_factor, "learn_stats": learn_row,
-                         "snn_curve": _curve_json(snn), "density_curve": _curve_json(ref)})
-            plot_pr_curves({"SNN (learned)": snn, "event density (no learning)": ref}, fold_dir / "pr.png",
-                           title=f"seed {seed}, fold {i}: learn {learn_key} -> test {test_key}")
-            attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
-            if writer is not None:
-                from snn_cl.eval.plots import attention_montage_figure
-
-                writer.add_scalar(f"{tag}/snn_peak_f1", runs[-1]["snn_peak_f1"], 0)
-                writer.add_scalar(f"{tag}/density_peak_f1", runs[-1]["density_peak_f1"], 0)
-                _add_pr_curve(writer, f"{tag}/snn", snn)
-                _add_pr_curve(writer, f"{tag}/density", ref)
-                writer.add_figure(f"{tag}/test_attention",
-                                  attention_montage_figure(result.attention, result.boxes, events=result.event_frames), 0)
+            fingerprints = fold_fingerprints(detector.config.to_dict(), seqs.digests[learn_key],
+                                             seqs.digests[test_key], inputs)
+            result, learn_row = run_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
+                                         inputs=inputs, progress=progress, writer=writer,
+                                         checkpoint_every=checkpoint_every, log_every=log_every,
+                                         image_every=image_every, tag=tag, detector=detector)
+            ref_key = (seqs.digests[test_key], detector.config.window_steps)
+            score = score_fold(result, settings, density_curves.get(ref_key))
+            density_curves[ref_key] = score.density
+            scores[seed].append(score)
+            runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score))
+            write_fold_report(fold_dir, tag, f"seed {seed}, fold {i}: learn {learn_key} -> test {test_key}",
+                              result, score, writer)
             print(f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 SNN "
                   f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}", flush=True)
-    # per seed: the folds' averaged curve (paper); over seeds: means, intervals, paired differences
-    seed_rows, snn_means, ref_means = [], [], []
-    for seed in seeds:
-        snn_mean, ref_mean = average_curves(per_seed[seed]["snn"]), average_curves(per_seed[seed]["density"])
-        snn_means.append(snn_mean)
-        ref_means.append(ref_mean)
-        seed_rows.append({"seed": seed, "snn_peak_f1": peak_f1(snn_mean), "density_peak_f1": peak_f1(ref_mean),
-                          "snn_peak_f1_per_fold": [peak_f1(c) for c in per_seed[seed]["snn"]],
-                          "density_peak_f1_per_fold": [peak_f1(c) for c in per_seed[seed]["density"]]})
-    snn_all, ref_all = [r["snn_peak_f1"] for r in seed_rows], [r["density_peak_f1"] for r in seed_rows]
-    fold_rows = []
-    for i, (learn_key, test_key) in enumerate(folds):
-        snn_i = [r["snn_peak_f1_per_fold"][i] for r in seed_rows]
-        ref_i = [r["density_peak_f1_per_fold"][i] for r in seed_rows]
-        fold_rows.append({"learn_sequence": str(learn_key), "test_sequence": str(test_key),
-                          "snn_peak_f1": float(np.mean(snn_i)), "density_peak_f1": float(np.mean(ref_i)),
-                          **snn_vs_reference(snn_i, ref_i)})
-    summary = snn_vs_reference(snn_all, ref_all)
-    plot_seed_pr_curves({"SNN": snn_means, "event density": ref_means}, out_dir / "pr.png",
-                        title=f"{len(folds)}-fold precision vs. recall, {len(seeds)} seed(s)")
-    seed_mean_snn, seed_mean_ref = average_curves(snn_means), average_curves(ref_means)
-    if writer is not None:
-        _add_pr_curve(writer, "mean/snn", seed_mean_snn)
-        _add_pr_curve(writer, "mean/density", seed_mean_ref)
-        writer.add_scalar("mean/snn_peak_f1", summary["snn"]["mean"], 0)
-        writer.add_scalar("mean/density_peak_f1", summary["density"]["mean"], 0)
-        writer.close()
+    entries, seed_curves = summarize(seeds, folds, scores)
     metrics = {
-        # the 3-fold figure: per seed the peak of the folds' averaged curve; here its mean over seeds
-        "snn_peak_f1": summary["snn"]["mean"], "density_peak_f1": summary["density"]["mean"],
-        "summary": summary,
-        "snn_peak_f1_per_fold": [r["snn_peak_f1"] for r in fold_rows],
-        "density_peak_f1_per_fold": [r["density_peak_f1"] for r in fold_rows],
-        "per_seed": seed_rows, "folds": fold_rows, "runs": runs,
+        **entries, "runs": runs,
         # P and R of the seeds' averaged curves, averaged over seeds at each d_th
-        "snn_curve": _curve_json(seed_mean_snn), "density_curve": _curve_json(seed_mean_ref),
+        "snn_curve": _curve_json(average_curves(seed_curves["SNN"])),
+        "density_curve": _curve_json(average_curves(seed_curves["event density"])),
         "seeds": seeds, "eval": settings.__dict__, "config": config or {},
         "code_version": code_version(), "wall_s": time.perf_counter() - t0,
         "plots": {"pr": str(out_dir / "pr.png"),
                   "montages": [str(out_dir / f"seed{s}" / f"fold{i}" / "montage.png") for s in seeds
                                for i in range(len(folds))]},
     }
-    with atomic_path(out_dir / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(metrics, indent=1, default=float))
-    return metrics
+    return write_report(out_dir, metrics, seed_curves, writer)
