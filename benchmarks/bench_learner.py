@@ -9,7 +9,7 @@ Input: vtest-drone sequence ``--sequence`` (events halved to 173 x 130 and binne
 first labelling), held from each RGB frame's step as the learner does.  Real time is 200 steps/s.
 
 For every thread setting (``--threads``: integers and/or ``auto``, the library's default policy of
-``snn_cl.runtime``) the script builds fresh learners, warms them up, and times blocks of steps;
+``snn_cl.runtime``, called before every step as the library's loops do) the script builds fresh learners, warms them up, and times blocks of steps;
 with ``--baseline DIR`` (a copy of an earlier ``snn_cl/nn`` package, ``DIR/nn``, and optionally of
 ``snn_cl/learn/detector.py``, ``DIR/detector.py``) the earlier code runs in the same process,
 **interleaved block by block** with the current code (order A B B A ...), so that a machine whose
@@ -50,6 +50,8 @@ import numpy as np
 import torch
 
 TORCH_DEFAULT_THREADS = torch.get_num_threads()  # before anything here changes it
+
+from snn_cl.runtime import adapt_threads  # noqa: E402  (after reading torch's default threads)
 STAGES = ("snn", "stdp", "window", "scaler", "readout", "backward", "adam", "td", "other")
 
 
@@ -232,6 +234,7 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
         k = position[name]
         t0 = time.perf_counter()
         for spikes, label in steps[k:k + n]:
+            adapt_threads()  # the loop owns the thread policy, as in learn_sequence (a no-op when fixed)
             det.step(spikes, label)
         wall = time.perf_counter() - t0
         timed.active = False
@@ -262,6 +265,7 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
         for name in names:
             _set_threads(setting, current=(name != "baseline"))
             for spikes, _ in steps[:warmup]:
+                adapt_threads()
                 inf[name].step(spikes)
         with LoadMeter() as meter:
             for b in range(n_blocks):
@@ -270,6 +274,7 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
                     _set_threads(setting, current=(name != "baseline"))
                     t0 = time.perf_counter()
                     for spikes, _ in steps[warmup + b * block: warmup + (b + 1) * block]:
+                        adapt_threads()
                         inf[name].step(spikes)
                     inf_walls[name].append(time.perf_counter() - t0)
         for name in names:
@@ -314,6 +319,7 @@ def worker():
     steps = vtest_drone_steps(0, 0, 400, det.config)
     while os.getppid() == parent:
         for spikes, label in steps:
+            adapt_threads()
             det.step(spikes, label)
 
 

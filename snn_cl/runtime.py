@@ -6,7 +6,9 @@ threads is descheduled for whole scheduler slices while the other waits at the b
 22.8 steps/s beside one busy-looping process against 120 quiet (2 threads), while one thread kept
 84 of 97.  So the right thread count depends on what else runs, and it can change during a run.
 
-:func:`adapt_threads` (called once per learner step by ``ContinualDetector.step``) measures, about
+:func:`adapt_threads` (called once per step by the loops that step a detector,
+:func:`snn_cl.learn.run_learning` / ``learn_sequence`` and ``test_sequence``; not by
+``ContinualDetector.step``, which leaves the process's threads alone) measures, about
 once a second, how much CPU the *other* processes used (the machine's busy time from ``/proc/stat``
 minus this process's own CPU time) and sets torch's intra-op threads to the cores left free:
 ``clamp(floor(cpus - others + 0.25), 1, max_threads)``.  It goes down at once and up only after two
@@ -18,6 +20,9 @@ The policy is on by default and steps aside for an explicit choice: ``OMP_NUM_TH
 ``MKL_NUM_THREADS`` or ``SNN_CL_THREADS=<n>`` in the environment, a call of :func:`set_threads`, or a
 ``torch.set_num_threads`` made outside this module (noticed at the next step) all turn it off.
 ``SNN_CL_THREADS=auto`` (or unset) keeps it on.  Where ``/proc/stat`` does not exist it does nothing.
+
+A loop of your own that steps a detector: call ``adapt_threads()`` before each ``step`` to follow
+the machine's load, or ``set_threads(n)`` once.
 """
 from __future__ import annotations
 
@@ -174,7 +179,7 @@ def thread_policy_active() -> bool:
 
 
 def adapt_threads() -> int:
-    """Once per step: let the policy choose the thread count (cheap; measures ~once a second)."""
+    """Once per step of a loop: let the policy choose the thread count (cheap; measures ~once a second)."""
     global _enabled
     if _enabled is None:
         fixed = _explicit_in_environment()
