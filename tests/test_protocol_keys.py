@@ -122,3 +122,23 @@ def test_a_test_run_on_the_exported_inference_network_equals_the_learner_in_eval
     assert len(maps) == len(result.attention_cells) > 0
     for i, cells in enumerate(result.attention_cells):
         np.testing.assert_array_equal(cells, maps[i])
+
+
+def test_the_reports_scores_are_score_fold_and_summarize_over_the_stored_test_files(scenes, tmp_path):
+    # the protocol's parts: rescoring needs only each fold's test.npz (no detector, no sequence)
+    from snn_cl.learn.protocol import _curve_json, load_test, score_fold, summarize
+
+    folds = ((0, 1), (1, 0))
+    settings = EvalSettings(n_thresholds=21)
+    metrics = _run(scenes, tmp_path, folds=folds, settings=settings)
+    scores = {0: [score_fold(load_test(tmp_path / "seed0" / f"fold{i}" / "test.npz"), settings)
+                  for i in range(len(folds))]}
+    entries, seed_curves = summarize([0], folds, scores)
+    stored = json.loads((tmp_path / "metrics.json").read_text())
+    for key, value in entries.items():
+        assert stored[key] == json.loads(json.dumps(value, default=float)), key
+    for i, score in enumerate(scores[0]):
+        assert stored["runs"][i]["snn_curve"] == _curve_json(score.snn)
+        assert stored["runs"][i]["density_curve"] == _curve_json(score.density)
+    assert len(seed_curves["SNN"]) == len(seed_curves["event density"]) == 1
+    assert metrics["per_seed"] == entries["per_seed"]
