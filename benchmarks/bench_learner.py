@@ -51,7 +51,7 @@ import torch
 
 TORCH_DEFAULT_THREADS = torch.get_num_threads()  # before anything here changes it
 
-from snn_cl.runtime import adapt_threads  # noqa: E402  (after reading torch's default threads)
+from snn_cl.runtime import adapt_threads  # after reading torch's default threads
 STAGES = ("snn", "stdp", "window", "scaler", "readout", "backward", "adam", "td", "other")
 
 

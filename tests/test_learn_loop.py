@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from snn_cl.learn import ContinualDetector, Observer, learn_sequence, prepare_input, run_learning
-from snn_cl.learn import test_sequence as run_test_sequence  # (a name pytest would collect)
+from snn_cl.learn import (
+    ContinualDetector,
+    Observer,
+    learn_sequence,
+    prepare_input,
+    run_learning,
+)
+from snn_cl.learn import (
+    test_sequence as run_test_sequence,  # (a name pytest would collect)
+)
 
 # 100 x 80 synthetic scenes halved to 40 x 50 input, 10 x 10 kernels at stride 5 -> 7 x 9 cells
 SMALL = dict(height=40, width=50, kernel_size=10, stride=5, n_kernels=8, readout_kernel=4, init_std=0.05)
@@ -133,7 +141,7 @@ class _CountingPolicy:
 
 
 def test_the_loops_call_the_thread_policy_once_per_step_and_step_does_not(monkeypatch, one_thread):
-    import snn_cl.runtime as runtime
+    from snn_cl import runtime
 
     policy = _CountingPolicy()
     # the policy on, whoever calls adapt_threads (however imported) ticks it

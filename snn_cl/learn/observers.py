@@ -40,16 +40,16 @@ POSTFIX_EVERY = 20
 class Observer:
     """A learning pass's observer that does nothing: override the hooks you need."""
 
-    def on_start(self, run: "LearnRun") -> None:
+    def on_start(self, run: LearnRun) -> None:
         pass
 
-    def on_label(self, run: "LearnRun", k: int, frame: int) -> None:
+    def on_label(self, run: LearnRun, k: int, frame: int) -> None:
         pass
 
-    def on_step(self, run: "LearnRun", k: int, spikes: torch.Tensor, attention: torch.Tensor) -> None:
+    def on_step(self, run: LearnRun, k: int, spikes: torch.Tensor, attention: torch.Tensor) -> None:
         pass
 
-    def on_end(self, run: "LearnRun") -> None:
+    def on_end(self, run: LearnRun) -> None:
         pass
 
 
@@ -66,7 +66,7 @@ class History(Observer):
     :class:`Checkpoints` restores the first run's value).
     """
 
-    def __init__(self, detector: "ContinualDetector"):
+    def __init__(self, detector: ContinualDetector):
         self.values = empty_history()
         self.phi_start = float(detector.snn.phi.norm())
 
@@ -113,7 +113,7 @@ class ProgressBar(Observer):
         self.bar.close()
 
 
-def phi_stats(detector: "ContinualDetector") -> dict:
+def phi_stats(detector: ContinualDetector) -> dict:
     """Phi's Frobenius norm and eta1 * lambda_max(Phi^T Phi) (the unsupervised rule's step size)."""
     phi = detector.snn.phi
     lam_max = float(torch.linalg.eigvalsh(phi.t() @ phi)[-1])
@@ -172,7 +172,7 @@ class Checkpoints(Observer):
         self.path, self.history, self.every = Path(path), history, every
         self.fingerprint, self.tag = fingerprint, tag
 
-    def resume(self, detector: "ContinualDetector") -> tuple[int, int | None]:
+    def resume(self, detector: ContinualDetector) -> tuple[int, int | None]:
         """Load the saved state into ``detector``, torch's RNG and the history; returns ``(first step,
         held frame)``, ``(0, None)`` when there is nothing of this run to resume."""
         if not self.path.exists():
@@ -195,7 +195,7 @@ class Checkpoints(Observer):
     def on_end(self, run):
         self.save(run.detector, run.done, run.held)
 
-    def save(self, detector: "ContinualDetector", step: int, held: int | None) -> None:
+    def save(self, detector: ContinualDetector, step: int, held: int | None) -> None:
         extra = {"history": self.history.values, "phi_start": self.history.phi_start, "held": held,
                  "fingerprint": self.fingerprint}
         with atomic_path(self.path) as tmp:
