@@ -40,8 +40,8 @@ import cv2
 import numpy as np
 
 from snn_cl._atomic import fresh_sibling
+from snn_cl.boxes import check_scored_boxes
 from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize
-from snn_cl.labels.base import check_boxes
 
 __all__ = [
     "CODE_VERSION",
@@ -248,7 +248,7 @@ class Sequence:
                 raise ValueError(
                     f"oracle_boxes must be a list with one [k, 5] array per frame ({n}), got {len(self.oracle_boxes)}"
                 )
-            self.oracle_boxes = [check_boxes(b, f"oracle_boxes of frame {k}") for k, b in enumerate(self.oracle_boxes)]
+            self.oracle_boxes = [check_scored_boxes(b, f"oracle_boxes of frame {k}") for k, b in enumerate(self.oracle_boxes)]
         self.metadata = json.loads(canonical_json(self.metadata or {}))
         self.name = str(self.name)
 

@@ -31,6 +31,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
+from snn_cl.boxes import check_plain_boxes
+
 from .postprocess import (Detection, DetectionTable, _check_params, resolve_method, _check_thresholds, _sweep_tables,
                           _table_from_labels, check_attention, cluster_points)
 
@@ -49,26 +51,8 @@ ASSIGNMENTS = ("greedy", "optimal")
 DEFAULT_THRESHOLDS = np.linspace(0.0, 1.0, 101)
 
 
-def check_boxes(boxes, what: str = "boxes") -> np.ndarray:
-    """``boxes`` as float64 ``[k, 4]`` (x1, y1, x2, y2); a ``[k, 5]`` oracle output (a score column
-    last) is accepted and its scores dropped.  Finite values with ``x2 >= x1`` and ``y2 >= y1``."""
-    try:
-        b = np.asarray(boxes, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a numeric [k, 4] (x1, y1, x2, y2) array: {exc}") from None
-    if b.size == 0:
-        return np.zeros((0, 4))
-    if b.ndim == 1 and b.shape[0] in (4, 5):
-        raise ValueError(f"{what} must be [k, 4] (x1, y1, x2, y2), got one box of shape {b.shape}; "
-                         f"wrap it in a list")
-    if b.ndim != 2 or b.shape[1] not in (4, 5):
-        raise ValueError(f"{what} must be [k, 4] (x1, y1, x2, y2) or [k, 5] (with a score), got shape {b.shape}")
-    b = b[:, :4]
-    if not np.all(np.isfinite(b)):
-        raise ValueError(f"{what} must be finite")
-    if np.any(b[:, 2] < b[:, 0]) or np.any(b[:, 3] < b[:, 1]):
-        raise ValueError(f"{what} must have x2 >= x1 and y2 >= y1")
-    return b
+# the plain box check lives in snn_cl.boxes (shared with data and labels); eval's public name for it
+check_boxes = check_plain_boxes
 
 
 def _check_choice(caller: str, name: str, value, choices) -> str:

@@ -17,26 +17,15 @@ import abc
 
 import numpy as np
 
+from snn_cl.boxes import check_scored_boxes, empty_scored_boxes
+
 __all__ = ["PersonOracle", "as_rgb", "empty_boxes", "check_boxes"]
 
 
-def empty_boxes() -> np.ndarray:
-    """A ``[0, 5]`` float64 box array."""
-    return np.zeros((0, 5), dtype=np.float64)
-
-
-def check_boxes(boxes, what: str = "boxes") -> np.ndarray:
-    """``boxes`` as float64 ``[k, 5]`` (x1, y1, x2, y2, score) with x2 >= x1, y2 >= y1, finite values."""
-    b = np.asarray(boxes, dtype=np.float64)
-    if b.size == 0:
-        return empty_boxes()
-    if b.ndim != 2 or b.shape[1] != 5:
-        raise ValueError(f"{what} must be [k, 5] (x1, y1, x2, y2, score), got shape {b.shape}")
-    if not np.all(np.isfinite(b)):
-        raise ValueError(f"{what} must be finite")
-    if np.any(b[:, 2] < b[:, 0]) or np.any(b[:, 3] < b[:, 1]):
-        raise ValueError(f"{what} must have x2 >= x1 and y2 >= y1")
-    return b
+# the scored box form lives in snn_cl.boxes (shared with data and eval); these names are the
+# oracles' own spelling of it and stay importable from here
+empty_boxes = empty_scored_boxes
+check_boxes = check_scored_boxes
 
 
 def as_rgb(frame) -> np.ndarray:
