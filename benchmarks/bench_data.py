@@ -86,7 +86,8 @@ def bench_vtest_slice(n_frames: int) -> None:
 
 
 def bench_full() -> None:
-    from snn_cl.data.vtest_drone import build_vtest_drone, vtest_drone_figures
+    from snn_cl.data.vtest_drone import vtest_drone_figures
+    from snn_cl.pipeline import build_vtest_drone
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_vtest_"))
     try:

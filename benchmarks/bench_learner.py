@@ -59,7 +59,7 @@ def vtest_drone_steps(sequence: int, first: int, n_steps: int, grid_config):
 
     The label held at ``first`` (the last frame at or before it) is given at the first step.
     """
-    from snn_cl.data import load_vtest_drone
+    from snn_cl.pipeline import load_vtest_drone
     from snn_cl.labels.maps import label_map
     from snn_cl.learn.loop import prepare_input
 

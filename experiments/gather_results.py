@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     copied = gather(args.target, args.sweeps)
     print(f"{len(copied)} runs in {args.target}")
-    from snn_cl.eval.collect import main as collect
+    from snn_cl.cli.collect import main as collect
 
     return collect([str(args.target)] + (["--baseline", args.baseline] if args.baseline else []))
 

@@ -87,7 +87,7 @@ def load_pair(args, progress=True):
         learn = make_synthetic_sequence(args.duration, args.people, args.learn, progress=progress)
         test = make_synthetic_sequence(args.test_duration or args.duration, args.people, args.test, progress=progress)
         return learn, test, "ground_truth"
-    from snn_cl.data import load_vtest_drone
+    from snn_cl.pipeline import load_vtest_drone
 
     seqs = {i: load_vtest_drone(i, progress=progress) for i in sorted({args.learn, args.test})}
     return seqs[args.learn], seqs[args.test], "oracle"

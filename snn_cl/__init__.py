@@ -1,9 +1,30 @@
 """snn_cl: continual people detection from event-camera data with a convolutional SNN trained by STDP.
 
-Subpackages: ``snn_cl.events`` (I/O, binning, emulation), ``snn_cl.data`` (sequences, benchmarks),
-``snn_cl.nn`` (neurons, layers, plasticity, readout), ``snn_cl.labels`` (oracles, label maps),
-``snn_cl.learn`` (the continual learner), ``snn_cl.eval`` (post-processing, metrics, plots).
 The whole system as one module is :class:`snn_cl.ContinualDetector` (imported lazily).
+
+Rooms, lowest first.  A room imports only rooms below it (function-level imports included), so
+the import graph has no circle; ``tests/test_architecture.py`` reads every module's imports and
+holds the code to this order:
+
+1. infrastructure, importing nothing of snn_cl: ``_atomic`` (atomic file writes), ``_lazy`` (lazy
+   public names), ``_validation`` (value constraints), ``boxes`` (the box type: scored ``[k, 5]``
+   and plain ``[k, 4]`` checks), ``runtime`` (thread settings);
+2. ``assets``: finding and fetching the real files;
+3. ``events``: the event layout, readers and writers, binning into spikes, the DVS emulator;
+4. ``data``: the ``Sequence`` type and its cache, vtest-drone and synthetic builds, previews --
+   unlabelled: data never imports labels;
+5. ``nn``: neurons, the convolutional DLBP network and its patch grid, plasticity, the readout;
+6. ``labels``: person oracles, labelling a ``Sequence`` (cached), label maps on ``nn``'s patch grid;
+7. ``eval``: detections, matching, precision-recall, peak F1, plots, the sweep collector;
+8. ``learn``: the continual learner (``nn`` + ``labels`` maps) and the paper's protocol (``eval``);
+9. ``pipeline``: from a data choice to labelled sequences, the one place where ``data`` meets
+   ``labels`` for every data kind;
+10. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);
+11. ``cli``: every command (``snn-cl``, ``snn-cl-run``); library modules have no ``main``;
+12. this package's root and ``__main__`` (``python -m snn_cl``).
+
+``eval`` imports neither ``labels`` nor ``nn``, and ``pipeline`` nothing of ``learn``: the order
+between them is a convention that keeps the list total, not a dependency.
 """
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
-"""``snn-cl-run`` (also ``python -m snn_cl``): the main job, a Hydra application over ``configs/``.
+"""The main job's application: the Hydra config checked and turned into objects, then run.
 
-It turns the config groups into objects and runs the paper's protocol
+The command is ``snn-cl-run`` (also ``python -m snn_cl``), :mod:`snn_cl.cli.run`; this module is what
+it runs, usable without Hydra's command line.  It turns the config groups into objects and runs the paper's protocol
 (:func:`snn_cl.learn.protocol.run_protocol`): for each learner seed (``seeds``) and each fold, a fresh
 continual learner learns once over one sequence with on-line oracle labels and is tested on another;
 the SNN's attention maps and the event-density reference are scored by threshold + DBSCAN, and the
@@ -12,10 +13,8 @@ for the learner and the scorer); a bad one ends the app with one line naming its
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
@@ -134,100 +133,32 @@ def check_config(cfg: DictConfig) -> None:
         learner_config(cfg, size)
 
 
-def make_oracle_from_config(oracle: DictConfig):
-    from snn_cl.labels.registry import make_oracle
+def _plain(node) -> dict:
+    return OmegaConf.to_container(node, resolve=True)
 
-    params = OmegaConf.to_container(oracle.params, resolve=True) if oracle.get("params") else {}
-    tile = OmegaConf.to_container(oracle.tile, resolve=True) if isinstance(oracle.get("tile"), DictConfig) \
-        else oracle.get("tile")
-    return make_oracle(str(oracle.name), tile=tile, **params)
+
+def make_oracle_from_config(oracle: DictConfig):
+    """The oracle of the ``oracle`` config group (:func:`snn_cl.pipeline.make_oracle_from_choice`)."""
+    from snn_cl.pipeline import make_oracle_from_choice
+
+    return make_oracle_from_choice(_plain(oracle))
 
 
 def sequence_loaders(cfg: DictConfig) -> dict:
-    """``{index: callable}`` building (or loading from the caches) each sequence of ``data.sequences``, labelled."""
-    data = cfg.data
-    progress = bool(cfg.progress)
+    """``{index: callable}`` building (or loading from the caches) each sequence of ``data.sequences``,
+    labelled by the configured oracle (:func:`snn_cl.pipeline.sequence_loaders`)."""
+    from snn_cl.pipeline import sequence_loaders as pipeline_loaders
 
-    def oracle():
-        return make_oracle_from_config(cfg.oracle)
-
-    loaders = {}
-    for i, item in enumerate(data.sequences):
-        if data.kind == "vtest_drone":
-            trajectories = data.get("trajectory_seeds")
-
-            def load(index=int(item), trajectory=None if trajectories is None else int(trajectories[i])):
-                from snn_cl.data import VtestDroneParams, load_vtest_drone
-                from snn_cl.events.emulator import EmulatorParams
-
-                params = VtestDroneParams() if data.emulator == "davis346" else VtestDroneParams(emulator=EmulatorParams())
-                return load_vtest_drone(index, cache_dir=data.get("cache_dir"), params=params, progress=progress,
-                                        oracle=oracle(), trajectory_seed=trajectory)
-        elif data.kind == "synthetic":
-            def load(seed=int(item)):
-                from snn_cl.data import make_synthetic_sequence
-                from snn_cl.labels.labelling import label_sequence
-
-                seq = make_synthetic_sequence(float(data.duration_s), int(data.n_people), seed, progress=progress)
-                return label_sequence(seq, oracle(), progress=progress)
-        else:
-            def load(path=str(item)):
-                from snn_cl.data import Sequence, load_sequence
-                from snn_cl.events import read_recording
-                from snn_cl.labels.labelling import label_sequence
-
-                seq = load_sequence(path) if Path(path).is_dir() else Sequence.from_recording(
-                    read_recording(path, sort=bool(data.get("sort", False))))
-                return label_sequence(seq, oracle(), progress=progress)
-        loaders[i] = load
-    return loaders
-
-
-def _prepare_sequence(config: dict, index: int):
-    """Worker process of :func:`prepare_sequences`: build (or load) and label one sequence, one thread."""
-    import cv2
-
-    cv2.setNumThreads(1)
-    torch.set_num_threads(1)
-    cfg = OmegaConf.create(config)
-    cfg.progress = False
-    return sequence_loaders(cfg)[index]()
+    return pipeline_loaders(_plain(cfg.data), _plain(cfg.oracle), progress=bool(cfg.progress))
 
 
 def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
-    """Build (or load) and label the sequences in ``cfg.prepare_workers`` processes at once.
+    """The sequences of ``loaders`` built and labelled in ``cfg.prepare_workers`` processes at once
+    (:func:`snn_cl.pipeline.prepare_sequences`); ``prepare_workers: 1`` keeps the lazy loaders."""
+    from snn_cl.pipeline import prepare_sequences as pipeline_prepare
 
-    A vtest-drone build (optical flow, emulator) keeps ~1.3 cores busy and the oracle ~1.6, each with
-    idle stretches; one single-threaded process per sequence fills both cores (docs/eval.md has the
-    measured first run). The sequences are the same as built one after another (builds and labels
-    are deterministic and land in the same caches; tested). ``prepare_workers: 1`` keeps the lazy
-    loaders (a fold loads its sequence when it first needs it). Returns loaders that hand out the
-    prepared sequences.
-    """
-    import multiprocessing
-
-    workers = min(int(cfg.prepare_workers), len(loaders))
-    # inside a launcher's worker process (joblib's loky, ...) the launcher already runs jobs in
-    # parallel, and its start method need not be one a child can use: load lazily there
-    if workers <= 1 or multiprocessing.parent_process() is not None:
-        return loaders
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from tqdm.auto import tqdm
-
-    from snn_cl.assets import asset_path
-
-    # the assets once, here: workers fetching the same missing file at once would race
-    if cfg.data.kind == "vtest_drone":
-        asset_path("vtest.avi")
-    make_oracle_from_config(cfg.oracle)
-    config = OmegaConf.to_container(cfg, resolve=True)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_prepare_sequence, config, key): key for key in loaders}
-        bar = tqdm(as_completed(futures), total=len(futures), disable=not bool(cfg.progress), unit="sequence",
-                   desc=f"building and labelling {len(futures)} sequences ({workers} processes)")
-        prepared = {futures[f]: f.result() for f in bar}
-    return {key: (lambda seq=prepared[key]: seq) for key in loaders}
+    return pipeline_prepare(_plain(cfg.data), _plain(cfg.oracle), loaders, int(cfg.prepare_workers),
+                            progress=bool(cfg.progress))
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
@@ -284,21 +215,3 @@ def summary_lines(metrics: dict) -> list[str]:
     if len(montages) > 3:
         lines.append(f"... and {len(montages) - 3} more montages (one per seed and fold)")
     return lines
-
-
-@hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    from hydra.core.hydra_config import HydraConfig
-
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        metrics = run(cfg, out_dir)
-    except ConfigError as exc:  # one line naming the key, not a traceback; nothing was learned or written
-        print(f"snn-cl-run: {exc}", file=sys.stderr)
-        sys.exit(2)
-    print("\n".join(summary_lines(metrics)))
-    print(f"metrics: {out_dir / 'metrics.json'}")
-
-
-if __name__ == "__main__":
-    main()

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from snn_cl import assets
+from snn_cl.cli import assets as assets_cli
 from snn_cl.assets import ASSETS, Asset, AssetError, LineFix, PipSource, asset_path, fetch_all
 
 
@@ -267,7 +268,7 @@ def test_real_pip_runner_reports_failure(tmp_path):
 
 
 def test_cli_check_reports_each_asset(shared_data, capsys):
-    assert assets.main(["--check", "vtest.avi", "tf_text_graph_ssd.py"]) == 0
+    assert assets_cli.main(["--check", "vtest.avi", "tf_text_graph_ssd.py"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out == [f"vtest.avi\t{shared_data / 'vtest.avi'}",
                    f"tf_text_graph_ssd.py\t{shared_data / 'opencv-dnn-tools' / 'tf_text_graph_ssd.py'}"]
@@ -275,7 +276,7 @@ def test_cli_check_reports_each_asset(shared_data, capsys):
 
 def test_cli_refuses_unknown_names_without_a_traceback(capsys):
     with pytest.raises(SystemExit) as info:
-        assets.main(["--check", "vtest.avi", "vtest.mp4"])
+        assets_cli.main(["--check", "vtest.avi", "vtest.mp4"])
     assert info.value.code == 2
     assert "unknown asset(s) 'vtest.mp4'; expected some of" in capsys.readouterr().err
 

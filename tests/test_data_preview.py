@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from snn_cl.data.preview import (
-    BACKGROUND, BOTH_COLOUR, BOX_COLOUR, OFF_COLOUR, ON_COLOUR, ORACLE_BOX_COLOUR, event_frame, main, render_strip,
+    BACKGROUND, BOTH_COLOUR, BOX_COLOUR, OFF_COLOUR, ON_COLOUR, ORACLE_BOX_COLOUR, event_frame, render_strip,
     render_video, strip_image,
 )
+from snn_cl.cli.preview import main
 from snn_cl.data.sequence import Sequence, save_sequence
 from snn_cl.events.types import SensorSize, make_events
 
@@ -102,12 +103,12 @@ def test_command_line_on_a_saved_folder_and_on_synthetic(tmp_path, capsys):
 
 
 def test_command_line_reads_a_folder_named_like_a_cache_entry(tmp_path, monkeypatch, capsys):
-    from snn_cl.data import vtest_drone
+    from snn_cl.cli import preview as preview_cli
 
     def no_build(*args, **kwargs):
         raise AssertionError("a saved folder must be read, not a vtest-drone sequence built")
 
-    monkeypatch.setattr(vtest_drone, "load_vtest_drone", no_build)
+    monkeypatch.setattr(preview_cli, "load_vtest_drone", no_build)
     save_sequence(_sequence(), tmp_path / "vtest-drone-1-0123456789abcdef")  # a cache folder's name
     monkeypatch.chdir(tmp_path)
     assert main(["vtest-drone-1-0123456789abcdef", "--out", "a.png", "--columns", "2"]) == 0

@@ -7,9 +7,11 @@ import pytest
 
 from snn_cl.data import vtest_drone
 from snn_cl.data.trajectory import crop_window, smooth_crop_trajectory
-from snn_cl.data.vtest_drone import VtestDroneParams, build_vtest_drone, build_vtest_drone_sequence
+from snn_cl.data.vtest_drone import VtestDroneParams, build_vtest_drone_sequence
 from snn_cl.events.emulator import EmulatorParams
 from snn_cl.labels.base import PersonOracle
+from snn_cl.cli import vtest_drone as vtest_drone_cli
+from snn_cl.pipeline import build_vtest_drone, load_vtest_drone
 
 SMALL = VtestDroneParams(sensor_width=173, sensor_height=130, flow_preset="fast")
 FRAME_BOX = (10.0, 20.0, 110.0, 220.0, 0.9)
@@ -230,7 +232,7 @@ def test_command_line_builds_caches_and_reports(tmp_path, monkeypatch, capsys, v
     monkeypatch.setattr(vtest_drone, "VtestDroneParams", lambda: small)
     oracles = _fake_registry(monkeypatch)
     args = ["--cache-dir", str(tmp_path / "cache"), "--indices", "1", "--no-progress", "--preview", str(tmp_path / "pv")]
-    assert vtest_drone.main(args) == 0
+    assert vtest_drone_cli.main(args) == 0
     out = capsys.readouterr().out
     assert out.startswith("vtest-drone-1: ") and "M events/s" in out and "bins set per 5 ms" in out
     assert "oracle fixed-box: people per frame mean 1.00 (min 1, max 1); " in out and " ms per frame" in out
@@ -239,7 +241,7 @@ def test_command_line_builds_caches_and_reports(tmp_path, monkeypatch, capsys, v
     (folder,) = [p for p in (tmp_path / "cache").iterdir() if p.name != "labels"]
     (labels,) = list((tmp_path / "cache" / "labels").iterdir())  # the boxes, cached beside the sequence
     stamp = (folder / "sequence.json").stat().st_mtime_ns
-    assert vtest_drone.main(args) == 0  # second run: served from the cache, not rewritten
+    assert vtest_drone_cli.main(args) == 0  # second run: served from the cache, not rewritten
     assert oracles[-1].calls == 0
     assert sorted((tmp_path / "cache").iterdir()) == sorted([folder, tmp_path / "cache" / "labels"])
     assert (folder / "sequence.json").stat().st_mtime_ns == stamp
@@ -281,9 +283,9 @@ def test_events_pan_speed_correlation_reads_the_frame_windows():
 
 
 @pytest.mark.parametrize("index", [True, False, 1.0, 2.0, -1, 3, "1", np.int64(5), None])
-def test_load_vtest_drone_accepts_only_the_integers_0_1_2(index):
+def test_load_unlabelled_vtest_drone_accepts_only_the_integers_0_1_2(index):
     with pytest.raises(ValueError, match=r"index must be the integer 0, 1 or 2 .*got " + repr_pattern(index)):
-        vtest_drone.load_vtest_drone(index, video="/nonexistent/vtest.avi", oracle=None)
+        vtest_drone.load_unlabelled_vtest_drone(index, video="/nonexistent/vtest.avi")
 
 
 def repr_pattern(value):
@@ -293,24 +295,24 @@ def repr_pattern(value):
 
 
 @pytest.mark.parametrize("index", [2, np.int64(2), np.uint8(2)])
-def test_load_vtest_drone_takes_python_and_numpy_integers(index, monkeypatch, vtest_path):
+def test_load_unlabelled_vtest_drone_takes_python_and_numpy_integers(index, monkeypatch, vtest_path):
     seen = []
     monkeypatch.setattr(vtest_drone, "load_or_build", lambda name, params, build, **kw: seen.append(params) or "seq")
-    assert vtest_drone.load_vtest_drone(index, video=vtest_path, oracle=None) == "seq"
+    assert vtest_drone.load_unlabelled_vtest_drone(index, video=vtest_path) == "seq"
     assert seen[0]["frame_range"] == [530, 795] and seen[0]["seed"] == 2
 
 
 def test_the_tuning_split_flies_other_trajectories_under_other_names(monkeypatch, vtest_path):
     seen = []
     monkeypatch.setattr(vtest_drone, "load_or_build", lambda name, params, build, **kw: seen.append((name, params)))
-    vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None, trajectory_seed=101)
-    vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None, trajectory_seed=1)  # the benchmark's own
-    vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None)
+    vtest_drone.load_unlabelled_vtest_drone(1, video=vtest_path, trajectory_seed=101)
+    vtest_drone.load_unlabelled_vtest_drone(1, video=vtest_path, trajectory_seed=1)  # the benchmark's own
+    vtest_drone.load_unlabelled_vtest_drone(1, video=vtest_path)
     (tune_name, tune), (own_name, own), (name, default) = seen
     assert tune_name == "vtest-drone-1-t101" and tune["seed"] == 101 and tune["frame_range"] == [265, 530]
     assert own_name == name == "vtest-drone-1" and own == default and default["seed"] == 1
     with pytest.raises(ValueError, match="trajectory_seed must be None or an integer >= 0"):
-        vtest_drone.load_vtest_drone(1, video=vtest_path, oracle=None, trajectory_seed=-3)
+        vtest_drone.load_unlabelled_vtest_drone(1, video=vtest_path, trajectory_seed=-3)
 
 
 def test_the_tuning_split_config_names_three_other_trajectories():
@@ -326,14 +328,14 @@ def test_the_tuning_split_config_names_three_other_trajectories():
     assert [list(f) for f in tune.folds] == [list(f) for f in reported.folds]
 
 
-def test_load_vtest_drone_returns_the_sequence_with_its_cached_oracle_boxes(tmp_path, monkeypatch, vtest_path):
+def test_pipeline_load_vtest_drone_returns_the_sequence_with_its_cached_oracle_boxes(tmp_path, monkeypatch, vtest_path):
     monkeypatch.setattr(vtest_drone, "VTEST_DRONE_SPLITS", ((0, 3), (3, 6), (6, 9)))
     builds = []
     real = vtest_drone.build_vtest_drone_sequence
     monkeypatch.setattr(vtest_drone, "build_vtest_drone_sequence", lambda *a, **k: builds.append(a[0]) or real(*a, **k))
     params = SMALL.replace(upsample_factor=4)
     oracle = FixedBoxOracle()
-    seq = vtest_drone.load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=oracle)
+    seq = load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=oracle)
     assert builds == [(6, 9)] and oracle.calls == 3
     # frame pixels -> sensor pixels: the scale 173 / w, 130 / h of the RGB frames
     fh, fw = seq.frames.shape[1:3]
@@ -346,10 +348,10 @@ def test_load_vtest_drone_returns_the_sequence_with_its_cached_oracle_boxes(tmp_
     assert [p.name for p in (tmp_path / "labels").iterdir()] == [
         f"vtest-drone-2-{seq.metadata['oracle']['cache_key'][:16]}.npz"]
     again_oracle = FixedBoxOracle()
-    again = vtest_drone.load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=again_oracle)
+    again = load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=again_oracle)
     assert builds == [(6, 9)] and again_oracle.calls == 0  # neither built nor labelled again
     assert again == seq
-    unlabelled = vtest_drone.load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=None)
+    unlabelled = load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=None)
     assert unlabelled.oracle_boxes is None and builds == [(6, 9)]
 
 

@@ -329,7 +329,7 @@ def test_calibration_command_prints_the_fit_and_writes_a_readable_json(davis346_
     import os
     import stat
 
-    from snn_cl.events.calibration import main
+    from snn_cl.cli.calibrate import main
 
     out = tmp_path / "fit.json"
     args = [str(davis346_path), "--frames", "10", "--upsample", "1", "--log-eps", "0.1", "--json", str(out)]

@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from snn_cl.cli import label as label_cli
 from snn_cl.data.sequence import Sequence, save_sequence
 from snn_cl.events.types import SensorSize, make_events
 from snn_cl.labels import labelling
@@ -292,7 +293,7 @@ def test_command_line_tile_flag_becomes_the_registry_tile_parameter(tmp_path, mo
 
     monkeypatch.setattr(labelling, "resolve_oracle", resolve)
     folder = save_sequence(_sequence(), tmp_path / "seq")
-    assert labelling.main([str(folder), "--oracle", "yolov3-tiny", "--no-progress", *flags]) == 0
+    assert label_cli.main([str(folder), "--oracle", "yolov3-tiny", "--no-progress", *flags]) == 0
     assert seen == [{} if tile is None else {"tile": tile}]
 
 
@@ -318,7 +319,7 @@ def test_the_registry_ground_truth_oracle_labels_a_sequence_with_its_exact_boxes
 
 def test_command_line_labels_a_video_into_a_json_file(video, tmp_path, fake_registry, capsys):
     out = tmp_path / "v.json"
-    assert labelling.main([str(video), "--oracle", "bright", "--out", str(out), "--no-progress"]) == 0
+    assert label_cli.main([str(video), "--oracle", "bright", "--out", str(out), "--no-progress"]) == 0
     assert "4 frames labelled by bright: people per frame mean 0.50, min 0, max 1" in capsys.readouterr().out
     assert len(json.loads(out.read_text())["frames"]) == 4
 
@@ -343,7 +344,7 @@ def test_command_line_refuses_a_damaged_folder(tmp_path, fake_registry, capsys):
     folder = save_sequence(_sequence(), tmp_path / "seq")
     (folder / "arrays.npz").unlink()
     with pytest.raises(SystemExit) as exit_info:
-        labelling.main([str(folder), "--oracle", "bright", "--no-progress"])
+        label_cli.main([str(folder), "--oracle", "bright", "--no-progress"])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "arrays.npz: missing file" in err and err.count("\n") == 1
@@ -356,6 +357,6 @@ def test_command_line_refuses_an_oracle_that_cannot_be_made(tmp_path, monkeypatc
     monkeypatch.setattr(labelling, "resolve_oracle", resolve)
     folder = save_sequence(_sequence(), tmp_path / "seq")
     with pytest.raises(SystemExit) as exit_info:
-        labelling.main([str(folder), "--oracle", "nope"])
+        label_cli.main([str(folder), "--oracle", "nope"])
     assert exit_info.value.code == 2
     assert capsys.readouterr().err == "error: oracle 'nope': unknown oracle 'nope'\n"

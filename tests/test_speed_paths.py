@@ -68,11 +68,11 @@ def test_learner_default_is_fused_and_bit_identical_to_eager(one_thread):
 @needs_kernels
 @pytest.mark.slow
 def test_paper_size_learner_fused_equals_eager_on_vtest_drone_input(threads):
-    from snn_cl.data import load_vtest_drone
+    from snn_cl.data import load_unlabelled_vtest_drone
     from snn_cl.events import bin_events, downsample_events
 
     try:
-        seq = load_vtest_drone(0, oracle=None, progress=False)
+        seq = load_unlabelled_vtest_drone(0, progress=False)
     except Exception as exc:  # pragma: no cover - the sequence cannot be built without vtest.avi
         pytest.skip(f"vtest-drone unavailable: {exc}")
     events, sensor = downsample_events(seq.events, seq.sensor_size, 2)

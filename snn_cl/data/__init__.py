@@ -1,6 +1,9 @@
 """Data sources: the :class:`Sequence` type, the vtest-drone benchmark, synthetic scenes, previews.
 
-Public names are imported lazily so that ``import snn_cl.data`` stays cheap.
+This room builds and caches sequences (events, RGB frames, exact boxes) and never labels them: it
+imports only the infrastructure, ``snn_cl.events`` and ``snn_cl.boxes``, never ``snn_cl.labels``
+or anything above (see :mod:`snn_cl`).  Labelled sequences of every data kind come from
+:mod:`snn_cl.pipeline`.  Public names are imported lazily so that ``import snn_cl.data`` stays cheap.
 """
 from __future__ import annotations
 
@@ -28,9 +31,8 @@ _LAZY = {
     "VTEST_DRONE_SEEDS": "vtest_drone",
     "vtest_drone_figures": "vtest_drone",
     "bins_set_fraction": "vtest_drone",
-    "build_vtest_drone": "vtest_drone",
     "build_vtest_drone_sequence": "vtest_drone",
-    "load_vtest_drone": "vtest_drone",
+    "load_unlabelled_vtest_drone": "vtest_drone",
     "SyntheticParams": "synthetic",
     "SyntheticScene": "synthetic",
     "Walker": "synthetic",
@@ -45,4 +47,10 @@ _LAZY = {
 __all__ = list(_LAZY)
 
 
-__getattr__ = lazy_getattr(__name__, _LAZY, globals())
+# the labelled benchmark needs snn_cl.labels, which sits above this room
+_MOVED = {
+    "load_vtest_drone": "snn_cl.pipeline.load_vtest_drone (snn_cl.data.load_unlabelled_vtest_drone has no oracle boxes)",
+    "build_vtest_drone": "snn_cl.pipeline.build_vtest_drone",
+}
+
+__getattr__ = lazy_getattr(__name__, _LAZY, globals(), _MOVED)

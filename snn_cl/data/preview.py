@@ -9,9 +9,9 @@
 * :func:`render_video`: the event frames and the latest RGB frame side by side as a video
   (``.mp4`` with OpenCV's ``mp4v`` writer, or ``.gif`` with Pillow).
 
-Command line::
+Command line (:mod:`snn_cl.cli.preview`)::
 
-    python -m snn_cl.data.preview PATH_OR_NAME --out preview.png [--video preview.mp4]
+    snn-cl preview PATH_OR_NAME --out preview.png [--video preview.mp4]
 
 ``PATH_OR_NAME`` is a saved sequence folder, ``synthetic`` (a seeded synthetic scene; see
 ``--seed``, ``--people``, ``--duration``) or ``vtest-drone:K`` (K = 0, 1, 2; built, labelled by
@@ -20,9 +20,7 @@ and exit code 2.
 """
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 from pathlib import Path
 
 import cv2
@@ -31,10 +29,10 @@ import numpy as np
 from snn_cl._atomic import atomic_path, fresh_sibling
 from snn_cl.events.types import SensorSize
 
-from .sequence import Sequence, SequenceFileError
+from .sequence import Sequence
 
 __all__ = ["ON_COLOUR", "OFF_COLOUR", "BACKGROUND", "BOX_COLOUR", "ORACLE_BOX_COLOUR", "event_frame", "render_strip",
-           "render_video", "main"]
+           "render_video"]
 
 ON_COLOUR = (255, 70, 50)
 OFF_COLOUR = (60, 140, 255)
@@ -219,61 +217,3 @@ def render_video(sequence: Sequence, out, fps: float = 20.0, window_us: int | No
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
-
-
-def _resolve(source: str, args, parser: argparse.ArgumentParser) -> Sequence:
-    from .sequence import load_sequence
-
-    # an existing folder is a saved sequence, even when its name starts like a keyword
-    # (cache folders are called vtest-drone-K-<hash>)
-    if Path(source).is_dir():
-        return load_sequence(source)
-    if source == "synthetic":
-        from .synthetic import make_synthetic_sequence
-
-        return make_synthetic_sequence(args.duration, args.people, args.seed, progress=True)
-    if source == "vtest-drone" or source.startswith("vtest-drone:"):
-        from .vtest_drone import load_vtest_drone
-
-        _, _, index = source.partition(":")
-        if index not in ("", "0", "1", "2"):
-            parser.exit(2, f"error: {source!r}: expected vtest-drone:K with K = 0, 1 or 2\n")
-        return load_vtest_drone(int(index or 0), args.cache_dir, oracle=None if args.oracle == "none" else args.oracle)
-    if not Path(source).exists():
-        parser.exit(2, f"error: {source}: no such sequence folder (expected a saved sequence folder, "
-                       "'synthetic' or 'vtest-drone:K')\n")
-    return load_sequence(source)
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m snn_cl.data.preview", description="Render a sequence preview.")
-    parser.add_argument("source", help="sequence folder, 'synthetic' or 'vtest-drone:K'")
-    parser.add_argument("--out", type=Path, default=Path("preview.png"), help="image strip (.png) or video (.mp4/.gif)")
-    parser.add_argument("--video", type=Path, default=None, help="also write a video here (.mp4/.gif)")
-    parser.add_argument("--columns", type=int, default=6)
-    parser.add_argument("--window-ms", type=float, default=None, help="event accumulation window (ms)")
-    parser.add_argument("--fps", type=float, default=20.0, help="video frame rate")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--people", type=int, default=2)
-    parser.add_argument("--duration", type=float, default=2.0)
-    parser.add_argument("--cache-dir", type=Path, default=None)
-    parser.add_argument("--oracle", default="default",
-                        help="vtest-drone:K only: the oracle whose boxes are drawn ('none' for none)")
-    args = parser.parse_args(argv)
-    try:
-        sequence = _resolve(args.source, args, parser)
-    except SequenceFileError as exc:  # names the file and the problem
-        parser.exit(2, f"error: {exc}\n")
-    window_us = None if args.window_ms is None else int(round(args.window_ms * 1000))
-    targets = [args.out] + ([args.video] if args.video is not None else [])
-    for target in targets:
-        if target.suffix.lower() in (".mp4", ".gif", ".avi"):
-            written = render_video(sequence, target, fps=args.fps, window_us=window_us)
-        else:
-            written = render_strip(sequence, target, args.columns, window_us)
-        print(f"{sequence!r} -> {written}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

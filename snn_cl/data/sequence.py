@@ -286,7 +286,7 @@ class Sequence:
             if self.oracle_boxes is None:
                 raise ValueError(
                     f"sequence {self.name!r} has no oracle boxes: label it first with "
-                    "snn_cl.labels.label_sequence(sequence, oracle) (vtest-drone: load_vtest_drone(k, oracle=...)), "
+                    "snn_cl.labels.label_sequence(sequence, oracle) (vtest-drone: snn_cl.pipeline.load_vtest_drone(k, oracle=...)), "
                     "or ask for source='ground_truth' where exact boxes exist"
                 )
             return [b[:, :4] for b in self.oracle_boxes]

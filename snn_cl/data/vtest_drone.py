@@ -16,20 +16,17 @@ Three sequences, source frames 0–264, 265–529 and 530–794 with trajectory 
 mirror the paper's three f-wall acquisitions (folds: learn 0 → test 1, 1 → 2, 2 → 0).
 
 Version 2 (``CODE_VERSION`` ``snn_cl.data-2``): the emulator defaults to
-:meth:`EmulatorParams.davis346` (thresholds fitted to a real DAVIS346), and
-:func:`load_vtest_drone` returns the sequence with the oracle's boxes (``oracle_boxes``, the
-paper's on-line labels, sec. ``wherethresh``), labelled by :func:`snn_cl.labels.label_sequence`
-and cached beside the sequence.
+:meth:`EmulatorParams.davis346` (thresholds fitted to a real DAVIS346).
 
-Command line (builds and caches all three with their oracle boxes, then prints their figures)::
-
-    python -m snn_cl.data.vtest_drone [--cache-dir DIR] [--rebuild] [--oracle NAME] [--preview DIR]
+This module builds and caches the sequences without labels (:func:`load_unlabelled_vtest_drone`):
+``snn_cl.data`` sits below ``snn_cl.labels``.  The benchmark as the paper uses it, each sequence with
+the oracle's boxes (``oracle_boxes``, the on-line labels, sec. ``wherethresh``), is
+:func:`snn_cl.pipeline.load_vtest_drone` / :func:`snn_cl.pipeline.build_vtest_drone`; the command
+line is ``snn-cl build-vtest-drone`` (:mod:`snn_cl.cli.vtest_drone`).
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,9 +45,8 @@ __all__ = [
     "VTEST_DRONE_SPLITS",
     "VTEST_DRONE_SEEDS",
     "VtestDroneParams",
-    "build_vtest_drone",
     "build_vtest_drone_sequence",
-    "load_vtest_drone",
+    "load_unlabelled_vtest_drone",
     "vtest_drone_figures",
     "bins_set_fraction",
 ]
@@ -312,36 +308,33 @@ def _check_index(index) -> int:
     return int(index)
 
 
-def load_vtest_drone(
+def load_unlabelled_vtest_drone(
     index: int,
     cache_dir=None,
     params: VtestDroneParams | None = None,
     progress: bool = True,
     rebuild: bool = False,
     video=None,
-    oracle="default",
     trajectory_seed: int | None = None,
 ) -> Sequence:
-    """Sequence ``index`` (0, 1, 2) of the benchmark, from the cache or built and cached, with its
-    oracle boxes.
+    """Sequence ``index`` (0, 1, 2) of the benchmark, from the cache or built and cached, without
+    oracle boxes (:func:`snn_cl.pipeline.load_vtest_drone` adds them).
 
     Args:
         index: 0, 1 or 2 (an ``int`` or numpy integer).
-        cache_dir: sequence cache (default :func:`snn_cl.data.default_cache_dir`); the oracle's
-            boxes are cached beside the sequences, in ``cache_dir / "labels"`` (default
-            :func:`snn_cl.labels.labelling.default_label_cache_dir`).
+        cache_dir: sequence cache (default :func:`snn_cl.data.default_cache_dir`).
         params: :class:`VtestDroneParams`.
-        progress: tqdm bars for the build and the labelling.
-        rebuild: rebuild the events even when an identical build is cached (the oracle's boxes of
-            identical frames stay valid and are reused).
+        progress: a tqdm bar for the build.
+        rebuild: rebuild the events even when an identical build is cached.
         video: path of ``vtest.avi``.
-        oracle: ``"default"`` (:func:`snn_cl.labels.registry.default_oracle`), another oracle
-            name, a :class:`~snn_cl.labels.PersonOracle`, or ``None`` for no oracle boxes.
         trajectory_seed: the drone's trajectory seed; ``None`` for the benchmark's
             (:data:`VTEST_DRONE_SEEDS`).  Other seeds fly other trajectories over the same source
             frames: the tuning split (``data=vtest_drone_tune``) uses them, so that defaults are
             chosen on sequences the reported folds never see (docs/data.md).  Such a sequence is
             named ``vtest-drone-<index>-t<seed>``.
+
+    The cache key is the sha256 of the build parameters (emulator parameters included), the source
+    file's sha256, ``cv2.__version__`` and :data:`snn_cl.data.CODE_VERSION`.
     """
     index = _check_index(index)
     params = VtestDroneParams() if params is None else params
@@ -356,44 +349,14 @@ def load_vtest_drone(
             name = f"vtest-drone-{index}-t{seed}"
     path = _vtest_path(video)
     build_params = _build_params(frame_range, seed, params, path)
-    sequence = load_or_build(
+    return load_or_build(
         name, build_params,
         lambda: build_vtest_drone_sequence(frame_range, seed, params, path, progress, name=name),
         cache_dir=cache_dir, rebuild=rebuild,
     )
-    from snn_cl.labels.labelling import label_sequence, resolve_oracle
-
-    oracle = resolve_oracle(oracle)
-    if oracle is None:
-        return sequence
-    labels_dir = None if cache_dir is None else Path(cache_dir) / "labels"
-    return label_sequence(sequence, oracle, cache_dir=labels_dir, progress=progress)
 
 
-def build_vtest_drone(
-    cache_dir=None,
-    progress: bool = True,
-    params: VtestDroneParams | None = None,
-    rebuild: bool = False,
-    video=None,
-    indices=(0, 1, 2),
-    oracle="default",
-) -> list[Sequence]:
-    """All three vtest-drone sequences with their oracle boxes, each reused from ``cache_dir`` when
-    its build is identical (see :func:`load_vtest_drone`).
-
-    The cache key is the sha256 of the build parameters (emulator parameters included), the source
-    file's sha256, ``cv2.__version__`` and :data:`snn_cl.data.CODE_VERSION`; ``cache_dir``
-    defaults to :func:`snn_cl.data.default_cache_dir`.  The oracle (resolved once) labels each
-    sequence through :func:`snn_cl.labels.label_sequence`, whose cache makes a rerun free.
-    """
-    from snn_cl.labels.labelling import resolve_oracle
-
-    oracle = resolve_oracle(oracle)
-    return [load_vtest_drone(i, cache_dir, params, progress, rebuild, video, oracle) for i in indices]
-
-
-# ---------------------------------------------------------------------- figures and command line
+# ---------------------------------------------------------------------------------------- figures
 def bins_set_fraction(events: np.ndarray, sensor_size, dt_us: int = 5000, downsample: int = 2,
                       steps_per_chunk: int = 400) -> np.ndarray:
     """Fraction of the ``2 × H × W`` input bins set in each ``dt_us`` step, after halving.
@@ -460,47 +423,3 @@ def _events_pan_speed_correlation(sequence: Sequence) -> float:
     if speed.std() == 0 or counts.std() == 0:
         return float("nan")
     return float(np.corrcoef(counts, speed)[0, 1])
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m snn_cl.data.vtest_drone", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cache-dir", type=Path, default=None, help="cache folder (default: snn_cl.data.default_cache_dir())")
-    parser.add_argument("--rebuild", action="store_true", help="rebuild even when an identical cached build exists")
-    parser.add_argument("--indices", type=int, nargs="+", default=[0, 1, 2], help="which sequences (0 1 2)")
-    parser.add_argument("--preview", type=Path, default=None, help="write a preview strip PNG per sequence into this folder")
-    parser.add_argument("--oracle", default="default",
-                        help="oracle that labels the RGB frames (snn_cl.labels.registry name; 'none' for no boxes)")
-    parser.add_argument("--no-progress", action="store_true")
-    args = parser.parse_args(argv)
-    from snn_cl.labels.labelling import resolve_oracle
-
-    oracle = resolve_oracle(None if args.oracle == "none" else args.oracle)
-    for index in args.indices:
-        t0 = time.perf_counter()
-        sequence = load_vtest_drone(index, args.cache_dir, progress=not args.no_progress, rebuild=args.rebuild,
-                                    oracle=oracle)
-        wall = time.perf_counter() - t0
-        figures = vtest_drone_figures(sequence)
-        print(f"{sequence.name}: {figures['events']:,} events over {figures['duration_s']:.1f} s = "
-              f"{figures['events_per_s'] / 1e6:.3f} M events/s (ON {figures['on_fraction']:.2f}); bins set per 5 ms "
-              f"step at half size: mean {100 * figures['bins_set_mean']:.2f}% (p10 {100 * figures['bins_set_p10']:.2f}%, "
-              f"p90 {100 * figures['bins_set_p90']:.2f}%); frame rhythm {figures['frame_rhythm_ratio']:.2f}x; "
-              f"corr(events, pan speed) {figures['events_pan_speed_corr']:.2f}; "
-              f"pan median {figures['trajectory_pan_speed_median_px_s']:.1f} src px/s, zoom "
-              f"{figures['trajectory_zoom_min']:.2f}-{figures['trajectory_zoom_max']:.2f}; RGB frames "
-              f"{figures['rgb_frame_size'][0]}x{figures['rgb_frame_size'][1]}; build {figures['build_time_s']:.1f} s, "
-              f"this call {wall:.1f} s")
-        if sequence.oracle_boxes is not None:
-            print(f"  oracle {figures['oracle']}: people per frame mean {figures['people_per_frame_mean']:.2f} "
-                  f"(min {figures['people_per_frame_min']}, max {figures['people_per_frame_max']}); "
-                  f"{figures['oracle_ms_per_frame']:.1f} ms per frame")
-        if args.preview is not None:
-            from .preview import render_strip
-
-            out = render_strip(sequence, args.preview / f"{sequence.name}.png")
-            print(f"  preview: {out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

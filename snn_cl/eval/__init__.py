@@ -1,7 +1,9 @@
 """Evaluation: attention maps -> detections (threshold + DBSCAN) -> scores (precision-recall, peak F1) -> plots.
 
 Paper sections ``postprocess`` and ``expres`` (docs/equations.md); conventions in docs/eval.md.
-The plotting functions (:mod:`snn_cl.eval.plots`, matplotlib) are imported on first use.
+It imports only the infrastructure (boxes are checked by :func:`snn_cl.boxes.check_plain_boxes`,
+public here as ``check_boxes``); see the layering in :mod:`snn_cl`.  The plotting functions
+(:mod:`snn_cl.eval.plots`, matplotlib) are imported on first use.
 """
 from __future__ import annotations
 

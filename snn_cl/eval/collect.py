@@ -18,15 +18,13 @@ With ``baseline`` (``--baseline "learner.label_rule=centre"``, the overrides as 
 or ``defaults``) every configuration is also compared with that one: the paired difference of the
 3-fold peak F1 over the seeds both ran, with its interval (``snn_minus_baseline``).
 
-Command line: ``snn-cl collect MULTIRUN_DIR`` (or ``python -m snn_cl.eval.collect``).
+Command line: ``snn-cl collect MULTIRUN_DIR`` (:mod:`snn_cl.cli.collect`).
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +32,7 @@ import numpy as np
 from snn_cl._atomic import atomic_path
 from snn_cl.eval.stats import interval_text, snn_vs_reference
 
-__all__ = ["SweepRow", "read_sweep", "collect_sweep", "main"]
+__all__ = ["SweepRow", "read_sweep", "collect_sweep"]
 
 
 class SweepRow(dict):
@@ -197,26 +195,3 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None) -> dic
             curves[f"event density ({name})"] = row["_curves"][1]
         paths["plot"] = plot_seed_pr_curves(curves, folder / "sweep_pr.png", title=f"sweep {folder.name}")
     return paths
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="snn-cl collect", description=__doc__.split("\n\n")[0])
-    parser.add_argument("folder", type=Path, help="a multirun sweep folder (multirun/<date>/<time>)")
-    parser.add_argument("--no-plot", action="store_true")
-    parser.add_argument("--baseline", default=None,
-                        help="compare every configuration with this one (its overrides as in the table, or defaults)")
-    args = parser.parse_args(argv)
-    try:
-        paths = collect_sweep(args.folder, plot=not args.no_plot, baseline=args.baseline)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(paths["markdown"].read_text(), end="")
-    for key in ("csv", "markdown", "plot"):
-        if key in paths:
-            print(f"{key}: {paths[key]}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,7 @@
 """Event-camera data: the event layout, file I/O, binning into spikes, and emulation from video.
 
-Public names are imported lazily so that importing :mod:`snn_cl.events` stays cheap and each
+The lowest room above the infrastructure (see :mod:`snn_cl`): it imports only ``snn_cl._atomic``
+and ``snn_cl._lazy``.  Public names are imported lazily so that importing :mod:`snn_cl.events` stays cheap and each
 submodule can be used on its own.
 """
 from __future__ import annotations

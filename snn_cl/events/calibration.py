@@ -11,13 +11,11 @@ realistic the emulator is (docs/emulator.md, "Calibration against the real DAVIS
   scale roughly as ``1/C``), for each value of a small grid over ``log_eps`` (and optionally
   noise, refractory period, mismatch ...), and keeps the count-matched candidate with the highest correlation.
 
-``python -m snn_cl.events.calibration [recording.aedat4]`` prints the before / after report for
+``snn-cl calibrate-emulator [recording.aedat4]`` (:mod:`snn_cl.cli.calibrate`) prints the before / after report for
 ``davis346_street.aedat4`` (the default).  Choices are recorded in ``docs/emulator.md``.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from dataclasses import asdict
 
@@ -26,7 +24,7 @@ import numpy as np
 from .emulator import EmulatorParams, emulate_frames
 from .flow import upsample_frames
 
-__all__ = ["RealComparison", "compare_to_real", "calibrate_thresholds", "main"]
+__all__ = ["RealComparison", "compare_to_real", "calibrate_thresholds", "format_report"]
 
 
 def _check_inputs(frames, frame_times, real_events):
@@ -238,7 +236,7 @@ def calibrate_thresholds(
     }
 
 
-def _format(report: dict) -> str:
+def format_report(report: dict) -> str:
     def row(name, r):
         p = r["params"]
         return (
@@ -264,58 +262,3 @@ def _format(report: dict) -> str:
             f"{'' if c['converged'] else '  (counts NOT matched)'}"
         )
     return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    """CLI: fit the emulator to a DAVIS recording with frames and print the report."""
-    parser = argparse.ArgumentParser(
-        prog="python -m snn_cl.events.calibration",
-        description="Fit the DVS emulator's thresholds to a real DAVIS recording (APS frames + events).",
-    )
-    parser.add_argument("recording", nargs="?", help="aedat4 file with frames and events "
-                        "(default: the davis346_street.aedat4 asset)")
-    parser.add_argument("--upsample", type=int, default=4, help="DIS-flow steps per APS frame interval (default 4)")
-    parser.add_argument("--frames", type=int, default=None, help="use only the first N frames")
-    parser.add_argument("--c", type=float, default=0.2, help="starting (naive) threshold C+ = C- (default 0.2)")
-    parser.add_argument("--log-eps", type=float, nargs="+", default=list(DEFAULT_GRID["log_eps"]),
-                        help="log_eps values to try")
-    parser.add_argument("--noise", type=float, nargs="+", default=None,
-                        help="also try these background-noise rates (Hz per pixel)")
-    parser.add_argument("--refractory", type=int, nargs="+", default=None,
-                        help="also try these refractory periods (us)")
-    parser.add_argument("--json", default=None, help="also write the full report to this JSON file")
-    args = parser.parse_args(argv)
-
-    from . import read_recording
-
-    if args.recording is None:
-        from ..assets import asset_path
-
-        args.recording = asset_path("davis346_street.aedat4")
-    try:
-        recording = read_recording(args.recording)
-    except (OSError, ValueError) as exc:  # EventFileError names the file and the problem
-        parser.exit(2, f"error: {exc}\n")
-    if recording.frames is None or len(recording.frames) < 2:
-        raise SystemExit(f"{args.recording}: the recording holds no APS frames to emulate from")
-    frames, times = recording.frames, recording.frame_times
-    if args.frames:
-        frames, times = frames[: args.frames], times[: args.frames]
-    start = EmulatorParams(c_pos=args.c, c_neg=args.c)
-    grid = {"log_eps": args.log_eps}
-    if args.noise:
-        grid["noise_rate_hz"] = args.noise
-    if args.refractory:
-        grid["refractory_us"] = args.refractory
-    _, report = calibrate_thresholds(frames, times, recording.events, start, grid=grid, upsample=args.upsample)
-    print(_format(report))
-    if args.json:
-        from .._atomic import atomic_path
-
-        with atomic_path(args.json) as tmp, open(tmp, "x") as handle:
-            json.dump(report, handle, indent=2, default=float)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

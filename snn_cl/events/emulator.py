@@ -103,7 +103,7 @@ class EmulatorParams:
     def davis346(cls, **changes) -> "EmulatorParams":
         """Thresholds fitted to the real DAVIS346 recording ``davis346_street.aedat4``.
 
-        Result of ``python -m snn_cl.events.calibration`` (59 APS frames, DIS upsampling x4,
+        Result of ``snn-cl calibrate-emulator`` (59 APS frames, DIS upsampling x4,
         default grid): ``C+ = 0.209``, ``C- = 0.243`` at ``log_eps = 0.1``, which matches the
         real ON / OFF counts within 1 % and raises the per-pixel count correlation from 0.755
         (defaults) to 0.937.  One street scene only; refit for another sensor or bias setting.

@@ -2,7 +2,13 @@
 
 The paper supervises the learner with a pre-trained YOLOv3 run on the RGB frames recorded beside the
 DVS data (section ``wherethresh``).  Every oracle implements :class:`PersonOracle`: a frame in, person
-boxes ``(x1, y1, x2, y2, score)`` in that frame's pixels out.  Public names are imported lazily so
+boxes ``(x1, y1, x2, y2, score)`` in that frame's pixels out.  Boxes are
+:mod:`snn_cl.boxes`' scored form (``check_boxes`` / ``empty_boxes`` here).
+
+Layering (:mod:`snn_cl`): labels sits above ``data`` (labelling reads and returns a
+:class:`~snn_cl.data.Sequence`) and above ``nn`` (label maps are defined on the network's patch
+grid, :func:`snn_cl.nn.patch_grid`); neither imports labels.  Putting labels on the benchmark's
+sequences is :mod:`snn_cl.pipeline`'s job.  Public names are imported lazily so
 that ``import snn_cl.labels`` stays cheap (OpenCV DNN and torchvision load only when used).
 """
 from __future__ import annotations

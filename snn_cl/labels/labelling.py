@@ -19,17 +19,15 @@ of its frames' bytes and frame times; an oracle that reads the sequence adds the
 exact boxes.  A rerun with the same key never runs the oracle; a changed oracle parameter or
 weights checksum is another key.
 
-Command line (``snn-cl label``)::
+Command line (``snn-cl label``, :mod:`snn_cl.cli.label`)::
 
     snn-cl label vtest-drone:K | SEQUENCE_FOLDER | VIDEO --oracle NAME [--tile [C R]] [--out PATH]
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import re
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -46,10 +44,10 @@ __all__ = [
     "default_label_cache_dir",
     "label_cache_key",
     "label_sequence",
+    "label_sequence_with_cache_file",
     "label_video",
     "resolve_oracle",
     "sequence_identity",
-    "main",
 ]
 
 #: Version of the labelling code: part of every label cache key; bump it whenever the same oracle
@@ -183,8 +181,9 @@ def _to_sensor(sequence, frame_boxes: np.ndarray, k: int) -> np.ndarray:
     return np.column_stack([mapped[keep], frame_boxes[keep, 4]])
 
 
-def _label(sequence, oracle, cache_dir, progress, refresh):
-    """:func:`label_sequence`, also returning the cache file and whether it was read from it."""
+def label_sequence_with_cache_file(sequence, oracle, cache_dir=None, progress: bool = True, refresh: bool = False):
+    """:func:`label_sequence`, also returning the cache file and whether the boxes were read from it:
+    ``(labelled sequence, cache file, from_cache)`` (what ``snn-cl label`` reports)."""
     from snn_cl.data.sequence import Sequence, canonical_json
 
     if not isinstance(sequence, Sequence):
@@ -234,7 +233,7 @@ def label_sequence(sequence, oracle: PersonOracle, cache_dir=None, progress: boo
     ``metadata["oracle"]`` holds the oracle's ``identity()``, the cache key, the label code
     version and the oracle's mean ms per frame measured when the boxes were computed.
     """
-    return _label(sequence, oracle, cache_dir, progress, refresh)[0]
+    return label_sequence_with_cache_file(sequence, oracle, cache_dir, progress, refresh)[0]
 
 
 # ----------------------------------------------------------------------------------- plain videos
@@ -274,7 +273,8 @@ def _video_frames(path: Path, start: int, stop: int | None):
         capture.release()
 
 
-_VIDEO_OUTPUTS = (".npz", ".json")
+#: the file kinds :func:`label_video` writes its boxes to
+VIDEO_OUTPUTS = (".npz", ".json")
 
 
 def label_video(path, oracle: PersonOracle, out=None, progress: bool = True, frame_range=None) -> VideoLabels:
@@ -296,7 +296,7 @@ def label_video(path, oracle: PersonOracle, out=None, progress: bool = True, fra
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such video file")
-    if out is not None and Path(out).suffix.lower() not in _VIDEO_OUTPUTS:
+    if out is not None and Path(out).suffix.lower() not in VIDEO_OUTPUTS:
         raise ValueError(f"{out}: the output must be a .npz or .json file, got suffix {Path(out).suffix!r}")
     start, stop = (0, None) if frame_range is None else (int(frame_range[0]), int(frame_range[1]))
     if start < 0 or (stop is not None and stop <= start):
@@ -340,102 +340,3 @@ def _write_video_labels(out: Path, labels: VideoLabels) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out) as tmp, open(tmp, "x") as handle:
         json.dump(document, handle, indent=1)
-
-
-# ----------------------------------------------------------------------------------- command line
-def _people_summary(boxes: list) -> str:
-    counts = np.array([len(b) for b in boxes])
-    if counts.size == 0:
-        return "no frames"
-    return f"people per frame mean {counts.mean():.2f}, min {counts.min()}, max {counts.max()}"
-
-
-def _oracle_params(args) -> dict:
-    params = {}
-    for item in args.set or []:
-        name, sep, value = item.partition("=")
-        if not sep or not name:
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        try:
-            params[name] = json.loads(value)
-        except json.JSONDecodeError:
-            params[name] = value  # a plain string
-    if args.tile is not None:  # --tile alone: the oracle's default tiling; --tile C R: that grid
-        params["tile"] = tuple(args.tile) if args.tile else True
-    return params
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="snn-cl label",
-        description="Label a sequence (vtest-drone:K or a sequence folder) or a video with a person oracle; "
-                    "sequence labels are cached, a rerun never runs the oracle again.",
-    )
-    parser.add_argument("source", help="vtest-drone:K (K = 0, 1, 2), a sequence folder, or a video file")
-    parser.add_argument("--oracle", default="default", help="oracle name (snn_cl.labels.registry; default: 'default')")
-    parser.add_argument("--tile", type=int, nargs="*", default=None, metavar="N",
-                        help="run the oracle on overlapping tiles (snn_cl.labels.tiling): '--tile' alone for the "
-                             "default grid, '--tile COLUMNS ROWS' for another")
-    parser.add_argument("--set", action="append", metavar="NAME=VALUE",
-                        help="another oracle parameter (VALUE read as JSON when it parses), repeatable")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="sequence: save the labelled sequence to this folder; video: write the boxes "
-                             "to this .npz or .json file")
-    parser.add_argument("--frames", type=int, nargs=2, default=None, metavar=("START", "STOP"),
-                        help="video only: label frames START .. STOP-1")
-    parser.add_argument("--cache-dir", type=Path, default=None, help="label cache (default: <cache>/labels)")
-    parser.add_argument("--refresh", action="store_true", help="run the oracle even when its boxes are cached")
-    parser.add_argument("--per-frame", action="store_true", help="also print the number of people in each frame")
-    parser.add_argument("--no-progress", action="store_true")
-    args = parser.parse_args(argv)
-    if args.tile is not None and len(args.tile) not in (0, 2):
-        parser.error(f"--tile takes no value (the default grid) or COLUMNS ROWS, got {args.tile}")
-
-    source = args.source
-    vtest_index = None
-    if source.startswith("vtest-drone:"):
-        vtest_index = source.partition(":")[2]
-        if vtest_index not in ("0", "1", "2"):
-            parser.exit(2, f"error: {source!r}: expected vtest-drone:K with K = 0, 1 or 2\n")
-    elif not Path(source).exists():
-        parser.exit(2, f"error: {source}: no such sequence folder or video file "
-                       "(expected vtest-drone:K, a sequence folder or a video file)\n")
-    if args.out is not None and Path(source).is_file() and args.out.suffix.lower() not in _VIDEO_OUTPUTS:
-        parser.exit(2, f"error: {args.out}: a video's boxes are written to a .npz or .json file\n")
-    try:
-        oracle = resolve_oracle(args.oracle, **_oracle_params(args))
-    except (ValueError, TypeError, KeyError, OSError, RuntimeError) as exc:  # unknown name, bad parameter, no weights
-        parser.exit(2, f"error: oracle {args.oracle!r}: {exc}\n")
-    progress = not args.no_progress
-    if vtest_index is None and Path(source).is_file():
-        labels = label_video(source, oracle, args.out, progress, args.frames)
-        boxes, what = labels.boxes, f"{source}: {len(labels.boxes)} frames"
-        note = f"; boxes (frame pixels) -> {args.out}" if args.out is not None else ""
-        ms, where = labels.ms_per_frame, ""
-    else:
-        from snn_cl.data.sequence import SequenceFileError, load_sequence
-
-        try:
-            if vtest_index is not None:
-                from snn_cl.data.vtest_drone import load_vtest_drone
-
-                sequence = load_vtest_drone(int(vtest_index), progress=progress, oracle=None)
-            else:
-                sequence = load_sequence(source)
-        except SequenceFileError as exc:
-            parser.exit(2, f"error: {exc}\n")
-        labelled, cache_file, from_cache = _label(sequence, oracle, args.cache_dir, progress, args.refresh)
-        boxes, what = labelled.oracle_boxes, f"{labelled.name}: {labelled.n_frames} frames"
-        ms = labelled.metadata["oracle"]["ms_per_frame"]
-        where = " (read from the cache; measured when computed)" if from_cache else ""
-        note = f"; cache {cache_file}"
-        if args.out is not None:
-            note += f"; labelled sequence -> {labelled.save(args.out)}"
-    print(f"{what} labelled by {oracle.name}: {_people_summary(boxes)}; oracle {ms:.1f} ms per frame{where}{note}")
-    if args.per_frame:
-        print("people per frame: " + " ".join(str(len(b)) for b in boxes))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -41,6 +41,11 @@ What agrees, exactly:
   so the corners are rounded (the product falls below 0.5 before either profile does), and a box
   one cell wide gives a narrower selection (at the pixel centres the one-cell profile peaks below 1:
   0.9 for the receptive geometry at d = 5).
+
+The grid itself (``D_x x D_y`` patches of size ``l`` at stride ``d``) is the network's:
+:func:`snn_cl.nn.patch_grid` from ``snn_cl.nn.dlbp``.  Importing it is an arrow down the layering
+(nn < labels, :mod:`snn_cl`): the label maps follow the network's geometry, the network knows
+nothing of labels.
 """
 from __future__ import annotations
 

@@ -1,6 +1,9 @@
 """The continual learner: :class:`ContinualDetector` (SNN + TD synapse + readout) and the learn/test loop.
 
-Public names are imported lazily so that ``import snn_cl.learn`` stays cheap.
+It composes ``snn_cl.nn`` (the network), ``snn_cl.labels.maps`` (label maps) and ``snn_cl.eval``
+(scores); above it only ``snn_cl.app`` and the package root (its lazy ``ContinualDetector``) import it
+(layering in :mod:`snn_cl`).  Public names are imported lazily so that ``import snn_cl.learn``
+stays cheap.
 """
 from __future__ import annotations
 

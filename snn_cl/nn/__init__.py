@@ -4,6 +4,10 @@ Everything here is autograd-free: weights are ``nn.Parameter(requires_grad=False
 through the plasticity rules, under ``torch.no_grad()`` -- except the readout (``readout.py``,
 ``losses.py``), whose Psi and b are ordinary autograd parameters of the focal loss. Equations cite the labels of the paper
 (Safa et al., ``paper/continual-snn-stdp-people-detection.tex``); choices are in ``docs/model.md``.
+
+A room of its own in the layering of :mod:`snn_cl`: it imports nothing of snn_cl but itself.  The
+network's output grid (:func:`patch_grid`) is defined here, and ``snn_cl.labels.maps`` builds the
+label maps on it (an arrow from labels down to nn, never back).
 """
 from .dlbp import ConvDLBP, patch_grid
 from .functional import LIFParameters, PSCParameters, STDPParameters

@@ -1,8 +1,14 @@
-"""``snn-cl``: the command-line front door.
+"""``snn-cl``: the command-line front door, and the package holding every command of snn_cl.
 
-Subcommands delegate to the modules that own the work, so each stays usable on its own
-(``python -m snn_cl.assets`` and ``snn-cl fetch-assets`` are the same code).  The main job, the
-Hydra application, is ``snn-cl-run`` (see :mod:`snn_cl.app`).
+This is the top room (see :mod:`snn_cl`): library modules keep their functions and no ``main``; each
+command is a module here that parses its options and calls them.  ``snn-cl SUBCOMMAND`` delegates to
+``snn_cl.cli.<module>.main(argv)`` (each also runs as ``python -m snn_cl.cli.<module>``):
+
+* ``info`` (here), ``fetch-assets`` (:mod:`.assets`), ``build-vtest-drone`` (:mod:`.vtest_drone`),
+  ``preview`` (:mod:`.preview`), ``label`` (:mod:`.label`), ``calibrate-emulator`` (:mod:`.calibrate`),
+  ``flow-rhythm`` (:mod:`.flow`), ``collect`` (:mod:`.collect`).
+
+The main job, the Hydra application, is ``snn-cl-run`` / ``python -m snn_cl`` (:mod:`.run`).
 """
 from __future__ import annotations
 
@@ -39,14 +45,16 @@ def _info(args) -> int:
     return status
 
 
-# subcommand -> (module whose main(argv) does the work, help text)
+# subcommand -> (module of this package whose main(argv) does the work, help text); imported only
+# when asked for, so that `snn-cl info` does not load OpenCV DNN or matplotlib
 DELEGATED = {
-    "fetch-assets": ("snn_cl.assets", "locate or fetch the real assets (vtest.avi, DAVIS346 clip, detector)"),
-    "build-vtest-drone": ("snn_cl.data.vtest_drone", "build (or reuse) the three vtest-drone sequences"),
-    "preview": ("snn_cl.data.preview", "render a sequence as an image strip or a video"),
-    "label": ("snn_cl.labels.labelling", "label a sequence or a video with a person oracle (cached)"),
-    "calibrate-emulator": ("snn_cl.events.calibration", "fit emulator thresholds to a real DAVIS recording"),
-    "collect": ("snn_cl.eval.collect", "collect a snn-cl-run multirun folder into one table and PR plot"),
+    "fetch-assets": ("assets", "locate or fetch the real assets (vtest.avi, DAVIS346 clip, detector)"),
+    "build-vtest-drone": ("vtest_drone", "build (or reuse) the three vtest-drone sequences"),
+    "preview": ("preview", "render a sequence as an image strip or a video"),
+    "label": ("label", "label a sequence or a video with a person oracle (cached)"),
+    "calibrate-emulator": ("calibrate", "fit emulator thresholds to a real DAVIS recording"),
+    "flow-rhythm": ("flow", "measure the frame-rhythm artefact of upsampled vtest.avi (linear vs DIS)"),
+    "collect": ("collect", "collect a snn-cl-run multirun folder into one table and PR plot"),
 }
 
 
@@ -56,7 +64,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in DELEGATED:
         # the module parses its own options (argparse.REMAINDER would reject leading --flags)
-        return int(importlib.import_module(DELEGATED[argv[0]][0]).main(argv[1:]) or 0)
+        return int(importlib.import_module(f".{DELEGATED[argv[0]][0]}", __name__).main(argv[1:]) or 0)
 
     parser = argparse.ArgumentParser(prog="snn-cl", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)

@@ -1,0 +1,31 @@
+"""``snn-cl collect MULTIRUN_DIR``: a snn-cl-run sweep folder into one table and PR plot (:mod:`snn_cl.eval.collect`)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from snn_cl.eval.collect import collect_sweep
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="snn-cl collect", description="Collect a Hydra sweep folder into one table (CSV and Markdown) and one PR plot, seeds pooled.")
+    parser.add_argument("folder", type=Path, help="a multirun sweep folder (multirun/<date>/<time>)")
+    parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument("--baseline", default=None,
+                        help="compare every configuration with this one (its overrides as in the table, or defaults)")
+    args = parser.parse_args(argv)
+    try:
+        paths = collect_sweep(args.folder, plot=not args.no_plot, baseline=args.baseline)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(paths["markdown"].read_text(), end="")
+    for key in ("csv", "markdown", "plot"):
+        if key in paths:
+            print(f"{key}: {paths[key]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
