@@ -30,4 +30,6 @@ hydra:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}
   job:
+    # the log file is <name>.log; Hydra would name it after the module holding main (snn_cl/cli/run.py)
+    name: app
     chdir: false
