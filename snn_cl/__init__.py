@@ -17,6 +17,8 @@ holds the code to this order:
 6. ``labels``: person oracles, labelling a ``Sequence`` (cached), label maps on ``nn``'s patch grid;
 7. ``eval``: detections, matching, precision-recall, peak F1, plots, the sweep collector;
 8. ``learn``: the continual learner (``nn`` + ``labels`` maps) and the paper's protocol (``eval``);
+   beside it ``baselines``: the offline-trained CNN detectors of the paper's comparison (``events``
+   for DVS frames, ``eval`` for their score-filled maps);
 9. ``pipeline``: from a data choice to labelled sequences, the one place where ``data`` meets
    ``labels`` for every data kind;
 10. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);

@@ -174,9 +174,9 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     if bool(cfg.model.get("fused", False)) or bool(cfg.model.get("sparse_kernels", False)):
         # the first run on a machine compiles the C++ kernels (~30-40 s): do it while the first
         # sequence is built and labelled instead of at the first learning step
-        from snn_cl.nn import _fused
+        from snn_cl.nn import backend
 
-        _fused.prebuild()
+        backend.prebuild()
     loaders = prepare_sequences(cfg, sequence_loaders(cfg))
     size = _input_size(cfg.data)
     if size is None:  # recordings: the sensor is known once the first one is read

@@ -24,7 +24,7 @@ TIERS = (
     ("nn",),
     ("labels",),  # label maps live on nn's patch grid; labelling reads data's Sequence
     ("eval",),
-    ("learn",),
+    ("learn", "baselines"),  # the continual learner; beside it, the offline CNN baselines
     ("pipeline",),  # data + labels composed: labelled sequences of every data kind
     ("app",),  # the main job's config checked and run
     ("cli",),  # every command
