@@ -16,14 +16,15 @@ holds the code to this order:
 5. ``nn``: neurons, the convolutional DLBP network and its patch grid, plasticity, the readout;
 6. ``labels``: person oracles, labelling a ``Sequence`` (cached), label maps on ``nn``'s patch grid;
 7. ``eval``: detections, matching, precision-recall, peak F1, plots, the sweep collector;
-8. ``learn``: the continual learner (``nn`` + ``labels`` maps) and the paper's protocol (``eval``);
-   beside it ``baselines``: the offline-trained CNN detectors of the paper's comparison (``events``
-   for DVS frames, ``eval`` for their score-filled maps);
-9. ``pipeline``: from a data choice to labelled sequences, the one place where ``data`` meets
+8. ``baselines``: the offline-trained CNN detectors of the paper's comparison (``events`` for DVS
+   frames, ``eval`` for their score-filled maps);
+9. ``learn``: the continual learner (``nn`` + ``labels`` maps) and the paper's protocol (``eval``),
+   which also runs the ``baselines`` fold by fold;
+10. ``pipeline``: from a data choice to labelled sequences, the one place where ``data`` meets
    ``labels`` for every data kind;
-10. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);
-11. ``cli``: every command (``snn-cl``, ``snn-cl-run``); library modules have no ``main``;
-12. this package's root and ``__main__`` (``python -m snn_cl``).
+11. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);
+12. ``cli``: every command (``snn-cl``, ``snn-cl-run``); library modules have no ``main``;
+13. this package's root and ``__main__`` (``python -m snn_cl``).
 
 ``eval`` imports neither ``labels`` nor ``nn``, and ``pipeline`` nothing of ``learn``: the order
 between them is a convention that keeps the list total, not a dependency.

@@ -24,7 +24,8 @@ TIERS = (
     ("nn",),
     ("labels",),  # label maps live on nn's patch grid; labelling reads data's Sequence
     ("eval",),
-    ("learn", "baselines"),  # the continual learner; beside it, the offline CNN baselines
+    ("baselines",),  # the offline CNN baselines (events for DVS frames, eval for their maps)
+    ("learn",),  # the continual learner and the protocol, which also runs the baselines
     ("pipeline",),  # data + labels composed: labelled sequences of every data kind
     ("app",),  # the main job's config checked and run
     ("cli",),  # every command

@@ -146,3 +146,38 @@ def test_bad_settings_are_refused_with_the_field_named():
         BaselineConfig(epochs=0)
     with pytest.raises(ValueError, match="'dvs'.*'rgb'"):
         train_baseline(_squares(4, 0), BaselineConfig(modality="rgb"), progress=False)
+
+
+# ------------------------------------------------------------------ through the protocol, beside the SNN
+def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_results(tmp_path, capsys):
+    from snn_cl.data import make_synthetic_sequence
+    from snn_cl.learn import ContinualDetector, LearnerConfig, run_protocol
+
+    scenes = {0: make_synthetic_sequence(0.3, 1, seed=0, progress=False),
+              1: make_synthetic_sequence(0.3, 1, seed=1, progress=False)}
+    sensor = scenes[0].sensor_size
+    config = LearnerConfig(height=sensor.height // 8, width=sensor.width // 8, kernel_size=10, stride=5,
+                           n_kernels=8, readout_kernel=4, init_std=0.05)
+
+    def make(seed):
+        return ContinualDetector(config, seed=seed)
+
+    common = dict(seeds=[0], downsample=8, progress=False, tensorboard=False, label_source="ground_truth")
+    snn = run_protocol(scenes, [(0, 1)], make, tmp_path / "snn", checkpoint_every=20, **common)
+    cnn_config = BaselineConfig(modality="dvs", epochs=2, batch_size=4)
+    cnn = run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=cnn_config, **common)
+    assert cnn["detector"] == "cnn_dvs" and snn["detector"] == "snn"
+    # the same test frames, boxes and event-density reference as the SNN's run of that fold
+    assert cnn["runs"][0]["density_curve"] == snn["runs"][0]["density_curve"]
+    assert cnn["runs"][0]["test_boxes"] == snn["runs"][0]["test_boxes"] > 0
+    stats = cnn["runs"][0]["learn_stats"]
+    assert 450_000 <= stats["parameter_bytes"] <= 550_000 and stats["epochs"] == 2
+    assert stats["test_ms_per_frame"] > 0 and (tmp_path / "cnn" / "seed0" / "fold0" / "cnn.pt").exists()
+    # a rerun reuses the fold; another CNN config retrains
+    stamp = (tmp_path / "cnn" / "seed0" / "fold0" / "test.npz").stat().st_mtime_ns
+    again = run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=cnn_config, **common)
+    assert again["runs"][0]["snn_curve"] == cnn["runs"][0]["snn_curve"]
+    assert (tmp_path / "cnn" / "seed0" / "fold0" / "test.npz").stat().st_mtime_ns == stamp
+    run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=BaselineConfig(modality="dvs", epochs=1,
+                                                                                   batch_size=4), **common)
+    assert "another configuration" in capsys.readouterr().err

@@ -8,8 +8,9 @@ SqueezeNet-style detectors on RGB frames and on DVS frames, with the SNN's ~500 
 * :mod:`.train` — offline training (shuffled epochs, fixed schedule, checkpoint/resume) and testing
   into score-filled attention maps that the SNN's scorer reads.
 
-Room: above ``events``, ``data`` and ``eval`` (it reads sequences and writes attention maps), beside
-``learn``; the protocol runs it fold by fold like the SNN.
+Room: above ``events`` and ``eval`` (it reads sequences' frames and events and writes attention
+maps), below ``learn``, whose protocol runs it fold by fold like the SNN
+(:func:`snn_cl.learn.protocol.run_baseline_fold`).
 """
 from .centernet import centernet_loss, centernet_targets, decode, gaussian_radius
 from .frames import MODALITIES, FrameSet, Normaliser, dvs_frames, frame_set, rgb_frames

@@ -94,12 +94,14 @@ def _checkpoint_state(model, optimiser, scheduler, generator, epoch, history, no
 
 
 def train_baseline(frames: FrameSet, config: BaselineConfig | None = None, *, checkpoint: str | Path | None = None,
-                   progress: bool = True, writer=None, max_epochs: int | None = None) -> TrainedBaseline:
+                   progress: bool = True, writer=None, max_epochs: int | None = None,
+                   checkpoint_extra: dict | None = None) -> TrainedBaseline:
     """Train a :func:`~snn_cl.baselines.squeeze_centernet` on ``frames`` (one learning sequence).
 
     ``checkpoint``: a file written after every epoch and resumed from when it exists (its config
     must match; a different one is refused rather than mixed).  ``max_epochs`` stops early after
     that many epochs *of this call* (to test resume; the schedule stays that of ``config.epochs``).
+    ``checkpoint_extra``: entries stored beside the state (the protocol's fingerprint).
     """
     import time
 
@@ -167,8 +169,9 @@ def train_baseline(frames: FrameSet, config: BaselineConfig | None = None, *, ch
         bar.set_postfix(loss=f"{history['loss'][-1]:.3f}")
         if checkpoint is not None:
             with atomic_path(checkpoint) as tmp:
-                torch.save(_checkpoint_state(model, optimiser, scheduler, generator, epoch + 1, history, normaliser,
-                                             config, wall_before + time.perf_counter() - t0), tmp)
+                torch.save({**(checkpoint_extra or {}),
+                            **_checkpoint_state(model, optimiser, scheduler, generator, epoch + 1, history,
+                                                normaliser, config, wall_before + time.perf_counter() - t0)}, tmp)
     model.eval()
     return TrainedBaseline(model, normaliser, config, history, wall_before + time.perf_counter() - t0)
 

@@ -33,7 +33,7 @@ from .detector import ContinualDetector
 from .observers import Checkpoints, History, Observer, ProgressBar, TensorBoardLog
 
 __all__ = ["SequenceInput", "prepare_input", "LearnRun", "run_learning", "learn_sequence", "learn_summary",
-           "test_sequence", "TestResult", "LearnSummary", "Observer"]
+           "test_sequence", "test_baseline", "test_frames", "EventWindow", "TestResult", "LearnSummary", "Observer"]
 
 CHUNK_STEPS = 200  # steps binned at once (bounded memory, exact: bins do not depend on the chunking)
 
@@ -136,6 +136,7 @@ class TestResult:
     boxes: list                    # per frame [k, 4], network-input pixels
     event_frames: np.ndarray       # [F, H, W] int8: ON - OFF counts in the window (for montages)
     real_time_factor: float | None = None
+    ms_per_frame: float | None = None  # CNN baselines: inference wall time per frame (not stored in test.npz)
 
 
 @dataclass
@@ -248,6 +249,42 @@ def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2
     return learn_summary(run, history)
 
 
+class EventWindow:
+    """The event-density reference's running count: input spikes per pixel over the last N_s steps.
+
+    ``push(k, spikes)`` adds step ``k``'s ``[2, H, W]`` spikes and drops step ``k - N_s``'s;
+    :meth:`density` is the count summed over polarities and divided by its maximum (the reference
+    map, no learning); :meth:`event_frame` the ON - OFF count (int8, for montages).
+    """
+
+    def __init__(self, window_steps: int, height: int, width: int):
+        self.ring = torch.zeros(window_steps, 2, height, width, dtype=torch.int16)
+        self.count = torch.zeros(2, height, width, dtype=torch.int32)
+
+    def push(self, k: int, spikes: torch.Tensor) -> None:
+        s16 = spikes.to(torch.int16)
+        slot = k % self.ring.shape[0]
+        self.count += s16 - self.ring[slot]
+        self.ring[slot] = s16
+
+    def density(self) -> np.ndarray:
+        total = self.count.sum(0).float()
+        return (total / total.max().clamp_min(1)).numpy()
+
+    def event_frame(self) -> np.ndarray:
+        return (self.count[1] - self.count[0]).clamp(-127, 127).to(torch.int8).numpy()
+
+
+def test_frames(data: SequenceInput, n_steps: int) -> tuple[dict, list]:
+    """The label frames a test scores: ``({step: [frame, ...]}, frames in order)``, those whose label
+    step falls inside the ``n_steps`` run."""
+    wanted = {}
+    for i, k in enumerate(data.label_steps):
+        if 0 <= k < n_steps:
+            wanted.setdefault(int(k), []).append(i)
+    return wanted, sorted(i for v in wanted.values() for i in v)
+
+
 @torch.no_grad()
 def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2, dt_us: int = 5000,
                   label_source: str = "auto", progress: bool = True, max_steps: int | None = None,
@@ -273,14 +310,8 @@ def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2,
             # the same attention bit for bit (tested), in a fraction of the time
             detector = detector.export_inference()
     H, W = data.input_size
-    n_w = cfg.window_steps
-    ring = torch.zeros(n_w, 2, H, W, dtype=torch.int16)
-    count = torch.zeros(2, H, W, dtype=torch.int32)
-    wanted = {}
-    for i, k in enumerate(data.label_steps):
-        if 0 <= k < n_steps:
-            wanted.setdefault(int(k), []).append(i)
-    frames = sorted(i for v in wanted.values() for i in v)
+    window = EventWindow(cfg.window_steps, H, W)
+    wanted, frames = test_frames(data, n_steps)
     slot = {i: j for j, i in enumerate(frames)}
     Dx, Dy = detector.grid
     att = np.zeros((len(frames), H, W), np.float32)
@@ -293,17 +324,58 @@ def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2,
             break
         adapt_threads()  # the loop owns the thread policy (snn_cl.runtime)
         a = detector.step(spikes)
-        s16 = spikes.to(torch.int16)
-        count += s16 - ring[k % n_w]
-        ring[k % n_w] = s16
+        window.push(k, spikes)
         for i in wanted.get(k, ()):
             j = slot[i]
             cells[j] = a.numpy()
             att[j] = detector.attention_to_input(a).numpy()
-            total = count.sum(0).float()
-            dens[j] = (total / total.max().clamp_min(1)).numpy()
-            evf[j] = (count[1] - count[0]).clamp(-127, 127).to(torch.int8).numpy()
+            dens[j] = window.density()
+            evf[j] = window.event_frame()
     wall = time.perf_counter() - t_wall
     simulated = n_steps * dt_us / 1e6
     return TestResult(data.name, data.frame_times[frames], att, cells, dens, [data.boxes[i] for i in frames], evf,
                       simulated / wall if wall > 0 else None)
+
+
+@torch.no_grad()
+def test_baseline(trained, sequence, *, window_steps: int, downsample: int = 2, dt_us: int = 5000,
+                  label_source: str = "auto", progress: bool = True, max_steps: int | None = None) -> TestResult:
+    """A trained CNN baseline (:mod:`snn_cl.baselines`) on ``sequence``, as :func:`test_sequence` gives the SNN's.
+
+    The same label frames, boxes and event-density reference (the same ``window_steps`` window of
+    input spikes, so a CNN run and an SNN run of one test sequence share the reference); the
+    attention map of a frame is the CNN's boxes on that frame, each filled with its score
+    (:func:`snn_cl.baselines.score_filled_maps`).  ``attention_cells`` is empty (a CNN has no
+    readout grid).  ``real_time_factor`` is the test sequence's duration over the CNN's wall time
+    on its frames (preparing the frames and the reference not counted).
+    """
+    from tqdm.auto import tqdm
+
+    from snn_cl.baselines import frame_set, predict_boxes, score_filled_maps
+
+    data = prepare_input(sequence, downsample=downsample, dt_us=dt_us, label_source=label_source)
+    n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
+    H, W = data.input_size
+    window = EventWindow(window_steps, H, W)
+    wanted, frames = test_frames(data, n_steps)
+    slot = {i: j for j, i in enumerate(frames)}
+    dens = np.zeros((len(frames), H, W), np.float32)
+    evf = np.zeros((len(frames), H, W), np.int8)
+    for k, spikes in tqdm(data.steps(0), total=n_steps, desc=f"reference {data.name}", unit="step",
+                          disable=not progress):
+        if k >= n_steps:
+            break
+        window.push(k, spikes)
+        for i in wanted.get(k, ()):
+            dens[slot[i]] = window.density()
+            evf[slot[i]] = window.event_frame()
+    cnn_frames = frame_set(sequence, trained.config.modality, downsample=downsample, label_source=label_source)
+    cnn_frames.images, cnn_frames.boxes = cnn_frames.images[frames], [cnn_frames.boxes[i] for i in frames]
+    t_wall = time.perf_counter()
+    boxes = predict_boxes(trained, cnn_frames)
+    wall = time.perf_counter() - t_wall
+    att = score_filled_maps(boxes, (H, W))
+    simulated = n_steps * dt_us / 1e6
+    return TestResult(data.name, data.frame_times[frames], att, np.zeros((len(frames), 0, 0), np.float32), dens,
+                      [data.boxes[i] for i in frames], evf, simulated / wall if wall > 0 else None,
+                      1e3 * wall / len(frames) if frames else None)

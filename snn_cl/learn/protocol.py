@@ -51,7 +51,7 @@ from snn_cl.eval.settings import EvalSettings
 from snn_cl.eval.stats import snn_vs_reference
 
 from .detector import ContinualDetector
-from .loop import TestResult, learn_sequence, test_sequence
+from .loop import TestResult, learn_sequence, test_baseline, test_sequence
 
 __all__ = ["EvalSettings", "run_protocol", "run_fold", "score_fold", "FoldScore", "write_fold_report", "summarize",
            "write_report", "code_version", "code_digest", "fold_fingerprints", "PAPER_FOLDS", "seed_list", "load_test"]
@@ -203,6 +203,50 @@ def run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, in
     return result, learn_row
 
 
+def run_baseline_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, baseline, window_steps: int,
+                      inputs: dict, progress: bool, writer, tag: str) -> tuple[TestResult, dict]:
+    """Train a CNN baseline offline on the learning sequence and test it (one (seed, fold)).
+
+    The same reuse rule as :func:`run_fold` (``test.npz`` and ``learn.json`` with matching
+    fingerprints), the training resuming from ``cnn.pt`` (written after every epoch; refused when
+    another config made it).  ``baseline`` is a :class:`snn_cl.baselines.BaselineConfig`; its seed
+    is replaced by ``seed``.
+    """
+    from dataclasses import replace
+
+    from snn_cl.baselines import frame_set, train_baseline
+
+    learn_key, test_key = fingerprints
+    test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
+    if test_file.exists():
+        if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
+            return load_test(test_file), json.loads(learn_file.read_text())
+        print(f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
+              file=sys.stderr, flush=True)
+        test_file.unlink()
+    config = replace(baseline, seed=seed)
+    frames = frame_set(learn_seq, config.modality, downsample=inputs["downsample"],
+                       label_source=inputs["label_source"])
+    checkpoint = fold_dir / "cnn.pt"
+    if checkpoint.exists():
+        stored = torch.load(checkpoint, weights_only=False)
+        if stored.get("fingerprint") != learn_key:
+            print(f"{tag}: {checkpoint} was made by another configuration, code or data: training again",
+                  file=sys.stderr, flush=True)
+            checkpoint.unlink()
+    trained = train_baseline(frames, config, checkpoint=checkpoint, progress=progress, writer=writer,
+                             checkpoint_extra={"fingerprint": learn_key})
+    result = test_baseline(trained, test_seq, window_steps=window_steps, progress=progress, **inputs)
+    learn_row = {"detector": f"cnn_{config.modality}", "train_frames": len(frames), "epochs": config.epochs,
+                 "wall_s": trained.wall_s, "final_loss": trained.history["loss"][-1],
+                 "parameter_bytes": trained.model.parameter_bytes(), "test_ms_per_frame": result.ms_per_frame,
+                 "fingerprint": learn_key}
+    with atomic_path(learn_file) as tmp:
+        tmp.write_text(json.dumps(learn_row, indent=1))
+    _save_test(test_file, result, test_key)
+    return result, learn_row
+
+
 @dataclass(frozen=True)
 class FoldScore:
     """One (seed, fold)'s PR curves: the SNN's attention and the event-density reference's."""
@@ -239,13 +283,15 @@ def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, lear
             "snn_curve": _curve_json(score.snn), "density_curve": _curve_json(score.density)}
 
 
-def write_fold_report(fold_dir: Path, tag: str, title: str, result: TestResult, score: FoldScore, writer=None) -> None:
+def write_fold_report(fold_dir: Path, tag: str, title: str, result: TestResult, score: FoldScore, writer=None,
+                      detector_name: str = "SNN") -> None:
     """A fold's ``pr.png`` and ``montage.png``, and (with a ``writer``) its TensorBoard peaks, curves
     and attention montage."""
     from snn_cl.eval import peak_f1
     from snn_cl.eval.plots import attention_montage, plot_pr_curves
 
-    plot_pr_curves({"SNN (learned)": score.snn, "event density (no learning)": score.density}, fold_dir / "pr.png",
+    label = "SNN (learned)" if detector_name == "SNN" else f"{detector_name} (trained offline)"
+    plot_pr_curves({label: score.snn, "event density (no learning)": score.density}, fold_dir / "pr.png",
                    title=title)
     attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
     if writer is not None:
@@ -295,7 +341,7 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
     }, {"SNN": snn_means, "event density": ref_means}
 
 
-def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None) -> dict:
+def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, detector_name: str = "SNN") -> dict:
     """The protocol's ``pr.png`` (seed-mean curves with 95 % bands over ``seed_curves``:
     ``{"SNN": [...], "event density": [...]}``, one averaged curve per seed), the TensorBoard means
     (with a ``writer``, then closed) and ``metrics.json``; returns ``metrics``."""
@@ -303,7 +349,7 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None) -
     from snn_cl.eval.plots import plot_seed_pr_curves
 
     n_folds = len(metrics["folds"])
-    plot_seed_pr_curves(seed_curves, out_dir / "pr.png",
+    plot_seed_pr_curves({detector_name if k == "SNN" else k: v for k, v in seed_curves.items()}, out_dir / "pr.png",
                         title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)")
     if writer is not None:
         _add_pr_curve(writer, "mean/snn", average_curves(seed_curves["SNN"]))
@@ -334,7 +380,7 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
                  seeds=(0,), settings: EvalSettings = EvalSettings(), downsample: int = 2, dt_us: int = 5000,
                  label_source: str = "auto", progress: bool = True, tensorboard: bool = True,
                  checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
-                 image_every: int = 1000, config: dict | None = None) -> dict:
+                 image_every: int = 1000, config: dict | None = None, baseline=None) -> dict:
     """Run every (seed, fold) and write the outputs listed in the module docstring; returns the metrics dict.
 
     Each (seed, fold) is :func:`run_fold` (learn and test, or reuse), :func:`score_fold` and
@@ -346,6 +392,12 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
         folds: ``[(learn_key, test_key), ...]``.
         make_detector: ``make_detector(seed)`` builds a fresh learner initialised from ``seed``.
         seeds: a list of seeds, or a count ``n`` for ``0 .. n - 1``.
+        baseline: a :class:`snn_cl.baselines.BaselineConfig` to run the paper's CNN contrast instead
+            of the SNN (:func:`run_baseline_fold`: trained offline on each fold's learning sequence,
+            tested on its test sequence, scored the same way, beside the same reference);
+            ``make_detector(seed)`` then only gives the reference's window (``window_steps``).
+            The metrics keep their ``snn_*`` names for the detector under test; ``detector`` says
+            which it was.
     """
     from snn_cl.eval import average_curves
 
@@ -360,6 +412,7 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
     seqs = _Sequences(sequences)
     inputs = dict(downsample=downsample, dt_us=dt_us, label_source=label_source, max_steps=max_steps)
     runs, t0 = [], time.perf_counter()
+    name = "SNN" if baseline is None else f"CNN-{baseline.modality.upper()}"
     scores = {seed: [] for seed in seeds}
     density_curves = {}  # (test sequence digest, window) -> the reference's curve
     for seed in seeds:
@@ -369,20 +422,30 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
             fold_dir.mkdir(parents=True, exist_ok=True)
             learn_seq, test_seq = seqs[learn_key], seqs[test_key]
             detector = make_detector(seed)
-            fingerprints = fold_fingerprints(detector.config.to_dict(), seqs.digests[learn_key],
-                                             seqs.digests[test_key], inputs)
-            result, learn_row = run_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
-                                         inputs=inputs, progress=progress, writer=writer,
-                                         checkpoint_every=checkpoint_every, log_every=log_every,
-                                         image_every=image_every, tag=tag, detector=detector)
-            ref_key = (seqs.digests[test_key], detector.config.window_steps)
+            window_steps = detector.config.window_steps
+            if baseline is None:
+                fingerprints = fold_fingerprints(detector.config.to_dict(), seqs.digests[learn_key],
+                                                 seqs.digests[test_key], inputs)
+                result, learn_row = run_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
+                                             inputs=inputs, progress=progress, writer=writer,
+                                             checkpoint_every=checkpoint_every, log_every=log_every,
+                                             image_every=image_every, tag=tag, detector=detector)
+            else:
+                from dataclasses import replace
+
+                made_by = {"baseline": replace(baseline, seed=seed).to_dict(), "window_steps": window_steps}
+                fingerprints = fold_fingerprints(made_by, seqs.digests[learn_key], seqs.digests[test_key], inputs)
+                result, learn_row = run_baseline_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
+                                                      baseline=baseline, window_steps=window_steps, inputs=inputs,
+                                                      progress=progress, writer=writer, tag=tag)
+            ref_key = (seqs.digests[test_key], window_steps)
             score = score_fold(result, settings, density_curves.get(ref_key))
             density_curves[ref_key] = score.density
             scores[seed].append(score)
             runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score))
             write_fold_report(fold_dir, tag, f"seed {seed}, fold {i}: learn {learn_key} -> test {test_key}",
-                              result, score, writer)
-            print(f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 SNN "
+                              result, score, writer, detector_name=name)
+            print(f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 {name} "
                   f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}", flush=True)
     entries, seed_curves = summarize(seeds, folds, scores)
     metrics = {
@@ -391,9 +454,10 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
         "snn_curve": _curve_json(average_curves(seed_curves["SNN"])),
         "density_curve": _curve_json(average_curves(seed_curves["event density"])),
         "seeds": seeds, "eval": settings.__dict__, "config": config or {},
+        "detector": "snn" if baseline is None else f"cnn_{baseline.modality}",
         "code_version": code_version(), "wall_s": time.perf_counter() - t0,
         "plots": {"pr": str(out_dir / "pr.png"),
                   "montages": [str(out_dir / f"seed{s}" / f"fold{i}" / "montage.png") for s in seeds
                                for i in range(len(folds))]},
     }
-    return write_report(out_dir, metrics, seed_curves, writer)
+    return write_report(out_dir, metrics, seed_curves, writer, detector_name=name)
