@@ -5,7 +5,7 @@ input ``Phi c - s`` (eq. ``eerr``), equals ``((W~ - Phi^T Phi) c)_i``. STDP with
 coding spikes as pre then moves ``W~`` along ``-(W~ - Phi^T Phi) <c c^T>`` (its rate form, eq.
 ``approx``), whose fixed point is ``W~ = Phi^T Phi`` in every direction the codes visit.
 
-Implementation choices (docs/model.md): ``f`` is evaluated with the error layer's input current, not
+Implementation choices (docs/model.md, "Lateral weights"): ``f`` is evaluated with the error layer's input current, not
 its spikes (the spikes only approximate it through the push-pull dead zone and saturation; the
 identity ``Phi^T (Phi c - s) + Phi^T s = Phi^T Phi c`` makes it exact and costs one ``M x M`` product
 instead of a ``P x N x M`` one); the update is normalised by the mean code power (a normalised-LMS

@@ -11,7 +11,7 @@ Update applied per step by an STDP rule (eqs. ``stdppp``, ``approx``, ``negative
     w <- (1 - eta * lambda_2) * w + direction * polarity * strength * eta * dW / R
 
 with ``dW`` the raw window sum over the ``R`` rows that share the weight (patches x batch; the mean
-over rows, see docs/model.md), ``polarity = +1`` for standard STDP and ``-1`` for negative STDP whose
+over rows, see docs/model.md, "Combining patches"), ``polarity = +1`` for standard STDP and ``-1`` for negative STDP whose
 amplitudes are A/100 (Table ``paramsdvstrain1``), and ``direction`` the orientation of the weight with
 respect to the objective. For the DLBP error layer ``e = LIF_pp{Phi c - s}`` the raw rule
 correlates ``e`` with ``c`` positively, so standard STDP is applied with ``direction = -1`` to descend

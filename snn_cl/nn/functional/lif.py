@@ -39,7 +39,7 @@ class LIFParameters:
 
     Attributes:
         tau_mem: membrane time constant tau_m in seconds.
-        v_th: firing threshold mu (in the units of the input current J, see docs/model.md).
+        v_th: firing threshold mu (in the units of the input current J, see docs/model.md, "Units").
         v_reset: potential after a spike (eq. ``liff`` resets to 0).
         dt: simulation step in seconds.
     """

@@ -11,8 +11,8 @@ become exactly 0. The threshold is chosen so that nothing can decay from it into
 (< 2**-126) between two flushes: the fastest decay, 0.54 per step, needs 74 steps. 8.7e-19 is 17
 orders of magnitude below the threshold mu = 0.15 and below the float32 rounding unit of any value
 above 1e-11, so the flush changes no spike or weight in practice (it is nonetheless a deviation from
-the exact recursion for those tiny values, documented in docs/model.md). The schedule depends only on
-the saved step counters, so stop/resume stays bit-identical.
+the exact recursion for those tiny values, documented in docs/model.md, "Subnormals"). The schedule
+depends only on the saved step counters, so stop/resume stays bit-identical.
 """
 from __future__ import annotations
 
