@@ -6,6 +6,7 @@
 #   snn-cl-run -m learner.gamma=0,0.5,1,2        # a Hydra multirun sweep (one folder per run)
 #   snn-cl-run -m hydra/launcher=joblib learner.lambda_u=0,0.2 learner.lambda_s=1,0.8   # parallel
 defaults:
+  - config_schema   # the structured schema (snn_cl/config.py): a misspelt key is refused
   - oracle: yolov3_tiny   # before data: data=synthetic overrides it with ground_truth
   - data: vtest_drone
   - model: dlbp

@@ -21,9 +21,12 @@ holds the code to this order:
    for DVS frames, ``eval`` for their score-filled maps);
 9. ``pipeline``: from a data choice to labelled sequences, the one place where ``data`` meets
    ``labels`` for every data kind;
-10. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);
-11. ``cli``: every command (``snn-cl``, ``snn-cl-run``); library modules have no ``main``;
-12. this package's root and ``__main__`` (``python -m snn_cl``).
+10. ``config``: the main job's structured config, one dataclass per config group (the schema of
+    ``configs/``), each field bound to the library's own table (``learn``, ``eval``) or the
+    app's values (``pipeline``'s data kinds, ``labels``' oracles);
+11. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);
+12. ``cli``: every command (``snn-cl``, ``snn-cl-run``); library modules have no ``main``;
+13. this package's root and ``__main__`` (``python -m snn_cl``).
 
 ``eval`` imports neither ``labels`` nor ``nn``, and ``pipeline`` nothing of ``learn``: the order
 between them is a convention that keeps the list total, not a dependency.

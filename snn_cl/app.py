@@ -8,8 +8,10 @@ the SNN's attention maps and the event-density reference are scored by threshold
 figures are reported as means over seeds with 95 % intervals. Groups: ``data`` (vtest_drone,
 vtest_drone_tune, synthetic, recording), ``model`` (the SNN and readout sizes), ``learner`` (the
 continual rules and their strengths), ``oracle`` (the labeller), ``eval`` (post-processing and
-matching). Every value is checked before any work against one constraint table (the library's own
-for the learner and the scorer); a bad one ends the app with one line naming its key (exit status 2).
+matching). The groups are structured configs, one dataclass each (:mod:`snn_cl.config`), so Hydra
+refuses a key they do not have while it composes the config; every value is then checked before any
+work against one constraint table read off those dataclasses (the library's own for the learner and
+the scorer); a bad one ends the app with one line naming its key (exit status 2).
 """
 from __future__ import annotations
 
@@ -18,40 +20,14 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from snn_cl._validation import Check, Interval, IntList, NoneOr, Options, check_value
-from snn_cl.eval.settings import EVAL_CONSTRAINTS
+from snn_cl._validation import check_value
+from snn_cl.config import (APP_CONSTRAINTS, LEARNER_KEYS, build_eval_settings, build_learner_config, unknown_key_message,
+                           unknown_keys)
 from snn_cl.eval.stats import interval_text
 from snn_cl.events.types import SensorSize
 from snn_cl.learn.protocol import seed_list
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
-
-# config key -> LearnerConfig field; the constraint of each is the library's own (LEARNER_CONSTRAINTS)
-LEARNER_KEYS = {
-    "model.kernel_size": "kernel_size", "model.stride": "stride", "model.n_kernels": "n_kernels",
-    "model.eta1": "eta1", "model.init_std": "init_std", "model.lif.tau_mem": "tau_mem", "model.lif.v_th": "v_th",
-    "model.psc.tau_syn": "tau_syn", "model.readout_kernel": "readout_kernel", "model.window_steps": "window_steps",
-    "model.fused": "fused", "model.sparse_kernels": "sparse_kernels",
-    **{f"learner.{name}": name for name in (
-        "lambda_u", "lambda_s", "unsupervised", "stdp_mode", "gamma", "theta_th", "lr", "td_loss", "v_gain",
-        "readout_every", "scaler_momentum", "scaler_adapts_in_eval", "label_geometry", "label_rule", "eta2",
-        "weight_decay", "decay_mode", "a_plus", "a_minus", "tau_plus", "tau_minus", "freeze_phi")},
-}
-_COUNT, _FLAG = Interval(int, 1, None), Options((True, False))
-#: the app's own values (the data and run settings), checked the same way
-APP_CONSTRAINTS = {
-    "seeds": Check(lambda v: bool(seed_list(v)), "a count >= 1 or a list of distinct integers >= 0"),
-    "threads": NoneOr(_COUNT), "prepare_workers": _COUNT, "max_steps": NoneOr(_COUNT), "progress": _FLAG,
-    "log_every": _COUNT, "image_every": _COUNT, "checkpoint_every": _COUNT, "tensorboard": _FLAG,
-    "data.kind": Options(("vtest_drone", "synthetic", "recording")),
-    "data.downsample": _COUNT, "data.dt_us": _COUNT,
-    "data.emulator": Options(("davis346", "textbook")),
-    "data.trajectory_seeds": NoneOr(IntList(0)),
-    "data.duration_s": Interval(float, 0.0, None, closed="neither"), "data.n_people": Interval(int, 0, None),
-    "data.sort": _FLAG,
-    "eval.label_source": Options(("auto", "oracle", "ground_truth")),
-    **{f"eval.{name}": c for name, c in EVAL_CONSTRAINTS.items()},
-}
 
 
 class ConfigError(ValueError):
@@ -76,42 +52,42 @@ def _input_size(data: DictConfig) -> tuple[int, int] | None:
 
 
 def learner_config(cfg: DictConfig, input_size: tuple[int, int], seed: int = 0):
-    """The :class:`~snn_cl.learn.LearnerConfig` of a run for ``seed``; a bad value raises
-    :class:`ConfigError` naming its key."""
-    from snn_cl.learn import LearnerConfig
-
-    values = {name: OmegaConf.select(cfg, key) for key, name in LEARNER_KEYS.items()}
+    """The :class:`~snn_cl.learn.LearnerConfig` of a run for ``seed``, from its ``model`` and
+    ``learner`` sections (:func:`snn_cl.config.build_learner_config`; ``cfg`` may also be a stored
+    ``metrics.json`` config); a bad value raises :class:`ConfigError` naming its key."""
     height, width = int(input_size[0]), int(input_size[1])
-    if values["kernel_size"] > min(height, width):
-        raise ConfigError(f"config key model.kernel_size: expected at most the input's smaller side "
-                          f"({height}x{width} after data.downsample), got {values['kernel_size']}")
+    kernel_key = next(key for key, name in LEARNER_KEYS.items() if name == "kernel_size")
+    kernel_size = OmegaConf.select(cfg, kernel_key)
+    if kernel_size > min(height, width):
+        raise ConfigError(f"config key {kernel_key}: expected at most the input's smaller side "
+                          f"({height}x{width} after data.downsample), got {kernel_size}")
     try:
-        return LearnerConfig(**values, seed=int(seed), dt=int(cfg.data.dt_us) / 1e6, height=height, width=width)
+        return build_learner_config(cfg.model, cfg.learner, height=height, width=width,
+                                    dt=int(cfg.data.dt_us) / 1e6, seed=seed)
     except ValueError as exc:  # every single value was checked by its key: this is a bug, not a typo
         raise ConfigError(f"config: {exc}") from None
 
 
-def _check_key(cfg: DictConfig, key: str, constraint) -> None:
-    if OmegaConf.select(cfg, key, default="__missing__") == "__missing__":
-        return  # a key this data kind does not have
-    try:
-        check_value(f"config key {key}", OmegaConf.select(cfg, key), constraint)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-
-
 def check_config(cfg: DictConfig) -> None:
-    """Refuse, before any work, values that cannot work (naming the key): each value against its
-    constraint (the library's own for the learner and the scorer), then the values that depend on
-    each other."""
-    from snn_cl.labels.registry import oracle_names
-    from snn_cl.learn.detector import LEARNER_CONSTRAINTS
-
-    for key, name in LEARNER_KEYS.items():
-        _check_key(cfg, key, LEARNER_CONSTRAINTS[name])
+    """Refuse, before any work, values that cannot work (naming the key): a key the schema does not
+    have (:mod:`snn_cl.config`; ``+learner.lamda_u=0.1`` gets past Hydra), a value the config leaves
+    out (``???``), each value against its constraint (:data:`snn_cl.config.APP_CONSTRAINTS`: the
+    library's own for the learner and the scorer), then the values that depend on each other."""
+    unknown = unknown_keys(cfg)
+    if unknown:
+        raise ConfigError(unknown_key_message(*unknown[0]))
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if missing:
+        raise ConfigError(f"config key {missing[0]}: expected a value, the config leaves it out (???)")
     for key, constraint in APP_CONSTRAINTS.items():
-        _check_key(cfg, key, constraint)
-    _check_key(cfg, "oracle.name", Options(tuple(oracle_names())))
+        parent, _, leaf = key.rpartition(".")
+        node = OmegaConf.select(cfg, parent) if parent else cfg
+        if node is None or leaf not in node:
+            continue  # a key of another data kind
+        try:
+            check_value(f"config key {key}", node[leaf], constraint)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     data = cfg.data
     sequences = list(data.sequences)
     if not sequences:
@@ -165,7 +141,6 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     """Run the configured protocol, writing into ``out_dir``; returns the metrics dict."""
     from dataclasses import replace
 
-    from snn_cl.eval import EvalSettings
     from snn_cl.learn import ContinualDetector, run_protocol
 
     check_config(cfg)
@@ -185,12 +160,11 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         f = int(cfg.data.downsample)
         size = (first.sensor_size.height // f, first.sensor_size.width // f)
     learner = learner_config(cfg, size)
-    ev = cfg.eval
-    settings = EvalSettings(**{name: ev[name] for name in EVAL_CONSTRAINTS})
+    settings = build_eval_settings(cfg.eval)
     return run_protocol(
         loaders, [tuple(f) for f in cfg.data.folds], lambda seed: ContinualDetector(replace(learner, seed=seed)),
         out_dir, seeds=seed_list(cfg.seeds), settings=settings, downsample=int(cfg.data.downsample),
-        dt_us=int(cfg.data.dt_us), label_source=str(ev.label_source), progress=bool(cfg.progress),
+        dt_us=int(cfg.data.dt_us), label_source=str(cfg.eval.label_source), progress=bool(cfg.progress),
         tensorboard=bool(cfg.tensorboard), checkpoint_every=int(cfg.checkpoint_every), max_steps=cfg.max_steps,
         log_every=int(cfg.log_every), image_every=int(cfg.image_every),
         config=OmegaConf.to_container(cfg, resolve=True),

@@ -26,6 +26,7 @@ TIERS = (
     ("eval",),
     ("learn", "baselines"),  # the continual learner; beside it, the offline CNN baselines
     ("pipeline",),  # data + labels composed: labelled sequences of every data kind
+    ("config",),  # the main job's structured config: the schema of configs/, bound to the library's tables
     ("app",),  # the main job's config checked and run
     ("cli",),  # every command
     ("__main__", "__init__"),  # python -m snn_cl; the package root, which only re-exports lazily

@@ -1,10 +1,13 @@
 # The vtest-drone benchmark (SPEC section 3): a virtual drone camera over OpenCV's vtest.avi, events
 # emulated at 346x260 (DAVIS346-calibrated emulator), halved to the network's 173x130.
+defaults:
+  - vtest_drone_schema
+  - _self_
 kind: vtest_drone
 sequences: [0, 1, 2]          # frames 0-264, 265-529, 530-794
 folds: [[0, 1], [1, 2], [2, 0]]   # the paper's 3 folds: learn -> test
+downsample: 2
+dt_us: 5000
 trajectory_seeds: null        # null: the benchmark's drone trajectories (seeds 0, 1, 2); data=vtest_drone_tune flies others
 emulator: davis346            # davis346 (calibrated preset) or textbook (the emulator's defaults)
 cache_dir: null               # default: snn_cl.data.default_cache_dir()
-downsample: 2
-dt_us: 5000

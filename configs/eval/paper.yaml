@@ -1,4 +1,7 @@
 # Post-processing and scoring (sections postprocess, expres; SPEC section 4).
+defaults:
+  - schema
+  - _self_
 eps: 5.0
 min_samples: 2
 n_thresholds: 101        # d_th = linspace(0, 1, n)

@@ -1,4 +1,7 @@
 # The continual learner (sections supervisi, wherethresh, antistd; docs/model.md "Continual learner").
+defaults:
+  - schema
+  - _self_
 lambda_u: 0.2            # unsupervised term (negative STDP, amplitudes A/100)
 lambda_s: 0.8            # supervised TD term
 unsupervised: negative   # negative (paper), positive (standard STDP), none

@@ -1,5 +1,8 @@
 # Convolutional SNN-STDP network and readout (Tables paramsdvstrain1 / paramsdvstrain2); the input
 # size comes from the data after downsampling (130x173 for DAVIS346-sized data).
+defaults:
+  - schema
+  - _self_
 kernel_size: 30
 stride: 5
 n_kernels: 64

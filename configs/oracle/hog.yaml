@@ -1,3 +1,6 @@
+defaults:
+  - schema
+  - _self_
 name: hog
 params: {}
 tile: null

@@ -1,3 +1,6 @@
+defaults:
+  - schema
+  - _self_
 name: ssdlite
 params: {}
 tile: null

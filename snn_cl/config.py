@@ -1,0 +1,319 @@
+"""The main job's structured config: one dataclass per config group, the schema of ``configs/``.
+
+Hydra's structured-config schema pattern (version_base 1.3): each dataclass is stored in Hydra's
+``ConfigStore`` (:func:`store_schemas`, run at import), and each YAML of ``configs/`` names its
+group's schema first in its defaults list, so the YAML fills the schema and a key the schema does
+not have (``learner.lamda_u=0.1``, ``+learner.lamda_u=0.1``, or a misspelt key in a YAML file) is
+refused by OmegaConf while Hydra composes the config, before any work:
+
+================  ==========================================  ==============================
+group             dataclass                                    schema in the ConfigStore
+================  ==========================================  ==============================
+(root)            :class:`RunConfig` (the run settings)        ``config_schema``
+``data``          :class:`VtestDroneData`,                     ``data/vtest_drone_schema``,
+                  :class:`SyntheticData`,                      ``data/synthetic_schema``,
+                  :class:`RecordingData` (a                    ``data/recording_schema``
+                  :class:`DataSection` each)
+``oracle``        :class:`OracleSection`                       ``oracle/schema``
+``model``         :class:`ModelSection` (:class:`LIFSection`,  ``model/schema``
+                  :class:`PSCSection`)
+``learner``       :class:`LearnerSection`                      ``learner/schema``
+``eval``          :class:`EvalSection`                         ``eval/schema``
+================  ==========================================  ==============================
+
+YAML keys and dataclass fields have the same names.  Each leaf field says how its value is checked,
+in its metadata: a ``model`` or ``learner`` field names the :class:`~snn_cl.learn.LearnerConfig`
+field it sets (``learner_field``; its default and constraint are the library's, from
+``LEARNER_CONSTRAINTS``), an ``eval`` field the :class:`~snn_cl.eval.EvalSettings` field it sets
+(``eval_field``, ``EVAL_CONSTRAINTS``), and the app's own values (data, oracle, run settings) carry
+their constraint (``constraint``) and no default: the YAML gives them.  :data:`APP_CONSTRAINTS`, the
+one table the app checks every key against, is read off these fields, and so is
+:data:`LEARNER_KEYS`.  Fields are typed ``Any``: the constraints check the values, so OmegaConf
+converts nothing (a typed field would turn ``learner.lambda_u=2`` into ``2.0`` and accept ``1`` or
+``"yes"`` for ``true``, which the library refuses).
+
+Adding a key: add the field to its section here (for the learner, after adding it to
+``LearnerConfig`` and ``LEARNER_CONSTRAINTS``: ``name: Any = _learner("name")``; for the app's own
+values, ``_value(constraint)``), and its line, with a comment, to the group's YAML.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any, Iterator, get_type_hints
+
+from omegaconf import MISSING, OmegaConf
+
+from snn_cl._validation import Check, Constraint, Interval, IntList, NoneOr, Options
+from snn_cl.eval.settings import EVAL_CONSTRAINTS, EvalSettings
+from snn_cl.labels.registry import oracle_names
+from snn_cl.learn.detector import LEARNER_CONSTRAINTS, LearnerConfig
+from snn_cl.learn.protocol import seed_list
+from snn_cl.pipeline import DATA_KINDS
+
+__all__ = ["RunConfig", "DataSection", "VtestDroneData", "SyntheticData", "RecordingData", "OracleSection",
+           "ModelSection", "LIFSection", "PSCSection", "LearnerSection", "EvalSection", "DATA_SCHEMAS",
+           "APP_CONSTRAINTS", "LEARNER_KEYS", "EVAL_KEYS", "build_learner_config", "build_eval_settings",
+           "unknown_keys", "unknown_key_message", "store_schemas"]
+
+
+def _learner(name: str):
+    """A field setting ``LearnerConfig.<name>``: the library's default and constraint."""
+    return field(default=LearnerConfig.__dataclass_fields__[name].default, metadata={"learner_field": name})
+
+
+def _eval(name: str):
+    """A field setting ``EvalSettings.<name>``: the library's default and constraint."""
+    return field(default=EvalSettings.__dataclass_fields__[name].default, metadata={"eval_field": name})
+
+
+def _value(constraint: Constraint | None = None):
+    """One of the app's own values: given by the YAML, checked by ``constraint`` (None: by the
+    app's checks of values that depend on each other, or by the code that reads it)."""
+    return field(default=MISSING, metadata={"constraint": constraint})
+
+
+_COUNT, _FLAG = Interval(int, 1, None), Options((True, False))
+
+
+# ---------------------------------------------------------------------------------------- data
+@dataclass
+class DataSection:
+    """What every data kind has; ``sequences`` and ``folds`` are checked together, per kind."""
+
+    kind: Any = _value(Options(DATA_KINDS))
+    sequences: Any = _value()
+    folds: Any = _value()
+    downsample: Any = _value(_COUNT)
+    dt_us: Any = _value(_COUNT)
+
+
+@dataclass
+class VtestDroneData(DataSection):
+    """``data=vtest_drone`` and ``data=vtest_drone_tune``: the emulated vtest-drone benchmark."""
+
+    trajectory_seeds: Any = _value(NoneOr(IntList(0)))
+    emulator: Any = _value(Options(("davis346", "textbook")))
+    cache_dir: Any = _value()
+
+
+@dataclass
+class SyntheticData(DataSection):
+    """``data=synthetic``: procedural scenes with exact boxes."""
+
+    duration_s: Any = _value(Interval(float, 0.0, None, closed="neither"))
+    n_people: Any = _value(Interval(int, 0, None))
+
+
+@dataclass
+class RecordingData(DataSection):
+    """``data=recording``: event recordings with RGB/APS frames."""
+
+    sort: Any = _value(_FLAG)
+
+
+#: the schema of each data kind, stored as ``data/<kind>_schema``
+DATA_SCHEMAS = {"vtest_drone": VtestDroneData, "synthetic": SyntheticData, "recording": RecordingData}
+
+
+# -------------------------------------------------------------------------------------- oracle
+@dataclass
+class OracleSection:
+    """The on-line labeller (:func:`snn_cl.pipeline.make_oracle_from_choice`)."""
+
+    name: Any = _value(Options(tuple(oracle_names())))
+    params: Any = _value()
+    tile: Any = _value()
+
+
+# ------------------------------------------------------------------------------ model, learner
+@dataclass
+class LIFSection:
+    tau_mem: Any = _learner("tau_mem")
+    v_th: Any = _learner("v_th")
+
+
+@dataclass
+class PSCSection:
+    tau_syn: Any = _learner("tau_syn")
+
+
+@dataclass
+class ModelSection:
+    """The SNN and readout sizes and constants (the ``model`` group)."""
+
+    kernel_size: Any = _learner("kernel_size")
+    stride: Any = _learner("stride")
+    n_kernels: Any = _learner("n_kernels")
+    eta1: Any = _learner("eta1")
+    init_std: Any = _learner("init_std")
+    lif: LIFSection = field(default_factory=LIFSection)
+    psc: PSCSection = field(default_factory=PSCSection)
+    readout_kernel: Any = _learner("readout_kernel")
+    window_steps: Any = _learner("window_steps")
+    fused: Any = _learner("fused")
+    sparse_kernels: Any = _learner("sparse_kernels")
+
+
+@dataclass
+class LearnerSection:
+    """The continual rules and their strengths (the ``learner`` group)."""
+
+    lambda_u: Any = _learner("lambda_u")
+    lambda_s: Any = _learner("lambda_s")
+    unsupervised: Any = _learner("unsupervised")
+    stdp_mode: Any = _learner("stdp_mode")
+    gamma: Any = _learner("gamma")
+    theta_th: Any = _learner("theta_th")
+    lr: Any = _learner("lr")
+    td_loss: Any = _learner("td_loss")
+    v_gain: Any = _learner("v_gain")
+    readout_every: Any = _learner("readout_every")
+    scaler_momentum: Any = _learner("scaler_momentum")
+    scaler_adapts_in_eval: Any = _learner("scaler_adapts_in_eval")
+    label_geometry: Any = _learner("label_geometry")
+    label_rule: Any = _learner("label_rule")
+    eta2: Any = _learner("eta2")
+    weight_decay: Any = _learner("weight_decay")
+    decay_mode: Any = _learner("decay_mode")
+    a_plus: Any = _learner("a_plus")
+    a_minus: Any = _learner("a_minus")
+    tau_plus: Any = _learner("tau_plus")
+    tau_minus: Any = _learner("tau_minus")
+    freeze_phi: Any = _learner("freeze_phi")
+
+
+# ---------------------------------------------------------------------------------------- eval
+@dataclass
+class EvalSection:
+    """Post-processing and scoring (:class:`~snn_cl.eval.EvalSettings`) and what is scored against."""
+
+    eps: Any = _eval("eps")
+    min_samples: Any = _eval("min_samples")
+    n_thresholds: Any = _eval("n_thresholds")
+    match_method: Any = _eval("match_method")
+    assignment: Any = _eval("assignment")
+    label_source: Any = _value(Options(("auto", "oracle", "ground_truth")))
+
+
+# ------------------------------------------------------------------------------------ the root
+@dataclass
+class RunConfig:
+    """The whole main job: the groups (chosen by ``configs/config.yaml``'s defaults list) and the
+    run settings.  Field order is the composed config's key order (and ``metrics.json``'s)."""
+
+    oracle: OracleSection = MISSING
+    data: DataSection = MISSING
+    model: ModelSection = MISSING
+    learner: LearnerSection = MISSING
+    eval: EvalSection = MISSING
+    seeds: Any = _value(Check(lambda v: bool(seed_list(v)), "a count >= 1 or a list of distinct integers >= 0"))
+    threads: Any = _value(NoneOr(_COUNT))
+    prepare_workers: Any = _value(_COUNT)
+    max_steps: Any = _value(NoneOr(_COUNT))
+    progress: Any = _value(_FLAG)
+    log_every: Any = _value(_COUNT)
+    image_every: Any = _value(_COUNT)
+    checkpoint_every: Any = _value(_COUNT)
+    tensorboard: Any = _value(_FLAG)
+
+
+def _leaves(cls, prefix: str = "") -> Iterator[tuple[str, dataclasses.Field]]:
+    """``(config key, field)`` of every leaf of the schema ``cls``; ``data`` walks every kind's."""
+    hints = get_type_hints(cls)
+    for f in fields(cls):
+        kind = hints[f.name]
+        if is_dataclass(kind):
+            for schema in (DATA_SCHEMAS.values() if kind is DataSection else (kind,)):
+                yield from _leaves(schema, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", f
+
+
+def _constraint(f: dataclasses.Field) -> Constraint | None:
+    if "learner_field" in f.metadata:
+        return LEARNER_CONSTRAINTS[f.metadata["learner_field"]]
+    if "eval_field" in f.metadata:
+        return EVAL_CONSTRAINTS[f.metadata["eval_field"]]
+    return f.metadata["constraint"]
+
+
+#: every config key -> its constraint: the library's own for the fields that set a LearnerConfig
+#: or EvalSettings field, the app's for its own values (read off the schema's fields)
+APP_CONSTRAINTS = {key: c for key, f in _leaves(RunConfig) if (c := _constraint(f)) is not None}
+#: config key -> the LearnerConfig field it sets (``model.lif.tau_mem`` -> ``tau_mem``)
+LEARNER_KEYS = {key: f.metadata["learner_field"] for key, f in _leaves(RunConfig) if "learner_field" in f.metadata}
+#: config key -> the EvalSettings field it sets
+EVAL_KEYS = {key: f.metadata["eval_field"] for key, f in _leaves(RunConfig) if "eval_field" in f.metadata}
+
+
+def _schema_fields(schema, node) -> dict:
+    """``{name: type}`` of the fields of ``schema`` as ``node`` holds it: a data section by its kind."""
+    if schema is DataSection:
+        schema = DATA_SCHEMAS.get(node.get("kind") if OmegaConf.is_dict(node) else None, DataSection)
+    return get_type_hints(schema)
+
+
+def unknown_keys(cfg, schema=RunConfig, prefix: str = "") -> list[tuple[str, list[str]]]:
+    """``(config key, the keys its section has)`` of each key of ``cfg`` that the schema lacks.
+
+    Hydra refuses such a key while it composes, except one added with ``+key=value`` (it opens the
+    section for it); a stored config read back as a plain mapping has no schema at all."""
+    found = []
+    hints = _schema_fields(schema, cfg)
+    for key in cfg:
+        if not prefix and key == "hydra":
+            continue
+        if key not in hints:
+            found.append((f"{prefix}{key}", list(hints)))
+        elif is_dataclass(hints[key]) and OmegaConf.is_dict(cfg[key]):
+            found += unknown_keys(cfg[key], hints[key], f"{prefix}{key}.")
+    return found
+
+
+def unknown_key_message(key: str, names) -> str:
+    """``config key <key>: not a key of the <section> config`` and the nearest key it has."""
+    section, _, leaf = key.rpartition(".")
+    close = difflib.get_close_matches(leaf, list(names), n=1)
+    hint = f"did you mean {section + '.' if section else ''}{close[0]}?" if close else f"its keys: {', '.join(names)}"
+    return f"config key {key}: not a key of the {section + ' ' if section else ''}config ({hint})"
+
+
+def _section_values(node, schema, binding: str) -> dict:
+    """``{library field: value}`` of the leaves of ``schema`` bound by ``binding`` read from
+    ``node`` (a composed section, a plain mapping such as a stored ``metrics.json`` config, or a
+    dataclass); a key the node lacks takes the library's default."""
+    node = OmegaConf.create(node) if not OmegaConf.is_config(node) else node
+    return {f.metadata[binding]: OmegaConf.select(node, key, default=f.default)
+            for key, f in _leaves(schema) if binding in f.metadata}
+
+
+def build_learner_config(model, learner, *, height: int, width: int, dt: float, seed: int = 0) -> LearnerConfig:
+    """The library's flat :class:`~snn_cl.learn.LearnerConfig` from the nested ``model`` and
+    ``learner`` sections (each leaf sets the field its schema names), the input size, the step
+    and the seed.  ``LearnerConfig`` checks every value (``ValueError`` naming the field)."""
+    return LearnerConfig(**_section_values(model, ModelSection, "learner_field"),
+                         **_section_values(learner, LearnerSection, "learner_field"),
+                         seed=int(seed), dt=float(dt), height=int(height), width=int(width))
+
+
+def build_eval_settings(eval_section) -> EvalSettings:
+    """The :class:`~snn_cl.eval.EvalSettings` of the ``eval`` section."""
+    return EvalSettings(**_section_values(eval_section, EvalSection, "eval_field"))
+
+
+def store_schemas() -> None:
+    """Store every schema in Hydra's ConfigStore (the names in the module docstring's table)."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="config_schema", node=RunConfig, provider="snn_cl")
+    for kind, schema in DATA_SCHEMAS.items():
+        cs.store(group="data", name=f"{kind}_schema", node=schema, provider="snn_cl")
+    for group, schema in (("oracle", OracleSection), ("model", ModelSection), ("learner", LearnerSection),
+                          ("eval", EvalSection)):
+        cs.store(group=group, name="schema", node=schema, provider="snn_cl")
+
+
+store_schemas()
