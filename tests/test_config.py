@@ -140,6 +140,17 @@ def test_a_misspelt_key_is_refused_before_any_work():
         check_config(_compose("data=recording"))
 
 
+def test_an_own_learner_option_sets_only_what_it_changes(tmp_path):
+    (tmp_path / "learner").mkdir()
+    (tmp_path / "learner" / "mine.yaml").write_text("defaults:\n  - schema\n  - _self_\nlambda_u: 0.1\n")
+    (tmp_path / "learner" / "typo.yaml").write_text("defaults:\n  - schema\n  - _self_\nlamda_u: 0.1\n")
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["learner=mine", f"hydra.searchpath=[file://{tmp_path}]"])
+        assert learner_config(cfg, (130, 173)) == LearnerConfig(lambda_u=0.1)
+        with pytest.raises(ConfigCompositionException):
+            compose(config_name="config", overrides=["learner=typo", f"hydra.searchpath=[file://{tmp_path}]"])
+
+
 @pytest.mark.parametrize("override", ["learner.lamda_u=0.1", "+learner.lamda_u=0.1"])
 def test_the_command_line_refuses_a_misspelt_key_in_one_line_with_exit_status_2(tmp_path, override):
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
