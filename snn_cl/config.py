@@ -40,8 +40,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, is_dataclass
-from typing import Any, Iterator, get_type_hints
+from typing import Any, get_type_hints
 
 from omegaconf import MISSING, OmegaConf
 
