@@ -22,9 +22,12 @@ holds the code to this order:
    which also runs the ``baselines`` fold by fold;
 10. ``pipeline``: from a data choice to labelled sequences, the one place where ``data`` meets
    ``labels`` for every data kind;
-11. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);
-12. ``cli``: every command (``snn-cl``, ``snn-cl-run``); library modules have no ``main``;
-13. this package's root and ``__main__`` (``python -m snn_cl``).
+11. ``config``: the main job's structured config, one dataclass per config group (the schema of
+    ``configs/``), each field bound to the library's own table (``learn``, ``eval``) or the
+    app's values (``pipeline``'s data kinds, ``labels``' oracles);
+12. ``app``: the main job's config checked and run (``pipeline`` + ``learn``);
+13. ``cli``: every command (``snn-cl``, ``snn-cl-run``); library modules have no ``main``;
+14. this package's root and ``__main__`` (``python -m snn_cl``).
 
 ``eval`` imports neither ``labels`` nor ``nn``, and ``pipeline`` nothing of ``learn``: the order
 between them is a convention that keeps the list total, not a dependency.

@@ -27,6 +27,7 @@ TIERS = (
     ("baselines",),  # the offline CNN baselines (events for DVS frames, eval for their maps)
     ("learn",),  # the continual learner and the protocol, which also runs the baselines
     ("pipeline",),  # data + labels composed: labelled sequences of every data kind
+    ("config",),  # the main job's structured config: the schema of configs/, bound to the library's tables
     ("app",),  # the main job's config checked and run
     ("cli",),  # every command
     ("__main__", "__init__"),  # python -m snn_cl; the package root, which only re-exports lazily
