@@ -21,7 +21,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from snn_cl._validation import check_value
-from snn_cl.config import (APP_CONSTRAINTS, LEARNER_KEYS, build_eval_settings, build_learner_config, unknown_key_message,
+from snn_cl.config import (APP_CONSTRAINTS, LEARNER_KEYS, build_baseline_config, build_eval_settings,
+                           build_learner_config, unknown_key_message,
                            unknown_keys)
 from snn_cl.eval.stats import interval_text
 from snn_cl.events.types import SensorSize
@@ -167,7 +168,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         dt_us=int(cfg.data.dt_us), label_source=str(cfg.eval.label_source), progress=bool(cfg.progress),
         tensorboard=bool(cfg.tensorboard), checkpoint_every=int(cfg.checkpoint_every), max_steps=cfg.max_steps,
         log_every=int(cfg.log_every), image_every=int(cfg.image_every),
-        config=OmegaConf.to_container(cfg, resolve=True),
+        config=OmegaConf.to_container(cfg, resolve=True), baseline=build_baseline_config(cfg.get("baseline")),
     )
 
 
@@ -176,13 +177,15 @@ def summary_lines(metrics: dict) -> list[str]:
     reference, as means over seeds with 95 % intervals (Student t), the paired difference, the plots."""
     n = len(metrics["seeds"])
     over = f"mean of {n} seeds [95 % interval]" if n > 1 else f"1 seed ({metrics['seeds'][0]}): no interval"
+    name = {"snn": "SNN", "cnn_rgb": "CNN-RGB", "cnn_dvs": "CNN-DVS"}.get(metrics.get("detector", "snn"), "SNN")
     lines = [f"peak F1, {over}:"]
     for i, row in enumerate(metrics["folds"]):
-        lines.append(f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: SNN "
+        lines.append(f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: {name} "
                      f"{interval_text(row['snn'])}, event-density reference {interval_text(row['density'])}")
     summary = metrics["summary"]
-    lines.append(f"averaged PR curve: SNN {interval_text(summary['snn'])}, event-density reference "
-                 f"{interval_text(summary['density'])}, SNN - reference (paired) {interval_text(summary['difference'])}")
+    lines.append(f"averaged PR curve: {name} {interval_text(summary['snn'])}, event-density reference "
+                 f"{interval_text(summary['density'])}, {name} - reference (paired) "
+                 f"{interval_text(summary['difference'])}")
     lines.append(f"PR plot: {metrics['plots']['pr']}")
     montages = metrics["plots"]["montages"]
     lines.extend(f"montage: {m}" for m in montages[:3])

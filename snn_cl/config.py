@@ -19,6 +19,7 @@ group             dataclass                                    schema in the Con
                   :class:`PSCSection`)
 ``learner``       :class:`LearnerSection`                      ``learner/schema``
 ``eval``          :class:`EvalSection`                         ``eval/schema``
+``baseline``      :class:`BaselineSection`                     ``baseline/schema``
 ================  ==========================================  ==============================
 
 YAML keys and dataclass fields have the same names.  Each leaf field says how its value is checked,
@@ -47,6 +48,7 @@ from typing import Any, get_type_hints
 from omegaconf import MISSING, OmegaConf
 
 from snn_cl._validation import Check, Constraint, Interval, IntList, NoneOr, Options
+from snn_cl.baselines.train import BASELINE_CONSTRAINTS, BaselineConfig
 from snn_cl.eval.settings import EVAL_CONSTRAINTS, EvalSettings
 from snn_cl.labels.registry import oracle_names
 from snn_cl.learn.detector import LEARNER_CONSTRAINTS, LearnerConfig
@@ -54,8 +56,9 @@ from snn_cl.learn.protocol import seed_list
 from snn_cl.pipeline import DATA_KINDS
 
 __all__ = ["RunConfig", "DataSection", "VtestDroneData", "SyntheticData", "RecordingData", "OracleSection",
-           "ModelSection", "LIFSection", "PSCSection", "LearnerSection", "EvalSection", "DATA_SCHEMAS",
+           "ModelSection", "LIFSection", "PSCSection", "LearnerSection", "EvalSection", "BaselineSection", "DATA_SCHEMAS",
            "APP_CONSTRAINTS", "LEARNER_KEYS", "EVAL_KEYS", "build_learner_config", "build_eval_settings",
+           "build_baseline_config",
            "unknown_keys", "unknown_key_message", "store_schemas"]
 
 
@@ -67,6 +70,11 @@ def _learner(name: str):
 def _eval(name: str):
     """A field setting ``EvalSettings.<name>``: the library's default and constraint."""
     return field(default=EvalSettings.__dataclass_fields__[name].default, metadata={"eval_field": name})
+
+
+def _baseline(name: str):
+    """A field setting ``BaselineConfig.<name>``: the library's default and constraint."""
+    return field(default=BaselineConfig.__dataclass_fields__[name].default, metadata={"baseline_field": name})
 
 
 def _value(constraint: Constraint | None = None):
@@ -198,6 +206,23 @@ class EvalSection:
     label_source: Any = _value(Options(("auto", "oracle", "ground_truth")))
 
 
+# ------------------------------------------------------------------------------------ baseline
+@dataclass
+class BaselineSection:
+    """The detector under test: the SNN (``baseline=none``, the default) or one of the paper's
+    offline-trained CNN baselines (``baseline=cnn_rgb`` / ``cnn_dvs``, :mod:`snn_cl.baselines`)."""
+
+    cnn: Any = _value(_FLAG)
+    modality: Any = _baseline("modality")
+    epochs: Any = _baseline("epochs")
+    batch_size: Any = _baseline("batch_size")
+    lr: Any = _baseline("lr")
+    weight_decay: Any = _baseline("weight_decay")
+    flip: Any = _baseline("flip")
+    top_k: Any = _baseline("top_k")
+    min_score: Any = _baseline("min_score")
+
+
 # ------------------------------------------------------------------------------------ the root
 @dataclass
 class RunConfig:
@@ -209,6 +234,7 @@ class RunConfig:
     model: ModelSection = MISSING
     learner: LearnerSection = MISSING
     eval: EvalSection = MISSING
+    baseline: BaselineSection = MISSING
     seeds: Any = _value(Check(lambda v: bool(seed_list(v)), "a count >= 1 or a list of distinct integers >= 0"))
     threads: Any = _value(NoneOr(_COUNT))
     prepare_workers: Any = _value(_COUNT)
@@ -237,6 +263,8 @@ def _constraint(f: dataclasses.Field) -> Constraint | None:
         return LEARNER_CONSTRAINTS[f.metadata["learner_field"]]
     if "eval_field" in f.metadata:
         return EVAL_CONSTRAINTS[f.metadata["eval_field"]]
+    if "baseline_field" in f.metadata:
+        return BASELINE_CONSTRAINTS[f.metadata["baseline_field"]]
     return f.metadata["constraint"]
 
 
@@ -304,6 +332,15 @@ def build_eval_settings(eval_section) -> EvalSettings:
     return EvalSettings(**_section_values(eval_section, EvalSection, "eval_field"))
 
 
+def build_baseline_config(baseline_section) -> BaselineConfig | None:
+    """The :class:`~snn_cl.baselines.BaselineConfig` of the ``baseline`` section, or None for the
+    SNN (``cnn: false``, or a stored config from before the group existed)."""
+    if baseline_section is None or not bool(OmegaConf.select(OmegaConf.create(baseline_section), "cnn",
+                                                            default=False)):
+        return None
+    return BaselineConfig(**_section_values(baseline_section, BaselineSection, "baseline_field"))
+
+
 def store_schemas() -> None:
     """Store every schema in Hydra's ConfigStore (the names in the module docstring's table)."""
     from hydra.core.config_store import ConfigStore
@@ -313,7 +350,7 @@ def store_schemas() -> None:
     for kind, schema in DATA_SCHEMAS.items():
         cs.store(group="data", name=f"{kind}_schema", node=schema, provider="snn_cl")
     for group, schema in (("oracle", OracleSection), ("model", ModelSection), ("learner", LearnerSection),
-                          ("eval", EvalSection)):
+                          ("eval", EvalSection), ("baseline", BaselineSection)):
         cs.store(group=group, name="schema", node=schema, provider="snn_cl")
 
 

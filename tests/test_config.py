@@ -16,11 +16,13 @@ from omegaconf import OmegaConf
 
 from snn_cl.app import CONFIG_DIR, ConfigError, _input_size, check_config, learner_config
 from snn_cl.config import (DATA_SCHEMAS, EvalSection, LearnerSection, ModelSection, OracleSection, RunConfig,
-                           build_eval_settings, build_learner_config)
+                           build_baseline_config, build_eval_settings, build_learner_config)
+from snn_cl.baselines import BaselineConfig
 from snn_cl.eval import EVAL_CONSTRAINTS, EvalSettings
 from snn_cl.learn import LearnerConfig
 
-# captured from the code before the structured config (flat LEARNER_KEYS, plain YAML), 2027-01
+# captured from the code before the structured config (flat LEARNER_KEYS, plain YAML), 2026-12-17;
+# the baseline group (added after: the SNN is the detector under test) is the one new section
 BEFORE_DEFAULT_RUN = {
     "oracle": {"name": "yolov3-tiny", "params": {}, "tile": None},
     "data": {"kind": "vtest_drone", "sequences": [0, 1, 2], "folds": [[0, 1], [1, 2], [2, 0]], "trajectory_seeds": None,
@@ -35,6 +37,8 @@ BEFORE_DEFAULT_RUN = {
                 "a_minus": 0.8, "tau_plus": 0.02, "tau_minus": 0.008, "freeze_phi": False},
     "eval": {"eps": 5.0, "min_samples": 2, "n_thresholds": 101, "match_method": "centroid", "assignment": "greedy",
              "label_source": "auto"},
+    "baseline": {"cnn": False, "modality": "rgb", "epochs": 30, "batch_size": 16, "lr": 2e-3, "weight_decay": 1e-4,
+                 "flip": True, "top_k": 20, "min_score": 0.01},
     "seeds": [0], "threads": None, "prepare_workers": 3, "max_steps": None, "progress": True, "log_every": 50,
     "image_every": 1000, "checkpoint_every": 1000, "tensorboard": True,
 }
@@ -62,6 +66,16 @@ def test_the_default_run_composes_to_the_same_config_learner_and_scorer_as_befor
     # the learner's dict is what fingerprints hash: unchanged, so cached runs stay valid
     assert learner_config(cfg, _input_size(cfg.data), 0).to_dict() == LearnerConfig().to_dict()
     assert build_eval_settings(cfg.eval) == EvalSettings()
+    assert build_baseline_config(cfg.baseline) is None  # the SNN is the detector under test
+
+
+@pytest.mark.parametrize("choice, modality", [("cnn_rgb", "rgb"), ("cnn_dvs", "dvs")])
+def test_the_baseline_group_builds_the_cnn_config_and_refuses_bad_values(choice, modality):
+    cfg = _compose(f"baseline={choice}")
+    assert build_baseline_config(cfg.baseline) == BaselineConfig(modality=modality)
+    check_config(cfg)
+    with pytest.raises(ConfigError, match="baseline.epochs"):
+        check_config(_compose(f"baseline={choice}", "baseline.epochs=0"))
 
 
 @pytest.mark.parametrize("oracle", [None, *BEFORE_ORACLE])
