@@ -9,6 +9,7 @@ machine.
 
     SNN_CL_ASSETS=/work/shared/data .venv/bin/python benchmarks/bench_baselines.py --threads 1 2
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,10 +43,13 @@ def main(argv=None) -> None:
             t0 = time.perf_counter()
             predict_boxes(trained, frames)
             infer = 1e3 * (time.perf_counter() - t0) / len(frames)
-            print(f"cnn-{modality} on {sequence.name} ({len(frames)} frames {frames.size[0]}x{frames.size[1]}, "
-                  f"{trained.model.parameter_bytes() / 1e3:.0f} KB), {threads} thread(s), load {load:.2f}->"
-                  f"{os.getloadavg()[0]:.2f}: frames {prepare:.1f} s, training {train:.1f} s/epoch, "
-                  f"inference {infer:.1f} ms/frame", flush=True)
+            print(
+                f"cnn-{modality} on {sequence.name} ({len(frames)} frames {frames.size[0]}x{frames.size[1]}, "
+                f"{trained.model.parameter_bytes() / 1e3:.0f} KB), {threads} thread(s), load {load:.2f}->"
+                f"{os.getloadavg()[0]:.2f}: frames {prepare:.1f} s, training {train:.1f} s/epoch, "
+                f"inference {infer:.1f} ms/frame",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

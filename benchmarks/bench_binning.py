@@ -16,6 +16,7 @@ number of bins runs outside the timed part).  Run:
 
     SNN_CL_ASSETS=/work/shared/data .venv/bin/python benchmarks/bench_binning.py
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,8 +47,12 @@ def uniform(n_events: int, rate: float, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     duration_us = int(n_events / rate * 1e6)
     t = np.sort(rng.integers(0, duration_us, n_events))
-    return make_events(t, rng.integers(0, DAVIS346.width, n_events), rng.integers(0, DAVIS346.height, n_events),
-                       rng.integers(0, 2, n_events))
+    return make_events(
+        t,
+        rng.integers(0, DAVIS346.width, n_events),
+        rng.integers(0, DAVIS346.height, n_events),
+        rng.integers(0, 2, n_events),
+    )
 
 
 def whole_windows(events, dt_us, window_steps, factor):
@@ -76,7 +81,7 @@ def streaming(events, dt_us, chunk, factor):
     binner = StreamingBinner(DAVIS346, dt_us, downsample=factor)
     steps = set_bins = 0
     wall = 0.0
-    chunks = [events[i:i + chunk] for i in range(0, events.shape[0], chunk)]
+    chunks = [events[i : i + chunk] for i in range(0, events.shape[0], chunk)]
     for k in range(len(chunks) + 1):
         start = time.perf_counter()
         out = binner.push(chunks[k]) if k < len(chunks) else binner.flush()
@@ -100,12 +105,23 @@ def main(argv=None):
     runs = []
     for name, events in inputs.items():
         for factor in (1, 2):
-            runs.append((name, factor, "whole", lambda e=events, f=factor: whole_windows(e, args.dt_us, args.window_steps, f)))
+            runs.append(
+                (name, factor, "whole", lambda e=events, f=factor: whole_windows(e, args.dt_us, args.window_steps, f))
+            )
             for chunk in args.chunk:
-                runs.append((name, factor, f"stream/{chunk}", lambda e=events, f=factor, c=chunk: streaming(e, args.dt_us, c, f)))
+                runs.append(
+                    (
+                        name,
+                        factor,
+                        f"stream/{chunk}",
+                        lambda e=events, f=factor, c=chunk: streaming(e, args.dt_us, c, f),
+                    )
+                )
 
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; dt = {args.dt_us} us; "
-          f"whole = bin_events per {args.window_steps}-step window; stream/N = StreamingBinner, N-event chunks")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads; dt = {args.dt_us} us; "
+        f"whole = bin_events per {args.window_steps}-step window; stream/N = StreamingBinner, N-event chunks"
+    )
     rows = []
     check = {}
     for name, factor, mode, run in tqdm(runs, desc="benchmark"):
@@ -120,7 +136,9 @@ def main(argv=None):
         events = inputs[name]
         simulated_s = steps * args.dt_us * 1e-6
         rows.append((name, factor, mode, events.shape[0], steps, best, events.shape[0] / best, simulated_s / best))
-    print(f"{'input':<13} {'down':>4} {'mode':<13} {'events':>9} {'steps':>7} {'wall s':>7} {'Mev/s':>7} {'RT factor':>9}")
+    print(
+        f"{'input':<13} {'down':>4} {'mode':<13} {'events':>9} {'steps':>7} {'wall s':>7} {'Mev/s':>7} {'RT factor':>9}"
+    )
     for name, factor, mode, n, steps, wall, ev_s, rtf in rows:
         print(f"{name:<13} {factor:>4} {mode:<13} {n:>9} {steps:>7} {wall:>7.3f} {ev_s / 1e6:>7.2f} {rtf:>9.1f}")
 

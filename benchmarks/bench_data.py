@@ -8,6 +8,7 @@ events/s, MB/s.  Figures on a shared 2-core machine are noisy; rerun before quot
 ``--full`` also builds the whole benchmark (three sequences) into a temporary cache and reports
 each sequence's figures (event count, events/s, bins set per 5 ms step, build time).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,10 +27,12 @@ def bench_synthetic(duration_s: float, n_people: int) -> None:
     seq = make_synthetic_sequence(duration_s, n_people=n_people, seed=0)
     wall = time.perf_counter() - t0
     frames = int(round(duration_s * 500)) + 1
-    print(f"synthetic {duration_s:.0f} s, {n_people} people, 346x260 @ 500 fps: wall {wall:.2f} s, "
-          f"real-time factor {duration_s / wall:.2f}, {frames / wall:.0f} rendered+emulated frames/s, "
-          f"{seq.events.size:,} events = {seq.events_per_second / 1e6:.3f} M events/s simulated, "
-          f"{seq.events.size / wall / 1e6:.3f} M events/s produced")
+    print(
+        f"synthetic {duration_s:.0f} s, {n_people} people, 346x260 @ 500 fps: wall {wall:.2f} s, "
+        f"real-time factor {duration_s / wall:.2f}, {frames / wall:.0f} rendered+emulated frames/s, "
+        f"{seq.events.size:,} events = {seq.events_per_second / 1e6:.3f} M events/s simulated, "
+        f"{seq.events.size / wall / 1e6:.3f} M events/s produced"
+    )
     return seq
 
 
@@ -47,8 +50,10 @@ def bench_save_load(seq) -> None:
         t_load = time.perf_counter() - t0
         assert loaded == seq
         raw = (seq.events.nbytes + seq.frames.nbytes) / 1e6
-        print(f"save/load {seq.name}: {raw:.1f} MB in memory, {size:.1f} MB on disk; save {raw / t_save:.0f} MB/s, "
-              f"load {raw / t_load:.0f} MB/s (exact round trip checked)")
+        print(
+            f"save/load {seq.name}: {raw:.1f} MB in memory, {size:.1f} MB on disk; save {raw / t_save:.0f} MB/s, "
+            f"load {raw / t_load:.0f} MB/s (exact round trip checked)"
+        )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -65,16 +70,20 @@ def bench_vtest_slice(n_frames: int) -> None:
     figures = vtest_drone_figures(seq)
     simulated = seq.duration_us * 1e-6
     n_emulated = (n_frames - 1) * 20 + 1
-    print(f"vtest-drone slice 0-{n_frames - 1} (346x260, DIS 20x): wall {wall:.2f} s, real-time factor "
-          f"{simulated / wall:.3f}, {n_emulated / wall:.0f} emulated frames/s, {figures['events']:,} events = "
-          f"{figures['events_per_s'] / 1e6:.3f} M events/s, bins set per 5 ms step at 173x130 "
-          f"{100 * figures['bins_set_mean']:.2f}%")
+    print(
+        f"vtest-drone slice 0-{n_frames - 1} (346x260, DIS 20x): wall {wall:.2f} s, real-time factor "
+        f"{simulated / wall:.3f}, {n_emulated / wall:.0f} emulated frames/s, {figures['events']:,} events = "
+        f"{figures['events_per_s'] / 1e6:.3f} M events/s, bins set per 5 ms step at 173x130 "
+        f"{100 * figures['bins_set_mean']:.2f}%"
+    )
     stats = pstats.Stats(profile)
     total = max(sum(v[3] for k, v in stats.stats.items() if k[2] == "build_vtest_drone_sequence"), 1e-9)
-    parts = {"flow interpolation (upsample_frames)": ("flow.py", None),
-             "crop + anti-alias (crop_window)": ("trajectory.py", "crop_window"),
-             "DVS emulator (feed)": ("emulator.py", "feed"),
-             "video decode (VideoCapture.read)": ("~", "<method 'read' of 'cv2.VideoCapture' objects>")}
+    parts = {
+        "flow interpolation (upsample_frames)": ("flow.py", None),
+        "crop + anti-alias (crop_window)": ("trajectory.py", "crop_window"),
+        "DVS emulator (feed)": ("emulator.py", "feed"),
+        "video decode (VideoCapture.read)": ("~", "<method 'read' of 'cv2.VideoCapture' objects>"),
+    }
     for label, (file, func) in parts.items():
         cum = 0.0
         for (f, _, name), v in stats.stats.items():
@@ -96,9 +105,11 @@ def bench_full() -> None:
         wall = time.perf_counter() - t0
         for seq in sequences:
             f = vtest_drone_figures(seq)
-            print(f"{f['name']}: {f['events']:,} events, {f['events_per_s'] / 1e6:.3f} M events/s, bins set "
-                  f"{100 * f['bins_set_mean']:.2f}% (p10 {100 * f['bins_set_p10']:.2f}%, p90 {100 * f['bins_set_p90']:.2f}%), "
-                  f"build {f['build_time_s']:.0f} s, real-time factor {f['duration_s'] / f['build_time_s']:.3f}")
+            print(
+                f"{f['name']}: {f['events']:,} events, {f['events_per_s'] / 1e6:.3f} M events/s, bins set "
+                f"{100 * f['bins_set_mean']:.2f}% (p10 {100 * f['bins_set_p10']:.2f}%, p90 {100 * f['bins_set_p90']:.2f}%), "
+                f"build {f['build_time_s']:.0f} s, real-time factor {f['duration_s'] / f['build_time_s']:.3f}"
+            )
         t0 = time.perf_counter()
         build_vtest_drone(cache_dir=tmp, progress=False)
         print(f"full build {wall:.0f} s; cached reload of all three {time.perf_counter() - t0:.1f} s")

@@ -6,6 +6,7 @@ machine are noisy.
 
     SNN_CL_ASSETS=/work/shared/data .venv/bin/python benchmarks/bench_emulator.py [--frames 40]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -62,8 +63,10 @@ def main():
     source = vtest_crops(args.frames)
     source_times = np.arange(len(source), dtype=np.int64) * 100_000
     simulated_s = (len(source) - 1) * 0.1
-    print(f"{len(source)} source frames 346x260 at 10 fps ({simulated_s:.1f} s), upsampled x{args.factor}; "
-          f"OpenCV threads {cv2.getNumThreads()}")
+    print(
+        f"{len(source)} source frames 346x260 at 10 fps ({simulated_s:.1f} s), upsampled x{args.factor}; "
+        f"OpenCV threads {cv2.getNumThreads()}"
+    )
 
     # flow upsampling alone
     for method in ("linear", "dis"):
@@ -72,8 +75,10 @@ def main():
             start = time.perf_counter()
             upsampled = list(upsample_frames(source, source_times, factor=args.factor, method=method))
             wall = min(wall, time.perf_counter() - start)
-        print(f"upsample_frames method={method:<7} {len(upsampled) / wall:8.1f} output frames/s  "
-              f"{(len(source) - 1) / wall:6.1f} source pairs/s  real-time factor {simulated_s / wall:6.2f}")
+        print(
+            f"upsample_frames method={method:<7} {len(upsampled) / wall:8.1f} output frames/s  "
+            f"{(len(source) - 1) / wall:6.1f} source pairs/s  real-time factor {simulated_s / wall:6.2f}"
+        )
     frames = np.stack([f for f, _ in upsampled])
     times = np.array([t for _, t in upsampled])
 
@@ -81,16 +86,23 @@ def main():
     n = len(frames)
     cases = [
         ("emulator (C=0.2, no noise, no refractory)", EmulatorParams()),
-        ("emulator (+refr 100us, noise 0.1 Hz, LP 200 Hz)",
-         EmulatorParams(refractory_us=100, noise_rate_hz=0.1, cutoff_hz=200.0)),
+        (
+            "emulator (+refr 100us, noise 0.1 Hz, LP 200 Hz)",
+            EmulatorParams(refractory_us=100, noise_rate_hz=0.1, cutoff_hz=200.0),
+        ),
         ("emulator (EmulatorParams.davis346())", EmulatorParams.davis346()),
     ]
     for label, params in cases:
         bench(label, lambda: zip(frames, times), n, simulated_s, params, args.repeat)
     # end to end: DIS upsampling streamed into the emulator
-    bench("DIS upsampling + emulator, streamed",
-          lambda: upsample_frames(source, source_times, factor=args.factor), n, simulated_s,
-          EmulatorParams(), args.repeat)
+    bench(
+        "DIS upsampling + emulator, streamed",
+        lambda: upsample_frames(source, source_times, factor=args.factor),
+        n,
+        simulated_s,
+        EmulatorParams(),
+        args.repeat,
+    )
 
 
 if __name__ == "__main__":

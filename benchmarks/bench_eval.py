@@ -22,6 +22,7 @@ maps x thresholds per second, and each path's time relative to the sweep.  Run:
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_eval.py
 """
+
 from __future__ import annotations
 
 import argparse
@@ -50,14 +51,18 @@ def attention_maps(n_maps: int, height: int, width: int, kind: str, seed: int):
         frame_boxes = []
         for person in range(people.shape[0]):
             r, c = np.clip(people[person], [0, 0], [grid_h - 3, grid_w - 1]).astype(int)
-            cells[r:r + 3, c] += 5.0
+            cells[r : r + 3, c] += 5.0
             sy, sx = height / grid_h, width / grid_w
             frame_boxes.append([c * sx - 2, r * sy - 2, (c + 1) * sx + 2, (r + 3) * sy + 2])
         people += velocity
         logits.append(cells)
         boxes.append(np.array(frame_boxes))
-    maps = F.interpolate(torch.sigmoid(torch.tensor(np.stack(logits)))[:, None], size=(height, width),
-                         mode="bilinear", align_corners=False)[:, 0]
+    maps = F.interpolate(
+        torch.sigmoid(torch.tensor(np.stack(logits)))[:, None],
+        size=(height, width),
+        mode="bilinear",
+        align_corners=False,
+    )[:, 0]
     return maps.numpy(), boxes
 
 
@@ -88,13 +93,16 @@ def main(argv=None):
     maps, boxes = attention_maps(args.maps, args.height, args.width, args.kind, args.seed)
     thresholds = np.linspace(0.0, 1.0, args.thresholds)
     total = args.maps * args.thresholds
-    print(f"{args.maps} {args.kind} maps of {args.height}x{args.width}, {args.thresholds} thresholds, "
-          f"torch threads {torch.get_num_threads()}")
+    print(
+        f"{args.maps} {args.kind} maps of {args.height}x{args.width}, {args.thresholds} thresholds, "
+        f"torch threads {torch.get_num_threads()}"
+    )
     level = np.searchsorted(thresholds, maps[0], side="right").astype(np.uint8)
     kept = _stencil_edges(level, 5.0)[0].shape[0]
     full = sum((args.height - dy) * (args.width - abs(dx)) for dy, dx in grid_offsets(5.0))
-    print(f"  links of map 0 (eps 5): {kept} kept of {full} in the full stencil "
-          f"({100 * (1 - kept / full):.1f} % pruned)")
+    print(
+        f"  links of map 0 (eps 5): {kept} kept of {full} in the full stencil ({100 * (1 - kept / full):.1f} % pruned)"
+    )
 
     start = time.perf_counter()
     sweep = pr_curve(maps, boxes, thresholds)
@@ -117,11 +125,15 @@ def main(argv=None):
         same = all(np.array_equal(a, b) for a, b in zip(counts, (check.tp, check.fp, check.fn)))
         estimate = wall / n * args.maps
         rows.append((name, n, wall, estimate, same))
-        print(f"  {name:14s} {wall:8.2f} s for {n} maps -> {estimate:8.1f} s extrapolated to {args.maps} "
-              f"{n * args.thresholds / wall:9.0f} map-thresholds/s   {estimate / sweep_s:6.1f}x the sweep's time   "
-              f"counts equal to the sweep's: {same}")
-    print(f"  peak F1 {float(np.max(sweep.f1)):.3f}, clusters per map at d_th 0.5: "
-          f"{(sweep.tp[50] + sweep.fp[50]) / args.maps if args.thresholds == 101 else float('nan'):.2f}")
+        print(
+            f"  {name:14s} {wall:8.2f} s for {n} maps -> {estimate:8.1f} s extrapolated to {args.maps} "
+            f"{n * args.thresholds / wall:9.0f} map-thresholds/s   {estimate / sweep_s:6.1f}x the sweep's time   "
+            f"counts equal to the sweep's: {same}"
+        )
+    print(
+        f"  peak F1 {float(np.max(sweep.f1)):.3f}, clusters per map at d_th 0.5: "
+        f"{(sweep.tp[50] + sweep.fp[50]) / args.maps if args.thresholds == 101 else float('nan'):.2f}"
+    )
     if not all(row[4] for row in rows):
         raise SystemExit("a path's counts differ from the sweep's")
 

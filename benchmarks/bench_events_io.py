@@ -7,6 +7,7 @@ a busy scene); the real DAVIS346 recording is read as it is.  Real-time factor =
 seconds / wall seconds.  Numbers on a shared 2-core machine are noisy: take the best of
 ``--repeat`` runs and compare ratios, not absolute values.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,8 +29,15 @@ def evt3_bytes(events) -> bytes:
     t = events["t"]
     high = (t >> 12) & 0xFFF
     new_high = np.concatenate(([True], high[1:] != high[:-1]))
-    per_event = np.stack([0x8000 | high, 0x6000 | (t & 0xFFF), events["y"].astype(np.int64),
-                          0x2000 | (events["p"].astype(np.int64) << 11) | events["x"]], axis=1)
+    per_event = np.stack(
+        [
+            0x8000 | high,
+            0x6000 | (t & 0xFFF),
+            events["y"].astype(np.int64),
+            0x2000 | (events["p"].astype(np.int64) << 11) | events["x"],
+        ],
+        axis=1,
+    )
     keep = np.ones(per_event.shape, dtype=bool)
     keep[:, 0] = new_high
     return per_event[keep].astype("<u2").tobytes()
@@ -38,8 +46,12 @@ def evt3_bytes(events) -> bytes:
 def evt2_bytes(events) -> bytes:
     t = events["t"].astype(np.uint64)
     high = (np.uint64(8) << np.uint64(28)) | (t >> np.uint64(6))
-    cd = ((events["p"].astype(np.uint64) << np.uint64(28)) | ((t & np.uint64(63)) << np.uint64(22))
-          | (events["x"].astype(np.uint64) << np.uint64(11)) | events["y"].astype(np.uint64))
+    cd = (
+        (events["p"].astype(np.uint64) << np.uint64(28))
+        | ((t & np.uint64(63)) << np.uint64(22))
+        | (events["x"].astype(np.uint64) << np.uint64(11))
+        | events["y"].astype(np.uint64)
+    )
     return np.stack([high, cd], axis=1).ravel().astype("<u4").tobytes()
 
 
@@ -59,8 +71,9 @@ def main():
     args = parser.parse_args()
     n, sensor, span_us = args.events, SensorSize(640, 480), 60_000_000
     rng = np.random.default_rng(0)
-    events = make_events(np.sort(rng.integers(0, span_us, n)), rng.integers(0, 640, n), rng.integers(0, 480, n),
-                         rng.integers(0, 2, n))
+    events = make_events(
+        np.sort(rng.integers(0, span_us, n)), rng.integers(0, 640, n), rng.integers(0, 480, n), rng.integers(0, 2, n)
+    )
     folder = Path(tempfile.mkdtemp(prefix="bench_events_io_"))
     files = {}
     files["npz"] = write_npz(folder / "e.npz", events, sensor)
@@ -87,8 +100,10 @@ def main():
         wall, got = best_of(args.repeat, lambda: read_events(path))
         iwall, _ = best_of(args.repeat, lambda: sum(c.size for c in iter_events(path, chunk_events=250_000)))
         recorded_s = (int(got["t"][-1]) - int(got["t"][0])) / 1e6 if got.size else 0.0
-        print(f"{name:28s} {got.size:9d} {got.size / wall / 1e6:11.2f} {recorded_s / wall:10.1f} "
-              f"{got.size / iwall / 1e6:11.2f} {path.stat().st_size / 1e6:7.1f}")
+        print(
+            f"{name:28s} {got.size:9d} {got.size / wall / 1e6:11.2f} {recorded_s / wall:10.1f} "
+            f"{got.size / iwall / 1e6:11.2f} {path.stat().st_size / 1e6:7.1f}"
+        )
     for path in folder.iterdir():
         path.unlink()
     folder.rmdir()

@@ -33,6 +33,7 @@ the rest of the step (eq. ``norm``, the loss, Python).
     SNN_CL_ASSETS=/work/shared/data .venv/bin/python benchmarks/bench_learner.py \\
         --threads 1 2 auto --baseline /tmp/nn_baseline --sparse --busy-cores 1
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,7 +52,8 @@ import torch
 
 TORCH_DEFAULT_THREADS = torch.get_num_threads()  # before anything here changes it
 
-from snn_cl.runtime import adapt_threads  # after reading torch's default threads
+from snn_cl.runtime import adapt_threads  # noqa: E402 (after reading torch's default threads)
+
 STAGES = ("snn", "stdp", "window", "scaler", "readout", "backward", "adam", "td", "other")
 
 
@@ -61,9 +63,9 @@ def vtest_drone_steps(sequence: int, first: int, n_steps: int, grid_config):
 
     The label held at ``first`` (the last frame at or before it) is given at the first step.
     """
-    from snn_cl.pipeline import load_vtest_drone
     from snn_cl.labels.maps import label_map
     from snn_cl.learn.loop import prepare_input
+    from snn_cl.pipeline import load_vtest_drone
 
     cfg = grid_config
     seq = load_vtest_drone(sequence, oracle="default", progress=False)
@@ -75,9 +77,18 @@ def vtest_drone_steps(sequence: int, first: int, n_steps: int, grid_config):
         if k >= first + n_steps:
             break
         frame = frames.get(k, frames.get(held) if k == first else None)
-        label = None if frame is None else label_map(data.boxes[frame], (cfg.height, cfg.width), cfg.kernel_size,
-                                                     cfg.stride, geometry=cfg.label_geometry,
-                                                     rule=cfg.label_rule)
+        label = (
+            None
+            if frame is None
+            else label_map(
+                data.boxes[frame],
+                (cfg.height, cfg.width),
+                cfg.kernel_size,
+                cfg.stride,
+                geometry=cfg.label_geometry,
+                rule=cfg.label_rule,
+            )
+        )
         out.append((s, label))
     return out
 
@@ -89,8 +100,9 @@ def load_baseline(directory: Path):
     directory = Path(directory)
     if not (directory / "nn" / "__init__.py").is_file():
         raise SystemExit(f"--baseline: expected {directory}/nn/__init__.py (a copy of snn_cl/nn), not found")
-    spec = importlib.util.spec_from_file_location("_baseline_nn", directory / "nn" / "__init__.py",
-                                                  submodule_search_locations=[str(directory / "nn")])
+    spec = importlib.util.spec_from_file_location(
+        "_baseline_nn", directory / "nn" / "__init__.py", submodule_search_locations=[str(directory / "nn")]
+    )
     package = importlib.util.module_from_spec(spec)
     sys.modules["_baseline_nn"] = package
     spec.loader.exec_module(package)
@@ -127,12 +139,14 @@ class Timed:
     def _pre(self, name):
         def hook(module, inputs):
             self._start[name] = time.perf_counter()
+
         return hook
 
     def _post(self, name):
         def hook(module, inputs, output):
             if self.active:
                 self.total[name] += time.perf_counter() - self._start[name]
+
         return hook
 
     def _wrap(self, name, fn):
@@ -143,6 +157,7 @@ class Timed:
             finally:
                 if self.active:
                     self.total[name] += time.perf_counter() - t0
+
         return timed
 
     def split(self, steps: int, wall: float) -> dict:
@@ -233,7 +248,7 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
         timed.active = record
         k = position[name]
         t0 = time.perf_counter()
-        for spikes, label in steps[k:k + n]:
+        for spikes, label in steps[k : k + n]:
             adapt_threads()  # the loop owns the thread policy, as in learn_sequence (a no-op when fixed)
             det.step(spikes, label)
         wall = time.perf_counter() - t0
@@ -253,9 +268,15 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
         det, timed = learners[name]
         wall = sum(walls[name])
         n = n_blocks * block
-        results[name] = {"steps_per_s": n / wall, "rtf": n * det.config.dt / wall, "blocks": walls[name],
-                         "split_ms": timed.split(n, wall), "load": meter.load, "others_cores": meter.others,
-                         "coding_density": float(det.snn.coding_spikes.abs().mean())}
+        results[name] = {
+            "steps_per_s": n / wall,
+            "rtf": n * det.config.dt / wall,
+            "blocks": walls[name],
+            "split_ms": timed.split(n, wall),
+            "load": meter.load,
+            "others_cores": meter.others,
+            "coding_density": float(det.snn.coding_spikes.abs().mean()),
+        }
     if "baseline" in names:
         for name in names[1:]:  # baseline wall / this variant's wall, per block
             results[name]["speedup_median"] = float(np.median([a / b for a, b in zip(walls["baseline"], walls[name])]))
@@ -273,18 +294,23 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
                 for name in order:
                     _set_threads(setting, current=(name != "baseline"))
                     t0 = time.perf_counter()
-                    for spikes, _ in steps[warmup + b * block: warmup + (b + 1) * block]:
+                    for spikes, _ in steps[warmup + b * block : warmup + (b + 1) * block]:
                         adapt_threads()
                         inf[name].step(spikes)
                     inf_walls[name].append(time.perf_counter() - t0)
         for name in names:
             wall, n = sum(inf_walls[name]), n_blocks * block
-            results[name]["inference"] = {"steps_per_s": n / wall, "rtf": n * 0.005 / wall, "load": meter.load,
-                                          "others_cores": meter.others}
+            results[name]["inference"] = {
+                "steps_per_s": n / wall,
+                "rtf": n * 0.005 / wall,
+                "load": meter.load,
+                "others_cores": meter.others,
+            }
         if "baseline" in names:
             for name in names[1:]:
                 results[name]["inference"]["speedup_median"] = float(
-                    np.median([a / b for a, b in zip(inf_walls["baseline"], inf_walls[name])]))
+                    np.median([a / b for a, b in zip(inf_walls["baseline"], inf_walls[name])])
+                )
     _TIMED_BACKWARD.clear()
     return results
 
@@ -295,10 +321,19 @@ def print_rows(tag, setting, results):
         others = "  n/a" if r["others_cores"] is None else f"{r['others_cores']:5.2f}"
         speed = f" x{r['speedup_median']:.2f}" if "speedup_median" in r else ""
         inf = r.get("inference")
-        inf_text = "" if inf is None else (f" | inference {inf['steps_per_s']:7.1f} ({inf['rtf']:5.2f}x)"
-                                           + (f" x{inf['speedup_median']:.2f}" if "speedup_median" in inf else ""))
-        print(f"{tag:<6} {str(setting):>5} {name:<8} {r['steps_per_s']:7.1f} {r['rtf']:5.2f}x{speed:<7} "
-              f"load {r['load'][0]:4.2f}->{r['load'][1]:4.2f} others {others} | {split}{inf_text}", flush=True)
+        inf_text = (
+            ""
+            if inf is None
+            else (
+                f" | inference {inf['steps_per_s']:7.1f} ({inf['rtf']:5.2f}x)"
+                + (f" x{inf['speedup_median']:.2f}" if "speedup_median" in inf else "")
+            )
+        )
+        print(
+            f"{tag:<6} {str(setting):>5} {name:<8} {r['steps_per_s']:7.1f} {r['rtf']:5.2f}x{speed:<7} "
+            f"load {r['load'][0]:4.2f}->{r['load'][1]:4.2f} others {others} | {split}{inf_text}",
+            flush=True,
+        )
 
 
 def start_busy(n: int, kind: str):
@@ -334,8 +369,11 @@ def main(argv=None):
     ap.add_argument("--baseline", type=Path, default=None, help="folder with an earlier copy of snn_cl/nn as nn/")
     ap.add_argument("--busy-cores", type=int, default=0, help="repeat beside N busy processes of its own")
     ap.add_argument("--busy-kind", choices=("loop", "learner"), default="loop")
-    ap.add_argument("--sparse", action="store_true",
-                    help="also the opt-in spike-driven kernels (sparse_kernels + direct readout), as 'sparse'")
+    ap.add_argument(
+        "--sparse",
+        action="store_true",
+        help="also the opt-in spike-driven kernels (sparse_kernels + direct readout), as 'sparse'",
+    )
     ap.add_argument("--no-inference", action="store_true")
     ap.add_argument("--json", default=None)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -360,11 +398,16 @@ def main(argv=None):
     steps = vtest_drone_steps(args.sequence, args.first, args.warmup + args.steps, LearnerConfig())
     density = float(np.mean([float(s.float().mean()) for s, _ in steps]))
     n_labels = sum(label is not None for _, label in steps)
-    print(f"vtest-drone-{args.sequence} steps {args.first}..{args.first + len(steps) - 1}: mean input density "
-          f"{100 * density:.2f} % of bins, {n_labels} label frames; {os.cpu_count()} CPUs; torch default threads "
-          f"{TORCH_DEFAULT_THREADS}; real time = 200 steps/s")
-    print(f"{'cond':<6} {'thr':>5} {'code':<8} {'steps/s':>7} {'RTF':>6} {'':7} {'':27} | "
-          + " ".join(f"{k[:5]:>5}" for k in STAGES) + "  (ms/step)")
+    print(
+        f"vtest-drone-{args.sequence} steps {args.first}..{args.first + len(steps) - 1}: mean input density "
+        f"{100 * density:.2f} % of bins, {n_labels} label frames; {os.cpu_count()} CPUs; torch default threads "
+        f"{TORCH_DEFAULT_THREADS}; real time = 200 steps/s"
+    )
+    print(
+        f"{'cond':<6} {'thr':>5} {'code':<8} {'steps/s':>7} {'RTF':>6} {'':7} {'':27} | "
+        + " ".join(f"{k[:5]:>5}" for k in STAGES)
+        + "  (ms/step)"
+    )
     report = {"density": density, "conditions": {}}
     conditions = [("quiet", 0)] + ([("busy", args.busy_cores)] if args.busy_cores else [])
     for tag, n_busy in conditions:

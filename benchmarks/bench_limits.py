@@ -31,6 +31,7 @@ they allow: for dense products the larger of the two bounds, for products that f
 
     .venv/bin/python benchmarks/bench_limits.py --threads 1 2 [--json out.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -50,7 +51,7 @@ def step_counts() -> dict:
     det = ContinualDetector()
     cfg = det.config
     P = det.snn.num_patches if hasattr(det.snn, "num_patches") else det.snn.error_current.shape[1]
-    N = cfg.in_channels * cfg.kernel_size ** 2
+    N = cfg.in_channels * cfg.kernel_size**2
     M = cfg.n_kernels
     big = {}
     for name, tensor in list(det.named_buffers()) + list(det.named_parameters()):
@@ -64,10 +65,18 @@ def step_counts() -> dict:
         "2 STDP outer products (2 x 2NPM)": (2 * 2 * N * P * M, "NP_PM"),
         "Gram Phi^T Phi (2NM^2)": (2 * N * M * M, "PN_NM"),
         "lateral (2PM^2)": (2 * P * M * M, "PN_NM"),
-        f"readout conv + 2 gradients (3 x 2PMk^2, k = {readout_k})": (3 * 2 * P * M * readout_k ** 2, "PN_NM"),
+        f"readout conv + 2 gradients (3 x 2PMk^2, k = {readout_k})": (3 * 2 * P * M * readout_k**2, "PN_NM"),
     }
-    return {"P": P, "N": N, "M": M, "state_buffers": big, "state_bytes": sum(big.values()),
-            "traffic_bytes": 2 * sum(big.values()), "flops": flops, "total_flops": sum(f for f, _ in flops.values())}
+    return {
+        "P": P,
+        "N": N,
+        "M": M,
+        "state_buffers": big,
+        "state_bytes": sum(big.values()),
+        "traffic_bytes": 2 * sum(big.values()),
+        "flops": flops,
+        "total_flops": sum(f for f, _ in flops.values()),
+    }
 
 
 def _best(fn, repeats: int) -> float:
@@ -89,6 +98,7 @@ def bandwidth(n_bytes: int, n_arrays: int, repeats: int) -> float:
     def run():
         for a, b in zip(src, dst):
             torch.mul(a, 1.0001, out=b)
+
     return 2 * per * 4 * n_arrays / _best(run, repeats) / 1e9
 
 
@@ -101,6 +111,7 @@ def gemm_rate(m: int, k: int, n: int, repeats: int) -> float:
     def run():
         for _ in range(inner):
             torch.mm(a, b, out=out)
+
     return 2 * m * k * n * inner / _best(run, repeats) / 1e9
 
 
@@ -118,10 +129,14 @@ def main(argv=None) -> dict:
 
     counts = step_counts()
     P, N, M = counts["P"], counts["N"], counts["M"]
-    print(f"paper configuration: P = {P} patches, N = {N} inputs, M = {M} atoms; "
-          f"CPU capability {torch.backends.cpu.get_cpu_capability()}")
-    print(f"per-pair state: {len(counts['state_buffers'])} buffers, {counts['state_bytes'] / 1e6:.1f} MB "
-          f"({', '.join(counts['state_buffers'])}); least traffic per step {counts['traffic_bytes'] / 1e6:.1f} MB")
+    print(
+        f"paper configuration: P = {P} patches, N = {N} inputs, M = {M} atoms; "
+        f"CPU capability {torch.backends.cpu.get_cpu_capability()}"
+    )
+    print(
+        f"per-pair state: {len(counts['state_buffers'])} buffers, {counts['state_bytes'] / 1e6:.1f} MB "
+        f"({', '.join(counts['state_buffers'])}); least traffic per step {counts['traffic_bytes'] / 1e6:.1f} MB"
+    )
     for name, (f, _) in counts["flops"].items():
         print(f"  {name}: {f / 1e6:.1f} MFLOP")
     print(f"dense FLOPs per step: {counts['total_flops'] / 1e6:.0f} MFLOP")
@@ -132,28 +147,38 @@ def main(argv=None) -> dict:
         load_before = load_average()
         row = {
             "threads": threads,
-            "bandwidth_big_GBps": bandwidth(args.big_mb * 2 ** 20, 1, args.repeats // 4 or 1),
+            "bandwidth_big_GBps": bandwidth(args.big_mb * 2**20, 1, args.repeats // 4 or 1),
             "bandwidth_state_GBps": bandwidth(counts["state_bytes"], len(counts["state_buffers"]), args.repeats),
-            "gemm_GFLOPs": {"PN_NM": gemm_rate(P, N, M, args.repeats), "PM_MN": gemm_rate(P, M, N, args.repeats),
-                            "NP_PM": gemm_rate(N, P, M, args.repeats)},
+            "gemm_GFLOPs": {
+                "PN_NM": gemm_rate(P, N, M, args.repeats),
+                "PM_MN": gemm_rate(P, M, N, args.repeats),
+                "NP_PM": gemm_rate(N, P, M, args.repeats),
+            },
         }
         row["load_before"], row["load_after"] = load_before, load_average()
         t_mem = counts["traffic_bytes"] / (row["bandwidth_state_GBps"] * 1e9)
         t_flop = sum(f / (row["gemm_GFLOPs"][shape] * 1e9) for f, shape in counts["flops"].values())
-        row.update(t_memory_ms=1e3 * t_mem, t_flops_ms=1e3 * t_flop,
-                   dense_limit_steps_per_s=1.0 / max(t_mem, t_flop),
-                   spike_driven_limit_steps_per_s=1.0 / t_mem)
+        row.update(
+            t_memory_ms=1e3 * t_mem,
+            t_flops_ms=1e3 * t_flop,
+            dense_limit_steps_per_s=1.0 / max(t_mem, t_flop),
+            spike_driven_limit_steps_per_s=1.0 / t_mem,
+        )
         rows.append(row)
         g = row["gemm_GFLOPs"]
-        print(f"{threads} thread(s), load {load_before:.2f}->{row['load_after']:.2f}: bandwidth "
-              f"{row['bandwidth_big_GBps']:.1f} GB/s ({args.big_mb} MB), {row['bandwidth_state_GBps']:.1f} GB/s "
-              f"(state-sized); GEMM {g['PN_NM']:.0f} / {g['PM_MN']:.0f} / {g['NP_PM']:.0f} GFLOP/s "
-              f"([P,N]x[N,M] / [P,M]x[M,N] / [N,P]x[P,M])")
+        print(
+            f"{threads} thread(s), load {load_before:.2f}->{row['load_after']:.2f}: bandwidth "
+            f"{row['bandwidth_big_GBps']:.1f} GB/s ({args.big_mb} MB), {row['bandwidth_state_GBps']:.1f} GB/s "
+            f"(state-sized); GEMM {g['PN_NM']:.0f} / {g['PM_MN']:.0f} / {g['NP_PM']:.0f} GFLOP/s "
+            f"([P,N]x[N,M] / [P,M]x[M,N] / [N,P]x[P,M])"
+        )
         d, s_ = row["dense_limit_steps_per_s"], row["spike_driven_limit_steps_per_s"]
-        print(f"   least time per step: state traffic {row['t_memory_ms']:.2f} ms, dense FLOPs {row['t_flops_ms']:.2f} ms "
-              f"-> dense products: at most {d:.0f} steps/s ({d / REAL_TIME_STEPS_PER_S:.2f}x real time); "
-              f"products following the spikes (traffic-bound): at most {s_:.0f} steps/s "
-              f"({s_ / REAL_TIME_STEPS_PER_S:.2f}x)")
+        print(
+            f"   least time per step: state traffic {row['t_memory_ms']:.2f} ms, dense FLOPs {row['t_flops_ms']:.2f} ms "
+            f"-> dense products: at most {d:.0f} steps/s ({d / REAL_TIME_STEPS_PER_S:.2f}x real time); "
+            f"products following the spikes (traffic-bound): at most {s_:.0f} steps/s "
+            f"({s_ / REAL_TIME_STEPS_PER_S:.2f}x)"
+        )
     result = {"counts": {k: v for k, v in counts.items()}, "rows": rows}
     if args.json:
         from snn_cl._atomic import atomic_path

@@ -25,6 +25,7 @@ real input see ``benchmarks/bench_learner.py``.
     python benchmarks/bench_network.py --densities 0.01 0.03 0.05 --steps 200
     python benchmarks/bench_network.py --device cuda
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,8 +37,18 @@ import time
 MODES = ("inference", "error-layer", "learning", "learning+td")
 
 
-def _run(mode: str, density: float, steps: int, warmup: int, device: str, threads: int | None, seed: int,
-         fused: bool, sparse: bool, queue):
+def _run(
+    mode: str,
+    density: float,
+    steps: int,
+    warmup: int,
+    device: str,
+    threads: int | None,
+    seed: int,
+    fused: bool,
+    sparse: bool,
+    queue,
+):
     import torch
 
     from snn_cl.nn import TDFeedbackSynapse, conv_dlbp
@@ -76,11 +87,21 @@ def _run(mode: str, density: float, steps: int, warmup: int, device: str, thread
         peak_mb = torch.cuda.max_memory_allocated() / 2**20
     else:
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    queue.put(dict(mode=mode, density=density, device=device, threads=torch.get_num_threads(),
-                   steps_per_s=steps / wall, realtime_factor=steps * net.dt / wall,
-                   events_per_s=events / wall, peak_mb=peak_mb, state_mb=state_mb,
-                   baseline_mb=baseline_mb,
-                   coding_spike_fraction=float(net.coding_spikes.abs().mean())))
+    queue.put(
+        dict(
+            mode=mode,
+            density=density,
+            device=device,
+            threads=torch.get_num_threads(),
+            steps_per_s=steps / wall,
+            realtime_factor=steps * net.dt / wall,
+            events_per_s=events / wall,
+            peak_mb=peak_mb,
+            state_mb=state_mb,
+            baseline_mb=baseline_mb,
+            coding_spike_fraction=float(net.coding_spikes.abs().mean()),
+        )
+    )
 
 
 def main(argv=None):
@@ -99,24 +120,43 @@ def main(argv=None):
 
     ctx = mp.get_context("spawn")  # a fresh process per configuration: its peak RSS is its own
     results = []
-    print(f"{'mode':<12} {'density':>7} {'steps/s':>9} {'RTF':>6} {'Mev/s':>7} {'peak MB':>8} {'import MB':>9} "
-          f"{'state MB':>8} {'coding':>7}")
+    print(
+        f"{'mode':<12} {'density':>7} {'steps/s':>9} {'RTF':>6} {'Mev/s':>7} {'peak MB':>8} {'import MB':>9} "
+        f"{'state MB':>8} {'coding':>7}"
+    )
     for density in args.densities:
         for mode in args.modes:
             q = ctx.Queue()
-            p = ctx.Process(target=_run, args=(mode, density, args.steps, args.warmup, args.device, args.threads,
-                                               args.seed, not args.eager, args.sparse, q))
+            p = ctx.Process(
+                target=_run,
+                args=(
+                    mode,
+                    density,
+                    args.steps,
+                    args.warmup,
+                    args.device,
+                    args.threads,
+                    args.seed,
+                    not args.eager,
+                    args.sparse,
+                    q,
+                ),
+            )
             p.start()
             r = q.get()
             p.join()
             results.append(r)
-            print(f"{mode:<12} {density:>7.3f} {r['steps_per_s']:>9.1f} {r['realtime_factor']:>6.2f} "
-                  f"{r['events_per_s'] / 1e6:>7.2f} {r['peak_mb']:>8.0f} {r['baseline_mb']:>9.0f} "
-                  f"{r['state_mb']:>8.1f} {r['coding_spike_fraction']:>7.3f}",
-                  flush=True)
-    print(f"device={args.device} threads={results[0]['threads']} fused={not args.eager} sparse={args.sparse}; "
-          "real time = 200 steps/s (dt = 5 ms); "
-          "RTF = simulated s / wall s")
+            print(
+                f"{mode:<12} {density:>7.3f} {r['steps_per_s']:>9.1f} {r['realtime_factor']:>6.2f} "
+                f"{r['events_per_s'] / 1e6:>7.2f} {r['peak_mb']:>8.0f} {r['baseline_mb']:>9.0f} "
+                f"{r['state_mb']:>8.1f} {r['coding_spike_fraction']:>7.3f}",
+                flush=True,
+            )
+    print(
+        f"device={args.device} threads={results[0]['threads']} fused={not args.eager} sparse={args.sparse}; "
+        "real time = 200 steps/s (dt = 5 ms); "
+        "RTF = simulated s / wall s"
+    )
     if args.json:
         import os
         import tempfile

@@ -9,6 +9,7 @@ event-count maps side by side, per-pixel count scatter, and the event rate over 
 
 writes ``emulator_realism.png`` and ``emulator_realism.json`` (the numbers in the figure).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,16 +53,27 @@ def main(argv=None) -> int:
         report = comparison.evaluate(params)
         emulated = comparison.emulate(params)
         emap = _pixel_counts(emulated, h, w).reshape(h, w)
-        figures[name] = {k: report[k] for k in ("n_real", "n_emulated", "count_ratio", "count_ratio_on",
-                                                "count_ratio_off", "correlation", "rate_correlation")}
+        figures[name] = {
+            k: report[k]
+            for k in (
+                "n_real",
+                "n_emulated",
+                "count_ratio",
+                "count_ratio_on",
+                "count_ratio_off",
+                "correlation",
+                "rate_correlation",
+            )
+        }
         axes[0, col].imshow(emap, cmap="magma", vmin=0, vmax=vmax * report["count_ratio"])
         axes[0, col].set_title(f"emulated, {name}\n{len(emulated):,} events, ratio {report['count_ratio']:.2f}")
         axes[1, col - 1].scatter(real_map.ravel(), emap.ravel(), s=2, alpha=0.3)
         axes[1, col - 1].set_xlabel("real events per pixel")
         axes[1, col - 1].set_ylabel("emulated events per pixel")
         axes[1, col - 1].set_title(f"{name}: per-pixel r = {report['correlation']:.3f}")
-        rate = np.bincount(np.clip((emulated["t"] - t0 - 1) // comparison.time_step_us, 0, rate_t.size - 1),
-                           minlength=rate_t.size)
+        rate = np.bincount(
+            np.clip((emulated["t"] - t0 - 1) // comparison.time_step_us, 0, rate_t.size - 1), minlength=rate_t.size
+        )
         axes[1, 2].plot(rate_t, rate, label=f"{name} (r = {report['rate_correlation']:.2f})")
     for ax in axes[0]:
         ax.axis("off")

@@ -6,6 +6,7 @@ committed results folder, one sub-folder per run, and collect it (``snn-cl colle
 A run already there (same source folder name and sweep) is replaced; runs of several sweeps get
 distinct names ``<sweep>-<job>``.
 """
+
 from __future__ import annotations
 
 import argparse

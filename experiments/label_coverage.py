@@ -8,6 +8,7 @@ under each rule and geometry.
     python experiments/label_coverage.py                       # the reported vtest-drone sequences
     python experiments/label_coverage.py --data vtest_drone_tune [--json out.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,9 +33,14 @@ def coverage(data: str = "vtest_drone") -> list[dict]:
         row = {"sequence": seq.name, "frames": len(inp.boxes), "boxes": n_boxes}
         for geometry in GEOMETRIES:
             for rule in LABEL_RULES:
-                missed = sum(int(boxes_without_cells(b, inp.input_size, int(cfg.model.kernel_size),
-                                                     int(cfg.model.stride), geometry, rule=rule).sum())
-                             for b in inp.boxes)
+                missed = sum(
+                    int(
+                        boxes_without_cells(
+                            b, inp.input_size, int(cfg.model.kernel_size), int(cfg.model.stride), geometry, rule=rule
+                        ).sum()
+                    )
+                    for b in inp.boxes
+                )
                 row[f"{geometry}/{rule}"] = {"without_cell": missed, "fraction": missed / max(n_boxes, 1)}
         rows.append(row)
     return rows

@@ -20,6 +20,7 @@ Examples::
 opt-in kernels only, ``--perturb-phi 1e-6`` starts from a Phi perturbed at the rounding scale (the
 spread of runs that differ only by rounding; docs/decisions.md, "Opt-in spike-driven kernels").
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,13 +34,13 @@ import torch
 
 VARIANTS = {
     "paper": {},
-    "lambda_s0": {"lambda_s": 0.0},                     # no TD term: Phi learns by negative STDP only
-    "lambda_u0": {"lambda_u": 0.0, "lambda_s": 1.0},    # no unsupervised term (paper's gamma study setting)
-    "positive": {"unsupervised": "positive"},           # standard instead of negative STDP
-    "phi_frozen": {"freeze_phi": True},                 # readout only
-    "readout_label": {"readout_every": "label"},        # readout / v updated once per label frame
-    "td_mean": {"td_loss": "mean"},                     # v from the weighted-mean loss (the review's setting)
-    "bounded_decay": {"decay_mode": "bounded"},         # lambda_2 decay only above the init norms
+    "lambda_s0": {"lambda_s": 0.0},  # no TD term: Phi learns by negative STDP only
+    "lambda_u0": {"lambda_u": 0.0, "lambda_s": 1.0},  # no unsupervised term (paper's gamma study setting)
+    "positive": {"unsupervised": "positive"},  # standard instead of negative STDP
+    "phi_frozen": {"freeze_phi": True},  # readout only
+    "readout_label": {"readout_every": "label"},  # readout / v updated once per label frame
+    "td_mean": {"td_loss": "mean"},  # v from the weighted-mean loss (the review's setting)
+    "bounded_decay": {"decay_mode": "bounded"},  # lambda_2 decay only above the init norms
 }
 
 
@@ -75,9 +76,15 @@ def score(result, eps=5.0, min_samples=2) -> dict:
     ref_curve = pr_curve(list(result.density), result.boxes, eps=eps, min_samples=min_samples)
     a_in, a_out = inside_outside(result.attention, result.boxes)
     d_in, d_out = inside_outside(result.density, result.boxes)
-    return {"snn_peak_f1": peak_f1(snn_curve), "density_peak_f1": peak_f1(ref_curve),
-            "snn_inside": a_in, "snn_outside": a_out, "density_inside": d_in, "density_outside": d_out,
-            "curves": {"snn": snn_curve, "density": ref_curve}}
+    return {
+        "snn_peak_f1": peak_f1(snn_curve),
+        "density_peak_f1": peak_f1(ref_curve),
+        "snn_inside": a_in,
+        "snn_outside": a_out,
+        "density_inside": d_in,
+        "density_outside": d_out,
+        "curves": {"snn": snn_curve, "density": ref_curve},
+    }
 
 
 def load_pair(args, progress=True):
@@ -105,14 +112,25 @@ def main(argv=None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--max-steps", type=int, default=None)
-    parser.add_argument("--repeat", type=int, default=1, help="learn the learning sequence this many times back to back")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="learn the learning sequence this many times back to back"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    parser.add_argument("--opt-in", choices=("snn", "readout"), default=None,
-                        help="one part of the opt-in kernels only: the SNN's spike-driven kernels, or the direct "
-                             "readout (--set sparse_kernels=true sets both)")
-    parser.add_argument("--perturb-phi", type=float, default=0.0, metavar="REL",
-                        help="multiply Phi at initialisation by 1 + REL * N(0, 1) (drawn from seed 1000 + the "
-                             "learner's seed): how far runs that differ at the rounding scale part")
+    parser.add_argument(
+        "--opt-in",
+        choices=("snn", "readout"),
+        default=None,
+        help="one part of the opt-in kernels only: the SNN's spike-driven kernels, or the direct "
+        "readout (--set sparse_kernels=true sets both)",
+    )
+    parser.add_argument(
+        "--perturb-phi",
+        type=float,
+        default=0.0,
+        metavar="REL",
+        help="multiply Phi at initialisation by 1 + REL * N(0, 1) (drawn from seed 1000 + the "
+        "learner's seed): how far runs that differ at the rounding scale part",
+    )
     parser.add_argument("--out", type=Path, default=None, help="JSON results (and montage PNGs beside it)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -137,8 +155,9 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         summaries = []
         for _ in range(args.repeat):
-            summaries.append(learn_sequence(det, learn, label_source=source, max_steps=args.max_steps,
-                                            progress=not args.quiet))
+            summaries.append(
+                learn_sequence(det, learn, label_source=source, max_steps=args.max_steps, progress=not args.quiet)
+            )
         learned = det.checkpoint_state()
         res = test_sequence(det, test, label_source=source, max_steps=args.max_steps, progress=not args.quiet)
         figures = score(res)
@@ -155,35 +174,46 @@ def main(argv=None) -> int:
         losses = [x for sm in summaries for x in sm.history["loss"]]
         n = max(1, len(losses) // 10)
         row = {
-            "config": cfg, **figures,
+            "config": cfg,
+            **figures,
             "loss_first_10pct": float(np.mean(losses[:n])) if losses else None,
             "loss_last_10pct": float(np.mean(losses[-n:])) if losses else None,
-            "pruned_fraction": s.pruned_fraction, "psi_frozen_fraction": s.psi_frozen_fraction,
-            "td_spike_rate": s.td_spike_rate, "coding_rate": s.coding_rate,
-            "coding_rate_last_10pct": float(np.mean(s.history["coding"][-max(1, len(s.history["coding"]) // 10):])),
-            "phi_norm_start": summaries[0].phi_norm_start, "phi_norm_end": s.phi_norm_end,
+            "pruned_fraction": s.pruned_fraction,
+            "psi_frozen_fraction": s.psi_frozen_fraction,
+            "td_spike_rate": s.td_spike_rate,
+            "coding_rate": s.coding_rate,
+            "coding_rate_last_10pct": float(np.mean(s.history["coding"][-max(1, len(s.history["coding"]) // 10) :])),
+            "phi_norm_start": summaries[0].phi_norm_start,
+            "phi_norm_end": s.phi_norm_end,
             "learn_real_time_factor": float(np.mean([sm.real_time_factor for sm in summaries])),
-            "test_real_time_factor": res.real_time_factor, "wall_s": time.perf_counter() - t0,
+            "test_real_time_factor": res.real_time_factor,
+            "wall_s": time.perf_counter() - t0,
             "phi_norm_history": [float(x) for x in s.history.get("phi_norm", [])],
-            "coding_rate_per_second": [float(np.mean(s.history["coding"][i:i + 200]))
-                                       for i in range(0, len(s.history["coding"]), 200)],
-            "test_frames": len(res.boxes), "test_boxes": int(sum(len(b) for b in res.boxes)),
+            "coding_rate_per_second": [
+                float(np.mean(s.history["coding"][i : i + 200])) for i in range(0, len(s.history["coding"]), 200)
+            ],
+            "test_frames": len(res.boxes),
+            "test_boxes": int(sum(len(b) for b in res.boxes)),
         }
         results["variants"][name] = row
-        print(f"{name}: peak F1 SNN {row['snn_peak_f1']:.3f} vs density {row['density_peak_f1']:.3f}; attention in/out "
-              f"{row['snn_inside']:.3f}/{row['snn_outside']:.3f} (density {row['density_inside']:.3f}/"
-              f"{row['density_outside']:.3f}); adapting-scaler test F1 {row['snn_peak_f1_scaler_adapting']:.3f}; loss {row['loss_first_10pct']:.3f}->{row['loss_last_10pct']:.3f}; "
-              f"pruned {row['pruned_fraction']:.2f}; u rate {row['td_spike_rate']:.4f}; |Phi| "
-              f"{row['phi_norm_start']:.2f}->{row['phi_norm_end']:.2f}; coding {row['coding_rate']:.3f} "
-              f"(last 10% {row['coding_rate_last_10pct']:.3f}); learn RTF {row['learn_real_time_factor']:.2f}",
-              flush=True)
+        print(
+            f"{name}: peak F1 SNN {row['snn_peak_f1']:.3f} vs density {row['density_peak_f1']:.3f}; attention in/out "
+            f"{row['snn_inside']:.3f}/{row['snn_outside']:.3f} (density {row['density_inside']:.3f}/"
+            f"{row['density_outside']:.3f}); adapting-scaler test F1 {row['snn_peak_f1_scaler_adapting']:.3f}; loss {row['loss_first_10pct']:.3f}->{row['loss_last_10pct']:.3f}; "
+            f"pruned {row['pruned_fraction']:.2f}; u rate {row['td_spike_rate']:.4f}; |Phi| "
+            f"{row['phi_norm_start']:.2f}->{row['phi_norm_end']:.2f}; coding {row['coding_rate']:.3f} "
+            f"(last 10% {row['coding_rate_last_10pct']:.3f}); learn RTF {row['learn_real_time_factor']:.2f}",
+            flush=True,
+        )
         if args.out is not None:
             from snn_cl.eval.plots import attention_montage, plot_pr_curves
 
             args.out.parent.mkdir(parents=True, exist_ok=True)
             stem = args.out.with_suffix("")
             attention_montage(res.attention, res.boxes, Path(f"{stem}-{name}-montage.png"), events=res.event_frames)
-            plot_pr_curves(curves, Path(f"{stem}-{name}-pr.png"), title=f"{name}: learn {args.learn} -> test {args.test}")
+            plot_pr_curves(
+                curves, Path(f"{stem}-{name}-pr.png"), title=f"{name}: learn {args.learn} -> test {args.test}"
+            )
             args.out.write_text(json.dumps(results, indent=1, default=float))
     return 0
 

@@ -28,6 +28,7 @@ Command line (one OpenCV thread and one torch thread, so that the times compare)
 prints a Markdown table (docs/labels.md, "Oracle quality"): oracle, tiling, view, recall,
 precision, the counts behind them, boxes per frame and ms per frame.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -77,8 +78,9 @@ def load_reference(path=REFERENCE_PATH) -> list[ReferenceFrame]:
         centres = np.asarray(entry.get("centres", []), dtype=np.float64).reshape(-1, 2)
         outside = (centres[:, 0] < 0) | (centres[:, 0] >= width) | (centres[:, 1] < 0) | (centres[:, 1] >= height)
         if outside.any():
-            raise ValueError(f"{path}: frame {index} has centres outside the {width}x{height} frame: "
-                             f"{centres[outside].tolist()}")
+            raise ValueError(
+                f"{path}: frame {index} has centres outside the {width}x{height} frame: {centres[outside].tolist()}"
+            )
         out.append(ReferenceFrame(index, centres))
     indices = [r.frame for r in out]
     if len(set(indices)) != len(indices):
@@ -134,12 +136,18 @@ def drone_crop_windows(frame_range, seed: int, params: VtestDroneParams | None =
     frame_period_us = int(round(1e6 / fps))
     frame_times_s = np.arange(stop - start, dtype=np.int64) * frame_period_us * 1e-6
     trajectory = smooth_crop_trajectory(
-        float(frame_times_s[-1]), SOURCE_SIZE, (sensor.width, sensor.height), pan_speed_px_s=params.pan_speed_px_s,
-        zoom_range=params.zoom_range, speed_modulation=params.speed_modulation, seed=seed,
+        float(frame_times_s[-1]),
+        SOURCE_SIZE,
+        (sensor.width, sensor.height),
+        pan_speed_px_s=params.pan_speed_px_s,
+        zoom_range=params.zoom_range,
+        speed_modulation=params.speed_modulation,
+        seed=seed,
     )
     windows = trajectory.window_at(frame_times_s)
-    rgb_size = tuple(params.rgb_size) if params.rgb_size is not None else _mean_window_size(
-        trajectory, frame_times_s, sensor)
+    rgb_size = (
+        tuple(params.rgb_size) if params.rgb_size is not None else _mean_window_size(trajectory, frame_times_s, sensor)
+    )
     return windows, rgb_size
 
 
@@ -210,10 +218,15 @@ def score_boxes(boxes, centres) -> Counts:
     if boxes.ndim != 2 or boxes.shape[1] < 4:
         raise ValueError(f"score_boxes: boxes must be [k, 4] or [k, 5] (x1, y1, x2, y2[, score]), got {boxes.shape}")
     x, y = centres[None, :, 0], centres[None, :, 1]
-    inside = ((boxes[:, 0:1] <= x) & (x <= boxes[:, 2:3]) & (boxes[:, 1:2] <= y) & (y <= boxes[:, 3:4]))  # [k, n]
+    inside = (boxes[:, 0:1] <= x) & (x <= boxes[:, 2:3]) & (boxes[:, 1:2] <= y) & (y <= boxes[:, 3:4])  # [k, n]
     held = inside.sum(axis=1)
-    return Counts(centres=len(centres), found=int(inside.any(axis=0).sum()), boxes=len(boxes),
-                  hits=int((held >= 1).sum()), merged=int((held >= 2).sum()))
+    return Counts(
+        centres=len(centres),
+        found=int(inside.any(axis=0).sum()),
+        boxes=len(boxes),
+        hits=int((held >= 1).sum()),
+        merged=int((held >= 2).sum()),
+    )
 
 
 # ------------------------------------------------------------------------------ evaluation
@@ -282,24 +295,36 @@ def _fmt(value: float) -> str:
 
 
 def markdown_table(rows: list[dict]) -> str:
-    lines = ["| oracle | tiling | view | recall | precision | found / centres | hits / boxes | merged | "
-             "boxes per frame | ms per frame |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| oracle | tiling | view | recall | precision | found / centres | hits / boxes | merged | "
+        "boxes per frame | ms per frame |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for row in rows:
         c = row["score"].counts
-        lines.append(f"| {row['oracle']} | {row['tiling']} | {row['view']} | {_fmt(c.recall)} | {_fmt(c.precision)} | "
-                     f"{c.found} / {c.centres} | {c.hits} / {c.boxes} | {c.merged} | "
-                     f"{row['score'].boxes_per_frame:.1f} | {row['score'].ms_per_frame:.0f} |")
+        lines.append(
+            f"| {row['oracle']} | {row['tiling']} | {row['view']} | {_fmt(c.recall)} | {_fmt(c.precision)} | "
+            f"{c.found} / {c.centres} | {c.hits} / {c.boxes} | {c.merged} | "
+            f"{row['score'].boxes_per_frame:.1f} | {row['score'].ms_per_frame:.0f} |"
+        )
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--oracles", nargs="+", default=["yolov3-tiny", "ssdlite", "hog"],
-                        help="names for snn_cl.labels.registry.make_oracle")
-    parser.add_argument("--tilings", nargs="+", type=parse_tiling, default=[None, (2, 2), (3, 3)],
-                        help="'none' or COLUMNSxROWS (TiledOracle's other defaults: overlap 0.25, with the "
-                             "full frame)")
+    parser.add_argument(
+        "--oracles",
+        nargs="+",
+        default=["yolov3-tiny", "ssdlite", "hog"],
+        help="names for snn_cl.labels.registry.make_oracle",
+    )
+    parser.add_argument(
+        "--tilings",
+        nargs="+",
+        type=parse_tiling,
+        default=[None, (2, 2), (3, 3)],
+        help="'none' or COLUMNSxROWS (TiledOracle's other defaults: overlap 0.25, with the full frame)",
+    )
     parser.add_argument("--reference", type=Path, default=REFERENCE_PATH)
     parser.add_argument("--json", type=Path, default=None, help="also write the counts to this JSON file")
     args = parser.parse_args(argv)
@@ -325,17 +350,31 @@ def main(argv=None) -> int:
             for view, score in score_oracle(oracle, views).items():
                 label = "none" if tiling is None else f"{tiling[0]}x{tiling[1]}"
                 rows.append({"oracle": name, "tiling": label, "view": view, "score": score})
-                print(f"{name:12s} {label:5s} {view:5s} recall {_fmt(score.counts.recall)} precision "
-                      f"{_fmt(score.counts.precision)} {score.boxes_per_frame:.1f} boxes/frame "
-                      f"{score.ms_per_frame:.0f} ms/frame", file=sys.stderr, flush=True)
-    print(f"Reference: {sum(len(c) for _, _, c in views['full'])} people in {len(reference)} frames "
-          f"({', '.join(str(r.frame) for r in reference)}); {sum(len(c) for _, _, c in views['crop'])} of them "
-          "inside the vtest-drone crops.\n")
+                print(
+                    f"{name:12s} {label:5s} {view:5s} recall {_fmt(score.counts.recall)} precision "
+                    f"{_fmt(score.counts.precision)} {score.boxes_per_frame:.1f} boxes/frame "
+                    f"{score.ms_per_frame:.0f} ms/frame",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    print(
+        f"Reference: {sum(len(c) for _, _, c in views['full'])} people in {len(reference)} frames "
+        f"({', '.join(str(r.frame) for r in reference)}); {sum(len(c) for _, _, c in views['crop'])} of them "
+        "inside the vtest-drone crops.\n"
+    )
     print(markdown_table(rows))
     if args.json is not None:
-        document = [{"oracle": r["oracle"], "tiling": r["tiling"], "view": r["view"],
-                     **dict(zip(("centres", "found", "boxes", "hits", "merged"), r["score"].counts.as_tuple())),
-                     "frames": r["score"].frames, "seconds": r["score"].seconds} for r in rows]
+        document = [
+            {
+                "oracle": r["oracle"],
+                "tiling": r["tiling"],
+                "view": r["view"],
+                **dict(zip(("centres", "found", "boxes", "hits", "merged"), r["score"].counts.as_tuple())),
+                "frames": r["score"].frames,
+                "seconds": r["score"].seconds,
+            }
+            for r in rows
+        ]
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(document, indent=1) + "\n")
     return 0

@@ -20,6 +20,7 @@ run, its own learning sequence included: is a weak fold the learner's or the tes
 
     python experiments/protocol_diagnostics.py outputs/2026-12-16/15-59-03 [--cross] [--out D.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,8 +42,12 @@ def _inside_mask(shape, boxes_per_frame) -> np.ndarray:
 
 def _peak(curve) -> dict:
     k = curve.peak_index
-    return {"peak_f1": round(float(curve.f1[k]), 3), "threshold": round(float(curve.thresholds[k]), 3),
-            "precision": round(float(curve.precision[k]), 3), "recall": round(float(curve.recall[k]), 3)}
+    return {
+        "peak_f1": round(float(curve.f1[k]), 3),
+        "threshold": round(float(curve.thresholds[k]), 3),
+        "precision": round(float(curve.precision[k]), 3),
+        "recall": round(float(curve.recall[k]), 3),
+    }
 
 
 def _missed_boxes(attention, boxes_per_frame, threshold, eps, min_samples) -> dict:
@@ -69,9 +74,13 @@ def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
     from snn_cl.labels.maps import attention_to_input, label_map
 
     ev, model = config["eval"], config["model"]
-    kw = dict(eps=float(ev["eps"]), min_samples=int(ev["min_samples"]),
-              thresholds=np.linspace(0.0, 1.0, int(ev["n_thresholds"])), match_method=str(ev["match_method"]),
-              assignment=str(ev["assignment"]))
+    kw = dict(
+        eps=float(ev["eps"]),
+        min_samples=int(ev["min_samples"]),
+        thresholds=np.linspace(0.0, 1.0, int(ev["n_thresholds"])),
+        match_method=str(ev["match_method"]),
+        assignment=str(ev["assignment"]),
+    )
     data = np.load(run / f"seed{seed}" / f"fold{fold}" / "test.npz", allow_pickle=True)
     boxes = np.split(data["boxes"], np.cumsum(data["box_counts"])[:-1])
     att, den = data["attention"], data["density"]
@@ -90,9 +99,12 @@ def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
     labels = torch.stack([label_map(b, (H, W), l, d, geometry=geometry, rule=rule) for b in boxes])
     maps["label_grid"] = attention_to_input(labels[:, None], (H, W), l, d, geometry=geometry)[:, 0].numpy()
     inside = _inside_mask(att.shape, boxes)
-    row = {"test_frames": len(boxes), "boxes": int(data["box_counts"].sum()),
-           "boxes_per_frame": round(float(data["box_counts"].mean()), 2),
-           "box_area_fraction": round(float(inside.mean()), 4)}
+    row = {
+        "test_frames": len(boxes),
+        "boxes": int(data["box_counts"].sum()),
+        "boxes_per_frame": round(float(data["box_counts"].mean()), 2),
+        "box_area_fraction": round(float(inside.mean()), 4),
+    }
     for name, m in maps.items():
         row[name] = _peak(pr_curve(list(m), boxes, **kw))
         row[name]["inside"] = round(float(m[inside].mean()), 3)
@@ -124,11 +136,18 @@ def cross_matrix(run: Path, config: dict, seed: int = 0) -> list[dict]:
         for key, seq in sequences.items():
             r = test_sequence(det, seq, downsample=f, dt_us=int(cfg.data.dt_us), progress=False)
             inside = _inside_mask(r.attention.shape, r.boxes)
-            rows.append({"seed": seed, "fold": i, "learned_on": int(learn), "tested_on": int(key),
-                         "snn_peak_f1": round(peak_f1(pr_curve(list(r.attention), r.boxes)), 3),
-                         "density_peak_f1": round(peak_f1(pr_curve(list(r.density), r.boxes)), 3),
-                         "snn_inside": round(float(r.attention[inside].mean()), 3),
-                         "snn_outside": round(float(r.attention[~inside].mean()), 3)})
+            rows.append(
+                {
+                    "seed": seed,
+                    "fold": i,
+                    "learned_on": int(learn),
+                    "tested_on": int(key),
+                    "snn_peak_f1": round(peak_f1(pr_curve(list(r.attention), r.boxes)), 3),
+                    "density_peak_f1": round(peak_f1(pr_curve(list(r.density), r.boxes)), 3),
+                    "snn_inside": round(float(r.attention[inside].mean()), 3),
+                    "snn_outside": round(float(r.attention[~inside].mean()), 3),
+                }
+            )
             print(json.dumps(rows[-1]), flush=True)
     return rows
 

@@ -9,6 +9,7 @@ interval): refined - raw and refined - reference.  The raw SNN is always printed
 
     python experiments/rescore.py RUN [RUN ...] --refine events [--json out.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,12 +34,22 @@ def rescore(run: Path, refine: str) -> list[dict]:
         for i in range(len(cfg["data"]["folds"])):
             result = load_test(run / f"seed{seed}" / f"fold{i}" / "test.npz")
             curves.append(pr_curve(list(refine_maps(result.attention, result.density, refine)), result.boxes, **kw))
-        rows.append({"run": str(run), "seed": seed, "refined": peak_f1(average_curves(curves)),
-                     "refined_per_fold": [peak_f1(c) for c in curves], "raw": seed_row["snn_peak_f1"],
-                     "density": seed_row["density_peak_f1"]})
-        print(f"{run} seed {seed}: refine={refine} {rows[-1]['refined']:.3f} "
-              f"({' / '.join(f'{f:.3f}' for f in rows[-1]['refined_per_fold'])}), raw SNN {rows[-1]['raw']:.3f}, "
-              f"reference {rows[-1]['density']:.3f}", flush=True)
+        rows.append(
+            {
+                "run": str(run),
+                "seed": seed,
+                "refined": peak_f1(average_curves(curves)),
+                "refined_per_fold": [peak_f1(c) for c in curves],
+                "raw": seed_row["snn_peak_f1"],
+                "density": seed_row["density_peak_f1"],
+            }
+        )
+        print(
+            f"{run} seed {seed}: refine={refine} {rows[-1]['refined']:.3f} "
+            f"({' / '.join(f'{f:.3f}' for f in rows[-1]['refined_per_fold'])}), raw SNN {rows[-1]['raw']:.3f}, "
+            f"reference {rows[-1]['density']:.3f}",
+            flush=True,
+        )
     return rows
 
 
@@ -68,8 +79,12 @@ def main(argv=None) -> int:
         from snn_cl._atomic import atomic_path
 
         with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps({"refine": args.refine, "rows": rows, "refined_minus_raw": vs_raw,
-                                       "refined_minus_density": vs_ref}, indent=1))
+            tmp.write_text(
+                json.dumps(
+                    {"refine": args.refine, "rows": rows, "refined_minus_raw": vs_raw, "refined_minus_density": vs_ref},
+                    indent=1,
+                )
+            )
     return 0
 
 

@@ -11,6 +11,7 @@ the run's own, with the paired difference over seeds (mean and 95 % Student-t in
 Only learner fields that act at test time may be set (``scaler_adapts_in_eval``); anything else
 would need the learning run again.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,14 +58,26 @@ def retest(run: Path, overrides: dict) -> list[dict]:
             det = ContinualDetector(config, **overrides)
             state = torch.load(run / f"seed{seed}" / f"fold{i}" / "checkpoint.pt", weights_only=False)["detector"]
             det.load_checkpoint_state(state)
-            result = test_sequence(det, sequences[test_key], downsample=int(cfg.data.downsample),
-                                   dt_us=int(cfg.data.dt_us), label_source=str(cfg.eval.label_source),
-                                   progress=False, max_steps=cfg.max_steps)
+            result = test_sequence(
+                det,
+                sequences[test_key],
+                downsample=int(cfg.data.downsample),
+                dt_us=int(cfg.data.dt_us),
+                label_source=str(cfg.eval.label_source),
+                progress=False,
+                max_steps=cfg.max_steps,
+            )
             curves.append(pr_curve(list(result.attention), result.boxes, **settings.pr_kwargs()))
-        rows.append({"run": str(run), "seed": seed, "stored": seed_row["snn_peak_f1"],
-                     "retested": peak_f1(average_curves(curves)),
-                     "retested_per_fold": [peak_f1(c) for c in curves],
-                     "stored_per_fold": seed_row["snn_peak_f1_per_fold"]})
+        rows.append(
+            {
+                "run": str(run),
+                "seed": seed,
+                "stored": seed_row["snn_peak_f1"],
+                "retested": peak_f1(average_curves(curves)),
+                "retested_per_fold": [peak_f1(c) for c in curves],
+                "stored_per_fold": seed_row["snn_peak_f1_per_fold"],
+            }
+        )
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -84,8 +97,7 @@ def main(argv=None) -> int:
     diff = paired_difference([r["retested"] for r in rows], [r["stored"] for r in rows])
     print(f"re-tested with {overrides} minus as run, over {diff.n} seeds: {diff.text()}")
     if args.json:
-        args.json.write_text(json.dumps({"overrides": overrides, "rows": rows, "difference": diff.as_dict()},
-                                        indent=1))
+        args.json.write_text(json.dumps({"overrides": overrides, "rows": rows, "difference": diff.as_dict()}, indent=1))
     return 0
 
 

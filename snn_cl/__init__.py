@@ -32,6 +32,7 @@ holds the code to this order:
 ``eval`` imports neither ``labels`` nor ``nn``, and ``pipeline`` nothing of ``learn``: the order
 between them is a convention that keeps the list total, not a dependency.
 """
+
 from __future__ import annotations
 
 

@@ -3,6 +3,7 @@
 The sibling is created by the writer itself, so it gets the umask's usual permissions; ``tempfile``'s
 mkstemp / mkdtemp would make it private (0600 / 0700) and every caller would have to fix that up.
 """
+
 from __future__ import annotations
 
 import os

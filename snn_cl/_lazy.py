@@ -1,4 +1,5 @@
 """Lazy public names for the subpackages: ``import snn_cl.data`` stays cheap, names load on first use."""
+
 from __future__ import annotations
 
 import importlib

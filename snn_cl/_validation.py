@@ -7,6 +7,7 @@ says what was expected.  The main job (:mod:`snn_cl.app`) checks its config keys
 constraint objects before any work, naming the key instead of the field, so no value the library
 would refuse gets past the app.  The core code behind the boundary stays free of defensive checks.
 """
+
 from __future__ import annotations
 
 import math

@@ -13,6 +13,7 @@ refuses a key they do not have while it composes the config; every value is then
 work against one constraint table read off those dataclasses (the library's own for the learner and
 the scorer); a bad one ends the app with one line naming its key (exit status 2).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -21,9 +22,15 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from snn_cl._validation import check_value
-from snn_cl.config import (APP_CONSTRAINTS, LEARNER_KEYS, build_baseline_config, build_eval_settings,
-                           build_learner_config, unknown_key_message,
-                           unknown_keys)
+from snn_cl.config import (
+    APP_CONSTRAINTS,
+    LEARNER_KEYS,
+    build_baseline_config,
+    build_eval_settings,
+    build_learner_config,
+    unknown_key_message,
+    unknown_keys,
+)
 from snn_cl.eval.stats import interval_text
 from snn_cl.events.types import SensorSize
 from snn_cl.learn.protocol import seed_list
@@ -60,11 +67,14 @@ def learner_config(cfg: DictConfig, input_size: tuple[int, int], seed: int = 0):
     kernel_key = next(key for key, name in LEARNER_KEYS.items() if name == "kernel_size")
     kernel_size = OmegaConf.select(cfg, kernel_key)
     if kernel_size > min(height, width):
-        raise ConfigError(f"config key {kernel_key}: expected at most the input's smaller side "
-                          f"({height}x{width} after data.downsample), got {kernel_size}")
+        raise ConfigError(
+            f"config key {kernel_key}: expected at most the input's smaller side "
+            f"({height}x{width} after data.downsample), got {kernel_size}"
+        )
     try:
-        return build_learner_config(cfg.model, cfg.learner, height=height, width=width,
-                                    dt=int(cfg.data.dt_us) / 1e6, seed=seed)
+        return build_learner_config(
+            cfg.model, cfg.learner, height=height, width=width, dt=int(cfg.data.dt_us) / 1e6, seed=seed
+        )
     except ValueError as exc:  # every single value was checked by its key: this is a bug, not a typo
         raise ConfigError(f"config: {exc}") from None
 
@@ -94,17 +104,22 @@ def check_config(cfg: DictConfig) -> None:
     if not sequences:
         raise ConfigError("config key data.sequences: expected at least one sequence")
     for i, fold in enumerate(data.folds):
-        if len(fold) != 2 or any(isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(sequences)
-                                 for k in fold):
-            raise ConfigError(f"config key data.folds[{i}]: expected [learn, test] indices into data.sequences "
-                              f"(0..{len(sequences) - 1}), got {list(fold)!r}")
+        if len(fold) != 2 or any(
+            isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(sequences) for k in fold
+        ):
+            raise ConfigError(
+                f"config key data.folds[{i}]: expected [learn, test] indices into data.sequences "
+                f"(0..{len(sequences) - 1}), got {list(fold)!r}"
+            )
     if data.kind == "vtest_drone":
         if any(s not in (0, 1, 2) for s in sequences):
             raise ConfigError(f"config key data.sequences: vtest-drone has sequences 0, 1, 2, got {sequences!r}")
         trajectories = data.get("trajectory_seeds")
         if trajectories is not None and len(trajectories) != len(sequences):
-            raise ConfigError(f"config key data.trajectory_seeds: expected one seed per entry of data.sequences "
-                              f"({len(sequences)}), got {list(trajectories)!r}")
+            raise ConfigError(
+                f"config key data.trajectory_seeds: expected one seed per entry of data.sequences "
+                f"({len(sequences)}), got {list(trajectories)!r}"
+            )
     size = _input_size(data)
     if size is not None:
         learner_config(cfg, size)
@@ -134,8 +149,9 @@ def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
     (:func:`snn_cl.pipeline.prepare_sequences`); ``prepare_workers: 1`` keeps the lazy loaders."""
     from snn_cl.pipeline import prepare_sequences as pipeline_prepare
 
-    return pipeline_prepare(_plain(cfg.data), _plain(cfg.oracle), loaders, int(cfg.prepare_workers),
-                            progress=bool(cfg.progress))
+    return pipeline_prepare(
+        _plain(cfg.data), _plain(cfg.oracle), loaders, int(cfg.prepare_workers), progress=bool(cfg.progress)
+    )
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
@@ -163,12 +179,23 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     learner = learner_config(cfg, size)
     settings = build_eval_settings(cfg.eval)
     return run_protocol(
-        loaders, [tuple(f) for f in cfg.data.folds], lambda seed: ContinualDetector(replace(learner, seed=seed)),
-        out_dir, seeds=seed_list(cfg.seeds), settings=settings, downsample=int(cfg.data.downsample),
-        dt_us=int(cfg.data.dt_us), label_source=str(cfg.eval.label_source), progress=bool(cfg.progress),
-        tensorboard=bool(cfg.tensorboard), checkpoint_every=int(cfg.checkpoint_every), max_steps=cfg.max_steps,
-        log_every=int(cfg.log_every), image_every=int(cfg.image_every),
-        config=OmegaConf.to_container(cfg, resolve=True), baseline=build_baseline_config(cfg.get("baseline")),
+        loaders,
+        [tuple(f) for f in cfg.data.folds],
+        lambda seed: ContinualDetector(replace(learner, seed=seed)),
+        out_dir,
+        seeds=seed_list(cfg.seeds),
+        settings=settings,
+        downsample=int(cfg.data.downsample),
+        dt_us=int(cfg.data.dt_us),
+        label_source=str(cfg.eval.label_source),
+        progress=bool(cfg.progress),
+        tensorboard=bool(cfg.tensorboard),
+        checkpoint_every=int(cfg.checkpoint_every),
+        max_steps=cfg.max_steps,
+        log_every=int(cfg.log_every),
+        image_every=int(cfg.image_every),
+        config=OmegaConf.to_container(cfg, resolve=True),
+        baseline=build_baseline_config(cfg.get("baseline")),
     )
 
 
@@ -180,12 +207,16 @@ def summary_lines(metrics: dict) -> list[str]:
     name = {"snn": "SNN", "cnn_rgb": "CNN-RGB", "cnn_dvs": "CNN-DVS"}.get(metrics.get("detector", "snn"), "SNN")
     lines = [f"peak F1, {over}:"]
     for i, row in enumerate(metrics["folds"]):
-        lines.append(f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: {name} "
-                     f"{interval_text(row['snn'])}, event-density reference {interval_text(row['density'])}")
+        lines.append(
+            f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: {name} "
+            f"{interval_text(row['snn'])}, event-density reference {interval_text(row['density'])}"
+        )
     summary = metrics["summary"]
-    lines.append(f"averaged PR curve: {name} {interval_text(summary['snn'])}, event-density reference "
-                 f"{interval_text(summary['density'])}, {name} - reference (paired) "
-                 f"{interval_text(summary['difference'])}")
+    lines.append(
+        f"averaged PR curve: {name} {interval_text(summary['snn'])}, event-density reference "
+        f"{interval_text(summary['density'])}, {name} - reference (paired) "
+        f"{interval_text(summary['difference'])}"
+    )
     lines.append(f"PR plot: {metrics['plots']['pr']}")
     montages = metrics["plots"]["montages"]
     lines.extend(f"montage: {m}" for m in montages[:3])

@@ -9,6 +9,7 @@ each has its own check, so which one a caller holds is never a guess:
 * **plain** ``[k, 4]`` ``(x1, y1, x2, y2)``: what the scorer matches against
   (:func:`check_plain_boxes`, which also takes a scored array and drops its score column).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -49,8 +50,7 @@ def check_plain_boxes(boxes, what: str = "boxes") -> np.ndarray:
     if b.size == 0:
         return np.zeros((0, 4))
     if b.ndim == 1 and b.shape[0] in (4, 5):
-        raise ValueError(f"{what} must be [k, 4] (x1, y1, x2, y2), got one box of shape {b.shape}; "
-                         f"wrap it in a list")
+        raise ValueError(f"{what} must be [k, 4] (x1, y1, x2, y2), got one box of shape {b.shape}; wrap it in a list")
     if b.ndim != 2 or b.shape[1] not in (4, 5):
         raise ValueError(f"{what} must be [k, 4] (x1, y1, x2, y2) or [k, 5] (with a score), got shape {b.shape}")
     b = b[:, :4]

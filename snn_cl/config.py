@@ -37,6 +37,7 @@ Adding a key: add the field to its section here (for the learner, after adding i
 ``LearnerConfig`` and ``LEARNER_CONSTRAINTS``: ``name: Any = _learner("name")``; for the app's own
 values, ``_value(constraint)``), and its line, with a comment, to the group's YAML.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -55,11 +56,30 @@ from snn_cl.learn.detector import LEARNER_CONSTRAINTS, LearnerConfig
 from snn_cl.learn.protocol import seed_list
 from snn_cl.pipeline import DATA_KINDS
 
-__all__ = ["RunConfig", "DataSection", "VtestDroneData", "SyntheticData", "RecordingData", "OracleSection",
-           "ModelSection", "LIFSection", "PSCSection", "LearnerSection", "EvalSection", "BaselineSection", "DATA_SCHEMAS",
-           "APP_CONSTRAINTS", "LEARNER_KEYS", "EVAL_KEYS", "build_learner_config", "build_eval_settings",
-           "build_baseline_config",
-           "unknown_keys", "unknown_key_message", "store_schemas"]
+__all__ = [
+    "RunConfig",
+    "DataSection",
+    "VtestDroneData",
+    "SyntheticData",
+    "RecordingData",
+    "OracleSection",
+    "ModelSection",
+    "LIFSection",
+    "PSCSection",
+    "LearnerSection",
+    "EvalSection",
+    "BaselineSection",
+    "DATA_SCHEMAS",
+    "APP_CONSTRAINTS",
+    "LEARNER_KEYS",
+    "EVAL_KEYS",
+    "build_learner_config",
+    "build_eval_settings",
+    "build_baseline_config",
+    "unknown_keys",
+    "unknown_key_message",
+    "store_schemas",
+]
 
 
 def _learner(name: str):
@@ -252,7 +272,7 @@ def _leaves(cls, prefix: str = "") -> Iterator[tuple[str, dataclasses.Field]]:
     for f in fields(cls):
         kind = hints[f.name]
         if is_dataclass(kind):
-            for schema in (DATA_SCHEMAS.values() if kind is DataSection else (kind,)):
+            for schema in DATA_SCHEMAS.values() if kind is DataSection else (kind,):
                 yield from _leaves(schema, f"{prefix}{f.name}.")
         else:
             yield f"{prefix}{f.name}", f
@@ -314,17 +334,25 @@ def _section_values(node, schema, binding: str) -> dict:
     ``node`` (a composed section, a plain mapping such as a stored ``metrics.json`` config, or a
     dataclass); a key the node lacks takes the library's default."""
     node = OmegaConf.create(node) if not OmegaConf.is_config(node) else node
-    return {f.metadata[binding]: OmegaConf.select(node, key, default=f.default)
-            for key, f in _leaves(schema) if binding in f.metadata}
+    return {
+        f.metadata[binding]: OmegaConf.select(node, key, default=f.default)
+        for key, f in _leaves(schema)
+        if binding in f.metadata
+    }
 
 
 def build_learner_config(model, learner, *, height: int, width: int, dt: float, seed: int = 0) -> LearnerConfig:
     """The library's flat :class:`~snn_cl.learn.LearnerConfig` from the nested ``model`` and
     ``learner`` sections (each leaf sets the field its schema names), the input size, the step
     and the seed.  ``LearnerConfig`` checks every value (``ValueError`` naming the field)."""
-    return LearnerConfig(**_section_values(model, ModelSection, "learner_field"),
-                         **_section_values(learner, LearnerSection, "learner_field"),
-                         seed=int(seed), dt=float(dt), height=int(height), width=int(width))
+    return LearnerConfig(
+        **_section_values(model, ModelSection, "learner_field"),
+        **_section_values(learner, LearnerSection, "learner_field"),
+        seed=int(seed),
+        dt=float(dt),
+        height=int(height),
+        width=int(width),
+    )
 
 
 def build_eval_settings(eval_section) -> EvalSettings:
@@ -335,8 +363,7 @@ def build_eval_settings(eval_section) -> EvalSettings:
 def build_baseline_config(baseline_section) -> BaselineConfig | None:
     """The :class:`~snn_cl.baselines.BaselineConfig` of the ``baseline`` section, or None for the
     SNN (``cnn: false``, or a stored config from before the group existed)."""
-    if baseline_section is None or not bool(OmegaConf.select(OmegaConf.create(baseline_section), "cnn",
-                                                            default=False)):
+    if baseline_section is None or not bool(OmegaConf.select(OmegaConf.create(baseline_section), "cnn", default=False)):
         return None
     return BaselineConfig(**_section_values(baseline_section, BaselineSection, "baseline_field"))
 
@@ -349,8 +376,13 @@ def store_schemas() -> None:
     cs.store(name="config_schema", node=RunConfig, provider="snn_cl")
     for kind, schema in DATA_SCHEMAS.items():
         cs.store(group="data", name=f"{kind}_schema", node=schema, provider="snn_cl")
-    for group, schema in (("oracle", OracleSection), ("model", ModelSection), ("learner", LearnerSection),
-                          ("eval", EvalSection), ("baseline", BaselineSection)):
+    for group, schema in (
+        ("oracle", OracleSection),
+        ("model", ModelSection),
+        ("learner", LearnerSection),
+        ("eval", EvalSection),
+        ("baseline", BaselineSection),
+    ):
         cs.store(group=group, name="schema", node=schema, provider="snn_cl")
 
 

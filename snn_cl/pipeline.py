@@ -17,6 +17,7 @@ plain mapping) and an oracle choice (``name``, ``params``, ``tile``) into ``{ind
 :func:`prepare_sequences` runs those loaders in worker processes at once.  Both caches are keyed
 exactly as before this module existed, so existing caches are reused.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
@@ -97,8 +98,9 @@ def build_vtest_drone(
     return [load_vtest_drone(i, cache_dir, params, progress, rebuild, video, oracle) for i in indices]
 
 
-def load_synthetic(duration_s: float, n_people: int, seed: int, oracle: PersonOracle,
-                   progress: bool = True) -> Sequence:
+def load_synthetic(
+    duration_s: float, n_people: int, seed: int, oracle: PersonOracle, progress: bool = True
+) -> Sequence:
     """A synthetic scene (:func:`snn_cl.data.make_synthetic_sequence`) labelled by ``oracle`` (cached)."""
     from snn_cl.data.synthetic import make_synthetic_sequence
     from snn_cl.labels.labelling import label_sequence
@@ -114,8 +116,9 @@ def load_recording(path, oracle: PersonOracle, sort: bool = False, progress: boo
     from snn_cl.events import read_recording
     from snn_cl.labels.labelling import label_sequence
 
-    sequence = load_sequence(path) if Path(path).is_dir() else Sequence.from_recording(
-        read_recording(path, sort=bool(sort)))
+    sequence = (
+        load_sequence(path) if Path(path).is_dir() else Sequence.from_recording(read_recording(path, sort=bool(sort)))
+    )
     return label_sequence(sequence, oracle, progress=progress)
 
 
@@ -152,15 +155,28 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
                 from snn_cl.data import VtestDroneParams
                 from snn_cl.events.emulator import EmulatorParams
 
-                params = VtestDroneParams() if data["emulator"] == "davis346" else VtestDroneParams(emulator=EmulatorParams())
-                return load_vtest_drone(index, cache_dir=data.get("cache_dir"), params=params, progress=progress,
-                                        oracle=make_oracle(), trajectory_seed=trajectory)
+                params = (
+                    VtestDroneParams()
+                    if data["emulator"] == "davis346"
+                    else VtestDroneParams(emulator=EmulatorParams())
+                )
+                return load_vtest_drone(
+                    index,
+                    cache_dir=data.get("cache_dir"),
+                    params=params,
+                    progress=progress,
+                    oracle=make_oracle(),
+                    trajectory_seed=trajectory,
+                )
         elif kind == "synthetic":
+
             def load(seed=int(item)):
                 return load_synthetic(data["duration_s"], data["n_people"], seed, make_oracle(), progress)
         else:
+
             def load(path=str(item)):
                 return load_recording(path, make_oracle(), bool(data.get("sort", False)), progress)
+
         loaders[i] = load
     return loaders
 
@@ -206,7 +222,12 @@ def prepare_sequences(data: Mapping, oracle: Mapping, loaders: dict, workers: in
     data, oracle = dict(data), dict(oracle)
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_prepare_sequence, data, oracle, key): key for key in loaders}
-        bar = tqdm(as_completed(futures), total=len(futures), disable=not progress, unit="sequence",
-                   desc=f"building and labelling {len(futures)} sequences ({workers} processes)")
+        bar = tqdm(
+            as_completed(futures),
+            total=len(futures),
+            disable=not progress,
+            unit="sequence",
+            desc=f"building and labelling {len(futures)} sequences ({workers} processes)",
+        )
         prepared = {futures[f]: f.result() for f in bar}
     return {key: (lambda seq=prepared[key]: seq) for key in loaders}

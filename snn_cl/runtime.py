@@ -24,6 +24,7 @@ The policy is on by default and steps aside for an explicit choice: ``OMP_NUM_TH
 A loop of your own that steps a detector: call ``adapt_threads()`` before each ``step`` to follow
 the machine's load, or ``set_threads(n)`` once.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,8 +33,15 @@ import time
 
 import torch
 
-__all__ = ["adapt_threads", "set_threads", "use_thread_policy", "thread_policy_active", "ThreadPolicy",
-           "others_cpu_cores", "machine_busy_seconds"]
+__all__ = [
+    "adapt_threads",
+    "set_threads",
+    "use_thread_policy",
+    "thread_policy_active",
+    "ThreadPolicy",
+    "others_cpu_cores",
+    "machine_busy_seconds",
+]
 
 _IMPORT_THREADS = torch.get_num_threads()
 #: seconds between two measurements of the machine's load
@@ -79,8 +87,9 @@ class ThreadPolicy:
     """
 
     def __init__(self, max_threads: int | None = None, interval_s: float = INTERVAL_S, headroom: float = HEADROOM):
-        if max_threads is not None and (isinstance(max_threads, bool) or not isinstance(max_threads, int)
-                                        or max_threads < 1):
+        if max_threads is not None and (
+            isinstance(max_threads, bool) or not isinstance(max_threads, int) or max_threads < 1
+        ):
             raise ValueError(f"ThreadPolicy: expected max_threads None or an integer >= 1, got {max_threads!r}")
         if not (isinstance(interval_s, (int, float)) and interval_s > 0):
             raise ValueError(f"ThreadPolicy: expected interval_s > 0, got {interval_s!r}")
@@ -89,9 +98,9 @@ class ThreadPolicy:
         self.max_threads = max_threads or _IMPORT_THREADS
         self.interval_s, self.headroom = float(interval_s), float(headroom)
         self.threads = torch.get_num_threads()
-        self._last = None           # (perf_counter, own CPU s, machine busy s)
+        self._last = None  # (perf_counter, own CPU s, machine busy s)
         self._up_votes = 0
-        self.others = None          # last measurement, cores
+        self.others = None  # last measurement, cores
 
     def choose(self, others: float, n_cpus: int) -> int:
         """Threads for ``others`` cores used elsewhere on ``n_cpus`` CPUs."""
@@ -150,7 +159,7 @@ def _explicit_in_environment() -> int | None:
 
 
 _policy: ThreadPolicy | None = None
-_enabled: bool | None = None   # None: not decided yet (decided at the first adapt_threads)
+_enabled: bool | None = None  # None: not decided yet (decided at the first adapt_threads)
 _threads_seen = torch.get_num_threads()  # what torch had when this module was imported / last set here
 
 

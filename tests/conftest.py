@@ -5,6 +5,7 @@ Real assets come through :func:`snn_cl.assets.asset_path`: ``SNN_CL_ASSETS`` (CI
 them itself.  A test that needs one is skipped, with the reason, only when none of those works
 (e.g. offline with an empty cache).
 """
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,5 @@
 """The main job: the protocol's outputs, resume, config errors before any work, sweeps and their collector."""
+
 from __future__ import annotations
 
 import json
@@ -12,8 +13,14 @@ from hydra import compose, initialize_config_dir
 
 from snn_cl.app import CONFIG_DIR, ConfigError, run, summary_lines
 
-QUICK = ["data=synthetic", "data.duration_s=0.5", "progress=false", "log_every=10", "image_every=50",
-         "checkpoint_every=40"]
+QUICK = [
+    "data=synthetic",
+    "data.duration_s=0.5",
+    "progress=false",
+    "log_every=10",
+    "image_every=50",
+    "checkpoint_every=40",
+]
 
 
 def _cfg(*overrides):
@@ -79,28 +86,31 @@ def test_seeds_as_a_count_and_bad_seeds_are_refused():
             seed_list(bad)
 
 
-@pytest.mark.parametrize("override,key", [
-    ("learner.lambda_u=1.5", "learner.lambda_u"),
-    ("learner.lambda_s=-0.1", "learner.lambda_s"),
-    ("learner.lr=-1", "learner.lr"),
-    ("learner.label_rule=nearest", "learner.label_rule"),
-    ("learner.scaler_momentum=1.5", "learner.scaler_momentum"),
-    ("model.lif.tau_mem=-0.07", "model.lif.tau_mem"),
-    ("model.kernel_size=200", "model.kernel_size"),
-    ("model.fused=maybe", "model.fused"),
-    ("oracle.name=yolov9", "oracle.name"),
-    ("eval.eps=0", "eval.eps"),
-    ("eval.min_samples=0", "eval.min_samples"),
-    ("eval.n_thresholds=1", "eval.n_thresholds"),
-    ("eval.match_method=nearest", "eval.match_method"),
-    ("data.folds=[[0,5]]", "data.folds"),
-    ("data.dt_us=0", "data.dt_us"),
-    ("learner.readout_every=sometimes", "learner.readout_every"),
-    ("prepare_workers=0", "prepare_workers"),
-    ("seeds=[1,1]", "seeds"),
-    ("seeds=0", "seeds"),
-    ("max_steps=-5", "max_steps"),
-])
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("learner.lambda_u=1.5", "learner.lambda_u"),
+        ("learner.lambda_s=-0.1", "learner.lambda_s"),
+        ("learner.lr=-1", "learner.lr"),
+        ("learner.label_rule=nearest", "learner.label_rule"),
+        ("learner.scaler_momentum=1.5", "learner.scaler_momentum"),
+        ("model.lif.tau_mem=-0.07", "model.lif.tau_mem"),
+        ("model.kernel_size=200", "model.kernel_size"),
+        ("model.fused=maybe", "model.fused"),
+        ("oracle.name=yolov9", "oracle.name"),
+        ("eval.eps=0", "eval.eps"),
+        ("eval.min_samples=0", "eval.min_samples"),
+        ("eval.n_thresholds=1", "eval.n_thresholds"),
+        ("eval.match_method=nearest", "eval.match_method"),
+        ("data.folds=[[0,5]]", "data.folds"),
+        ("data.dt_us=0", "data.dt_us"),
+        ("learner.readout_every=sometimes", "learner.readout_every"),
+        ("prepare_workers=0", "prepare_workers"),
+        ("seeds=[1,1]", "seeds"),
+        ("seeds=0", "seeds"),
+        ("max_steps=-5", "max_steps"),
+    ],
+)
 def test_a_bad_config_value_is_refused_before_any_work_naming_its_key(tmp_path, override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         run(_cfg(override), tmp_path / "run")
@@ -144,11 +154,18 @@ def test_a_tuning_split_with_the_wrong_number_of_trajectories_is_refused(tmp_pat
 
 def test_the_command_line_refuses_a_bad_value_in_one_line_with_exit_status_2(tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-m", "snn_cl", "learner.lambda_u=2", f"hydra.run.dir={tmp_path / 'run'}"],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "snn_cl", "learner.lambda_u=2", f"hydra.run.dir={tmp_path / 'run'}"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "snn-cl-run: config key learner.lambda_u: expected a finite number in [0.0, 1.0], got 2"]
+        "snn-cl-run: config key learner.lambda_u: expected a finite number in [0.0, 1.0], got 2"
+    ]
     assert "Traceback" not in proc.stdout + proc.stderr
     # Hydra's own record of the call is all there is: nothing was built, learned or scored
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hydra", "app.log"]
@@ -182,8 +199,9 @@ def test_sequences_prepared_in_worker_processes_equal_the_lazily_loaded_ones():
 
 def _snn_cl_run(args, cwd, timeout=900):
     env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-m", "snn_cl", *args], cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, "-m", "snn_cl", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return proc
 
@@ -191,8 +209,19 @@ def _snn_cl_run(args, cwd, timeout=900):
 @pytest.mark.slow
 def test_joblib_multirun_and_the_collector_pooling_seeds(tmp_path):
     sweep = tmp_path / "sweep"
-    _snn_cl_run(["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={sweep}",
-                 *QUICK, "tensorboard=false", "learner.gamma=0,2", "seeds=[0],[1,2]"], tmp_path)
+    _snn_cl_run(
+        [
+            "-m",
+            "hydra/launcher=joblib",
+            "hydra.launcher.n_jobs=2",
+            f"hydra.sweep.dir={sweep}",
+            *QUICK,
+            "tensorboard=false",
+            "learner.gamma=0,2",
+            "seeds=[0],[1,2]",
+        ],
+        tmp_path,
+    )
     assert sorted(p.name for p in sweep.iterdir() if (p / "metrics.json").exists()) == ["0", "1", "2", "3"]
     from snn_cl.eval.collect import collect_sweep
     from snn_cl.eval.stats import mean_interval, paired_difference
@@ -238,8 +267,18 @@ def test_collector_refuses_a_seed_held_by_two_runs_of_one_configuration(tmp_path
 @pytest.mark.slow
 def test_submitit_local_executor_runs_one_job(tmp_path):
     sweep = tmp_path / "sweep"
-    _snn_cl_run(["-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=15", f"hydra.sweep.dir={sweep}",
-                 *QUICK, "tensorboard=false", "learner.lambda_u=0.2"], tmp_path)
+    _snn_cl_run(
+        [
+            "-m",
+            "hydra/launcher=submitit_local",
+            "hydra.launcher.timeout_min=15",
+            f"hydra.sweep.dir={sweep}",
+            *QUICK,
+            "tensorboard=false",
+            "learner.lambda_u=0.2",
+        ],
+        tmp_path,
+    )
     metrics = json.loads((sweep / "0" / "metrics.json").read_text())
     assert metrics["config"]["learner"]["lambda_u"] == 0.2
     assert (sweep / ".submitit").is_dir()  # the job went through submitit's executor

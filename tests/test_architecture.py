@@ -5,6 +5,7 @@ Read from the source with ``ast`` (nothing is imported): every ``import`` / ``fr
 ``importlib.import_module("snn_cl...")`` with a constant name.  A room is the first name below
 ``snn_cl`` (``snn_cl.data.sequence`` -> ``data``; ``snn_cl/boxes.py`` -> ``boxes``).
 """
+
 from __future__ import annotations
 
 import ast
@@ -65,8 +66,13 @@ def _imported_modules(tree: ast.AST, module: str, is_package: bool) -> list[tupl
                 found += [(f"snn_cl.{alias.name}", node.lineno) for alias in node.names]
             else:
                 found.append((target, node.lineno))
-        elif (isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", None)) == "import_module"
-              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", None)) == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
             found.append((node.args[0].value, node.lineno))
     return [(name, line) for name, line in found if name == "snn_cl" or name.startswith("snn_cl.")]
 
@@ -96,8 +102,10 @@ def layering_violations(graph) -> list[str]:
             if unknown:
                 problems.append(f"{source} -> {target}: room(s) {unknown} not in the declared order ({where[0]})")
             elif TIER[target] >= TIER[source]:
-                problems.append(f"{source} -> {target} points up or sideways in the declared order "
-                                f"(tier {TIER[source]} -> {TIER[target]}): {', '.join(where)}")
+                problems.append(
+                    f"{source} -> {target} points up or sideways in the declared order "
+                    f"(tier {TIER[source]} -> {TIER[target]}): {', '.join(where)}"
+                )
     return problems
 
 
@@ -141,8 +149,11 @@ def test_every_arrow_points_down_the_declared_order():
 
 
 def test_every_room_is_in_the_declared_order():
-    rooms = {p.stem if p.is_file() else p.name for p in PACKAGE.iterdir()
-             if (p.suffix == ".py") or (p.is_dir() and (p / "__init__.py").is_file())}
+    rooms = {
+        p.stem if p.is_file() else p.name
+        for p in PACKAGE.iterdir()
+        if (p.suffix == ".py") or (p.is_dir() and (p / "__init__.py").is_file())
+    }
     assert rooms <= set(TIER), sorted(rooms - set(TIER))
 
 
@@ -151,11 +162,14 @@ def test_data_imports_nothing_of_labels_or_above():
     assert not reached & {"labels", "eval", "learn", "pipeline", "app", "cli"}, reached
 
 
-@pytest.mark.parametrize("planted,expected", [
-    ("from snn_cl.labels.labelling import label_sequence\n", "data -> labels points up"),
-    ("def _later():\n    from snn_cl.pipeline import load_vtest_drone\n", "data -> pipeline points up"),
-    ("import importlib\nimportlib.import_module('snn_cl.app')\n", "data -> app points up"),
-])
+@pytest.mark.parametrize(
+    "planted,expected",
+    [
+        ("from snn_cl.labels.labelling import label_sequence\n", "data -> labels points up"),
+        ("def _later():\n    from snn_cl.pipeline import load_vtest_drone\n", "data -> pipeline points up"),
+        ("import importlib\nimportlib.import_module('snn_cl.app')\n", "data -> app points up"),
+    ],
+)
 def test_a_planted_upward_import_is_caught(tmp_path, planted, expected):
     import shutil
 

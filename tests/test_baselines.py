@@ -1,13 +1,24 @@
 """The CNN baselines (snn_cl.baselines): weight budget, DVS framing, targets and decoding, the
 score-filled box map, learning, resume."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
 
-from snn_cl.baselines import (BaselineConfig, FrameSet, centernet_targets, decode, dvs_frames, predict_boxes,
-                              rgb_frames, score_filled_maps, squeeze_centernet, train_baseline)
+from snn_cl.baselines import (
+    BaselineConfig,
+    FrameSet,
+    centernet_targets,
+    decode,
+    dvs_frames,
+    predict_boxes,
+    rgb_frames,
+    score_filled_maps,
+    squeeze_centernet,
+    train_baseline,
+)
 from snn_cl.eval import pr_curve
 from snn_cl.eval.metrics import box_attention_map
 from snn_cl.events import SensorSize, make_events
@@ -27,16 +38,19 @@ def test_parameter_bytes_are_the_papers_500_kb_within_ten_percent(channels):
 def test_event_count_frames_counts_the_window_ending_at_each_frame_by_hand():
     sensor = SensorSize(4, 3)
     #            t     x  y  p
-    rows = [(1000, 0, 0, 1),   # frame 0 (t=1000) includes it: t <= frame
-            (0, 1, 0, 1),      # t = frame 0 - window: excluded (t > frame - window)
-            (1, 1, 0, 0),      # just inside frame 0's window
-            (1500, 2, 1, 1), (1600, 2, 1, 1),  # frame 1 (t=2000) twice on one pixel
-            (2001, 3, 2, 0)]   # after every frame: nowhere
+    rows = [
+        (1000, 0, 0, 1),  # frame 0 (t=1000) includes it: t <= frame
+        (0, 1, 0, 1),  # t = frame 0 - window: excluded (t > frame - window)
+        (1, 1, 0, 0),  # just inside frame 0's window
+        (1500, 2, 1, 1),
+        (1600, 2, 1, 1),  # frame 1 (t=2000) twice on one pixel
+        (2001, 3, 2, 0),
+    ]  # after every frame: nowhere
     events = make_events(*map(np.array, zip(*rows)))
     frames = event_count_frames(events, sensor, np.array([1000, 2000]), window_us=1000)
     expected = np.zeros((2, 2, 3, 4), np.float32)
-    expected[0, 1, 0, 0] = 1   # ON at (0, 0)
-    expected[0, 0, 0, 1] = 1   # OFF at (1, 0)
+    expected[0, 1, 0, 0] = 1  # ON at (0, 0)
+    expected[0, 0, 0, 1] = 1  # OFF at (1, 0)
     expected[1, 1, 1, 2] = 2
     np.testing.assert_array_equal(frames, expected)
     with pytest.raises(ValueError, match="frame_times"):
@@ -107,7 +121,7 @@ def _squares(n: int, seed: int) -> FrameSet:
         b = []
         for _ in range(1 + i % 2):
             x, y = rng.integers(2, W - 18), rng.integers(2, H - 26)
-            images[i, :, y:y + 24, x:x + 16] += 1.0
+            images[i, :, y : y + 24, x : x + 16] += 1.0
             b.append([x, y, x + 16, y + 24])
         boxes.append(np.array(b, np.float64))
     return FrameSet("squares", "dvs", images, boxes, np.arange(n, dtype=np.int64) * 33_333)
@@ -115,8 +129,7 @@ def _squares(n: int, seed: int) -> FrameSet:
 
 def test_a_baseline_learns_a_synthetic_scene():
     train, test = _squares(48, 0), _squares(12, 1)
-    trained = train_baseline(train, BaselineConfig(modality="dvs", epochs=25, batch_size=8, lr=5e-3),
-                             progress=False)
+    trained = train_baseline(train, BaselineConfig(modality="dvs", epochs=25, batch_size=8, lr=5e-3), progress=False)
     assert trained.history["loss"][-1] < 0.5 * trained.history["loss"][0]
     maps = score_filled_maps(predict_boxes(trained, test), test.size)
     inside = np.mean([m[box_attention_map(b, test.size) > 0].mean() for m, b in zip(maps, test.boxes)])
@@ -135,8 +148,7 @@ def test_training_resumes_from_its_checkpoint_bit_for_bit_and_refuses_another_co
         assert torch.equal(a, b)
     assert resumed.history["loss"] == whole.history["loss"]
     with pytest.raises(ValueError, match="another baseline config"):
-        train_baseline(frames, BaselineConfig(modality="dvs", epochs=3, batch_size=4), checkpoint=ckpt,
-                       progress=False)
+        train_baseline(frames, BaselineConfig(modality="dvs", epochs=3, batch_size=4), checkpoint=ckpt, progress=False)
 
 
 def test_bad_settings_are_refused_with_the_field_named():
@@ -153,11 +165,20 @@ def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_result
     from snn_cl.data import make_synthetic_sequence
     from snn_cl.learn import ContinualDetector, LearnerConfig, run_protocol
 
-    scenes = {0: make_synthetic_sequence(0.3, 1, seed=0, progress=False),
-              1: make_synthetic_sequence(0.3, 1, seed=1, progress=False)}
+    scenes = {
+        0: make_synthetic_sequence(0.3, 1, seed=0, progress=False),
+        1: make_synthetic_sequence(0.3, 1, seed=1, progress=False),
+    }
     sensor = scenes[0].sensor_size
-    config = LearnerConfig(height=sensor.height // 8, width=sensor.width // 8, kernel_size=10, stride=5,
-                           n_kernels=8, readout_kernel=4, init_std=0.05)
+    config = LearnerConfig(
+        height=sensor.height // 8,
+        width=sensor.width // 8,
+        kernel_size=10,
+        stride=5,
+        n_kernels=8,
+        readout_kernel=4,
+        init_std=0.05,
+    )
 
     def make(seed):
         return ContinualDetector(config, seed=seed)
@@ -178,6 +199,12 @@ def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_result
     again = run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=cnn_config, **common)
     assert again["runs"][0]["snn_curve"] == cnn["runs"][0]["snn_curve"]
     assert (tmp_path / "cnn" / "seed0" / "fold0" / "test.npz").stat().st_mtime_ns == stamp
-    run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=BaselineConfig(modality="dvs", epochs=1,
-                                                                                   batch_size=4), **common)
+    run_protocol(
+        scenes,
+        [(0, 1)],
+        make,
+        tmp_path / "cnn",
+        baseline=BaselineConfig(modality="dvs", epochs=1, batch_size=4),
+        **common,
+    )
     assert "another configuration" in capsys.readouterr().err

@@ -1,4 +1,5 @@
 """Binning and downsampling: hand-computed references, exact streaming == whole-stream on real data."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -178,7 +179,7 @@ def test_streaming_with_downsample_and_explicit_start(street_events):
 
 
 def test_iter_spike_steps_yields_each_step(street_events):
-    chunks = (street_events[i:i + 5000] for i in range(0, street_events.shape[0], 5000))
+    chunks = (street_events[i : i + 5000] for i in range(0, street_events.shape[0], 5000))
     steps = list(iter_spike_steps(chunks, DAVIS346, downsample=2))
     down, size = downsample_events(street_events, DAVIS346, 2)
     assert all(s.shape == (2, 130, 173) for s in steps)

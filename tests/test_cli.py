@@ -1,4 +1,5 @@
 """The snn-cl command line: info reports a real recording, refuses a bad file, delegates flags."""
+
 from snn_cl.cli import main
 
 

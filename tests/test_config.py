@@ -1,6 +1,7 @@
 """The structured config (snn_cl.config): the schema changes nothing the default run and every data
 and oracle option build, its YAML keys are its fields, and a key it does not have is refused
 before any work in one line."""
+
 from __future__ import annotations
 
 import os
@@ -15,9 +16,18 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from snn_cl.app import CONFIG_DIR, ConfigError, _input_size, check_config, learner_config
-from snn_cl.config import (DATA_SCHEMAS, EvalSection, LearnerSection, ModelSection, OracleSection, RunConfig,
-                           build_baseline_config, build_eval_settings, build_learner_config)
 from snn_cl.baselines import BaselineConfig
+from snn_cl.config import (
+    DATA_SCHEMAS,
+    EvalSection,
+    LearnerSection,
+    ModelSection,
+    OracleSection,
+    RunConfig,
+    build_baseline_config,
+    build_eval_settings,
+    build_learner_config,
+)
 from snn_cl.eval import EVAL_CONSTRAINTS, EvalSettings
 from snn_cl.learn import LearnerConfig
 
@@ -25,33 +35,112 @@ from snn_cl.learn import LearnerConfig
 # the baseline group (added after: the SNN is the detector under test) is the one new section
 BEFORE_DEFAULT_RUN = {
     "oracle": {"name": "yolov3-tiny", "params": {}, "tile": None},
-    "data": {"kind": "vtest_drone", "sequences": [0, 1, 2], "folds": [[0, 1], [1, 2], [2, 0]], "trajectory_seeds": None,
-             "emulator": "davis346", "cache_dir": None, "downsample": 2, "dt_us": 5000},
-    "model": {"kernel_size": 30, "stride": 5, "n_kernels": 64, "eta1": 0.07, "init_std": 0.01,
-              "lif": {"tau_mem": 0.07, "v_th": 0.15}, "psc": {"tau_syn": 0.01}, "readout_kernel": 12,
-              "window_steps": 20, "fused": True, "sparse_kernels": False},
-    "learner": {"lambda_u": 0.2, "lambda_s": 0.8, "unsupervised": "negative", "stdp_mode": "trace", "gamma": 0.5,
-                "theta_th": 0.2, "lr": 5e-06, "td_loss": "sum", "v_gain": 1.0, "readout_every": "step",
-                "scaler_momentum": None, "scaler_adapts_in_eval": False, "label_geometry": "receptive",
-                "label_rule": "every_box", "eta2": 0.05, "weight_decay": 0.002, "decay_mode": "step", "a_plus": 1.0,
-                "a_minus": 0.8, "tau_plus": 0.02, "tau_minus": 0.008, "freeze_phi": False},
-    "eval": {"eps": 5.0, "min_samples": 2, "n_thresholds": 101, "match_method": "centroid", "assignment": "greedy",
-             "label_source": "auto"},
-    "baseline": {"cnn": False, "modality": "rgb", "epochs": 30, "batch_size": 16, "lr": 2e-3, "weight_decay": 1e-4,
-                 "flip": True, "top_k": 20, "min_score": 0.01},
-    "seeds": [0], "threads": None, "prepare_workers": 3, "max_steps": None, "progress": True, "log_every": 50,
-    "image_every": 1000, "checkpoint_every": 1000, "tensorboard": True,
+    "data": {
+        "kind": "vtest_drone",
+        "sequences": [0, 1, 2],
+        "folds": [[0, 1], [1, 2], [2, 0]],
+        "trajectory_seeds": None,
+        "emulator": "davis346",
+        "cache_dir": None,
+        "downsample": 2,
+        "dt_us": 5000,
+    },
+    "model": {
+        "kernel_size": 30,
+        "stride": 5,
+        "n_kernels": 64,
+        "eta1": 0.07,
+        "init_std": 0.01,
+        "lif": {"tau_mem": 0.07, "v_th": 0.15},
+        "psc": {"tau_syn": 0.01},
+        "readout_kernel": 12,
+        "window_steps": 20,
+        "fused": True,
+        "sparse_kernels": False,
+    },
+    "learner": {
+        "lambda_u": 0.2,
+        "lambda_s": 0.8,
+        "unsupervised": "negative",
+        "stdp_mode": "trace",
+        "gamma": 0.5,
+        "theta_th": 0.2,
+        "lr": 5e-06,
+        "td_loss": "sum",
+        "v_gain": 1.0,
+        "readout_every": "step",
+        "scaler_momentum": None,
+        "scaler_adapts_in_eval": False,
+        "label_geometry": "receptive",
+        "label_rule": "every_box",
+        "eta2": 0.05,
+        "weight_decay": 0.002,
+        "decay_mode": "step",
+        "a_plus": 1.0,
+        "a_minus": 0.8,
+        "tau_plus": 0.02,
+        "tau_minus": 0.008,
+        "freeze_phi": False,
+    },
+    "eval": {
+        "eps": 5.0,
+        "min_samples": 2,
+        "n_thresholds": 101,
+        "match_method": "centroid",
+        "assignment": "greedy",
+        "label_source": "auto",
+    },
+    "baseline": {
+        "cnn": False,
+        "modality": "rgb",
+        "epochs": 30,
+        "batch_size": 16,
+        "lr": 2e-3,
+        "weight_decay": 1e-4,
+        "flip": True,
+        "top_k": 20,
+        "min_score": 0.01,
+    },
+    "seeds": [0],
+    "threads": None,
+    "prepare_workers": 3,
+    "max_steps": None,
+    "progress": True,
+    "log_every": 50,
+    "image_every": 1000,
+    "checkpoint_every": 1000,
+    "tensorboard": True,
 }
 BEFORE_DATA = {
     "vtest_drone": BEFORE_DEFAULT_RUN["data"],
     "vtest_drone_tune": {**BEFORE_DEFAULT_RUN["data"], "trajectory_seeds": [100, 101, 102]},
-    "synthetic": {"kind": "synthetic", "sequences": [0, 1], "folds": [[0, 1]], "duration_s": 20.0, "n_people": 2,
-                  "downsample": 2, "dt_us": 5000},
-    "recording": {"kind": "recording", "sequences": ["a.aedat4", "b.aedat4"], "folds": [[0, 1]], "downsample": 2,
-                  "dt_us": 5000, "sort": False},
+    "synthetic": {
+        "kind": "synthetic",
+        "sequences": [0, 1],
+        "folds": [[0, 1]],
+        "duration_s": 20.0,
+        "n_people": 2,
+        "downsample": 2,
+        "dt_us": 5000,
+    },
+    "recording": {
+        "kind": "recording",
+        "sequences": ["a.aedat4", "b.aedat4"],
+        "folds": [[0, 1]],
+        "downsample": 2,
+        "dt_us": 5000,
+        "sort": False,
+    },
 }
-BEFORE_ORACLE = {name: {"name": label, "params": {}, "tile": None} for name, label in (
-    ("yolov3_tiny", "yolov3-tiny"), ("ssdlite", "ssdlite"), ("hog", "hog"), ("ground_truth", "ground-truth"))}
+BEFORE_ORACLE = {
+    name: {"name": label, "params": {}, "tile": None}
+    for name, label in (
+        ("yolov3_tiny", "yolov3-tiny"),
+        ("ssdlite", "ssdlite"),
+        ("hog", "hog"),
+        ("ground_truth", "ground-truth"),
+    )
+}
 
 
 def _compose(*overrides):
@@ -91,7 +180,8 @@ def test_every_data_and_oracle_option_builds_what_it_built_before(data, oracle):
     default_oracle = "ground_truth" if data == "synthetic" else "yolov3_tiny"  # synthetic learns from its exact boxes
     assert plain["oracle"] == BEFORE_ORACLE[oracle or default_oracle]
     assert {k: v for k, v in plain.items() if k not in ("data", "oracle")} == {
-        k: v for k, v in BEFORE_DEFAULT_RUN.items() if k not in ("data", "oracle")}
+        k: v for k, v in BEFORE_DEFAULT_RUN.items() if k not in ("data", "oracle")
+    }
     assert learner_config(cfg, (130, 173), 3) == LearnerConfig(seed=3)
     assert build_eval_settings(cfg.eval) == EvalSettings(**{k: cfg.eval[k] for k in EVAL_CONSTRAINTS})
 
@@ -129,16 +219,22 @@ def _yaml_keys(node, prefix=""):
     return out
 
 
-@pytest.mark.parametrize("path,schema", [
-    ("model/dlbp.yaml", ModelSection), ("learner/paper.yaml", LearnerSection), ("eval/paper.yaml", EvalSection),
-    *[(f"oracle/{name}.yaml", OracleSection) for name in BEFORE_ORACLE],
-    *[(f"data/{kind}.yaml", schema) for kind, schema in DATA_SCHEMAS.items()],
-])
+@pytest.mark.parametrize(
+    "path,schema",
+    [
+        ("model/dlbp.yaml", ModelSection),
+        ("learner/paper.yaml", LearnerSection),
+        ("eval/paper.yaml", EvalSection),
+        *[(f"oracle/{name}.yaml", OracleSection) for name in BEFORE_ORACLE],
+        *[(f"data/{kind}.yaml", schema) for kind, schema in DATA_SCHEMAS.items()],
+    ],
+)
 def test_each_yaml_states_every_key_of_its_schema_by_the_fields_name(path, schema):
     yaml = OmegaConf.load(CONFIG_DIR / path)
     assert _yaml_keys(yaml) == _schema_keys(schema)  # same names, same order
-    assert yaml.defaults[0] == ("schema" if schema in (ModelSection, LearnerSection, EvalSection, OracleSection)
-                                else f"{yaml.kind}_schema")
+    assert yaml.defaults[0] == (
+        "schema" if schema in (ModelSection, LearnerSection, EvalSection, OracleSection) else f"{yaml.kind}_schema"
+    )
 
 
 def test_a_misspelt_key_is_refused_before_any_work():
@@ -147,8 +243,11 @@ def test_a_misspelt_key_is_refused_before_any_work():
     with pytest.raises(ConfigCompositionException):
         _compose("data.duration_s=1")  # a key of another data kind
     # Hydra's +key opens the section for it: the app refuses it, naming the nearest key
-    with pytest.raises(ConfigError, match=r"^config key learner\.lamda_u: not a key of the learner config "
-                                          r"\(did you mean learner\.lambda_u\?\)$"):
+    with pytest.raises(
+        ConfigError,
+        match=r"^config key learner\.lamda_u: not a key of the learner config "
+        r"\(did you mean learner\.lambda_u\?\)$",
+    ):
         check_config(_compose("+learner.lamda_u=0.1"))
     with pytest.raises(ConfigError, match=r"^config key data\.sequences: expected a value"):
         check_config(_compose("data=recording"))
@@ -168,10 +267,16 @@ def test_an_own_learner_option_sets_only_what_it_changes(tmp_path):
 @pytest.mark.parametrize("override", ["learner.lamda_u=0.1", "+learner.lamda_u=0.1"])
 def test_the_command_line_refuses_a_misspelt_key_in_one_line_with_exit_status_2(tmp_path, override):
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    proc = subprocess.run([sys.executable, "-m", "snn_cl", override, f"hydra.run.dir={tmp_path / 'run'}"],
-                          cwd=tmp_path, env={**env, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"},
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "snn_cl", override, f"hydra.run.dir={tmp_path / 'run'}"],
+        cwd=tmp_path,
+        env={**env, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "snn-cl-run: config key learner.lamda_u: not a key of the learner config (did you mean learner.lambda_u?)"]
+        "snn-cl-run: config key learner.lamda_u: not a key of the learner config (did you mean learner.lambda_u?)"
+    ]
     assert "Traceback" not in proc.stdout + proc.stderr

@@ -1,15 +1,24 @@
 """Previews: event colours, strip layout with boxes, video files, the command line."""
+
 from __future__ import annotations
 
 import cv2
 import numpy as np
 import pytest
 
-from snn_cl.data.preview import (
-    BACKGROUND, BOTH_COLOUR, BOX_COLOUR, OFF_COLOUR, ON_COLOUR, ORACLE_BOX_COLOUR, event_frame, render_strip,
-    render_video, strip_image,
-)
 from snn_cl.cli.preview import main
+from snn_cl.data.preview import (
+    BACKGROUND,
+    BOTH_COLOUR,
+    BOX_COLOUR,
+    OFF_COLOUR,
+    ON_COLOUR,
+    ORACLE_BOX_COLOUR,
+    event_frame,
+    render_strip,
+    render_video,
+    strip_image,
+)
 from snn_cl.data.sequence import Sequence, save_sequence
 from snn_cl.events.types import SensorSize, make_events
 
@@ -95,8 +104,22 @@ def test_command_line_on_a_saved_folder_and_on_synthetic(tmp_path, capsys):
     folder = save_sequence(_sequence(), tmp_path / "seq")
     assert main([str(folder), "--out", str(tmp_path / "a.png"), "--columns", "2"]) == 0
     assert cv2.imread(str(tmp_path / "a.png")).shape == (63, 84, 3)
-    assert main(["synthetic", "--duration", "0.2", "--people", "1", "--out", str(tmp_path / "s.png"),
-                 "--video", str(tmp_path / "s.gif")]) == 0
+    assert (
+        main(
+            [
+                "synthetic",
+                "--duration",
+                "0.2",
+                "--people",
+                "1",
+                "--out",
+                str(tmp_path / "s.png"),
+                "--video",
+                str(tmp_path / "s.gif"),
+            ]
+        )
+        == 0
+    )
     assert cv2.imread(str(tmp_path / "s.png")).shape[0] == 260 + 3 + 260
     assert (tmp_path / "s.gif").stat().st_size > 0
     assert "synthetic" in capsys.readouterr().out
@@ -131,12 +154,16 @@ def test_written_previews_get_the_usual_file_permissions(tmp_path, suffix):
     assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask
 
 
-@pytest.mark.parametrize("source,message", [
-    ("missing-folder", "no such sequence folder"),
-    ("vtest-drone:7", "K = 0, 1 or 2"),
-])
-def test_command_line_refuses_a_missing_folder_or_bad_source_with_exit_code_2(tmp_path, monkeypatch, capsys,
-                                                                              source, message):
+@pytest.mark.parametrize(
+    "source,message",
+    [
+        ("missing-folder", "no such sequence folder"),
+        ("vtest-drone:7", "K = 0, 1 or 2"),
+    ],
+)
+def test_command_line_refuses_a_missing_folder_or_bad_source_with_exit_code_2(
+    tmp_path, monkeypatch, capsys, source, message
+):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as exit_info:
         main([source, "--out", "x.png"])

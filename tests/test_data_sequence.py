@@ -1,4 +1,5 @@
 """Sequence: validation, exact save/load round trip, atomic writes, content hash and cache."""
+
 from __future__ import annotations
 
 import json
@@ -157,6 +158,7 @@ def test_load_or_build_reuses_only_identical_builds(tmp_path):
         def run():
             calls.append(seed)
             return _sequence(seed=seed)
+
         return run
 
     first = load_or_build("unit", {"seed": 0}, build(0), cache_dir=tmp_path)
@@ -257,8 +259,17 @@ def _oracle_boxes(seed=0, n_frames=4):
 def _labelled(seed=0, oracle_boxes=True):
     seq = _sequence(seed=seed)
     meta = {**seq.metadata, "oracle": {"identity": {"oracle": "fake", "config": {"t": 0.5}, "weights_sha256": None}}}
-    return Sequence(seq.events, seq.sensor_size, seq.frames, seq.frame_times, seq.boxes, None, meta, seq.name,
-                    _oracle_boxes(seed) if oracle_boxes else None)
+    return Sequence(
+        seq.events,
+        seq.sensor_size,
+        seq.frames,
+        seq.frame_times,
+        seq.boxes,
+        None,
+        meta,
+        seq.name,
+        _oracle_boxes(seed) if oracle_boxes else None,
+    )
 
 
 def test_oracle_boxes_round_trip_exactly_beside_the_ground_truth(tmp_path):
@@ -324,8 +335,9 @@ def test_label_boxes_gives_the_asked_source_or_says_how_to_get_it():
         np.testing.assert_array_equal(got, full[:, :4])  # the score column dropped
     for got, exact in zip(seq.label_boxes("ground_truth"), seq.boxes):
         np.testing.assert_array_equal(got, exact)
-    with pytest.raises(ValueError, match="'unit-seq' has no oracle boxes: label it first with "
-                                         "snn_cl.labels.label_sequence"):
+    with pytest.raises(
+        ValueError, match="'unit-seq' has no oracle boxes: label it first with snn_cl.labels.label_sequence"
+    ):
         _sequence().label_boxes("oracle")
     with pytest.raises(ValueError, match="'unit-seq' has no ground-truth boxes"):
         _sequence(with_boxes=False).label_boxes("ground_truth")

@@ -1,4 +1,5 @@
 """Synthetic scenes: exact boxes, articulated gait, events from people vs. ego-motion, seeding."""
+
 from __future__ import annotations
 
 import cv2
@@ -58,7 +59,9 @@ def test_static_camera_events_come_only_from_the_people():
     for j in np.unique(k):
         sel = np.flatnonzero(k == j)
         for x1, y1, x2, y2 in seq.boxes[j]:
-            inside[sel] |= (ev["x"][sel] >= x1 - 3) & (ev["x"][sel] < x2 + 3) & (ev["y"][sel] >= y1 - 3) & (ev["y"][sel] < y2 + 3)
+            inside[sel] |= (
+                (ev["x"][sel] >= x1 - 3) & (ev["x"][sel] < x2 + 3) & (ev["y"][sel] >= y1 - 3) & (ev["y"][sel] < y2 + 3)
+            )
     assert inside.mean() > 0.999
 
 

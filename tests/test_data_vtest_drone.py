@@ -1,16 +1,17 @@
 """The virtual-drone trajectory, crop geometry and a short vtest-drone build (never the full benchmark)."""
+
 from __future__ import annotations
 
 import cv2
 import numpy as np
 import pytest
 
+from snn_cl.cli import vtest_drone as vtest_drone_cli
 from snn_cl.data import vtest_drone
 from snn_cl.data.trajectory import crop_window, smooth_crop_trajectory
 from snn_cl.data.vtest_drone import VtestDroneParams, build_vtest_drone_sequence
 from snn_cl.events.emulator import EmulatorParams
 from snn_cl.labels.base import PersonOracle
-from snn_cl.cli import vtest_drone as vtest_drone_cli
 from snn_cl.pipeline import build_vtest_drone, load_vtest_drone
 
 SMALL = VtestDroneParams(sensor_width=173, sensor_height=130, flow_preset="fast")
@@ -197,16 +198,24 @@ def test_build_all_caches_and_reuses(tmp_path, monkeypatch, vtest_path):
 
     monkeypatch.setattr(vtest_drone, "build_vtest_drone_sequence", counting)
     params = SMALL.replace(upsample_factor=4)
-    first = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1),
-                              oracle=None)
+    first = build_vtest_drone(
+        cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1), oracle=None
+    )
     assert calls == [(0, 4), (4, 8)]
     assert [s.metadata["seed"] for s in first] == [0, 1]
-    again = build_vtest_drone(cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1),
-                              oracle=None)
+    again = build_vtest_drone(
+        cache_dir=tmp_path, params=params, video=vtest_path, progress=False, indices=(0, 1), oracle=None
+    )
     assert calls == [(0, 4), (4, 8)]  # reused from the cache
     assert again[0] == first[0] and again[1] == first[1]
-    build_vtest_drone(cache_dir=tmp_path, params=params.replace(pan_speed_px_s=30.0), video=vtest_path,
-                      progress=False, indices=(0,), oracle=None)
+    build_vtest_drone(
+        cache_dir=tmp_path,
+        params=params.replace(pan_speed_px_s=30.0),
+        video=vtest_path,
+        progress=False,
+        indices=(0,),
+        oracle=None,
+    )
     assert calls == [(0, 4), (4, 8), (0, 4)]  # a different build is not served from the cache
 
 
@@ -231,7 +240,15 @@ def test_command_line_builds_caches_and_reports(tmp_path, monkeypatch, capsys, v
     small = SMALL.replace(upsample_factor=4)
     monkeypatch.setattr(vtest_drone, "VtestDroneParams", lambda: small)
     oracles = _fake_registry(monkeypatch)
-    args = ["--cache-dir", str(tmp_path / "cache"), "--indices", "1", "--no-progress", "--preview", str(tmp_path / "pv")]
+    args = [
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "--indices",
+        "1",
+        "--no-progress",
+        "--preview",
+        str(tmp_path / "pv"),
+    ]
     assert vtest_drone_cli.main(args) == 0
     out = capsys.readouterr().out
     assert out.startswith("vtest-drone-1: ") and "M events/s" in out and "bins set per 5 ms" in out
@@ -249,8 +266,9 @@ def test_command_line_builds_caches_and_reports(tmp_path, monkeypatch, capsys, v
 
 
 def test_flow_on_the_window_region_matches_flow_on_the_full_frame(short_sequence, vtest_path):
-    full = build_vtest_drone_sequence((100, 110), seed=3, params=SMALL.replace(flow_region="full"), video=vtest_path,
-                                      progress=False)
+    full = build_vtest_drone_sequence(
+        (100, 110), seed=3, params=SMALL.replace(flow_region="full"), video=vtest_path, progress=False
+    )
     region = short_sequence  # the default, flow_region="window"
     np.testing.assert_array_equal(region.frames, full.frames)
     assert region.events.size == pytest.approx(full.events.size, rel=0.02)
@@ -273,11 +291,16 @@ def test_events_pan_speed_correlation_reads_the_frame_windows():
     per_interval = [5, 25, 65, 45]  # 5 + speed in px/s (speeds 0, 20, 60, 40): perfectly linear
     t = np.concatenate([k * 100_000 + 1 + np.arange(n) for k, n in enumerate(per_interval)])
     events = make_events(t, np.zeros(t.size), np.zeros(t.size), np.ones(t.size))
-    seq = Sequence(events, SensorSize(346, 260), None, np.arange(5) * 100_000,
-                   metadata={"frame_windows_source_px": windows})
+    seq = Sequence(
+        events, SensorSize(346, 260), None, np.arange(5) * 100_000, metadata={"frame_windows_source_px": windows}
+    )
     assert _events_pan_speed_correlation(seq) == pytest.approx(1.0)
-    reversed_counts = make_events(np.concatenate([k * 100_000 + 1 + np.arange(n) for k, n in enumerate(per_interval[::-1])]),
-                                  np.zeros(t.size), np.zeros(t.size), np.ones(t.size))
+    reversed_counts = make_events(
+        np.concatenate([k * 100_000 + 1 + np.arange(n) for k, n in enumerate(per_interval[::-1])]),
+        np.zeros(t.size),
+        np.zeros(t.size),
+        np.ones(t.size),
+    )
     seq.events = reversed_counts
     assert _events_pan_speed_correlation(seq) < 0.0
 
@@ -346,7 +369,8 @@ def test_pipeline_load_vtest_drone_returns_the_sequence_with_its_cached_oracle_b
     assert seq.boxes is None  # no exact boxes for a real video
     assert seq.metadata["oracle"]["identity"]["oracle"] == "fixed-box"
     assert [p.name for p in (tmp_path / "labels").iterdir()] == [
-        f"vtest-drone-2-{seq.metadata['oracle']['cache_key'][:16]}.npz"]
+        f"vtest-drone-2-{seq.metadata['oracle']['cache_key'][:16]}.npz"
+    ]
     again_oracle = FixedBoxOracle()
     again = load_vtest_drone(2, tmp_path, params, progress=False, video=vtest_path, oracle=again_oracle)
     assert builds == [(6, 9)] and again_oracle.calls == 0  # neither built nor labelled again

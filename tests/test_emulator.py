@@ -1,4 +1,5 @@
 """DVS emulator: crossing counts and interpolated times, refractory, noise, determinism, streaming."""
+
 import numpy as np
 import pytest
 
@@ -215,9 +216,7 @@ def test_low_pass_delays_and_leak_adds_on_events():
     frames = [np.full((1, 1), 0.1)] + [np.full((1, 1), step)] * 10
     times = np.arange(11) * 1000
     sharp = emulate_frames(frames, times, EmulatorParams(c_pos=c, c_neg=c, **EXACT), progress=False)
-    slow = emulate_frames(
-        frames, times, EmulatorParams(c_pos=c, c_neg=c, cutoff_hz=100.0, **EXACT), progress=False
-    )
+    slow = emulate_frames(frames, times, EmulatorParams(c_pos=c, c_neg=c, cutoff_hz=100.0, **EXACT), progress=False)
     assert len(sharp) == 4 and np.all(sharp["t"] <= 1000)
     # tau = 1.6 ms: by 10 ms the filter settles to within 0.2 % of the step, all 4 events emerge late
     assert len(slow) == 4 and slow["t"][-1] > 3000
@@ -246,6 +245,7 @@ def test_bad_input_is_refused_with_a_clear_message():
 
 
 # --- calibration against the real DAVIS346 recording -----------------------------------------
+
 
 @pytest.fixture(scope="module")
 def davis_recording(davis346_path):
@@ -287,9 +287,7 @@ def test_calibration_matches_counts_without_losing_correlation(davis_street):
 
     frames, times, events = davis_street
     start = EmulatorParams(c_pos=0.2, c_neg=0.2)
-    fitted, report = calibrate_thresholds(
-        frames, times, events, start, grid={"log_eps": (0.02, 0.1)}, progress=False
-    )
+    fitted, report = calibrate_thresholds(frames, times, events, start, grid={"log_eps": (0.02, 0.1)}, progress=False)
     after, before = report["after"], report["before"]
     assert abs(after["count_ratio"] - 1) < 0.1
     assert abs(after["count_ratio_on"] - 1) < 0.1 and abs(after["count_ratio_off"] - 1) < 0.1

@@ -1,5 +1,6 @@
 """snn_cl.eval.metrics and plots: TP / FP / FN, precision-recall and peak F1 by hand; the CNN box map;
 figures written as valid images."""
+
 from __future__ import annotations
 
 import os
@@ -10,29 +11,41 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
-from snn_cl.eval import (Detection, PRCurve, attention_montage, attention_montage_figure, average_curves,
-                         box_attention_map, detect, match, peak_f1, plot_pr_curves, pr_curve, pr_curves_figure)
+from snn_cl.eval import (
+    Detection,
+    PRCurve,
+    attention_montage,
+    attention_montage_figure,
+    average_curves,
+    box_attention_map,
+    detect,
+    match,
+    peak_f1,
+    plot_pr_curves,
+    pr_curve,
+    pr_curves_figure,
+)
 from snn_cl.events import SensorSize
 
-BOX_A = [4, 4, 10, 10]    # holds blob A
-BOX_C = [2, 28, 8, 36]    # holds only the singleton (noise): a miss
+BOX_A = [4, 4, 10, 10]  # holds blob A
+BOX_C = [2, 28, 8, 36]  # holds only the singleton (noise): a miss
 
 
 def hand_map() -> np.ndarray:
     """40 x 40: blob A (0.9) inside BOX_A, blob B (0.6) in no box, a singleton (0.95) inside BOX_C."""
     values = np.zeros((40, 40))
-    values[5:9, 5:9] = 0.9      # blob A, rows / cols 5..8, centroid (7, 7)
+    values[5:9, 5:9] = 0.9  # blob A, rows / cols 5..8, centroid (7, 7)
     values[25:28, 25:28] = 0.6  # blob B, centroid (26.5, 26.5)
-    values[33, 5] = 0.95        # singleton at (5.5, 33.5): DBSCAN noise
+    values[33, 5] = 0.95  # singleton at (5.5, 33.5): DBSCAN noise
     return values
 
 
 def test_match_on_the_hand_map():
     values = hand_map()
-    assert match(detect(values, 0.5), [BOX_A, BOX_C]) == (1, 1, 1)   # A found, B a false alarm, C missed
-    assert match(detect(values, 0.7), [BOX_A, BOX_C]) == (1, 0, 1)   # B gone
+    assert match(detect(values, 0.5), [BOX_A, BOX_C]) == (1, 1, 1)  # A found, B a false alarm, C missed
+    assert match(detect(values, 0.7), [BOX_A, BOX_C]) == (1, 0, 1)  # B gone
     assert match(detect(values, 0.93), [BOX_A, BOX_C]) == (0, 0, 2)  # only the singleton: noise
-    assert match(detect(values, 0.0), [BOX_A, BOX_C]) == (0, 1, 2)   # one cluster of all 1600 pixels at (20, 20)
+    assert match(detect(values, 0.0), [BOX_A, BOX_C]) == (0, 1, 2)  # one cluster of all 1600 pixels at (20, 20)
 
 
 def test_pr_curve_on_the_hand_maps():
@@ -74,7 +87,7 @@ def det(x, y, score, box=None):
 def test_greedy_order_matters_with_overlapping_boxes():
     box_a, box_b = [0, 0, 10, 10], [5, 0, 15, 10]
     high = det(7.0, 5.0, 0.9)  # in both boxes
-    low = det(3.0, 5.0, 0.8)   # in box A only
+    low = det(3.0, 5.0, 0.8)  # in box A only
     # greedy by descending score: `high` takes A (the first box holding it), `low` finds A taken
     assert match([low, high], [box_a, box_b]) == (1, 1, 1)
     # with the boxes the other way round `high` takes B and both match
@@ -116,17 +129,19 @@ def blob_maps(seed: int, n: int, height: int = 36, width: int = 48):
         b = []
         for _ in range(2):
             r, c = rng.integers(0, 5), rng.integers(0, 8)
-            cells[r:r + 2, c] += 5.0
+            cells[r : r + 2, c] += 5.0
             b.append([c * width / 8 - 2, r * height / 6, (c + 1) * width / 8 + 2, (r + 2) * height / 6])
-        up = F.interpolate(torch.sigmoid(torch.tensor(cells))[None, None], size=(height, width), mode="bilinear",
-                           align_corners=False)
+        up = F.interpolate(
+            torch.sigmoid(torch.tensor(cells))[None, None], size=(height, width), mode="bilinear", align_corners=False
+        )
         maps.append(up[0, 0].numpy())
         boxes.append(np.array(b))
     return maps, boxes
 
 
-@pytest.mark.parametrize("match_method, assignment", [("centroid", "greedy"), ("iou", "greedy"),
-                                                      ("centroid", "optimal")])
+@pytest.mark.parametrize(
+    "match_method, assignment", [("centroid", "greedy"), ("iou", "greedy"), ("centroid", "optimal")]
+)
 def test_fast_pr_curve_equals_the_sklearn_reference(match_method, assignment):
     maps, boxes = blob_maps(0, 4)
     kwargs = dict(thresholds=np.linspace(0, 1, 26), match_method=match_method, assignment=assignment)
@@ -152,8 +167,11 @@ def curve(p, r, thresholds=(0.0, 0.5, 1.0)):
 
 
 def test_average_curves_is_the_mean_of_the_folds():
-    a, b, c = curve([0.2, 0.6, 1.0], [0.9, 0.5, 0.0]), curve([0.4, 0.8, 1.0], [0.6, 0.4, 0.0]), \
-        curve([0.3, 0.7, 1.0], [0.9, 0.3, 0.0])
+    a, b, c = (
+        curve([0.2, 0.6, 1.0], [0.9, 0.5, 0.0]),
+        curve([0.4, 0.8, 1.0], [0.6, 0.4, 0.0]),
+        curve([0.3, 0.7, 1.0], [0.9, 0.3, 0.0]),
+    )
     mean = average_curves([a, b, c])
     np.testing.assert_allclose(mean.precision, [0.3, 0.7, 1.0])
     np.testing.assert_allclose(mean.recall, [0.8, 0.4, 0.0])
@@ -174,7 +192,7 @@ def test_average_curves_refuses_mismatched_grids():
 def test_box_attention_map_fills_pixels_whose_centres_are_inside():
     m = box_attention_map([[3, 4, 12, 20, 0.9], [30.2, 10.7, 35.6, 18.1, 0.8]], (40, 50))
     expected = np.zeros((40, 50), dtype=np.float32)
-    expected[4:20, 3:12] = 1.0    # integer corners: pixels 3..11 x 4..19
+    expected[4:20, 3:12] = 1.0  # integer corners: pixels 3..11 x 4..19
     expected[11:18, 30:36] = 1.0  # centres 30.5..35.5 in [30.2, 35.6], 11.5..17.5 in [10.7, 18.1]
     np.testing.assert_array_equal(m, expected)
     # a SensorSize is (width, height): the map comes out [height, width]
@@ -226,8 +244,9 @@ def test_plot_pr_curves_writes_a_png(tmp_path):
         assert image.format == "PNG" and image.size == (600, 500)
     assert os.listdir(tmp_path / "plots") == ["pr.png"]  # no temporary sibling left behind
     legend = [t.get_text() for t in pr_curves_figure(curves).axes[0].get_legend().get_texts()]
-    assert legend == [f"{name} (peak F1 {peak_f1(c):.3f} at d_th {c.thresholds[c.peak_index]:.2f})"
-                      for name, c in curves.items()]
+    assert legend == [
+        f"{name} (peak F1 {peak_f1(c):.3f} at d_th {c.thresholds[c.peak_index]:.2f})" for name, c in curves.items()
+    ]
 
 
 def test_attention_montage_writes_a_png_of_the_chosen_maps(tmp_path):
@@ -235,8 +254,9 @@ def test_attention_montage_writes_a_png_of_the_chosen_maps(tmp_path):
     events = np.random.default_rng(0).integers(-2, 3, (20, 36, 48))
     figure = attention_montage_figure(maps, boxes, events=events, detections=0.5, n=5)
     assert [ax.get_title() for ax in figure.axes if ax.axison] == ["map 0", "map 5", "map 10", "map 14", "map 19"]
-    path = attention_montage(maps, boxes, tmp_path / "montage.png", detections=[detect(m, 0.5) for m in maps],
-                             n=5, dpi=50)
+    path = attention_montage(
+        maps, boxes, tmp_path / "montage.png", detections=[detect(m, 0.5) for m in maps], n=5, dpi=50
+    )
     width, height = figure.get_size_inches() * 50
     with Image.open(path) as image:
         assert image.format == "PNG" and image.size == (round(width), round(height))

@@ -1,4 +1,5 @@
 """snn_cl.eval.postprocess: the exact grid DBSCAN path and the incremental sweep against scikit-learn."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,9 +18,10 @@ def smooth_map(seed: int, height: int = 40, width: int = 52) -> np.ndarray:
     cells = rng.normal(-3.0, 1.2, (8, 10))
     for _ in range(3):
         r, c = rng.integers(0, 7), rng.integers(0, 9)
-        cells[r:r + 2, c:c + 1] += 5.0
-    up = F.interpolate(torch.sigmoid(torch.tensor(cells))[None, None], size=(height, width), mode="bilinear",
-                       align_corners=False)
+        cells[r : r + 2, c : c + 1] += 5.0
+    up = F.interpolate(
+        torch.sigmoid(torch.tensor(cells))[None, None], size=(height, width), mode="bilinear", align_corners=False
+    )
     return up[0, 0].numpy()
 
 
@@ -167,25 +169,31 @@ def test_grid_offsets_by_hand():
     assert len(grid_offsets(5.0, shape=(3, 100))) == len([o for o in grid_offsets(5.0) if o[0] < 3])
 
 
-@pytest.mark.parametrize("bad, message", [
-    (np.zeros((2, 3, 4)), "2-D map"),
-    (np.zeros((0, 5)), "must not be empty"),
-    (np.array([[0.0, np.nan]]), "must be finite"),
-    ("not a map", "numeric 2-D map"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (np.zeros((2, 3, 4)), "2-D map"),
+        (np.zeros((0, 5)), "must not be empty"),
+        (np.array([[0.0, np.nan]]), "must be finite"),
+        ("not a map", "numeric 2-D map"),
+    ],
+)
 def test_bad_attention_is_refused(bad, message):
     with pytest.raises(ValueError, match=message):
         detect(bad, 0.5)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"eps": 0.0}, "eps to be a finite number > 0"),
-    ({"eps": float("inf")}, "eps to be a finite number > 0"),
-    ({"min_samples": 0}, "min_samples to be an int >= 1"),
-    ({"min_samples": 2.0}, "min_samples to be an int >= 1"),
-    ({"method": "hdbscan"}, "method to be one of"),
-    ({"threshold": float("nan")}, "threshold to be a finite number"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"eps": 0.0}, "eps to be a finite number > 0"),
+        ({"eps": float("inf")}, "eps to be a finite number > 0"),
+        ({"min_samples": 0}, "min_samples to be an int >= 1"),
+        ({"min_samples": 2.0}, "min_samples to be an int >= 1"),
+        ({"method": "hdbscan"}, "method to be one of"),
+        ({"threshold": float("nan")}, "threshold to be a finite number"),
+    ],
+)
 def test_bad_parameters_are_refused(kwargs, message):
     args = {"threshold": 0.5, **kwargs}
     with pytest.raises(ValueError, match=message):

@@ -1,4 +1,5 @@
 """Seed statistics: Student-t intervals and paired differences, against values computed by hand."""
+
 from __future__ import annotations
 
 import math

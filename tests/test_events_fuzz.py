@@ -7,6 +7,7 @@ test run down and is reported with the case that caused it).  Each case runs und
 alarm; the whole child under a wall-clock limit.  A read that succeeds must give events that
 pass validation (dtype, coordinates inside the sensor, polarity 0/1, time sorted and >= 0).
 """
+
 from __future__ import annotations
 
 import json
@@ -76,8 +77,9 @@ CHILD = textwrap.dedent(r"""
 """)
 
 
-def _cases(rng, name, source, target, n_truncations, n_flips, stream_every=4, seconds=10, flip_region=None,
-           extra_flips=()):
+def _cases(
+    rng, name, source, target, n_truncations, n_flips, stream_every=4, seconds=10, flip_region=None, extra_flips=()
+):
     size = len(source.read_bytes())
     region = size if flip_region is None else min(size, flip_region)
     cases = []
@@ -99,8 +101,12 @@ def _evt3_file(path, rng):
     words = []
     for t in np.sort(rng.integers(0, 40_000_000, 3000)):
         t = int(t) % (1 << 24)
-        words += [0x8000 | (t >> 12), 0x6000 | (t & 0xFFF), int(rng.integers(0, 480)),
-                  0x2000 | (int(rng.integers(0, 2)) << 11) | int(rng.integers(0, 640))]
+        words += [
+            0x8000 | (t >> 12),
+            0x6000 | (t & 0xFFF),
+            int(rng.integers(0, 480)),
+            0x2000 | (int(rng.integers(0, 2)) << 11) | int(rng.integers(0, 640)),
+        ]
     path.write_bytes(b"% evt 3.0\n% format EVT3;height=480;width=640\n% end\n" + np.array(words, "<u2").tobytes())
 
 
@@ -108,8 +114,9 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
     rng = np.random.default_rng(2024)
     sensor = SensorSize(346, 260)
     n = 4000
-    events = make_events(np.sort(rng.integers(0, 10**7, n)), rng.integers(0, 346, n), rng.integers(0, 260, n),
-                         rng.integers(0, 2, n))
+    events = make_events(
+        np.sort(rng.integers(0, 10**7, n)), rng.integers(0, 346, n), rng.integers(0, 260, n), rng.integers(0, 2, n)
+    )
     npz = write_npz(tmp_path / "src.npz", events, sensor)
     npz_c = write_npz(tmp_path / "src_c.npz", events, sensor, compressed=True)
     h5 = write_hdf5(tmp_path / "src.h5", events, sensor, chunk_events=1000)
@@ -125,29 +132,34 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
 
     # aedat 2.3.0 aborts the process on this description damage unless the header is checked first
     known_abort = [[(1569, 161)]]
-    cases = (_cases(rng, "aedat4", davis346_path, tmp_path / "case.aedat4", 18, 22)
-             + _cases(rng, "aedat4hdr", davis346_path, tmp_path / "case.aedat4", 0, 12, flip_region=4000,
-                      extra_flips=known_abort)
-             + _cases(rng, "npz", npz, tmp_path / "case.npz", 6, 8)
-             + _cases(rng, "npz-deflate", npz_c, tmp_path / "case_c.npz", 4, 6)
-             + _cases(rng, "h5", h5, tmp_path / "case.h5", 6, 10)
-             + _cases(rng, "evt3", raw, tmp_path / "case.raw", 4, 6)
-             + _cases(rng, "csv", csv, tmp_path / "case.csv", 4, 6)
-             + _cases(rng, "dat", dat, tmp_path / "case.dat", 3, 5)
-             + _cases(rng, "evt2", evt2, tmp_path / "case2.raw", 3, 5))
+    cases = (
+        _cases(rng, "aedat4", davis346_path, tmp_path / "case.aedat4", 18, 22)
+        + _cases(
+            rng, "aedat4hdr", davis346_path, tmp_path / "case.aedat4", 0, 12, flip_region=4000, extra_flips=known_abort
+        )
+        + _cases(rng, "npz", npz, tmp_path / "case.npz", 6, 8)
+        + _cases(rng, "npz-deflate", npz_c, tmp_path / "case_c.npz", 4, 6)
+        + _cases(rng, "h5", h5, tmp_path / "case.h5", 6, 10)
+        + _cases(rng, "evt3", raw, tmp_path / "case.raw", 4, 6)
+        + _cases(rng, "csv", csv, tmp_path / "case.csv", 4, 6)
+        + _cases(rng, "dat", dat, tmp_path / "case.dat", 3, 5)
+        + _cases(rng, "evt2", evt2, tmp_path / "case2.raw", 3, 5)
+    )
     assert 100 <= len(cases) <= 130
 
     try:
-        child = subprocess.run([sys.executable, "-c", CHILD], input=json.dumps(cases), capture_output=True,
-                               text=True, timeout=150)
+        child = subprocess.run(
+            [sys.executable, "-c", CHILD], input=json.dumps(cases), capture_output=True, text=True, timeout=150
+        )
     except subprocess.TimeoutExpired as exc:
         started = [json.loads(line) for line in (exc.stdout or "").splitlines() if line.startswith("{")]
         pytest.fail(f"reader hung; last case started: {started[-1] if started else None}")
     lines = [json.loads(line) for line in child.stdout.splitlines() if line.startswith("{")]
     outcomes = [line for line in lines if "kind" in line]
     started = [line["start"] for line in lines if "start" in line]
-    assert child.returncode == 0, (f"child died with code {child.returncode} during case {started[-1]!r}: "
-                                   f"{child.stderr[-2000:]}")
+    assert child.returncode == 0, (
+        f"child died with code {child.returncode} during case {started[-1]!r}: {child.stderr[-2000:]}"
+    )
     assert len(outcomes) == len(cases)
 
     bad = [o for o in outcomes if o["kind"] in ("other", "timeout")]
@@ -157,8 +169,10 @@ def test_damaged_files_are_read_or_refused_never_crash(tmp_path, davis346_path):
     invalid = [o for o in outcomes if o["kind"] == "ok" and o["problems"]]
     assert not invalid, f"reads that passed but gave invalid events: {invalid[:5]}"
     # the damage must actually be noticed most of the time (a test that refuses nothing tests nothing)
-    refused = {name: sum(o["kind"] == "refused" for o in outcomes if o["name"].startswith(name + "-"))
-               for name in ("aedat4", "aedat4hdr", "npz", "h5", "evt3", "csv", "dat", "evt2")}
+    refused = {
+        name: sum(o["kind"] == "refused" for o in outcomes if o["name"].startswith(name + "-"))
+        for name in ("aedat4", "aedat4hdr", "npz", "h5", "evt3", "csv", "dat", "evt2")
+    }
     assert refused["aedat4"] >= 17, refused  # every truncation of the aedat4 file is detected
     assert all(count >= 3 for count in refused.values()), refused
     # the undamaged prefix cases of length 0 are refused for every format

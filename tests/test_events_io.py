@@ -1,4 +1,5 @@
 """snn_cl.events.io: readers against independent readers, exact round trips, clear refusals."""
+
 from __future__ import annotations
 
 import os
@@ -8,8 +9,19 @@ import h5py
 import numpy as np
 import pytest
 
-from snn_cl.events import (EVENT_DTYPE, EventFileError, SensorSize, iter_events, make_events, read_events,
-                           read_recording, validate_events, write_events, write_hdf5, write_npz)
+from snn_cl.events import (
+    EVENT_DTYPE,
+    EventFileError,
+    SensorSize,
+    iter_events,
+    make_events,
+    read_events,
+    read_recording,
+    validate_events,
+    write_events,
+    write_hdf5,
+    write_npz,
+)
 
 SENSOR = SensorSize(346, 260)
 
@@ -83,8 +95,15 @@ def test_aedat4_matches_dv_processing(davis, dv_reference):
     # dv-processing stamps a frame at its exposure start; ours is the file's frame 't', the
     # exposure mid-point: check both against dv's start + exposure
     begin = np.array([f.timestamp for f in ref_frames], dtype=np.int64)
-    exposure_us = np.array([f.exposure // np.timedelta64(1, "us") if isinstance(f.exposure, np.timedelta64)
-                            else round(f.exposure.total_seconds() * 1e6) for f in ref_frames], dtype=np.int64)
+    exposure_us = np.array(
+        [
+            f.exposure // np.timedelta64(1, "us")
+            if isinstance(f.exposure, np.timedelta64)
+            else round(f.exposure.total_seconds() * 1e6)
+            for f in ref_frames
+        ],
+        dtype=np.int64,
+    )
     np.testing.assert_array_equal(davis.metadata["frame_exposure"][:, 0], begin)
     np.testing.assert_array_equal(davis.metadata["frame_exposure"][:, 1], begin + exposure_us)
     np.testing.assert_array_equal(davis.frame_times, begin + exposure_us // 2)
@@ -119,9 +138,16 @@ def test_iter_time_windows_skip_empty_windows(tmp_path):
 
 
 # --------------------------------------------------------------------------------- round trips
-@pytest.mark.parametrize("suffix,options", [(".npz", {}), (".npz", {"compressed": True}),
-                                            (".h5", {}), (".hdf5", {"compression": None}),
-                                            (".h5", {"compression": "lzf", "chunk_events": 777})])
+@pytest.mark.parametrize(
+    "suffix,options",
+    [
+        (".npz", {}),
+        (".npz", {"compressed": True}),
+        (".h5", {}),
+        (".hdf5", {"compression": None}),
+        (".h5", {"compression": "lzf", "chunk_events": 777}),
+    ],
+)
 def test_round_trip_exact(tmp_path, suffix, options):
     events = random_events(20_000, seed=3, t0=1_589_163_147_368_868)
     path = write_events(tmp_path / f"events{suffix}", events, SENSOR, **options)
@@ -228,8 +254,10 @@ def test_sensor_size_override_is_checked_and_recorded(tmp_path):
 def test_text_event_camera_dataset_seconds(tmp_path):
     # the Event-Camera Dataset's events.txt: "t[s] x y p" with nanosecond digits, no header
     path = tmp_path / "events.txt"
-    path.write_text("0.000000000 33 39 1\n0.000011001 158 145 1\n0.000050500 88 143 0\n"
-                    "1.000000499 0 0 1\n1589163147.368868 345 259 0\n")
+    path.write_text(
+        "0.000000000 33 39 1\n0.000011001 158 145 1\n0.000050500 88 143 0\n"
+        "1.000000499 0 0 1\n1589163147.368868 345 259 0\n"
+    )
     events = read_events(path)
     assert events["t"].tolist() == [0, 11, 51, 1_000_000, 1_589_163_147_368_868]  # half-up at the µs
     assert events["x"].tolist() == [33, 158, 88, 0, 345] and events["p"].tolist() == [1, 1, 0, 1, 0]
@@ -277,8 +305,12 @@ def evt2_words(events):
     y (10..0)."""
     t = events["t"].astype(np.uint64)
     high = (np.uint64(0x8) << np.uint64(28)) | (t >> np.uint64(6))
-    cd = ((events["p"].astype(np.uint64) << np.uint64(28)) | ((t & np.uint64(63)) << np.uint64(22))
-          | (events["x"].astype(np.uint64) << np.uint64(11)) | events["y"].astype(np.uint64))
+    cd = (
+        (events["p"].astype(np.uint64) << np.uint64(28))
+        | ((t & np.uint64(63)) << np.uint64(22))
+        | (events["x"].astype(np.uint64) << np.uint64(11))
+        | events["y"].astype(np.uint64)
+    )
     return np.stack([high, cd], axis=1).ravel().astype("<u4")
 
 
@@ -299,8 +331,13 @@ def evt3_words(events):
         words.append(0x6000 | (t & 0xFFF))
         words.append(0x0000 | y)
         j = i
-        while (j + 1 < n and events["t"][j + 1] == t and events["y"][j + 1] == y and events["p"][j + 1] == p
-               and events["x"][j + 1] == events["x"][j] + 1):
+        while (
+            j + 1 < n
+            and events["t"][j + 1] == t
+            and events["y"][j + 1] == y
+            and events["p"][j + 1] == p
+            and events["x"][j + 1] == events["x"][j] + 1
+        ):
             j += 1
         if j - i + 1 >= 12:  # a run: VECT_BASE_X then VECT_12 / VECT_8 masks (all bits set)
             x, left = int(events["x"][i]), j - i + 1
@@ -323,8 +360,15 @@ def evt3_words_fast(events):
     t = events["t"].astype(np.int64)
     high = (t >> 12) & 0xFFF
     new_high = np.concatenate(([True], high[1:] != high[:-1]))
-    words = np.stack([0x8000 | high, 0x6000 | (t & 0xFFF), events["y"].astype(np.int64),
-                      0x2000 | (events["p"].astype(np.int64) << 11) | events["x"]], axis=1)
+    words = np.stack(
+        [
+            0x8000 | high,
+            0x6000 | (t & 0xFFF),
+            events["y"].astype(np.int64),
+            0x2000 | (events["p"].astype(np.int64) << 11) | events["x"],
+        ],
+        axis=1,
+    )
     keep = np.ones(words.shape, dtype=bool)
     keep[:, 0] = new_high
     return words[keep].astype("<u2")
@@ -404,7 +448,7 @@ def test_dat_from_expelliarmus_writer_with_geometry(tmp_path):
     assert_same_events(read_events(plain), events)
     # DAT headers of Prophesee's tools carry "% Width" / "% Height" lines
     data = plain.read_bytes()
-    body = data[data.index(b"% Version 2 \n") + len(b"% Version 2 \n"):]
+    body = data[data.index(b"% Version 2 \n") + len(b"% Version 2 \n") :]
     with_size = tmp_path / "sized.dat"
     with_size.write_bytes(b"% Date 2020-01-01 00:00:00\n% Version 2\n% Height 240\n% Width 304\n" + body)
     recording = read_recording(with_size)
@@ -439,8 +483,11 @@ def test_unreadable_file(tmp_path, monkeypatch):
         import snn_cl.events.io as events_io
 
         real_access = os.access
-        monkeypatch.setattr(events_io.os, "access",
-                            lambda p, mode, **kw: False if os.fspath(p) == os.fspath(path) else real_access(p, mode, **kw))
+        monkeypatch.setattr(
+            events_io.os,
+            "access",
+            lambda p, mode, **kw: False if os.fspath(p) == os.fspath(path) else real_access(p, mode, **kw),
+        )
     try:
         with pytest.raises(EventFileError, match=r"locked\.npz: file is not readable"):
             read_events(path)
@@ -525,8 +572,9 @@ def test_coordinates_outside_sensor(tmp_path):
     events = random_events(100)
     x = events["x"].astype(np.int64)
     x[[5, 9, 11]] = [346, 400, 350]
-    path = _write_columns(tmp_path / "foo.npz", t=events["t"], x=x, y=events["y"], p=events["p"],
-                          sensor_size=[346, 260])
+    path = _write_columns(
+        tmp_path / "foo.npz", t=events["t"], x=x, y=events["y"], p=events["p"], sensor_size=[346, 260]
+    )
     with pytest.raises(EventFileError) as excinfo:
         read_events(path)
     assert _message(excinfo) == f"{path}: 3 events have x >= sensor width 346 (max x 400, first at event 5)"
@@ -549,8 +597,11 @@ def test_polarity_values(tmp_path):
     p = events["p"].astype(np.int64)
     p[[3, 4]] = [2, 7]
     path = _write_columns(tmp_path / "pol.npz", t=events["t"], x=events["x"], y=events["y"], p=p)
-    with pytest.raises(EventFileError, match=r"pol\.npz: 2 events have polarity outside 0/1 \(values found: 0, 1, 2, 7; "
-                                             r"first at event 3\)"):
+    with pytest.raises(
+        EventFileError,
+        match=r"pol\.npz: 2 events have polarity outside 0/1 \(values found: 0, 1, 2, 7; "
+        r"first at event 3\)",
+    ):
         read_events(path)
     mixed = np.resize(np.array([-1, 0, 1]), 50)
     path = _write_columns(tmp_path / "mixed.npz", t=events["t"], x=events["x"], y=events["y"], p=mixed)
@@ -572,8 +623,11 @@ def test_polarity_convention_is_kept_across_stream_chunks(tmp_path):
     path = _write_columns(tmp_path / "switch.npz", t=events["t"], x=events["x"], y=events["y"], p=mixed)
     with pytest.raises(EventFileError, match=r"switch\.npz: \d+ events have polarity outside 0/1"):
         read_events(path)
-    with pytest.raises(EventFileError, match=r"switch\.npz: polarity convention changes inside the file: events "
-                                             r"before event 6 use 0/1, later ones -1/\+1 \(first at event 6\)"):
+    with pytest.raises(
+        EventFileError,
+        match=r"switch\.npz: polarity convention changes inside the file: events "
+        r"before event 6 use 0/1, later ones -1/\+1 \(first at event 6\)",
+    ):
         list(iter_events(path, chunk_events=6))
 
 
@@ -583,16 +637,21 @@ def test_timestamps_backwards_refused_or_stably_sorted(tmp_path):
     path = _write_columns(tmp_path / "back.npz", t=t, x=x, y=x, p=np.ones(6, np.int8))
     with pytest.raises(EventFileError) as excinfo:
         read_events(path)
-    assert _message(excinfo) == (f"{path}: timestamps go backwards at 2 places (first at event 2: t=15 after 20); "
-                                 f"pass sort=True to sort them (stable)")
+    assert _message(excinfo) == (
+        f"{path}: timestamps go backwards at 2 places (first at event 2: t=15 after 20); "
+        f"pass sort=True to sort them (stable)"
+    )
     events = read_events(path, sort=True)
     assert events["t"].tolist() == [10, 15, 20, 25, 30, 30]
     assert events["x"].tolist() == [0, 2, 1, 5, 3, 4]  # stable: the two t=30 keep their order
     # across a chunk border: each chunk is sorted, the stream is not
     t2 = np.array([1, 2, 3, 4, 0, 5], dtype=np.int64)
     path = _write_columns(tmp_path / "border.npz", t=t2, x=x, y=x, p=np.ones(6, np.int8))
-    with pytest.raises(EventFileError, match=r"border\.npz: timestamps go backwards across a chunk border "
-                                             r"\(event 4: t=0 after 4\)"):
+    with pytest.raises(
+        EventFileError,
+        match=r"border\.npz: timestamps go backwards across a chunk border "
+        r"\(event 4: t=0 after 4\)",
+    ):
         list(iter_events(path, chunk_events=4))
     with pytest.raises(EventFileError, match=r"border\.npz: timestamps go backwards across a chunk border"):
         list(iter_events(path, chunk_events=4, sort=True))
@@ -654,8 +713,10 @@ def test_evt3_decoder_state_carries_across_any_block_border():
     from snn_cl.events.readers.prophesee import Evt3Decoder
 
     events = prophesee_events(60, seed=21, span=40_000_000)
-    runs = [make_events(np.full(23, t), np.arange(50, 73), np.full(23, 4), np.full(23, p))
-            for t, p in ((16_777_000, 1), (16_777_300, 0), (30_000_000, 1))]
+    runs = [
+        make_events(np.full(23, t), np.arange(50, 73), np.full(23, 4), np.full(23, p))
+        for t, p in ((16_777_000, 1), (16_777_300, 0), (30_000_000, 1))
+    ]
     events = np.concatenate([events, *runs])
     events = events[np.argsort(events["t"], kind="stable")]
     words = evt3_words(events)
@@ -663,7 +724,7 @@ def test_evt3_decoder_state_carries_across_any_block_border():
     assert whole["t"].tolist() == events["t"].tolist() and whole["x"].tolist() == events["x"].tolist()
     for block in (1, 2, 3, 5, 7, 13, 64):
         decoder = Evt3Decoder()
-        parts = [decoder.decode(words[i:i + block]) for i in range(0, words.size, block)]
+        parts = [decoder.decode(words[i : i + block]) for i in range(0, words.size, block)]
         for name in ("t", "x", "y", "p"):
             np.testing.assert_array_equal(np.concatenate([part[name] for part in parts]), events[name])
         assert decoder.dropped == 0
@@ -684,9 +745,11 @@ def test_streaming_memory_is_bounded_by_the_chunk(tmp_path):
     n = 1_500_000
     events = prophesee_events(n, seed=31, span=600_000_000)
     whole_bytes = events.nbytes
-    paths = [write_npz(tmp_path / "m.npz", events, SensorSize(640, 480)),
-             write_npz(tmp_path / "mc.npz", events, SensorSize(640, 480), compressed=True),
-             write_hdf5(tmp_path / "m.h5", events, SensorSize(640, 480), compression="lzf", chunk_events=20_000)]
+    paths = [
+        write_npz(tmp_path / "m.npz", events, SensorSize(640, 480)),
+        write_npz(tmp_path / "mc.npz", events, SensorSize(640, 480), compressed=True),
+        write_hdf5(tmp_path / "m.h5", events, SensorSize(640, 480), compression="lzf", chunk_events=20_000),
+    ]
     np.save(tmp_path / "m.npy", events)
     paths.append(tmp_path / "m.npy")
     raw = tmp_path / "m.raw"
@@ -718,8 +781,11 @@ def test_hdf5_compound_and_npz_table_layouts(tmp_path):
     assert_same_events(recording.events, events)
     assert_same_events(np.concatenate(list(iter_events(compound, chunk_events=500))), events)
     table = tmp_path / "table.npz"
-    np.savez(table, events=np.stack([events[f].astype(np.int64) for f in ("t", "x", "y", "p")], axis=1),
-             sensor_size=np.array([346, 260]))
+    np.savez(
+        table,
+        events=np.stack([events[f].astype(np.int64) for f in ("t", "x", "y", "p")], axis=1),
+        sensor_size=np.array([346, 260]),
+    )
     recording = read_recording(table)
     assert recording.sensor_size == SENSOR
     assert_same_events(recording.events, events)

@@ -1,4 +1,5 @@
 """Optical-flow frame upsampling and the frame-rhythm measure."""
+
 import cv2
 import numpy as np
 import pytest

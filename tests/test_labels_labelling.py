@@ -1,4 +1,5 @@
 """Labelling sequences and videos with an oracle: frame -> sensor mapping, clipping, the cache, the CLI."""
+
 from __future__ import annotations
 
 import json
@@ -13,7 +14,12 @@ from snn_cl.events.types import SensorSize, make_events
 from snn_cl.labels import labelling
 from snn_cl.labels.base import PersonOracle, empty_boxes
 from snn_cl.labels.labelling import (
-    LABEL_CODE_VERSION, label_cache_key, label_sequence, label_video, resolve_oracle, sequence_identity,
+    LABEL_CODE_VERSION,
+    label_cache_key,
+    label_sequence,
+    label_video,
+    resolve_oracle,
+    sequence_identity,
 )
 
 SENSOR = SensorSize(40, 30)
@@ -73,8 +79,9 @@ def _frames():
 def _sequence(frame_to_sensor=None, metadata=None, name="tiny"):
     events = make_events([1000, 60_000, 150_000], [1, 2, 3], [1, 2, 3], [1, 0, 1])
     boxes = [np.array([[10.0, 5.0, 25.0, 15.0]]), np.zeros((0, 4)), np.array([[0.0, 0.0, 4.0, 8.0]])]
-    return Sequence(events, SENSOR, _frames(), np.array([0, 100_000, 200_000]), boxes, frame_to_sensor,
-                    metadata or {}, name)
+    return Sequence(
+        events, SENSOR, _frames(), np.array([0, 100_000, 200_000]), boxes, frame_to_sensor, metadata or {}, name
+    )
 
 
 @pytest.fixture(autouse=True)
@@ -139,8 +146,9 @@ def test_a_second_call_reads_the_cache_and_never_runs_the_oracle(tmp_path):
 def test_a_changed_oracle_or_input_misses_the_cache(tmp_path, change):
     seq = _sequence()
     label_sequence(seq, BrightOracle(), cache_dir=tmp_path, progress=False)
-    oracle = BrightOracle(threshold=100 if change == "threshold" else 128,
-                          weights="w1" if change == "weights" else "w0")
+    oracle = BrightOracle(
+        threshold=100 if change == "threshold" else 128, weights="w1" if change == "weights" else "w0"
+    )
     if change == "frame pixel":
         seq.frames[2, 0, 0, 1] = 255
     if change == "frame time":
@@ -169,8 +177,10 @@ def test_a_damaged_cache_entry_is_recomputed(tmp_path):
     (entry,) = tmp_path.iterdir()
     entry.write_bytes(b"truncated")
     oracle = BrightOracle()
-    assert label_sequence(seq, oracle, cache_dir=tmp_path, progress=False).oracle_boxes[0].tolist() == \
-        labelled.oracle_boxes[0].tolist()
+    assert (
+        label_sequence(seq, oracle, cache_dir=tmp_path, progress=False).oracle_boxes[0].tolist()
+        == labelled.oracle_boxes[0].tolist()
+    )
     assert oracle.calls == 3
     with np.load(entry) as data:  # replaced by a good entry
         assert str(data["key"]) == label_cache_key(seq, oracle)
@@ -270,8 +280,18 @@ def test_command_line_labels_a_folder_prints_people_and_uses_the_cache(tmp_path,
     from snn_cl.cli import main as cli_main
 
     folder = save_sequence(_sequence(), tmp_path / "seq")
-    args = ["label", str(folder), "--oracle", "bright", "--cache-dir", str(tmp_path / "cache"), "--no-progress",
-            "--per-frame", "--out", str(tmp_path / "labelled")]
+    args = [
+        "label",
+        str(folder),
+        "--oracle",
+        "bright",
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "--no-progress",
+        "--per-frame",
+        "--out",
+        str(tmp_path / "labelled"),
+    ]
     assert cli_main(args) == 0
     out = capsys.readouterr().out
     assert "tiny: 3 frames labelled by bright: people per frame mean 0.67, min 0, max 1; oracle " in out
@@ -324,12 +344,16 @@ def test_command_line_labels_a_video_into_a_json_file(video, tmp_path, fake_regi
     assert len(json.loads(out.read_text())["frames"]) == 4
 
 
-@pytest.mark.parametrize("source,message", [
-    ("missing-folder", "missing-folder: no such sequence folder or video file"),
-    ("vtest-drone:5", "expected vtest-drone:K with K = 0, 1 or 2"),
-])
-def test_command_line_refuses_a_missing_source_with_one_line_and_exit_code_2(tmp_path, monkeypatch, capsys,
-                                                                             source, message):
+@pytest.mark.parametrize(
+    "source,message",
+    [
+        ("missing-folder", "missing-folder: no such sequence folder or video file"),
+        ("vtest-drone:5", "expected vtest-drone:K with K = 0, 1 or 2"),
+    ],
+)
+def test_command_line_refuses_a_missing_source_with_one_line_and_exit_code_2(
+    tmp_path, monkeypatch, capsys, source, message
+):
     from snn_cl.cli import main as cli_main
 
     monkeypatch.chdir(tmp_path)

@@ -5,6 +5,7 @@ Receptive centres: rows 5 i + 5 (5, 10, ..., 35), columns 5 j + 5 (5, ..., 45).
 Proportional centres: rows (i + 1/2) 40/7 = 2.86, 8.57, 14.29, 20, 25.71, 31.43, 37.14;
 columns (j + 1/2) 50/9 = 2.78, 8.33, 13.89, 19.44, 25, 30.56, 36.11, 41.67, 47.22.
 """
+
 import numpy as np
 import pytest
 import torch
@@ -24,26 +25,29 @@ def _expected(rows, cols, shape=(7, 9)):
     return out
 
 
-@pytest.mark.parametrize("geometry, boxes, rows, cols", [
-    # box edges on cell centres: lower edges included, upper edges excluded (half-open)
-    ("receptive", [[10, 10, 25, 20]], [[1, 2]], [[1, 2, 3]]),
-    ("proportional", [[10, 10, 25, 20]], [[2]], [[2, 3]]),          # centres 20 (row 3) and 25 (col 4) excluded
-    ("receptive", [[25, 20, 30, 21]], [[3]], [[4]]),                 # y1 = 20, x1 = 25 are centres: included
-    ("proportional", [[25, 20, 30, 21]], [[3]], [[4]]),              # the same centres exist in this geometry
-    # smaller than a cell
-    ("receptive", [[11, 11, 14, 14]], [], []),                       # holds no centre
-    ("receptive", [[14, 14, 16, 16]], [[2]], [[2]]),                 # holds centre (15, 15)
-    ("proportional", [[14, 14, 16, 16]], [], []),                    # row 14.29 in, column 13.89 out
-    # two boxes
-    ("receptive", [[0, 0, 12, 12], [30, 25, 50, 40]], [[0, 1], [4, 5, 6]], [[0, 1], [5, 6, 7, 8]]),
-    ("proportional", [[0, 0, 12, 12], [30, 25, 50, 40]], [[0, 1], [4, 5, 6]], [[0, 1], [5, 6, 7, 8]]),
-    # partly and wholly outside the input
-    ("receptive", [[-20, 30, 7, 100]], [[5, 6]], [[0]]),
-    ("proportional", [[-20, 30, 7, 100]], [[5, 6]], [[0]]),
-    ("receptive", [[60, 0, 80, 10]], [], []),
-    # oracle boxes with a score column: the score is ignored
-    ("receptive", [[14, 14, 16, 16, 0.3]], [[2]], [[2]]),
-])
+@pytest.mark.parametrize(
+    "geometry, boxes, rows, cols",
+    [
+        # box edges on cell centres: lower edges included, upper edges excluded (half-open)
+        ("receptive", [[10, 10, 25, 20]], [[1, 2]], [[1, 2, 3]]),
+        ("proportional", [[10, 10, 25, 20]], [[2]], [[2, 3]]),  # centres 20 (row 3) and 25 (col 4) excluded
+        ("receptive", [[25, 20, 30, 21]], [[3]], [[4]]),  # y1 = 20, x1 = 25 are centres: included
+        ("proportional", [[25, 20, 30, 21]], [[3]], [[4]]),  # the same centres exist in this geometry
+        # smaller than a cell
+        ("receptive", [[11, 11, 14, 14]], [], []),  # holds no centre
+        ("receptive", [[14, 14, 16, 16]], [[2]], [[2]]),  # holds centre (15, 15)
+        ("proportional", [[14, 14, 16, 16]], [], []),  # row 14.29 in, column 13.89 out
+        # two boxes
+        ("receptive", [[0, 0, 12, 12], [30, 25, 50, 40]], [[0, 1], [4, 5, 6]], [[0, 1], [5, 6, 7, 8]]),
+        ("proportional", [[0, 0, 12, 12], [30, 25, 50, 40]], [[0, 1], [4, 5, 6]], [[0, 1], [5, 6, 7, 8]]),
+        # partly and wholly outside the input
+        ("receptive", [[-20, 30, 7, 100]], [[5, 6]], [[0]]),
+        ("proportional", [[-20, 30, 7, 100]], [[5, 6]], [[0]]),
+        ("receptive", [[60, 0, 80, 10]], [], []),
+        # oracle boxes with a score column: the score is ignored
+        ("receptive", [[14, 14, 16, 16, 0.3]], [[2]], [[2]]),
+    ],
+)
 def test_label_map_equals_hand_computed_map(geometry, boxes, rows, cols):
     y = label_map(np.array(boxes, dtype=np.float64), geometry=geometry, **SMALL)
     assert y.dtype == torch.float32 and y.shape == (7, 9)
@@ -59,7 +63,9 @@ def test_paper_size_centres_and_geometry_offsets():
     rows, cols = cell_centres((130, 173))
     assert np.array_equal(rows, 5 * np.arange(21) + 15.0) and np.array_equal(cols, 5 * np.arange(29) + 15.0)
     p_rows, p_cols = cell_centres((130, 173), geometry="proportional")
-    assert np.allclose(p_rows, 130 / 21 * np.arange(21) + 65 / 21) and np.isclose(p_rows[1] - p_rows[0], 6.19, atol=5e-3)
+    assert np.allclose(p_rows, 130 / 21 * np.arange(21) + 65 / 21) and np.isclose(
+        p_rows[1] - p_rows[0], 6.19, atol=5e-3
+    )
     # the two geometries disagree most at the borders: 11.9 px in rows, 15.0 px in columns (docs/decisions.md)
     assert np.isclose(np.abs(rows - p_rows).max(), 11.905, atol=1e-3)
     assert np.isclose(np.abs(cols - p_cols).max(), 15.017, atol=1e-3)
@@ -108,8 +114,14 @@ def test_round_trip_recovers_the_box_within_half_a_cell(geometry):
         y1, y2 = np.sort(rng.uniform(0, H, 2))
         y = label_map([[x1, y1, x2, y2]], (H, W), geometry=geometry)
         on_rows, on_cols = y.sum(1).nonzero().squeeze(1), y.sum(0).nonzero().squeeze(1)
-        if not len(on_rows) or not len(on_cols) or on_rows[0] == 0 or on_cols[0] == 0 \
-                or on_rows[-1] == len(rows) - 1 or on_cols[-1] == len(cols) - 1:
+        if (
+            not len(on_rows)
+            or not len(on_cols)
+            or on_rows[0] == 0
+            or on_cols[0] == 0
+            or on_rows[-1] == len(rows) - 1
+            or on_cols[-1] == len(cols) - 1
+        ):
             continue  # empty, or touching the border cells (there the ones extend to the image edge)
         tested += 1
         sel = (attention_to_input(y, (H, W), geometry=geometry) >= 0.5).numpy()
@@ -124,8 +136,12 @@ def test_round_trip_recovers_the_box_within_half_a_cell(geometry):
             continue  # one cell wide: its profile peaks below 1 at the pixel centres (docstring)
         # the selection's bounding box has its edges within s/2 of the box's (plus < 1 px off-lattice)
         bounded += 1
-        for got, want, half in ((py[r].min(), y1, s_y / 2), (py[r].max(), y2, s_y / 2),
-                                (px[c].min(), x1, s_x / 2), (px[c].max(), x2, s_x / 2)):
+        for got, want, half in (
+            (py[r].min(), y1, s_y / 2),
+            (py[r].max(), y2, s_y / 2),
+            (px[c].min(), x1, s_x / 2),
+            (px[c].max(), x2, s_x / 2),
+        ):
             assert abs(got - want) <= half + slack + 1e-9
     assert tested > bounded  # some one-cell-wide boxes were checked for the first two properties too
 
@@ -151,8 +167,11 @@ def test_bad_inputs_are_refused_with_clear_messages():
         label_map([], input_size=(20, 30))
     with pytest.raises(ValueError, match=r"expected input_size to be a \(height, width\) pair"):
         label_map([], input_size=130)
-    with pytest.raises(ValueError, match=r"attention_to_input: expected attention of shape \[..., D_x, D_y\] = "
-                                         r"\[..., 21, 29\]"):
+    with pytest.raises(
+        ValueError,
+        match=r"attention_to_input: expected attention of shape \[..., D_x, D_y\] = "
+        r"\[..., 21, 29\]",
+    ):
         attention_to_input(torch.zeros(29, 21))
     with pytest.raises(ValueError, match="attention_to_input: expected a floating-point torch.Tensor"):
         attention_to_input(torch.zeros(21, 29, dtype=torch.int64))
@@ -163,10 +182,14 @@ def test_bad_inputs_are_refused_with_clear_messages():
 # boxes in the border band the receptive fields' centres (15..115 rows, 15..155 columns at 130 x 173)
 # do not reach: every side, every corner, and one narrower than the 5-px spacing in the middle
 BAND_BOXES = {
-    "top": [60.0, 0.0, 75.0, 12.0], "bottom": [60.0, 118.0, 75.0, 130.0],
-    "left": [0.0, 40.0, 13.0, 80.0], "right": [158.0, 40.0, 173.0, 80.0],
-    "top-left": [0.0, 0.0, 12.0, 12.0], "top-right": [161.0, 0.0, 173.0, 11.0],
-    "bottom-left": [0.0, 120.0, 10.0, 130.0], "bottom-right": [165.0, 122.0, 173.0, 130.0],
+    "top": [60.0, 0.0, 75.0, 12.0],
+    "bottom": [60.0, 118.0, 75.0, 130.0],
+    "left": [0.0, 40.0, 13.0, 80.0],
+    "right": [158.0, 40.0, 173.0, 80.0],
+    "top-left": [0.0, 0.0, 12.0, 12.0],
+    "top-right": [161.0, 0.0, 173.0, 11.0],
+    "bottom-left": [0.0, 120.0, 10.0, 130.0],
+    "bottom-right": [165.0, 122.0, 173.0, 130.0],
     "thin": [51.0, 52.0, 54.0, 58.0],
 }
 

@@ -1,6 +1,7 @@
 """Person oracles: YOLO through OpenCV DNN (a generated Darknet pair with predictable outputs, and the
 real YOLOv3-tiny on vtest), torchvision detectors from a local file, SSDLite, HOG, ground truth,
 tiling and the registry."""
+
 from __future__ import annotations
 
 import hashlib
@@ -15,8 +16,18 @@ import torch
 from snn_cl.assets import ASSETS, AssetError, asset_path
 from snn_cl.data import Sequence
 from snn_cl.events.types import SensorSize, empty_events
-from snn_cl.labels import (GroundTruthOracle, HOGOracle, PersonOracle, SSDLiteOracle, TiledOracle,
-                           TorchvisionOracle, YOLOOracle, default_oracle, make_oracle, tile_windows)
+from snn_cl.labels import (
+    GroundTruthOracle,
+    HOGOracle,
+    PersonOracle,
+    SSDLiteOracle,
+    TiledOracle,
+    TorchvisionOracle,
+    YOLOOracle,
+    default_oracle,
+    make_oracle,
+    tile_windows,
+)
 from snn_cl.labels.registry import oracle_names
 
 
@@ -84,7 +95,7 @@ def _darknet_weights(version=(0, 2, 0)) -> bytes:
     weights = np.zeros((16, 3, 1, 1))
     for a in range(2):
         o = 8 * a
-        bias[o:o + 4] = [math.log(3), -math.log(3), math.log(2), 0.0]
+        bias[o : o + 4] = [math.log(3), -math.log(3), math.log(2), 0.0]
         weights[o + 4, :, 0, 0], bias[o + 4] = [40, 40, -40], _OBJECTNESS_BIAS[a]
         weights[o + 5, :, 0, 0], bias[o + 5] = [40, 0, -40], -20  # person <- red
         weights[o + 6, :, 0, 0], bias[o + 6] = [0, 40, -40], -20  # class 1 <- green
@@ -202,8 +213,11 @@ def test_yolo_bad_inputs_are_refused_naming_the_file(darknet_pair, tmp_path):
     for wrong in (data[:-4], data + b"\x00" * 4):
         bad = tmp_path / "bad.weights"
         bad.write_bytes(wrong)
-        with pytest.raises(ValueError, match=rf"bad\.weights has {len(wrong)} bytes, but the cfg .*tiny\.cfg "
-                                             rf"needs {len(data)} \(20-byte header"):
+        with pytest.raises(
+            ValueError,
+            match=rf"bad\.weights has {len(wrong)} bytes, but the cfg .*tiny\.cfg "
+            rf"needs {len(data)} \(20-byte header",
+        ):
             YOLOOracle(cfg, bad, input_size=64)
     oracle = YOLOOracle(cfg, weights, input_size=64)
     with pytest.raises(ValueError, match="must be uint8, got float32"):
@@ -234,9 +248,11 @@ class _FakeOnnxNet:
 def test_yolo_onnx_rows_in_input_pixels_scored_by_objectness_times_class(monkeypatch, tmp_path):
     model = tmp_path / "yolov3.onnx"
     model.write_bytes(b"onnx stand-in")
-    rows = [[160, 120, 40, 80, 0.9, 0.8, 0.1],   # person: score 0.72
-            [480, 300, 60, 60, 0.9, 0.1, 0.95],  # class 1 -> 0.09, dropped
-            [100, 100, 20, 20, 0.2, 0.9, 0.0]]   # person 0.18 < 0.25, dropped
+    rows = [
+        [160, 120, 40, 80, 0.9, 0.8, 0.1],  # person: score 0.72
+        [480, 300, 60, 60, 0.9, 0.1, 0.95],  # class 1 -> 0.09, dropped
+        [100, 100, 20, 20, 0.2, 0.9, 0.0],
+    ]  # person 0.18 < 0.25, dropped
     fake = _FakeOnnxNet(rows)
     monkeypatch.setattr(cv2.dnn, "readNetFromONNX", lambda path: fake)
     oracle = YOLOOracle(onnx=model, input_size=(640, 480))
@@ -325,7 +341,8 @@ def ssdlite_state_dict(tmp_path_factory):
 
     torch.manual_seed(0)
     model = torchvision.models.detection.ssdlite320_mobilenet_v3_large(
-        weights=None, weights_backbone=None, num_classes=91)
+        weights=None, weights_backbone=None, num_classes=91
+    )
     # random weights score every class ~1/91; raise person (1) on even anchors and car (3) on odd
     # ones, so that the output holds persons and non-persons above the threshold
     with torch.no_grad():
@@ -347,7 +364,8 @@ def test_torchvision_model_from_local_file_keeps_only_person(ssdlite_state_dict,
     import torchvision
 
     reference = torchvision.models.detection.ssdlite320_mobilenet_v3_large(
-        weights=None, weights_backbone=None, num_classes=91)
+        weights=None, weights_backbone=None, num_classes=91
+    )
     reference.load_state_dict(torch.load(ssdlite_state_dict, weights_only=True))
     with torch.inference_mode():
         out = reference.eval()([torch.from_numpy(frame).permute(2, 0, 1).float() / 255])[0]
@@ -361,8 +379,13 @@ def test_torchvision_model_from_local_file_keeps_only_person(ssdlite_state_dict,
 
 def test_torchvision_filter_and_nms_on_a_stub_model(ssdlite_state_dict):
     oracle = TorchvisionOracle("ssdlite320_mobilenet_v3_large", ssdlite_state_dict, score_threshold=0.5)
-    output = {"boxes": torch.tensor([[10., 10., 30., 60.], [12., 10., 30., 60.], [0., 0., 5., 5.], [40., 0., 60., 20.]]),
-              "labels": torch.tensor([1, 1, 3, 1]), "scores": torch.tensor([0.9, 0.8, 0.99, 0.3])}
+    output = {
+        "boxes": torch.tensor(
+            [[10.0, 10.0, 30.0, 60.0], [12.0, 10.0, 30.0, 60.0], [0.0, 0.0, 5.0, 5.0], [40.0, 0.0, 60.0, 20.0]]
+        ),
+        "labels": torch.tensor([1, 1, 3, 1]),
+        "scores": torch.tensor([0.9, 0.8, 0.99, 0.3]),
+    }
     oracle.model = lambda images: [output]
     frame = np.zeros((64, 64, 3), np.uint8)
     np.testing.assert_allclose(oracle(frame), [[10, 10, 30, 60, 0.9], [12, 10, 30, 60, 0.8]], rtol=1e-6)
@@ -371,7 +394,9 @@ def test_torchvision_filter_and_nms_on_a_stub_model(ssdlite_state_dict):
 
 
 def test_torchvision_refuses_unknown_models_and_wrong_files(ssdlite_state_dict, tmp_path):
-    with pytest.raises(ValueError, match=r"unknown detection model 'yolov3'; expected one of .*'fasterrcnn_resnet50_fpn'"):
+    with pytest.raises(
+        ValueError, match=r"unknown detection model 'yolov3'; expected one of .*'fasterrcnn_resnet50_fpn'"
+    ):
         TorchvisionOracle("yolov3", ssdlite_state_dict)
     with pytest.raises(FileNotFoundError, match=r"nothing\.pt not found"):
         TorchvisionOracle("ssdlite320_mobilenet_v3_large", tmp_path / "nothing.pt")
@@ -379,7 +404,9 @@ def test_torchvision_refuses_unknown_models_and_wrong_files(ssdlite_state_dict, 
     state.pop(next(iter(state)))
     partial = tmp_path / "partial.pt"
     torch.save(state, partial)
-    with pytest.raises(ValueError, match=r"partial\.pt is not a state dict of ssdlite320_mobilenet_v3_large.* 1 missing keys"):
+    with pytest.raises(
+        ValueError, match=r"partial\.pt is not a state dict of ssdlite320_mobilenet_v3_large.* 1 missing keys"
+    ):
         TorchvisionOracle("ssdlite320_mobilenet_v3_large", partial)
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint")
@@ -478,10 +505,12 @@ def _coordinate_frame(width, height):
 @pytest.mark.parametrize("full_frame", [False, True])
 def test_tiling_merges_duplicates_and_reassembles_cut_people(full_frame):
     # 240 px in 2 columns, overlap 0.25: tiles [0, 137) and [103, 240)
-    people = [[10, 20, 40, 100, 0.9],     # inside tile 0 only
-              [45, 20, 75, 100, 0.85],    # beside it (IoU 0, never merged)
-              [110, 30, 130, 110, 0.8],   # inside the overlap: seen whole by both tiles
-              [90, 100, 160, 170, 0.95]]  # across the border, wider than the overlap: cut by both
+    people = [
+        [10, 20, 40, 100, 0.9],  # inside tile 0 only
+        [45, 20, 75, 100, 0.85],  # beside it (IoU 0, never merged)
+        [110, 30, 130, 110, 0.8],  # inside the overlap: seen whole by both tiles
+        [90, 100, 160, 170, 0.95],
+    ]  # across the border, wider than the overlap: cut by both
     scene = _SceneOracle(people)
     oracle = TiledOracle(scene, grid=(2, 1), overlap=0.25, full_frame=full_frame)
     frame = _coordinate_frame(240, 180)
@@ -512,7 +541,9 @@ def test_registry_names_tiling_and_errors(darknet_pair):
     with pytest.raises(ValueError, match=r"unknown oracle 'yolov5'; expected one of \['yolov3-tiny', 'yolo'"):
         make_oracle("yolov5")
     cfg, weights = darknet_pair
-    tiled = make_oracle("yolo", cfg=str(cfg), weights=str(weights), input_size=64, tile={"grid": [2, 2], "overlap": 0.1})
+    tiled = make_oracle(
+        "yolo", cfg=str(cfg), weights=str(weights), input_size=64, tile={"grid": [2, 2], "overlap": 0.1}
+    )
     assert isinstance(tiled, TiledOracle) and tiled.grid == (2, 2) and tiled.overlap == 0.1
     assert tiled.identity()["config"]["inner"]["config"]["input_size"] == [64, 64]
     assert make_oracle("hog", tile=(3, 2)).grid == (3, 2)

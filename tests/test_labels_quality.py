@@ -4,6 +4,7 @@ The scoring, reference and crop code is ``experiments/oracle_quality.py`` (impor
 the test measures exactly what the experiment reports); the reference is
 ``tests/data/vtest_person_centres.json`` (how it was made: ``tests/data/README.md``).
 """
+
 from __future__ import annotations
 
 import json
@@ -23,12 +24,14 @@ MARGIN = 0.05
 # ----------------------------------------------------------------------------- scoring
 def test_score_boxes_counts_by_hand():
     centres = np.array([[10.0, 10.0], [30.0, 10.0], [50.0, 50.0], [90.0, 90.0]])
-    boxes = np.array([
-        [0, 0, 40, 20, 0.9],    # holds centres 0 and 1: one hit, merged
-        [5, 5, 15, 15, 0.8],    # holds centre 0 again: a hit (duplicates are not penalised)
-        [45, 45, 50, 50, 0.7],  # centre 2 on its corner: edges count as inside
-        [60, 0, 80, 20, 0.6],   # holds nothing: a false alarm
-    ])
+    boxes = np.array(
+        [
+            [0, 0, 40, 20, 0.9],  # holds centres 0 and 1: one hit, merged
+            [5, 5, 15, 15, 0.8],  # holds centre 0 again: a hit (duplicates are not penalised)
+            [45, 45, 50, 50, 0.7],  # centre 2 on its corner: edges count as inside
+            [60, 0, 80, 20, 0.6],  # holds nothing: a false alarm
+        ]
+    )
     counts = oq.score_boxes(boxes, centres)
     assert counts == oq.Counts(centres=4, found=3, boxes=4, hits=3, merged=1)
     assert counts.recall == 3 / 4 and counts.precision == 3 / 4
@@ -85,8 +88,9 @@ def test_crop_windows_reproduce_the_builder(vtest_path):
     assert list(rgb_size) == sequence.metadata["rgb_size"]
     frames = oq.read_frames(vtest_path, range(98, 102))
     for k in range(4):
-        np.testing.assert_array_equal(crop_window(frames[98 + k], windows[k], rgb_size, antialias=params.antialias),
-                                      sequence.frames[k])
+        np.testing.assert_array_equal(
+            crop_window(frames[98 + k], windows[k], rgb_size, antialias=params.antialias), sequence.frames[k]
+        )
 
 
 # ----------------------------------------------------------------------------- the default oracle

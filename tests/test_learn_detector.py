@@ -1,4 +1,5 @@
 """The continual learner: continual rules, the TD signal, whole-state resume, export, parameter memory."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -86,7 +87,7 @@ def test_v_equals_a_finite_difference_estimate_of_the_summed_loss_gradient():
     det = ContinualDetector(**SMALL).double()
     det.scaler.adapting = False
     M, (Dx, Dy) = SMALL["n_kernels"], det.grid
-    rates = (torch.randint(-3, 4, (1, M, Dx, Dy)).double() / 20.0)
+    rates = torch.randint(-3, 4, (1, M, Dx, Dy)).double() / 20.0
     target = _label(det.grid).double()[None, None]
     det.held_label.copy_(target[0, 0])
     det.has_label.fill_(True)
@@ -120,8 +121,7 @@ def test_label_of_a_frame_applies_from_the_first_step_at_or_after_its_time():
 
     ev = make_events(np.array([0, 12_000, 30_000]), np.array([1, 2, 3]), np.array([1, 1, 1]), np.array([1, 0, 1]))
     frames = np.zeros((3, 20, 20, 3), np.uint8)
-    seq = Sequence(ev, SensorSize(20, 20), frames, np.array([0, 10_000, 12_500]),
-                   [np.zeros((0, 4))] * 3, name="t")
+    seq = Sequence(ev, SensorSize(20, 20), frames, np.array([0, 10_000, 12_500]), [np.zeros((0, 4))] * 3, name="t")
     data = prepare_input(seq, downsample=1, dt_us=5000)
     assert data.label_steps.tolist() == [0, 2, 3]
     assert data.n_steps == 7  # last event at 30 ms -> step 6
@@ -188,8 +188,12 @@ def test_eval_mode_does_not_learn(one_thread):
 def test_class_weights_follow_the_held_label(one_thread):
     # the median-frequency weights are computed once per new label, not per step: a learner that
     # recomputes them every step must stay equal, across labels with and without a person
-    labels = {0: _label((7, 9)), 7: _label((7, 9), slice(0, 2), slice(0, 9)), 13: torch.zeros(7, 9),
-              19: _label((7, 9), slice(4, 7), slice(6, 9))}
+    labels = {
+        0: _label((7, 9)),
+        7: _label((7, 9), slice(0, 2), slice(0, 9)),
+        13: torch.zeros(7, 9),
+        19: _label((7, 9), slice(4, 7), slice(6, 9)),
+    }
     cached, fresh = ContinualDetector(**SMALL), ContinualDetector(**SMALL)
     for k, s in enumerate(_spikes(26, seed=3)):
         fresh.__dict__.pop("_label_weights_cache", None)
@@ -216,7 +220,7 @@ def _mean_attention(det, steps, seed):
     det.eval()
     det.reset_state()
     maps = [det.step(s) for s in _person_stimulus(steps, seed)]
-    return torch.stack(maps[det.config.window_steps:]).mean(0)  # once the rate window is full
+    return torch.stack(maps[det.config.window_steps :]).mean(0)  # once the rate window is full
 
 
 def test_the_learner_learns_to_attend_to_the_labelled_person_on_held_out_input(one_thread):
@@ -231,6 +235,6 @@ def test_the_learner_learns_to_attend_to_the_labelled_person_on_held_out_input(o
     after = _mean_attention(det, 60, seed=1)
     margin_before = float(before[inside].mean() - before[~inside].mean())
     margin_after = float(after[inside].mean() - after[~inside].mean())
-    assert abs(margin_before) < 0.1          # a fresh readout does not know where the person is
-    assert margin_after > 0.4                # measured 0.62 (0.82 inside, 0.20 outside)
+    assert abs(margin_before) < 0.1  # a fresh readout does not know where the person is
+    assert margin_after > 0.4  # measured 0.62 (0.82 inside, 0.20 outside)
     assert float(after[inside].min()) > float(after[~inside].median())

@@ -1,5 +1,6 @@
 """The learning loop and its observers: the hooks' sequence, resume through the checkpoint observer,
 the TensorBoard log's cadence, and the loops (not ``ContinualDetector.step``) calling the thread policy."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -84,26 +85,43 @@ def test_checkpoint_resume_gives_the_uninterrupted_state_history_and_hooks(tmp_p
     straight = learn_sequence(ContinualDetector(**SMALL), seq, progress=False)
     ckpt = tmp_path / "ckpt.pt"
     first_seen, resumed_seen = Recorder(), Recorder()
-    learn_sequence(ContinualDetector(**SMALL), seq, progress=False, checkpoint=ckpt, checkpoint_every=17,
-                   max_steps=53, observers=[first_seen])
+    learn_sequence(
+        ContinualDetector(**SMALL),
+        seq,
+        progress=False,
+        checkpoint=ckpt,
+        checkpoint_every=17,
+        max_steps=53,
+        observers=[first_seen],
+    )
     stored = torch.load(ckpt, weights_only=False)
     last_label = int(np.flatnonzero(data.label_steps < 53)[-1])
     assert stored["step"] == 53 and stored["extra"]["held"] == last_label
     resumed_detector = ContinualDetector(**SMALL)
-    resumed = learn_sequence(resumed_detector, seq, progress=False, checkpoint=ckpt, checkpoint_every=17,
-                             observers=[resumed_seen])
+    resumed = learn_sequence(
+        resumed_detector, seq, progress=False, checkpoint=ckpt, checkpoint_every=17, observers=[resumed_seen]
+    )
     assert first_seen.calls == _expected_calls(data, 0, 53)
     assert resumed_seen.calls == _expected_calls(data, 53, data.n_steps)
     assert resumed.history == straight.history
     assert (resumed.steps, resumed.steps_this_run) == (straight.steps, straight.steps - 53)
-    for name in ("mean_loss", "pruned_fraction", "psi_frozen_fraction", "td_spike_rate", "coding_rate",
-                 "phi_norm_start", "phi_norm_end"):
+    for name in (
+        "mean_loss",
+        "pruned_fraction",
+        "psi_frozen_fraction",
+        "td_spike_rate",
+        "coding_rate",
+        "phi_norm_start",
+        "phi_norm_end",
+    ):
         assert getattr(resumed, name) == getattr(straight, name), name
     # a checkpoint at the end of the sequence: a rerun resumes there and steps no more
     again = Recorder()
     done = learn_sequence(resumed_detector, seq, progress=False, checkpoint=ckpt, observers=[again])
-    assert done.steps_this_run == 0 and again.calls == [("start", data.n_steps, data.n_steps, data.n_steps),
-                                                       ("end", data.n_steps, data.n_steps)]
+    assert done.steps_this_run == 0 and again.calls == [
+        ("start", data.n_steps, data.n_steps, data.n_steps),
+        ("end", data.n_steps, data.n_steps),
+    ]
 
 
 class _Writer:
@@ -119,13 +137,29 @@ class _Writer:
 
 def test_tensorboard_log_writes_scalars_and_figures_at_their_cadence(one_thread):
     writer = _Writer()
-    learn_sequence(ContinualDetector(**SMALL), _tiny_sequence(), progress=False, writer=writer, max_steps=60,
-                   log_every=25, image_every=30, tag="t")
+    learn_sequence(
+        ContinualDetector(**SMALL),
+        _tiny_sequence(),
+        progress=False,
+        writer=writer,
+        max_steps=60,
+        log_every=25,
+        image_every=30,
+        tag="t",
+    )
     steps = sorted({step for _, step in writer.scalars})
     assert steps == [24, 49]
     tags = {tag for tag, step in writer.scalars if step == 49}
-    assert {"t/loss", "t/pruned_fraction", "t/td_spike_rate", "t/coding_rate", "t/error_rate",
-            "t/coding_saturated_fraction", "t/phi_norm", "t/eta1_lambda_max"} == tags
+    assert {
+        "t/loss",
+        "t/pruned_fraction",
+        "t/td_spike_rate",
+        "t/coding_rate",
+        "t/error_rate",
+        "t/coding_saturated_fraction",
+        "t/phi_norm",
+        "t/eta1_lambda_max",
+    } == tags
     assert writer.figures == [("t/attention", 29), ("t/phi_atoms", 29), ("t/attention", 59), ("t/phi_atoms", 59)]
 
 

@@ -1,4 +1,5 @@
 """ConvDLBP network: sizes, memory, sparse paths vs dense references, Lasso reading, stop/resume."""
+
 import copy
 
 import numpy as np
@@ -9,9 +10,7 @@ from sklearn.linear_model import Lasso
 
 from snn_cl.nn import ConvDLBP, LIFParameters, TDFeedbackSynapse, conv_dlbp, patch_grid
 
-
 pytestmark = pytest.mark.usefixtures("one_thread")
-
 
 
 def test_paper_configuration_sizes_memory_and_one_step():
@@ -43,7 +42,7 @@ def test_sparse_input_path_equals_dense_convolution():
     s = torch.rand(2, 2, 20, 24, generator=g) < 0.1
     net(s)
     weight = net.phi.t().reshape(8, 2, 10, 10)
-    dense = F.conv2d(s.float(), weight, stride=5)                         # [B, M, Dx, Dy]
+    dense = F.conv2d(s.float(), weight, stride=5)  # [B, M, Dx, Dy]
     expected = net.psc_params.gain * net.eta1 * dense.permute(0, 2, 3, 1).reshape(2, -1, 8)
     assert torch.allclose(net.input_current, expected, atol=1e-5)
     # the patch-wise input is F.unfold of the frame
@@ -172,21 +171,29 @@ def test_reset_state_returns_to_rest():
     assert float(net.plasticity["phi_stdp"].pre_trace.abs().sum()) == 0.0
 
 
-@pytest.mark.parametrize("bad, message", [
-    (torch.zeros(1, 2, 20, 24), r"shape \[B, C, H, W\] = \[2, 2, 20, 24\], got \[1, 2, 20, 24\]"),
-    (torch.full((2, 2, 20, 24), 0.5), "binary input spikes"),
-    (np.zeros((2, 2, 20, 24)), "torch.Tensor"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (torch.zeros(1, 2, 20, 24), r"shape \[B, C, H, W\] = \[2, 2, 20, 24\], got \[1, 2, 20, 24\]"),
+        (torch.full((2, 2, 20, 24), 0.5), "binary input spikes"),
+        (np.zeros((2, 2, 20, 24)), "torch.Tensor"),
+    ],
+)
 def test_bad_input_refused_with_clear_message(bad, message):
     with pytest.raises(ValueError, match=message):
         _small()(bad)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"kernel_size": 30}, "kernel_size <= min"), ({"stride": 0}, "stride to be a positive int"),
-    ({"lateral": "magic"}, "lateral 'exact' or 'learned'"), ({"spike_charge": "volts"}, "spike_charge"),
-    ({"dictionary": torch.zeros(3, 3)}, r"dictionary of shape \(200, 8\)"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"kernel_size": 30}, "kernel_size <= min"),
+        ({"stride": 0}, "stride to be a positive int"),
+        ({"lateral": "magic"}, "lateral 'exact' or 'learned'"),
+        ({"spike_charge": "volts"}, "spike_charge"),
+        ({"dictionary": torch.zeros(3, 3)}, r"dictionary of shape \(200, 8\)"),
+    ],
+)
 def test_bad_configuration_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         _small(**kwargs)
@@ -200,7 +207,7 @@ def test_batch_streams_are_independent_without_learning():
     for s in frames:
         out = batched(s)
         for b, net in enumerate(singles):
-            assert torch.equal(net(s[b:b + 1])[0], out[b])
+            assert torch.equal(net(s[b : b + 1])[0], out[b])
     assert float(batched.coding_spikes.abs().sum()) > 0
 
 
@@ -248,7 +255,6 @@ def test_with_the_eager_backend_the_default_runs_the_eager_kernels():
             assert torch.equal(eager.error_spikes, fallback.error_spikes)
 
 
-
 def _subnormal_state_after_silence(silent_steps):
     net = _small(init_std=0.3)
     net.add_phi_stdp()
@@ -258,8 +264,9 @@ def _subnormal_state_after_silence(silent_steps):
     for _ in range(silent_steps):
         net(torch.zeros(2, 2, 20, 24, dtype=torch.bool))
     smallest_normal = torch.finfo(torch.float32).tiny
-    return sum(int(((t != 0) & (t.abs() < smallest_normal)).sum())
-               for t in net.state_dict().values() if t.is_floating_point())
+    return sum(
+        int(((t != 0) & (t.abs() < smallest_normal)).sum()) for t in net.state_dict().values() if t.is_floating_point()
+    )
 
 
 def test_silent_state_never_becomes_subnormal(monkeypatch):
@@ -269,18 +276,19 @@ def test_silent_state_never_becomes_subnormal(monkeypatch):
     t = torch.tensor([1e-20, -1e-20, 1e-17, -0.15, 0.0, 3e-39])
     flush_tiny_(t)
     assert t.tolist() == [0.0, 0.0, pytest.approx(1e-17), pytest.approx(-0.15), 0.0, 0.0]
-    assert TINY == 2.0 ** -60
+    assert TINY == 2.0**-60
     # after 190 silent steps the error current (x 0.61 per step) sits in the subnormal range ...
     assert _subnormal_state_after_silence(190) == 0
     # ... as the control without the periodic flush shows
-    monkeypatch.setattr(dlbp, "FLUSH_EVERY", 10 ** 9)
-    monkeypatch.setattr(plasticity, "FLUSH_EVERY", 10 ** 9)
+    monkeypatch.setattr(dlbp, "FLUSH_EVERY", 10**9)
+    monkeypatch.setattr(plasticity, "FLUSH_EVERY", 10**9)
     assert _subnormal_state_after_silence(190) > 100
 
 
 def test_reset_potential_other_than_zero_is_refused_not_ignored():
     # the in-place layer kernels reset to 0; a v_reset != 0 used to be dropped silently
     from snn_cl.nn import LIFParameters as LP
+
     with pytest.raises(ValueError, match="v_reset"):
         _small(lif=LP(v_reset=0.05))
     net = _small()
@@ -291,6 +299,7 @@ def test_reset_potential_other_than_zero_is_refused_not_ignored():
 def test_rules_use_the_network_time_step():
     # a 1 ms network: the rate and lateral rules' PSC rate estimates must be in Hz at dt = 1 ms
     from snn_cl.nn import PSCParameters, STDPParameters
+
     lif, psc = LIFParameters(dt=0.001), PSCParameters(dt=0.001)
     net = _small(lif=lif, psc=psc, lateral="learned")
     rule = net.add_phi_stdp("rate", params=STDPParameters(dt=0.001))
@@ -326,7 +335,7 @@ def test_subnormal_flush_changes_no_spike_and_no_weight(monkeypatch):
         return torch.stack(out), net.phi.clone(), int(net.plasticity["phi_negative_stdp"].updates), net.error_current
 
     flushed, phi_flushed, n, current_flushed = run(64)
-    exact, phi_exact, _, current_exact = run(10 ** 9)
+    exact, phi_exact, _, current_exact = run(10**9)
     assert n == 400 and float(flushed.abs().sum()) > 1000
     # the flush did act: after the last silent stretch the exact run holds tiny nonzero currents
     assert int((current_flushed != 0).sum()) < int((current_exact != 0).sum())
@@ -341,9 +350,9 @@ def test_error_spikes_after_loading_an_earlier_state_into_a_used_network():
     net(frames[0])
     checkpoint = copy.deepcopy(net.state_dict())
     net(frames[1])
-    _ = net.error_spikes                       # cached for step 2 of the first run
-    net.load_state_dict(checkpoint)            # back to step 1
-    net(frames[2])                             # a different step 2
+    _ = net.error_spikes  # cached for step 2 of the first run
+    net.load_state_dict(checkpoint)  # back to step 1
+    net(frames[2])  # a different step 2
     fresh = _small(init_std=0.5)
     fresh.load_state_dict(checkpoint)
     fresh(frames[2])

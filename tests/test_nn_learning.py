@@ -1,9 +1,9 @@
 """Dictionary learning by STDP on patches from a planted sparse dictionary (bars), negative STDP, W~."""
+
 import pytest
 import torch
 
 from snn_cl.nn import ConvDLBP, LIFParameters
-
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -31,19 +31,32 @@ def _train(n_steps, *, negative=False, lateral="exact", seed=0, mode="trace"):
     g = torch.Generator().manual_seed(seed)
     atoms = _bars()
     k = atoms.shape[1]
-    net = ConvDLBP(SIDE, SIDE, 1, SIDE, 1, k, eta1=0.2, lif=LIFParameters(v_th=15.0), init_std=0.3,
-                   batch_size=BATCH, lateral=lateral, generator=g)
+    net = ConvDLBP(
+        SIDE,
+        SIDE,
+        1,
+        SIDE,
+        1,
+        k,
+        eta1=0.2,
+        lif=LIFParameters(v_th=15.0),
+        init_std=0.3,
+        batch_size=BATCH,
+        lateral=lateral,
+        generator=g,
+    )
     net.add_phi_stdp(mode, negative=negative)
     if lateral == "learned":
         net.add_lateral_stdp()
     errors, num, den = [], 0.0, 0.0
     acc = torch.zeros(BATCH, k)
+    rates = None  # set at step 0 (step % HOLD == 0), before its first use
     for step in range(n_steps):
         if step % HOLD == 0:
             if step:
                 x = acc / (HOLD - 10) / DT * net.spike_charge
                 num += float(((x @ net.phi.t() - rates) ** 2).sum())
-                den += float((rates ** 2).sum())
+                den += float((rates**2).sum())
             code = torch.zeros(BATCH, k)
             for b in range(BATCH):
                 code[b, torch.randperm(k, generator=g)[:2]] = torch.rand(2, generator=g) * 0.5 + 0.5

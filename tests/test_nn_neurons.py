@@ -1,16 +1,23 @@
 """LIF / push-pull LIF / PSC dynamics against their equations (eqs. liff, inee)."""
+
 import math
 
 import pytest
 import torch
 
 from snn_cl.nn import LIF, PSC, LIFParameters, LIFpp, PSCParameters
-from snn_cl.nn.functional import (LIFState, lif_interspike_steps, lif_pp_initial_state, lif_pp_step, lif_pp_step_,
-                                  lif_step, psc_step, PSCState)
-
+from snn_cl.nn.functional import (
+    LIFState,
+    PSCState,
+    lif_interspike_steps,
+    lif_pp_initial_state,
+    lif_pp_step,
+    lif_pp_step_,
+    lif_step,
+    psc_step,
+)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
-
 
 
 def _spike_times(current: float, n_steps: int, p=LIFParameters()):
@@ -139,8 +146,9 @@ def test_batched_thresholds_sweep():
     assert counts[1, 0] == 200 // lif_interspike_steps(0.5, LIFParameters(v_th=0.3))
 
 
-@pytest.mark.parametrize("kwargs, word", [({"tau_mem": -1.0}, "tau_mem"), ({"v_th": 0.0}, "v_th"),
-                                          ({"dt": 0.1}, "dt <= tau_mem")])
+@pytest.mark.parametrize(
+    "kwargs, word", [({"tau_mem": -1.0}, "tau_mem"), ({"v_th": 0.0}, "v_th"), ({"dt": 0.1}, "dt <= tau_mem")]
+)
 def test_lif_parameters_validated(kwargs, word):
     with pytest.raises(ValueError, match=word):
         LIFParameters(**kwargs)

@@ -1,12 +1,20 @@
 """The readout side: rate window, eqs. norm / norm2, the convolutional readout and the focal loss (foc1, foc2)."""
+
 import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 import torchvision
 
-from snn_cl.nn import (AttentionReadout, ConvDLBP, OnlineStandardScaler, RateWindow, channel_normalize, focal_loss,
-                       median_frequency_weights)
+from snn_cl.nn import (
+    AttentionReadout,
+    ConvDLBP,
+    OnlineStandardScaler,
+    RateWindow,
+    channel_normalize,
+    focal_loss,
+    median_frequency_weights,
+)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -33,7 +41,7 @@ def test_rate_window_equals_brute_force_mean_bit_for_bit():
 def test_rate_window_ramps_up_then_forgets():
     window = RateWindow(1, (1, 1), n_steps=20)
     one = torch.ones(1, 1, 1, 1)
-    assert window(one).item() == np.float32(1 / 20)          # one spike seen: 1/N_s, not 1
+    assert window(one).item() == np.float32(1 / 20)  # one spike seen: 1/N_s, not 1
     for _ in range(19):
         T = window(one)
     assert T.item() == 1.0
@@ -59,16 +67,19 @@ def test_rate_window_state_dict_resumes_bit_for_bit_and_reset_forgets():
 
 
 def test_rate_window_refuses_badly_shaped_spikes():
-    with pytest.raises(ValueError, match=r"RateWindow: expected coding spikes of shape \[B, M, D_x, D_y\] = "
-                                         r"\[1, 64, 21, 29\], got \[1, 64, 29, 21\]"):
+    with pytest.raises(
+        ValueError,
+        match=r"RateWindow: expected coding spikes of shape \[B, M, D_x, D_y\] = "
+        r"\[1, 64, 21, 29\], got \[1, 64, 29, 21\]",
+    ):
         RateWindow(64, (21, 29))(torch.zeros(1, 64, 29, 21))
 
 
 # ----------------------------------------------------------------------------------------- eq. norm
 def test_channel_normalize_hand_values():
     T = torch.zeros(1, 4, 1, 3)
-    T[0, :, 0, 0] = torch.tensor([0.1, -0.3, 0.0, 0.0])     # -> 0.25, 0.75, 0, 0
-    T[0, 1, 0, 1] = 1 / 20                                  # one spike in the window -> exactly 1
+    T[0, :, 0, 0] = torch.tensor([0.1, -0.3, 0.0, 0.0])  # -> 0.25, 0.75, 0, 0
+    T[0, 1, 0, 1] = 1 / 20  # one spike in the window -> exactly 1
     # position 2 silent -> 0, not 0/0
     out = channel_normalize(T)
     assert torch.allclose(out[0, :, 0, 0], torch.tensor([0.25, 0.75, 0.0, 0.0]))
@@ -85,8 +96,14 @@ def test_channel_normalize_hand_values():
 def _scaler_steps(seed, n=7):
     g = torch.Generator().manual_seed(seed)
     # channels with different means and spreads, drifting over the steps
-    return [(torch.randn(2, 3, 4, 5, generator=g, dtype=torch.float64) * torch.tensor([1.0, 0.1, 3.0]).view(1, 3, 1, 1)
-             + torch.tensor([0.0, 5.0, -2.0]).view(1, 3, 1, 1) + 0.3 * k) for k in range(n)]
+    return [
+        (
+            torch.randn(2, 3, 4, 5, generator=g, dtype=torch.float64) * torch.tensor([1.0, 0.1, 3.0]).view(1, 3, 1, 1)
+            + torch.tensor([0.0, 5.0, -2.0]).view(1, 3, 1, 1)
+            + 0.3 * k
+        )
+        for k in range(n)
+    ]
 
 
 def _per_channel(x):
@@ -144,7 +161,9 @@ def test_frozen_scaler_leaves_its_statistics_unchanged(momentum):
 
 
 def test_scaler_refuses_the_wrong_channel_count():
-    with pytest.raises(ValueError, match=r"OnlineStandardScaler: expected a tensor \[B, C = 64, ...\], got \[1, 32, 21, 29\]"):
+    with pytest.raises(
+        ValueError, match=r"OnlineStandardScaler: expected a tensor \[B, C = 64, ...\], got \[1, 32, 21, 29\]"
+    ):
         OnlineStandardScaler(64)(torch.zeros(1, 32, 21, 29))
     with pytest.raises(ValueError, match=r"expected momentum None \(cumulative\) or a float in \(0, 1\]"):
         OnlineStandardScaler(64, momentum=1.5)
@@ -173,7 +192,7 @@ def test_readout_cell_sees_cells_i_minus_5_to_i_plus_6():
     w, b = readout.weight.detach()[0, m], readout.bias.detach()[0]
     for i in range(21):
         for j in range(29):
-            u, v = p - i + 5, q - j + 5     # output (i, j) reads input (i + u - 5, j + v - 5)
+            u, v = p - i + 5, q - j + 5  # output (i, j) reads input (i + u - 5, j + v - 5)
             want = b + w[u, v] if (0 <= u < 12 and 0 <= v < 12) else b
             assert torch.allclose(out[i, j], want), (i, j)
 
@@ -234,7 +253,9 @@ def test_readout_gradients_do_not_depend_on_the_thread_count_and_match_float64()
 
 
 def test_readout_refuses_the_wrong_channel_count():
-    with pytest.raises(ValueError, match=r"AttentionReadout: expected T\* of shape \[B, M = 64, D_x, D_y\], got \[64, 21, 29\]"):
+    with pytest.raises(
+        ValueError, match=r"AttentionReadout: expected T\* of shape \[B, M = 64, D_x, D_y\], got \[64, 21, 29\]"
+    ):
         AttentionReadout()(torch.zeros(64, 21, 29))
 
 
@@ -253,7 +274,7 @@ def test_median_frequency_weights_hand_computed():
     target, weights = _hand_maps()
     torch.testing.assert_close(median_frequency_weights(target), weights)
     torch.testing.assert_close(median_frequency_weights(target.bool()), weights)
-    assert torch.equal(median_frequency_weights(torch.ones(5, 7)), torch.ones(5, 7))   # one class only
+    assert torch.equal(median_frequency_weights(torch.ones(5, 7)), torch.ones(5, 7))  # one class only
 
 
 @pytest.mark.parametrize("gamma", [0.5, 2.0])
@@ -332,6 +353,6 @@ def test_gradient_wrt_rates_matches_central_differences():
             minus[idx] -= h
             numeric[idx] = (loss_of(plus) - loss_of(minus)) / (2 * h)
     scale = numeric.abs().max()
-    assert scale > 1e-3                                  # the check is not vacuous
+    assert scale > 1e-3  # the check is not vacuous
     assert (autograd - numeric).abs().max() <= 1e-6 * scale
-    assert torch.equal(autograd[0, :, 2, 3], torch.zeros(M, dtype=torch.float64))   # silent position
+    assert torch.equal(autograd[0, :, 2, 3], torch.zeros(M, dtype=torch.float64))  # silent position

@@ -1,4 +1,5 @@
 """STDP rules: pair window (eq. stdppp), rate approximation (eq. approx), negative STDP, hooks."""
+
 import math
 
 import pytest
@@ -8,9 +9,7 @@ from torch import nn
 from snn_cl.nn import RateSTDP, STDPParameters, TraceSTDP
 from snn_cl.nn.functional import STDPTraceState, spike_outer_sum, stdp_pair_window, stdp_trace_step
 
-
 pytestmark = pytest.mark.usefixtures("one_thread")
-
 
 
 class Synapses(nn.Module):

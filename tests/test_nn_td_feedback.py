@@ -1,11 +1,11 @@
 """Task-driven feedback synapse (eqs. epsig, firstlololffff, stdprew1): E[dPhi] = -lambda_s eta_2 K s v^T."""
+
 import pytest
 import torch
 import torch.nn.functional as F
 
 from snn_cl.nn import ConvDLBP, STDPParameters, TDFeedbackSynapse
 from snn_cl.nn.functional import lif_interspike_steps
-
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -19,9 +19,9 @@ def test_td_update_follows_minus_s_v_transpose():
     td = TDFeedbackSynapse(net, strength=0.8)
     g = torch.Generator().manual_seed(1)
     x = torch.arange(12, dtype=torch.float32)
-    pixel_rate = (20.0 + 60.0 * x / 11.0).expand(12, 12)            # Hz, grows along x
+    pixel_rate = (20.0 + 60.0 * x / 11.0).expand(12, 12)  # Hz, grows along x
     v = torch.zeros(2, 4, 3, 3)
-    v[:, 1] = 0.5                                                  # only coding channel 1 gets feedback
+    v[:, 1] = 0.5  # only coding channel 1 gets feedback
     phi0 = net.phi.clone()
     T = 3000
     for _ in range(T):
@@ -67,13 +67,27 @@ def test_fused_td_synapse_is_bit_identical_to_eager():
         pytest.skip("the C++ kernels cannot be built here (no compiler)")
     g = torch.Generator().manual_seed(3)
     v = torch.randn(2, 4, 3, 3, generator=g)
-    nets = [ConvDLBP(12, 12, 1, 6, 3, 4, batch_size=2, error_layer=False, init_std=0.3, fused=fused,
-                     generator=torch.Generator().manual_seed(0)) for fused in (False, True)]
+    nets = [
+        ConvDLBP(
+            12,
+            12,
+            1,
+            6,
+            3,
+            4,
+            batch_size=2,
+            error_layer=False,
+            init_std=0.3,
+            fused=fused,
+            generator=torch.Generator().manual_seed(0),
+        )
+        for fused in (False, True)
+    ]
     tds = [TDFeedbackSynapse(net, strength=0.8, weight_decay=0.002) for net in nets]
     spikes = 0.0
     for k in range(80):
         s = torch.rand(2, 1, 12, 12, generator=g) < 0.2
-        tds[0].enabled = tds[1].enabled = (k % 10) < 7          # both branches: learning and pruned
+        tds[0].enabled = tds[1].enabled = (k % 10) < 7  # both branches: learning and pruned
         outs = [td(v * (1 + k % 3)) for net, td in zip(nets, tds) if net(s) is not None]
         assert torch.equal(outs[0], outs[1])
         spikes += float(outs[0].abs().sum())

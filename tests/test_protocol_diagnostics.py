@@ -1,4 +1,5 @@
 """experiments/protocol_diagnostics.py on a tiny finished run: it reproduces the run's own scores."""
+
 from __future__ import annotations
 
 import json
@@ -7,7 +8,6 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from snn_cl.app import CONFIG_DIR, run
-
 
 
 def _load_script():
@@ -20,8 +20,16 @@ def _load_script():
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[
-            "data=synthetic", "data.duration_s=0.5", "progress=false", "tensorboard=false", "prepare_workers=1"])
+        cfg = compose(
+            config_name="config",
+            overrides=[
+                "data=synthetic",
+                "data.duration_s=0.5",
+                "progress=false",
+                "tensorboard=false",
+                "prepare_workers=1",
+            ],
+        )
     run(cfg, out)
     return out
 
@@ -56,17 +64,25 @@ def test_diagnostics_of_a_hand_made_run_equal_the_values_computed_by_hand(tmp_pa
     H, W = 40, 50
     box_a, box_b = [5.0, 5.0, 20.0, 20.0], [30.0, 20.0, 45.0, 35.0]
     att, den = np.zeros((2, H, W), np.float32), np.zeros((2, H, W), np.float32)
-    att[:, 5:20, 5:20] = 1.0          # rows y1..y2-1, columns x1..x2-1 of box A
-    den[:, 20:35, 30:45] = 0.5        # box B at half the maximum
-    den[:, 0:2, 48:50] = 1.0          # and a small bright blob away from both boxes
+    att[:, 5:20, 5:20] = 1.0  # rows y1..y2-1, columns x1..x2-1 of box A
+    den[:, 20:35, 30:45] = 0.5  # box B at half the maximum
+    den[:, 0:2, 48:50] = 1.0  # and a small bright blob away from both boxes
     boxes = [np.array([box_a, box_b])] * 2
     fold = tmp_path / "seed0" / "fold0"
     fold.mkdir(parents=True)
-    _save_test(fold / "test.npz", TestResult("hand", np.array([0, 1]), att, np.zeros((2, 7, 9), np.float32), den,
-                                             boxes, np.zeros((2, H, W), np.int8)), "hand-made")
-    config = {"eval": {"eps": 5.0, "min_samples": 2, "n_thresholds": 101, "match_method": "centroid",
-                       "assignment": "greedy"},
-              "model": {"kernel_size": 10, "stride": 5}, "learner": {}, "data": {"folds": [[0, 1]]}}
+    _save_test(
+        fold / "test.npz",
+        TestResult(
+            "hand", np.array([0, 1]), att, np.zeros((2, 7, 9), np.float32), den, boxes, np.zeros((2, H, W), np.int8)
+        ),
+        "hand-made",
+    )
+    config = {
+        "eval": {"eps": 5.0, "min_samples": 2, "n_thresholds": 101, "match_method": "centroid", "assignment": "greedy"},
+        "model": {"kernel_size": 10, "stride": 5},
+        "learner": {},
+        "data": {"folds": [[0, 1]]},
+    }
     (tmp_path / "metrics.json").write_text(json.dumps({"config": config, "seeds": [0]}))
     script = _load_script()
     assert script.main([str(tmp_path), "--out", str(tmp_path / "d.json")]) == 0

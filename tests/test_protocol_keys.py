@@ -1,6 +1,7 @@
 """Results are keyed to what made them: a fold's files are reused only for the same learner, data,
 inputs and code; a changed eval setting only rescores; reordered folds and foreign checkpoints are
 recomputed."""
+
 from __future__ import annotations
 
 import json
@@ -19,8 +20,10 @@ SMALL = dict(kernel_size=10, stride=5, n_kernels=8, readout_kernel=4, init_std=0
 
 @pytest.fixture(scope="module")
 def scenes():
-    return {0: make_synthetic_sequence(0.3, 1, seed=0, progress=False),
-            1: make_synthetic_sequence(0.3, 1, seed=1, progress=False)}
+    return {
+        0: make_synthetic_sequence(0.3, 1, seed=0, progress=False),
+        1: make_synthetic_sequence(0.3, 1, seed=1, progress=False),
+    }
 
 
 def _config(scenes, **changes):
@@ -34,8 +37,18 @@ def _run(scenes, out, folds=((0, 1),), settings=EvalSettings(), **changes):
     def make(seed):
         return ContinualDetector(config, seed=seed)
 
-    return run_protocol(scenes, folds, make, out, seeds=[0], settings=settings, downsample=8, progress=False,
-                        tensorboard=False, checkpoint_every=20)
+    return run_protocol(
+        scenes,
+        folds,
+        make,
+        out,
+        seeds=[0],
+        settings=settings,
+        downsample=8,
+        progress=False,
+        tensorboard=False,
+        checkpoint_every=20,
+    )
 
 
 def _stamp(out, fold=0):
@@ -54,8 +67,10 @@ def test_same_config_reuses_a_changed_learner_value_recomputes(scenes, tmp_path,
     fresh = _run(scenes, tmp_path / "fresh", gamma=2.0)
     assert changed["runs"][0]["snn_curve"] == fresh["runs"][0]["snn_curve"]
     stored = json.loads((tmp_path / "seed0" / "fold0" / "learn.json").read_text())
-    assert stored["fingerprint"] == json.loads((tmp_path / "fresh" / "seed0" / "fold0" / "learn.json")
-                                               .read_text())["fingerprint"]
+    assert (
+        stored["fingerprint"]
+        == json.loads((tmp_path / "fresh" / "seed0" / "fold0" / "learn.json").read_text())["fingerprint"]
+    )
 
 
 def test_a_changed_eval_setting_only_rescores(scenes, tmp_path):
@@ -93,8 +108,9 @@ def test_identical_builds_of_a_sequence_are_equal_and_share_a_digest(scenes):
 
     again = make_synthetic_sequence(0.3, 1, seed=0, progress=False)
     # wall-clock figures (build time, the oracle's ms per frame) are kept out of the comparison
-    again = replace(again, metadata={**again.metadata, "build_time_s": 123.0,
-                                     "oracle": {"cache_key": "k", "ms_per_frame": 9.0}})
+    again = replace(
+        again, metadata={**again.metadata, "build_time_s": 123.0, "oracle": {"cache_key": "k", "ms_per_frame": 9.0}}
+    )
     same = replace(scenes[0], metadata={**scenes[0].metadata, "oracle": {"cache_key": "k", "ms_per_frame": 1.0}})
     assert again == same and again.content_digest() == same.content_digest()
     other = replace(same, metadata={**same.metadata, "oracle": {"cache_key": "other", "ms_per_frame": 1.0}})
@@ -131,8 +147,9 @@ def test_the_reports_scores_are_score_fold_and_summarize_over_the_stored_test_fi
     folds = ((0, 1), (1, 0))
     settings = EvalSettings(n_thresholds=21)
     metrics = _run(scenes, tmp_path, folds=folds, settings=settings)
-    scores = {0: [score_fold(load_test(tmp_path / "seed0" / f"fold{i}" / "test.npz"), settings)
-                  for i in range(len(folds))]}
+    scores = {
+        0: [score_fold(load_test(tmp_path / "seed0" / f"fold{i}" / "test.npz"), settings) for i in range(len(folds))]
+    }
     entries, seed_curves = summarize([0], folds, scores)
     stored = json.loads((tmp_path / "metrics.json").read_text())
     for key, value in entries.items():

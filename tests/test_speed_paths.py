@@ -1,6 +1,7 @@
 """Speed paths (issue 10): the fused default is the eager reference bit for bit, the thread count
 changes no result, the thread policy's choices, and the opt-in spike-driven kernels against
 float64 references of the sums they replace."""
+
 from __future__ import annotations
 
 import pytest
@@ -85,8 +86,7 @@ def test_paper_size_learner_fused_equals_eager_on_vtest_drone_input(threads):
         runs[name] = (det, _learn(det, frames))
     assert sum(float(c.abs().sum()) for c, _, _ in runs["fused"][1]) > 0
     _assert_same_run(*runs["fused"][:1], *runs["eager"][:1], runs["fused"][1], runs["eager"][1])
-    _assert_same_run(*runs["fused"][:1], *runs["fused, 2 threads"][:1], runs["fused"][1],
-                     runs["fused, 2 threads"][1])
+    _assert_same_run(*runs["fused"][:1], *runs["fused, 2 threads"][:1], runs["fused"][1], runs["fused, 2 threads"][1])
 
 
 def test_learner_results_do_not_depend_on_the_thread_count(threads):
@@ -104,28 +104,28 @@ def test_learner_results_do_not_depend_on_the_thread_count(threads):
 def test_policy_uses_the_cores_the_others_leave():
     policy = runtime.ThreadPolicy(max_threads=2)
     assert policy.choose(0.0, 2) == 2
-    assert policy.choose(0.2, 2) == 2       # a little background load keeps both cores
-    assert policy.choose(0.3, 2) == 1       # most of a core in use elsewhere: one thread
+    assert policy.choose(0.2, 2) == 2  # a little background load keeps both cores
+    assert policy.choose(0.3, 2) == 1  # most of a core in use elsewhere: one thread
     assert policy.choose(1.0, 2) == 1
-    assert policy.choose(5.0, 2) == 1       # never below one
+    assert policy.choose(5.0, 2) == 1  # never below one
     assert runtime.ThreadPolicy(max_threads=8).choose(2.0, 8) == 6
 
 
 def test_policy_goes_down_at_once_and_up_after_two_windows(monkeypatch, threads):
     torch.set_num_threads(2)
     policy = runtime.ThreadPolicy(max_threads=2, interval_s=1e-9)
-    readings = iter([(0.0, 2), (0.0, 2), (1.0, 2), (1.0, 2), (1.0, 2)])   # machine busy seconds, CPUs
+    readings = iter([(0.0, 2), (0.0, 2), (1.0, 2), (1.0, 2), (1.0, 2)])  # machine busy seconds, CPUs
     clock = iter([0.0, 0.0, 1.0, 2.0, 3.0])
     own = iter([0.0, 0.0, 0.0, 1.0, 2.0])
     monkeypatch.setattr(runtime, "machine_busy_seconds", lambda: next(readings))
     monkeypatch.setattr(runtime.time, "perf_counter", lambda: next(clock))
     monkeypatch.setattr(runtime.time, "process_time", lambda: next(own))
     monkeypatch.setattr(runtime, "others_cpu_cores", lambda window: 0.0)
-    assert policy.tick() == 2                # first call: a short window found the machine quiet
+    assert policy.tick() == 2  # first call: a short window found the machine quiet
     assert policy.tick() == 1 and policy.others == pytest.approx(1.0)  # another process used a core
     assert torch.get_num_threads() == 1
-    assert policy.tick() == 1                # quiet again (all busy time was ours): one vote up
-    assert policy.tick() == 2                # second window agrees: back to two
+    assert policy.tick() == 1  # quiet again (all busy time was ours): one vote up
+    assert policy.tick() == 2  # second window agrees: back to two
     assert torch.get_num_threads() == 2
 
 
@@ -165,8 +165,9 @@ def _close(fast, reference, what):
 
 @needs_kernels
 def test_sparse_error_layer_equals_the_float64_psc_and_push_pull_update(one_thread):
-    net = ConvDLBP(20, 24, 2, 10, 5, 8, batch_size=2, init_std=0.3, sparse_kernels=True,
-                   generator=torch.Generator().manual_seed(3))
+    net = ConvDLBP(
+        20, 24, 2, 10, 5, 8, batch_size=2, init_std=0.3, sparse_kernels=True, generator=torch.Generator().manual_seed(3)
+    )
     frames = _frames(12, (2, 2, 20, 24), 0.15, 4)
     for s in frames[:-1]:
         net(s)
@@ -179,7 +180,7 @@ def test_sparse_error_layer_equals_the_float64_psc_and_push_pull_update(one_thre
     _close(net.error_current, expected_j, "error current")
     a, th = float(net.lif_params.alpha), float(net.lif_params.v_th)
     v, u = v0 + a * (net.error_current.double() - v0), u0 + a * (net.error_current.double() - u0)
-    decided = ((v - th).abs() > 1e-5) & ((u + th).abs() > 1e-5)    # not within rounding of the threshold
+    decided = ((v - th).abs() > 1e-5) & ((u + th).abs() > 1e-5)  # not within rounding of the threshold
     expected_e = (v >= th).double() - (u <= -th).double()
     assert float(net.error_spikes.abs().sum()) > 0
     assert torch.equal(net.error_spikes.double()[decided], expected_e[decided])
@@ -189,8 +190,8 @@ def test_sparse_error_layer_equals_the_float64_psc_and_push_pull_update(one_thre
 def test_sparse_trace_stdp_equals_the_dense_outer_products(one_thread, threads):
     g = torch.Generator().manual_seed(5)
     R, A, Bn = 37, 8, 150
-    pre = ((torch.rand(R, A, generator=g) < 0.2).float() * (2 * torch.randint(0, 2, (R, A), generator=g) - 1))
-    post = ((torch.rand(R, Bn, generator=g) < 0.25).float() * (2 * torch.randint(0, 2, (R, Bn), generator=g) - 1))
+    pre = (torch.rand(R, A, generator=g) < 0.2).float() * (2 * torch.randint(0, 2, (R, A), generator=g) - 1)
+    post = (torch.rand(R, Bn, generator=g) < 0.25).float() * (2 * torch.randint(0, 2, (R, Bn), generator=g) - 1)
     x, y = torch.rand(R, A, generator=g), torch.rand(R, Bn, generator=g)
     p = STDPParameters()
     kernels = backend.load()
@@ -210,14 +211,25 @@ def test_sparse_trace_stdp_equals_the_dense_outer_products(one_thread, threads):
 def test_sparse_td_update_equals_the_convolution(one_thread):
     g = torch.Generator().manual_seed(6)
     dense = ConvDLBP(12, 12, 1, 6, 3, 4, batch_size=2, error_layer=False, init_std=0.3, generator=g)
-    sparse = ConvDLBP(12, 12, 1, 6, 3, 4, batch_size=2, error_layer=False, init_std=0.3, sparse_kernels=True,
-                      generator=torch.Generator().manual_seed(6))
+    sparse = ConvDLBP(
+        12,
+        12,
+        1,
+        6,
+        3,
+        4,
+        batch_size=2,
+        error_layer=False,
+        init_std=0.3,
+        sparse_kernels=True,
+        generator=torch.Generator().manual_seed(6),
+    )
     tds = [TDFeedbackSynapse(net, strength=0.8) for net in (dense, sparse)]
     v = torch.randn(2, 4, 3, 3, generator=g)
     for s in _frames(30, (2, 1, 12, 12), 0.2, 7):
         phi_before = [dense.phi.clone(), sparse.phi.clone()]
         for net, td in zip((dense, sparse), tds):
-            net.phi.copy_(phi_before[0])                 # same weights, so only this step's update differs
+            net.phi.copy_(phi_before[0])  # same weights, so only this step's update differs
             net(s)
             td(v)
         assert torch.equal(tds[0].td_spikes, tds[1].td_spikes)
@@ -297,11 +309,21 @@ def test_without_a_compiler_one_build_is_tried_with_a_warning_and_the_layers_run
     import subprocess
     import sys
 
-    env = dict(os.environ, CXX=str(tmp_path / "no-such-compiler"), TORCH_EXTENSIONS_DIR=str(tmp_path / "ext"),
-               PYTHONPATH=os.pathsep.join(p for p in sys.path if p), OMP_NUM_THREADS="1")
+    env = dict(
+        os.environ,
+        CXX=str(tmp_path / "no-such-compiler"),
+        TORCH_EXTENSIONS_DIR=str(tmp_path / "ext"),
+        PYTHONPATH=os.pathsep.join(p for p in sys.path if p),
+        OMP_NUM_THREADS="1",
+    )
     env.pop(backend.ENV, None)
-    done = subprocess.run([sys.executable, "-W", "always::RuntimeWarning", "-c", _NO_COMPILER], env=env,
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-W", "always::RuntimeWarning", "-c", _NO_COMPILER],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stderr.count("snn_cl.nn: building the C++ kernels") == 1, done.stderr[-3000:]
     assert done.stderr.count("RuntimeWarning: snn_cl.nn: the C++ kernels could not be built") == 1, done.stderr[-3000:]
@@ -316,8 +338,10 @@ def test_the_switch_turns_every_kernel_off_and_back(monkeypatch):
     assert backend.mode() == "auto"
     with backend.use("eager"):
         assert backend.mode() == "eager" and backend.load() is None and not backend.available()
-        assert all(backend.kernels(m, family, x) is None
-                   for m, family in ((net, "exact"), (net, "spike"), (readout, "readout")))
+        assert all(
+            backend.kernels(m, family, x) is None
+            for m, family in ((net, "exact"), (net, "spike"), (readout, "readout"))
+        )
         with backend.use("auto"):
             assert backend.mode() == "auto"
         assert backend.mode() == "eager"
@@ -365,7 +389,7 @@ def test_the_build_name_follows_the_sources_content(tmp_path):
     assert backend.build_name(str(csrc)) == backend.build_name()
     header = csrc / backend.HEADERS[0]
     header.write_text(header.read_text() + "\n// an edit\n")
-    assert backend.build_name(str(csrc)) != backend.build_name()   # an edit builds a new extension beside
+    assert backend.build_name(str(csrc)) != backend.build_name()  # an edit builds a new extension beside
 
 
 def test_kernel_isa_follows_the_avx2_settings_and_names_the_build(monkeypatch):

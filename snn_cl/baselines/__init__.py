@@ -12,13 +12,36 @@ Room: above ``events`` and ``eval`` (it reads sequences' frames and events and w
 maps), below ``learn``, whose protocol runs it fold by fold like the SNN
 (:func:`snn_cl.learn.protocol.run_baseline_fold`).
 """
+
 from .centernet import centernet_loss, centernet_targets, decode, gaussian_radius
 from .frames import MODALITIES, FrameSet, Normaliser, dvs_frames, frame_set, rgb_frames
 from .squeezenet import SqueezeCenterNet, squeeze_centernet
-from .train import (BASELINE_CONSTRAINTS, BaselineConfig, TrainedBaseline, predict_boxes, score_filled_maps,
-                    train_baseline)
+from .train import (
+    BASELINE_CONSTRAINTS,
+    BaselineConfig,
+    TrainedBaseline,
+    predict_boxes,
+    score_filled_maps,
+    train_baseline,
+)
 
-__all__ = ["SqueezeCenterNet", "squeeze_centernet", "gaussian_radius", "centernet_targets", "centernet_loss",
-           "decode", "FrameSet", "Normaliser", "rgb_frames", "dvs_frames", "frame_set", "MODALITIES",
-           "BaselineConfig", "BASELINE_CONSTRAINTS", "TrainedBaseline", "train_baseline", "predict_boxes",
-           "score_filled_maps"]
+__all__ = [
+    "SqueezeCenterNet",
+    "squeeze_centernet",
+    "gaussian_radius",
+    "centernet_targets",
+    "centernet_loss",
+    "decode",
+    "FrameSet",
+    "Normaliser",
+    "rgb_frames",
+    "dvs_frames",
+    "frame_set",
+    "MODALITIES",
+    "BaselineConfig",
+    "BASELINE_CONSTRAINTS",
+    "TrainedBaseline",
+    "train_baseline",
+    "predict_boxes",
+    "score_filled_maps",
+]

@@ -15,6 +15,7 @@ beta = 4, summed and divided by the number of people), plus L1 on log size and o
 people's centre cells.  Log size instead of CenterNet's raw size (weighted 0.1 there): one weight
 (1.0) then suits people of every height, the same reason YOLO regresses log scales.
 """
+
 from __future__ import annotations
 
 import math
@@ -36,13 +37,13 @@ def gaussian_radius(height: float, width: float, min_overlap: float = 0.7) -> fl
     """
     a1, b1 = 1.0, height + width
     c1 = width * height * (1 - min_overlap) / (1 + min_overlap)
-    r1 = (b1 + math.sqrt(b1 ** 2 - 4 * a1 * c1)) / 2
+    r1 = (b1 + math.sqrt(b1**2 - 4 * a1 * c1)) / 2
     a2, b2 = 4.0, 2 * (height + width)
     c2 = (1 - min_overlap) * width * height
-    r2 = (b2 + math.sqrt(b2 ** 2 - 4 * a2 * c2)) / 2
+    r2 = (b2 + math.sqrt(b2**2 - 4 * a2 * c2)) / 2
     a3, b3 = 4 * min_overlap, -2 * min_overlap * (height + width)
     c3 = (min_overlap - 1) * width * height
-    r3 = (b3 + math.sqrt(b3 ** 2 - 4 * a3 * c3)) / 2
+    r3 = (b3 + math.sqrt(b3**2 - 4 * a3 * c3)) / 2
     return min(r1, r2, r3)
 
 
@@ -76,8 +77,9 @@ def centernet_targets(boxes: np.ndarray, out_size: tuple[int, int], stride: int)
     return {"heatmap": heat, "size": size, "offset": offset, "mask": mask}
 
 
-def centernet_loss(output: torch.Tensor, heatmap: torch.Tensor, size: torch.Tensor, offset: torch.Tensor,
-                   mask: torch.Tensor) -> dict[str, torch.Tensor]:
+def centernet_loss(
+    output: torch.Tensor, heatmap: torch.Tensor, size: torch.Tensor, offset: torch.Tensor, mask: torch.Tensor
+) -> dict[str, torch.Tensor]:
     """The loss of a batch: ``{"heatmap", "size", "offset", "total"}`` (see the module docstring).
 
     ``output [B, 5, h, w]`` from :class:`~snn_cl.baselines.squeezenet.SqueezeCenterNet`; targets as
@@ -90,18 +92,23 @@ def centernet_loss(output: torch.Tensor, heatmap: torch.Tensor, size: torch.Tens
     positive = heatmap.eq(1.0).float()
     n_people = positive.sum().clamp_min(1.0)
     pos = -((1 - p) ** ALPHA * log_p * positive).sum()
-    neg = -((1 - heatmap) ** BETA * p ** ALPHA * log_not_p * (1 - positive)).sum()
+    neg = -((1 - heatmap) ** BETA * p**ALPHA * log_not_p * (1 - positive)).sum()
     heat_loss = (pos + neg) / n_people
     m = mask.unsqueeze(1)
     n_cells = mask.sum().clamp_min(1.0)
     size_loss = (F.l1_loss(output[:, 1:3], size, reduction="none") * m).sum() / n_cells
     offset_loss = (F.l1_loss(output[:, 3:5], offset, reduction="none") * m).sum() / n_cells
-    return {"heatmap": heat_loss, "size": size_loss, "offset": offset_loss,
-            "total": heat_loss + size_loss + offset_loss}
+    return {
+        "heatmap": heat_loss,
+        "size": size_loss,
+        "offset": offset_loss,
+        "total": heat_loss + size_loss + offset_loss,
+    }
 
 
-def decode(output: torch.Tensor, stride: int, image_size: tuple[int, int], top_k: int = 20,
-           min_score: float = 0.01) -> list[np.ndarray]:
+def decode(
+    output: torch.Tensor, stride: int, image_size: tuple[int, int], top_k: int = 20, min_score: float = 0.01
+) -> list[np.ndarray]:
     """Boxes per image, ``[k, 5]`` float64 (x1, y1, x2, y2, score) in input pixels, best first.
 
     Peaks are the cells whose score is the maximum of their 3 x 3 neighbourhood (CenterNet's
@@ -124,7 +131,15 @@ def decode(output: torch.Tensor, stride: int, image_size: tuple[int, int], top_k
         cy = (iy.float() + output[b, 4].reshape(-1)[idx]) * stride
         bw = output[b, 1].reshape(-1)[idx].clamp(max=8.0).exp() * stride
         bh = output[b, 2].reshape(-1)[idx].clamp(max=8.0).exp() * stride
-        boxes = torch.stack([(cx - bw / 2).clamp(0, W), (cy - bh / 2).clamp(0, H),
-                             (cx + bw / 2).clamp(0, W), (cy + bh / 2).clamp(0, H), sc], dim=1)
+        boxes = torch.stack(
+            [
+                (cx - bw / 2).clamp(0, W),
+                (cy - bh / 2).clamp(0, H),
+                (cx + bw / 2).clamp(0, W),
+                (cy + bh / 2).clamp(0, H),
+                sc,
+            ],
+            dim=1,
+        )
         out.append(boxes.double().numpy())
     return out

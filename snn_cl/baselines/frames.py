@@ -14,6 +14,7 @@ learns from and is scored against, with no rescaling:
 :class:`Normaliser` holds per-channel mean and standard deviation measured on the *training*
 sequence's frames and applies them to every sequence (the test sequence is never looked at).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -73,8 +74,11 @@ class Normaliser:
 def _input_geometry(sequence, downsample: int):
     from snn_cl.events import downsample_events
 
-    events, sensor = downsample_events(sequence.events, sequence.sensor_size, downsample) if downsample > 1 \
+    events, sensor = (
+        downsample_events(sequence.events, sequence.sensor_size, downsample)
+        if downsample > 1
         else (sequence.events, sequence.sensor_size)
+    )
     scale = np.array([sensor.width / sequence.sensor_size.width, sensor.height / sequence.sensor_size.height])
     return events, sensor, scale
 
@@ -96,22 +100,30 @@ def rgb_frames(sequence, *, downsample: int = 2, label_source: str = "auto") -> 
     images = np.empty((sequence.n_frames, 3, sensor.height, sensor.width), np.float32)
     for i, frame in enumerate(sequence.frames):
         matrix = to_input @ sequence.frame_to_sensor[i]
-        warped = cv2.warpAffine(np.ascontiguousarray(frame), matrix, (sensor.width, sensor.height),
-                                flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        warped = cv2.warpAffine(
+            np.ascontiguousarray(frame),
+            matrix,
+            (sensor.width, sensor.height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
         images[i] = warped.transpose(2, 0, 1) / 255.0
-    return FrameSet(sequence.name, "rgb", images, _boxes(sequence, scale, label_source),
-                    np.asarray(sequence.frame_times, np.int64))
+    return FrameSet(
+        sequence.name, "rgb", images, _boxes(sequence, scale, label_source), np.asarray(sequence.frame_times, np.int64)
+    )
 
 
-def dvs_frames(sequence, *, downsample: int = 2, window_us: int = DVS_WINDOW_US,
-               label_source: str = "auto") -> FrameSet:
+def dvs_frames(
+    sequence, *, downsample: int = 2, window_us: int = DVS_WINDOW_US, label_source: str = "auto"
+) -> FrameSet:
     """Per-polarity event counts of the halved events in the ``window_us`` ending at each frame."""
     from snn_cl.events.binning import event_count_frames
 
     events, sensor, scale = _input_geometry(sequence, downsample)
     images = event_count_frames(events, sensor, np.asarray(sequence.frame_times, np.int64), window_us)
-    return FrameSet(sequence.name, "dvs", images, _boxes(sequence, scale, label_source),
-                    np.asarray(sequence.frame_times, np.int64))
+    return FrameSet(
+        sequence.name, "dvs", images, _boxes(sequence, scale, label_source), np.asarray(sequence.frame_times, np.int64)
+    )
 
 
 def frame_set(sequence, modality: str, *, downsample: int = 2, label_source: str = "auto") -> FrameSet:

@@ -20,6 +20,7 @@ expand 1x1 + 3x3, concatenated) and its early down-sampling, and cuts the rest:
 weights are used (none can be fetched here, and ImageNet features would not apply to DVS frames):
 both are trained from scratch on the learning sequence (:mod:`snn_cl.baselines.train`).
 """
+
 from __future__ import annotations
 
 import torch
@@ -42,11 +43,18 @@ class SqueezeCenterNet(nn.Module):
 
     stride = 8
 
-    def __init__(self, in_channels: int = 3, stem_channels: int = 64,
-                 fires: tuple = ((16, 64, 64), (16, 64, 64), "pool", (32, 128, 128), (32, 128, 128))):
+    def __init__(
+        self,
+        in_channels: int = 3,
+        stem_channels: int = 64,
+        fires: tuple = ((16, 64, 64), (16, 64, 64), "pool", (32, 128, 128), (32, 128, 128)),
+    ):
         super().__init__()
-        layers: list[nn.Module] = [nn.Conv2d(in_channels, stem_channels, 3, stride=2, padding=1),
-                                   nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, ceil_mode=True)]
+        layers: list[nn.Module] = [
+            nn.Conv2d(in_channels, stem_channels, 3, stride=2, padding=1),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, 2, ceil_mode=True),
+        ]
         channels = stem_channels
         for spec in fires:
             if spec == "pool":

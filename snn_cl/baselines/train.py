@@ -12,6 +12,7 @@ drawing the initial weights, the order and the flips.  Training checkpoints afte
 (atomically) and resumes from the last one, bit for bit.  A tqdm bar shows the epochs; a
 TensorBoard writer, when given, gets the loss terms per batch.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -26,8 +27,14 @@ from .centernet import centernet_loss, centernet_targets, decode
 from .frames import MODALITIES, FrameSet, Normaliser
 from .squeezenet import SqueezeCenterNet, squeeze_centernet
 
-__all__ = ["BaselineConfig", "BASELINE_CONSTRAINTS", "TrainedBaseline", "train_baseline", "predict_boxes",
-           "score_filled_maps"]
+__all__ = [
+    "BaselineConfig",
+    "BASELINE_CONSTRAINTS",
+    "TrainedBaseline",
+    "train_baseline",
+    "predict_boxes",
+    "score_filled_maps",
+]
 
 _FLAG = Options((True, False))
 BASELINE_CONSTRAINTS = {
@@ -88,14 +95,29 @@ def _targets(frames: FrameSet, out_size, stride: int, flipped: bool) -> dict[str
 
 
 def _checkpoint_state(model, optimiser, scheduler, generator, epoch, history, normaliser, config, wall_s) -> dict:
-    return {"model": model.state_dict(), "optimiser": optimiser.state_dict(), "scheduler": scheduler.state_dict(),
-            "generator": generator.get_state(), "epoch": epoch, "history": history,
-            "normaliser": normaliser.to_dict(), "config": config.to_dict(), "wall_s": wall_s}
+    return {
+        "model": model.state_dict(),
+        "optimiser": optimiser.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "generator": generator.get_state(),
+        "epoch": epoch,
+        "history": history,
+        "normaliser": normaliser.to_dict(),
+        "config": config.to_dict(),
+        "wall_s": wall_s,
+    }
 
 
-def train_baseline(frames: FrameSet, config: BaselineConfig | None = None, *, checkpoint: str | Path | None = None,
-                   progress: bool = True, writer=None, max_epochs: int | None = None,
-                   checkpoint_extra: dict | None = None) -> TrainedBaseline:
+def train_baseline(
+    frames: FrameSet,
+    config: BaselineConfig | None = None,
+    *,
+    checkpoint: str | Path | None = None,
+    progress: bool = True,
+    writer=None,
+    max_epochs: int | None = None,
+    checkpoint_extra: dict | None = None,
+) -> TrainedBaseline:
     """Train a :func:`~snn_cl.baselines.squeeze_centernet` on ``frames`` (one learning sequence).
 
     ``checkpoint``: a file written after every epoch and resumed from when it exists (its config
@@ -118,8 +140,10 @@ def train_baseline(frames: FrameSet, config: BaselineConfig | None = None, *, ch
     normaliser = Normaliser.fit(frames.images)
     images = torch.from_numpy(normaliser(frames.images))
     out_size = model.output_size(*frames.size)
-    targets = (_targets(frames, out_size, model.stride, False),
-               _targets(frames, out_size, model.stride, True) if config.flip else None)
+    targets = (
+        _targets(frames, out_size, model.stride, False),
+        _targets(frames, out_size, model.stride, True) if config.flip else None,
+    )
     n = len(frames)
     batches = (n + config.batch_size - 1) // config.batch_size
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -129,8 +153,10 @@ def train_baseline(frames: FrameSet, config: BaselineConfig | None = None, *, ch
     if checkpoint is not None and Path(checkpoint).exists():
         state = torch.load(checkpoint, weights_only=False)
         if state["config"] != config.to_dict():
-            raise ValueError(f"{checkpoint}: a checkpoint of another baseline config ({state['config']}); "
-                             f"remove it or use another folder")
+            raise ValueError(
+                f"{checkpoint}: a checkpoint of another baseline config ({state['config']}); "
+                f"remove it or use another folder"
+            )
         model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         scheduler.load_state_dict(state["scheduler"])
@@ -140,19 +166,29 @@ def train_baseline(frames: FrameSet, config: BaselineConfig | None = None, *, ch
     last_epoch = config.epochs if max_epochs is None else min(config.epochs, first_epoch + max_epochs)
     t0 = time.perf_counter()
     model.train()
-    bar = tqdm(range(first_epoch, last_epoch), desc=f"train cnn-{config.modality} on {frames.name}",
-               unit="epoch", disable=not progress, initial=first_epoch, total=config.epochs)
+    bar = tqdm(
+        range(first_epoch, last_epoch),
+        desc=f"train cnn-{config.modality} on {frames.name}",
+        unit="epoch",
+        disable=not progress,
+        initial=first_epoch,
+        total=config.epochs,
+    )
     for epoch in bar:
         order = torch.randperm(n, generator=generator)
         flips = torch.rand(n, generator=generator) < 0.5 if config.flip else torch.zeros(n, dtype=torch.bool)
         sums = {k: 0.0 for k in history}
         for b in range(batches):
-            idx = order[b * config.batch_size:(b + 1) * config.batch_size]
+            idx = order[b * config.batch_size : (b + 1) * config.batch_size]
             flip = flips[idx]
             x = images[idx].clone()
             x[flip] = x[flip].flip(-1)
-            t = {k: torch.where(flip.view(-1, *([1] * (v.dim() - 1))), targets[1][k][idx], v[idx])
-                 if config.flip else v[idx] for k, v in targets[0].items()}
+            t = {
+                k: torch.where(flip.view(-1, *([1] * (v.dim() - 1))), targets[1][k][idx], v[idx])
+                if config.flip
+                else v[idx]
+                for k, v in targets[0].items()
+            }
             losses = centernet_loss(model(x), t["heatmap"], t["size"], t["offset"], t["mask"])
             optimiser.zero_grad(set_to_none=True)
             losses["total"].backward()
@@ -169,9 +205,23 @@ def train_baseline(frames: FrameSet, config: BaselineConfig | None = None, *, ch
         bar.set_postfix(loss=f"{history['loss'][-1]:.3f}")
         if checkpoint is not None:
             with atomic_path(checkpoint) as tmp:
-                torch.save({**(checkpoint_extra or {}),
-                            **_checkpoint_state(model, optimiser, scheduler, generator, epoch + 1, history,
-                                                normaliser, config, wall_before + time.perf_counter() - t0)}, tmp)
+                torch.save(
+                    {
+                        **(checkpoint_extra or {}),
+                        **_checkpoint_state(
+                            model,
+                            optimiser,
+                            scheduler,
+                            generator,
+                            epoch + 1,
+                            history,
+                            normaliser,
+                            config,
+                            wall_before + time.perf_counter() - t0,
+                        ),
+                    },
+                    tmp,
+                )
     model.eval()
     return TrainedBaseline(model, normaliser, config, history, wall_before + time.perf_counter() - t0)
 
@@ -183,7 +233,7 @@ def predict_boxes(trained: TrainedBaseline, frames: FrameSet, batch_size: int = 
     images = trained.normaliser(frames.images)
     out = []
     for a in range(0, len(frames), batch_size):
-        output = model(torch.from_numpy(images[a:a + batch_size]))
+        output = model(torch.from_numpy(images[a : a + batch_size]))
         out += decode(output, model.stride, frames.size, trained.config.top_k, trained.config.min_score)
     return out
 

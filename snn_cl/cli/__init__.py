@@ -10,6 +10,7 @@ command is a module here that parses its options and calls them.  ``snn-cl SUBCO
 
 The main job, the Hydra application, is ``snn-cl-run`` / ``python -m snn_cl`` (:mod:`.run`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,13 +36,15 @@ def _info(args) -> int:
         print(f"  sensor      {size.width}x{size.height}" if size else "  sensor      unknown")
         print(f"  events      {ev.size:,} ({int(ev['p'].sum()):,} ON)")
         if ev.size:
-            span_s = (int(ev['t'][-1]) - int(ev['t'][0])) / 1e6
+            span_s = (int(ev["t"][-1]) - int(ev["t"][0])) / 1e6
             rate = ev.size / span_s if span_s > 0 else float("nan")
             print(f"  time        {int(ev['t'][0])} .. {int(ev['t'][-1])} µs ({span_s:.3f} s, {rate:,.0f} events/s)")
         if rec.frames is not None:
             ft = np.asarray(rec.frame_times)
-            print(f"  frames      {rec.frames.shape[0]} of {'x'.join(map(str, rec.frames.shape[1:]))}"
-                  f", {int(ft[0])} .. {int(ft[-1])} µs")
+            print(
+                f"  frames      {rec.frames.shape[0]} of {'x'.join(map(str, rec.frames.shape[1:]))}"
+                f", {int(ft[0])} .. {int(ft[-1])} µs"
+            )
     return status
 
 

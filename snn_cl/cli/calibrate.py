@@ -1,4 +1,5 @@
 """``snn-cl calibrate-emulator``: fit the DVS emulator to a real DAVIS recording (:mod:`snn_cl.events.calibration`)."""
+
 from __future__ import annotations
 
 import argparse
@@ -18,17 +19,21 @@ def main(argv=None) -> int:
         prog="snn-cl calibrate-emulator",
         description="Fit the DVS emulator's thresholds to a real DAVIS recording (APS frames + events).",
     )
-    parser.add_argument("recording", nargs="?", help="aedat4 file with frames and events "
-                        "(default: the davis346_street.aedat4 asset)")
+    parser.add_argument(
+        "recording", nargs="?", help="aedat4 file with frames and events (default: the davis346_street.aedat4 asset)"
+    )
     parser.add_argument("--upsample", type=int, default=4, help="DIS-flow steps per APS frame interval (default 4)")
     parser.add_argument("--frames", type=int, default=None, help="use only the first N frames")
     parser.add_argument("--c", type=float, default=0.2, help="starting (naive) threshold C+ = C- (default 0.2)")
-    parser.add_argument("--log-eps", type=float, nargs="+", default=list(DEFAULT_GRID["log_eps"]),
-                        help="log_eps values to try")
-    parser.add_argument("--noise", type=float, nargs="+", default=None,
-                        help="also try these background-noise rates (Hz per pixel)")
-    parser.add_argument("--refractory", type=int, nargs="+", default=None,
-                        help="also try these refractory periods (us)")
+    parser.add_argument(
+        "--log-eps", type=float, nargs="+", default=list(DEFAULT_GRID["log_eps"]), help="log_eps values to try"
+    )
+    parser.add_argument(
+        "--noise", type=float, nargs="+", default=None, help="also try these background-noise rates (Hz per pixel)"
+    )
+    parser.add_argument(
+        "--refractory", type=int, nargs="+", default=None, help="also try these refractory periods (us)"
+    )
     parser.add_argument("--json", default=None, help="also write the full report to this JSON file")
     args = parser.parse_args(argv)
 

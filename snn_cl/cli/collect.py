@@ -1,4 +1,5 @@
 """``snn-cl collect MULTIRUN_DIR``: a snn-cl-run sweep folder into one table and PR plot (:mod:`snn_cl.eval.collect`)."""
+
 from __future__ import annotations
 
 import argparse
@@ -9,11 +10,17 @@ from snn_cl.eval.collect import collect_sweep
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="snn-cl collect", description="Collect a Hydra sweep folder into one table (CSV and Markdown) and one PR plot, seeds pooled.")
+    parser = argparse.ArgumentParser(
+        prog="snn-cl collect",
+        description="Collect a Hydra sweep folder into one table (CSV and Markdown) and one PR plot, seeds pooled.",
+    )
     parser.add_argument("folder", type=Path, help="a multirun sweep folder (multirun/<date>/<time>)")
     parser.add_argument("--no-plot", action="store_true")
-    parser.add_argument("--baseline", default=None,
-                        help="compare every configuration with this one (its overrides as in the table, or defaults)")
+    parser.add_argument(
+        "--baseline",
+        default=None,
+        help="compare every configuration with this one (its overrides as in the table, or defaults)",
+    )
     args = parser.parse_args(argv)
     try:
         paths = collect_sweep(args.folder, plot=not args.no_plot, baseline=args.baseline)

@@ -1,4 +1,5 @@
 """``snn-cl flow-rhythm``: the 10 Hz frame-rhythm artefact of upsampled vtest.avi, linear vs DIS interpolation (:mod:`snn_cl.events.flow`)."""
+
 from __future__ import annotations
 
 import argparse
@@ -23,9 +24,14 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=100, help="source frames (default 100)")
     parser.add_argument("--scale", type=float, default=0.5, help="resize factor (default 0.5: 384x288)")
     parser.add_argument("--factor", type=int, default=20, help="upsampling factor (default 20)")
-    parser.add_argument("--pan", type=float, default=None, metavar="PX",
-                        help="instead of resizing, take a 346x260 window panning PX pixels per source "
-                             "frame (ego-motion like a drone camera; sub-pixel shifts by cv2.warpAffine)")
+    parser.add_argument(
+        "--pan",
+        type=float,
+        default=None,
+        metavar="PX",
+        help="instead of resizing, take a 346x260 window panning PX pixels per source "
+        "frame (ego-motion like a drone camera; sub-pixel shifts by cv2.warpAffine)",
+    )
     parser.add_argument("--c-pos", type=float, default=None, help="ON threshold (default: EmulatorParams)")
     parser.add_argument("--c-neg", type=float, default=None, help="OFF threshold (default: EmulatorParams)")
     parser.add_argument("--log-eps", type=float, default=None, help="log offset (default: EmulatorParams)")
@@ -47,17 +53,21 @@ def main(argv=None) -> int:
             frames.append(cv2.warpAffine(grey, shift, (346, 260), flags=cv2.INTER_LINEAR))
     capture.release()
     times = np.arange(len(frames), dtype=np.int64) * 100_000  # vtest.avi is 10 fps
-    print(f"vtest.avi: {len(frames)} frames at {frames[0].shape[1]}x{frames[0].shape[0]}, 10 fps -> "
-          f"{10 * args.factor} fps, 5 ms steps, C+={params.c_pos} C-={params.c_neg} log_eps={params.log_eps} "
-          f"cutoff_hz={params.cutoff_hz}")
+    print(
+        f"vtest.avi: {len(frames)} frames at {frames[0].shape[1]}x{frames[0].shape[0]}, 10 fps -> "
+        f"{10 * args.factor} fps, 5 ms steps, C+={params.c_pos} C-={params.c_neg} log_eps={params.log_eps} "
+        f"cutoff_hz={params.cutoff_hz}"
+    )
     for method in ("linear", "dis"):
         ratio, events = measure_frame_rhythm(frames, times, args.factor, method, params)
         counts, _ = frame_rhythm_profile(events, times, 5000)
         per_interval = 100_000 // 5000
         usable = (counts.size // per_interval) * per_interval
         phase = counts[:usable].reshape(-1, per_interval).mean(axis=0) / counts.mean()
-        print(f"  method={method:<6}  frame-rhythm ratio {ratio:.3f}  ({len(events)} events); rate per 5 ms "
-              f"slot after a source frame / mean: {np.array2string(phase, precision=2, max_line_width=200)}")
+        print(
+            f"  method={method:<6}  frame-rhythm ratio {ratio:.3f}  ({len(events)} events); rate per 5 ms "
+            f"slot after a source frame / mean: {np.array2string(phase, precision=2, max_line_width=200)}"
+        )
     return 0
 
 

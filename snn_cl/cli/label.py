@@ -5,6 +5,7 @@
 Sequence labels are cached (a rerun never runs the oracle again); a video's boxes are written to
 ``--out`` (``.npz`` or ``.json``), nothing cached.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -16,6 +17,7 @@ import numpy as np
 
 from snn_cl.data.sequence import SequenceFileError, load_sequence
 from snn_cl.data.vtest_drone import load_unlabelled_vtest_drone
+
 # through the module, not its names: a test (or a caller) that swaps labelling.resolve_oracle is obeyed
 from snn_cl.labels import labelling
 from snn_cl.labels.labelling import VIDEO_OUTPUTS
@@ -47,20 +49,39 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="snn-cl label",
         description="Label a sequence (vtest-drone:K or a sequence folder) or a video with a person oracle; "
-                    "sequence labels are cached, a rerun never runs the oracle again.",
+        "sequence labels are cached, a rerun never runs the oracle again.",
     )
     parser.add_argument("source", help="vtest-drone:K (K = 0, 1, 2), a sequence folder, or a video file")
     parser.add_argument("--oracle", default="default", help="oracle name (snn_cl.labels.registry; default: 'default')")
-    parser.add_argument("--tile", type=int, nargs="*", default=None, metavar="N",
-                        help="run the oracle on overlapping tiles (snn_cl.labels.tiling): '--tile' alone for the "
-                             "default grid, '--tile COLUMNS ROWS' for another")
-    parser.add_argument("--set", action="append", metavar="NAME=VALUE",
-                        help="another oracle parameter (VALUE read as JSON when it parses), repeatable")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="sequence: save the labelled sequence to this folder; video: write the boxes "
-                             "to this .npz or .json file")
-    parser.add_argument("--frames", type=int, nargs=2, default=None, metavar=("START", "STOP"),
-                        help="video only: label frames START .. STOP-1")
+    parser.add_argument(
+        "--tile",
+        type=int,
+        nargs="*",
+        default=None,
+        metavar="N",
+        help="run the oracle on overlapping tiles (snn_cl.labels.tiling): '--tile' alone for the "
+        "default grid, '--tile COLUMNS ROWS' for another",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="another oracle parameter (VALUE read as JSON when it parses), repeatable",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="sequence: save the labelled sequence to this folder; video: write the boxes to this .npz or .json file",
+    )
+    parser.add_argument(
+        "--frames",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("START", "STOP"),
+        help="video only: label frames START .. STOP-1",
+    )
     parser.add_argument("--cache-dir", type=Path, default=None, help="label cache (default: <cache>/labels)")
     parser.add_argument("--refresh", action="store_true", help="run the oracle even when its boxes are cached")
     parser.add_argument("--per-frame", action="store_true", help="also print the number of people in each frame")
@@ -76,8 +97,11 @@ def main(argv=None) -> int:
         if vtest_index not in ("0", "1", "2"):
             parser.exit(2, f"error: {source!r}: expected vtest-drone:K with K = 0, 1 or 2\n")
     elif not Path(source).exists():
-        parser.exit(2, f"error: {source}: no such sequence folder or video file "
-                       "(expected vtest-drone:K, a sequence folder or a video file)\n")
+        parser.exit(
+            2,
+            f"error: {source}: no such sequence folder or video file "
+            "(expected vtest-drone:K, a sequence folder or a video file)\n",
+        )
     if args.out is not None and Path(source).is_file() and args.out.suffix.lower() not in VIDEO_OUTPUTS:
         parser.exit(2, f"error: {args.out}: a video's boxes are written to a .npz or .json file\n")
     try:
@@ -99,7 +123,8 @@ def main(argv=None) -> int:
         except SequenceFileError as exc:
             parser.exit(2, f"error: {exc}\n")
         labelled, cache_file, from_cache = labelling.label_sequence_with_cache_file(
-            sequence, oracle, args.cache_dir, progress, args.refresh)
+            sequence, oracle, args.cache_dir, progress, args.refresh
+        )
         boxes, what = labelled.oracle_boxes, f"{labelled.name}: {labelled.n_frames} frames"
         ms = labelled.metadata["oracle"]["ms_per_frame"]
         where = " (read from the cache; measured when computed)" if from_cache else ""

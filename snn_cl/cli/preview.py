@@ -5,6 +5,7 @@
 ``--oracle`` and cached if needed, through :func:`snn_cl.pipeline.load_vtest_drone`).  A missing
 folder or a bad name ends with a one-line error and exit code 2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,11 @@ def _resolve(source: str, args, parser: argparse.ArgumentParser) -> Sequence:
             parser.exit(2, f"error: {source!r}: expected vtest-drone:K with K = 0, 1 or 2\n")
         return load_vtest_drone(int(index or 0), args.cache_dir, oracle=None if args.oracle == "none" else args.oracle)
     if not Path(source).exists():
-        parser.exit(2, f"error: {source}: no such sequence folder (expected a saved sequence folder, "
-                       "'synthetic' or 'vtest-drone:K')\n")
+        parser.exit(
+            2,
+            f"error: {source}: no such sequence folder (expected a saved sequence folder, "
+            "'synthetic' or 'vtest-drone:K')\n",
+        )
     return load_sequence(source)
 
 
@@ -48,8 +52,9 @@ def main(argv=None) -> int:
     parser.add_argument("--people", type=int, default=2)
     parser.add_argument("--duration", type=float, default=2.0)
     parser.add_argument("--cache-dir", type=Path, default=None)
-    parser.add_argument("--oracle", default="default",
-                        help="vtest-drone:K only: the oracle whose boxes are drawn ('none' for none)")
+    parser.add_argument(
+        "--oracle", default="default", help="vtest-drone:K only: the oracle whose boxes are drawn ('none' for none)"
+    )
     args = parser.parse_args(argv)
     try:
         sequence = _resolve(args.source, args, parser)

@@ -6,6 +6,7 @@ Hydra parses the command line and composes the config against its structured sch
 with one line naming its key and exit status 2: a key the schema does not have or any other config
 Hydra cannot compose (:func:`main`), or a bad value (:class:`snn_cl.app.ConfigError`).
 """
+
 from __future__ import annotations
 
 import os
@@ -48,8 +49,7 @@ def composition_error_line(exc: CompactHydraException) -> str:
     cause = exc.__cause__ or exc.__context__  # a config file's error is the context, an override's the cause
     where = re.match(r"In '([^']+)': \w+ raised while composing", str(exc))
     in_file = f" in {where[1]}" if where else ""
-    if (isinstance(cause, (ConfigKeyError, ConfigAttributeError)) and cause.full_key
-            and is_dataclass(cause.object_type)):
+    if isinstance(cause, (ConfigKeyError, ConfigAttributeError)) and cause.full_key and is_dataclass(cause.object_type):
         return unknown_key_message(cause.full_key, [f.name for f in fields(cause.object_type)]) + in_file
     if isinstance(cause, OmegaConfBaseException) and cause.full_key:
         return f"config key {cause.full_key}: {' '.join(str(cause.msg).splitlines()[0].split())}{in_file}"

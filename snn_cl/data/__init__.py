@@ -5,6 +5,7 @@ imports only the infrastructure, ``snn_cl.events`` and ``snn_cl.boxes``, never `
 or anything above (see :mod:`snn_cl`).  Labelled sequences of every data kind come from
 :mod:`snn_cl.pipeline`.  Public names are imported lazily so that ``import snn_cl.data`` stays cheap.
 """
+
 from __future__ import annotations
 
 from snn_cl._lazy import lazy_getattr

@@ -18,6 +18,7 @@ Command line (:mod:`snn_cl.cli.preview`)::
 ``--oracle`` and cached if needed).  A missing folder or a bad name ends with a one-line error
 and exit code 2.
 """
+
 from __future__ import annotations
 
 import os
@@ -31,8 +32,16 @@ from snn_cl.events.types import SensorSize
 
 from .sequence import Sequence
 
-__all__ = ["ON_COLOUR", "OFF_COLOUR", "BACKGROUND", "BOX_COLOUR", "ORACLE_BOX_COLOUR", "event_frame", "render_strip",
-           "render_video"]
+__all__ = [
+    "ON_COLOUR",
+    "OFF_COLOUR",
+    "BACKGROUND",
+    "BOX_COLOUR",
+    "ORACLE_BOX_COLOUR",
+    "event_frame",
+    "render_strip",
+    "render_video",
+]
 
 ON_COLOUR = (255, 70, 50)
 OFF_COLOUR = (60, 140, 255)
@@ -56,8 +65,15 @@ def event_frame(events: np.ndarray, sensor_size: SensorSize) -> np.ndarray:
     return image
 
 
-def _draw_boxes(image: np.ndarray, boxes, scale_x: float = 1.0, scale_y: float = 1.0, thickness: int = 1,
-                colour=BOX_COLOUR, scores=None):
+def _draw_boxes(
+    image: np.ndarray,
+    boxes,
+    scale_x: float = 1.0,
+    scale_y: float = 1.0,
+    thickness: int = 1,
+    colour=BOX_COLOUR,
+    scores=None,
+):
     """Rectangles around ``[k, 4]`` boxes (continuous pixel edges, scaled); ``scores`` written above them."""
     for i, (x1, y1, x2, y2) in enumerate(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)):
         p1 = (int(round(x1 * scale_x)), int(round(y1 * scale_y)))
@@ -154,8 +170,14 @@ def render_strip(sequence: Sequence, out, n_columns: int = 6, window_us: int | N
     return _write_image_atomic(Path(out), strip_image(sequence, n_columns, window_us, frame_indices))
 
 
-def render_video(sequence: Sequence, out, fps: float = 20.0, window_us: int | None = None, slowdown: float = 1.0,
-                 progress: bool = True) -> Path:
+def render_video(
+    sequence: Sequence,
+    out,
+    fps: float = 20.0,
+    window_us: int | None = None,
+    slowdown: float = 1.0,
+    progress: bool = True,
+) -> Path:
     """Write a video of ``sequence``: event frames (left) and the latest RGB frame (right).
 
     Each video frame shows the events of the last ``window_us`` (default ``1e6 / fps``) of

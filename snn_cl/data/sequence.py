@@ -24,6 +24,7 @@ pixel ``(i, j)`` covers ``[i, i + 1) × [j, j + 1)``; a box holding pixel column
 ``x1 = a, x2 = b + 1``.  ``frame_to_sensor[k]`` is the 2×3 affine map from frame ``k``'s
 continuous pixel coordinates to sensor coordinates (for vtest-drone a pure scale).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -248,7 +249,9 @@ class Sequence:
                 raise ValueError(
                     f"oracle_boxes must be a list with one [k, 5] array per frame ({n}), got {len(self.oracle_boxes)}"
                 )
-            self.oracle_boxes = [check_scored_boxes(b, f"oracle_boxes of frame {k}") for k, b in enumerate(self.oracle_boxes)]
+            self.oracle_boxes = [
+                check_scored_boxes(b, f"oracle_boxes of frame {k}") for k, b in enumerate(self.oracle_boxes)
+            ]
         self.metadata = json.loads(canonical_json(self.metadata or {}))
         self.name = str(self.name)
 
@@ -322,9 +325,13 @@ class Sequence:
         if isinstance(windows, list) and len(windows) == self.n_frames:
             meta["frame_windows_source_px"] = [windows[k] for k in keep]
         return Sequence(
-            self.events_between(t_start, t_end).copy(), self.sensor_size,
-            None if self.frames is None else self.frames[keep], self.frame_times[keep],
-            None if self.boxes is None else [self.boxes[k] for k in keep], self.frame_to_sensor[keep], meta,
+            self.events_between(t_start, t_end).copy(),
+            self.sensor_size,
+            None if self.frames is None else self.frames[keep],
+            self.frame_times[keep],
+            None if self.boxes is None else [self.boxes[k] for k in keep],
+            self.frame_to_sensor[keep],
+            meta,
             f"{self.name}[{t_start / 1e6:g}-{t_end / 1e6:g}s]",
             None if self.oracle_boxes is None else [self.oracle_boxes[k] for k in keep],
         )
@@ -369,16 +376,27 @@ class Sequence:
         sensor = recording.sensor_size
         if sensor is None:
             raise ValueError("the recording has no sensor size; give Recording.sensor_size")
-        return cls(events, sensor, frames, times, None, None, meta,
-                   name or (Path(recording.source).stem if recording.source else "recording"))
+        return cls(
+            events,
+            sensor,
+            frames,
+            times,
+            None,
+            None,
+            meta,
+            name or (Path(recording.source).stem if recording.source else "recording"),
+        )
 
     # ------------------------------------------------------------------ comparison and I/O
     def __eq__(self, other) -> bool:
         """Exact equality of every field (arrays compared by dtype, shape and value)."""
         if not isinstance(other, Sequence):
             return NotImplemented
-        if self.sensor_size != other.sensor_size or self.name != other.name or \
-                comparable_metadata(self.metadata) != comparable_metadata(other.metadata):
+        if (
+            self.sensor_size != other.sensor_size
+            or self.name != other.name
+            or comparable_metadata(self.metadata) != comparable_metadata(other.metadata)
+        ):
             return False
         if not _same_array(self.events, other.events) or not _same_array(self.frame_times, other.frame_times):
             return False
@@ -401,10 +419,22 @@ class Sequence:
         a 26-s vtest-drone sequence (12 M events).
         """
         digest = hashlib.sha256()
-        digest.update(canonical_json({"name": self.name, "sensor": [self.sensor_size.width, self.sensor_size.height],
-                                      "metadata": comparable_metadata(self.metadata)}).encode())
-        for array in (self.events, self.frame_times, self.frame_to_sensor, *_flat_boxes(self.boxes, 4),
-                      *_flat_boxes(self.oracle_boxes, 5)):
+        digest.update(
+            canonical_json(
+                {
+                    "name": self.name,
+                    "sensor": [self.sensor_size.width, self.sensor_size.height],
+                    "metadata": comparable_metadata(self.metadata),
+                }
+            ).encode()
+        )
+        for array in (
+            self.events,
+            self.frame_times,
+            self.frame_to_sensor,
+            *_flat_boxes(self.boxes, 4),
+            *_flat_boxes(self.oracle_boxes, 5),
+        ):
             if array is None:
                 digest.update(b"none")
                 continue
@@ -618,9 +648,17 @@ def load_sequence(path) -> Sequence:
                 raise SequenceFileError(file, f"not a PNG of shape {shape[1:]} (decoded {got})")
             frames[k] = img[..., ::-1]
     try:
-        return Sequence(events, SensorSize(width, height), frames, arrays["frame_times"], boxes,
-                        arrays["frame_to_sensor"], header.get("metadata") or {}, header.get("name", path.name),
-                        oracle_boxes)
+        return Sequence(
+            events,
+            SensorSize(width, height),
+            frames,
+            arrays["frame_times"],
+            boxes,
+            arrays["frame_to_sensor"],
+            header.get("metadata") or {},
+            header.get("name", path.name),
+            oracle_boxes,
+        )
     except ValueError as exc:
         raise SequenceFileError(path, f"inconsistent contents ({exc})") from exc
 

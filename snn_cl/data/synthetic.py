@@ -15,6 +15,7 @@ Download-free data with **exact** ground truth, for tests and quick demos (docs/
   optical flow needed), RGB frames for the oracle at ``rgb_fps`` (default 20), same size as
   the sensor.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -84,7 +85,9 @@ class SyntheticParams:
         for name in ("person_height", "walk_speed", "zoom_range"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
-                raise ValueError(f"SyntheticParams.{name} must be (low, high) with 0 < low <= high, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"SyntheticParams.{name} must be (low, high) with 0 < low <= high, got {getattr(self, name)!r}"
+                )
 
     @property
     def sensor_size(self) -> SensorSize:
@@ -156,8 +159,13 @@ def make_room_canvas(width: int, height: int, seed: int = 0) -> tuple[np.ndarray
         cv2.rectangle(canvas, (px, py), (px + pw, py + ph), _colour(rng), -1)
         cv2.rectangle(canvas, (px, py), (px + pw, py + ph), _colour(rng, 10, 80), 2)
         for _ in range(3):  # some print on it
-            cv2.line(canvas, (px + 4, py + int(rng.integers(4, ph - 4))), (px + pw - 4, py + int(rng.integers(4, ph - 4))),
-                     _colour(rng), 2)
+            cv2.line(
+                canvas,
+                (px + 4, py + int(rng.integers(4, ph - 4))),
+                (px + pw - 4, py + int(rng.integers(4, ph - 4))),
+                _colour(rng),
+                2,
+            )
     # shelves with objects
     for _ in range(int(rng.integers(2, 4))):
         sw, sh = int(rng.integers(60, 120)), int(rng.integers(60, max(61, floor_y - 20)))
@@ -196,6 +204,7 @@ def make_room_canvas(width: int, height: int, seed: int = 0) -> tuple[np.ndarray
 # two steps, so cadence = speed / (2 · step) keeps the stance foot nearly still on the floor
 _SWING = math.radians(28.0)  # hip angle at the ends of a step
 _STEP_LENGTH = 2 * 0.5 * math.sin(_SWING)
+
 
 @dataclass(frozen=True)
 class Walker:
@@ -241,7 +250,11 @@ class Walker:
                 legs[side] = (half_step * (1.0 - 4.0 * u), 0.0, True)
             else:  # swing: the foot comes forward smoothly, the knee flexes
                 progress = (u - 0.5) / 0.5
-                legs[side] = (-half_step * math.cos(np.pi * progress), math.radians(40.0) * math.sin(np.pi * progress), False)
+                legs[side] = (
+                    -half_step * math.cos(np.pi * progress),
+                    math.radians(40.0) * math.sin(np.pi * progress),
+                    False,
+                )
         stance_reach = next(reach for reach, _, on_floor in legs.values() if on_floor)
         hip_y = self.foot_y - math.sqrt(leg * leg - stance_reach * stance_reach)
         hip = np.array([x, hip_y])
@@ -339,8 +352,18 @@ def _draw_walker(frame: np.ndarray, walker: Walker, t_s: float, to_view):
             elif kind == "head":
                 cv2.circle(layer, P("head"), int(0.065 * h * _ONE), value, -1, cv2.LINE_AA, _SHIFT)
             else:  # hair: the top half of the head
-                cv2.ellipse(layer, P("head"), (int(0.067 * h * _ONE), int(0.045 * h * _ONE)), 0, 180, 360, value, -1,
-                            cv2.LINE_AA, _SHIFT)
+                cv2.ellipse(
+                    layer,
+                    P("head"),
+                    (int(0.067 * h * _ONE), int(0.045 * h * _ONE)),
+                    0,
+                    180,
+                    360,
+                    value,
+                    -1,
+                    cv2.LINE_AA,
+                    _SHIFT,
+                )
     frame[ry0:ry1, rx0:rx1] = roi
     return coverage, (rx0, ry0)
 
@@ -372,8 +395,12 @@ class SyntheticScene:
         self.canvas, self.floor_y = make_room_canvas(cw, ch, seed)
         sensor = p.sensor_size
         self.trajectory = smooth_crop_trajectory(
-            self.duration_s, (cw, ch), (sensor.width, sensor.height), pan_speed_px_s=p.pan_speed_px_s,
-            zoom_range=p.zoom_range, seed=seed + 7919,
+            self.duration_s,
+            (cw, ch),
+            (sensor.width, sensor.height),
+            pan_speed_px_s=p.pan_speed_px_s,
+            zoom_range=p.zoom_range,
+            seed=seed + 7919,
         )
         rng = np.random.default_rng([seed, 1])
         self.walkers = []
@@ -382,13 +409,23 @@ class SyntheticScene:
             foot_y = rng.uniform(self.floor_y + 0.25 * (ch - self.floor_y), ch - 0.04 * ch)
             margin = 0.1 * cw
             speed = rng.uniform(*p.walk_speed) * height
-            self.walkers.append(Walker(
-                x_start=rng.uniform(margin, cw - margin), foot_y=foot_y, height=height, speed=speed,
-                direction=int(rng.choice([-1, 1])), x_min=margin, x_max=cw - margin,
-                cadence_hz=speed / (2 * _STEP_LENGTH * height), phase=rng.uniform(0, 2 * np.pi),
-                skin=_colour(rng, 120, 240), shirt=_colour(rng, 20, 240), trousers=_colour(rng, 20, 160),
-                hair=_colour(rng, 10, 90),
-            ))
+            self.walkers.append(
+                Walker(
+                    x_start=rng.uniform(margin, cw - margin),
+                    foot_y=foot_y,
+                    height=height,
+                    speed=speed,
+                    direction=int(rng.choice([-1, 1])),
+                    x_min=margin,
+                    x_max=cw - margin,
+                    cadence_hz=speed / (2 * _STEP_LENGTH * height),
+                    phase=rng.uniform(0, 2 * np.pi),
+                    skin=_colour(rng, 120, 240),
+                    shirt=_colour(rng, 20, 240),
+                    trousers=_colour(rng, 20, 160),
+                    hair=_colour(rng, 10, 90),
+                )
+            )
         self.walkers.sort(key=lambda w: w.foot_y)  # far (higher on the floor) first
 
     def render(self, t_s: float, draw_people: bool = True, return_masks: bool = False):
@@ -467,5 +504,13 @@ def make_synthetic_sequence(
         "walkers": [dataclasses.asdict(w) for w in scene.walkers],
         "build_time_s": time.perf_counter() - t_build,
     }
-    return Sequence(events, sensor, np.stack(rgb_frames), np.array(rgb_times, dtype=np.int64), boxes, None,
-                    metadata, name or f"synthetic-s{seed}-p{n_people}")
+    return Sequence(
+        events,
+        sensor,
+        np.stack(rgb_frames),
+        np.array(rgb_times, dtype=np.int64),
+        boxes,
+        None,
+        metadata,
+        name or f"synthetic-s{seed}-p{n_people}",
+    )

@@ -18,6 +18,7 @@ covers ``[i, i + 1)``) by its top-left corner ``(x0, y0)`` and size ``(w, h)``.
   source centre moves the window centre too; a requested speed below that floor warns and
   gives a zoom-only trajectory.
 """
+
 from __future__ import annotations
 
 import math
@@ -183,13 +184,17 @@ def smooth_crop_trajectory(
         warnings.warn(
             f"the window has {room:.2f} px of room to pan over the {W:g}x{H:g} source at zoom_range "
             f"{tuple(zoom_range)}; pan_speed_px_s={target} is ignored (zoom-only trajectory); raise the "
-            "zoom or the source size to pan", stacklevel=2)
+            "zoom or the source size to pan",
+            stacklevel=2,
+        )
         return windows_for(0.0)
     floor = median_speed(0.0)
     if floor >= target:
         warnings.warn(
             f"pan_speed_px_s={target} is below the {floor:.2f} px/s median centre speed that zooming over "
-            f"{tuple(zoom_range)} alone causes; the trajectory has no pan component", stacklevel=2)
+            f"{tuple(zoom_range)} alone causes; the trajectory has no pan component",
+            stacklevel=2,
+        )
         return windows_for(0.0)
     lo, hi = 0.0, target
     while median_speed(hi) < target:
@@ -217,7 +222,9 @@ def window_affine(window, out_size) -> np.ndarray:
     return np.array([[sx, 0.0, x0 + 0.5 * sx - 0.5], [0.0, sy, y0 + 0.5 * sy - 0.5]])
 
 
-def crop_window(image: np.ndarray, window, out_size, antialias: bool = True, to_float: float | None = None) -> np.ndarray:
+def crop_window(
+    image: np.ndarray, window, out_size, antialias: bool = True, to_float: float | None = None
+) -> np.ndarray:
     """Render the window ``(x0, y0, w, h)`` of ``image`` at ``out_size = (width, height)``.
 
     Sub-pixel window positions are honoured (bilinear ``cv2.warpAffine``); when the window is
@@ -242,6 +249,9 @@ def crop_window(image: np.ndarray, window, out_size, antialias: bool = True, to_
         roi = cv2.GaussianBlur(roi, (0, 0), sigmaX=(scale - 1.0) / 2.0, borderType=cv2.BORDER_REFLECT)
     affine = window_affine((x0 - ix0, y0 - iy0, w, h), (ow, oh))
     return cv2.warpAffine(
-        np.ascontiguousarray(roi), affine, (ow, oh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        np.ascontiguousarray(roi),
+        affine,
+        (ow, oh),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
         borderMode=cv2.BORDER_REFLECT,
     )

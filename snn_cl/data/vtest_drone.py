@@ -24,6 +24,7 @@ the oracle's boxes (``oracle_boxes``, the on-line labels, sec. ``wherethresh``),
 :func:`snn_cl.pipeline.load_vtest_drone` / :func:`snn_cl.pipeline.build_vtest_drone`; the command
 line is ``snn-cl build-vtest-drone`` (:mod:`snn_cl.cli.vtest_drone`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -172,8 +173,9 @@ def _upsampled_source(grey_frames, frame_times, trajectory, params, flow_options
 
     factor = params.upsample_factor
     if params.flow_region == "full":
-        for frame, t_us in upsample_frames(grey_frames, frame_times, factor=factor, method=params.interpolation,
-                                           **flow_options):
+        for frame, t_us in upsample_frames(
+            grey_frames, frame_times, factor=factor, method=params.interpolation, **flow_options
+        ):
             yield frame, t_us, (0, 0)
         return
     margin = params.flow_margin_px
@@ -220,7 +222,9 @@ def build_vtest_drone_sequence(
     params = VtestDroneParams() if params is None else params
     start, stop = (int(v) for v in frame_range)
     if not (0 <= start and stop - start >= 2):
-        raise ValueError(f"frame_range must be (start, stop) with 0 <= start and at least 2 frames, got {frame_range!r}")
+        raise ValueError(
+            f"frame_range must be (start, stop) with 0 <= start and at least 2 frames, got {frame_range!r}"
+        )
     path = _vtest_path(video)
     capture = cv2.VideoCapture(str(path))
     fps = capture.get(cv2.CAP_PROP_FPS) or 10.0
@@ -235,12 +239,20 @@ def build_vtest_drone_sequence(
     frame_times = np.arange(n, dtype=np.int64) * frame_period_us
     duration_s = float(frame_times[-1]) * 1e-6
     trajectory = smooth_crop_trajectory(
-        duration_s, SOURCE_SIZE, (sensor.width, sensor.height), pan_speed_px_s=params.pan_speed_px_s,
-        zoom_range=params.zoom_range, speed_modulation=params.speed_modulation, seed=seed,
+        duration_s,
+        SOURCE_SIZE,
+        (sensor.width, sensor.height),
+        pan_speed_px_s=params.pan_speed_px_s,
+        zoom_range=params.zoom_range,
+        speed_modulation=params.speed_modulation,
+        seed=seed,
     )
     frame_windows = trajectory.window_at(frame_times * 1e-6)
-    rgb_size = tuple(params.rgb_size) if params.rgb_size is not None else _mean_window_size(
-        trajectory, frame_times * 1e-6, sensor)
+    rgb_size = (
+        tuple(params.rgb_size)
+        if params.rgb_size is not None
+        else _mean_window_size(trajectory, frame_times * 1e-6, sensor)
+    )
     rgb_frames = np.empty((n, rgb_size[1], rgb_size[0], 3), dtype=np.uint8)
 
     def grey_source():
@@ -258,8 +270,9 @@ def build_vtest_drone_sequence(
     for frame, t_us, offset in _upsampled_source(grey_source(), frame_times, trajectory, params, flow_options):
         window = trajectory.window_at(t_us * 1e-6)
         window[:2] -= offset  # the frame is a region of the source starting at offset
-        view = crop_window(frame, window, (sensor.width, sensor.height), antialias=params.antialias,
-                           to_float=1.0 / 255.0)
+        view = crop_window(
+            frame, window, (sensor.width, sensor.height), antialias=params.antialias, to_float=1.0 / 255.0
+        )
         np.clip(view, 0.0, 1.0, out=view)  # bilinear/Gaussian rounding may overshoot 1 by an ulp
         chunk = emulator.feed(view, int(t_us))
         if chunk.size:
@@ -283,11 +296,12 @@ def build_vtest_drone_sequence(
         "rgb_size": list(rgb_size),
         "build_time_s": build_time,
         "notes": "frame_windows_source_px: crop window (x0, y0, w, h) of each RGB frame in the "
-                 "768x576 source; frames are that window resized to rgb_size",
+        "768x576 source; frames are that window resized to rgb_size",
     }
     # frame_to_sensor: Sequence's default, the scale sensor / rgb_size
-    return Sequence(events, sensor, rgb_frames, frame_times, None, None, metadata,
-                    name or f"vtest-drone-{start:03d}-{stop - 1:03d}")
+    return Sequence(
+        events, sensor, rgb_frames, frame_times, None, None, metadata, name or f"vtest-drone-{start:03d}-{stop - 1:03d}"
+    )
 
 
 def _build_params(frame_range, seed, params: VtestDroneParams, video_path: Path) -> dict:
@@ -341,8 +355,11 @@ def load_unlabelled_vtest_drone(
     frame_range, seed = VTEST_DRONE_SPLITS[index], VTEST_DRONE_SEEDS[index]
     name = f"vtest-drone-{index}"
     if trajectory_seed is not None:
-        if isinstance(trajectory_seed, (bool, np.bool_)) or not isinstance(trajectory_seed, (int, np.integer)) \
-                or trajectory_seed < 0:
+        if (
+            isinstance(trajectory_seed, (bool, np.bool_))
+            or not isinstance(trajectory_seed, (int, np.integer))
+            or trajectory_seed < 0
+        ):
             raise ValueError(f"trajectory_seed must be None or an integer >= 0, got {trajectory_seed!r}")
         if int(trajectory_seed) != seed:
             seed = int(trajectory_seed)
@@ -350,15 +367,18 @@ def load_unlabelled_vtest_drone(
     path = _vtest_path(video)
     build_params = _build_params(frame_range, seed, params, path)
     return load_or_build(
-        name, build_params,
+        name,
+        build_params,
         lambda: build_vtest_drone_sequence(frame_range, seed, params, path, progress, name=name),
-        cache_dir=cache_dir, rebuild=rebuild,
+        cache_dir=cache_dir,
+        rebuild=rebuild,
     )
 
 
 # ---------------------------------------------------------------------------------------- figures
-def bins_set_fraction(events: np.ndarray, sensor_size, dt_us: int = 5000, downsample: int = 2,
-                      steps_per_chunk: int = 400) -> np.ndarray:
+def bins_set_fraction(
+    events: np.ndarray, sensor_size, dt_us: int = 5000, downsample: int = 2, steps_per_chunk: int = 400
+) -> np.ndarray:
     """Fraction of the ``2 × H × W`` input bins set in each ``dt_us`` step, after halving.
 
     Uses :func:`snn_cl.events.binning.bin_events` in chunks of steps (bounded memory); the
@@ -395,15 +415,21 @@ def vtest_drone_figures(sequence: Sequence) -> dict:
         "bins_set_mean": float(fraction.mean()) if fraction.size else 0.0,
         "bins_set_p10": float(np.percentile(fraction, 10)) if fraction.size else 0.0,
         "bins_set_p90": float(np.percentile(fraction, 90)) if fraction.size else 0.0,
-        "frame_rhythm_ratio": frame_rhythm_ratio(sequence.events, sequence.frame_times) if sequence.events.size else float("nan"),
+        "frame_rhythm_ratio": frame_rhythm_ratio(sequence.events, sequence.frame_times)
+        if sequence.events.size
+        else float("nan"),
         "rgb_frame_size": list(sequence.frames.shape[1:3][::-1]) if sequence.frames is not None else None,
         "build_time_s": sequence.metadata.get("build_time_s"),
     }
     if sequence.oracle_boxes is not None:
         people = np.array([len(b) for b in sequence.oracle_boxes])
-        out.update(people_per_frame_mean=float(people.mean()), people_per_frame_min=int(people.min()),
-                   people_per_frame_max=int(people.max()), oracle=sequence.metadata["oracle"]["identity"]["oracle"],
-                   oracle_ms_per_frame=sequence.metadata["oracle"]["ms_per_frame"])
+        out.update(
+            people_per_frame_mean=float(people.mean()),
+            people_per_frame_min=int(people.min()),
+            people_per_frame_max=int(people.max()),
+            oracle=sequence.metadata["oracle"]["identity"]["oracle"],
+            oracle_ms_per_frame=sequence.metadata["oracle"]["ms_per_frame"],
+        )
     out["events_pan_speed_corr"] = _events_pan_speed_correlation(sequence)
     out.update({f"trajectory_{k}": v for k, v in sequence.metadata.get("trajectory", {}).items()})
     return out

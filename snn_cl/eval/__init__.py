@@ -5,17 +5,26 @@ It imports only the infrastructure (boxes are checked by :func:`snn_cl.boxes.che
 public here as ``check_boxes``); see the layering in :mod:`snn_cl`.  The plotting functions
 (:mod:`snn_cl.eval.plots`, matplotlib) are imported on first use.
 """
+
 from __future__ import annotations
 
 import importlib
 
 from .metrics import PRCurve, average_curves, box_attention_map, check_boxes, match, peak_f1, pr_curve
-from .stats import SeedSummary, mean_interval, paired_difference
-from .settings import EVAL_CONSTRAINTS, EvalSettings
 from .postprocess import Detection, DetectionTable, check_attention, cluster_points, detect, detect_sweep, grid_offsets
+from .settings import EVAL_CONSTRAINTS, EvalSettings
+from .stats import SeedSummary, mean_interval, paired_difference
 
-_PLOTS = ("attention_figure", "attention_montage", "attention_montage_figure", "dictionary_figure", "plot_pr_curves",
-          "plot_seed_pr_curves", "pr_curves_figure", "seed_pr_curves_figure")
+_PLOTS = (
+    "attention_figure",
+    "attention_montage",
+    "attention_montage_figure",
+    "dictionary_figure",
+    "plot_pr_curves",
+    "plot_seed_pr_curves",
+    "pr_curves_figure",
+    "seed_pr_curves_figure",
+)
 
 
 def __getattr__(name):
@@ -25,7 +34,24 @@ def __getattr__(name):
 
 
 __all__ = [
-    "Detection", "DetectionTable", "PRCurve", "average_curves", "box_attention_map", "check_attention",
-    "check_boxes", "cluster_points", "detect", "detect_sweep", "grid_offsets", "match", "peak_f1", "pr_curve",
-    "SeedSummary", "mean_interval", "paired_difference", "EvalSettings", "EVAL_CONSTRAINTS", *_PLOTS,
+    "Detection",
+    "DetectionTable",
+    "PRCurve",
+    "average_curves",
+    "box_attention_map",
+    "check_attention",
+    "check_boxes",
+    "cluster_points",
+    "detect",
+    "detect_sweep",
+    "grid_offsets",
+    "match",
+    "peak_f1",
+    "pr_curve",
+    "SeedSummary",
+    "mean_interval",
+    "paired_difference",
+    "EvalSettings",
+    "EVAL_CONSTRAINTS",
+    *_PLOTS,
 ]

@@ -20,6 +20,7 @@ or ``defaults``) every configuration is also compared with that one: the paired 
 
 Command line: ``snn-cl collect MULTIRUN_DIR`` (:mod:`snn_cl.cli.collect`).
 """
+
 from __future__ import annotations
 
 import csv
@@ -58,8 +59,10 @@ def _read_run(metrics_file: Path) -> dict:
         raise ValueError(f"{metrics_file}: not valid JSON ({exc})") from exc
     for key in ("per_seed", "runs", "folds"):
         if key not in metrics:
-            raise ValueError(f"{metrics_file}: not an snn-cl-run metrics file with seeds (no {key!r}); "
-                             "files written before seeds were part of the protocol cannot be pooled")
+            raise ValueError(
+                f"{metrics_file}: not an snn-cl-run metrics file with seeds (no {key!r}); "
+                "files written before seeds were part of the protocol cannot be pooled"
+            )
     return metrics
 
 
@@ -80,16 +83,23 @@ def read_sweep(folder) -> list[SweepRow]:
         for row in metrics["per_seed"]:
             seed = row["seed"]
             if seed in group["seeds"]:
-                raise ValueError(f"{folder}: seed {seed} of the configuration {' '.join(overrides) or 'defaults'} "
-                                 f"is in two runs ({group['seeds'][seed]['run']} and {metrics_file.parent.name})")
+                raise ValueError(
+                    f"{folder}: seed {seed} of the configuration {' '.join(overrides) or 'defaults'} "
+                    f"is in two runs ({group['seeds'][seed]['run']} and {metrics_file.parent.name})"
+                )
 
             def curves(kind, seed=seed):
-                return [PRCurve(**{k: np.asarray(v) for k, v in by_seed_fold[(seed, i)][kind].items()})
-                        for i in range(len(metrics["folds"]))]
+                return [
+                    PRCurve(**{k: np.asarray(v) for k, v in by_seed_fold[(seed, i)][kind].items()})
+                    for i in range(len(metrics["folds"]))
+                ]
 
-            group["seeds"][seed] = {"run": metrics_file.parent.name, "row": row,
-                                    "snn_curve": average_curves(curves("snn_curve")),
-                                    "density_curve": average_curves(curves("density_curve"))}
+            group["seeds"][seed] = {
+                "run": metrics_file.parent.name,
+                "row": row,
+                "snn_curve": average_curves(curves("snn_curve")),
+                "density_curve": average_curves(curves("density_curve")),
+            }
     if not groups:
         raise ValueError(f"{folder}: no run folder with a metrics.json (is it a finished snn-cl-run -m sweep?)")
     common = set.intersection(*(set(k) for k in groups))
@@ -98,15 +108,21 @@ def read_sweep(folder) -> list[SweepRow]:
         seeds = sorted(group["seeds"])
         per = [group["seeds"][s]["row"] for s in seeds]
         snn, ref = [r["snn_peak_f1"] for r in per], [r["density_peak_f1"] for r in per]
-        row = SweepRow(overrides=" ".join(o for o in overrides if o not in common), seeds=seeds,
-                       runs=group["runs"], **snn_vs_reference(snn, ref))
+        row = SweepRow(
+            overrides=" ".join(o for o in overrides if o not in common),
+            seeds=seeds,
+            runs=group["runs"],
+            **snn_vs_reference(snn, ref),
+        )
         for i in range(group["n_folds"]):
             row[f"snn_fold{i}"] = float(np.mean([r["snn_peak_f1_per_fold"][i] for r in per]))
             row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
         row["_common"] = sorted(common)
         row["_per_seed_snn"] = dict(zip(seeds, snn))
-        row["_curves"] = ([group["seeds"][s]["snn_curve"] for s in seeds],
-                          [group["seeds"][s]["density_curve"] for s in seeds])
+        row["_curves"] = (
+            [group["seeds"][s]["snn_curve"] for s in seeds],
+            [group["seeds"][s]["density_curve"] for s in seeds],
+        )
         rows.append(row)
     return rows
 
@@ -126,8 +142,9 @@ def compare_with(rows, baseline: str) -> None:
     for row in rows:
         shared = sorted(set(row["_per_seed_snn"]) & set(base))
         if shared:
-            row["snn_minus_baseline"] = paired_difference([row["_per_seed_snn"][s] for s in shared],
-                                                          [base[s] for s in shared]).as_dict()
+            row["snn_minus_baseline"] = paired_difference(
+                [row["_per_seed_snn"][s] for s in shared], [base[s] for s in shared]
+            ).as_dict()
             row["snn_minus_baseline"]["seeds"] = shared
 
 
@@ -136,9 +153,13 @@ def _fold_columns(rows) -> list[str]:
 
 
 def _cells(row: SweepRow) -> dict:
-    out = {"overrides": row["overrides"] or "defaults", "n_seeds": str(len(row["seeds"])),
-           "snn_peak_f1": _interval(row["snn"]), "density_peak_f1": _interval(row["density"]),
-           "snn_minus_density": _interval(row["difference"])}
+    out = {
+        "overrides": row["overrides"] or "defaults",
+        "n_seeds": str(len(row["seeds"])),
+        "snn_peak_f1": _interval(row["snn"]),
+        "density_peak_f1": _interval(row["density"]),
+        "snn_minus_density": _interval(row["difference"]),
+    }
     out.update({k: f"{v:.4f}" for k, v in row.items() if k.startswith(("snn_fold", "density_fold"))})
     if "snn_minus_baseline" in row:
         out["snn_minus_baseline"] = f"{_interval(row['snn_minus_baseline'])} (n = {row['snn_minus_baseline']['n']})"
@@ -152,8 +173,15 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None) -> dic
     if baseline is not None:
         compare_with(rows, baseline)
     folds = _fold_columns(rows)
-    cols = ["overrides", "n_seeds", "snn_peak_f1", "density_peak_f1", "snn_minus_density",
-            *(["snn_minus_baseline"] if baseline is not None else []), *folds]
+    cols = [
+        "overrides",
+        "n_seeds",
+        "snn_peak_f1",
+        "density_peak_f1",
+        "snn_minus_density",
+        *(["snn_minus_baseline"] if baseline is not None else []),
+        *folds,
+    ]
     text = io.StringIO()
     out = csv.writer(text, lineterminator="\n")
     header = ["overrides", "seeds"]
@@ -174,11 +202,16 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None) -> dic
         out.writerow(values)
     with atomic_path(folder / "sweep.csv") as tmp:
         tmp.write_text(text.getvalue())
-    lines = [f"Sweep {folder}; overrides shared by every run: {' '.join(rows[0]['_common']) or 'none'}",
-             "Peak F1 of the 3-fold averaged curve: mean over seeds [95 % Student-t interval]; SNN - density is "
-             "paired on the same seeds" + (f"; minus baseline: paired on the seeds shared with {baseline}"
-                                           if baseline is not None else "") + ".", "",
-             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines = [
+        f"Sweep {folder}; overrides shared by every run: {' '.join(rows[0]['_common']) or 'none'}",
+        "Peak F1 of the 3-fold averaged curve: mean over seeds [95 % Student-t interval]; SNN - density is "
+        "paired on the same seeds"
+        + (f"; minus baseline: paired on the seeds shared with {baseline}" if baseline is not None else "")
+        + ".",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "---|" * len(cols),
+    ]
     for row in sorted(rows, key=lambda r: -r["snn"]["mean"]):
         cells = _cells(row)
         lines.append("| " + " | ".join(cells.get(k, "") for k in cols) + " |")

@@ -21,6 +21,7 @@ Conventions (choices, docs/eval.md):
   (``scipy.sparse.csgraph.maximum_bipartite_matching``), the most true positives any one-to-one
   assignment gives.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,8 +34,17 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from snn_cl.boxes import check_plain_boxes
 
-from .postprocess import (Detection, DetectionTable, _check_params, resolve_method, _check_thresholds, _sweep_tables,
-                          _table_from_labels, check_attention, cluster_points)
+from .postprocess import (
+    Detection,
+    DetectionTable,
+    _check_params,
+    _check_thresholds,
+    _sweep_tables,
+    _table_from_labels,
+    check_attention,
+    cluster_points,
+    resolve_method,
+)
 
 __all__ = [
     "PRCurve",
@@ -72,8 +82,9 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 
 
-def _count_true_positives(table: DetectionTable, boxes: np.ndarray, method: str, assignment: str,
-                          iou_threshold: float) -> int:
+def _count_true_positives(
+    table: DetectionTable, boxes: np.ndarray, method: str, assignment: str, iou_threshold: float
+) -> int:
     """Matched (cluster, box) pairs; ``table`` is in descending score (the greedy order)."""
     if len(table) == 0 or boxes.shape[0] == 0:
         return 0
@@ -107,8 +118,9 @@ def _as_table(detections) -> DetectionTable:
     detections = list(detections)
     for i, d in enumerate(detections):
         if not isinstance(d, Detection):
-            raise ValueError(f"match: expected detections to be snn_cl.eval.Detection objects, "
-                             f"got {type(d).__name__} at index {i}")
+            raise ValueError(
+                f"match: expected detections to be snn_cl.eval.Detection objects, got {type(d).__name__} at index {i}"
+            )
     x = np.array([d.x for d in detections], dtype=np.float64)
     y = np.array([d.y for d in detections], dtype=np.float64)
     boxes = np.array([d.box for d in detections], dtype=np.float64).reshape(-1, 4)
@@ -125,8 +137,9 @@ def _check_iou_threshold(caller: str, iou_threshold) -> float:
     return float(iou_threshold)
 
 
-def match(detections, boxes, method: str = "centroid", *, assignment: str = "greedy",
-          iou_threshold: float = 0.5) -> tuple[int, int, int]:
+def match(
+    detections, boxes, method: str = "centroid", *, assignment: str = "greedy", iou_threshold: float = 0.5
+) -> tuple[int, int, int]:
     """``(tp, fp, fn)`` of one map's detections against its ground-truth boxes (docs/eval.md, "Conventions").
 
     Args:
@@ -182,12 +195,19 @@ class PRCurve:
 
     def __post_init__(self):
         n = np.shape(self.thresholds)
-        for name, dtype in (("thresholds", np.float64), ("precision", np.float64), ("recall", np.float64),
-                            ("tp", np.int64), ("fp", np.int64), ("fn", np.int64)):
+        for name, dtype in (
+            ("thresholds", np.float64),
+            ("precision", np.float64),
+            ("recall", np.float64),
+            ("tp", np.int64),
+            ("fp", np.int64),
+            ("fn", np.int64),
+        ):
             value = _frozen(getattr(self, name), dtype)
             if value.shape != n or value.ndim != 1:
-                raise ValueError(f"PRCurve: expected {name} to be 1-D with the thresholds' shape {n}, "
-                                 f"got {value.shape}")
+                raise ValueError(
+                    f"PRCurve: expected {name} to be 1-D with the thresholds' shape {n}, got {value.shape}"
+                )
             object.__setattr__(self, name, value)
 
     @property
@@ -226,24 +246,41 @@ def average_curves(curves) -> PRCurve:
         if not isinstance(c, PRCurve):
             raise ValueError(f"average_curves: expected PRCurve objects, got {type(c).__name__} at index {i}")
         if not np.array_equal(c.thresholds, curves[0].thresholds):
-            raise ValueError(f"average_curves: curve {i}'s thresholds differ from curve 0's "
-                             f"({len(c)} vs {len(curves[0])} values); score every fold on the same grid")
-    return PRCurve(curves[0].thresholds,
-                   np.mean([c.precision for c in curves], axis=0), np.mean([c.recall for c in curves], axis=0),
-                   np.sum([c.tp for c in curves], axis=0), np.sum([c.fp for c in curves], axis=0),
-                   np.sum([c.fn for c in curves], axis=0))
+            raise ValueError(
+                f"average_curves: curve {i}'s thresholds differ from curve 0's "
+                f"({len(c)} vs {len(curves[0])} values); score every fold on the same grid"
+            )
+    return PRCurve(
+        curves[0].thresholds,
+        np.mean([c.precision for c in curves], axis=0),
+        np.mean([c.recall for c in curves], axis=0),
+        np.sum([c.tp for c in curves], axis=0),
+        np.sum([c.fp for c in curves], axis=0),
+        np.sum([c.fn for c in curves], axis=0),
+    )
 
 
 def _iter_maps(caller: str, attention_maps):
     if hasattr(attention_maps, "ndim") and attention_maps.ndim != 3:
-        raise ValueError(f"{caller}: expected attention_maps to be a sequence of 2-D maps or a [T, H, W] array, "
-                         f"got an array of shape {tuple(attention_maps.shape)}")
+        raise ValueError(
+            f"{caller}: expected attention_maps to be a sequence of 2-D maps or a [T, H, W] array, "
+            f"got an array of shape {tuple(attention_maps.shape)}"
+        )
     return [check_attention(a, f"{caller}: attention_maps[{i}]") for i, a in enumerate(attention_maps)]
 
 
-def pr_curve(attention_maps, boxes_per_map, thresholds=None, eps: float = 5.0, min_samples: int = 2,
-             match_method: str = "centroid", *, assignment: str = "greedy", iou_threshold: float = 0.5,
-             method: str = "auto") -> PRCurve:
+def pr_curve(
+    attention_maps,
+    boxes_per_map,
+    thresholds=None,
+    eps: float = 5.0,
+    min_samples: int = 2,
+    match_method: str = "centroid",
+    *,
+    assignment: str = "greedy",
+    iou_threshold: float = 0.5,
+    method: str = "auto",
+) -> PRCurve:
     """Precision-recall over thresholds d_th for a sequence of attention maps (paper sec. ``expres``).
 
     Args:
@@ -278,8 +315,9 @@ def pr_curve(attention_maps, boxes_per_map, thresholds=None, eps: float = 5.0, m
         if method == "fast":
             tables = _sweep_tables(values, thresholds, eps, min_samples)
         else:
-            tables = [_table_from_labels(values, *cluster_points(values, t, eps, min_samples, "sklearn"))
-                      for t in thresholds]
+            tables = [
+                _table_from_labels(values, *cluster_points(values, t, eps, min_samples, "sklearn")) for t in thresholds
+            ]
         for k, table in enumerate(tables):
             found = _count_true_positives(table, boxes, match_method, assignment, iou_threshold)
             tp[k] += found
@@ -309,16 +347,20 @@ def box_attention_map(boxes, size, fill: str = "ones") -> np.ndarray:
     """
     if hasattr(size, "shape") and hasattr(size, "width"):  # a SensorSize (width, height)
         size = size.shape
-    if (not isinstance(size, (tuple, list)) or len(size) != 2
-            or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s > 0 for s in size)):
+    if (
+        not isinstance(size, (tuple, list))
+        or len(size) != 2
+        or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s > 0 for s in size)
+    ):
         raise ValueError(f"box_attention_map: expected size to be (height, width) positive ints, got {size!r}")
     height, width = int(size[0]), int(size[1])
     _check_choice("box_attention_map", "fill", fill, ("ones", "score"))
     if fill == "score":
         raw = np.asarray(boxes, dtype=np.float64)
         if raw.size and (raw.ndim != 2 or raw.shape[1] != 5):
-            raise ValueError(f"box_attention_map: fill='score' needs [k, 5] boxes (x1, y1, x2, y2, score), "
-                             f"got shape {raw.shape}")
+            raise ValueError(
+                f"box_attention_map: fill='score' needs [k, 5] boxes (x1, y1, x2, y2, score), got shape {raw.shape}"
+            )
         scores = raw[:, 4] if raw.size else np.zeros(0)
         if not np.all(np.isfinite(scores)):
             raise ValueError("box_attention_map: the scores (fifth column) must be finite")

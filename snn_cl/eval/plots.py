@@ -8,6 +8,7 @@ one (e.g. for TensorBoard's ``SummaryWriter.add_figure``), the others write it t
 Images use the continuous pixel coordinates of the boxes: pixel ``(r, c)`` covers
 ``[c, c + 1) x [r, r + 1)``.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,8 +51,9 @@ def _save(figure: Figure, path, dpi: float) -> Path:
     return path
 
 
-def pr_curves_figure(curves: dict[str, PRCurve], title: str = "Precision vs. recall",
-                     figsize: tuple[float, float] = (6.0, 5.0)) -> Figure:
+def pr_curves_figure(
+    curves: dict[str, PRCurve], title: str = "Precision vs. recall", figsize: tuple[float, float] = (6.0, 5.0)
+) -> Figure:
     """Overlaid precision-recall curves, one per name, each with its peak F1 in the legend and marked
     on the curve; faint iso-F1 lines behind (recall on x, precision on y, as in the paper)."""
     if not isinstance(curves, dict) or not curves:
@@ -64,8 +66,12 @@ def pr_curves_figure(curves: dict[str, PRCurve], title: str = "Precision vs. rec
     _iso_f1_lines(ax)
     for name, curve in curves.items():
         i = curve.peak_index
-        (line,) = ax.plot(curve.recall, curve.precision, lw=1.6,
-                          label=f"{name} (peak F1 {peak_f1(curve):.3f} at d_th {curve.thresholds[i]:.2f})")
+        (line,) = ax.plot(
+            curve.recall,
+            curve.precision,
+            lw=1.6,
+            label=f"{name} (peak F1 {peak_f1(curve):.3f} at d_th {curve.thresholds[i]:.2f})",
+        )
         ax.plot(curve.recall[i], curve.precision[i], "o", color=line.get_color(), ms=6, mec="black", mew=0.6)
     ax.set(xlim=(0, 1.02), ylim=(0, 1.02), xlabel="recall", ylabel="precision", title=title)
     ax.grid(alpha=0.3)
@@ -73,8 +79,13 @@ def pr_curves_figure(curves: dict[str, PRCurve], title: str = "Precision vs. rec
     return figure
 
 
-def plot_pr_curves(curves: dict[str, PRCurve], path, title: str = "Precision vs. recall", dpi: float = 100,
-                   figsize: tuple[float, float] = (6.0, 5.0)) -> Path:
+def plot_pr_curves(
+    curves: dict[str, PRCurve],
+    path,
+    title: str = "Precision vs. recall",
+    dpi: float = 100,
+    figsize: tuple[float, float] = (6.0, 5.0),
+) -> Path:
     """Write :func:`pr_curves_figure` to ``path`` (format from its suffix; ``figsize`` inches x ``dpi``
     pixels, 600 x 500 by default) and return the path."""
     return _save(pr_curves_figure(curves, title, figsize), path, dpi)
@@ -93,7 +104,7 @@ def _precision_at(curve: PRCurve, recall: np.ndarray) -> np.ndarray:
     with recall >= r (monotone in r; NaN beyond the largest recall the curve reaches)."""
     order = np.argsort(curve.recall, kind="stable")
     r, p = curve.recall[order], curve.precision[order]
-    best_from = np.maximum.accumulate(p[::-1])[::-1]          # max precision over recall >= r[i]
+    best_from = np.maximum.accumulate(p[::-1])[::-1]  # max precision over recall >= r[i]
     index = np.searchsorted(r, recall, side="left")
     out = np.full(recall.shape, np.nan)
     ok = index < len(r)
@@ -101,8 +112,12 @@ def _precision_at(curve: PRCurve, recall: np.ndarray) -> np.ndarray:
     return out
 
 
-def seed_pr_curves_figure(curves: dict[str, list], title: str = "Precision vs. recall over seeds",
-                          figsize: tuple[float, float] = (6.0, 5.0), confidence: float = 0.95) -> Figure:
+def seed_pr_curves_figure(
+    curves: dict[str, list],
+    title: str = "Precision vs. recall over seeds",
+    figsize: tuple[float, float] = (6.0, 5.0),
+    confidence: float = 0.95,
+) -> Figure:
     """For each name, the mean over seeds of the given curves (P and R averaged at each d_th) and a
     band: the Student-t ``confidence`` interval over seeds of the interpolated precision (the best
     precision at recall >= r) at each recall that at least two seeds reach.  The legend gives the seeds' mean peak F1 with its interval."""
@@ -131,16 +146,22 @@ def seed_pr_curves_figure(curves: dict[str, list], title: str = "Precision vs. r
                 q, n = p[:, ok], n[ok]
                 m, sd = np.nanmean(q, axis=0), np.nanstd(q, axis=0, ddof=1)
                 half = t.ppf(0.5 + confidence / 2, n - 1) * sd / np.sqrt(n)
-                ax.fill_between(grid[ok], np.clip(m - half, 0, 1), np.clip(m + half, 0, 1), color=line.get_color(),
-                                alpha=0.2, lw=0)
+                ax.fill_between(
+                    grid[ok], np.clip(m - half, 0, 1), np.clip(m + half, 0, 1), color=line.get_color(), alpha=0.2, lw=0
+                )
     ax.set(xlim=(0, 1.02), ylim=(0, 1.02), xlabel="recall", ylabel="precision", title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
     return figure
 
 
-def plot_seed_pr_curves(curves: dict[str, list], path, title: str = "Precision vs. recall over seeds",
-                        dpi: float = 100, figsize: tuple[float, float] = (6.0, 5.0)) -> Path:
+def plot_seed_pr_curves(
+    curves: dict[str, list],
+    path,
+    title: str = "Precision vs. recall over seeds",
+    dpi: float = 100,
+    figsize: tuple[float, float] = (6.0, 5.0),
+) -> Path:
     """Write :func:`seed_pr_curves_figure` to ``path`` and return the path."""
     return _save(seed_pr_curves_figure(curves, title, figsize), path, dpi)
 
@@ -183,10 +204,16 @@ def _draw_attention(ax, attention: np.ndarray, boxes: np.ndarray, events, detect
     if events is not None:
         low = float(events.min())
         top = float(np.abs(events).max()) or 1.0
-        ax.imshow(events, cmap="gray", vmin=-top if low < 0 else 0.0, vmax=top, extent=extent,
-                  interpolation="nearest")
-    image = ax.imshow(attention, cmap="inferno", vmin=0.0, vmax=1.0, extent=extent, interpolation="nearest",
-                      alpha=0.6 if events is not None else 1.0)
+        ax.imshow(events, cmap="gray", vmin=-top if low < 0 else 0.0, vmax=top, extent=extent, interpolation="nearest")
+    image = ax.imshow(
+        attention,
+        cmap="inferno",
+        vmin=0.0,
+        vmax=1.0,
+        extent=extent,
+        interpolation="nearest",
+        alpha=0.6 if events is not None else 1.0,
+    )
     for x1, y1, x2, y2 in boxes:
         ax.add_patch(Rectangle((x1, y1), x2 - x1, y2 - y1, fill=False, edgecolor="lime", lw=1.2))
     if detections:
@@ -213,8 +240,14 @@ def _resolve_detections(what: str, detections, attention: np.ndarray):
     return found
 
 
-def attention_figure(attention, boxes=None, events=None, detections=None, title: str | None = None,
-                     figsize: tuple[float, float] = (5.0, 4.0)) -> Figure:
+def attention_figure(
+    attention,
+    boxes=None,
+    events=None,
+    detections=None,
+    title: str | None = None,
+    figsize: tuple[float, float] = (5.0, 4.0),
+) -> Figure:
     """One attention map (0..1, inferno) with its ground-truth boxes (green), optionally over the
     event frame (grey, ``[H, W]`` or ``[C, H, W]``) and with detections' centroids (cyan ``+``;
     a list of :class:`Detection`, or a threshold d_th to detect at), and a colour bar."""
@@ -234,8 +267,9 @@ def montage_indices(n_maps: int, n: int) -> np.ndarray:
     return np.unique(np.linspace(0, n_maps - 1, min(n, n_maps)).round().astype(np.int64))
 
 
-def attention_montage_figure(maps, boxes_per_map, events=None, detections=None, n: int = 12,
-                             columns: int = 4, panel_width: float = 3.0) -> Figure:
+def attention_montage_figure(
+    maps, boxes_per_map, events=None, detections=None, n: int = 12, columns: int = 4, panel_width: float = 3.0
+) -> Figure:
     """A grid of up to ``n`` attention maps spread evenly over the sequence, each with its boxes.
 
     Args:
@@ -252,8 +286,9 @@ def attention_montage_figure(maps, boxes_per_map, events=None, detections=None, 
     if n_maps == 0:
         raise ValueError("attention_montage: expected at least one map")
     if len(boxes_per_map) != n_maps:
-        raise ValueError(f"attention_montage: expected one box array per map, got {len(boxes_per_map)} "
-                         f"for {n_maps} maps")
+        raise ValueError(
+            f"attention_montage: expected one box array per map, got {len(boxes_per_map)} for {n_maps} maps"
+        )
     for name, per_map in (("events", events), ("detections", detections)):
         if per_map is not None and not _is_threshold(per_map) and len(per_map) != n_maps:
             raise ValueError(f"attention_montage: expected {name} for each of the {n_maps} maps, got {len(per_map)}")
@@ -264,19 +299,35 @@ def attention_montage_figure(maps, boxes_per_map, events=None, detections=None, 
     height, width = panels[0].shape
     figure = Figure(figsize=(cols * panel_width, rows * (panel_width * height / width + 0.3)), layout="constrained")
     axes = figure.subplots(rows, cols, squeeze=False)
-    for ax in axes.flat[indices.shape[0]:]:
+    for ax in axes.flat[indices.shape[0] :]:
         ax.set_axis_off()
     for ax, i, values in zip(axes.flat, indices, panels):
         ev = None if events is None else _event_image(events[i], values.shape, f"attention_montage: events[{i}]")
-        _draw_attention(ax, values, check_boxes(boxes_per_map[i], f"attention_montage: boxes_per_map[{i}]"), ev,
-                        _resolve_detections(f"attention_montage: detections[{i}]",
-                                            detections if _is_threshold(detections) or detections is None
-                                            else detections[i], values), f"map {i}")
+        _draw_attention(
+            ax,
+            values,
+            check_boxes(boxes_per_map[i], f"attention_montage: boxes_per_map[{i}]"),
+            ev,
+            _resolve_detections(
+                f"attention_montage: detections[{i}]",
+                detections if _is_threshold(detections) or detections is None else detections[i],
+                values,
+            ),
+            f"map {i}",
+        )
     return figure
 
 
-def attention_montage(maps, boxes_per_map, path, events=None, detections=None, n: int = 12, dpi: float = 100,
-                      columns: int = 4, panel_width: float = 3.0) -> Path:
+def attention_montage(
+    maps,
+    boxes_per_map,
+    path,
+    events=None,
+    detections=None,
+    n: int = 12,
+    dpi: float = 100,
+    columns: int = 4,
+    panel_width: float = 3.0,
+) -> Path:
     """Write :func:`attention_montage_figure` to ``path`` (format from its suffix) and return the path."""
-    return _save(attention_montage_figure(maps, boxes_per_map, events, detections, n, columns, panel_width),
-                 path, dpi)
+    return _save(attention_montage_figure(maps, boxes_per_map, events, detections, n, columns, panel_width), path, dpi)

@@ -28,6 +28,7 @@ unions are batched per threshold (the components the new edges touch are merged 
 propagation on that small graph; ``_find_roots`` walks the forest with path compression).  Per-component sums, extremes and
 counts are merged along, which gives every threshold's detections without relabelling the map.
 """
+
 from __future__ import annotations
 
 import math
@@ -100,8 +101,17 @@ class DetectionTable:
         return int(self.x.shape[0])
 
     def to_detections(self) -> list[Detection]:
-        return [Detection(float(self.x[i]), float(self.y[i]), *map(float, self.boxes[i]), float(self.score[i]),
-                          float(self.mean_score[i]), int(self.n_pixels[i])) for i in range(len(self))]
+        return [
+            Detection(
+                float(self.x[i]),
+                float(self.y[i]),
+                *map(float, self.boxes[i]),
+                float(self.score[i]),
+                float(self.mean_score[i]),
+                int(self.n_pixels[i]),
+            )
+            for i in range(len(self))
+        ]
 
 
 def check_attention(attention, what: str = "attention") -> np.ndarray:
@@ -141,8 +151,10 @@ def _check_params(caller: str, eps, min_samples, method=None) -> tuple[float, in
             raise ValueError(f"{caller}: expected method to be one of {METHODS}, got {method!r}")
         if method == "fast" and min_samples > 2:
             # with min_samples > 2 DBSCAN has border points whose cluster depends on the visiting order
-            raise ValueError(f"{caller}: method='fast' is exact only for min_samples <= 2 (every clustered "
-                             f"point a core point), got min_samples={min_samples}; use method='sklearn'")
+            raise ValueError(
+                f"{caller}: method='fast' is exact only for min_samples <= 2 (every clustered "
+                f"point a core point), got min_samples={min_samples}; use method='sklearn'"
+            )
     return float(eps), int(min_samples)
 
 
@@ -161,7 +173,7 @@ def grid_offsets(eps: float, shape: tuple[int, int] | None = None) -> np.ndarray
     scikit-learn's radius query (squared distance against ``eps * eps``, float64).
     """
     reach = int(math.floor(eps))
-    dy, dx = np.mgrid[0:reach + 1, -reach:reach + 1]
+    dy, dx = np.mgrid[0 : reach + 1, -reach : reach + 1]
     keep = (dy * dy + dx * dx <= eps * eps) & ((dy > 0) | (dx > 0))
     if shape is not None:
         keep &= (dy < shape[0]) & (np.abs(dx) < shape[1])
@@ -188,7 +200,7 @@ def _stencil_edges(level: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarra
     for dy, dx in grid_offsets(eps, level.shape):
         c0, c1 = max(0, -dx), width - max(0, dx)  # the columns of p for which q = p + (dy, dx) is inside
         rows, cols = slice(0, height - dy), slice(c0, c1)
-        edge_level = np.minimum(level[rows, cols], level[dy:, c0 + dx:c1 + dx])
+        edge_level = np.minimum(level[rows, cols], level[dy:, c0 + dx : c1 + dx])
         keep = edge_level > 0
         if dy * dy + dx * dx > 1:
             sy, sx = int(np.sign(dy)), int(np.sign(dx))
@@ -196,7 +208,7 @@ def _stencil_edges(level: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarra
             steps = ([(sy, 0), (dy - sy, dx)] if sy else []) + ([(0, sx), (dy, dx - sx)] if sx else [])
             via = np.zeros_like(edge_level)
             for oy, ox in steps:
-                np.maximum(via, level[oy:height - dy + oy, c0 + ox:c1 + ox], out=via)
+                np.maximum(via, level[oy : height - dy + oy, c0 + ox : c1 + ox], out=via)
             keep &= via < edge_level
         head = flat_index[rows, cols][keep]
         heads.append(head)
@@ -214,8 +226,7 @@ def _fast_labels(mask: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     point_of_pixel = np.full(mask.size, -1, dtype=np.int64)
     point_of_pixel[flat] = np.arange(n)
     heads, tails, _ = _stencil_edges(mask.astype(np.uint8), eps)
-    graph = coo_matrix((np.ones(heads.shape[0]), (point_of_pixel[heads], point_of_pixel[tails])),
-                       shape=(n, n))
+    graph = coo_matrix((np.ones(heads.shape[0]), (point_of_pixel[heads], point_of_pixel[tails])), shape=(n, n))
     _, component = connected_components(graph, directed=False)
     sizes = np.bincount(component)
     clustered = sizes[component] >= min_samples
@@ -228,8 +239,9 @@ def _fast_labels(mask: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     return np.where(clustered, rank[component], -1)
 
 
-def cluster_points(attention, threshold: float, eps: float = 5.0, min_samples: int = 2,
-                   method: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+def cluster_points(
+    attention, threshold: float, eps: float = 5.0, min_samples: int = 2, method: str = "auto"
+) -> tuple[np.ndarray, np.ndarray]:
     """The point cloud of ``attention >= threshold`` and its DBSCAN labels.
 
     Returns ``(points, labels)``: ``points`` float64 ``[n, 2]`` pixel centres ``(x, y)`` of the
@@ -279,12 +291,14 @@ def _table_from_labels(values: np.ndarray, points: np.ndarray, labels: np.ndarra
 def _sorted_table(x, y, boxes, score, mean_score, n_pixels) -> DetectionTable:
     """A table in descending score; ties keep the cluster order (first pixel, row-major)."""
     order = np.argsort(-score, kind="stable")
-    return DetectionTable(x[order], y[order], boxes[order], score[order], mean_score[order],
-                          n_pixels[order].astype(np.int64))
+    return DetectionTable(
+        x[order], y[order], boxes[order], score[order], mean_score[order], n_pixels[order].astype(np.int64)
+    )
 
 
-def detect(attention, threshold: float, eps: float = 5.0, min_samples: int = 2,
-           method: str = "auto") -> list[Detection]:
+def detect(
+    attention, threshold: float, eps: float = 5.0, min_samples: int = 2, method: str = "auto"
+) -> list[Detection]:
     """Detections of one attention map at threshold ``d_th`` (paper sec. ``postprocess``).
 
     Args:
@@ -380,7 +394,7 @@ def _sweep_tables(values: np.ndarray, thresholds: np.ndarray, eps: float, min_sa
     tables: list[DetectionTable | None] = [None] * n_levels
     for k in range(n_levels - 1, -1, -1):
         if min_samples <= 1:
-            active[by_pixel_level[pixel_bounds[k + 1]:pixel_bounds[k + 2]]] = True
+            active[by_pixel_level[pixel_bounds[k + 1] : pixel_bounds[k + 2]]] = True
         # edges whose both ends reach ascending[k] but not ascending[k + 1]
         lo, hi = edge_bounds[k + 1], edge_bounds[k + 2]
         if hi > lo:

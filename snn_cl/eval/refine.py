@@ -11,6 +11,7 @@ Why it is an option and not the SNN's figure: a map that contains the reference 
 only because the reference does; the raw SNN is always reported beside it (issue "A learner that
 clearly beats the detector that learns nothing", item 2).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,5 +42,6 @@ def refine_maps(attention: np.ndarray, density: np.ndarray, refine: str = "none"
     if density.shape != attention.shape:
         raise ValueError(f"refine='events': density {density.shape} and attention {attention.shape} differ")
     product = _per_frame_max_normalised(np.clip(attention, 0, None)) * _per_frame_max_normalised(
-        np.clip(density, 0, None))
+        np.clip(density, 0, None)
+    )
     return _per_frame_max_normalised(product).astype(np.float32)

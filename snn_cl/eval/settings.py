@@ -1,5 +1,6 @@
 """``EvalSettings``: post-processing and scoring of attention maps (sections ``postprocess``,
 ``expres``), with one constraint per value (:mod:`snn_cl._validation`), shared with the app."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -42,5 +43,10 @@ class EvalSettings:
 
     def pr_kwargs(self) -> dict:
         """Keyword arguments of :func:`snn_cl.eval.pr_curve` for these settings."""
-        return dict(thresholds=self.thresholds, eps=self.eps, min_samples=self.min_samples,
-                    match_method=self.match_method, assignment=self.assignment)
+        return dict(
+            thresholds=self.thresholds,
+            eps=self.eps,
+            min_samples=self.min_samples,
+            match_method=self.match_method,
+            assignment=self.assignment,
+        )

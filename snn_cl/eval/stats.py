@@ -6,6 +6,7 @@ interval ``mean +- t_{n-1} s / sqrt(n)`` (Student t, ``s`` the sample standard d
 comparison of two settings as the interval of the per-seed differences on the same seeds (paired),
 which removes what the seeds share.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,8 +30,14 @@ class SeedSummary:
     confidence: float = 0.95
 
     def as_dict(self) -> dict:
-        return {"mean": self.mean, "ci_low": self.low, "ci_high": self.high, "sd": self.sd, "n": self.n,
-                "confidence": self.confidence}
+        return {
+            "mean": self.mean,
+            "ci_low": self.low,
+            "ci_high": self.high,
+            "sd": self.sd,
+            "n": self.n,
+            "confidence": self.confidence,
+        }
 
     def text(self, digits: int = 3) -> str:
         """``0.468 [0.431, 0.505]`` (or ``0.468 (n = 1)`` without an interval)."""
@@ -69,8 +76,11 @@ def paired_difference(a, b, confidence: float = 0.95) -> SeedSummary:
 def snn_vs_reference(snn, reference, confidence: float = 0.95) -> dict:
     """``{"snn", "density", "difference"}``: the two means with intervals and the paired SNN -
     reference, as dicts (:meth:`SeedSummary.as_dict`), one value per seed in each."""
-    return {"snn": mean_interval(snn, confidence).as_dict(), "density": mean_interval(reference, confidence).as_dict(),
-            "difference": paired_difference(snn, reference, confidence).as_dict()}
+    return {
+        "snn": mean_interval(snn, confidence).as_dict(),
+        "density": mean_interval(reference, confidence).as_dict(),
+        "difference": paired_difference(snn, reference, confidence).as_dict(),
+    }
 
 
 def interval_text(summary: dict, digits: int = 3) -> str:

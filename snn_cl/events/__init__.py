@@ -4,6 +4,7 @@ The lowest room above the infrastructure (see :mod:`snn_cl`): it imports only ``
 and ``snn_cl._lazy``.  Public names are imported lazily so that importing :mod:`snn_cl.events` stays cheap and each
 submodule can be used on its own.
 """
+
 from __future__ import annotations
 
 from snn_cl._lazy import lazy_getattr

@@ -25,6 +25,7 @@ Conventions (the reasons are in ``docs/assets.md``, section "Spike binning"):
 Everything is vectorised: one flat index per event computed in numpy and a single scatter, no
 Python loop over events or steps.
 """
+
 from __future__ import annotations
 
 import numbers
@@ -154,8 +155,9 @@ def _scatter(index: np.ndarray, n_steps: int, sensor: SensorSize, *, counts: boo
     flat_index = torch.from_numpy(np.ascontiguousarray(index, dtype=np.int64)).to(device)
     if counts:
         out = torch.zeros(size, dtype=dtype, device=device)
-        out.index_put_((flat_index,), torch.ones(1, dtype=dtype, device=device).expand(flat_index.shape[0]),
-                       accumulate=True)
+        out.index_put_(
+            (flat_index,), torch.ones(1, dtype=dtype, device=device).expand(flat_index.shape[0]), accumulate=True
+        )
     else:
         out = torch.zeros(size, dtype=torch.bool, device=device)
         out[flat_index] = True
@@ -173,7 +175,7 @@ def _concatenate(pieces: list[np.ndarray]) -> np.ndarray:
     out = np.empty(sum(piece.shape[0] for piece in pieces), dtype=dtype)
     start = 0
     for piece in pieces:  # a loop over chunks, not events
-        out[start:start + piece.shape[0]] = piece
+        out[start : start + piece.shape[0]] = piece
         start += piece.shape[0]
     return out
 
@@ -242,8 +244,15 @@ def _downsample(events: np.ndarray, factor: int, new_sensor: SensorSize) -> np.n
     return out
 
 
-def bin_events(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_start: int | None = None,
-               n_steps: int | None = None, device=None) -> torch.Tensor:
+def bin_events(
+    events: np.ndarray,
+    sensor_size,
+    dt_us: int = 5000,
+    *,
+    t_start: int | None = None,
+    n_steps: int | None = None,
+    device=None,
+) -> torch.Tensor:
     """Binary input spikes: bool ``[T, 2, H, W]``, set where at least one event falls in the bin.
 
     Channel 0 is OFF (p == 0), channel 1 is ON.  Step ``k`` covers
@@ -260,8 +269,16 @@ def bin_events(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_start: i
     return _bin(events, sensor, dt_us, t_start, n_steps, counts=False, dtype=torch.bool, device=device)
 
 
-def bin_event_counts(events: np.ndarray, sensor_size, dt_us: int = 5000, *, t_start: int | None = None,
-                     n_steps: int | None = None, dtype: torch.dtype = torch.int32, device=None) -> torch.Tensor:
+def bin_event_counts(
+    events: np.ndarray,
+    sensor_size,
+    dt_us: int = 5000,
+    *,
+    t_start: int | None = None,
+    n_steps: int | None = None,
+    dtype: torch.dtype = torch.int32,
+    device=None,
+) -> torch.Tensor:
     """Event frames: the number of events per bin, ``[T, 2, H, W]`` of ``dtype`` (int32 default).
 
     Same window and channel conventions as :func:`bin_events`; ``bin_event_counts(...) > 0`` equals
@@ -298,9 +315,11 @@ def event_count_frames(events: np.ndarray, sensor_size, frame_times, window_us: 
         return out
     order = np.argsort(events["t"], kind="stable")
     t = events["t"][order].astype(np.int64)
-    pixel = (events["p"][order].astype(np.int64) * sensor.height + events["y"][order]) * sensor.width + events["x"][order]
-    first = np.searchsorted(t, times - window_us, side="right")   # t > frame - window
-    last = np.searchsorted(t, times, side="right")                # t <= frame
+    pixel = (events["p"][order].astype(np.int64) * sensor.height + events["y"][order]) * sensor.width + events["x"][
+        order
+    ]
+    first = np.searchsorted(t, times - window_us, side="right")  # t > frame - window
+    last = np.searchsorted(t, times, side="right")  # t <= frame
     plane = 2 * sensor.height * sensor.width
     for i, (a, b) in enumerate(zip(first, last)):
         if b > a:
@@ -324,8 +343,7 @@ class StreamingBinner:
     After :meth:`flush` the stream is over; :meth:`reset` starts a new one.
     """
 
-    def __init__(self, sensor_size, dt_us: int = 5000, t_start: int | None = None, downsample: int = 1,
-                 *, device=None):
+    def __init__(self, sensor_size, dt_us: int = 5000, t_start: int | None = None, downsample: int = 1, *, device=None):
         self.input_sensor_size = _check_sensor_size(sensor_size)
         self.dt_us = _check_positive_int(dt_us, "dt_us")
         self.downsample = _check_positive_int(downsample, "downsample")
@@ -354,8 +372,11 @@ class StreamingBinner:
     def _empty(self) -> torch.Tensor:
         # one shared zero-length tensor: most pushes of small chunks complete no step
         if self._empty_steps is None:
-            self._empty_steps = torch.zeros((0, 2, *self.sensor_size.shape), dtype=torch.bool,
-                                            device=torch.device("cpu") if self.device is None else self.device)
+            self._empty_steps = torch.zeros(
+                (0, 2, *self.sensor_size.shape),
+                dtype=torch.bool,
+                device=torch.device("cpu") if self.device is None else self.device,
+            )
         return self._empty_steps
 
     def _accept(self, chunk) -> np.ndarray:
@@ -395,8 +416,9 @@ class StreamingBinner:
         n_done = open_step - self.next_step
         done = (steps >= self.next_step) & (steps < open_step)
         keep = steps == open_step
-        index = _flat_bin_index(events[done], steps[done] - self.next_step,
-                                self.sensor_size.height, self.sensor_size.width)
+        index = _flat_bin_index(
+            events[done], steps[done] - self.next_step, self.sensor_size.height, self.sensor_size.width
+        )
         out = _scatter(index, n_done, self.sensor_size, counts=False, dtype=torch.bool, device=self.device)
         self._pending = [events[keep]]
         self.next_step = open_step
@@ -415,15 +437,23 @@ class StreamingBinner:
         inside = steps == self.next_step  # drops events before an explicit t_start
         if not inside.any():
             return self._empty()
-        index = _flat_bin_index(events[inside], steps[inside] - self.next_step,
-                                self.sensor_size.height, self.sensor_size.width)
+        index = _flat_bin_index(
+            events[inside], steps[inside] - self.next_step, self.sensor_size.height, self.sensor_size.width
+        )
         out = _scatter(index, 1, self.sensor_size, counts=False, dtype=torch.bool, device=self.device)
         self.next_step += 1
         return out
 
 
-def iter_spike_steps(chunks: Iterable[np.ndarray], sensor_size, dt_us: int = 5000, *,
-                     t_start: int | None = None, downsample: int = 1, device=None) -> Iterator[torch.Tensor]:
+def iter_spike_steps(
+    chunks: Iterable[np.ndarray],
+    sensor_size,
+    dt_us: int = 5000,
+    *,
+    t_start: int | None = None,
+    downsample: int = 1,
+    device=None,
+) -> Iterator[torch.Tensor]:
     """Yield one bool ``[2, H, W]`` spike step at a time from an iterable of event chunks.
 
     A thin loop over :class:`StreamingBinner` (including its final :meth:`~StreamingBinner.flush`),

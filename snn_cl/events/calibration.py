@@ -14,6 +14,7 @@ realistic the emulator is (docs/emulator.md, "Calibration against the real DAVIS
 ``snn-cl calibrate-emulator [recording.aedat4]`` (:mod:`snn_cl.cli.calibrate`) prints the before / after report for
 ``davis346_street.aedat4`` (the default).  Choices are recorded in ``docs/emulator.md``.
 """
+
 from __future__ import annotations
 
 import math
@@ -217,8 +218,12 @@ def calibrate_thresholds(
         fitted, report, converged = _fit_counts(comparison, start, tol, max_iter)
         line = dict(zip(names, values))
         line.update(
-            c_pos=fitted.c_pos, c_neg=fitted.c_neg, count_ratio_on=report["count_ratio_on"],
-            count_ratio_off=report["count_ratio_off"], correlation=report["correlation"], converged=converged,
+            c_pos=fitted.c_pos,
+            c_neg=fitted.c_neg,
+            count_ratio_on=report["count_ratio_on"],
+            count_ratio_off=report["count_ratio_off"],
+            correlation=report["correlation"],
+            converged=converged,
         )
         candidates.append(line)
         score = (converged, report["correlation"])

@@ -17,6 +17,7 @@ The model is Norse-like: :func:`emulator_step` is a pure function of ``(state, f
 parameters in an :class:`EmulatorParams` dataclass; :class:`DVSEmulator` is the thin stateful
 wrapper that streams frames in and event chunks out.
 """
+
 from __future__ import annotations
 
 import math
@@ -89,13 +90,9 @@ class EmulatorParams:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"EmulatorParams.{name} must be a finite number >= 0, got {value!r}")
         if not (isinstance(self.refractory_us, (int, np.integer)) and self.refractory_us >= 0):
-            raise ValueError(
-                f"EmulatorParams.refractory_us must be an integer >= 0 (µs), got {self.refractory_us!r}"
-            )
+            raise ValueError(f"EmulatorParams.refractory_us must be an integer >= 0 (µs), got {self.refractory_us!r}")
         if not 0.0 <= self.noise_on_fraction <= 1.0:
-            raise ValueError(
-                f"EmulatorParams.noise_on_fraction must lie in [0, 1], got {self.noise_on_fraction!r}"
-            )
+            raise ValueError(f"EmulatorParams.noise_on_fraction must lie in [0, 1], got {self.noise_on_fraction!r}")
         if self.cutoff_hz is not None and not (math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
             raise ValueError(f"EmulatorParams.cutoff_hz must be None or a positive number, got {self.cutoff_hz!r}")
 
@@ -168,9 +165,7 @@ def frame_to_intensity(frame, channel_order: str = "bgr") -> np.ndarray:
     elif frame.ndim == 3 and frame.shape[2] == 1:
         frame = frame[..., 0]
     if frame.ndim != 2:
-        raise ValueError(
-            f"frame must be [H, W] grey or [H, W, 3] BGR, got an array of shape {frame.shape}"
-        )
+        raise ValueError(f"frame must be [H, W] grey or [H, W, 3] BGR, got an array of shape {frame.shape}")
     if frame.dtype == np.uint8:
         return frame.astype(np.float64) / 255.0
     if frame.dtype == np.uint16:
@@ -375,9 +370,7 @@ def emulator_step(
         noisy[noise[0]] = True
     difference = (signal_new - state.reference).ravel()
     for polarity, c_map in ((1, c_pos_map), (0, c_neg_map)):
-        found = _crossing_events(
-            state, signal_new, difference, c_map, polarity, t_us, params.refractory_us, noisy
-        )
+        found = _crossing_events(state, signal_new, difference, c_map, polarity, t_us, params.refractory_us, noisy)
         if found is None:
             continue
         pix, t_float, pix_last, last_t, cand, n_cross, c = found
@@ -396,8 +389,13 @@ def emulator_step(
         polarities.append(noise[2])
     if noisy is not None:
         pixels, times, polarities = _refractory_with_noise(
-            np.concatenate(pixels), np.concatenate(times), np.concatenate(polarities),
-            noisy, state.last_event_t.ravel(), last_event_t.ravel(), params.refractory_us,
+            np.concatenate(pixels),
+            np.concatenate(times),
+            np.concatenate(polarities),
+            noisy,
+            state.last_event_t.ravel(),
+            last_event_t.ravel(),
+            params.refractory_us,
         )
 
     new_state = EmulatorState(
@@ -438,9 +436,7 @@ class DVSEmulator:
             events = emulator.feed(frame, t)
     """
 
-    def __init__(
-        self, height: int, width: int, params: EmulatorParams | None = None, channel_order: str = "bgr"
-    ):
+    def __init__(self, height: int, width: int, params: EmulatorParams | None = None, channel_order: str = "bgr"):
         if int(height) <= 0 or int(width) <= 0:
             raise ValueError(f"sensor size must be positive, got height={height}, width={width}")
         self.height = int(height)

@@ -8,6 +8,7 @@ cross-fade (``method="linear"``) for comparison.  Interpolation leaves a rhythm 
 frame rate in the emulated event rate; :func:`frame_rhythm_ratio` measures it (docs/emulator.md,
 "The frame-rate rhythm artefact").  Choices are recorded in ``docs/emulator.md``.
 """
+
 from __future__ import annotations
 
 import math

@@ -21,6 +21,7 @@ outside the sensor, polarities other than 0/1 (``-1/+1`` and bool are mapped), n
 non-finite timestamps, and timestamps going backwards (unless ``sort=True``).  Nothing is
 clipped or dropped silently.  Formats, defaults and the reasons for them: ``docs/events.md``.
 """
+
 from __future__ import annotations
 
 import os
@@ -32,7 +33,9 @@ import numpy as np
 
 from snn_cl._atomic import atomic_path
 
-from .readers import FATAL as _FATAL, FIELDS as _FIELDS, one_length_1d
+from .readers import FATAL as _FATAL
+from .readers import FIELDS as _FIELDS
+from .readers import one_length_1d
 from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize
 
 __all__ = [
@@ -72,7 +75,9 @@ def _as_sensor_size(sensor_size, source) -> SensorSize | None:
             raise ValueError
         return SensorSize(width, height)
     except (TypeError, ValueError):
-        raise EventFileError(source, f"sensor_size must be a SensorSize or (width, height), got {sensor_size!r}") from None
+        raise EventFileError(
+            source, f"sensor_size must be a SensorSize or (width, height), got {sensor_size!r}"
+        ) from None
 
 
 def _columns(events, source) -> dict:
@@ -84,8 +89,9 @@ def _columns(events, source) -> dict:
         names = array.dtype.names or ()
         missing = [f for f in _FIELDS if f not in names]
         if not names:
-            raise EventFileError(source, f"events must be a structured array with fields t, x, y, p, got "
-                                         f"dtype {array.dtype}")
+            raise EventFileError(
+                source, f"events must be a structured array with fields t, x, y, p, got dtype {array.dtype}"
+            )
         columns = {f: array[f] for f in _FIELDS if f in names}
     if missing:
         raise EventFileError(source, f"events lack the fields {missing} (expected t, x, y, p)")
@@ -105,15 +111,21 @@ def _integer_column(name, column, source, offset) -> np.ndarray:
     if kind == "f":
         finite = np.isfinite(column)
         if not finite.all():
-            raise EventFileError(source, f"{int((~finite).sum())} events have NaN or infinite {name} "
-                                         f"(first at event {offset + int(np.argmin(finite))})")
+            raise EventFileError(
+                source,
+                f"{int((~finite).sum())} events have NaN or infinite {name} "
+                f"(first at event {offset + int(np.argmin(finite))})",
+            )
         whole = column == np.floor(column)
         if not whole.all():
             first = int(np.argmin(whole))
             hint = " (t is read as integer microseconds)" if name == "t" else ""
-            raise EventFileError(source, f"{int((~whole).sum())} events have a non-integer {name}{hint} "
-                                         f"(first at event {offset + first}: {column[first]!r})")
-        if np.abs(column).max(initial=0) >= 2.0 ** 63:
+            raise EventFileError(
+                source,
+                f"{int((~whole).sum())} events have a non-integer {name}{hint} "
+                f"(first at event {offset + first}: {column[first]!r})",
+            )
+        if np.abs(column).max(initial=0) >= 2.0**63:
             raise EventFileError(source, f"{name} values overflow int64")
         return column.astype(np.int64)
     raise EventFileError(source, f"event field {name} has dtype {column.dtype}, expected numbers")
@@ -125,14 +137,20 @@ def _check_coordinate(name, column, limit, source, offset, what):
     if column.dtype.kind == "i":
         negative = column < 0
         if negative.any():
-            raise EventFileError(source, f"{int(negative.sum())} events have negative {name} "
-                                         f"(first at event {offset + int(np.argmax(negative))}: "
-                                         f"{int(column[np.argmax(negative)])})")
+            raise EventFileError(
+                source,
+                f"{int(negative.sum())} events have negative {name} "
+                f"(first at event {offset + int(np.argmax(negative))}: "
+                f"{int(column[np.argmax(negative)])})",
+            )
     high = column.max()
     if high >= limit:
         over = column >= limit
-        raise EventFileError(source, f"{int(over.sum())} events have {name} >= {what} {limit} "
-                                     f"(max {name} {int(high)}, first at event {offset + int(np.argmax(over))})")
+        raise EventFileError(
+            source,
+            f"{int(over.sum())} events have {name} >= {what} {limit} "
+            f"(max {name} {int(high)}, first at event {offset + int(np.argmax(over))})",
+        )
 
 
 def _polarity(column, source, offset, stream_state=None) -> np.ndarray:
@@ -155,23 +173,38 @@ def _polarity(column, source, offset, stream_state=None) -> np.ndarray:
         values = np.unique(column)
         shown = ", ".join(str(v) for v in values[:8]) + (" ..." if values.size > 8 else "")
         bad = ~np.isin(column, (0, 1))
-        raise EventFileError(source, f"{int(bad.sum())} events have polarity outside 0/1 (values found: {shown}; "
-                                     f"first at event {offset + int(np.argmax(bad))}); expected 0/1, -1/+1 or bool")
+        raise EventFileError(
+            source,
+            f"{int(bad.sum())} events have polarity outside 0/1 (values found: {shown}; "
+            f"first at event {offset + int(np.argmax(bad))}); expected 0/1, -1/+1 or bool",
+        )
     if stream_state is not None and convention is not None:
         seen = stream_state.setdefault("polarity", convention)
         if seen != convention:
             first = offset + int(np.argmax(column == (0 if convention == "0/1" else -1)))
-            raise EventFileError(source, f"polarity convention changes inside the file: events before event "
-                                         f"{offset} use {seen}, later ones {convention} (first at event {first}); "
-                                         f"expected one of 0/1, -1/+1 or bool throughout")
+            raise EventFileError(
+                source,
+                f"polarity convention changes inside the file: events before event "
+                f"{offset} use {seen}, later ones {convention} (first at event {first}); "
+                f"expected one of 0/1, -1/+1 or bool throughout",
+            )
     return mapped
 
 
 _SORT_HINT = "pass sort=True to sort them (stable)"
 
 
-def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous_t=None, offset=0,
-              sort_hint: str = _SORT_HINT, stream_state=None):
+def _validate(
+    events,
+    sensor: SensorSize | None,
+    source,
+    sort: bool,
+    *,
+    previous_t=None,
+    offset=0,
+    sort_hint: str = _SORT_HINT,
+    stream_state=None,
+):
     columns = _columns(events, source)
     t = _integer_column("t", columns["t"], source, offset)
     x = _integer_column("x", columns["x"], source, offset)
@@ -188,8 +221,10 @@ def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous
         negative = t < 0
         if negative.any():
             first = int(np.argmax(negative))
-            raise EventFileError(source, f"{int(negative.sum())} events have negative t (first at event "
-                                         f"{offset + first}: {int(t[first])} µs)")
+            raise EventFileError(
+                source,
+                f"{int(negative.sum())} events have negative t (first at event {offset + first}: {int(t[first])} µs)",
+            )
     if sensor is not None:
         _check_coordinate("x", x, sensor.width, source, offset, "sensor width")
         _check_coordinate("y", y, sensor.height, source, offset, "sensor height")
@@ -206,14 +241,20 @@ def _validate(events, sensor: SensorSize | None, source, sort: bool, *, previous
         if backwards.any():
             if not sort:
                 first = int(np.argmax(backwards))
-                raise EventFileError(source, f"timestamps go backwards at {int(backwards.sum())} places (first at "
-                                             f"event {offset + first + 1}: t={int(out['t'][first + 1])} after "
-                                             f"{int(out['t'][first])}); {sort_hint}")
+                raise EventFileError(
+                    source,
+                    f"timestamps go backwards at {int(backwards.sum())} places (first at "
+                    f"event {offset + first + 1}: t={int(out['t'][first + 1])} after "
+                    f"{int(out['t'][first])}); {sort_hint}",
+                )
             out = out[np.argsort(out["t"], kind="stable")]
         if previous_t is not None and out["t"][0] < previous_t:
-            raise EventFileError(source, f"timestamps go backwards across a chunk border (event {offset}: "
-                                         f"t={int(out['t'][0])} after {int(previous_t)})"
-                                 + ("; sort=True sorts within chunks only" if sort else ""))
+            raise EventFileError(
+                source,
+                f"timestamps go backwards across a chunk border (event {offset}: "
+                f"t={int(out['t'][0])} after {int(previous_t)})"
+                + ("; sort=True sorts within chunks only" if sort else ""),
+            )
     return out
 
 
@@ -239,8 +280,9 @@ def _check_path(path) -> tuple[Path, str]:
         raise EventFileError(None, f"path must be a str or os.PathLike, got {type(path).__name__}") from None
     suffix = path.suffix.lower()
     if suffix not in SUFFIXES:
-        raise EventFileError(path, f"unknown event file extension {path.suffix!r}; known: "
-                                   f"{', '.join(sorted(SUFFIXES))}")
+        raise EventFileError(
+            path, f"unknown event file extension {path.suffix!r}; known: {', '.join(sorted(SUFFIXES))}"
+        )
     if not path.exists():
         raise EventFileError(path, "file does not exist")
     if not path.is_file():
@@ -284,8 +326,14 @@ def _guarded_iter(path, kind, iterator):
 def _open_stream(path, kind, chunk_events):
     from .readers import aedat4, hdf5, numpy_files, prophesee, text
 
-    openers = {"aedat4": aedat4.open_stream, "prophesee": prophesee.open_stream, "hdf5": hdf5.open_stream,
-               "npz": numpy_files.open_npz_stream, "npy": numpy_files.open_npy_stream, "text": text.open_stream}
+    openers = {
+        "aedat4": aedat4.open_stream,
+        "prophesee": prophesee.open_stream,
+        "hdf5": hdf5.open_stream,
+        "npz": numpy_files.open_npz_stream,
+        "npy": numpy_files.open_npy_stream,
+        "text": text.open_stream,
+    }
     header, chunks = _guarded(path, kind, openers[kind], path, chunk_events)
     return header, _guarded_iter(path, kind, chunks)
 
@@ -293,8 +341,12 @@ def _open_stream(path, kind, chunk_events):
 def _read_all(path, kind):
     from .readers import RawRecording, aedat4, concat_columns, numpy_files, prophesee
 
-    whole = {"aedat4": aedat4.read_all, "prophesee": prophesee.read_all, "npz": numpy_files.read_npz,
-             "npy": numpy_files.read_npy}
+    whole = {
+        "aedat4": aedat4.read_all,
+        "prophesee": prophesee.read_all,
+        "npz": numpy_files.read_npz,
+        "npy": numpy_files.read_npy,
+    }
     if kind in whole:
         return _guarded(path, kind, whole[kind], path)
     header, chunks = _open_stream(path, kind, 1 << 22)
@@ -348,8 +400,9 @@ def read_recording(path, *, sensor_size=None, sort: bool = False) -> Recording:
             raise EventFileError(path, "frame timestamps go backwards; pass sort=True to sort frames by time")
         order = np.argsort(frame_times, kind="stable")
         frames, frame_times = frames[order], frame_times[order]
-    return Recording(events=events, sensor_size=sensor, frames=frames, frame_times=frame_times,
-                     source=path, metadata=metadata)
+    return Recording(
+        events=events, sensor_size=sensor, frames=frames, frame_times=frame_times, source=path, metadata=metadata
+    )
 
 
 def read_events(path, *, sensor_size=None, sort: bool = False) -> np.ndarray:
@@ -357,8 +410,9 @@ def read_events(path, *, sensor_size=None, sort: bool = False) -> np.ndarray:
     return read_recording(path, sensor_size=sensor_size, sort=sort).events
 
 
-def iter_events(path, *, chunk_us: int | None = None, chunk_events: int = 1_000_000,
-                sensor_size=None, sort: bool = False) -> Iterator[np.ndarray]:
+def iter_events(
+    path, *, chunk_us: int | None = None, chunk_events: int = 1_000_000, sensor_size=None, sort: bool = False
+) -> Iterator[np.ndarray]:
     """Stream a file's events in order, in chunks, with memory bounded by the chunk size.
 
     With ``chunk_us`` set, chunk k holds the events in ``[t0 + k*chunk_us, t0 + (k+1)*chunk_us)``,
@@ -394,8 +448,7 @@ def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
     pending_count = 0
     t0, current_window = None, 0
     for raw in chunks:
-        events = _validate(raw, sensor, path, sort, previous_t=previous_t, offset=offset,
-                           stream_state=stream_state)
+        events = _validate(raw, sensor, path, sort, previous_t=previous_t, offset=offset, stream_state=stream_state)
         if events.size == 0:
             continue
         offset += events.size
@@ -407,7 +460,7 @@ def _iter_validated(path, kind, given, chunk_events, chunk_us, sort):
                 merged = _joined(pending)
                 cut = (merged.size // chunk_events) * chunk_events
                 for start in range(0, cut, chunk_events):
-                    yield merged[start:start + chunk_events]
+                    yield merged[start : start + chunk_events]
                 rest = merged[cut:]
                 pending, pending_count = ([rest] if rest.size else []), rest.size
             continue
@@ -463,13 +516,18 @@ def write_npz(path, events, sensor_size, *, compressed: bool = False) -> Path:
     path, sensor, events = _prepare(path, events, sensor_size)
     save = np.savez_compressed if compressed else np.savez
     with _atomic_write(path) as temp, open(temp, "wb") as fh:
-        save(fh, t=events["t"], x=events["x"], y=events["y"], p=events["p"],
-             sensor_size=np.array([sensor.width, sensor.height], dtype=np.int64))
+        save(
+            fh,
+            t=events["t"],
+            x=events["x"],
+            y=events["y"],
+            p=events["p"],
+            sensor_size=np.array([sensor.width, sensor.height], dtype=np.int64),
+        )
     return path
 
 
-def write_hdf5(path, events, sensor_size, *, compression: str | None = "gzip",
-               chunk_events: int = 1 << 16) -> Path:
+def write_hdf5(path, events, sensor_size, *, compression: str | None = "gzip", chunk_events: int = 1 << 16) -> Path:
     """Write events to HDF5: datasets ``events/{t,x,y,p}`` and root attributes ``width``, ``height``.
 
     ``compression`` is an h5py filter (``"gzip"``, ``"lzf"`` or ``None``); datasets are chunked
@@ -485,8 +543,9 @@ def write_hdf5(path, events, sensor_size, *, compression: str | None = "gzip",
         group = fh.create_group("events")
         chunks = (max(1, min(int(chunk_events), events.size)),) if events.size else None
         for name in _FIELDS:
-            group.create_dataset(name, data=events[name], compression=compression if events.size else None,
-                                 chunks=chunks)
+            group.create_dataset(
+                name, data=events[name], compression=compression if events.size else None, chunks=chunks
+            )
     return path
 
 

@@ -4,6 +4,7 @@ Events are a structured numpy array with fields ``t`` (int64, microseconds), ``x
 (uint16, pixel column and row) and ``p`` (int8, 0 = OFF, 1 = ON), the layout the ``tonic``
 library popularised.  The sensor geometry travels beside the array as a :class:`SensorSize`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

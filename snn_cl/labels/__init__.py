@@ -11,6 +11,7 @@ grid, :func:`snn_cl.nn.patch_grid`); neither imports labels.  Putting labels on 
 sequences is :mod:`snn_cl.pipeline`'s job.  Public names are imported lazily so
 that ``import snn_cl.labels`` stays cheap (OpenCV DNN and torchvision load only when used).
 """
+
 from __future__ import annotations
 
 from snn_cl._lazy import lazy_getattr

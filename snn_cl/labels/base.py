@@ -11,6 +11,7 @@ beside it (section ``wherethresh``: YOLOv3).  Every detector here implements :cl
   its weights: the key under which its outputs are cached (a changed threshold or weights file
   never reuses old boxes).
 """
+
 from __future__ import annotations
 
 import abc

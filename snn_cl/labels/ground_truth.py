@@ -8,6 +8,7 @@ can do from what a detector's mistakes cost it.  The oracle cannot label a bare 
 ``Sequence.sensor_boxes_to_frame`` (like every oracle's output) and scored 1; they are not clipped:
 they are exact, and the labelling clips them to the sensor anyway.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -27,7 +28,8 @@ class GroundTruthOracle(PersonOracle):
         raise NotImplementedError(
             "GroundTruthOracle cannot label a bare frame: it reads the exact boxes of a synthetic Sequence. "
             "Call boxes_for(sequence, frame_index) (snn_cl.labels.label_sequence does), or choose a detector "
-            "oracle (make_oracle('yolov3-tiny'))")
+            "oracle (make_oracle('yolov3-tiny'))"
+        )
 
     def _detect(self, rgb: np.ndarray) -> np.ndarray:
         return self.detect(rgb)
@@ -35,12 +37,18 @@ class GroundTruthOracle(PersonOracle):
     def boxes_for(self, sequence, frame_index: int) -> np.ndarray:
         """Boxes ``[k, 5]`` (x1, y1, x2, y2, 1.0) of frame ``frame_index`` of ``sequence``, in its pixels."""
         if sequence.boxes is None:
-            raise ValueError(f"GroundTruthOracle: sequence {sequence.name!r} has no exact boxes (Sequence.boxes is "
-                             "None; only synthetic sequences carry them): choose a detector oracle")
-        if isinstance(frame_index, bool) or not isinstance(frame_index, (int, np.integer)) or not (
-                0 <= frame_index < sequence.n_frames):
-            raise IndexError(f"GroundTruthOracle: frame_index must be an int in [0, {sequence.n_frames}), "
-                             f"got {frame_index!r}")
+            raise ValueError(
+                f"GroundTruthOracle: sequence {sequence.name!r} has no exact boxes (Sequence.boxes is "
+                "None; only synthetic sequences carry them): choose a detector oracle"
+            )
+        if (
+            isinstance(frame_index, bool)
+            or not isinstance(frame_index, (int, np.integer))
+            or not (0 <= frame_index < sequence.n_frames)
+        ):
+            raise IndexError(
+                f"GroundTruthOracle: frame_index must be an int in [0, {sequence.n_frames}), got {frame_index!r}"
+            )
         sensor_boxes = sequence.boxes[frame_index]
         if len(sensor_boxes) == 0:
             return empty_boxes()

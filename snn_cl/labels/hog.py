@@ -20,6 +20,7 @@ over an image pyramid (``detectMultiScale``).  Choices:
 A window ``(x, y, w, h)`` covers pixels ``x .. x + w - 1``, i.e. the continuous box
 ``[x, x + w) x [y, y + h)``.
 """
+
 from __future__ import annotations
 
 import cv2
@@ -57,9 +58,18 @@ class HOGOracle(PersonOracle):
 
     name = "hog"
 
-    def __init__(self, *, upscale: float = 1.5, win_stride=(8, 8), padding=(8, 8), scale: float = 1.05,
-                 hit_threshold: float = 0.3, nms_threshold: float = 0.3, group_threshold: int = 0,
-                 person_inset: bool = True):
+    def __init__(
+        self,
+        *,
+        upscale: float = 1.5,
+        win_stride=(8, 8),
+        padding=(8, 8),
+        scale: float = 1.05,
+        hit_threshold: float = 0.3,
+        nms_threshold: float = 0.3,
+        group_threshold: int = 0,
+        person_inset: bool = True,
+    ):
         if not float(upscale) > 0:
             raise ValueError(f"HOGOracle: upscale must be > 0, got {upscale!r}")
         if not float(scale) > 1:
@@ -88,18 +98,30 @@ class HOGOracle(PersonOracle):
             size = (max(1, round(w * self.upscale)), max(1, round(h * self.upscale)))
             image = cv2.resize(rgb, size, interpolation=cv2.INTER_LINEAR)
         rects, margins = self.hog.detectMultiScale(
-            image, hitThreshold=self.hit_threshold, winStride=self.win_stride, padding=self.padding,
-            scale=self.scale, groupThreshold=self.group_threshold)
+            image,
+            hitThreshold=self.hit_threshold,
+            winStride=self.win_stride,
+            padding=self.padding,
+            scale=self.scale,
+            groupThreshold=self.group_threshold,
+        )
         if len(rects) == 0:
             return empty_boxes()
         rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
         margins = np.asarray(margins, dtype=np.float64).reshape(-1)
-        kept = np.asarray(cv2.dnn.NMSBoxes(rects.tolist(), margins.tolist(), 0.0, self.nms_threshold),
-                          dtype=np.int64).reshape(-1)
+        kept = np.asarray(
+            cv2.dnn.NMSBoxes(rects.tolist(), margins.tolist(), 0.0, self.nms_threshold), dtype=np.int64
+        ).reshape(-1)
         rects, margins = rects[kept], margins[kept]
         if self.person_inset:
-            rects += np.column_stack([_INSET_X * rects[:, 2], _INSET_Y * rects[:, 3],
-                                      -2 * _INSET_X * rects[:, 2], -2 * _INSET_Y * rects[:, 3]])
+            rects += np.column_stack(
+                [
+                    _INSET_X * rects[:, 2],
+                    _INSET_Y * rects[:, 3],
+                    -2 * _INSET_X * rects[:, 2],
+                    -2 * _INSET_Y * rects[:, 3],
+                ]
+            )
         sx, sy = image.shape[1] / w, image.shape[0] / h
         x1, y1 = rects[:, 0] / sx, rects[:, 1] / sy
         x2, y2 = (rects[:, 0] + rects[:, 2]) / sx, (rects[:, 1] + rects[:, 3]) / sy

@@ -23,6 +23,7 @@ Command line (``snn-cl label``, :mod:`snn_cl.cli.label`)::
 
     snn-cl label vtest-drone:K | SEQUENCE_FOLDER | VIDEO --oracle NAME [--tile [C R]] [--out PATH]
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -97,8 +98,9 @@ def sequence_identity(sequence, oracle: PersonOracle | None = None) -> dict:
         frames = np.zeros((0,), np.uint8) if sequence.frames is None else sequence.frames
         identity = {"frames_sha256": _sha256(frames, sequence.frame_times)}
     if getattr(oracle, "needs_sequence", False):
-        identity["boxes_sha256"] = (None if sequence.boxes is None
-                                    else _sha256(np.array([len(b) for b in sequence.boxes]), *sequence.boxes))
+        identity["boxes_sha256"] = (
+            None if sequence.boxes is None else _sha256(np.array([len(b) for b in sequence.boxes]), *sequence.boxes)
+        )
     return identity
 
 
@@ -106,15 +108,22 @@ def label_cache_key(sequence, oracle: PersonOracle) -> str:
     """sha256 (hex) of the canonical JSON of the sequence identity, oracle identity and code version."""
     from snn_cl.data.sequence import canonical_json
 
-    text = canonical_json({"sequence": sequence_identity(sequence, oracle), "oracle": oracle.identity(),
-                           "code_version": LABEL_CODE_VERSION})
+    text = canonical_json(
+        {
+            "sequence": sequence_identity(sequence, oracle),
+            "oracle": oracle.identity(),
+            "code_version": LABEL_CODE_VERSION,
+        }
+    )
     return hashlib.sha256(text.encode("ascii")).hexdigest()
 
 
 def _check_oracle(oracle) -> PersonOracle:
     if not isinstance(oracle, PersonOracle):
-        raise TypeError(f"oracle must be a snn_cl.labels.PersonOracle, got {type(oracle).__name__} "
-                        "(snn_cl.labels.registry.make_oracle(name) makes one)")
+        raise TypeError(
+            f"oracle must be a snn_cl.labels.PersonOracle, got {type(oracle).__name__} "
+            "(snn_cl.labels.registry.make_oracle(name) makes one)"
+        )
     return oracle
 
 
@@ -125,8 +134,9 @@ def _run_oracle(sequence, oracle: PersonOracle, progress: bool) -> tuple[list, f
     needs_sequence = getattr(oracle, "needs_sequence", False)
     boxes = []
     spent = 0.0
-    bar = tqdm(range(sequence.n_frames), disable=not progress, unit="frame",
-               desc=f"labelling {sequence.name} ({oracle.name})")
+    bar = tqdm(
+        range(sequence.n_frames), disable=not progress, unit="frame", desc=f"labelling {sequence.name} ({oracle.name})"
+    )
     for k in bar:
         start = time.perf_counter()
         found = oracle.boxes_for(sequence, k) if needs_sequence else oracle.detect(sequence.frames[k])
@@ -191,16 +201,24 @@ def label_sequence_with_cache_file(sequence, oracle, cache_dir=None, progress: b
     oracle = _check_oracle(oracle)
     needs_sequence = bool(getattr(oracle, "needs_sequence", False))
     if not needs_sequence and sequence.frames is None:
-        raise ValueError(f"sequence {sequence.name!r} has no RGB frames for the oracle {oracle.name!r} to label "
-                         "(frames=None); a sequence with exact boxes can use the ground-truth oracle")
+        raise ValueError(
+            f"sequence {sequence.name!r} has no RGB frames for the oracle {oracle.name!r} to label "
+            "(frames=None); a sequence with exact boxes can use the ground-truth oracle"
+        )
     key = label_cache_key(sequence, oracle)
     path = _cache_file(Path(cache_dir) if cache_dir is not None else default_label_cache_dir(), sequence, key)
     cached = None if refresh else _read_cache(path, key, sequence.n_frames)
     if cached is None:
         frame_boxes, ms_per_frame = _run_oracle(sequence, oracle, progress)
         counts, flat = _flat(frame_boxes)
-        _write_npz(path, key=np.array(key), counts=counts, boxes=flat, ms_per_frame=np.array(ms_per_frame),
-                   oracle=np.array(canonical_json(oracle.identity())))
+        _write_npz(
+            path,
+            key=np.array(key),
+            counts=counts,
+            boxes=flat,
+            ms_per_frame=np.array(ms_per_frame),
+            oracle=np.array(canonical_json(oracle.identity())),
+        )
     else:
         frame_boxes, ms_per_frame = cached
     sensor_boxes = [_to_sensor(sequence, b, k) for k, b in enumerate(frame_boxes)]
@@ -303,8 +321,13 @@ def label_video(path, oracle: PersonOracle, out=None, progress: bool = True, fra
         raise ValueError(f"frame_range must be (start, stop) with 0 <= start < stop, got {frame_range!r}")
     boxes, indices, times = [], [], []
     spent = 0.0
-    bar = tqdm(_video_frames(path, start, stop), disable=not progress, unit="frame",
-               total=None if stop is None else stop - start, desc=f"labelling {path.name} ({oracle.name})")
+    bar = tqdm(
+        _video_frames(path, start, stop),
+        disable=not progress,
+        unit="frame",
+        total=None if stop is None else stop - start,
+        desc=f"labelling {path.name} ({oracle.name})",
+    )
     for index, t_us, rgb in bar:
         began = time.perf_counter()
         boxes.append(oracle.detect(rgb))
@@ -314,8 +337,14 @@ def label_video(path, oracle: PersonOracle, out=None, progress: bool = True, fra
         bar.set_postfix(people=len(boxes[-1]), refresh=False)
     if not boxes:
         raise ValueError(f"{path}: no frames read (frame_range {frame_range!r})")
-    labels = VideoLabels(str(path), boxes, np.array(indices, np.int64), np.array(times, np.int64),
-                         json.loads(canonical_json(oracle.identity())), 1e3 * spent / len(boxes))
+    labels = VideoLabels(
+        str(path),
+        boxes,
+        np.array(indices, np.int64),
+        np.array(times, np.int64),
+        json.loads(canonical_json(oracle.identity())),
+        1e3 * spent / len(boxes),
+    )
     if out is not None:
         _write_video_labels(Path(out), labels)
     return labels
@@ -324,9 +353,16 @@ def label_video(path, oracle: PersonOracle, out=None, progress: bool = True, fra
 def _write_video_labels(out: Path, labels: VideoLabels) -> None:
     if out.suffix.lower() == ".npz":
         counts, flat = _flat(labels.boxes)
-        _write_npz(out, boxes=flat, counts=counts, frame_indices=labels.frame_indices,
-                   frame_times_us=labels.frame_times_us, oracle=np.array(json.dumps(labels.oracle, sort_keys=True)),
-                   ms_per_frame=np.array(labels.ms_per_frame), video=np.array(labels.video))
+        _write_npz(
+            out,
+            boxes=flat,
+            counts=counts,
+            frame_indices=labels.frame_indices,
+            frame_times_us=labels.frame_times_us,
+            oracle=np.array(json.dumps(labels.oracle, sort_keys=True)),
+            ms_per_frame=np.array(labels.ms_per_frame),
+            video=np.array(labels.video),
+        )
         return
     document = {
         "video": labels.video,
@@ -334,8 +370,10 @@ def _write_video_labels(out: Path, labels: VideoLabels) -> None:
         "oracle": labels.oracle,
         "ms_per_frame": labels.ms_per_frame,
         # Python's float repr round-trips exactly
-        "frames": [{"index": int(i), "t_us": int(t), "boxes": b.tolist()}
-                   for i, t, b in zip(labels.frame_indices, labels.frame_times_us, labels.boxes)],
+        "frames": [
+            {"index": int(i), "t_us": int(t), "boxes": b.tolist()}
+            for i, t, b in zip(labels.frame_indices, labels.frame_times_us, labels.boxes)
+        ],
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out) as tmp, open(tmp, "x") as handle:

@@ -47,6 +47,7 @@ The grid itself (``D_x x D_y`` patches of size ``l`` at stride ``d``) is the net
 (nn < labels, :mod:`snn_cl`): the label maps follow the network's geometry, the network knows
 nothing of labels.
 """
+
 from __future__ import annotations
 
 import math
@@ -58,8 +59,15 @@ import torch.nn.functional as F
 from snn_cl.events.types import SensorSize
 from snn_cl.nn.dlbp import patch_grid
 
-__all__ = ["GEOMETRIES", "LABEL_RULES", "cell_centres", "label_map", "boxes_without_cells", "attention_to_input",
-           "scale_boxes"]
+__all__ = [
+    "GEOMETRIES",
+    "LABEL_RULES",
+    "cell_centres",
+    "label_map",
+    "boxes_without_cells",
+    "attention_to_input",
+    "scale_boxes",
+]
 
 #: the two ways of placing the grid's cells on the input (module docstring)
 GEOMETRIES = ("receptive", "proportional")
@@ -86,8 +94,9 @@ def _grid(where, input_size, kernel_size, stride, geometry):
     kernel_size = _positive_int(where, "kernel_size", kernel_size)
     stride = _positive_int(where, "stride", stride)
     if kernel_size > min(height, width):
-        raise ValueError(f"{where}: expected kernel_size <= min(height, width) = {min(height, width)}, "
-                         f"got {kernel_size}")
+        raise ValueError(
+            f"{where}: expected kernel_size <= min(height, width) = {min(height, width)}, got {kernel_size}"
+        )
     if geometry not in GEOMETRIES:
         raise ValueError(f"{where}: expected geometry 'receptive' or 'proportional', got {geometry!r}")
     return height, width, kernel_size, stride
@@ -102,8 +111,9 @@ def _centres(height, width, kernel_size, stride, geometry):
     return (i + 0.5) * height / rows, (j + 0.5) * width / cols
 
 
-def cell_centres(input_size, kernel_size: int = 30, stride: int = 5,
-                 geometry: str = "receptive") -> tuple[np.ndarray, np.ndarray]:
+def cell_centres(
+    input_size, kernel_size: int = 30, stride: int = 5, geometry: str = "receptive"
+) -> tuple[np.ndarray, np.ndarray]:
     """Centres of the grid's cells in continuous input coordinates: ``(rows [D_x], columns [D_y])``, float64.
 
     ``"receptive"``: ``d i + l/2`` (5 i + 15 at the paper's sizes); ``"proportional"``:
@@ -119,8 +129,9 @@ def _as_boxes(where, boxes) -> np.ndarray:
     if b.size == 0:  # no boxes: keep a score column if the caller had one
         return np.zeros((0, b.shape[1] if b.ndim == 2 and b.shape[1] == 5 else 4), dtype=np.float64)
     if b.ndim != 2 or b.shape[1] not in (4, 5):
-        raise ValueError(f"{where}: expected boxes of shape [k, 4] (x1, y1, x2, y2) or [k, 5] (with a score), "
-                         f"got shape {b.shape}")
+        raise ValueError(
+            f"{where}: expected boxes of shape [k, 4] (x1, y1, x2, y2) or [k, 5] (with a score), got shape {b.shape}"
+        )
     if not np.all(np.isfinite(b)):
         raise ValueError(f"{where}: expected finite box coordinates")
     if np.any(b[:, 2] < b[:, 0]) or np.any(b[:, 3] < b[:, 1]):
@@ -130,8 +141,8 @@ def _as_boxes(where, boxes) -> np.ndarray:
 
 def _cells_of_boxes(b, rows, cols, height, width, rule):
     """``(in_rows [k, D_x], in_cols [k, D_y])``: the rows and columns of cells each box sets."""
-    in_rows = (b[:, 1:2] <= rows) & (rows < b[:, 3:4])      # [k, D_x]
-    in_cols = (b[:, 0:1] <= cols) & (cols < b[:, 2:3])      # [k, D_y]
+    in_rows = (b[:, 1:2] <= rows) & (rows < b[:, 3:4])  # [k, D_x]
+    in_cols = (b[:, 0:1] <= cols) & (cols < b[:, 2:3])  # [k, D_y]
     if rule == "every_box" and len(b):
         # a box that holds no cell centre along an axis takes the cell nearest to its centre on that
         # axis (of the box clipped to the image); a box wholly outside the image takes none
@@ -144,8 +155,16 @@ def _cells_of_boxes(b, rows, cols, height, width, rule):
     return in_rows, in_cols
 
 
-def label_map(boxes, input_size=(130, 173), kernel_size: int = 30, stride: int = 5,
-              geometry: str = "receptive", *, rule: str = "centre", device=None) -> torch.Tensor:
+def label_map(
+    boxes,
+    input_size=(130, 173),
+    kernel_size: int = 30,
+    stride: int = 5,
+    geometry: str = "receptive",
+    *,
+    rule: str = "centre",
+    device=None,
+) -> torch.Tensor:
     """The label map ``y`` (section ``wherethresh``): float32 ``[D_x, D_y]``, 1 inside a box, 0 outside.
 
     Args:
@@ -174,8 +193,15 @@ def label_map(boxes, input_size=(130, 173), kernel_size: int = 30, stride: int =
     return torch.from_numpy(inside.astype(np.float32)).to(device)
 
 
-def boxes_without_cells(boxes, input_size=(130, 173), kernel_size: int = 30, stride: int = 5,
-                        geometry: str = "receptive", *, rule: str = "centre") -> np.ndarray:
+def boxes_without_cells(
+    boxes,
+    input_size=(130, 173),
+    kernel_size: int = 30,
+    stride: int = 5,
+    geometry: str = "receptive",
+    *,
+    rule: str = "centre",
+) -> np.ndarray:
     """bool ``[k]``: which boxes set no cell of the label map under ``rule`` (the people a learner is
     never shown but the scorer counts)."""
     where = "boxes_without_cells"
@@ -183,8 +209,7 @@ def boxes_without_cells(boxes, input_size=(130, 173), kernel_size: int = 30, str
     if rule not in LABEL_RULES:
         raise ValueError(f"{where}: expected rule 'centre' or 'every_box', got {rule!r}")
     b = _as_boxes(where, boxes)
-    in_rows, in_cols = _cells_of_boxes(b, *_centres(height, width, kernel_size, stride, geometry), height, width,
-                                       rule)
+    in_rows, in_cols = _cells_of_boxes(b, *_centres(height, width, kernel_size, stride, geometry), height, width, rule)
     return ~(in_rows.any(axis=1) & in_cols.any(axis=1))
 
 
@@ -203,8 +228,9 @@ def _interpolation_matrix(n_pixels, centres, dtype, device) -> torch.Tensor:
     return torch.from_numpy(matrix).to(dtype=dtype, device=device)
 
 
-def attention_to_input(attention: torch.Tensor, input_size=(130, 173), kernel_size: int = 30, stride: int = 5,
-                       geometry: str = "receptive") -> torch.Tensor:
+def attention_to_input(
+    attention: torch.Tensor, input_size=(130, 173), kernel_size: int = 30, stride: int = 5, geometry: str = "receptive"
+) -> torch.Tensor:
     """Interpolate ``[..., D_x, D_y]`` maps back to the input, ``[..., H, W]``, with the label maps' geometry.
 
     ``"receptive"``: piecewise-linear between the cell centres ``d i + l/2`` (evaluated at the pixel
@@ -220,14 +246,17 @@ def attention_to_input(attention: torch.Tensor, input_size=(130, 173), kernel_si
         got = attention.dtype if isinstance(attention, torch.Tensor) else type(attention).__name__
         raise ValueError(f"{where}: expected a floating-point torch.Tensor [..., D_x, D_y], got {got}")
     if attention.ndim < 2 or tuple(attention.shape[-2:]) != grid:
-        raise ValueError(f"{where}: expected attention of shape [..., D_x, D_y] = [..., {grid[0]}, {grid[1]}] for "
-                         f"input_size {(height, width)}, kernel_size {kernel_size}, stride {stride}, got "
-                         f"{list(attention.shape)}")
+        raise ValueError(
+            f"{where}: expected attention of shape [..., D_x, D_y] = [..., {grid[0]}, {grid[1]}] for "
+            f"input_size {(height, width)}, kernel_size {kernel_size}, stride {stride}, got "
+            f"{list(attention.shape)}"
+        )
     if geometry == "proportional":
         lead = attention.shape[:-2]
         flat = attention.reshape(math.prod(lead), 1, *grid)
         return F.interpolate(flat, size=(height, width), mode="bilinear", align_corners=False).reshape(
-            *lead, height, width)
+            *lead, height, width
+        )
     rows, cols = _centres(height, width, kernel_size, stride, geometry)
     a_rows = _interpolation_matrix(height, rows, attention.dtype, attention.device)
     a_cols = _interpolation_matrix(width, cols, attention.dtype, attention.device)

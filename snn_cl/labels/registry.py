@@ -17,6 +17,7 @@ name                      oracle
 ``ground-truth``          :class:`GroundTruthOracle` (synthetic sequences' exact boxes)
 ========================  =====================================================================
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -37,8 +38,13 @@ def _yolov3_tiny(**params):
     for given in ("cfg", "weights", "onnx", "names"):
         if given in params:
             raise ValueError(f"make_oracle('yolov3-tiny') uses the asset files; {given}= is for make_oracle('yolo')")
-    return YOLOOracle(asset_path("yolov3-tiny.cfg"), asset_path("yolov3-tiny.weights"),
-                      names=asset_path("coco.names"), name="yolov3-tiny", **params)
+    return YOLOOracle(
+        asset_path("yolov3-tiny.cfg"),
+        asset_path("yolov3-tiny.weights"),
+        names=asset_path("coco.names"),
+        name="yolov3-tiny",
+        **params,
+    )
 
 
 def _yolo(**params):
@@ -101,8 +107,9 @@ def _tile_params(tile) -> dict | None:
         return params
     if isinstance(tile, (list, tuple)) and len(tile) == 2:
         return {"grid": tuple(tile)}
-    raise ValueError(f"make_oracle: tile must be None, True, (columns, rows) or a dict of TiledOracle "
-                     f"arguments, got {tile!r}")
+    raise ValueError(
+        f"make_oracle: tile must be None, True, (columns, rows) or a dict of TiledOracle arguments, got {tile!r}"
+    )
 
 
 def make_oracle(name: str, *, tile=None, **params) -> PersonOracle:

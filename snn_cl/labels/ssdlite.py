@@ -30,6 +30,7 @@ resized to the input (``cv2.dnn.blobFromImage``, plain resize, values 0..255).  
 ``[1, 1, N, 7]`` rows ``(image, label, score, x1, y1, x2, y2)`` with the box normalised to the input,
 so ``x_frame = x * frame_width`` exactly.  Label 1 is the person.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -87,13 +88,16 @@ def ssdlite_pipeline_config(input_size: int = 300) -> str:
 def ssd_text_graph(graph, config_text: str) -> Path:
     """The OpenCV text graph of the TF SSD ``graph`` for ``config_text``, generated once into the cache."""
     from snn_cl._atomic import atomic_path
-    from snn_cl.assets import asset_path, cache_dir as user_cache, file_sha256
+    from snn_cl.assets import asset_path, file_sha256
+    from snn_cl.assets import cache_dir as user_cache
 
     graph = Path(graph)
     script = asset_path("tf_text_graph_ssd.py")
     common = asset_path("tf_text_graph_common.py")
     graph_sha = file_sha256(graph)
-    key = hashlib.sha256("\n".join([graph_sha, file_sha256(script), file_sha256(common), config_text]).encode()).hexdigest()
+    key = hashlib.sha256(
+        "\n".join([graph_sha, file_sha256(script), file_sha256(common), config_text]).encode()
+    ).hexdigest()
     folder = user_cache() / "ssd-text-graphs"
     target = folder / f"{graph_sha[:16]}-{key[:16]}.pbtxt"
     if target.is_file():
@@ -104,13 +108,22 @@ def ssd_text_graph(graph, config_text: str) -> Path:
         config.write_text(config_text)
         with atomic_path(target, ".pbtxt") as out:
             # the script imports tf_text_graph_common from beside itself; both may sit apart (env / cache)
-            env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(common.parent), os.environ.get("PYTHONPATH", "")]),
-                   "PYTHONDONTWRITEBYTECODE": "1"}
-            run = subprocess.run([sys.executable, str(script), "--input", str(graph), "--config", str(config),
-                                  "--output", str(out)], env=env, capture_output=True, text=True)
+            env = {
+                **os.environ,
+                "PYTHONPATH": os.pathsep.join([str(common.parent), os.environ.get("PYTHONPATH", "")]),
+                "PYTHONDONTWRITEBYTECODE": "1",
+            }
+            run = subprocess.run(
+                [sys.executable, str(script), "--input", str(graph), "--config", str(config), "--output", str(out)],
+                env=env,
+                capture_output=True,
+                text=True,
+            )
             if run.returncode != 0 or not out.is_file() or out.stat().st_size == 0:
-                raise RuntimeError(f"ssd_text_graph: {script} could not write the text graph of {graph} "
-                                   f"(exit status {run.returncode}); it said:\n{(run.stdout + run.stderr)[-2000:]}")
+                raise RuntimeError(
+                    f"ssd_text_graph: {script} could not write the text graph of {graph} "
+                    f"(exit status {run.returncode}); it said:\n{(run.stdout + run.stderr)[-2000:]}"
+                )
     return target
 
 
@@ -133,8 +146,17 @@ class SSDLiteOracle(PersonOracle):
 
     name = "ssdlite"
 
-    def __init__(self, graph=None, text_graph=None, *, pipeline_config: str | None = None, input_size: int = 300,
-                 score_threshold: float = 0.5, person_label: int = 1, nms_threshold: float | None = None):
+    def __init__(
+        self,
+        graph=None,
+        text_graph=None,
+        *,
+        pipeline_config: str | None = None,
+        input_size: int = 300,
+        score_threshold: float = 0.5,
+        person_label: int = 1,
+        nms_threshold: float | None = None,
+    ):
         from snn_cl.assets import asset_path
 
         if isinstance(input_size, bool) or not isinstance(input_size, (int, np.integer)) or input_size < 32:
@@ -143,7 +165,9 @@ class SSDLiteOracle(PersonOracle):
             raise ValueError(f"SSDLiteOracle: score_threshold must be in [0, 1], got {score_threshold!r}")
         if nms_threshold is not None and not 0.0 <= float(nms_threshold) <= 1.0:
             raise ValueError(f"SSDLiteOracle: nms_threshold must be None or in [0, 1], got {nms_threshold!r}")
-        self.graph_path = Path(graph) if graph is not None else asset_path("ssdlite_pedestrian_frozen_inference_graph.pb")
+        self.graph_path = (
+            Path(graph) if graph is not None else asset_path("ssdlite_pedestrian_frozen_inference_graph.pb")
+        )
         if not self.graph_path.is_file():
             raise FileNotFoundError(f"SSDLiteOracle: frozen graph {self.graph_path} not found")
         self.input_size = int(input_size)
@@ -151,7 +175,9 @@ class SSDLiteOracle(PersonOracle):
         self.person_label = int(person_label)
         self.nms_threshold = None if nms_threshold is None else float(nms_threshold)
         if text_graph is None:
-            self.pipeline_config = pipeline_config if pipeline_config is not None else ssdlite_pipeline_config(input_size)
+            self.pipeline_config = (
+                pipeline_config if pipeline_config is not None else ssdlite_pipeline_config(input_size)
+            )
             self.text_graph_path = ssd_text_graph(self.graph_path, self.pipeline_config)
         else:
             self.pipeline_config = None
@@ -161,8 +187,10 @@ class SSDLiteOracle(PersonOracle):
         try:
             self.net = cv2.dnn.readNetFromTensorflow(str(self.graph_path), str(self.text_graph_path))
         except cv2.error as exc:
-            raise ValueError(f"SSDLiteOracle: OpenCV cannot read the TF graph {self.graph_path} with the text graph "
-                             f"{self.text_graph_path}: {str(exc).strip()}") from None
+            raise ValueError(
+                f"SSDLiteOracle: OpenCV cannot read the TF graph {self.graph_path} with the text graph "
+                f"{self.text_graph_path}: {str(exc).strip()}"
+            ) from None
 
     def _detect(self, rgb: np.ndarray) -> np.ndarray:
         h, w = rgb.shape[:2]

@@ -27,6 +27,7 @@ Merging, in frame pixels, of the boxes of all tiles and (``full_frame=True``) of
 2. **NMS** (``torchvision.ops.nms``, IoU > ``nms_threshold`` suppressed): a person seen whole in
    two overlapping tiles (or in a tile and the full frame) becomes one box, the higher-scored one.
 """
+
 from __future__ import annotations
 
 import cv2
@@ -79,16 +80,25 @@ class TiledOracle(PersonOracle):
         edge_margin: a tile box within this many frame pixels of an inner tile side is cut (default 4).
     """
 
-    def __init__(self, inner: PersonOracle, grid=(3, 3), overlap: float = 0.25, upscale: float = 1.0,
-                 full_frame: bool = True, nms_threshold: float = 0.45, merge_threshold: float = 0.5,
-                 edge_margin: float = 4.0):
+    def __init__(
+        self,
+        inner: PersonOracle,
+        grid=(3, 3),
+        overlap: float = 0.25,
+        upscale: float = 1.0,
+        full_frame: bool = True,
+        nms_threshold: float = 0.45,
+        merge_threshold: float = 0.5,
+        edge_margin: float = 4.0,
+    ):
         if not isinstance(inner, PersonOracle):
             raise TypeError(f"TiledOracle: inner must be a PersonOracle, got {type(inner).__name__}")
         if getattr(inner, "needs_sequence", False):
             raise ValueError(f"TiledOracle: {type(inner).__name__} reads a sequence, not frames; it cannot be tiled")
         grid = tuple(grid)
-        if len(grid) != 2 or not all(isinstance(g, (int, np.integer)) and not isinstance(g, bool) and g >= 1
-                                     for g in grid):
+        if len(grid) != 2 or not all(
+            isinstance(g, (int, np.integer)) and not isinstance(g, bool) and g >= 1 for g in grid
+        ):
             raise ValueError(f"TiledOracle: grid must be (columns, rows) of ints >= 1, got {grid!r}")
         if not 0.0 <= float(overlap) < 1.0:
             raise ValueError(f"TiledOracle: overlap must be in [0, 1), got {overlap!r}")
@@ -123,8 +133,12 @@ class TiledOracle(PersonOracle):
         boxes[:, [0, 2]] = boxes[:, [0, 2]] * fx + x0
         boxes[:, [1, 3]] = boxes[:, [1, 3]] * fy + y0
         m = self.edge_margin
-        cut = (((x0 > 0) & (boxes[:, 0] <= x0 + m)) | ((x1 < w) & (boxes[:, 2] >= x1 - m))
-               | ((y0 > 0) & (boxes[:, 1] <= y0 + m)) | ((y1 < h) & (boxes[:, 3] >= y1 - m)))
+        cut = (
+            ((x0 > 0) & (boxes[:, 0] <= x0 + m))
+            | ((x1 < w) & (boxes[:, 2] >= x1 - m))
+            | ((y0 > 0) & (boxes[:, 1] <= y0 + m))
+            | ((y1 < h) & (boxes[:, 3] >= y1 - m))
+        )
         return boxes, cut
 
     def _detect(self, rgb: np.ndarray) -> np.ndarray:

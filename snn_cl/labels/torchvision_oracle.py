@@ -11,6 +11,7 @@ Only COCO *person* is kept: label 1 in torchvision's 91-entry COCO category list
 background).  The models apply their own per-class NMS; ``nms_threshold`` adds
 ``torchvision.ops.nms`` over the kept person boxes (off by default).
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -51,17 +52,27 @@ class TorchvisionOracle(PersonOracle):
 
     name = "torchvision"
 
-    def __init__(self, model: str, weights, *, num_classes: int = 91, person_label: int = COCO_PERSON_LABEL,
-                 score_threshold: float = 0.5, nms_threshold: float | None = None,
-                 model_kwargs: dict | None = None, device: str = "cpu"):
+    def __init__(
+        self,
+        model: str,
+        weights,
+        *,
+        num_classes: int = 91,
+        person_label: int = COCO_PERSON_LABEL,
+        score_threshold: float = 0.5,
+        nms_threshold: float | None = None,
+        model_kwargs: dict | None = None,
+        device: str = "cpu",
+    ):
         import torchvision
 
         known = detection_models()
         if model not in known:
             raise ValueError(f"TorchvisionOracle: unknown detection model {model!r}; expected one of {known}")
         if not 0 <= person_label < num_classes:
-            raise ValueError(f"TorchvisionOracle: person_label must be in [0, num_classes={num_classes}), "
-                             f"got {person_label}")
+            raise ValueError(
+                f"TorchvisionOracle: person_label must be in [0, num_classes={num_classes}), got {person_label}"
+            )
         if not 0.0 <= float(score_threshold) <= 1.0:
             raise ValueError(f"TorchvisionOracle: score_threshold must be in [0, 1], got {score_threshold!r}")
         if nms_threshold is not None and not 0.0 <= float(nms_threshold) <= 1.0:
@@ -88,8 +99,10 @@ class TorchvisionOracle(PersonOracle):
         except Exception as exc:  # torch raises several types for a file that is not a checkpoint
             raise ValueError(f"TorchvisionOracle: cannot read {path} as a torch state dict: {exc}") from None
         if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-            raise ValueError(f"TorchvisionOracle: {path} must hold a state_dict (name -> tensor), as written by "
-                             f"torch.save(model.state_dict(), path); got {type(state).__name__}")
+            raise ValueError(
+                f"TorchvisionOracle: {path} must hold a state_dict (name -> tensor), as written by "
+                f"torch.save(model.state_dict(), path); got {type(state).__name__}"
+            )
         expected = net.state_dict()
         missing = sorted(set(expected) - set(state))
         unexpected = sorted(set(state) - set(expected))
@@ -99,7 +112,8 @@ class TorchvisionOracle(PersonOracle):
                 f"TorchvisionOracle: {path} is not a state dict of {self.model_name}(num_classes={self.num_classes}"
                 f"{''.join(f', {k}={v!r}' for k, v in self.model_kwargs.items())}): "
                 f"{len(missing)} missing keys {missing[:3]}, {len(unexpected)} unexpected keys {unexpected[:3]}, "
-                f"{len(wrong)} shape mismatches {wrong[:3]}")
+                f"{len(wrong)} shape mismatches {wrong[:3]}"
+            )
         return state
 
     def _detect(self, rgb: np.ndarray) -> np.ndarray:

@@ -33,6 +33,7 @@ missing values stay uninitialised), so the file size is checked against what the
 header of 16 or 20 bytes (major, minor, revision int32 and ``seen``, int64 from version 0.2 on,
 else int32) followed by one float32 per value of every convolutional / batch-norm / connected blob.
 """
+
 from __future__ import annotations
 
 import re
@@ -76,15 +77,20 @@ def _read_cfg(path: Path) -> str:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
-        raise ValueError(f"YOLOOracle: {path} is not a Darknet cfg (not UTF-8 text; did you swap cfg and "
-                         "weights?)") from None
+        raise ValueError(
+            f"YOLOOracle: {path} is not a Darknet cfg (not UTF-8 text; did you swap cfg and weights?)"
+        ) from None
     sections = [m.group(1).strip() for m in map(_SECTION.match, text.splitlines()) if m]
     if not sections or sections[0] not in ("net", "network"):
-        raise ValueError(f"YOLOOracle: {path} is not a Darknet cfg: expected a first section [net], "
-                         f"found {'[' + sections[0] + ']' if sections else 'no [section] at all'}")
+        raise ValueError(
+            f"YOLOOracle: {path} is not a Darknet cfg: expected a first section [net], "
+            f"found {'[' + sections[0] + ']' if sections else 'no [section] at all'}"
+        )
     if "yolo" not in sections:
-        raise ValueError(f"YOLOOracle: {path} has no [yolo] layer (sections: {sorted(set(sections))}); "
-                         "expected a YOLOv3-style Darknet cfg")
+        raise ValueError(
+            f"YOLOOracle: {path} has no [yolo] layer (sections: {sorted(set(sections))}); "
+            "expected a YOLOv3-style Darknet cfg"
+        )
     return text
 
 
@@ -100,8 +106,9 @@ def _yolo_classes(text: str, path: Path) -> int:
             if sep and key.strip() == "classes":
                 counts.add(int(value.split("#")[0]))
     if len(counts) != 1:
-        raise ValueError(f"YOLOOracle: the [yolo] layers of {path} must all give one 'classes' value, got "
-                         f"{sorted(counts) or 'none'}")
+        raise ValueError(
+            f"YOLOOracle: the [yolo] layers of {path} must all give one 'classes' value, got {sorted(counts) or 'none'}"
+        )
     return counts.pop()
 
 
@@ -141,10 +148,13 @@ def _weights_header_bytes(path: Path) -> int:
 
 def _input_size(value) -> tuple[int, int]:
     size = (value, value) if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else tuple(value)
-    if len(size) != 2 or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s > 0
-                                 and s % _STRIDE == 0 for s in size):
-        raise ValueError(f"YOLOOracle: input_size must be a positive multiple of {_STRIDE} or a (width, height) "
-                         f"pair of them, got {value!r}")
+    if len(size) != 2 or not all(
+        isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s > 0 and s % _STRIDE == 0 for s in size
+    ):
+        raise ValueError(
+            f"YOLOOracle: input_size must be a positive multiple of {_STRIDE} or a (width, height) "
+            f"pair of them, got {value!r}"
+        )
     return int(size[0]), int(size[1])
 
 
@@ -177,14 +187,27 @@ class YOLOOracle(PersonOracle):
 
     name = "yolo"
 
-    def __init__(self, cfg=None, weights=None, *, onnx=None, names=None, input_size=608,
-                 conf_threshold: float = 0.25, nms_threshold: float = 0.45, resize: str = "stretch",
-                 clip: bool = True, name: str | None = None):
+    def __init__(
+        self,
+        cfg=None,
+        weights=None,
+        *,
+        onnx=None,
+        names=None,
+        input_size=608,
+        conf_threshold: float = 0.25,
+        nms_threshold: float = 0.45,
+        resize: str = "stretch",
+        clip: bool = True,
+        name: str | None = None,
+    ):
         if onnx is not None and (cfg is not None or weights is not None):
             raise ValueError("YOLOOracle: give either cfg and weights (Darknet) or onnx, not both")
         if onnx is None and (cfg is None or weights is None):
-            raise ValueError("YOLOOracle: give a Darknet cfg and weights pair, or onnx=PATH "
-                             "(make_oracle('yolov3-tiny') uses the default YOLOv3-tiny files)")
+            raise ValueError(
+                "YOLOOracle: give a Darknet cfg and weights pair, or onnx=PATH "
+                "(make_oracle('yolov3-tiny') uses the default YOLOv3-tiny files)"
+            )
         if resize not in RESIZE_MODES:
             raise ValueError(f"YOLOOracle: resize must be one of {RESIZE_MODES}, got {resize!r}")
         self.input_size = _input_size(input_size)
@@ -200,8 +223,9 @@ class YOLOOracle(PersonOracle):
         elif "person" in self.class_names:
             self.person_class = self.class_names.index("person")
         else:
-            raise ValueError(f"YOLOOracle: class-names file {names} has no line 'person' "
-                             f"(first names: {self.class_names[:5]})")
+            raise ValueError(
+                f"YOLOOracle: class-names file {names} has no line 'person' (first names: {self.class_names[:5]})"
+            )
         if onnx is not None:
             self.format = "onnx"
             self.weights_path = Path(onnx)
@@ -223,17 +247,23 @@ class YOLOOracle(PersonOracle):
             raise FileNotFoundError(f"YOLOOracle: Darknet weights {self.weights_path} not found")
         header = _weights_header_bytes(self.weights_path)
         try:
-            net = cv2.dnn.readNetFromDarknet(np.frombuffer(_opencv_cfg(text).encode("utf-8"), np.uint8),
-                                             np.fromfile(self.weights_path, dtype=np.uint8))
+            net = cv2.dnn.readNetFromDarknet(
+                np.frombuffer(_opencv_cfg(text).encode("utf-8"), np.uint8),
+                np.fromfile(self.weights_path, dtype=np.uint8),
+            )
         except cv2.error as exc:
-            raise ValueError(f"YOLOOracle: OpenCV cannot read the Darknet pair {self.cfg_path} / "
-                             f"{self.weights_path}: {str(exc).strip()}") from None
+            raise ValueError(
+                f"YOLOOracle: OpenCV cannot read the Darknet pair {self.cfg_path} / "
+                f"{self.weights_path}: {str(exc).strip()}"
+            ) from None
         expected = header + 4 * _darknet_values(net)
         actual = self.weights_path.stat().st_size
         if actual != expected:
-            raise ValueError(f"YOLOOracle: weights file {self.weights_path} has {actual} bytes, but the cfg "
-                             f"{self.cfg_path} needs {expected} ({header}-byte header + 4 bytes per value); "
-                             "the files do not belong together or the weights are truncated")
+            raise ValueError(
+                f"YOLOOracle: weights file {self.weights_path} has {actual} bytes, but the cfg "
+                f"{self.cfg_path} needs {expected} ({header}-byte header + 4 bytes per value); "
+                "the files do not belong together or the weights are truncated"
+            )
         return net
 
     @staticmethod
@@ -247,11 +277,13 @@ class YOLOOracle(PersonOracle):
 
     def _check_class_count(self, n_classes):
         if n_classes is not None and self.class_names is not None and n_classes != len(self.class_names):
-            raise ValueError(f"YOLOOracle: the network has {n_classes} classes but the names file lists "
-                             f"{len(self.class_names)}")
+            raise ValueError(
+                f"YOLOOracle: the network has {n_classes} classes but the names file lists {len(self.class_names)}"
+            )
         if n_classes is not None and self.person_class >= n_classes:
-            raise ValueError(f"YOLOOracle: person class {self.person_class} does not exist in a {n_classes}-class "
-                             "network")
+            raise ValueError(
+                f"YOLOOracle: person class {self.person_class} does not exist in a {n_classes}-class network"
+            )
 
     # ------------------------------------------------------------------ inference
     def _blob(self, rgb: np.ndarray):
@@ -266,7 +298,7 @@ class YOLOOracle(PersonOracle):
         pad_x, pad_y = (in_w - nw) // 2, (in_h - nh) // 2
         canvas = np.full((in_h, in_w, 3), _LETTERBOX_FILL, dtype=np.float32)
         resized = cv2.resize(rgb, (nw, nh), interpolation=cv2.INTER_LINEAR)
-        canvas[pad_y:pad_y + nh, pad_x:pad_x + nw] = resized * np.float32(1 / 255)
+        canvas[pad_y : pad_y + nh, pad_x : pad_x + nw] = resized * np.float32(1 / 255)
         return cv2.dnn.blobFromImage(canvas), pad_x, pad_y, nw / w, nh / h
 
     def _person_candidates(self, outputs) -> tuple[np.ndarray, np.ndarray]:
@@ -296,8 +328,9 @@ class YOLOOracle(PersonOracle):
         x1 = (boxes[:, 0] - boxes[:, 2] / 2 - pad_x) / sx
         y1 = (boxes[:, 1] - boxes[:, 3] / 2 - pad_y) / sy
         w, h = boxes[:, 2] / sx, boxes[:, 3] / sy
-        kept = cv2.dnn.NMSBoxes(np.stack([x1, y1, w, h], axis=1).tolist(), scores.tolist(),
-                                0.0, self.nms_threshold)  # scores are filtered already
+        kept = cv2.dnn.NMSBoxes(
+            np.stack([x1, y1, w, h], axis=1).tolist(), scores.tolist(), 0.0, self.nms_threshold
+        )  # scores are filtered already
         kept = np.asarray(kept, dtype=np.int64).reshape(-1)
         out = np.stack([x1, y1, x1 + w, y1 + h, scores], axis=1)[kept]
         if self.clip:

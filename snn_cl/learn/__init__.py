@@ -5,6 +5,7 @@ It composes ``snn_cl.nn`` (the network), ``snn_cl.labels.maps`` (label maps) and
 (layering in :mod:`snn_cl`).  Public names are imported lazily so that ``import snn_cl.learn``
 stays cheap.
 """
+
 from __future__ import annotations
 
 from snn_cl._lazy import lazy_getattr

@@ -22,6 +22,7 @@ One call of :meth:`ContinualDetector.step` is one simulation step of dt (5 ms). 
 Learning is on in ``train()`` mode and off in ``eval()`` mode (or with ``learning=False``): no
 plasticity, no Adam, scaler statistics frozen unless ``scaler_adapts_in_eval``.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -45,20 +46,46 @@ _FLAG = Options((True, False))
 
 #: one constraint per LearnerConfig field (the app checks its config keys against the same objects)
 LEARNER_CONSTRAINTS = {
-    "lambda_u": _RATE, "lambda_s": _RATE,
-    "unsupervised": Options(("negative", "positive", "none")), "stdp_mode": Options(("trace", "rate")),
-    "gamma": _NON_NEGATIVE, "theta_th": _NON_NEGATIVE, "lr": _POSITIVE,
-    "readout_kernel": _COUNT, "window_steps": _COUNT,
-    "td_loss": Options(("sum", "mean")), "v_gain": _NON_NEGATIVE, "readout_every": Options(("step", "label")),
-    "scaler_momentum": NoneOr(Interval(float, 0.0, 1.0, closed="neither")), "scaler_adapts_in_eval": _FLAG,
-    "norm_eps": _POSITIVE, "label_geometry": Options(("receptive", "proportional")),
-    "label_rule": Options(("centre", "every_box")), "weight_decay": _NON_NEGATIVE,
-    "decay_mode": Options(("step", "bounded", "none")), "freeze_phi": _FLAG, "fused": _FLAG,
-    "sparse_kernels": _FLAG, "seed": Interval(int, 0, None),
-    "height": _COUNT, "width": _COUNT, "in_channels": _COUNT, "kernel_size": _COUNT, "stride": _COUNT,
-    "n_kernels": _COUNT, "eta1": _POSITIVE, "eta2": _POSITIVE, "v_th": _POSITIVE, "tau_mem": _POSITIVE,
-    "tau_syn": _POSITIVE, "a_plus": _NON_NEGATIVE, "a_minus": _NON_NEGATIVE, "tau_plus": _POSITIVE,
-    "tau_minus": _POSITIVE, "init_std": _POSITIVE, "dt": _POSITIVE,
+    "lambda_u": _RATE,
+    "lambda_s": _RATE,
+    "unsupervised": Options(("negative", "positive", "none")),
+    "stdp_mode": Options(("trace", "rate")),
+    "gamma": _NON_NEGATIVE,
+    "theta_th": _NON_NEGATIVE,
+    "lr": _POSITIVE,
+    "readout_kernel": _COUNT,
+    "window_steps": _COUNT,
+    "td_loss": Options(("sum", "mean")),
+    "v_gain": _NON_NEGATIVE,
+    "readout_every": Options(("step", "label")),
+    "scaler_momentum": NoneOr(Interval(float, 0.0, 1.0, closed="neither")),
+    "scaler_adapts_in_eval": _FLAG,
+    "norm_eps": _POSITIVE,
+    "label_geometry": Options(("receptive", "proportional")),
+    "label_rule": Options(("centre", "every_box")),
+    "weight_decay": _NON_NEGATIVE,
+    "decay_mode": Options(("step", "bounded", "none")),
+    "freeze_phi": _FLAG,
+    "fused": _FLAG,
+    "sparse_kernels": _FLAG,
+    "seed": Interval(int, 0, None),
+    "height": _COUNT,
+    "width": _COUNT,
+    "in_channels": _COUNT,
+    "kernel_size": _COUNT,
+    "stride": _COUNT,
+    "n_kernels": _COUNT,
+    "eta1": _POSITIVE,
+    "eta2": _POSITIVE,
+    "v_th": _POSITIVE,
+    "tau_mem": _POSITIVE,
+    "tau_syn": _POSITIVE,
+    "a_plus": _NON_NEGATIVE,
+    "a_minus": _NON_NEGATIVE,
+    "tau_plus": _POSITIVE,
+    "tau_minus": _POSITIVE,
+    "init_std": _POSITIVE,
+    "dt": _POSITIVE,
 }
 
 
@@ -155,8 +182,10 @@ class LearnerConfig:
     def __post_init__(self):
         validate(self, LEARNER_CONSTRAINTS)
         if self.kernel_size > min(self.height, self.width):
-            raise ValueError(f"LearnerConfig.kernel_size: expected at most the input's smaller side "
-                             f"({self.height}x{self.width}), got {self.kernel_size}")
+            raise ValueError(
+                f"LearnerConfig.kernel_size: expected at most the input's smaller side "
+                f"({self.height}x{self.width}), got {self.kernel_size}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -185,15 +214,28 @@ class ContinualDetector(nn.Module):
         self.has_learning_state = bool(learning_state)
         generator = torch.Generator().manual_seed(int(cfg.seed))
         lif = LIFParameters(tau_mem=cfg.tau_mem, v_th=cfg.v_th, dt=cfg.dt)
-        self.snn = ConvDLBP(cfg.height, cfg.width, cfg.in_channels, cfg.kernel_size, cfg.stride, cfg.n_kernels,
-                            eta1=cfg.eta1, lif=lif, psc=PSCParameters(tau_syn=cfg.tau_syn, dt=cfg.dt),
-                            init_std=cfg.init_std, error_layer=self.has_learning_state, generator=generator,
-                            fused=cfg.fused, sparse_kernels=cfg.sparse_kernels)
+        self.snn = ConvDLBP(
+            cfg.height,
+            cfg.width,
+            cfg.in_channels,
+            cfg.kernel_size,
+            cfg.stride,
+            cfg.n_kernels,
+            eta1=cfg.eta1,
+            lif=lif,
+            psc=PSCParameters(tau_syn=cfg.tau_syn, dt=cfg.dt),
+            init_std=cfg.init_std,
+            error_layer=self.has_learning_state,
+            generator=generator,
+            fused=cfg.fused,
+            sparse_kernels=cfg.sparse_kernels,
+        )
         grid = self.snn.grid
         self.window = RateWindow(cfg.n_kernels, grid, n_steps=cfg.window_steps)
         self.scaler = OnlineStandardScaler(cfg.n_kernels, momentum=cfg.scaler_momentum)
-        self.readout = AttentionReadout(cfg.n_kernels, cfg.readout_kernel, generator=generator,
-                                        direct=cfg.sparse_kernels)
+        self.readout = AttentionReadout(
+            cfg.n_kernels, cfg.readout_kernel, generator=generator, direct=cfg.sparse_kernels
+        )
         self.register_buffer("held_label", torch.zeros(grid), persistent=True)
         self.register_buffer("has_label", torch.zeros((), dtype=torch.bool))
         self.register_buffer("new_label", torch.zeros((), dtype=torch.bool))
@@ -210,18 +252,35 @@ class ContinualDetector(nn.Module):
     # ------------------------------------------------------------------ construction
     def _build_learning(self):
         cfg = self.config
-        stdp = STDPParameters(a_plus=cfg.a_plus, a_minus=cfg.a_minus, tau_plus=cfg.tau_plus,
-                              tau_minus=cfg.tau_minus, eta=cfg.eta2, weight_decay=cfg.weight_decay, dt=cfg.dt)
+        stdp = STDPParameters(
+            a_plus=cfg.a_plus,
+            a_minus=cfg.a_minus,
+            tau_plus=cfg.tau_plus,
+            tau_minus=cfg.tau_minus,
+            eta=cfg.eta2,
+            weight_decay=cfg.weight_decay,
+            dt=cfg.dt,
+        )
         decay = cfg.weight_decay if cfg.decay_mode == "step" else 0.0
         if cfg.unsupervised != "none" and not cfg.freeze_phi:
-            self.stdp_rule = self.snn.add_phi_stdp(cfg.stdp_mode, negative=cfg.unsupervised == "negative",
-                                                   strength=cfg.lambda_u, params=stdp, weight_decay=decay)
+            self.stdp_rule = self.snn.add_phi_stdp(
+                cfg.stdp_mode,
+                negative=cfg.unsupervised == "negative",
+                strength=cfg.lambda_u,
+                params=stdp,
+                weight_decay=decay,
+            )
         td_decay = decay if (self.stdp_rule is None and not cfg.freeze_phi) else 0.0
         # the TD synapse applies the lambda_2 decay itself only when no unsupervised rule does
-        self.td = TDFeedbackSynapse(self.snn, strength=cfg.lambda_s,
-                                    lif=LIFParameters(tau_mem=cfg.tau_mem, v_th=cfg.v_th, dt=cfg.dt),
-                                    v_gain=cfg.v_gain, params=stdp, weight_decay=td_decay,
-                                    enabled=not cfg.freeze_phi)
+        self.td = TDFeedbackSynapse(
+            self.snn,
+            strength=cfg.lambda_s,
+            lif=LIFParameters(tau_mem=cfg.tau_mem, v_th=cfg.v_th, dt=cfg.dt),
+            v_gain=cfg.v_gain,
+            params=stdp,
+            weight_decay=td_decay,
+            enabled=not cfg.freeze_phi,
+        )
         self.register_buffer("held_v", torch.zeros(1, self.snn.n_patches, cfg.n_kernels))
         # atom norms at initialisation: the floor of the bounded decay
         self.register_buffer("phi_init_norms", self.snn.phi.detach().norm(dim=0).clone())
@@ -265,14 +324,21 @@ class ContinualDetector(nn.Module):
         from snn_cl.labels.maps import label_map
 
         cfg = self.config
-        return label_map(boxes, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride, geometry=cfg.label_geometry,
-                         rule=cfg.label_rule)
+        return label_map(
+            boxes,
+            (cfg.height, cfg.width),
+            cfg.kernel_size,
+            cfg.stride,
+            geometry=cfg.label_geometry,
+            rule=cfg.label_rule,
+        )
 
     def attention_to_input(self, attention: torch.Tensor) -> torch.Tensor:
         """Attention ``[..., D_x, D_y]`` interpolated back to ``[..., H, W]`` with the labels' geometry."""
         cfg = self.config
-        return attention_to_input(attention, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride,
-                                  geometry=cfg.label_geometry)
+        return attention_to_input(
+            attention, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride, geometry=cfg.label_geometry
+        )
 
     # ------------------------------------------------------------------ one step
     def _readout_input(self, rates: torch.Tensor) -> torch.Tensor:
@@ -295,19 +361,20 @@ class ContinualDetector(nn.Module):
         if label is not None:
             label = torch.as_tensor(label, dtype=torch.float32)
             if tuple(label.shape) != tuple(self.grid):
-                raise ValueError(f"ContinualDetector.step: expected a label map of shape {tuple(self.grid)}, "
-                                 f"got {tuple(label.shape)}")
+                raise ValueError(
+                    f"ContinualDetector.step: expected a label map of shape {tuple(self.grid)}, "
+                    f"got {tuple(label.shape)}"
+                )
             self.held_label.copy_(label)
             self.has_label.fill_(True)
             self.new_label.fill_(True)
-        coding = self.snn(spikes)                     # STDP hook (unsupervised term) runs inside
+        coding = self.snn(spikes)  # STDP hook (unsupervised term) runs inside
         if self.learning and cfg.decay_mode == "bounded" and not cfg.freeze_phi:
             self._bounded_decay()
-        rates = self.window(coding)                   # T, signed mean over N_s steps
+        rates = self.window(coding)  # T, signed mean over N_s steps
         self.last_rates = rates
         stats = {}
-        supervise = self.learning and bool(self.has_label) and (
-            cfg.readout_every == "step" or bool(self.new_label))
+        supervise = self.learning and bool(self.has_label) and (cfg.readout_every == "step" or bool(self.new_label))
         if supervise:
             attention, stats = self._supervised_step(rates)
         else:
@@ -357,7 +424,7 @@ class ContinualDetector(nn.Module):
         loss_mean.backward()
         v_grad = leaf.grad
         if cfg.td_loss == "sum":
-            v_grad = v_grad * weights.sum()   # d(sum_i w_i L_i)/dT: the weights do not depend on T
+            v_grad = v_grad * weights.sum()  # d(sum_i w_i L_i)/dT: the weights do not depend on T
         if has_person:
             self.optimizer.step()
         pruned = float(loss_mean.detach()) < cfg.theta_th
@@ -366,17 +433,23 @@ class ContinualDetector(nn.Module):
             self.held_v.copy_(v_grad.detach().permute(0, 2, 3, 1).reshape_as(self.held_v))
             self.td.enabled = not (pruned or cfg.freeze_phi)
         attention = torch.sigmoid(logits.detach())[0, 0]
-        return attention, {"loss": float(loss_mean.detach()), "pruned": pruned, "psi_frozen": not has_person,
-                           "v_abs_max": float(v_grad.abs().max())}
+        return attention, {
+            "loss": float(loss_mean.detach()),
+            "pruned": pruned,
+            "psi_frozen": not has_person,
+            "v_abs_max": float(v_grad.abs().max()),
+        }
 
     # ------------------------------------------------------------------ state
     def checkpoint_state(self) -> dict:
         """Everything needed to resume bit for bit: module state, Adam, flags, RNG."""
-        return {"module": self.state_dict(),
-                "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
-                "td_enabled": None if self.td is None else self.td.enabled,
-                "learning": self.learning,
-                "config": self.config.to_dict()}
+        return {
+            "module": self.state_dict(),
+            "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+            "td_enabled": None if self.td is None else self.td.enabled,
+            "learning": self.learning,
+            "config": self.config.to_dict(),
+        }
 
     def load_checkpoint_state(self, state: dict) -> None:
         self.load_state_dict(state["module"])

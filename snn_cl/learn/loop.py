@@ -15,6 +15,7 @@ same N_s-step window, normalised by its maximum: no learning), and the boxes to 
 Both loops call the thread policy (:func:`snn_cl.runtime.adapt_threads`) once per step;
 :meth:`ContinualDetector.step` itself leaves the process's threads alone.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,8 +33,21 @@ from snn_cl.runtime import adapt_threads
 from .detector import ContinualDetector
 from .observers import Checkpoints, History, Observer, ProgressBar, TensorBoardLog
 
-__all__ = ["SequenceInput", "prepare_input", "LearnRun", "run_learning", "learn_sequence", "learn_summary",
-           "test_sequence", "test_baseline", "test_frames", "EventWindow", "TestResult", "LearnSummary", "Observer"]
+__all__ = [
+    "SequenceInput",
+    "prepare_input",
+    "LearnRun",
+    "run_learning",
+    "learn_sequence",
+    "learn_summary",
+    "test_sequence",
+    "test_baseline",
+    "test_frames",
+    "EventWindow",
+    "TestResult",
+    "LearnSummary",
+    "Observer",
+]
 
 CHUNK_STEPS = 200  # steps binned at once (bounded memory, exact: bins do not depend on the chunking)
 
@@ -44,14 +58,14 @@ class SequenceInput:
 
     name: str
     events: np.ndarray
-    input_size: tuple[int, int]          # (H, W)
+    input_size: tuple[int, int]  # (H, W)
     dt_us: int
     t_start: int
     n_steps: int
-    label_steps: np.ndarray              # step index of each RGB frame's label
+    label_steps: np.ndarray  # step index of each RGB frame's label
     frame_times: np.ndarray
-    boxes: list                          # per frame: [k, 4] network-input pixels (x1, y1, x2, y2)
-    label_source: str                    # the boxes' source ("oracle" or "ground_truth"), as resolved
+    boxes: list  # per frame: [k, 4] network-input pixels (x1, y1, x2, y2)
+    label_source: str  # the boxes' source ("oracle" or "ground_truth"), as resolved
 
     def steps(self, first: int = 0):
         """Yield ``(k, spikes [2, H, W] bool)`` for steps ``first .. n_steps - 1``."""
@@ -67,8 +81,14 @@ class SequenceInput:
                 yield c0 + j, block[j]
 
 
-def prepare_input(sequence, *, downsample: int = 2, dt_us: int = 5000, label_source: str = "auto",
-                  input_size: tuple[int, int] | None = None) -> SequenceInput:
+def prepare_input(
+    sequence,
+    *,
+    downsample: int = 2,
+    dt_us: int = 5000,
+    label_source: str = "auto",
+    input_size: tuple[int, int] | None = None,
+) -> SequenceInput:
     """Halve (``downsample``) and schedule a sequence for the network.
 
     ``label_source``: ``"oracle"`` (``sequence.oracle_boxes``), ``"ground_truth"`` (``sequence.boxes``)
@@ -84,15 +104,20 @@ def prepare_input(sequence, *, downsample: int = 2, dt_us: int = 5000, label_sou
     else:
         events, sensor = sequence.events, sequence.sensor_size
     if input_size is not None and tuple(input_size) != (sensor.height, sensor.width):
-        raise ValueError(f"{sequence.name}: the network expects {input_size[0]}x{input_size[1]} (H x W) input, the "
-                         f"sequence gives {sensor.height}x{sensor.width} after downsampling by {downsample}")
+        raise ValueError(
+            f"{sequence.name}: the network expects {input_size[0]}x{input_size[1]} (H x W) input, the "
+            f"sequence gives {sensor.height}x{sensor.width} after downsampling by {downsample}"
+        )
     if label_source == "auto":
         label_source = "oracle" if getattr(sequence, "oracle_boxes", None) is not None else "ground_truth"
     boxes = sequence.label_boxes(label_source)
     sx = sensor.width / sequence.sensor_size.width
     sy = sensor.height / sequence.sensor_size.height
-    scaled = [np.asarray(b, dtype=np.float64).reshape(-1, np.shape(b)[1] if np.size(b) else 4)[:, :4]
-              * np.array([sx, sy, sx, sy]) for b in boxes]
+    scaled = [
+        np.asarray(b, dtype=np.float64).reshape(-1, np.shape(b)[1] if np.size(b) else 4)[:, :4]
+        * np.array([sx, sy, sx, sy])
+        for b in boxes
+    ]
     times = [int(events["t"][0])] if events.size else []
     if sequence.n_frames:
         times.append(int(sequence.frame_times[0]))
@@ -103,8 +128,18 @@ def prepare_input(sequence, *, downsample: int = 2, dt_us: int = 5000, label_sou
     n_steps = int(math.ceil((t_end - t_start) / dt_us))
     # the label of a frame applies from the first step at or after its time
     label_steps = np.ceil((sequence.frame_times - t_start) / dt_us).astype(np.int64)
-    return SequenceInput(sequence.name, events, (sensor.height, sensor.width), dt_us, t_start, n_steps, label_steps,
-                         np.asarray(sequence.frame_times), scaled, label_source)
+    return SequenceInput(
+        sequence.name,
+        events,
+        (sensor.height, sensor.width),
+        dt_us,
+        t_start,
+        n_steps,
+        label_steps,
+        np.asarray(sequence.frame_times),
+        scaled,
+        label_source,
+    )
 
 
 @dataclass
@@ -130,11 +165,11 @@ class TestResult:
 
     name: str
     frame_times: np.ndarray
-    attention: np.ndarray          # [F, H, W] float32, attention interpolated back to the input size
-    attention_cells: np.ndarray    # [F, D_x, D_y] float32, the readout's map
-    density: np.ndarray            # [F, H, W] float32, the event-density reference (no learning)
-    boxes: list                    # per frame [k, 4], network-input pixels
-    event_frames: np.ndarray       # [F, H, W] int8: ON - OFF counts in the window (for montages)
+    attention: np.ndarray  # [F, H, W] float32, attention interpolated back to the input size
+    attention_cells: np.ndarray  # [F, D_x, D_y] float32, the readout's map
+    density: np.ndarray  # [F, H, W] float32, the event-density reference (no learning)
+    boxes: list  # per frame [k, 4], network-input pixels
+    event_frames: np.ndarray  # [F, H, W] int8: ON - OFF counts in the window (for montages)
     real_time_factor: float | None = None
     ms_per_frame: float | None = None  # CNN baselines: inference wall time per frame (not stored in test.npz)
 
@@ -145,15 +180,22 @@ class LearnRun:
 
     detector: ContinualDetector
     data: SequenceInput
-    n_steps: int                          # the pass ends before this step
-    start: int = 0                        # first step of this run (> 0 when resumed)
-    done: int = 0                         # steps done, this run's and the resumed ones
-    held: int | None = None               # index of the frame whose label is held
-    wall_s: float = 0.0                   # wall time of this run's steps (set at the end)
+    n_steps: int  # the pass ends before this step
+    start: int = 0  # first step of this run (> 0 when resumed)
+    done: int = 0  # steps done, this run's and the resumed ones
+    held: int | None = None  # index of the frame whose label is held
+    wall_s: float = 0.0  # wall time of this run's steps (set at the end)
 
 
-def run_learning(detector: ContinualDetector, data: SequenceInput, observers=(), *, n_steps: int | None = None,
-                 start: int = 0, held: int | None = None) -> LearnRun:
+def run_learning(
+    detector: ContinualDetector,
+    data: SequenceInput,
+    observers=(),
+    *,
+    n_steps: int | None = None,
+    start: int = 0,
+    held: int | None = None,
+) -> LearnRun:
     """Step ``detector`` (learning on) over ``data`` from step ``start`` to ``n_steps``, handing each
     frame's label at its step, and call the observers' hooks (:mod:`snn_cl.learn.observers`).
 
@@ -194,17 +236,41 @@ def learn_summary(run: LearnRun, history: History) -> LearnSummary:
     steps_this_run = run.done - run.start
     simulated = steps_this_run * run.data.dt_us / 1e6
     wall = run.wall_s
-    return LearnSummary(run.done, steps_this_run, wall, simulated, simulated / wall if wall > 0 else None,
-                        history.mean("loss"), history.mean("pruned"), history.mean("psi_frozen"),
-                        history.mean("td_spikes"), history.mean("coding") or 0.0, history.phi_start,
-                        float(run.detector.snn.phi.norm()), history.values)
+    return LearnSummary(
+        run.done,
+        steps_this_run,
+        wall,
+        simulated,
+        simulated / wall if wall > 0 else None,
+        history.mean("loss"),
+        history.mean("pruned"),
+        history.mean("psi_frozen"),
+        history.mean("td_spikes"),
+        history.mean("coding") or 0.0,
+        history.phi_start,
+        float(run.detector.snn.phi.norm()),
+        history.values,
+    )
 
 
-def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2, dt_us: int = 5000,
-                   label_source: str = "auto", progress: bool = True, writer=None, checkpoint: Path | None = None,
-                   checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
-                   image_every: int = 1000, tag: str = "learn", fingerprint: str | None = None,
-                   observers=()) -> LearnSummary:
+def learn_sequence(
+    detector: ContinualDetector,
+    sequence,
+    *,
+    downsample: int = 2,
+    dt_us: int = 5000,
+    label_source: str = "auto",
+    progress: bool = True,
+    writer=None,
+    checkpoint: Path | None = None,
+    checkpoint_every: int = 1000,
+    max_steps: int | None = None,
+    log_every: int = 50,
+    image_every: int = 1000,
+    tag: str = "learn",
+    fingerprint: str | None = None,
+    observers=(),
+) -> LearnSummary:
     """Show ``sequence`` to ``detector`` once, in order, learning on line (see module docstring).
 
     Composed of :func:`run_learning` and the observers of :mod:`snn_cl.learn.observers`, in this
@@ -233,8 +299,9 @@ def learn_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2
         learn_sequence(detector, sequence, observers=[seen])
     """
     cfg = detector.config
-    data = prepare_input(sequence, downsample=downsample, dt_us=dt_us, label_source=label_source,
-                         input_size=(cfg.height, cfg.width))
+    data = prepare_input(
+        sequence, downsample=downsample, dt_us=dt_us, label_source=label_source, input_size=(cfg.height, cfg.width)
+    )
     n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
     history = History(detector)
     parts = [history, ProgressBar(progress)]
@@ -286,9 +353,17 @@ def test_frames(data: SequenceInput, n_steps: int) -> tuple[dict, list]:
 
 
 @torch.no_grad()
-def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2, dt_us: int = 5000,
-                  label_source: str = "auto", progress: bool = True, max_steps: int | None = None,
-                  reset: bool = True) -> TestResult:
+def test_sequence(
+    detector: ContinualDetector,
+    sequence,
+    *,
+    downsample: int = 2,
+    dt_us: int = 5000,
+    label_source: str = "auto",
+    progress: bool = True,
+    max_steps: int | None = None,
+    reset: bool = True,
+) -> TestResult:
     """Run ``sequence`` with learning off; collect attention and event-density maps at each label time.
 
     The network state is reset to rest first (``reset``): the test sequence is a different
@@ -299,8 +374,9 @@ def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2,
     from tqdm.auto import tqdm
 
     cfg = detector.config
-    data = prepare_input(sequence, downsample=downsample, dt_us=dt_us, label_source=label_source,
-                         input_size=(cfg.height, cfg.width))
+    data = prepare_input(
+        sequence, downsample=downsample, dt_us=dt_us, label_source=label_source, input_size=(cfg.height, cfg.width)
+    )
     n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
     detector.eval()
     if reset:
@@ -333,13 +409,30 @@ def test_sequence(detector: ContinualDetector, sequence, *, downsample: int = 2,
             evf[j] = window.event_frame()
     wall = time.perf_counter() - t_wall
     simulated = n_steps * dt_us / 1e6
-    return TestResult(data.name, data.frame_times[frames], att, cells, dens, [data.boxes[i] for i in frames], evf,
-                      simulated / wall if wall > 0 else None)
+    return TestResult(
+        data.name,
+        data.frame_times[frames],
+        att,
+        cells,
+        dens,
+        [data.boxes[i] for i in frames],
+        evf,
+        simulated / wall if wall > 0 else None,
+    )
 
 
 @torch.no_grad()
-def test_baseline(trained, sequence, *, window_steps: int, downsample: int = 2, dt_us: int = 5000,
-                  label_source: str = "auto", progress: bool = True, max_steps: int | None = None) -> TestResult:
+def test_baseline(
+    trained,
+    sequence,
+    *,
+    window_steps: int,
+    downsample: int = 2,
+    dt_us: int = 5000,
+    label_source: str = "auto",
+    progress: bool = True,
+    max_steps: int | None = None,
+) -> TestResult:
     """A trained CNN baseline (:mod:`snn_cl.baselines`) on ``sequence``, as :func:`test_sequence` gives the SNN's.
 
     The same label frames, boxes and event-density reference (the same ``window_steps`` window of
@@ -361,8 +454,9 @@ def test_baseline(trained, sequence, *, window_steps: int, downsample: int = 2, 
     slot = {i: j for j, i in enumerate(frames)}
     dens = np.zeros((len(frames), H, W), np.float32)
     evf = np.zeros((len(frames), H, W), np.int8)
-    for k, spikes in tqdm(data.steps(0), total=n_steps, desc=f"reference {data.name}", unit="step",
-                          disable=not progress):
+    for k, spikes in tqdm(
+        data.steps(0), total=n_steps, desc=f"reference {data.name}", unit="step", disable=not progress
+    ):
         if k >= n_steps:
             break
         window.push(k, spikes)
@@ -376,6 +470,14 @@ def test_baseline(trained, sequence, *, window_steps: int, downsample: int = 2, 
     wall = time.perf_counter() - t_wall
     att = score_filled_maps(boxes, (H, W))
     simulated = n_steps * dt_us / 1e6
-    return TestResult(data.name, data.frame_times[frames], att, np.zeros((len(frames), 0, 0), np.float32), dens,
-                      [data.boxes[i] for i in frames], evf, simulated / wall if wall > 0 else None,
-                      1e3 * wall / len(frames) if frames else None)
+    return TestResult(
+        data.name,
+        data.frame_times[frames],
+        att,
+        np.zeros((len(frames), 0, 0), np.float32),
+        dens,
+        [data.boxes[i] for i in frames],
+        evf,
+        simulated / wall if wall > 0 else None,
+        1e3 * wall / len(frames) if frames else None,
+    )

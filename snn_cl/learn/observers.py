@@ -14,6 +14,7 @@ Observers are called in the order given, so one that reads another's record (the
 the checkpoints read the :class:`History`) comes after it.  :class:`Observer` is the do-nothing base:
 subclass it and override the hooks you need.
 """
+
 from __future__ import annotations
 
 import sys
@@ -100,8 +101,13 @@ class ProgressBar(Observer):
     def on_start(self, run):
         from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=run.n_steps, initial=run.start, desc=self.desc or f"learn {run.data.name}",
-                        unit="step", disable=not self.enabled)
+        self.bar = tqdm(
+            total=run.n_steps,
+            initial=run.start,
+            desc=self.desc or f"learn {run.data.name}",
+            unit="step",
+            disable=not self.enabled,
+        )
 
     def on_step(self, run, k, spikes, attention):
         self.bar.update(1)
@@ -153,10 +159,12 @@ class TensorBoardLog(Observer):
         detector, cfg = run.detector, run.detector.config
         boxes = run.data.boxes[run.held] if run.held is not None else np.zeros((0, 4))
         full = detector.attention_to_input(attention)
-        self.writer.add_figure(f"{self.tag}/attention", attention_figure(full.numpy(), boxes, spikes.float().numpy()),
-                               k)
-        self.writer.add_figure(f"{self.tag}/phi_atoms",
-                               dictionary_figure(detector.snn.phi, cfg.in_channels, cfg.kernel_size), k)
+        self.writer.add_figure(
+            f"{self.tag}/attention", attention_figure(full.numpy(), boxes, spikes.float().numpy()), k
+        )
+        self.writer.add_figure(
+            f"{self.tag}/phi_atoms", dictionary_figure(detector.snn.phi, cfg.in_channels, cfg.kernel_size), k
+        )
 
 
 class Checkpoints(Observer):
@@ -167,8 +175,7 @@ class Checkpoints(Observer):
     another configuration, code or data and is not resumed (one-line notice; it is then replaced).
     """
 
-    def __init__(self, path, history: History, every: int = 1000, fingerprint: str | None = None,
-                 tag: str = "learn"):
+    def __init__(self, path, history: History, every: int = 1000, fingerprint: str | None = None, tag: str = "learn"):
         self.path, self.history, self.every = Path(path), history, every
         self.fingerprint, self.tag = fingerprint, tag
 
@@ -179,8 +186,11 @@ class Checkpoints(Observer):
             return 0, None
         saved = torch.load(self.path, weights_only=False)
         if self.fingerprint is not None and saved["extra"].get("fingerprint") != self.fingerprint:
-            print(f"{self.tag}: {self.path} holds a run of another configuration, code or data: starting afresh",
-                  file=sys.stderr, flush=True)
+            print(
+                f"{self.tag}: {self.path} holds a run of another configuration, code or data: starting afresh",
+                file=sys.stderr,
+                flush=True,
+            )
             return 0, None
         detector.load_checkpoint_state(saved["detector"])
         torch.set_rng_state(saved["torch_rng"])
@@ -196,8 +206,19 @@ class Checkpoints(Observer):
         self.save(run.detector, run.done, run.held)
 
     def save(self, detector: ContinualDetector, step: int, held: int | None) -> None:
-        extra = {"history": self.history.values, "phi_start": self.history.phi_start, "held": held,
-                 "fingerprint": self.fingerprint}
+        extra = {
+            "history": self.history.values,
+            "phi_start": self.history.phi_start,
+            "held": held,
+            "fingerprint": self.fingerprint,
+        }
         with atomic_path(self.path) as tmp:
-            torch.save({"detector": detector.checkpoint_state(), "step": step, "extra": extra,
-                        "torch_rng": torch.get_rng_state()}, tmp)
+            torch.save(
+                {
+                    "detector": detector.checkpoint_state(),
+                    "step": step,
+                    "extra": extra,
+                    "torch_rng": torch.get_rng_state(),
+                },
+                tmp,
+            )

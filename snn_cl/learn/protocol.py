@@ -32,6 +32,7 @@ of the learner's whole configuration (seed included), the learning sequence's co
 fingerprint matches; otherwise it is recomputed, with a one-line notice, and replaced.  Scores are
 always recomputed from ``test.npz``, so a change of the ``eval`` settings only rescores.
 """
+
 from __future__ import annotations
 
 import functools
@@ -54,8 +55,22 @@ from snn_cl.eval.stats import snn_vs_reference
 from .detector import ContinualDetector
 from .loop import TestResult, learn_sequence, test_baseline, test_sequence
 
-__all__ = ["EvalSettings", "run_protocol", "run_fold", "score_fold", "FoldScore", "write_fold_report", "summarize",
-           "write_report", "code_version", "code_digest", "fold_fingerprints", "PAPER_FOLDS", "seed_list", "load_test"]
+__all__ = [
+    "EvalSettings",
+    "run_protocol",
+    "run_fold",
+    "score_fold",
+    "FoldScore",
+    "write_fold_report",
+    "summarize",
+    "write_report",
+    "code_version",
+    "code_digest",
+    "fold_fingerprints",
+    "PAPER_FOLDS",
+    "seed_list",
+    "load_test",
+]
 
 #: the paper's 3 folds on three acquisitions: learn 0 -> test 1, 1 -> 2, 2 -> 0
 PAPER_FOLDS = ((0, 1), (1, 2), (2, 0))
@@ -74,10 +89,15 @@ def code_version() -> dict:
     out["source_sha256"] = code_digest()
     root = _PACKAGE.parent
     try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                                timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
         out.update(commit=commit or None, dirty=bool(dirty))
     except (OSError, subprocess.SubprocessError):
         out.update(commit=None, dirty=None)
@@ -100,11 +120,13 @@ def _sha256_json(value) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def fold_fingerprints(learner: dict, learn_sequence_digest: str, test_sequence_digest: str,
-                      inputs: dict) -> tuple[str, str]:
+def fold_fingerprints(
+    learner: dict, learn_sequence_digest: str, test_sequence_digest: str, inputs: dict
+) -> tuple[str, str]:
     """``(learn, test)`` fingerprints of one (seed, fold): see the module docstring."""
-    learn = _sha256_json({"learner": learner, "learn_sequence": learn_sequence_digest, "inputs": inputs,
-                          "code": code_digest()})
+    learn = _sha256_json(
+        {"learner": learner, "learn_sequence": learn_sequence_digest, "inputs": inputs, "code": code_digest()}
+    )
     return learn, _sha256_json({"learn": learn, "test_sequence": test_sequence_digest})
 
 
@@ -117,23 +139,36 @@ def seed_list(seeds) -> list[int]:
             raise ValueError(f"seeds: expected a count >= 1 or a list of distinct integers >= 0, got {seeds!r}")
         return list(range(int(seeds)))
     values = list(seeds)
-    if not values or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0 for v in values) \
-            or len(set(values)) != len(values):
+    if (
+        not values
+        or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0 for v in values)
+        or len(set(values)) != len(values)
+    ):
         raise ValueError(f"seeds: expected a count >= 1 or a list of distinct integers >= 0, got {seeds!r}")
     return [int(v) for v in values]
 
 
 def _save_test(path: Path, result: TestResult, fingerprint: str) -> None:
     counts = np.array([len(b) for b in result.boxes], dtype=np.int64)
-    flat = np.concatenate([np.asarray(b, dtype=np.float64).reshape(-1, 4) for b in result.boxes]) if counts.sum() \
+    flat = (
+        np.concatenate([np.asarray(b, dtype=np.float64).reshape(-1, 4) for b in result.boxes])
+        if counts.sum()
         else np.zeros((0, 4))
+    )
     with atomic_path(path, ".tmp.npz") as tmp:
-        np.savez_compressed(tmp, name=np.array(result.name), frame_times=result.frame_times, attention=result.attention,
-                            attention_cells=result.attention_cells, density=result.density, box_counts=counts,
-                            boxes=flat, event_frames=result.event_frames,
-                            real_time_factor=np.array(np.nan if result.real_time_factor is None
-                                                      else result.real_time_factor),
-                            fingerprint=np.array(fingerprint))
+        np.savez_compressed(
+            tmp,
+            name=np.array(result.name),
+            frame_times=result.frame_times,
+            attention=result.attention,
+            attention_cells=result.attention_cells,
+            density=result.density,
+            box_counts=counts,
+            boxes=flat,
+            event_frames=result.event_frames,
+            real_time_factor=np.array(np.nan if result.real_time_factor is None else result.real_time_factor),
+            fingerprint=np.array(fingerprint),
+        )
 
 
 def _stored_fingerprint(path: Path) -> str | None:
@@ -153,29 +188,68 @@ def load_test(path) -> TestResult:
         counts = z["box_counts"]
         boxes = np.split(z["boxes"], np.cumsum(counts)[:-1]) if len(counts) else []
         rtf = float(z["real_time_factor"])
-        return TestResult(str(z["name"]), z["frame_times"], z["attention"], z["attention_cells"], z["density"], boxes,
-                          z["event_frames"], None if np.isnan(rtf) else rtf)
+        return TestResult(
+            str(z["name"]),
+            z["frame_times"],
+            z["attention"],
+            z["attention_cells"],
+            z["density"],
+            boxes,
+            z["event_frames"],
+            None if np.isnan(rtf) else rtf,
+        )
 
 
 def _curve_json(curve) -> dict:
-    return {"thresholds": curve.thresholds.tolist(), "precision": curve.precision.tolist(),
-            "recall": curve.recall.tolist(), "tp": curve.tp.tolist(), "fp": curve.fp.tolist(), "fn": curve.fn.tolist()}
+    return {
+        "thresholds": curve.thresholds.tolist(),
+        "precision": curve.precision.tolist(),
+        "recall": curve.recall.tolist(),
+        "tp": curve.tp.tolist(),
+        "fp": curve.fp.tolist(),
+        "fn": curve.fn.tolist(),
+    }
 
 
 def _add_pr_curve(writer, tag: str, curve, step: int = 0) -> None:
     n = len(curve.thresholds)
     # TensorBoard wants counts ordered by increasing threshold and a TN count (undefined here: 0)
-    writer.add_pr_curve_raw(tag, curve.tp, curve.fp, np.zeros(n), curve.fn, curve.precision, curve.recall, step,
-                            num_thresholds=n)
+    writer.add_pr_curve_raw(
+        tag, curve.tp, curve.fp, np.zeros(n), curve.fn, curve.precision, curve.recall, step, num_thresholds=n
+    )
 
 
-_LEARN_FIELDS = ("steps", "wall_s", "simulated_s", "real_time_factor", "mean_loss", "pruned_fraction",
-                 "psi_frozen_fraction", "td_spike_rate", "coding_rate", "phi_norm_start", "phi_norm_end")
+_LEARN_FIELDS = (
+    "steps",
+    "wall_s",
+    "simulated_s",
+    "real_time_factor",
+    "mean_loss",
+    "pruned_fraction",
+    "psi_frozen_fraction",
+    "td_spike_rate",
+    "coding_rate",
+    "phi_norm_start",
+    "phi_norm_end",
+)
 
 
-def run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, inputs: dict,
-             progress: bool, writer, checkpoint_every: int, log_every: int, image_every: int, tag: str,
-             detector: ContinualDetector) -> tuple[TestResult, dict]:
+def run_fold(
+    fold_dir: Path,
+    seed: int,
+    learn_seq,
+    test_seq,
+    fingerprints,
+    *,
+    inputs: dict,
+    progress: bool,
+    writer,
+    checkpoint_every: int,
+    log_every: int,
+    image_every: int,
+    tag: str,
+    detector: ContinualDetector,
+) -> tuple[TestResult, dict]:
     """Learn and test one (seed, fold): returns its test result and learning row.
 
     ``fold_dir``'s ``test.npz`` and ``learn.json`` are reused when both carry ``fingerprints``
@@ -187,14 +261,26 @@ def run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, in
     if test_file.exists():
         if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
             return load_test(test_file), json.loads(learn_file.read_text())
-        print(f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
-              file=sys.stderr, flush=True)
+        print(
+            f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
+            file=sys.stderr,
+            flush=True,
+        )
         test_file.unlink()
     torch.manual_seed(seed)  # every random draw of the (seed, fold) follows the seed
-    summary = learn_sequence(detector, learn_seq, progress=progress, writer=writer,
-                             checkpoint=fold_dir / "checkpoint.pt", checkpoint_every=checkpoint_every,
-                             log_every=log_every, image_every=image_every, tag=f"{tag}/learn", fingerprint=learn_key,
-                             **inputs)
+    summary = learn_sequence(
+        detector,
+        learn_seq,
+        progress=progress,
+        writer=writer,
+        checkpoint=fold_dir / "checkpoint.pt",
+        checkpoint_every=checkpoint_every,
+        log_every=log_every,
+        image_every=image_every,
+        tag=f"{tag}/learn",
+        fingerprint=learn_key,
+        **inputs,
+    )
     learn_row = {k: getattr(summary, k) for k in _LEARN_FIELDS}
     learn_row["fingerprint"] = learn_key
     with atomic_path(learn_file) as tmp:
@@ -204,8 +290,20 @@ def run_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, in
     return result, learn_row
 
 
-def run_baseline_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprints, *, baseline, window_steps: int,
-                      inputs: dict, progress: bool, writer, tag: str) -> tuple[TestResult, dict]:
+def run_baseline_fold(
+    fold_dir: Path,
+    seed: int,
+    learn_seq,
+    test_seq,
+    fingerprints,
+    *,
+    baseline,
+    window_steps: int,
+    inputs: dict,
+    progress: bool,
+    writer,
+    tag: str,
+) -> tuple[TestResult, dict]:
     """Train a CNN baseline offline on the learning sequence and test it (one (seed, fold)).
 
     The same reuse rule as :func:`run_fold` (``test.npz`` and ``learn.json`` with matching
@@ -222,26 +320,43 @@ def run_baseline_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprin
     if test_file.exists():
         if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
             return load_test(test_file), json.loads(learn_file.read_text())
-        print(f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
-              file=sys.stderr, flush=True)
+        print(
+            f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
+            file=sys.stderr,
+            flush=True,
+        )
         test_file.unlink()
     config = replace(baseline, seed=seed)
-    frames = frame_set(learn_seq, config.modality, downsample=inputs["downsample"],
-                       label_source=inputs["label_source"])
+    frames = frame_set(learn_seq, config.modality, downsample=inputs["downsample"], label_source=inputs["label_source"])
     checkpoint = fold_dir / "cnn.pt"
     if checkpoint.exists():
         stored = torch.load(checkpoint, weights_only=False)
         if stored.get("fingerprint") != learn_key:
-            print(f"{tag}: {checkpoint} was made by another configuration, code or data: training again",
-                  file=sys.stderr, flush=True)
+            print(
+                f"{tag}: {checkpoint} was made by another configuration, code or data: training again",
+                file=sys.stderr,
+                flush=True,
+            )
             checkpoint.unlink()
-    trained = train_baseline(frames, config, checkpoint=checkpoint, progress=progress, writer=writer,
-                             checkpoint_extra={"fingerprint": learn_key})
+    trained = train_baseline(
+        frames,
+        config,
+        checkpoint=checkpoint,
+        progress=progress,
+        writer=writer,
+        checkpoint_extra={"fingerprint": learn_key},
+    )
     result = test_baseline(trained, test_seq, window_steps=window_steps, progress=progress, **inputs)
-    learn_row = {"detector": f"cnn_{config.modality}", "train_frames": len(frames), "epochs": config.epochs,
-                 "wall_s": trained.wall_s, "final_loss": trained.history["loss"][-1],
-                 "parameter_bytes": trained.model.parameter_bytes(), "test_ms_per_frame": result.ms_per_frame,
-                 "fingerprint": learn_key}
+    learn_row = {
+        "detector": f"cnn_{config.modality}",
+        "train_frames": len(frames),
+        "epochs": config.epochs,
+        "wall_s": trained.wall_s,
+        "final_loss": trained.history["loss"][-1],
+        "parameter_bytes": trained.model.parameter_bytes(),
+        "test_ms_per_frame": result.ms_per_frame,
+        "fingerprint": learn_key,
+    }
     with atomic_path(learn_file) as tmp:
         tmp.write_text(json.dumps(learn_row, indent=1))
     _save_test(test_file, result, test_key)
@@ -252,8 +367,8 @@ def run_baseline_fold(fold_dir: Path, seed: int, learn_seq, test_seq, fingerprin
 class FoldScore:
     """One (seed, fold)'s PR curves: the SNN's attention and the event-density reference's."""
 
-    snn: object        # PRCurve
-    density: object    # PRCurve
+    snn: object  # PRCurve
+    density: object  # PRCurve
 
 
 def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), density=None) -> FoldScore:
@@ -272,28 +387,37 @@ def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), dens
     return FoldScore(snn, density)
 
 
-def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, learn_row: dict,
-             score: FoldScore) -> dict:
+def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, learn_row: dict, score: FoldScore) -> dict:
     """A (seed, fold)'s entry of ``metrics.json``'s ``runs``."""
     from snn_cl.eval import peak_f1
 
-    return {"seed": seed, "fold": fold, "learn_sequence": str(learn_key), "test_sequence": str(test_key),
-            "test_name": result.name, "snn_peak_f1": peak_f1(score.snn), "density_peak_f1": peak_f1(score.density),
-            "test_frames": len(result.boxes), "test_boxes": int(sum(len(b) for b in result.boxes)),
-            "test_real_time_factor": result.real_time_factor, "learn_stats": learn_row,
-            "snn_curve": _curve_json(score.snn), "density_curve": _curve_json(score.density)}
+    return {
+        "seed": seed,
+        "fold": fold,
+        "learn_sequence": str(learn_key),
+        "test_sequence": str(test_key),
+        "test_name": result.name,
+        "snn_peak_f1": peak_f1(score.snn),
+        "density_peak_f1": peak_f1(score.density),
+        "test_frames": len(result.boxes),
+        "test_boxes": int(sum(len(b) for b in result.boxes)),
+        "test_real_time_factor": result.real_time_factor,
+        "learn_stats": learn_row,
+        "snn_curve": _curve_json(score.snn),
+        "density_curve": _curve_json(score.density),
+    }
 
 
-def write_fold_report(fold_dir: Path, tag: str, title: str, result: TestResult, score: FoldScore, writer=None,
-                      detector_name: str = "SNN") -> None:
+def write_fold_report(
+    fold_dir: Path, tag: str, title: str, result: TestResult, score: FoldScore, writer=None, detector_name: str = "SNN"
+) -> None:
     """A fold's ``pr.png`` and ``montage.png``, and (with a ``writer``) its TensorBoard peaks, curves
     and attention montage."""
     from snn_cl.eval import peak_f1
     from snn_cl.eval.plots import attention_montage, plot_pr_curves
 
     label = "SNN (learned)" if detector_name == "SNN" else f"{detector_name} (trained offline)"
-    plot_pr_curves({label: score.snn, "event density (no learning)": score.density}, fold_dir / "pr.png",
-                   title=title)
+    plot_pr_curves({label: score.snn, "event density (no learning)": score.density}, fold_dir / "pr.png", title=title)
     attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
     if writer is not None:
         from snn_cl.eval.plots import attention_montage_figure
@@ -302,8 +426,11 @@ def write_fold_report(fold_dir: Path, tag: str, title: str, result: TestResult, 
         writer.add_scalar(f"{tag}/density_peak_f1", peak_f1(score.density), 0)
         _add_pr_curve(writer, f"{tag}/snn", score.snn)
         _add_pr_curve(writer, f"{tag}/density", score.density)
-        writer.add_figure(f"{tag}/test_attention",
-                          attention_montage_figure(result.attention, result.boxes, events=result.event_frames), 0)
+        writer.add_figure(
+            f"{tag}/test_attention",
+            attention_montage_figure(result.attention, result.boxes, events=result.event_frames),
+            0,
+        )
 
 
 def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
@@ -321,24 +448,38 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
         snn_mean, ref_mean = average_curves(snn), average_curves(ref)
         snn_means.append(snn_mean)
         ref_means.append(ref_mean)
-        seed_rows.append({"seed": seed, "snn_peak_f1": peak_f1(snn_mean), "density_peak_f1": peak_f1(ref_mean),
-                          "snn_peak_f1_per_fold": [peak_f1(c) for c in snn],
-                          "density_peak_f1_per_fold": [peak_f1(c) for c in ref]})
+        seed_rows.append(
+            {
+                "seed": seed,
+                "snn_peak_f1": peak_f1(snn_mean),
+                "density_peak_f1": peak_f1(ref_mean),
+                "snn_peak_f1_per_fold": [peak_f1(c) for c in snn],
+                "density_peak_f1_per_fold": [peak_f1(c) for c in ref],
+            }
+        )
     fold_rows = []
     for i, (learn_key, test_key) in enumerate(folds):
         snn_i = [r["snn_peak_f1_per_fold"][i] for r in seed_rows]
         ref_i = [r["density_peak_f1_per_fold"][i] for r in seed_rows]
-        fold_rows.append({"learn_sequence": str(learn_key), "test_sequence": str(test_key),
-                          "snn_peak_f1": float(np.mean(snn_i)), "density_peak_f1": float(np.mean(ref_i)),
-                          **snn_vs_reference(snn_i, ref_i)})
+        fold_rows.append(
+            {
+                "learn_sequence": str(learn_key),
+                "test_sequence": str(test_key),
+                "snn_peak_f1": float(np.mean(snn_i)),
+                "density_peak_f1": float(np.mean(ref_i)),
+                **snn_vs_reference(snn_i, ref_i),
+            }
+        )
     summary = snn_vs_reference([r["snn_peak_f1"] for r in seed_rows], [r["density_peak_f1"] for r in seed_rows])
     return {
         # the 3-fold figure: per seed the peak of the folds' averaged curve; here its mean over seeds
-        "snn_peak_f1": summary["snn"]["mean"], "density_peak_f1": summary["density"]["mean"],
+        "snn_peak_f1": summary["snn"]["mean"],
+        "density_peak_f1": summary["density"]["mean"],
         "summary": summary,
         "snn_peak_f1_per_fold": [r["snn_peak_f1"] for r in fold_rows],
         "density_peak_f1_per_fold": [r["density_peak_f1"] for r in fold_rows],
-        "per_seed": seed_rows, "folds": fold_rows,
+        "per_seed": seed_rows,
+        "folds": fold_rows,
     }, {"SNN": snn_means, "event density": ref_means}
 
 
@@ -350,8 +491,11 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
     from snn_cl.eval.plots import plot_seed_pr_curves
 
     n_folds = len(metrics["folds"])
-    plot_seed_pr_curves({detector_name if k == "SNN" else k: v for k, v in seed_curves.items()}, out_dir / "pr.png",
-                        title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)")
+    plot_seed_pr_curves(
+        {detector_name if k == "SNN" else k: v for k, v in seed_curves.items()},
+        out_dir / "pr.png",
+        title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)",
+    )
     if writer is not None:
         _add_pr_curve(writer, "mean/snn", average_curves(seed_curves["SNN"]))
         _add_pr_curve(writer, "mean/density", average_curves(seed_curves["event density"]))
@@ -377,11 +521,26 @@ class _Sequences:
         return self.built[key]
 
 
-def run_protocol(sequences: dict, folds, make_detector: Callable[[int], ContinualDetector], out_dir, *,
-                 seeds=(0,), settings: EvalSettings = EvalSettings(), downsample: int = 2, dt_us: int = 5000,
-                 label_source: str = "auto", progress: bool = True, tensorboard: bool = True,
-                 checkpoint_every: int = 1000, max_steps: int | None = None, log_every: int = 50,
-                 image_every: int = 1000, config: dict | None = None, baseline=None) -> dict:
+def run_protocol(
+    sequences: dict,
+    folds,
+    make_detector: Callable[[int], ContinualDetector],
+    out_dir,
+    *,
+    seeds=(0,),
+    settings: EvalSettings = EvalSettings(),
+    downsample: int = 2,
+    dt_us: int = 5000,
+    label_source: str = "auto",
+    progress: bool = True,
+    tensorboard: bool = True,
+    checkpoint_every: int = 1000,
+    max_steps: int | None = None,
+    log_every: int = 50,
+    image_every: int = 1000,
+    config: dict | None = None,
+    baseline=None,
+) -> dict:
     """Run every (seed, fold) and write the outputs listed in the module docstring; returns the metrics dict.
 
     Each (seed, fold) is :func:`run_fold` (learn and test, or reuse), :func:`score_fold` and
@@ -425,40 +584,79 @@ def run_protocol(sequences: dict, folds, make_detector: Callable[[int], Continua
             detector = make_detector(seed)
             window_steps = detector.config.window_steps
             if baseline is None:
-                fingerprints = fold_fingerprints(detector.config.to_dict(), seqs.digests[learn_key],
-                                                 seqs.digests[test_key], inputs)
-                result, learn_row = run_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
-                                             inputs=inputs, progress=progress, writer=writer,
-                                             checkpoint_every=checkpoint_every, log_every=log_every,
-                                             image_every=image_every, tag=tag, detector=detector)
+                fingerprints = fold_fingerprints(
+                    detector.config.to_dict(), seqs.digests[learn_key], seqs.digests[test_key], inputs
+                )
+                result, learn_row = run_fold(
+                    fold_dir,
+                    seed,
+                    learn_seq,
+                    test_seq,
+                    fingerprints,
+                    inputs=inputs,
+                    progress=progress,
+                    writer=writer,
+                    checkpoint_every=checkpoint_every,
+                    log_every=log_every,
+                    image_every=image_every,
+                    tag=tag,
+                    detector=detector,
+                )
             else:
                 from dataclasses import replace
 
                 made_by = {"baseline": replace(baseline, seed=seed).to_dict(), "window_steps": window_steps}
                 fingerprints = fold_fingerprints(made_by, seqs.digests[learn_key], seqs.digests[test_key], inputs)
-                result, learn_row = run_baseline_fold(fold_dir, seed, learn_seq, test_seq, fingerprints,
-                                                      baseline=baseline, window_steps=window_steps, inputs=inputs,
-                                                      progress=progress, writer=writer, tag=tag)
+                result, learn_row = run_baseline_fold(
+                    fold_dir,
+                    seed,
+                    learn_seq,
+                    test_seq,
+                    fingerprints,
+                    baseline=baseline,
+                    window_steps=window_steps,
+                    inputs=inputs,
+                    progress=progress,
+                    writer=writer,
+                    tag=tag,
+                )
             ref_key = (seqs.digests[test_key], window_steps)
             score = score_fold(result, settings, density_curves.get(ref_key))
             density_curves[ref_key] = score.density
             scores[seed].append(score)
             runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score))
-            write_fold_report(fold_dir, tag, f"seed {seed}, fold {i}: learn {learn_key} -> test {test_key}",
-                              result, score, writer, detector_name=name)
-            print(f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 {name} "
-                  f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}", flush=True)
+            write_fold_report(
+                fold_dir,
+                tag,
+                f"seed {seed}, fold {i}: learn {learn_key} -> test {test_key}",
+                result,
+                score,
+                writer,
+                detector_name=name,
+            )
+            print(
+                f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 {name} "
+                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}",
+                flush=True,
+            )
     entries, seed_curves = summarize(seeds, folds, scores)
     metrics = {
-        **entries, "runs": runs,
+        **entries,
+        "runs": runs,
         # P and R of the seeds' averaged curves, averaged over seeds at each d_th
         "snn_curve": _curve_json(average_curves(seed_curves["SNN"])),
         "density_curve": _curve_json(average_curves(seed_curves["event density"])),
-        "seeds": seeds, "eval": settings.__dict__, "config": config or {},
+        "seeds": seeds,
+        "eval": settings.__dict__,
+        "config": config or {},
         "detector": "snn" if baseline is None else f"cnn_{baseline.modality}",
-        "code_version": code_version(), "wall_s": time.perf_counter() - t0,
-        "plots": {"pr": str(out_dir / "pr.png"),
-                  "montages": [str(out_dir / f"seed{s}" / f"fold{i}" / "montage.png") for s in seeds
-                               for i in range(len(folds))]},
+        "code_version": code_version(),
+        "wall_s": time.perf_counter() - t0,
+        "plots": {
+            "pr": str(out_dir / "pr.png"),
+            "montages": [
+                str(out_dir / f"seed{s}" / f"fold{i}" / "montage.png") for s in seeds for i in range(len(folds))
+            ],
+        },
     }
     return write_report(out_dir, metrics, seed_curves, writer, detector_name=name)

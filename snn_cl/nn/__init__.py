@@ -10,6 +10,7 @@ A room of its own in the layering of :mod:`snn_cl`: it imports nothing of snn_cl
 network's output grid (:func:`patch_grid`) is defined here, and ``snn_cl.labels.maps`` builds the
 label maps on it (an arrow from labels down to nn, never back).
 """
+
 from .dlbp import ConvDLBP, patch_grid
 from .functional import LIFParameters, PSCParameters, STDPParameters
 from .lateral import LateralSTDP
@@ -31,8 +32,24 @@ def conv_dlbp(**overrides) -> ConvDLBP:
 
 
 __all__ = [
-    "ConvDLBP", "conv_dlbp", "patch_grid", "LIF", "LIFpp", "PSC", "LIFParameters", "PSCParameters",
-    "STDPParameters", "PlasticityRule", "TraceSTDP", "RateSTDP", "LateralSTDP", "TDFeedbackSynapse",
-    "RateWindow", "channel_normalize", "OnlineStandardScaler", "AttentionReadout", "focal_loss",
+    "ConvDLBP",
+    "conv_dlbp",
+    "patch_grid",
+    "LIF",
+    "LIFpp",
+    "PSC",
+    "LIFParameters",
+    "PSCParameters",
+    "STDPParameters",
+    "PlasticityRule",
+    "TraceSTDP",
+    "RateSTDP",
+    "LateralSTDP",
+    "TDFeedbackSynapse",
+    "RateWindow",
+    "channel_normalize",
+    "OnlineStandardScaler",
+    "AttentionReadout",
+    "focal_loss",
     "median_frequency_weights",
 ]

@@ -47,6 +47,7 @@ names the CPU, the instruction set, the torch installation and the sources' cont
 of a source builds a new extension beside the old one.  torch's builder needs ``ninja`` (a
 dependency of the package; its binary is found on ``PATH`` or in the ``ninja`` package).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -66,14 +67,21 @@ ENV = "SNN_CL_KERNELS"
 _CSRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), "csrc")
 # the kernels, in files by what they do (kernels.h declares them for bindings.cpp); extension.cpp
 # includes them all: one translation unit, since the torch headers are most of each file's compile time
-SOURCES = ("push_pull.cpp", "active_pairs.cpp", "td_synapse.cpp", "error_layer.cpp", "stdp.cpp", "readout.cpp",
-           "bindings.cpp")
+SOURCES = (
+    "push_pull.cpp",
+    "active_pairs.cpp",
+    "td_synapse.cpp",
+    "error_layer.cpp",
+    "stdp.cpp",
+    "readout.cpp",
+    "bindings.cpp",
+)
 HEADERS = ("kernels.h",)
 UNIT = "extension.cpp"
 
 _FLAGS = {"exact": ("fused", "sparse_kernels"), "spike": ("sparse_kernels",), "readout": ("direct",)}
 
-_mode: str | None = None   # None: SNN_CL_KERNELS decides
+_mode: str | None = None  # None: SNN_CL_KERNELS decides
 _MODULE = None
 _FAILED = False
 # one build at a time: prebuild()'s thread and a first kernel call must not compile twice
@@ -158,8 +166,13 @@ def _cflags() -> list[str]:
     # -fopenmp: at::parallel_for is OpenMP in torch's CPU build and runs serially without it (the
     # extension then shares torch's libgomp, already loaded under the same soname).
     # -ffp-contract=off: no product and sum fused into one rounding beyond the explicit std::fma.
-    return ["-O3", "-march=native", *(["-mno-avx512f"] if kernel_isa() == "avx2" else []), "-fopenmp",
-            "-ffp-contract=off"]
+    return [
+        "-O3",
+        "-march=native",
+        *(["-mno-avx512f"] if kernel_isa() == "avx2" else []),
+        "-fopenmp",
+        "-ffp-contract=off",
+    ]
 
 
 def source_paths() -> list[str]:
@@ -185,8 +198,13 @@ def build_name(csrc: str | None = None) -> str:
     """
     import platform
 
-    info = (platform.machine() + platform.processor() + os.path.dirname(os.path.abspath(torch.__file__))
-            + kernel_isa() + " ".join(_cflags()))
+    info = (
+        platform.machine()
+        + platform.processor()
+        + os.path.dirname(os.path.abspath(torch.__file__))
+        + kernel_isa()
+        + " ".join(_cflags())
+    )
     try:
         with open("/proc/cpuinfo") as f:
             info += "".join(line for line in f if line.startswith(("model name", "flags")))
@@ -245,19 +263,23 @@ def _load_locked():
     level = ext_log.level
     ext_log.setLevel(logging.ERROR)
     try:
-        from torch.utils.cpp_extension import _get_build_directory, load as load_extension
+        from torch.utils.cpp_extension import _get_build_directory
+        from torch.utils.cpp_extension import load as load_extension
 
         name = build_name()
         _find_ninja()
         if not os.path.exists(os.path.join(_get_build_directory(name, False), f"{name}.so")):
-            print("snn_cl.nn: building the C++ kernels (once per machine, ~1 min; cached by torch)",
-                  file=sys.stderr, flush=True)
-        _MODULE = load_extension(name, sources=source_paths(), extra_cflags=_cflags(), extra_ldflags=["-fopenmp"],
-                                 verbose=False)
+            print(
+                "snn_cl.nn: building the C++ kernels (once per machine, ~1 min; cached by torch)",
+                file=sys.stderr,
+                flush=True,
+            )
+        _MODULE = load_extension(
+            name, sources=source_paths(), extra_cflags=_cflags(), extra_ldflags=["-fopenmp"], verbose=False
+        )
     except Exception as exc:  # no compiler, no ninja, no headers, ...: fall back to the eager kernels
         _FAILED = True
-        warnings.warn(f"snn_cl.nn: the C++ kernels could not be built ({exc}); using the eager kernels",
-                      RuntimeWarning)
+        warnings.warn(f"snn_cl.nn: the C++ kernels could not be built ({exc}); using the eager kernels", RuntimeWarning)
     finally:
         ext_log.setLevel(level)
     return _MODULE

@@ -25,6 +25,7 @@ incrementally, and the big error-layer state is updated in place with no per-ste
 the eager kernels (``fused=True``); ``sparse_kernels=True`` (opt-in) makes the learning path follow
 the spikes, equal to the default only to rounding.
 """
+
 from __future__ import annotations
 
 import math
@@ -94,12 +95,28 @@ class ConvDLBP(nn.Module):
             can turn every C++ kernel off, and :func:`snn_cl.nn.backend.kernels` decides.
     """
 
-    def __init__(self, height: int = 130, width: int = 173, in_channels: int = 2, kernel_size: int = 30,
-                 stride: int = 5, n_kernels: int = 64, *, eta1: float = 0.07,
-                 lif: LIFParameters = LIFParameters(), psc: PSCParameters = PSCParameters(),
-                 spike_charge: str | float = "charge", lateral: str = "exact", init_std: float = 0.01,
-                 batch_size: int = 1, error_layer: bool = True, dictionary: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None, fused: bool = True, sparse_kernels: bool = False):
+    def __init__(
+        self,
+        height: int = 130,
+        width: int = 173,
+        in_channels: int = 2,
+        kernel_size: int = 30,
+        stride: int = 5,
+        n_kernels: int = 64,
+        *,
+        eta1: float = 0.07,
+        lif: LIFParameters = LIFParameters(),
+        psc: PSCParameters = PSCParameters(),
+        spike_charge: str | float = "charge",
+        lateral: str = "exact",
+        init_std: float = 0.01,
+        batch_size: int = 1,
+        error_layer: bool = True,
+        dictionary: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+        fused: bool = True,
+        sparse_kernels: bool = False,
+    ):
         super().__init__()
         self.height = _positive_int("height", height)
         self.width = _positive_int("width", width)
@@ -109,8 +126,9 @@ class ConvDLBP(nn.Module):
         self.n_kernels = _positive_int("n_kernels", n_kernels)
         self.batch_size = _positive_int("batch_size", batch_size)
         if kernel_size > min(height, width):
-            raise ValueError(f"ConvDLBP: expected kernel_size <= min(height, width) = {min(height, width)}, "
-                             f"got {kernel_size}")
+            raise ValueError(
+                f"ConvDLBP: expected kernel_size <= min(height, width) = {min(height, width)}, got {kernel_size}"
+            )
         if not (isinstance(eta1, (int, float)) and math.isfinite(eta1) and eta1 > 0):
             raise ValueError(f"ConvDLBP: expected a finite eta1 > 0, got {eta1!r}")
         if abs(lif.dt - psc.dt) > 1e-12:
@@ -119,8 +137,9 @@ class ConvDLBP(nn.Module):
             raise ValueError("ConvDLBP: expected scalar LIF parameters (use the functional API for per-neuron ones)")
         if isinstance(lif.v_reset, torch.Tensor) or float(lif.v_reset) != 0.0:
             # the in-place layer kernels (lif_pp_step_, lif_pp_fused_) reset to 0, as eq. liff does
-            raise ValueError(f"ConvDLBP: expected LIF v_reset = 0 (eq. liff; the layer kernels reset to 0), "
-                             f"got {lif.v_reset!r}")
+            raise ValueError(
+                f"ConvDLBP: expected LIF v_reset = 0 (eq. liff; the layer kernels reset to 0), got {lif.v_reset!r}"
+            )
         if lateral not in ("exact", "learned"):
             raise ValueError(f"ConvDLBP: expected lateral 'exact' or 'learned', got {lateral!r}")
         self.eta1 = float(eta1)
@@ -148,8 +167,9 @@ class ConvDLBP(nn.Module):
         if dictionary is not None:
             dictionary = torch.as_tensor(dictionary, dtype=torch.float32)
             if dictionary.shape != (N, M):
-                raise ValueError(f"ConvDLBP: expected dictionary of shape {(N, M)} (N = C*l*l, M), "
-                                 f"got {tuple(dictionary.shape)}")
+                raise ValueError(
+                    f"ConvDLBP: expected dictionary of shape {(N, M)} (N = C*l*l, M), got {tuple(dictionary.shape)}"
+                )
             phi = dictionary.clone()
         else:
             if not (init_std > 0):
@@ -192,30 +212,46 @@ class ConvDLBP(nn.Module):
         B, P, M, N = self.batch_size, self.n_patches, self.n_kernels, self.n_inputs
         z = lambda *shape: torch.zeros(*shape, dtype=torch.float32, device=self.phi.device)
         self.register_buffer("step", torch.zeros((), dtype=torch.int64, device=self.phi.device))
-        self.register_buffer("input_current", z(B, P, M))      # PSC{eta_1 Phi^T s}
-        self.register_buffer("lateral_current", z(B, P, M))    # PSC{-q W c}
+        self.register_buffer("input_current", z(B, P, M))  # PSC{eta_1 Phi^T s}
+        self.register_buffer("lateral_current", z(B, P, M))  # PSC{-q W c}
         self.register_buffer("coding_v_pos", z(B, P, M))
         self.register_buffer("coding_v_neg_negated", z(B, P, M))  # holds -v_neg (see lif_pp_step_)
         self.register_buffer("coding_spikes", z(B, P, M), persistent=False)
         self.register_buffer("_coding_current", z(B, P, M), persistent=False)
         NE = N if self.error_layer else 0
-        self.register_buffer("error_current", z(B, P, NE))      # PSC{q Phi c - s}
+        self.register_buffer("error_current", z(B, P, NE))  # PSC{q Phi c - s}
         self.register_buffer("error_v_pos", z(B, P, NE))
         self.register_buffer("error_v_neg_negated", z(B, P, NE))
         # float 0/1 spike indicators of the push-pull pairs (non-persistent buffers: they follow .to())
-        for name, shape in (("_coding_z_pos", (B * P, M)), ("_coding_z_neg", (B * P, M)),
-                            ("_error_z_pos", (B * P, NE)), ("_error_z_neg", (B * P, NE)),
-                            ("_error_spikes", (B, P, NE))):
+        for name, shape in (
+            ("_coding_z_pos", (B * P, M)),
+            ("_coding_z_neg", (B * P, M)),
+            ("_error_z_pos", (B * P, NE)),
+            ("_error_z_neg", (B * P, NE)),
+            ("_error_spikes", (B, P, NE)),
+        ):
             self.register_buffer(name, z(*shape), persistent=False)
         self._error_spikes_current = False  # _error_spikes holds this step's z_pos - z_neg
-        self.register_buffer("input_spikes", torch.zeros(B, self.in_channels, self.height, self.width,
-                                                         dtype=torch.bool), persistent=False)
+        self.register_buffer(
+            "input_spikes",
+            torch.zeros(B, self.in_channels, self.height, self.width, dtype=torch.bool),
+            persistent=False,
+        )
         self.register_buffer("input_pairs", torch.zeros(0, dtype=torch.int64), persistent=False)
 
     def reset_state(self) -> None:
         """Set membranes, currents, the step count and all attached rules' traces back to rest."""
-        for name in ("step", "input_current", "lateral_current", "coding_v_pos", "coding_v_neg_negated",
-                     "coding_spikes", "error_current", "error_v_pos", "error_v_neg_negated"):
+        for name in (
+            "step",
+            "input_current",
+            "lateral_current",
+            "coding_v_pos",
+            "coding_v_neg_negated",
+            "coding_spikes",
+            "error_current",
+            "error_v_pos",
+            "error_v_neg_negated",
+        ):
             getattr(self, name).zero_()
         for t in (self._coding_z_pos, self._coding_z_neg, self._error_z_pos, self._error_z_neg):
             t.zero_()
@@ -229,8 +265,9 @@ class ConvDLBP(nn.Module):
     @property
     def lateral_weights(self) -> torch.Tensor:
         """``W = eta_1 W~ - I_M`` (eq. ``infer``)."""
-        return self.eta1 * self.w_tilde - torch.eye(self.n_kernels, dtype=self.w_tilde.dtype,
-                                                          device=self.w_tilde.device)
+        return self.eta1 * self.w_tilde - torch.eye(
+            self.n_kernels, dtype=self.w_tilde.dtype, device=self.w_tilde.device
+        )
 
     def parameter_count(self) -> int:
         """Number of learned values (Phi and W~): 64*1800 + 64*64 = 119,296 at the paper size."""
@@ -259,8 +296,13 @@ class ConvDLBP(nn.Module):
         return out.view(self.batch_size, self.n_patches, self.n_inputs)
 
     def _refresh(self) -> None:
-        key = (self.phi._version, self.w_tilde._version, self.phi.data_ptr(), self.w_tilde.data_ptr(),
-               self.sparse_kernels)
+        key = (
+            self.phi._version,
+            self.w_tilde._version,
+            self.phi.data_ptr(),
+            self.w_tilde.data_ptr(),
+            self.sparse_kernels,
+        )
         if key == self._cache_key:
             return
         with torch.no_grad():
@@ -268,7 +310,7 @@ class ConvDLBP(nn.Module):
                 with single_threaded():  # the same bits for any thread count (functional/numerics.py)
                     torch.mm(self.phi.t(), self.phi, out=self.w_tilde.data)
             g, q = self.psc_params.gain, self.spike_charge
-            self._lat_mat = (-(g * q) * self.lateral_weights.t()).contiguous()      # -q W c into the coding current
+            self._lat_mat = (-(g * q) * self.lateral_weights.t()).contiguous()  # -q W c into the coding current
             # the spike-driven error layer reads Phi's columns as contiguous rows
             self._phi_t = self.phi.t().contiguous() if self.sparse_kernels else None
         self._cache_key = key  # writing through .data above leaves w_tilde's version as it was
@@ -279,15 +321,23 @@ class ConvDLBP(nn.Module):
         if not isinstance(spikes, torch.Tensor):
             raise ValueError(f"ConvDLBP: expected a torch.Tensor of shape {expected}, got {type(spikes).__name__}")
         if tuple(spikes.shape) != expected:
-            raise ValueError(f"ConvDLBP: expected input spikes of shape [B, C, H, W] = {list(expected)}, "
-                             f"got {list(spikes.shape)}")
+            raise ValueError(
+                f"ConvDLBP: expected input spikes of shape [B, C, H, W] = {list(expected)}, got {list(spikes.shape)}"
+            )
         if spikes.dtype != torch.bool:
-            if spikes.is_floating_point() or spikes.dtype in (torch.int8, torch.uint8, torch.int16, torch.int32,
-                                                               torch.int64):
+            if spikes.is_floating_point() or spikes.dtype in (
+                torch.int8,
+                torch.uint8,
+                torch.int16,
+                torch.int32,
+                torch.int64,
+            ):
                 bad = (spikes != 0) & (spikes != 1)
                 if bool(bad.any()):
-                    raise ValueError("ConvDLBP: expected binary input spikes (bool or 0/1), got values other "
-                                     f"than 0 and 1 (e.g. {spikes[bad][0].item()})")
+                    raise ValueError(
+                        "ConvDLBP: expected binary input spikes (bool or 0/1), got values other "
+                        f"than 0 and 1 (e.g. {spikes[bad][0].item()})"
+                    )
                 spikes = spikes != 0
             else:
                 raise ValueError(f"ConvDLBP: expected bool or numeric input spikes, got dtype {spikes.dtype}")
@@ -320,7 +370,12 @@ class ConvDLBP(nn.Module):
         flat = np.sort((pairs + (b * (P * N))[:, None])[valid])
         bp, n = np.divmod(flat, N)
         bp = torch.from_numpy(bp)
-        return torch.from_numpy(flat), bp, torch.from_numpy(n), torch.searchsorted(bp, torch.arange(self.batch_size * P))
+        return (
+            torch.from_numpy(flat),
+            bp,
+            torch.from_numpy(n),
+            torch.searchsorted(bp, torch.arange(self.batch_size * P)),
+        )
 
     @torch.no_grad()
     def forward(self, spikes: torch.Tensor) -> torch.Tensor:
@@ -345,13 +400,28 @@ class ConvDLBP(nn.Module):
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
         c = self.coding_spikes.view(B * P, M)
         if kernels is not None:  # the push-pull update and c = z_pos - z_neg in one pass (bit-identical)
-            any_c = kernels.lif_pp_fused_(j_c, self.coding_v_pos.view(B * P, M),
-                                          self.coding_v_neg_negated.view(B * P, M), c, float(p_lif.alpha),
-                                          float(p_lif.v_th), True) > 0
+            any_c = (
+                kernels.lif_pp_fused_(
+                    j_c,
+                    self.coding_v_pos.view(B * P, M),
+                    self.coding_v_neg_negated.view(B * P, M),
+                    c,
+                    float(p_lif.alpha),
+                    float(p_lif.v_th),
+                    True,
+                )
+                > 0
+            )
         else:
-            z_pos, z_neg = lif_pp_step_(j_c, self.coding_v_pos.view(B * P, M),
-                                        self.coding_v_neg_negated.view(B * P, M), float(p_lif.alpha),
-                                        float(p_lif.v_th), self._coding_z_pos, self._coding_z_neg)
+            z_pos, z_neg = lif_pp_step_(
+                j_c,
+                self.coding_v_pos.view(B * P, M),
+                self.coding_v_neg_negated.view(B * P, M),
+                float(p_lif.alpha),
+                float(p_lif.v_th),
+                self._coding_z_pos,
+                self._coding_z_neg,
+            )
             torch.sub(z_pos, z_neg, out=c)
             any_c = bool(c.any())
         lat = self.lateral_current.view(B * P, M)
@@ -365,8 +435,15 @@ class ConvDLBP(nn.Module):
             self._error_layer_step(c, flat, offsets, any_c, kernels)
         self.step.add_(1)  # in place: "self.step += 1" would go through Module.__setattr__
         if int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
-            flush_tiny_(self.input_current, self.lateral_current, self.coding_v_pos, self.coding_v_neg_negated,
-                        self.error_current, self.error_v_pos, self.error_v_neg_negated)
+            flush_tiny_(
+                self.input_current,
+                self.lateral_current,
+                self.coding_v_pos,
+                self.coding_v_neg_negated,
+                self.error_current,
+                self.error_v_pos,
+                self.error_v_neg_negated,
+            )
         return self.coding_spike_map
 
     def _error_layer_step(self, c, flat, offsets, any_c, kernels):
@@ -377,9 +454,21 @@ class ConvDLBP(nn.Module):
         v_pos, v_neg_negated = self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N)
         if kernels is not None and backend.kernels(self, "spike", j_e) is not None:
             # J_e <- beta J_e + g q Phi c - g s over each patch's coding spikes, then the push-pull update
-            kernels.error_layer_sparse_(j_e, v_pos, v_neg_negated, self._error_spikes.view(B * P, N), c, self._phi_t,
-                                        flat, offsets, beta, gain * self.spike_charge, gain, float(p_lif.alpha),
-                                        float(p_lif.v_th))
+            kernels.error_layer_sparse_(
+                j_e,
+                v_pos,
+                v_neg_negated,
+                self._error_spikes.view(B * P, N),
+                c,
+                self._phi_t,
+                flat,
+                offsets,
+                beta,
+                gain * self.spike_charge,
+                gain,
+                float(p_lif.alpha),
+                float(p_lif.v_th),
+            )
             self._error_spikes_current = True
             return
         if any_c:
@@ -390,12 +479,20 @@ class ConvDLBP(nn.Module):
         if flat.numel():
             j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -gain, device=flat.device))
         if kernels is not None:
-            kernels.lif_pp_fused_(j_e, v_pos, v_neg_negated, self._error_spikes.view(B * P, N), float(p_lif.alpha),
-                                  float(p_lif.v_th), False)
+            kernels.lif_pp_fused_(
+                j_e,
+                v_pos,
+                v_neg_negated,
+                self._error_spikes.view(B * P, N),
+                float(p_lif.alpha),
+                float(p_lif.v_th),
+                False,
+            )
             self._error_spikes_current = True
         else:
-            lif_pp_step_(j_e, v_pos, v_neg_negated, float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos,
-                         self._error_z_neg)
+            lif_pp_step_(
+                j_e, v_pos, v_neg_negated, float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg
+            )
             self._error_spikes_current = False  # new spikes: the signed copy is stale
 
     def run(self, spike_steps, *, progress: bool = False):
@@ -410,9 +507,16 @@ class ConvDLBP(nn.Module):
         return out
 
     # ------------------------------------------------------------------ learning helpers
-    def add_phi_stdp(self, mode: str = "trace", *, negative: bool = False, strength: float = 1.0,
-                     params: STDPParameters = STDPParameters(), weight_decay: float | None = None,
-                     name: str | None = None) -> PlasticityRule:
+    def add_phi_stdp(
+        self,
+        mode: str = "trace",
+        *,
+        negative: bool = False,
+        strength: float = 1.0,
+        params: STDPParameters = STDPParameters(),
+        weight_decay: float | None = None,
+        name: str | None = None,
+    ) -> PlasticityRule:
         """Attach STDP on Phi with the coding spikes as pre and the error spikes as post (eq. ``eerr``).
 
         Standard STDP (``negative=False``) descends the reconstruction error,
@@ -425,12 +529,23 @@ class ConvDLBP(nn.Module):
         if cls is None:
             raise ValueError(f"ConvDLBP.add_phi_stdp: expected mode 'trace' or 'rate', got {mode!r}")
         if abs(params.dt - self.dt) > 1e-12:
-            raise ValueError(f"ConvDLBP.add_phi_stdp: expected STDP parameters at the network's time step, got "
-                             f"dt = {params.dt} for a network with dt = {self.dt}")
+            raise ValueError(
+                f"ConvDLBP.add_phi_stdp: expected STDP parameters at the network's time step, got "
+                f"dt = {params.dt} for a network with dt = {self.dt}"
+            )
         # the rate rule's PSC rate estimate must run at the network's dt to be in Hz
         extra = {"rate_filter": PSCParameters(dt=self.dt)} if mode == "rate" else {}
-        rule = cls("phi", "coding_spikes", "error_spikes", params, negative=negative, direction=-1.0,
-                   strength=strength, weight_decay=weight_decay, **extra)
+        rule = cls(
+            "phi",
+            "coding_spikes",
+            "error_spikes",
+            params,
+            negative=negative,
+            direction=-1.0,
+            strength=strength,
+            weight_decay=weight_decay,
+            **extra,
+        )
         return rule.attach(self, name or ("phi_negative_stdp" if negative else "phi_stdp"))
 
     def add_lateral_stdp(self, *, eta: float | None = None, strength: float = 1.0) -> PlasticityRule:
@@ -439,6 +554,7 @@ class ConvDLBP(nn.Module):
             raise ValueError("ConvDLBP.add_lateral_stdp: expected lateral='learned' (with 'exact' W~ is set directly)")
         from .lateral import LateralSTDP
 
-        rule = LateralSTDP(eta=STDPParameters().eta if eta is None else eta, strength=strength,
-                           rate_filter=PSCParameters(dt=self.dt))
+        rule = LateralSTDP(
+            eta=STDPParameters().eta if eta is None else eta, strength=strength, rate_filter=PSCParameters(dt=self.dt)
+        )
         return rule.attach(self, "lateral_stdp")

@@ -12,6 +12,7 @@ instead of a ``P x N x M`` one); the update is normalised by the mean code power
 step, so its speed does not depend on the firing rate) and symmetrised (``W~`` stays symmetric); no
 weight decay acts on ``W~`` (it would bias the fixed point away from ``Phi^T Phi``).
 """
+
 from __future__ import annotations
 
 import torch
@@ -26,8 +27,15 @@ class LateralSTDP(PlasticityRule):
     ``X`` are the decoded coding rates ``q * PSC{c}`` (``[R, M]`` rows over patches and batch).
     """
 
-    def __init__(self, *, eta: float = 0.05, strength: float = 1.0, enabled: bool = True,
-                 rate_filter: PSCParameters = PSCParameters(), eps: float = 1e-12):
+    def __init__(
+        self,
+        *,
+        eta: float = 0.05,
+        strength: float = 1.0,
+        enabled: bool = True,
+        rate_filter: PSCParameters = PSCParameters(),
+        eps: float = 1e-12,
+    ):
         super().__init__("w_tilde", strength=strength, enabled=enabled)
         if not (eta > 0):
             raise ValueError(f"LateralSTDP: expected eta > 0, got {eta!r}")
@@ -37,8 +45,9 @@ class LateralSTDP(PlasticityRule):
 
     def _init_state(self, module):
         c = module.coding_spikes
-        self.register_buffer("code_rate", torch.zeros(c.reshape(-1, c.shape[-1]).shape, dtype=torch.float32,
-                                                             device=c.device))
+        self.register_buffer(
+            "code_rate", torch.zeros(c.reshape(-1, c.shape[-1]).shape, dtype=torch.float32, device=c.device)
+        )
 
     def update(self, module):
         f = self.rate_filter
@@ -50,7 +59,7 @@ class LateralSTDP(PlasticityRule):
         if power <= self.eps:
             return
         w = module.w_tilde
-        mismatch = w - module.phi.t() @ module.phi          # W~ - Phi^T Phi, [M, M]
-        g = mismatch @ (xq.t() @ xq) / xq.shape[0]           # E[f x^T] = (W~ - Phi^T Phi) <x x^T>
+        mismatch = w - module.phi.t() @ module.phi  # W~ - Phi^T Phi, [M, M]
+        g = mismatch @ (xq.t() @ xq) / xq.shape[0]  # E[f x^T] = (W~ - Phi^T Phi) <x x^T>
         g = 0.5 * (g + g.t())
         w.sub_(g, alpha=self.strength * self.eta / power)

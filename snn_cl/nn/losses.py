@@ -6,6 +6,7 @@ readout's probability of the true class of entry ``i``) is weighted by ``w_i = f
 of ``N_0`` and ``N_1``.  The pruning threshold theta_th = 0.2 of the same section compares with a
 per-entry loss level, hence the default reduction ``"weighted_mean"``, ``sum_i w_i L_i / sum_i w_i``.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,10 @@ def _binary(where, target):
     if not isinstance(target, torch.Tensor):
         raise ValueError(f"{where}: expected target to be a torch.Tensor, got {type(target).__name__}")
     if target.dtype != torch.bool and bool(((target != 0) & (target != 1)).any()):
-        raise ValueError(f"{where}: expected a binary target (label map of 0 and 1), got other values "
-                         f"(e.g. {target[(target != 0) & (target != 1)][0].item()})")
+        raise ValueError(
+            f"{where}: expected a binary target (label map of 0 and 1), got other values "
+            f"(e.g. {target[(target != 0) & (target != 1)][0].item()})"
+        )
     return target
 
 
@@ -42,7 +45,9 @@ def median_frequency_weights(target: torch.Tensor) -> torch.Tensor:
     """
     target = _binary("median_frequency_weights", target)
     if target.ndim < 2:
-        raise ValueError(f"median_frequency_weights: expected target of shape [..., D_x, D_y], got {list(target.shape)}")
+        raise ValueError(
+            f"median_frequency_weights: expected target of shape [..., D_x, D_y], got {list(target.shape)}"
+        )
     dtype = target.dtype if target.dtype in (torch.float32, torch.float64) else torch.float32
     ones = target.to(dtype)
     entries = target.shape[-1] * target.shape[-2]
@@ -54,8 +59,13 @@ def median_frequency_weights(target: torch.Tensor) -> torch.Tensor:
     return torch.where(one_class, torch.ones_like(weights), weights)
 
 
-def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 0.5, weights: torch.Tensor | None = None,
-               reduction: str = "weighted_mean") -> torch.Tensor:
+def focal_loss(
+    logits: torch.Tensor,
+    target: torch.Tensor,
+    gamma: float = 0.5,
+    weights: torch.Tensor | None = None,
+    reduction: str = "weighted_mean",
+) -> torch.Tensor:
     """Focal loss (eqs. ``foc1``, ``foc2``) of readout logits against a binary label map.
 
     ``L_i = -(1 - p_i)^gamma log p_i`` with ``p_i = sigmoid(z_i)`` where ``y_i = 1`` and
@@ -78,11 +88,15 @@ def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 0.5, w
     """
     where = "focal_loss"
     if not isinstance(logits, torch.Tensor) or not logits.is_floating_point():
-        raise ValueError(f"{where}: expected floating-point logits, got "
-                         f"{logits.dtype if isinstance(logits, torch.Tensor) else type(logits).__name__}")
+        raise ValueError(
+            f"{where}: expected floating-point logits, got "
+            f"{logits.dtype if isinstance(logits, torch.Tensor) else type(logits).__name__}"
+        )
     target = _binary(where, target)
     if target.shape != logits.shape:
-        raise ValueError(f"{where}: expected target of the logits' shape {list(logits.shape)}, got {list(target.shape)}")
+        raise ValueError(
+            f"{where}: expected target of the logits' shape {list(logits.shape)}, got {list(target.shape)}"
+        )
     if weights is not None and (not isinstance(weights, torch.Tensor) or weights.shape != logits.shape):
         got = list(weights.shape) if isinstance(weights, torch.Tensor) else type(weights).__name__
         raise ValueError(f"{where}: expected weights of the logits' shape {list(logits.shape)}, got {got}")
@@ -90,10 +104,10 @@ def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 0.5, w
         raise ValueError(f"{where}: expected a finite gamma >= 0, got {gamma!r}")
     if reduction not in REDUCTIONS:
         raise ValueError(f"{where}: expected reduction 'none', 'sum' or 'weighted_mean', got {reduction!r}")
-    signed = torch.where(target.to(torch.bool), logits, -logits)          # s z
-    loss = -F.logsigmoid(signed)                                          # -log p
+    signed = torch.where(target.to(torch.bool), logits, -logits)  # s z
+    loss = -F.logsigmoid(signed)  # -log p
     if gamma:
-        loss = loss * torch.exp(gamma * F.logsigmoid(-signed))            # (1 - p)^gamma
+        loss = loss * torch.exp(gamma * F.logsigmoid(-signed))  # (1 - p)^gamma
     if weights is not None:
         loss = loss * weights.to(loss.dtype)
     if reduction == "none":

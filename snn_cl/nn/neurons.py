@@ -4,6 +4,7 @@ Each module holds its state as buffers (so ``state_dict`` saves it and a run can
 bit), advances one step per call, and is reset with :meth:`reset_state`. The state is created on the
 first call from the input's shape (any leading batch dimensions) and re-created if the shape changes.
 """
+
 from __future__ import annotations
 
 import torch

@@ -18,6 +18,7 @@ correlates ``e`` with ``c`` positively, so standard STDP is applied with ``direc
 the reconstruction error (``E[dPhi] ~ -e c^T - lambda_2 Phi``) and negative STDP ascends it; the
 helpers on :class:`~snn_cl.nn.dlbp.ConvDLBP` set this for you.
 """
+
 from __future__ import annotations
 
 import torch
@@ -46,8 +47,10 @@ class PlasticityRule(nn.Module):
         """Register this rule as a forward hook of ``module`` and as ``module.plasticity[name]``."""
         w = getattr(module, self.weight_name, None)
         if not isinstance(w, torch.Tensor):
-            raise ValueError(f"{type(self).__name__}: module {type(module).__name__} has no tensor attribute "
-                             f"{self.weight_name!r} to train")
+            raise ValueError(
+                f"{type(self).__name__}: module {type(module).__name__} has no tensor attribute "
+                f"{self.weight_name!r} to train"
+            )
         if not hasattr(module, "plasticity"):
             module.plasticity = nn.ModuleDict()
         name = name or f"{self.weight_name}_{type(self).__name__.lower()}"
@@ -97,9 +100,19 @@ def spike_kernels(module: nn.Module, tensor: torch.Tensor):
 
 
 class _STDPBase(PlasticityRule):
-    def __init__(self, weight: str, pre: str, post: str, params: STDPParameters = STDPParameters(), *,
-                 negative: bool = False, direction: float = 1.0, strength: float = 1.0,
-                 weight_decay: float | None = None, enabled: bool = True):
+    def __init__(
+        self,
+        weight: str,
+        pre: str,
+        post: str,
+        params: STDPParameters = STDPParameters(),
+        *,
+        negative: bool = False,
+        direction: float = 1.0,
+        strength: float = 1.0,
+        weight_decay: float | None = None,
+        enabled: bool = True,
+    ):
         super().__init__(weight, strength=strength, enabled=enabled)
         if direction not in (1, -1, 1.0, -1.0):
             raise ValueError(f"direction: expected +1 or -1, got {direction!r}")
@@ -132,9 +145,11 @@ class _STDPBase(PlasticityRule):
         w.add_(dw.to(w.dtype), alpha=scale)
 
     def extra_repr(self) -> str:
-        return (f"weight={self.weight_name!r}, pre={self.pre_name!r}, post={self.post_name!r}, "
-                f"negative={self.negative}, direction={self.direction:+.0f}, strength={self.strength}, "
-                f"weight_decay={self.weight_decay}, enabled={self.enabled}")
+        return (
+            f"weight={self.weight_name!r}, pre={self.pre_name!r}, post={self.post_name!r}, "
+            f"negative={self.negative}, direction={self.direction:+.0f}, strength={self.strength}, "
+            f"weight_decay={self.weight_decay}, enabled={self.enabled}"
+        )
 
 
 class TraceSTDP(_STDPBase):
@@ -159,17 +174,18 @@ class TraceSTDP(_STDPBase):
         pre, post = self._spikes(module)
         p = self.params
         x, y = self.pre_trace, self.post_trace
-        x.mul_(p.decay_plus).add_(pre)                      # includes this step: tau = 0 potentiates
+        x.mul_(p.decay_plus).add_(pre)  # includes this step: tau = 0 potentiates
         kernels = spike_kernels(module, x)
         if kernels is not None and pre.is_contiguous() and post.is_contiguous():
-            dw = kernels.trace_stdp_sparse_(pre.float(), post.float(), x, y, p.a_plus, p.a_minus * p.decay_minus,
-                                            p.decay_minus)  # also y <- g- y + post
+            dw = kernels.trace_stdp_sparse_(
+                pre.float(), post.float(), x, y, p.a_plus, p.a_minus * p.decay_minus, p.decay_minus
+            )  # also y <- g- y + post
             self._apply_update(module, dw, pre.shape[0])
             return
-        dw = spike_outer_sum(post, x).mul_(p.a_plus)           # a fresh tensor: scaled in place
+        dw = spike_outer_sum(post, x).mul_(p.a_plus)  # a fresh tensor: scaled in place
         # strictly earlier posts, decayed to now: (g- y)^T pre = g- (y^T pre), the decay on the small side
         dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus * p.decay_minus)
-        torch.add(post, y, alpha=p.decay_minus, out=y)      # y <- g- y + post in one pass
+        torch.add(post, y, alpha=p.decay_minus, out=y)  # y <- g- y + post in one pass
         self._apply_update(module, dw, pre.shape[0])
 
 

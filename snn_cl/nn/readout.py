@@ -15,6 +15,7 @@ focal loss, :mod:`snn_cl.nn.losses`), and gradients reach T through ``channel_no
 scaler (the scaler's statistics are constants for autograd), giving the learner's
 ``v = dL/dT`` (eq. ``taskdrivcont``; ``dT/dc_k = 1/N_s`` for the current step's spikes).
 """
+
 from __future__ import annotations
 
 import math
@@ -67,7 +68,7 @@ class RateWindow(nn.Module):
         self.grid = (_positive_int(where, "grid D_x", rows), _positive_int(where, "grid D_y", cols))
         shape = (self.batch_size, self.n_kernels, *self.grid)
         self.register_buffer("history", torch.zeros(self.n_steps, *shape))  # slot k % N_s holds step k
-        self.register_buffer("total", torch.zeros(shape))                   # sum of the ring
+        self.register_buffer("total", torch.zeros(shape))  # sum of the ring
         self.register_buffer("steps", torch.zeros((), dtype=torch.int64))
 
     def reset_state(self) -> None:
@@ -111,8 +112,10 @@ def channel_normalize(rates: torch.Tensor, eps: float = NORM_EPS) -> torch.Tenso
     that channel.  Differentiable (the learner's v = dL/dT passes through it).
     """
     if not isinstance(rates, torch.Tensor) or rates.ndim < 2:
-        raise ValueError(f"channel_normalize: expected a tensor [B, M, ...] (channels in dimension 1), got "
-                         f"{list(rates.shape) if isinstance(rates, torch.Tensor) else type(rates).__name__}")
+        raise ValueError(
+            f"channel_normalize: expected a tensor [B, M, ...] (channels in dimension 1), got "
+            f"{list(rates.shape) if isinstance(rates, torch.Tensor) else type(rates).__name__}"
+        )
     if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
         raise ValueError(f"channel_normalize: expected a finite eps > 0, got {eps!r}")
     magnitude = rates.abs()
@@ -151,8 +154,9 @@ class OnlineStandardScaler(nn.Module):
         super().__init__()
         where = "OnlineStandardScaler"
         self.num_channels = _positive_int(where, "num_channels", num_channels)
-        if momentum is not None and not (isinstance(momentum, (int, float)) and not isinstance(momentum, bool)
-                                         and 0.0 < momentum <= 1.0):
+        if momentum is not None and not (
+            isinstance(momentum, (int, float)) and not isinstance(momentum, bool) and 0.0 < momentum <= 1.0
+        ):
             raise ValueError(f"{where}: expected momentum None (cumulative) or a float in (0, 1], got {momentum!r}")
         if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps >= 0):
             raise ValueError(f"{where}: expected a finite eps >= 0, got {eps!r}")
@@ -186,7 +190,7 @@ class OnlineStandardScaler(nn.Module):
             total = seen + n
             delta = step_mean - self.mean
             # Chan et al.: M2 = M2_a + M2_b + delta^2 n_a n_b / n, with var = M2 / n
-            self.var.mul_(seen / total).add_(step_var, alpha=n / total).add_(delta.square(), alpha=seen * n / total ** 2)
+            self.var.mul_(seen / total).add_(step_var, alpha=n / total).add_(delta.square(), alpha=seen * n / total**2)
             self.mean.add_(delta, alpha=n / total)
         else:
             a = self.momentum
@@ -259,8 +263,14 @@ class AttentionReadout(nn.Module):
         direct: the direct C++ convolution (see above); an attribute, may be changed later.
     """
 
-    def __init__(self, n_kernels: int = 64, kernel_size: int = 12, *, generator: torch.Generator | None = None,
-                 direct: bool = False):
+    def __init__(
+        self,
+        n_kernels: int = 64,
+        kernel_size: int = 12,
+        *,
+        generator: torch.Generator | None = None,
+        direct: bool = False,
+    ):
         super().__init__()
         self.direct = bool(direct)
         self.n_kernels = _positive_int("AttentionReadout", "n_kernels", n_kernels)
@@ -273,7 +283,7 @@ class AttentionReadout(nn.Module):
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
         """PyTorch's ``nn.Conv2d`` initialisation, from ``generator``."""
         nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5), generator=generator)
-        bound = 1.0 / math.sqrt(self.n_kernels * self.kernel_size ** 2)
+        bound = 1.0 / math.sqrt(self.n_kernels * self.kernel_size**2)
         nn.init.uniform_(self.bias, -bound, bound, generator=generator)
 
     def parameter_count(self) -> int:
@@ -281,7 +291,11 @@ class AttentionReadout(nn.Module):
         return self.weight.numel() + self.bias.numel()
 
     def forward(self, scaled_rates: torch.Tensor) -> torch.Tensor:
-        if not isinstance(scaled_rates, torch.Tensor) or scaled_rates.ndim != 4 or scaled_rates.shape[1] != self.n_kernels:
+        if (
+            not isinstance(scaled_rates, torch.Tensor)
+            or scaled_rates.ndim != 4
+            or scaled_rates.shape[1] != self.n_kernels
+        ):
             got = list(scaled_rates.shape) if isinstance(scaled_rates, torch.Tensor) else type(scaled_rates).__name__
             raise ValueError(f"AttentionReadout: expected T* of shape [B, M = {self.n_kernels}, D_x, D_y], got {got}")
         before, after = self.padding
@@ -296,7 +310,9 @@ class AttentionReadout(nn.Module):
         return torch.sigmoid(self(scaled_rates))
 
     def extra_repr(self) -> str:
-        return f"n_kernels={self.n_kernels}, kernel_size={self.kernel_size}, padding={self.padding}, direct={self.direct}"
+        return (
+            f"n_kernels={self.n_kernels}, kernel_size={self.kernel_size}, padding={self.padding}, direct={self.direct}"
+        )
 
 
 class _Convolution(torch.autograd.Function):
@@ -321,8 +337,18 @@ class _Convolution(torch.autograd.Function):
             grad_input = F.conv2d(F.pad(grad, (k, k, k, k)), weight.flip(-1, -2).transpose(0, 1))
         if need_weight or need_bias:  # the call autograd makes, for Psi and b only (thread-independent, tested)
             _, grad_weight, grad_bias = torch.ops.aten.convolution_backward(
-                grad, padded, weight, [weight.shape[0]], [1, 1], [0, 0], [1, 1], False, [0, 0], 1,
-                [False, bool(need_weight), bool(need_bias)])
+                grad,
+                padded,
+                weight,
+                [weight.shape[0]],
+                [1, 1],
+                [0, 0],
+                [1, 1],
+                False,
+                [0, 0],
+                1,
+                [False, bool(need_weight), bool(need_bias)],
+            )
         return grad_input, grad_weight, grad_bias
 
 
@@ -341,7 +367,8 @@ class _DirectConvolution(torch.autograd.Function):
     def backward(ctx, grad):
         padded, weight = ctx.saved_tensors
         need_input, need_weight, need_bias = ctx.needs_input_grad[:3]
-        grad_input, grad_weight = ctx.kernels.readout_backward(grad.contiguous(), padded, weight, need_input,
-                                                               need_weight)
+        grad_input, grad_weight = ctx.kernels.readout_backward(
+            grad.contiguous(), padded, weight, need_input, need_weight
+        )
         grad_bias = grad.sum().reshape(1) if need_bias else None
         return (grad_input if need_input else None, grad_weight if need_weight else None, grad_bias, None)

@@ -12,6 +12,7 @@ its own step; their mean keeps the expected step of one copy): in expectation
 ``dPhi = -lambda_s eta_2 K s v^T`` (the TD term descends L_sup: ``E[dPhi] ~ -s v^T``, docs/equations.md, ``finalparts``). ``u`` is used for learning only; it
 does not enter the coding or error currents.
 """
+
 from __future__ import annotations
 
 import torch
@@ -47,17 +48,30 @@ class TDFeedbackSynapse(nn.Module):
     spikes.
     """
 
-    def __init__(self, net, *, strength: float = 0.8, lif: LIFParameters = LIFParameters(), v_gain: float = 1.0,
-                 params: STDPParameters = STDPParameters(), weight_decay: float = 0.0, enabled: bool = True):
+    def __init__(
+        self,
+        net,
+        *,
+        strength: float = 0.8,
+        lif: LIFParameters = LIFParameters(),
+        v_gain: float = 1.0,
+        params: STDPParameters = STDPParameters(),
+        weight_decay: float = 0.0,
+        enabled: bool = True,
+    ):
         super().__init__()
         for what, dt in (("LIF", lif.dt), ("STDP", params.dt)):
             if abs(dt - net.dt) > 1e-12:
-                raise ValueError(f"TDFeedbackSynapse: expected {what} parameters at the network's time step, got "
-                                 f"dt = {dt} for a network with dt = {net.dt}")
+                raise ValueError(
+                    f"TDFeedbackSynapse: expected {what} parameters at the network's time step, got "
+                    f"dt = {dt} for a network with dt = {net.dt}"
+                )
         if isinstance(lif.v_th, torch.Tensor) or isinstance(lif.v_reset, torch.Tensor) or float(lif.v_reset) != 0.0:
             # lif_pp_step_ resets to 0 and takes a scalar threshold
-            raise ValueError(f"TDFeedbackSynapse: expected a scalar v_th and v_reset = 0, got v_th={lif.v_th!r}, "
-                             f"v_reset={lif.v_reset!r}")
+            raise ValueError(
+                f"TDFeedbackSynapse: expected a scalar v_th and v_reset = 0, got v_th={lif.v_th!r}, "
+                f"v_reset={lif.v_reset!r}"
+            )
         self.net = [net]  # not a child: the network's state_dict stays its own
         self.strength, self.lif_params, self.v_gain = float(strength), lif, float(v_gain)
         self.params, self.weight_decay, self.enabled = params, float(weight_decay), bool(enabled)
@@ -66,8 +80,8 @@ class TDFeedbackSynapse(nn.Module):
         z = lambda *s: torch.zeros(*s, dtype=torch.float32, device=net.phi.device)
         self.register_buffer("v_pos", z(B, P, M))
         self.register_buffer("v_neg_negated", z(B, P, M))
-        self.register_buffer("u_pre_trace", z(B, P, M))     # tau+
-        self.register_buffer("u_post_trace", z(B, P, M))    # tau-
+        self.register_buffer("u_pre_trace", z(B, P, M))  # tau+
+        self.register_buffer("u_post_trace", z(B, P, M))  # tau-
         self.register_buffer("s_pre_trace", z(B, C, H, W))  # tau+, per pixel (patches share pixels)
         self.register_buffer("s_post_trace", z(B, C, H, W))  # tau-
         self.register_buffer("td_spikes", z(B, P, M), persistent=False)
@@ -84,8 +98,10 @@ class TDFeedbackSynapse(nn.Module):
             return v.permute(0, 2, 3, 1).reshape(B, P, M)
         if tuple(v.shape) == (B, P, M):
             return v
-        raise ValueError(f"TDFeedbackSynapse: expected v of shape [B, M, D_x, D_y] = {[B, M, Dx, Dy]} or "
-                         f"[B, P, M] = {[B, P, M]}, got {list(v.shape)}")
+        raise ValueError(
+            f"TDFeedbackSynapse: expected v of shape [B, M, D_x, D_y] = {[B, M, Dx, Dy]} or "
+            f"[B, P, M] = {[B, P, M]}, got {list(v.shape)}"
+        )
 
     @torch.no_grad()
     def forward(self, v: torch.Tensor) -> torch.Tensor:
@@ -100,22 +116,25 @@ class TDFeedbackSynapse(nn.Module):
         if kernels is not None:
             # the same arithmetic as the eager branch, in three passes instead of ~20 kernels (bit-identical)
             u = self.td_spikes
-            kernels.lif_pp_fused_(v.contiguous(), self.v_pos, self.v_neg_negated, u, float(p.alpha), float(p.v_th),
-                                  False)
+            kernels.lif_pp_fused_(
+                v.contiguous(), self.v_pos, self.v_neg_negated, u, float(p.alpha), float(p.v_th), False
+            )
             z_u = torch.empty_like(u) if learn else None
             z_s = torch.empty_like(s) if learn else None
-            kernels.trace_step_(u, self.u_pre_trace, self.u_post_trace, z_u, sp.decay_plus, sp.decay_minus,
-                                sp.a_plus, sp.a_minus)
-            kernels.trace_step_(s, self.s_pre_trace, self.s_post_trace, z_s, sp.decay_plus, sp.decay_minus,
-                                sp.a_plus, sp.a_minus)
+            kernels.trace_step_(
+                u, self.u_pre_trace, self.u_post_trace, z_u, sp.decay_plus, sp.decay_minus, sp.a_plus, sp.a_minus
+            )
+            kernels.trace_step_(
+                s, self.s_pre_trace, self.s_post_trace, z_s, sp.decay_plus, sp.decay_minus, sp.a_plus, sp.a_minus
+            )
             if learn:
                 self._learn(net, u, s, z_u, z_s)
         else:
             z_pos, z_neg = lif_pp_step_(v.contiguous(), self.v_pos, self.v_neg_negated, float(p.alpha), float(p.v_th))
             u = torch.sub(z_pos, z_neg, out=self.td_spikes)
-            self.u_pre_trace.mul_(sp.decay_plus).add_(u)      # includes this step (tau = 0 potentiates)
+            self.u_pre_trace.mul_(sp.decay_plus).add_(u)  # includes this step (tau = 0 potentiates)
             self.s_pre_trace.mul_(sp.decay_plus).add_(s)
-            self.u_post_trace.mul_(sp.decay_minus)              # strictly earlier spikes, decayed to now
+            self.u_post_trace.mul_(sp.decay_minus)  # strictly earlier spikes, decayed to now
             self.s_post_trace.mul_(sp.decay_minus)
             if learn:
                 z_u = sp.a_plus * self.u_pre_trace - sp.a_minus * self.u_post_trace
@@ -125,8 +144,9 @@ class TDFeedbackSynapse(nn.Module):
             self.s_post_trace.add_(s)
         self.steps.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
         if int(self.steps) % FLUSH_EVERY == 0:
-            flush_tiny_(self.v_pos, self.v_neg_negated, self.u_pre_trace, self.u_post_trace, self.s_pre_trace,
-                        self.s_post_trace)
+            flush_tiny_(
+                self.v_pos, self.v_neg_negated, self.u_pre_trace, self.u_post_trace, self.s_pre_trace, self.s_post_trace
+            )
         return u
 
     def _learn(self, net, u, s, z_u, z_s):
@@ -158,8 +178,8 @@ class TDFeedbackSynapse(nn.Module):
         than unfold + GEMM here."""
         B, M, N = net.batch_size, net.n_kernels, net.n_inputs
         C, l, d, (Dx, Dy) = net.in_channels, net.kernel_size, net.stride, net.grid
-        to_map = lambda t: t.view(B, Dx, Dy, M).permute(0, 3, 1, 2)          # [B, M, Dx, Dy]
+        to_map = lambda t: t.view(B, Dx, Dy, M).permute(0, 3, 1, 2)  # [B, M, Dx, Dy]
         images = torch.stack([s, z_s], dim=1).reshape(2 * B, C, net.height, net.width).transpose(0, 1)
         maps = torch.stack([to_map(z_u), to_map(u)], dim=1).reshape(2 * B, M, Dx, Dy).transpose(0, 1)
-        out = F.conv2d(images.contiguous(), maps.contiguous(), dilation=d)    # [C, M, >= l, >= l]
-        return out[:, :, :l, :l].permute(0, 2, 3, 1).reshape(N, M)            # [C, l, l, M], n = (c, ky, kx)
+        out = F.conv2d(images.contiguous(), maps.contiguous(), dilation=d)  # [C, M, >= l, >= l]
+        return out[:, :, :l, :l].permute(0, 2, 3, 1).reshape(N, M)  # [C, l, l, M], n = (c, ky, kx)

@@ -13,6 +13,7 @@ the same messages.  A reader module offers
 Readers raise :class:`~snn_cl.events.types.EventFileError` for what they detect themselves
 (truncation, bad headers); :mod:`snn_cl.events.io` converts anything else a library raises.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

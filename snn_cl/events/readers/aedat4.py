@@ -5,6 +5,7 @@ compressed flatbuffer), so streaming costs one packet of memory.  The stream tab
 (``id_to_stream``) gives the event stream's sensor size.  Timestamps are kept as the file gives
 them: absolute microseconds since the Unix epoch on a DV recording.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,8 +18,7 @@ def _decoder_error(path, exc: BaseException, where: str) -> EventFileError:
     # The Rust decoder signals damage as RuntimeError("failed to fill whole buffer"), flatbuffer
     # or LZ4 errors, or a pyo3 PanicException (a BaseException); all mean "corrupt or truncated".
     name = type(exc).__name__
-    return EventFileError(path, f"aedat4 decoder failed {where} (truncated or corrupt file?): "
-                                f"{name}: {exc}")
+    return EventFileError(path, f"aedat4 decoder failed {where} (truncated or corrupt file?): {name}: {exc}")
 
 
 _MAGIC = b"#!AER-DAT4.0\r\n"
@@ -66,7 +66,7 @@ def _check_header(path):
     if text_at + 4 + length > size:
         raise EventFileError(path, "aedat4 header description runs past the header (corrupt)")
     try:
-        ElementTree.fromstring(header[text_at + 4:text_at + 4 + length].decode("utf-8"))
+        ElementTree.fromstring(header[text_at + 4 : text_at + 4 + length].decode("utf-8"))
     except (UnicodeDecodeError, ElementTree.ParseError) as exc:
         raise EventFileError(path, f"aedat4 header description is not UTF-8 XML (corrupt): {exc}") from None
 
@@ -144,10 +144,11 @@ def _frame_image(path, frame: dict, sensor: SensorSize | None) -> np.ndarray:
     ox, oy = int(frame.get("offset_x", 0)), int(frame.get("offset_y", 0))
     h, w = pixels.shape[:2]
     if ox < 0 or oy < 0 or ox + w > width or oy + h > height:
-        raise EventFileError(path, f"aedat4 frame of {w}x{h} at offset ({ox}, {oy}) does not fit the "
-                                   f"{width}x{height} sensor")
+        raise EventFileError(
+            path, f"aedat4 frame of {w}x{h} at offset ({ox}, {oy}) does not fit the {width}x{height} sensor"
+        )
     canvas = np.zeros((height, width) + pixels.shape[2:], dtype=np.uint8)
-    canvas[oy:oy + h, ox:ox + w] = pixels
+    canvas[oy : oy + h, ox : ox + w] = pixels
     return canvas
 
 
@@ -168,8 +169,9 @@ def read_all(path) -> RawRecording:
             frame = packet["frame"]
             frames.append(_frame_image(path, frame, frame_sensor))
             frame_times.append(int(frame["t"]))
-            exposures.append((int(frame.get("exposure_begin_t", frame["t"])),
-                              int(frame.get("exposure_end_t", frame["t"]))))
+            exposures.append(
+                (int(frame.get("exposure_begin_t", frame["t"])), int(frame.get("exposure_end_t", frame["t"])))
+            )
     if frames:
         shapes = {f.shape for f in frames}
         if len(shapes) > 1:

@@ -7,6 +7,7 @@ Layouts read: one dataset per column (``t, x, y, p``; aliases ``ts``/``timestamp
 or attribute (DSEC's layout) is added to ``t``.  Streaming slices the datasets, so memory is
 one chunk whatever the file size.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,8 +15,7 @@ import numpy as np
 from ..types import EventFileError, SensorSize
 from . import FIELDS, RawHeader, one_length_1d
 
-_ALIASES = {"t": ("t", "ts", "timestamp", "timestamps"), "x": ("x",), "y": ("y",),
-            "p": ("p", "polarity", "pol")}
+_ALIASES = {"t": ("t", "ts", "timestamp", "timestamps"), "x": ("x",), "y": ("y",), "p": ("p", "polarity", "pol")}
 
 
 def _find_columns(path, handle):
@@ -38,8 +38,11 @@ def _find_columns(path, handle):
         mapping = {key: next((n for n in aliases if n in names), None) for key, aliases in _ALIASES.items()}
         if all(mapping.values()):
             return handle, None, (compound, mapping)
-    raise EventFileError(path, "HDF5 file has no event datasets: expected datasets t, x, y, p at the "
-                               "root or under 'events/', or a compound dataset 'events'")
+    raise EventFileError(
+        path,
+        "HDF5 file has no event datasets: expected datasets t, x, y, p at the "
+        "root or under 'events/', or a compound dataset 'events'",
+    )
 
 
 def _sensor_size(path, *nodes):
@@ -65,8 +68,9 @@ def _t_offset(path, group, handle):
         else:
             continue
         if value.size != 1 or not np.issubdtype(value.dtype, np.integer):
-            raise EventFileError(path, f"HDF5 't_offset' must be one integer (µs), got {value.dtype} "
-                                       f"of shape {value.shape}")
+            raise EventFileError(
+                path, f"HDF5 't_offset' must be one integer (µs), got {value.dtype} of shape {value.shape}"
+            )
         return int(value.item())
     return 0
 

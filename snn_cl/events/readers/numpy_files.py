@@ -9,6 +9,7 @@
   one chunk per column even for compressed files.
 Pickled object arrays are never loaded (``allow_pickle=False``).
 """
+
 from __future__ import annotations
 
 import zipfile
@@ -29,8 +30,11 @@ def _columns_from_array(path, array: np.ndarray) -> dict:
         return columns_of(array)
     if array.ndim == 2 and array.shape[1] == 4:
         return {key: array[:, i] for i, key in enumerate(FIELDS)}
-    raise EventFileError(path, f"array of dtype {array.dtype} and shape {array.shape} is not events: expected "
-                               f"a structured array with fields t, x, y, p or an N x 4 array (t, x, y, p)")
+    raise EventFileError(
+        path,
+        f"array of dtype {array.dtype} and shape {array.shape} is not events: expected "
+        f"a structured array with fields t, x, y, p or an N x 4 array (t, x, y, p)",
+    )
 
 
 # ------------------------------------------------------------------------------------------ npy
@@ -42,7 +46,7 @@ def open_npy_stream(path, chunk_events: int):
     def chunks():
         for start in range(0, n, chunk_events):
             # np.array copies out of the map so chunks do not pin the whole file
-            yield {key: np.array(col[start:start + chunk_events]) for key, col in columns.items()}
+            yield {key: np.array(col[start : start + chunk_events]) for key, col in columns.items()}
 
     return RawHeader(None, {"format": "npy"}), chunks()
 
@@ -96,15 +100,17 @@ class _MemberReader:
         declared = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         stored = archive.getinfo(name).file_size - self.handle.tell()
         if declared != stored:
-            raise EventFileError(path, f"npz member {name!r} declares {declared} bytes of data but holds "
-                                       f"{stored}: truncated or corrupt")
+            raise EventFileError(
+                path, f"npz member {name!r} declares {declared} bytes of data but holds {stored}: truncated or corrupt"
+            )
 
     def read(self, count: int) -> np.ndarray:
         want = count * self.dtype.itemsize
         data = self.handle.read(want)
         if len(data) != want:
-            raise EventFileError(self.path, f"npz member ends early: wanted {want} bytes, got {len(data)} "
-                                            f"(truncated file)")
+            raise EventFileError(
+                self.path, f"npz member ends early: wanted {want} bytes, got {len(data)} (truncated file)"
+            )
         return np.frombuffer(data, dtype=self.dtype, count=count)
 
 
@@ -113,8 +119,11 @@ def open_npz_stream(path, chunk_events: int):
     whole = None  # columns of an 'events' array read whole
     try:
         names = {n[:-4] if n.endswith(".npy") else n: n for n in archive.namelist()}
-        members = {key: (lambda n=name: _load_small(path, archive, n)) for key, name in names.items()
-                   if key in ("sensor_size", "width", "height")}
+        members = {
+            key: (lambda n=name: _load_small(path, archive, n))
+            for key, name in names.items()
+            if key in ("sensor_size", "width", "height")
+        }
         sensor = _npz_sensor(path, members)
         if all(key in names for key in FIELDS):
             readers = {key: _MemberReader(path, archive, names[key]) for key in FIELDS}
@@ -148,7 +157,7 @@ def open_npz_stream(path, chunk_events: int):
                     yield {key: reader.read(count) for key, reader in readers.items()}
             elif whole is not None:
                 for start in range(0, n, step):
-                    yield {key: col[start:start + step] for key, col in whole.items()}
+                    yield {key: col[start : start + step] for key, col in whole.items()}
             else:
                 for start in range(0, n, step):
                     yield columns_of(structured.read(min(step, n - start)))

@@ -15,6 +15,7 @@ The ASCII header (lines starting with ``%``, optionally closed by ``% end``) nam
   ``tests/test_events_io.py`` shows the drift and checks this decoder against expelliarmus where
   the two must agree.
 """
+
 from __future__ import annotations
 
 import os
@@ -29,23 +30,35 @@ from . import RawHeader, RawRecording, columns_of, concat_columns
 _HEADER_LINE_MAX = 1 << 16
 
 # EVT 2.0 word types (4 MSBs of a little-endian uint32), per Prophesee's EVT 2.0 specification
-_EVT2_TYPES = {0x0: "CD_OFF", 0x1: "CD_ON", 0x8: "EVT_TIME_HIGH", 0xA: "EXT_TRIGGER",
-               0xE: "OTHERS", 0xF: "CONTINUED"}
+_EVT2_TYPES = {0x0: "CD_OFF", 0x1: "CD_ON", 0x8: "EVT_TIME_HIGH", 0xA: "EXT_TRIGGER", 0xE: "OTHERS", 0xF: "CONTINUED"}
 
 # EVT 3.0 word types (4 MSBs of a little-endian uint16)
 EVT_ADDR_Y, EVT_ADDR_X, VECT_BASE_X, VECT_12, VECT_8 = 0x0, 0x2, 0x3, 0x4, 0x5
 EVT_TIME_LOW, CONTINUED_4, EVT_TIME_HIGH, EXT_TRIGGER, OTHERS, CONTINUED_12 = 0x6, 0x7, 0x8, 0xA, 0xE, 0xF
 _POPCOUNT_12 = np.array([bin(v).count("1") for v in range(4096)], dtype=np.int64)
 _EVT3_KNOWN = np.zeros(16, dtype=bool)
-_EVT3_KNOWN[[EVT_ADDR_Y, EVT_ADDR_X, VECT_BASE_X, VECT_12, VECT_8, EVT_TIME_LOW, CONTINUED_4,
-             EVT_TIME_HIGH, EXT_TRIGGER, OTHERS, CONTINUED_12]] = True
+_EVT3_KNOWN[
+    [
+        EVT_ADDR_Y,
+        EVT_ADDR_X,
+        VECT_BASE_X,
+        VECT_12,
+        VECT_8,
+        EVT_TIME_LOW,
+        CONTINUED_4,
+        EVT_TIME_HIGH,
+        EXT_TRIGGER,
+        OTHERS,
+        CONTINUED_12,
+    ]
+] = True
 
 
 @dataclass
 class PropheseeHeader:
-    encoding: str          # "evt2", "evt3" or "dat"
-    data_offset: int       # first byte of event data
-    word_bytes: int        # size of one data word / event record
+    encoding: str  # "evt2", "evt3" or "dat"
+    data_offset: int  # first byte of event data
+    word_bytes: int  # size of one data word / event record
     sensor_size: SensorSize | None
     lines: list
 
@@ -91,8 +104,10 @@ def parse_header(path, suffix: str) -> PropheseeHeader:
             raise EventFileError(path, "DAT file ends inside its header (no event type/size bytes)")
         event_type, event_size = after_header[0], after_header[1]
         if event_size != 8:
-            raise EventFileError(path, f"DAT event size is {event_size} bytes; only 8-byte CD events "
-                                       f"(type 0x{event_type:02x}) are supported")
+            raise EventFileError(
+                path,
+                f"DAT event size is {event_size} bytes; only 8-byte CD events (type 0x{event_type:02x}) are supported",
+            )
         return PropheseeHeader("dat", pos + 2, 8, sensor, lines)
 
     version = text.get("evt", "")
@@ -102,11 +117,13 @@ def parse_header(path, suffix: str) -> PropheseeHeader:
     elif version in ("2.0", "2") or name == "EVT2":
         encoding, word = "evt2", 4
     elif version or name:
-        raise EventFileError(path, f"Prophesee RAW encoding {(name or 'evt ' + version)!r} is not "
-                                   f"supported (EVT 2.0 and EVT 3.0 are)")
+        raise EventFileError(
+            path, f"Prophesee RAW encoding {(name or 'evt ' + version)!r} is not supported (EVT 2.0 and EVT 3.0 are)"
+        )
     else:
-        raise EventFileError(path, "RAW header names no encoding: expected a '% evt 2.0', "
-                                   "'% evt 3.0' or '% format EVT3;...' line")
+        raise EventFileError(
+            path, "RAW header names no encoding: expected a '% evt 2.0', '% evt 3.0' or '% format EVT3;...' line"
+        )
     return PropheseeHeader(encoding, pos, word, sensor, lines)
 
 
@@ -114,9 +131,12 @@ def _check_length(path, header: PropheseeHeader) -> int:
     size = os.path.getsize(path) - header.data_offset
     extra = size % header.word_bytes
     if extra:
-        raise EventFileError(path, f"{header.encoding.upper()} data ends with {extra} stray bytes "
-                                   f"({size} bytes is not a multiple of the {header.word_bytes}-byte "
-                                   f"word): truncated file")
+        raise EventFileError(
+            path,
+            f"{header.encoding.upper()} data ends with {extra} stray bytes "
+            f"({size} bytes is not a multiple of the {header.word_bytes}-byte "
+            f"word): truncated file",
+        )
     return size // header.word_bytes
 
 
@@ -137,13 +157,16 @@ def _scan_evt2_types(path, header: PropheseeHeader, n_words: int, block: int = 1
     known = np.zeros(16, dtype=bool)
     known[list(_EVT2_TYPES)] = True
     for start in range(0, n_words, block):
-        types = words[start:start + block] >> 28
+        types = words[start : start + block] >> 28
         bad = ~known[types]
         if bad.any():
             first = start + int(np.argmax(bad))
-            raise EventFileError(path, f"{int(bad.sum())} EVT 2.0 words in a block of {len(types)} have "
-                                       f"unknown type (first 0x{int(words[first] >> 28):x} at byte "
-                                       f"{header.data_offset + 4 * first}): corrupt data")
+            raise EventFileError(
+                path,
+                f"{int(bad.sum())} EVT 2.0 words in a block of {len(types)} have "
+                f"unknown type (first 0x{int(words[first] >> 28):x} at byte "
+                f"{header.data_offset + 4 * first}): corrupt data",
+            )
     del words
 
 
@@ -182,11 +205,11 @@ class Evt3Decoder:
 
     def __init__(self, path=None):
         self.path = path
-        self.time_high = -1     # last EVT_TIME_HIGH payload, -1 = none seen yet
-        self.loops = 0          # wraps of the 24-bit time
+        self.time_high = -1  # last EVT_TIME_HIGH payload, -1 = none seen yet
+        self.loops = 0  # wraps of the 24-bit time
         self.time_low = 0
         self.y = -1
-        self.base_x = -1        # next vector's base x, -1 = none
+        self.base_x = -1  # next vector's base x, -1 = none
         self.base_p = 0
         self.dropped = 0
         self.words_done = 0
@@ -199,9 +222,12 @@ class Evt3Decoder:
         known = _EVT3_KNOWN[types]
         if not known.all():
             first = int(np.argmin(known))
-            raise EventFileError(self.path, f"{int((~known).sum())} EVT 3.0 words have unknown type (first "
-                                            f"0x{int(types[first]):x} at word {self.words_done + first}): "
-                                            f"corrupt data or not EVT 3.0")
+            raise EventFileError(
+                self.path,
+                f"{int((~known).sum())} EVT 3.0 words have unknown type (first "
+                f"0x{int(types[first]):x} at word {self.words_done + first}): "
+                f"corrupt data or not EVT 3.0",
+            )
         # positions of the state-setting words; each event-carrying word looks up the last one
         # before it (searchsorted over the carriers only: no per-word state arrays)
         pos_high = np.flatnonzero(types == EVT_TIME_HIGH)
@@ -225,8 +251,11 @@ class Evt3Decoder:
         last_low_pos = np.where(i_low >= 0, pos_low[np.maximum(i_low, 0)] if pos_low.size else -1, -1)
         # a new EVT_TIME_HIGH starts its 4096 µs period at low = 0 until the next EVT_TIME_LOW
         # (the sensor sends one right after, so this only matters for damaged streams)
-        low = np.where(last_low_pos > last_high_pos, payload[np.maximum(last_low_pos, 0)],
-                       np.where(last_high_pos >= 0, 0, self.time_low))
+        low = np.where(
+            last_low_pos > last_high_pos,
+            payload[np.maximum(last_low_pos, 0)],
+            np.where(last_high_pos >= 0, 0, self.time_low),
+        )
         time = np.where(high >= 0, (high << 12) + low, -1)
 
         i_y = np.searchsorted(pos_y, carriers, side="right") - 1
@@ -310,7 +339,7 @@ def _evt3_blocks(path, header: PropheseeHeader, n_words: int, block_words: int):
 
     def blocks():
         for start in range(0, n_words, block_words):
-            yield decoder.decode(np.array(words[start:start + block_words]))
+            yield decoder.decode(np.array(words[start : start + block_words]))
 
     return decoder, blocks()
 

@@ -16,6 +16,7 @@ Rules (also in ``docs/events.md``):
   error that says to add a unit to the header.
 Reading goes in blocks of lines (``np.loadtxt`` on each block), so streaming memory is one block.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -73,7 +74,7 @@ class _Layout:
 def _parse_header_line(path, tokens):
     columns, unit = {}, None
     for i, tok in enumerate(tokens):
-        name = tok.strip().strip('"\'').lower()
+        name = tok.strip().strip("\"'").lower()
         match = _TIME_RE.match(name)
         if match:
             columns["t"] = i
@@ -82,8 +83,11 @@ def _parse_header_line(path, tokens):
             columns[_NAME[name]] = i
     missing = [f for f in FIELDS if f not in columns]
     if missing:
-        raise EventFileError(path, f"text header {tokens} lacks columns {missing}: expected names "
-                                   f"t (or ts/time/timestamp), x, y, p (or pol/polarity)")
+        raise EventFileError(
+            path,
+            f"text header {tokens} lacks columns {missing}: expected names "
+            f"t (or ts/time/timestamp), x, y, p (or pol/polarity)",
+        )
     return columns, unit
 
 
@@ -95,8 +99,9 @@ def _time_ticks(path, tokens: np.ndarray, pow10: int, row0: int) -> np.ndarray:
     negative = np.char.startswith(tokens, "-")
     if negative.any():
         first = int(np.argmax(negative))
-        raise EventFileError(path, f"{int(negative.sum())} events have negative t (first at data row "
-                                   f"{row0 + first}: {tokens[first]!r})")
+        raise EventFileError(
+            path, f"{int(negative.sum())} events have negative t (first at data row {row0 + first}: {tokens[first]!r})"
+        )
     out = np.empty(tokens.shape[0], dtype=np.int64)
     if exotic.any():
         # exponent / nan / inf: the float path (µs resolution is kept for |t| < 2**53 / 1e6 units)
@@ -107,7 +112,7 @@ def _time_ticks(path, tokens: np.ndarray, pow10: int, row0: int) -> np.ndarray:
         bad = ~np.isfinite(values)
         if bad.any():
             raise EventFileError(path, f"{int(bad.sum())} events have NaN or infinite t")
-        out[exotic] = np.floor(values * 10.0 ** pow10 + 0.5).astype(np.int64)
+        out[exotic] = np.floor(values * 10.0**pow10 + 0.5).astype(np.int64)
     plain = ~exotic
     if plain.any():
         text = tokens[plain]
@@ -121,9 +126,12 @@ def _time_ticks(path, tokens: np.ndarray, pow10: int, row0: int) -> np.ndarray:
         has_frac = np.char.str_len(frac) > 0
         if pow10 == 0 and has_frac.any():
             first = int(np.argmax(has_frac))
-            raise EventFileError(path, f"t has a fraction of a µs at data row {row0 + first} "
-                                       f"({text[first]!r}) but the file's t column reads as integer µs; "
-                                       f"name the unit in a header line (e.g. 't[s]')")
+            raise EventFileError(
+                path,
+                f"t has a fraction of a µs at data row {row0 + first} "
+                f"({text[first]!r}) but the file's t column reads as integer µs; "
+                f"name the unit in a header line (e.g. 't[s]')",
+            )
         if pow10 >= 0:
             digits = np.char.ljust(frac, pow10 + 1, "0")
             # keep pow10 digits and one rounding digit (half-up)
@@ -132,7 +140,7 @@ def _time_ticks(path, tokens: np.ndarray, pow10: int, row0: int) -> np.ndarray:
                 frac_int = keep.astype(np.int64) if keep.size else np.zeros(0, np.int64)
             except ValueError:
                 raise EventFileError(path, "t column has a non-numeric value") from None
-            out[plain] = whole_int * 10 ** pow10 + (frac_int + 5) // 10
+            out[plain] = whole_int * 10**pow10 + (frac_int + 5) // 10
         else:
             scale = 10 ** (-pow10)
             out[plain] = (whole_int + scale // 2) // scale
@@ -157,16 +165,20 @@ def _int_column(path, name: str, tokens: np.ndarray, row0: int) -> np.ndarray:
         values = tokens.astype(np.float64)
     except ValueError:
         bad = next(i for i, tok in enumerate(tokens) if not _looks_numeric([tok]))
-        raise EventFileError(path, f"{name} column has a non-numeric value at data row {row0 + bad}: "
-                                   f"{tokens[bad]!r}") from None
+        raise EventFileError(
+            path, f"{name} column has a non-numeric value at data row {row0 + bad}: {tokens[bad]!r}"
+        ) from None
     finite = np.isfinite(values)
     if not finite.all():
         raise EventFileError(path, f"{int((~finite).sum())} events have NaN or infinite {name}")
     whole = values == np.round(values)
     if not whole.all():
         first = int(np.argmin(whole))
-        raise EventFileError(path, f"{int((~whole).sum())} events have a non-integer {name} (first at data "
-                                   f"row {row0 + first}: {tokens[first]!r})")
+        raise EventFileError(
+            path,
+            f"{int((~whole).sum())} events have a non-integer {name} (first at data "
+            f"row {row0 + first}: {tokens[first]!r})",
+        )
     return values.astype(np.int64)
 
 
@@ -191,8 +203,10 @@ def open_stream(path, chunk_events: int):
             if _looks_numeric(tokens):
                 columns, unit = {key: i for i, key in enumerate(FIELDS)}, None
                 if len(tokens) < 4:
-                    raise EventFileError(path, f"first data line has {len(tokens)} columns, expected 4 "
-                                               f"(t, x, y, p): {first_data.strip()!r}")
+                    raise EventFileError(
+                        path,
+                        f"first data line has {len(tokens)} columns, expected 4 (t, x, y, p): {first_data.strip()!r}",
+                    )
                 head.append(first_data)
             else:
                 header_tokens = tokens
@@ -212,8 +226,11 @@ def open_stream(path, chunk_events: int):
         raise
     metadata = {"format": "text"}
     if layout is not None:
-        metadata.update(time_unit={6: "s", 3: "ms", 0: "us", -3: "ns"}[layout.unit_pow10],
-                        delimiter=layout.delimiter or "whitespace", header=header_tokens)
+        metadata.update(
+            time_unit={6: "s", 3: "ms", 0: "us", -3: "ns"}[layout.unit_pow10],
+            delimiter=layout.delimiter or "whitespace",
+            header=header_tokens,
+        )
 
     def chunks():
         with handle:
@@ -225,8 +242,9 @@ def open_stream(path, chunk_events: int):
                 try:
                     block = list(itertools.islice(source, chunk_events))
                 except UnicodeDecodeError as exc:
-                    raise EventFileError(path, f"not a text file (a byte after row {row0} is not UTF-8: "
-                                               f"{exc.reason})") from None
+                    raise EventFileError(
+                        path, f"not a text file (a byte after row {row0} is not UTF-8: {exc.reason})"
+                    ) from None
                 if not block:
                     return
                 chunk = _parse_integer_block(layout, block) if layout.unit_pow10 == 0 else None
@@ -253,8 +271,9 @@ def _parse_integer_block(layout: _Layout, block: list):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            table = np.loadtxt(block, dtype=np.int64, delimiter=layout.delimiter, comments=("#", "%"),
-                               ndmin=2, encoding=None)
+            table = np.loadtxt(
+                block, dtype=np.int64, delimiter=layout.delimiter, comments=("#", "%"), ndmin=2, encoding=None
+            )
         except (ValueError, OverflowError):
             return None
     if table.size == 0:
@@ -268,13 +287,15 @@ def _parse_block(layout: _Layout, block: list, row0: int):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "input contained no data" for a comment-only block
         try:
-            table = np.loadtxt(block, dtype=str, delimiter=layout.delimiter, comments=("#", "%"),
-                               ndmin=2, encoding=None)
+            table = np.loadtxt(
+                block, dtype=str, delimiter=layout.delimiter, comments=("#", "%"), ndmin=2, encoding=None
+            )
         except ValueError as exc:
             raise EventFileError(layout.path, f"malformed text line after data row {row0}: {exc}") from None
     if table.size == 0:
         return None
     if table.shape[1] < layout.n_columns:
-        raise EventFileError(layout.path, f"text lines have {table.shape[1]} columns, expected at least "
-                                          f"{layout.n_columns}")
+        raise EventFileError(
+            layout.path, f"text lines have {table.shape[1]} columns, expected at least {layout.n_columns}"
+        )
     return table

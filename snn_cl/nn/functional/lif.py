@@ -13,6 +13,7 @@ The push-pull pair ``LIF_pp`` (Fig. ``fig1`` c) is two such neurons, one fed ``+
 ``-J``; its output is the signed spike ``z_pos - z_neg`` in {-1, 0, +1}. Parameters may be floats or
 tensors broadcastable to the state (e.g. ``[B, 1, 1]`` to sweep thresholds over a batch).
 """
+
 from __future__ import annotations
 
 import math
@@ -57,8 +58,10 @@ class LIFParameters:
         else:
             ok = alpha <= 1
         if not ok:
-            raise ValueError(f"LIFParameters: expected dt <= tau_mem for a stable Euler step, got dt={self.dt}, "
-                             f"tau_mem={self.tau_mem}")
+            raise ValueError(
+                f"LIFParameters: expected dt <= tau_mem for a stable Euler step, got dt={self.dt}, "
+                f"tau_mem={self.tau_mem}"
+            )
 
     @property
     def alpha(self) -> Number:
@@ -108,9 +111,15 @@ def lif_pp_step(input_current: torch.Tensor, state: LIFppState, p: LIFParameters
     return z_pos - z_neg, LIFppState(s_pos.v, s_neg.v)
 
 
-def lif_pp_step_(input_current: torch.Tensor, v_pos: torch.Tensor, v_neg_negated: torch.Tensor,
-                 alpha: float, v_th: float, z_pos: torch.Tensor | None = None,
-                 z_neg: torch.Tensor | None = None):
+def lif_pp_step_(
+    input_current: torch.Tensor,
+    v_pos: torch.Tensor,
+    v_neg_negated: torch.Tensor,
+    alpha: float,
+    v_th: float,
+    z_pos: torch.Tensor | None = None,
+    z_neg: torch.Tensor | None = None,
+):
     """In-place push-pull step for the large layers (same arithmetic as :func:`lif_pp_step`, reset 0).
 
     ``v_neg_negated`` holds ``-v_neg``: ``lerp(u, J, a) == -lerp(v_neg, -J, a)`` exactly in IEEE

@@ -14,13 +14,14 @@ above 1e-11, so the flush changes no spike or weight in practice (it is nonethel
 the exact recursion for those tiny values, documented in docs/model.md, "Subnormals"). The schedule
 depends only on the saved step counters, so stop/resume stays bit-identical.
 """
+
 from __future__ import annotations
 
 from contextlib import contextmanager
 
 import torch
 
-TINY = 2.0 ** -60
+TINY = 2.0**-60
 FLUSH_EVERY = 64
 
 

@@ -10,6 +10,7 @@ rate r (spikes/s) gives a current of mean exactly r: J is a rate estimate in Hz,
 ("estimating the spiking rate"). See docs/decisions.md, "PSC kernel", for why this and not the
 point-sampled kernel.
 """
+
 from __future__ import annotations
 
 import math

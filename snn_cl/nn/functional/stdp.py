@@ -22,6 +22,7 @@ expectation of the trace rule it approximates; ``window="continuous"`` gives the
 All functions return the raw window sum; rules (``snn_cl.nn.plasticity``) apply eta, strength, sign
 and weight decay.
 """
+
 from __future__ import annotations
 
 import math
@@ -127,8 +128,9 @@ def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: 
     return F.embedding_bag(rows, dense, offsets, mode="sum", per_sample_weights=values)
 
 
-def stdp_trace_step(pre_spikes: torch.Tensor, post_spikes: torch.Tensor, state: STDPTraceState,
-                    p: STDPParameters = STDPParameters()):
+def stdp_trace_step(
+    pre_spikes: torch.Tensor, post_spikes: torch.Tensor, state: STDPTraceState, p: STDPParameters = STDPParameters()
+):
     """One step of trace STDP over ``R`` rows of synapses sharing one weight ``[n_post, n_pre]``.
 
     Args:
@@ -146,7 +148,8 @@ def stdp_trace_step(pre_spikes: torch.Tensor, post_spikes: torch.Tensor, state: 
     return dw, STDPTraceState(x, y)
 
 
-def stdp_rate_update(post_rate: torch.Tensor, pre_rate: torch.Tensor, p: STDPParameters = STDPParameters(),
-                     window: str = "discrete") -> torch.Tensor:
+def stdp_rate_update(
+    post_rate: torch.Tensor, pre_rate: torch.Tensor, p: STDPParameters = STDPParameters(), window: str = "discrete"
+) -> torch.Tensor:
     """Eq. ``approx`` per step: ``K * dt * sum_r post_rate[r] (x) pre_rate[r]`` (rates in Hz, ``[R, n]``)."""
     return (post_rate.t() @ pre_rate).mul_(p.window_integral(window) * p.dt)  # scaled in place, no copy
