@@ -234,6 +234,24 @@ _LEARN_FIELDS = (
 )
 
 
+def _stored_fold(fold_dir: Path, fingerprints, tag: str) -> tuple[TestResult, dict] | None:
+    """A fold's stored ``(test result, learning row)`` when both files carry ``fingerprints``; else
+    None, after removing a stale ``test.npz`` with a one-line notice (it is recomputed)."""
+    learn_key, test_key = fingerprints
+    test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
+    if not test_file.exists():
+        return None
+    if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
+        return load_test(test_file), json.loads(learn_file.read_text())
+    print(
+        f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
+        file=sys.stderr,
+        flush=True,
+    )
+    test_file.unlink()
+    return None
+
+
 def run_fold(
     fold_dir: Path,
     seed: int,
@@ -258,15 +276,9 @@ def run_fold(
     """
     learn_key, test_key = fingerprints
     test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
-    if test_file.exists():
-        if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
-            return load_test(test_file), json.loads(learn_file.read_text())
-        print(
-            f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
-            file=sys.stderr,
-            flush=True,
-        )
-        test_file.unlink()
+    stored = _stored_fold(fold_dir, fingerprints, tag)
+    if stored is not None:
+        return stored
     torch.manual_seed(seed)  # every random draw of the (seed, fold) follows the seed
     summary = learn_sequence(
         detector,
@@ -317,15 +329,9 @@ def run_baseline_fold(
 
     learn_key, test_key = fingerprints
     test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
-    if test_file.exists():
-        if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
-            return load_test(test_file), json.loads(learn_file.read_text())
-        print(
-            f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
-            file=sys.stderr,
-            flush=True,
-        )
-        test_file.unlink()
+    stored = _stored_fold(fold_dir, fingerprints, tag)
+    if stored is not None:
+        return stored
     config = replace(baseline, seed=seed)
     frames = frame_set(learn_seq, config.modality, downsample=inputs["downsample"], label_source=inputs["label_source"])
     checkpoint = fold_dir / "cnn.pt"
