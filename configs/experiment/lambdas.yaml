@@ -1,0 +1,18 @@
+# @package _global_
+# The paper's lambda_u / lambda_s experiment: (lambda_u, lambda_s) in {(0, 1), (0.1, 0.9), (0.2, 0.8),
+# (0.4, 0.6)} with negative STDP, five seeds x three folds each (the pairs are the lambdas group).
+# Run: snn-cl-run +experiment=lambdas; then: python experiments/paper_figures.py lambdas multirun/lambdas
+defaults:
+  - override /hydra/launcher: joblib
+threads: 1
+progress: false
+hydra:
+  mode: MULTIRUN
+  launcher:
+    n_jobs: 2
+  sweep:
+    dir: multirun/lambdas
+  sweeper:
+    params:
+      +lambdas: u0_s1,u01_s09,u02_s08,u04_s06
+      seeds: "[0],[1],[2],[3],[4]"

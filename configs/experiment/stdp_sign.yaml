@@ -1,0 +1,20 @@
+# @package _global_
+# Negative vs positive unsupervised STDP at (lambda_u, lambda_s) = (0.2, 0.8) (the paper: positive STDP
+# gives more false alarms), five seeds x three folds each.
+# Run: snn-cl-run +experiment=stdp_sign; then: python experiments/paper_figures.py stdp_sign multirun/stdp_sign
+defaults:
+  - override /hydra/launcher: joblib
+threads: 1
+progress: false
+hydra:
+  mode: MULTIRUN
+  launcher:
+    n_jobs: 2
+  sweep:
+    dir: multirun/stdp_sign
+  sweeper:
+    params:
+      learner.unsupervised: negative,positive
+      learner.lambda_u: 0.2
+      learner.lambda_s: 0.8
+      seeds: "[0],[1],[2],[3],[4]"

@@ -1,0 +1,5 @@
+# @package learner
+# (lambda_u, lambda_s) = (0.0, 1.0): the unsupervised and supervised strengths of eq. lambdas, set as a pair
+# (the paper's Fig. lambdas sweeps pairs; Hydra's basic sweeper forms only products of single keys).
+lambda_u: 0.0
+lambda_s: 1.0

@@ -1,0 +1,132 @@
+"""The paper's experiment figures from a finished (or partly finished) sweep, with 95 % intervals.
+
+One command per experiment of ``configs/experiment/`` (run first with ``snn-cl-run +experiment=<name>``):
+
+    python experiments/paper_figures.py gamma multirun/gamma          # peak F1 against gamma (Fig. choosegamma)
+    python experiments/paper_figures.py lambdas multirun/lambdas      # peak F1 against lambda_u (pairs)
+    python experiments/paper_figures.py stdp_sign multirun/stdp_sign  # negative vs positive STDP
+    python experiments/paper_figures.py cnn multirun/cnn              # SNN vs CNN-RGB vs CNN-DVS (Fig. comparefin)
+
+Each pools the sweep's seeds per configuration (:func:`snn_cl.eval.collect.collect_sweep`, which also
+writes ``sweep.md`` / ``sweep.csv`` / ``sweep_pr.png`` there) and draws into the sweep folder
+``<name>.png``: the seed-mean 3-fold peak F1 of each setting with its 95 % Student-t interval and the
+event-density reference's, against the swept value (gamma, lambda_u) or per setting (STDP sign,
+detector); the seed-mean PR curves of every setting with their bands are the collector's
+``sweep_pr.png`` (for ``cnn``, the paper's ``comparefin``).
+It prints the table and the paired differences against the paper's reference setting (gamma = 0.5;
+(lambda_u, lambda_s) = (0, 1); negative STDP; the SNN).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXPERIMENTS = {
+    # name: (the override that varies, how its value reads as a number or label, the paper's reference)
+    "gamma": ("learner.gamma", float, "learner.gamma=0.5"),
+    "lambdas": (
+        "+lambdas",
+        {"u0_s1": 0.0, "u01_s09": 0.1, "u02_s08": 0.2, "u04_s06": 0.4}.__getitem__,
+        "+lambdas=u0_s1",
+    ),
+    "stdp_sign": ("learner.unsupervised", str, "learner.unsupervised=negative"),
+    "cnn": ("baseline", str, "baseline=none"),
+}
+
+
+def _value(overrides: str, key: str) -> str | None:
+    for item in overrides.split():
+        name, _, value = item.partition("=")
+        if name == key:
+            return value
+    return None
+
+
+def figure(name: str, folder: Path) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from snn_cl._atomic import atomic_path
+    from snn_cl.eval.collect import collect_sweep
+    from snn_cl.eval.stats import interval_text
+
+    key, reading, reference = EXPERIMENTS[name]
+    rows = collect_sweep(folder, baseline=reference if _has(folder, reference) else None)["rows"]
+    points = []
+    for row in rows:
+        value = _value(row["overrides"] + " " + " ".join(row["_common"]), key)
+        if value is None:
+            continue
+        points.append((reading(value), value, row))
+    points.sort(key=lambda p: p[0])
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    xs = list(range(len(points))) if reading is str else [p[0] for p in points]
+    for what, colour, offset in (("snn", "C0", 0.0), ("density", "C7", 0.02 if reading is not str else 0.1)):
+        means = [p[2][what]["mean"] for p in points]
+        low = [
+            p[2][what]["mean"] - (p[2][what]["ci_low"] if p[2][what]["ci_low"] is not None else p[2][what]["mean"])
+            for p in points
+        ]
+        high = [
+            (p[2][what]["ci_high"] if p[2][what]["ci_high"] is not None else p[2][what]["mean"]) - p[2][what]["mean"]
+            for p in points
+        ]
+        label = "detector under test" if what == "snn" else "event-density reference"
+        ax.errorbar(
+            [x + offset for x in xs],
+            means,
+            yerr=[low, high],
+            fmt="o-" if reading is not str else "o",
+            color=colour,
+            capsize=3,
+            label=label,
+        )
+    if reading is str:
+        ax.set_xticks(xs, [p[1] for p in points])
+    ax.set_xlabel(key)
+    ax.set_ylabel("3-fold peak F1 (seed mean, 95 % CI)")
+    ax.set_title(f"{name}: {folder}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = folder / f"{name}.png"
+    with atomic_path(out, ".tmp.png") as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    for _, value, row in points:
+        extra = (
+            f", minus {reference} (paired, n = {row['snn_minus_baseline'].get('n', '?')}): "
+            f"{interval_text(row['snn_minus_baseline'])}"
+            if "snn_minus_baseline" in row
+            else ""
+        )
+        print(
+            f"{key}={value}: {interval_text(row['snn'])} over seeds {row['seeds']}; reference "
+            f"{interval_text(row['density'])}; minus reference {interval_text(row['difference'])}{extra}"
+        )
+    print(f"figure: {out}")
+    return {"figure": out, "points": [(value, row) for _, value, row in points]}
+
+
+def _has(folder: Path, override: str) -> bool:
+    return any(override in (p.read_text() if p.exists() else "") for p in folder.glob("*/.hydra/overrides.yaml"))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("experiment", choices=sorted(EXPERIMENTS))
+    ap.add_argument("folder", type=Path)
+    args = ap.parse_args(argv)
+    try:
+        figure(args.experiment, args.folder)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"paper_figures: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
