@@ -3,6 +3,8 @@ the TensorBoard log's cadence, and the loops (not ``ContinualDetector.step``) ca
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -105,15 +107,9 @@ def test_checkpoint_resume_gives_the_uninterrupted_state_history_and_hooks(tmp_p
     assert resumed_seen.calls == _expected_calls(data, 53, data.n_steps)
     assert resumed.history == straight.history
     assert (resumed.steps, resumed.steps_this_run) == (straight.steps, straight.steps - 53)
-    for name in (
-        "mean_loss",
-        "pruned_fraction",
-        "psi_frozen_fraction",
-        "td_spike_rate",
-        "coding_rate",
-        "phi_norm_start",
-        "phi_norm_end",
-    ):
+    # every learning figure but the run's own counts and wall-clock times
+    own = {"steps", "steps_this_run", "wall_s", "simulated_s", "real_time_factor", "history"}
+    for name in (f.name for f in dataclasses.fields(straight) if f.name not in own):
         assert getattr(resumed, name) == getattr(straight, name), name
     # a checkpoint at the end of the sequence: a rerun resumes there and steps no more
     again = Recorder()

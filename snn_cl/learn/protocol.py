@@ -589,43 +589,24 @@ def run_protocol(
             learn_seq, test_seq = seqs[learn_key], seqs[test_key]
             detector = make_detector(seed)
             window_steps = detector.config.window_steps
+            fold_kw = dict(inputs=inputs, progress=progress, writer=writer, tag=tag)
             if baseline is None:
                 fingerprints = fold_fingerprints(
                     detector.config.to_dict(), seqs.digests[learn_key], seqs.digests[test_key], inputs
                 )
                 result, learn_row = run_fold(
-                    fold_dir,
-                    seed,
-                    learn_seq,
-                    test_seq,
-                    fingerprints,
-                    inputs=inputs,
-                    progress=progress,
-                    writer=writer,
-                    checkpoint_every=checkpoint_every,
-                    log_every=log_every,
-                    image_every=image_every,
-                    tag=tag,
-                    detector=detector,
-                )
+                    fold_dir, seed, learn_seq, test_seq, fingerprints, detector=detector,
+                    checkpoint_every=checkpoint_every, log_every=log_every, image_every=image_every, **fold_kw
+                )  # fmt: skip
             else:
                 from dataclasses import replace
 
                 made_by = {"baseline": replace(baseline, seed=seed).to_dict(), "window_steps": window_steps}
                 fingerprints = fold_fingerprints(made_by, seqs.digests[learn_key], seqs.digests[test_key], inputs)
                 result, learn_row = run_baseline_fold(
-                    fold_dir,
-                    seed,
-                    learn_seq,
-                    test_seq,
-                    fingerprints,
-                    baseline=baseline,
-                    window_steps=window_steps,
-                    inputs=inputs,
-                    progress=progress,
-                    writer=writer,
-                    tag=tag,
-                )
+                    fold_dir, seed, learn_seq, test_seq, fingerprints, baseline=baseline, window_steps=window_steps,
+                    **fold_kw
+                )  # fmt: skip
             ref_key = (seqs.digests[test_key], window_steps)
             score = score_fold(result, settings, density_curves.get(ref_key))
             density_curves[ref_key] = score.density
