@@ -284,6 +284,24 @@ def test_submitit_local_executor_runs_one_job(tmp_path):
     assert (sweep / ".submitit").is_dir()  # the job went through submitit's executor
 
 
+def test_collector_pools_runs_whose_overrides_differ_only_in_order(tmp_path):
+    metrics = run(_cfg("tensorboard=false"), tmp_path / "0")
+    for name, seed, overrides in (
+        ("0", 0, ["- threads=1", "- learner.gamma=2"]),
+        ("1", 1, ["- learner.gamma=2", "- threads=1"]),
+    ):
+        stored = json.loads(json.dumps(metrics, default=float))
+        for row in stored["per_seed"] + stored["runs"]:
+            row["seed"] = seed
+        (tmp_path / name / ".hydra").mkdir(parents=True, exist_ok=True)
+        (tmp_path / name / ".hydra" / "overrides.yaml").write_text("\n".join([*overrides, f"- seeds=[{seed}]"]) + "\n")
+        (tmp_path / name / "metrics.json").write_text(json.dumps(stored))
+    from snn_cl.eval.collect import collect_sweep
+
+    rows = collect_sweep(tmp_path, plot=False)["rows"]
+    assert len(rows) == 1 and rows[0]["seeds"] == [0, 1]
+
+
 def test_collector_refuses_a_folder_without_runs(tmp_path):
     from snn_cl.eval.collect import collect_sweep
 

@@ -76,7 +76,8 @@ def read_sweep(folder) -> list[SweepRow]:
     groups: dict[tuple, dict] = {}
     for metrics_file in sorted(folder.glob("*/metrics.json"), key=lambda p: (len(p.parent.name), p.parent.name)):
         metrics = _read_run(metrics_file)
-        overrides = tuple(o for o in _overrides(metrics_file.parent) if not o.startswith("seeds="))
+        # the same settings given in another order are the same configuration
+        overrides = tuple(sorted(o for o in _overrides(metrics_file.parent) if not o.startswith("seeds=")))
         group = groups.setdefault(overrides, {"runs": [], "seeds": {}, "n_folds": len(metrics["folds"])})
         group["runs"].append(metrics_file.parent.name)
         by_seed_fold = {(r["seed"], r["fold"]): r for r in metrics["runs"]}
