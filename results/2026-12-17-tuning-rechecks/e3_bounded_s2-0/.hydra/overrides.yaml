@@ -1,0 +1,6 @@
+- data=vtest_drone_tune
+- threads=1
+- tensorboard=False
+- progress=False
+- seeds=[2]
+- learner.decay_mode=bounded
