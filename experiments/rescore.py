@@ -19,13 +19,14 @@ from pathlib import Path
 
 
 def rescore(run: Path, refine: str) -> list[dict]:
-    from snn_cl.eval import EVAL_CONSTRAINTS, EvalSettings, average_curves, peak_f1, pr_curve
+    from snn_cl.config import build_eval_settings
+    from snn_cl.eval import average_curves, peak_f1, pr_curve
     from snn_cl.eval.refine import refine_maps
     from snn_cl.learn.protocol import load_test
 
     metrics = json.loads((run / "metrics.json").read_text())
     cfg = metrics["config"]
-    settings = EvalSettings(**{k: cfg["eval"][k] for k in EVAL_CONSTRAINTS})
+    settings = build_eval_settings(cfg["eval"])
     kw = settings.pr_kwargs()
     rows = []
     for seed_row in metrics["per_seed"]:

@@ -37,14 +37,15 @@ def retest(run: Path, overrides: dict) -> list[dict]:
     from omegaconf import OmegaConf
 
     from snn_cl.app import _input_size, learner_config, sequence_loaders
-    from snn_cl.eval import EVAL_CONSTRAINTS, EvalSettings, average_curves, peak_f1, pr_curve
+    from snn_cl.config import build_eval_settings
+    from snn_cl.eval import average_curves, peak_f1, pr_curve
     from snn_cl.learn import ContinualDetector
     from snn_cl.learn.loop import test_sequence
 
     metrics = json.loads((run / "metrics.json").read_text())
     cfg = OmegaConf.create(metrics["config"])
     cfg.progress = False
-    settings = EvalSettings(**{k: cfg.eval[k] for k in EVAL_CONSTRAINTS})
+    settings = build_eval_settings(cfg.eval)
     loaders = sequence_loaders(cfg)
     sequences = {}
     rows = []
