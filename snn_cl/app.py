@@ -217,6 +217,14 @@ def summary_lines(metrics: dict) -> list[str]:
         f"{interval_text(summary['density'])}, {name} - reference (paired) "
         f"{interval_text(summary['difference'])}"
     )
+    if "refined" in metrics:
+        refined = metrics["refined"]
+        option = metrics.get("eval", {}).get("refine", "events")
+        lines.append(
+            f"refined with the events (eval.refine={option}, beyond the paper): {interval_text(refined['refined'])}; "
+            f"refined - {name} (paired) {interval_text(refined['minus_snn'])}, refined - reference (paired) "
+            f"{interval_text(refined['minus_density'])}"
+        )
     lines.append(f"PR plot: {metrics['plots']['pr']}")
     montages = metrics["plots"]["montages"]
     lines.extend(f"montage: {m}" for m in montages[:3])

@@ -223,6 +223,7 @@ class EvalSection:
     n_thresholds: Any = _eval("n_thresholds")
     match_method: Any = _eval("match_method")
     assignment: Any = _eval("assignment")
+    refine: Any = _eval("refine")
     label_source: Any = _value(Options(("auto", "oracle", "ground_truth")))
 
 

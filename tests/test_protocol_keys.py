@@ -159,3 +159,38 @@ def test_the_reports_scores_are_score_fold_and_summarize_over_the_stored_test_fi
         assert stored["runs"][i]["density_curve"] == _curve_json(score.density)
     assert len(seed_curves["SNN"]) == len(seed_curves["event density"]) == 1
     assert metrics["per_seed"] == entries["per_seed"]
+
+
+def test_eval_refine_adds_the_refined_score_beside_the_raw_one_without_relearning(scenes, tmp_path):
+    # eval.refine=events: a second score of the same stored maps (attention x event density);
+    # the SNN's own figure, the reference and the learned files stay exactly as without it
+    from snn_cl.eval import pr_curve
+    from snn_cl.eval.refine import refine_maps
+    from snn_cl.eval.stats import paired_difference
+    from snn_cl.learn.protocol import _curve_json, load_test
+
+    folds = ((0, 1), (1, 0))
+    settings = EvalSettings(n_thresholds=21)
+    raw = _run(scenes, tmp_path, folds=folds, settings=settings)
+    stamp = _stamp(tmp_path)
+    refined = _run(scenes, tmp_path, folds=folds, settings=EvalSettings(n_thresholds=21, refine="events"))
+    assert _stamp(tmp_path) == stamp  # rescored only
+    assert "refined" not in raw and "refined_peak_f1" not in raw["runs"][0]
+    for key in ("snn_peak_f1", "density_peak_f1", "summary", "folds"):
+        assert refined[key] == raw[key], key
+    for i, row in enumerate(refined["runs"]):
+        result = load_test(tmp_path / "seed0" / f"fold{i}" / "test.npz")
+        expected = pr_curve(
+            list(refine_maps(result.attention, result.density, "events")), result.boxes, **settings.pr_kwargs()
+        )
+        assert row["refined_curve"] == _curve_json(expected)
+    seed_row = refined["per_seed"][0]
+    assert refined["refined"]["refined"]["mean"] == seed_row["refined_peak_f1"]
+    expected_gap = paired_difference([seed_row["refined_peak_f1"]], [seed_row["snn_peak_f1"]]).as_dict()
+    assert refined["refined"]["minus_snn"] == expected_gap
+    assert json.loads((tmp_path / "metrics.json").read_text())["eval"]["refine"] == "events"
+
+
+def test_a_bad_refinement_is_refused_at_the_boundary():
+    with pytest.raises(ValueError, match="refine"):
+        EvalSettings(refine="gated")

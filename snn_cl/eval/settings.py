@@ -10,6 +10,7 @@ import numpy as np
 from snn_cl._validation import Interval, Options, validate
 
 from .metrics import ASSIGNMENTS, MATCH_METHODS
+from .refine import REFINEMENTS
 
 __all__ = ["EvalSettings", "EVAL_CONSTRAINTS"]
 
@@ -21,18 +22,25 @@ EVAL_CONSTRAINTS = {
     "n_thresholds": Interval(int, 2, None),
     "match_method": Options(MATCH_METHODS),
     "assignment": Options(ASSIGNMENTS),
+    "refine": Options(REFINEMENTS),
 }
 
 
 @dataclass(frozen=True)
 class EvalSettings:
-    """Threshold sweep d_th = linspace(0, 1, n_thresholds), DBSCAN(eps, min_samples), matching."""
+    """Threshold sweep d_th = linspace(0, 1, n_thresholds), DBSCAN(eps, min_samples), matching.
+
+    ``refine``: a second score beside the detector's own, of its maps refined with the events
+    (:func:`snn_cl.eval.refine.refine_maps`; ``"none"``: no second score).  An option beyond the
+    paper: the detector's own figure is always the raw maps'.
+    """
 
     eps: float = 5.0
     min_samples: int = 2
     n_thresholds: int = 101
     match_method: str = "centroid"
     assignment: str = "greedy"
+    refine: str = "none"
 
     def __post_init__(self):
         validate(self, EVAL_CONSTRAINTS)

@@ -50,7 +50,7 @@ import torch
 
 from snn_cl._atomic import atomic_path
 from snn_cl.eval.settings import EvalSettings
-from snn_cl.eval.stats import snn_vs_reference
+from snn_cl.eval.stats import mean_interval, paired_difference, snn_vs_reference
 
 from .detector import ContinualDetector
 from .loop import TestResult, learn_sequence, test_baseline, test_sequence
@@ -371,10 +371,12 @@ def run_baseline_fold(
 
 @dataclass(frozen=True)
 class FoldScore:
-    """One (seed, fold)'s PR curves: the SNN's attention and the event-density reference's."""
+    """One (seed, fold)'s PR curves: the SNN's attention, the event-density reference's and, with
+    ``EvalSettings.refine``, the SNN's attention refined with the events (else ``None``)."""
 
     snn: object  # PRCurve
     density: object  # PRCurve
+    refined: object = None  # PRCurve or None
 
 
 def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), density=None) -> FoldScore:
@@ -390,14 +392,19 @@ def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), dens
     snn = pr_curve(list(result.attention), result.boxes, **kw)
     if density is None:
         density = pr_curve(list(result.density), result.boxes, **kw)
-    return FoldScore(snn, density)
+    refined = None
+    if settings.refine != "none":
+        from snn_cl.eval.refine import refine_maps
+
+        refined = pr_curve(list(refine_maps(result.attention, result.density, settings.refine)), result.boxes, **kw)
+    return FoldScore(snn, density, refined)
 
 
 def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, learn_row: dict, score: FoldScore) -> dict:
     """A (seed, fold)'s entry of ``metrics.json``'s ``runs``."""
     from snn_cl.eval import peak_f1
 
-    return {
+    row = {
         "seed": seed,
         "fold": fold,
         "learn_sequence": str(learn_key),
@@ -412,6 +419,10 @@ def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, lear
         "snn_curve": _curve_json(score.snn),
         "density_curve": _curve_json(score.density),
     }
+    if score.refined is not None:
+        row["refined_peak_f1"] = peak_f1(score.refined)
+        row["refined_curve"] = _curve_json(score.refined)
+    return row
 
 
 def write_fold_report(
@@ -447,7 +458,8 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
     and ``{"SNN": [...], "event density": [...]}``, each seed's averaged curve."""
     from snn_cl.eval import average_curves, peak_f1
 
-    seed_rows, snn_means, ref_means = [], [], []
+    with_refined = all(score.refined is not None for seed in seeds for score in scores[seed])
+    seed_rows, snn_means, ref_means, refined_means = [], [], [], []
     for seed in seeds:
         snn = [score.snn for score in scores[seed]]
         ref = [score.density for score in scores[seed]]
@@ -463,6 +475,11 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
                 "density_peak_f1_per_fold": [peak_f1(c) for c in ref],
             }
         )
+        if with_refined:
+            refined = [score.refined for score in scores[seed]]
+            refined_means.append(average_curves(refined))
+            seed_rows[-1]["refined_peak_f1"] = peak_f1(refined_means[-1])
+            seed_rows[-1]["refined_peak_f1_per_fold"] = [peak_f1(c) for c in refined]
     fold_rows = []
     for i, (learn_key, test_key) in enumerate(folds):
         snn_i = [r["snn_peak_f1_per_fold"][i] for r in seed_rows]
@@ -477,7 +494,7 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
             }
         )
     summary = snn_vs_reference([r["snn_peak_f1"] for r in seed_rows], [r["density_peak_f1"] for r in seed_rows])
-    return {
+    entries = {
         # the 3-fold figure: per seed the peak of the folds' averaged curve; here its mean over seeds
         "snn_peak_f1": summary["snn"]["mean"],
         "density_peak_f1": summary["density"]["mean"],
@@ -486,7 +503,22 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
         "density_peak_f1_per_fold": [r["density_peak_f1"] for r in fold_rows],
         "per_seed": seed_rows,
         "folds": fold_rows,
-    }, {"SNN": snn_means, "event density": ref_means}
+    }
+    curves = {"SNN": snn_means, "event density": ref_means}
+    if with_refined:
+        # the option beside the raw maps, never instead of them: refined - raw and refined - reference
+        refined = [r["refined_peak_f1"] for r in seed_rows]
+        entries["refined"] = {
+            "refined": mean_interval(refined).as_dict(),
+            "minus_snn": paired_difference(refined, [r["snn_peak_f1"] for r in seed_rows]).as_dict(),
+            "minus_density": paired_difference(refined, [r["density_peak_f1"] for r in seed_rows]).as_dict(),
+            "per_fold": [
+                mean_interval([r["refined_peak_f1_per_fold"][i] for r in seed_rows]).as_dict()
+                for i in range(len(fold_rows))
+            ],
+        }
+        curves["refined"] = refined_means
+    return entries, curves
 
 
 def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, detector_name: str = "SNN") -> dict:
@@ -497,8 +529,9 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
     from snn_cl.eval.plots import plot_seed_pr_curves
 
     n_folds = len(metrics["folds"])
+    labels = {"SNN": detector_name, "refined": f"{detector_name} x event density (eval.refine, beyond the paper)"}
     plot_seed_pr_curves(
-        {detector_name if k == "SNN" else k: v for k, v in seed_curves.items()},
+        {labels.get(k, k): v for k, v in seed_curves.items()},
         out_dir / "pr.png",
         title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)",
     )
@@ -507,6 +540,9 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
         _add_pr_curve(writer, "mean/density", average_curves(seed_curves["event density"]))
         writer.add_scalar("mean/snn_peak_f1", metrics["summary"]["snn"]["mean"], 0)
         writer.add_scalar("mean/density_peak_f1", metrics["summary"]["density"]["mean"], 0)
+        if "refined" in seed_curves:
+            _add_pr_curve(writer, "mean/refined", average_curves(seed_curves["refined"]))
+            writer.add_scalar("mean/refined_peak_f1", metrics["refined"]["refined"]["mean"], 0)
         writer.close()
     with atomic_path(out_dir / "metrics.json") as tmp:
         tmp.write_text(json.dumps(metrics, indent=1, default=float))
@@ -621,9 +657,10 @@ def run_protocol(
                 writer,
                 detector_name=name,
             )
+            refined = f", refined ({settings.refine}) {runs[-1]['refined_peak_f1']:.3f}" if score.refined else ""
             print(
                 f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 {name} "
-                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}",
+                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}{refined}",
                 flush=True,
             )
     entries, seed_curves = summarize(seeds, folds, scores)
@@ -633,6 +670,7 @@ def run_protocol(
         # P and R of the seeds' averaged curves, averaged over seeds at each d_th
         "snn_curve": _curve_json(average_curves(seed_curves["SNN"])),
         "density_curve": _curve_json(average_curves(seed_curves["event density"])),
+        **({"refined_curve": _curve_json(average_curves(seed_curves["refined"]))} if "refined" in seed_curves else {}),
         "seeds": seeds,
         "eval": settings.__dict__,
         "config": config or {},
