@@ -103,7 +103,9 @@ def main(argv=None) -> int:
         ratio = by_mode["parallel"]["fold_runs_per_hour"] / by_mode["serial"]["fold_runs_per_hour"]
         print(f"parallel / serial throughput: x{ratio:.2f}")
     if args.json:
-        args.json.write_text(json.dumps({"max_steps": args.max_steps, "overrides": args.overrides, "rows": rows}, indent=1))
+        args.json.write_text(
+            json.dumps({"max_steps": args.max_steps, "overrides": args.overrides, "rows": rows}, indent=1)
+        )
     return 0
 
 

@@ -36,12 +36,13 @@ def main(argv=None) -> int:
     parser.add_argument("target", type=Path)
     parser.add_argument("sweeps", nargs="+", type=Path)
     parser.add_argument("--baseline", default=None, help="passed to snn-cl collect")
+    parser.add_argument("--by", default="config", choices=("config", "overrides"), help="passed to snn-cl collect")
     args = parser.parse_args(argv)
     copied = gather(args.target, args.sweeps)
     print(f"{len(copied)} runs in {args.target}")
     from snn_cl.cli.collect import main as collect
 
-    return collect([str(args.target)] + (["--baseline", args.baseline] if args.baseline else []))
+    return collect([str(args.target), "--by", args.by] + (["--baseline", args.baseline] if args.baseline else []))
 
 
 if __name__ == "__main__":

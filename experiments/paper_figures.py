@@ -7,7 +7,10 @@ One command per experiment of ``configs/experiment/`` (run first with ``snn-cl-r
     python experiments/paper_figures.py stdp_sign multirun/stdp_sign  # negative vs positive STDP
     python experiments/paper_figures.py cnn multirun/cnn              # SNN vs CNN-RGB vs CNN-DVS (Fig. comparefin)
 
-Each pools the sweep's seeds per configuration (:func:`snn_cl.eval.collect.collect_sweep`, which also
+Each pools the folder's seeds per configuration by the runs' stored settings
+(:func:`snn_cl.eval.collect.collect_sweep` with :func:`snn_cl.config.result_configuration`, so the
+runs of the paper's default point that another sweep already made pool in: gather them into one
+folder with ``experiments/gather_results.py``; the collector also
 writes ``sweep.md`` / ``sweep.csv`` / ``sweep_pr.png`` there) and draws into the sweep folder
 ``<name>.png``: the seed-mean 3-fold peak F1 of each setting with its 95 % Student-t interval and the
 event-density reference's, against the swept value (gamma, lambda_u) or per setting (STDP sign,
@@ -24,15 +27,11 @@ import sys
 from pathlib import Path
 
 EXPERIMENTS = {
-    # name: (the override that varies, how its value reads as a number or label, the paper's reference)
+    # name: (the stored setting that varies, how its value reads as a number or label, the paper's reference)
     "gamma": ("learner.gamma", float, "learner.gamma=0.5"),
-    "lambdas": (
-        "+lambdas",
-        {"u0_s1": 0.0, "u01_s09": 0.1, "u02_s08": 0.2, "u04_s06": 0.4}.__getitem__,
-        "+lambdas=u0_s1",
-    ),
+    "lambdas": ("learner.lambda_u", float, "learner.lambda_u=0.0"),
     "stdp_sign": ("learner.unsupervised", str, "learner.unsupervised=negative"),
-    "cnn": ("baseline", str, "baseline=none"),
+    "cnn": ("detector", str, "detector=snn"),
 }
 
 
@@ -54,8 +53,12 @@ def figure(name: str, folder: Path) -> dict:
     from snn_cl.eval.collect import collect_sweep
     from snn_cl.eval.stats import interval_text
 
+    from snn_cl.config import result_configuration
+
     key, reading, reference = EXPERIMENTS[name]
-    rows = collect_sweep(folder, baseline=reference if _has(folder, reference) else None)["rows"]
+    rows = collect_sweep(folder, configuration=result_configuration)["rows"]
+    if any(reference in (r["overrides"].split() + r["_common"]) for r in rows):
+        rows = collect_sweep(folder, baseline=reference, configuration=result_configuration)["rows"]
     points = []
     for row in rows:
         value = _value(row["overrides"] + " " + " ".join(row["_common"]), key)
@@ -109,10 +112,6 @@ def figure(name: str, folder: Path) -> dict:
         )
     print(f"figure: {out}")
     return {"figure": out, "points": [(value, row) for _, value, row in points]}
-
-
-def _has(folder: Path, override: str) -> bool:
-    return any(override in (p.read_text() if p.exists() else "") for p in folder.glob("*/.hydra/overrides.yaml"))
 
 
 def main(argv=None) -> int:

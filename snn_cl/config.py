@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, get_type_hints
@@ -76,6 +77,7 @@ __all__ = [
     "build_learner_config",
     "build_eval_settings",
     "build_baseline_config",
+    "result_configuration",
     "unknown_keys",
     "unknown_key_message",
     "store_schemas",
@@ -388,3 +390,53 @@ def store_schemas() -> None:
 
 
 store_schemas()
+
+
+# ------------------------------------------------------------------------------ stored results
+#: the sections of a stored config that decide a run's results (the rest are how it ran: threads,
+#: progress bars, logging, checkpoint cadence), and the keys inside them that are only locations
+RESULT_SECTIONS = ("oracle", "data", "model", "learner", "eval", "baseline", "max_steps")
+LOCATION_KEYS = frozenset({"data.cache_dir"})
+
+
+def _flat(node, prefix: str = "") -> dict:
+    if isinstance(node, dict) and node:
+        out = {}
+        for key, value in node.items():
+            out.update(_flat(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def _text(value) -> str:
+    if isinstance(value, (list, dict, tuple)):
+        return json.dumps(value, sort_keys=True)
+    return "null" if value is None else str(value)
+
+
+def result_configuration(metrics: dict, run_dir=None) -> dict[str, str]:
+    """What made a stored run's results, as ``{dotted key: value}`` from its ``metrics.json``: the
+    config's result sections (:data:`RESULT_SECTIONS`, locations left out) and ``detector``.
+
+    A library value that a run's config lacks (it was written before the value existed) takes the
+    library's default, so older runs pool with newer ones of the same settings; the ``baseline``
+    section counts only for a CNN run (an SNN run's carries the unused CNN defaults).  For
+    :func:`snn_cl.eval.collect.read_sweep` (``snn-cl collect``).
+    """
+    config = metrics.get("config") or {}
+    detector = str(metrics.get("detector", "snn"))
+    sections = [s for s in RESULT_SECTIONS if s != "baseline" or detector != "snn"]
+    flat = {}
+    for section in sections:
+        value = config.get(section)
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{section}."))
+        elif section == "max_steps":
+            flat[section] = value
+    for key, f in _leaves(RunConfig):
+        bound = any(b in f.metadata for b in ("learner_field", "eval_field", "baseline_field"))
+        if bound and key.split(".")[0] in sections and key not in flat and f.default is not MISSING:
+            flat[key] = f.default
+    items = {key: _text(value) for key, value in sorted(flat.items()) if key not in LOCATION_KEYS}
+    items["detector"] = detector
+    return items

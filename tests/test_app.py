@@ -307,3 +307,49 @@ def test_collector_refuses_a_folder_without_runs(tmp_path):
 
     with pytest.raises(ValueError, match="no run folder"):
         collect_sweep(tmp_path)
+
+
+def test_collector_by_stored_settings_pools_runs_launched_with_other_overrides(tmp_path):
+    # an experiment's default point and the default's own seeds: other launch overrides, one configuration
+    from snn_cl.config import result_configuration
+    from snn_cl.eval.collect import collect_sweep
+
+    metrics = json.loads(json.dumps(run(_cfg("tensorboard=false"), tmp_path / "src"), default=float))
+
+    def stored(name, seed, overrides, gamma=None, drop_refine=False, cnn_epochs=None):
+        m = json.loads(json.dumps(metrics))
+        for row in m["per_seed"] + m["runs"]:
+            row["seed"] = seed
+        if gamma is not None:
+            m["config"]["learner"]["gamma"] = gamma
+        if drop_refine:  # a run written before eval.refine existed
+            del m["config"]["eval"]["refine"]
+        if cnn_epochs is not None:  # an SNN run's unused CNN settings do not count
+            m["config"]["baseline"]["epochs"] = cnn_epochs
+        (tmp_path / "sweep" / name / ".hydra").mkdir(parents=True)
+        (tmp_path / "sweep" / name / ".hydra" / "overrides.yaml").write_text(
+            "".join(f"- {o}\n" for o in [*overrides, f"seeds=[{seed}]"])
+        )
+        (tmp_path / "sweep" / name / "metrics.json").write_text(json.dumps(m))
+
+    stored("0", 0, ["threads=1"], cnn_epochs=3)
+    stored("1", 1, ["+experiment=gamma", "learner.gamma=0.5"], gamma=0.5, drop_refine=True)
+    stored("2", 0, ["+experiment=gamma", "learner.gamma=2"], gamma=2.0)
+    rows = {
+        r["overrides"]: r
+        for r in collect_sweep(tmp_path / "sweep", plot=False, configuration=result_configuration)["rows"]
+    }
+    assert sorted(rows) == ["learner.gamma=0.5", "learner.gamma=2.0"]
+    assert rows["learner.gamma=0.5"]["seeds"] == [0, 1] and rows["learner.gamma=2.0"]["seeds"] == [0]
+    assert (
+        "eval.refine=none" in rows["learner.gamma=0.5"]["_common"]
+        and "detector=snn" in rows["learner.gamma=0.5"]["_common"]
+    )
+    # by launch overrides the same runs are three configurations
+    assert len(collect_sweep(tmp_path / "sweep", plot=False)["rows"]) == 3
+    # a baseline named by a setting it holds (shared ones included), paired over the shared seed
+    compared = collect_sweep(tmp_path / "sweep", plot=False, baseline="learner.gamma=0.5 detector=snn",
+                             configuration=result_configuration)["rows"]  # fmt: skip
+    assert {r["overrides"]: r["snn_minus_baseline"]["seeds"] for r in compared}["learner.gamma=2.0"] == [0]
+    with pytest.raises(ValueError, match="more than one"):
+        collect_sweep(tmp_path / "sweep", plot=False, baseline="detector=snn", configuration=result_configuration)

@@ -21,9 +21,20 @@ def main(argv=None) -> int:
         default=None,
         help="compare every configuration with this one (its overrides as in the table, or defaults)",
     )
+    parser.add_argument(
+        "--by",
+        choices=("config", "overrides"),
+        default="config",
+        help="what makes two runs one configuration: their stored settings (default: runs launched with "
+        "other overrides but the same settings pool) or their Hydra overrides",
+    )
     args = parser.parse_args(argv)
+    from snn_cl.config import result_configuration
+    from snn_cl.eval.collect import override_configuration
+
+    configuration = result_configuration if args.by == "config" else override_configuration
     try:
-        paths = collect_sweep(args.folder, plot=not args.no_plot, baseline=args.baseline)
+        paths = collect_sweep(args.folder, plot=not args.no_plot, baseline=args.baseline, configuration=configuration)
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

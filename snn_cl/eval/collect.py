@@ -33,7 +33,7 @@ import numpy as np
 from snn_cl._atomic import atomic_path
 from snn_cl.eval.stats import interval_text, snn_vs_reference
 
-__all__ = ["SweepRow", "read_sweep", "collect_sweep"]
+__all__ = ["SweepRow", "collect_sweep", "override_configuration", "read_sweep"]
 
 
 class SweepRow(dict):
@@ -66,18 +66,37 @@ def _read_run(metrics_file: Path) -> dict:
     return metrics
 
 
-def read_sweep(folder) -> list[SweepRow]:
-    """The configurations of a sweep folder (runs = sub-folders with a ``metrics.json``), seeds pooled."""
+def override_configuration(metrics: dict, run_dir: Path) -> dict[str, str]:
+    """A run's configuration as its Hydra overrides less ``seeds=...`` (``{key: value}``): runs
+    pool when they were launched with the same overrides, in any order."""
+    items = {}
+    for override in _overrides(run_dir):
+        key, _, value = override.partition("=")
+        if key != "seeds":
+            items[key] = value
+    return items
+
+
+def read_sweep(folder, configuration=None) -> list[SweepRow]:
+    """The configurations of a sweep folder (runs = sub-folders with a ``metrics.json``), seeds pooled.
+
+    ``configuration(metrics, run_dir) -> {key: value}`` says what configuration a run is (default
+    :func:`override_configuration`; the command line passes
+    :func:`snn_cl.config.result_configuration`, the stored config's values, so that runs launched
+    with other overrides but the same settings pool); a row's ``overrides`` are its ``key=value``
+    items that not every configuration shares, ``_common`` the shared ones.
+    """
     from snn_cl.eval.metrics import PRCurve, average_curves
 
     folder = Path(folder)
+    configuration = configuration or override_configuration
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such sweep folder")
     groups: dict[tuple, dict] = {}
     for metrics_file in sorted(folder.glob("*/metrics.json"), key=lambda p: (len(p.parent.name), p.parent.name)):
         metrics = _read_run(metrics_file)
         # the same settings given in another order are the same configuration
-        overrides = tuple(sorted(o for o in _overrides(metrics_file.parent) if not o.startswith("seeds=")))
+        overrides = tuple(sorted(f"{k}={v}" for k, v in configuration(metrics, metrics_file.parent).items()))
         group = groups.setdefault(overrides, {"runs": [], "seeds": {}, "n_folds": len(metrics["folds"])})
         group["runs"].append(metrics_file.parent.name)
         by_seed_fold = {(r["seed"], r["fold"]): r for r in metrics["runs"]}
@@ -104,13 +123,24 @@ def read_sweep(folder) -> list[SweepRow]:
     if not groups:
         raise ValueError(f"{folder}: no run folder with a metrics.json (is it a finished snn-cl-run -m sweep?)")
     common = set.intersection(*(set(k) for k in groups))
+    # a row's label: its settings whose value varies between the configurations that have them (a
+    # setting only some have, with one value, e.g. a CNN's epochs beside SNN runs, says nothing)
+    values: dict[str, set] = {}
+    for overrides in groups:
+        for item in overrides:
+            key, _, value = item.partition("=")
+            values.setdefault(key, set()).add(value)
+    varying = {key for key, seen in values.items() if len(seen) > 1}
+    labels = {o: " ".join(i for i in o if i not in common and i.partition("=")[0] in varying) for o in groups}
+    if len(set(labels.values())) < len(labels):  # configurations told apart only by a setting's presence
+        labels = {o: " ".join(i for i in o if i not in common) for o in groups}
     rows = []
     for overrides, group in groups.items():
         seeds = sorted(group["seeds"])
         per = [group["seeds"][s]["row"] for s in seeds]
         snn, ref = [r["snn_peak_f1"] for r in per], [r["density_peak_f1"] for r in per]
         row = SweepRow(
-            overrides=" ".join(o for o in overrides if o not in common),
+            overrides=labels[overrides],
             seeds=seeds,
             runs=group["runs"],
             **snn_vs_reference(snn, ref),
@@ -137,9 +167,19 @@ def compare_with(rows, baseline: str) -> None:
     from snn_cl.eval.stats import paired_difference
 
     names = {r["overrides"] or "defaults": r for r in rows}
-    if baseline not in names:
-        raise ValueError(f"baseline {baseline!r} is none of the configurations: {sorted(names)}")
-    base = names[baseline]["_per_seed_snn"]
+    if baseline in names:
+        chosen = names[baseline]
+    else:
+        # "key=value ..." naming settings the baseline has (of its own or shared): the one row holding them all
+        wanted = set(baseline.split())
+        matches = [r for r in rows if wanted <= set(r["overrides"].split()) | set(r["_common"])]
+        if len(matches) != 1:
+            raise ValueError(
+                f"baseline {baseline!r} is {'none' if not matches else 'more than one'} of the configurations: "
+                f"{sorted(r['overrides'] or 'defaults' for r in (matches or rows))}"
+            )
+        chosen = matches[0]
+    base = chosen["_per_seed_snn"]
     for row in rows:
         shared = sorted(set(row["_per_seed_snn"]) & set(base))
         if shared:
@@ -167,10 +207,11 @@ def _cells(row: SweepRow) -> dict:
     return out
 
 
-def collect_sweep(folder, plot: bool = True, baseline: str | None = None) -> dict:
-    """Write ``sweep.csv``, ``sweep.md`` and ``sweep_pr.png`` into ``folder``; return their paths and the rows."""
+def collect_sweep(folder, plot: bool = True, baseline: str | None = None, configuration=None) -> dict:
+    """Write ``sweep.csv``, ``sweep.md`` and ``sweep_pr.png`` into ``folder``; return their paths and
+    the rows (``configuration``: see :func:`read_sweep`)."""
     folder = Path(folder)
-    rows = read_sweep(folder)
+    rows = read_sweep(folder, configuration)
     if baseline is not None:
         compare_with(rows, baseline)
     folds = _fold_columns(rows)
