@@ -17,6 +17,7 @@ _LAZY = {
     "LABEL_SOURCES": "sequence",
     "Sequence": "sequence",
     "SequenceFileError": "sequence",
+    "concatenate_sequences": "sequence",
     "content_hash": "sequence",
     "canonical_json": "sequence",
     "default_cache_dir": "sequence",

@@ -53,6 +53,7 @@ __all__ = [
     "WALL_CLOCK_KEYS",
     "canonical_json",
     "comparable_metadata",
+    "concatenate_sequences",
     "content_hash",
     "default_cache_dir",
     "load_or_build",
@@ -695,3 +696,164 @@ def load_or_build(
     sequence.metadata = json.loads(canonical_json(meta))
     save_sequence(sequence, folder)
     return sequence
+
+
+def concatenate_sequences(sequences, name: str | None = None, gap_us: int | None = None) -> Sequence:
+    """One sequence made of ``sequences`` played one after another, unshuffled, as one recording.
+
+    Each part is shifted in time so that it starts ``gap_us`` after the previous (shifted) part
+    ends, a part's start and end being its first and last frame or event; ``gap_us=None`` takes one
+    frame period of the previous part (the median interval of its frame times), so the frame times
+    keep the parts' frame rate across each cut and, for vtest-drone (10 fps, 26.4-s parts), every
+    shift is a whole number of 100 ms, hence of the 5-ms step: each part's events fall into the same
+    steps relative to its labels as when it is played alone.  Between the parts there are no events
+    (the first frame of a built part only sets the emulator's references): with one frame period,
+    the learner steps through 100 ms (20 steps at dt 5 ms) of silence at each vtest-drone cut, under
+    the previous part's last label.
+
+    Events, frame times and ``frame_to_sensor`` are joined in order; exact boxes and oracle boxes
+    are joined per frame (each part keeps its own labels); the RGB frames are joined, each part's
+    frames resized to the first part's frame size when they differ (vtest-drone gives each flight
+    the mean size of its crop window), with the scale folded into that part's ``frame_to_sensor``
+    so that frame-to-sensor mapping stays exact.  The frames are held in memory as the parts hold
+    them (a :class:`Sequence` keeps its frames as one array): about 170 MB per vtest-drone part.
+
+    ``metadata["parts"]`` records each part's name, content digest (:meth:`Sequence.content_digest`),
+    time shift, frame and event counts and its metadata (trajectory seed, build hash, oracle), so
+    the concatenation's own digest is stable and differs from every part's.  When every part was
+    labelled by the same oracle its identity is ``metadata["oracle"]["identity"]``.
+
+    Refused (``ValueError`` naming the parts): no parts, different sensor sizes, parts with and
+    without RGB frames, exact boxes or oracle boxes, parts labelled by different oracles, a
+    ``gap_us`` below 1 µs, or no ``gap_us`` when the previous part has fewer than two frames.
+    """
+    parts = list(sequences)
+    if not parts:
+        raise ValueError("concatenate_sequences needs at least one sequence")
+    for k, part in enumerate(parts):
+        if not isinstance(part, Sequence):
+            raise TypeError(f"concatenate_sequences: part {k} is a {type(part).__name__}, not a Sequence")
+    names = [part.name for part in parts]
+
+    def listing(values) -> str:
+        return ", ".join(f"{n!r} {v}" for n, v in zip(names, values))
+
+    sensors = [part.sensor_size for part in parts]
+    if len(set(sensors)) > 1:
+        raise ValueError(
+            "cannot concatenate sequences with different sensor sizes: "
+            + listing(f"{s.width}x{s.height}" for s in sensors)
+        )
+    for what, has in (
+        ("RGB frames", [part.frames is not None for part in parts]),
+        ("exact boxes", [part.boxes is not None for part in parts]),
+        ("oracle boxes", [part.oracle_boxes is not None for part in parts]),
+    ):
+        if len(set(has)) > 1:
+            raise ValueError(
+                f"cannot concatenate sequences of which some have {what} and some do not: "
+                + listing("has them" if h else "has none" for h in has)
+            )
+    oracles = [(part.metadata.get("oracle") or {}).get("identity") for part in parts]
+    if any(o != oracles[0] for o in oracles):
+        raise ValueError(
+            "cannot concatenate sequences labelled by different oracles: "
+            + listing(o.get("oracle", o) if isinstance(o, dict) else o for o in oracles)
+        )
+    if gap_us is not None and (isinstance(gap_us, bool) or not isinstance(gap_us, (int, np.integer)) or gap_us < 1):
+        raise ValueError(f"gap_us must be None or an integer >= 1 (µs), got {gap_us!r}")
+
+    def span(part: Sequence) -> tuple[int, int]:
+        times = []
+        if part.n_frames:
+            times += [int(part.frame_times[0]), int(part.frame_times[-1])]
+        if part.events.size:
+            times += [int(part.events["t"][0]), int(part.events["t"][-1])]
+        return (min(times), max(times)) if times else (0, 0)
+
+    shifts, gaps = [], []
+    end = None
+    for k, part in enumerate(parts):
+        start, stop = span(part)
+        if end is None:
+            shift = 0
+        else:
+            gap = gap_us
+            if gap is None:
+                previous = parts[k - 1]
+                if previous.n_frames < 2:
+                    raise ValueError(
+                        f"concatenate_sequences: part {names[k - 1]!r} has {previous.n_frames} frame(s), no frame "
+                        "period to leave between it and the next part: give gap_us"
+                    )
+                gap = max(int(np.median(np.diff(previous.frame_times))), 1)
+            gaps.append(int(gap))
+            shift = end + int(gap) - start
+        shifts.append(shift)
+        end = stop + shift
+
+    events = np.empty(sum(part.events.size for part in parts), dtype=EVENT_DTYPE)
+    at = 0
+    for part, shift in zip(parts, shifts):
+        events[at : at + part.events.size] = part.events
+        if shift:
+            events["t"][at : at + part.events.size] += shift
+        at += part.events.size
+    frame_times = np.concatenate([part.frame_times + shift for part, shift in zip(parts, shifts)])
+
+    frames = None
+    maps = [part.frame_to_sensor.copy() for part in parts]
+    if parts[0].frames is not None:
+        height, width = parts[0].frames.shape[1:3]
+        frames = np.empty((frame_times.size, height, width, 3), dtype=np.uint8)
+        at = 0
+        for k, part in enumerate(parts):
+            h, w = part.frames.shape[1:3]
+            if (h, w) == (height, width):
+                frames[at : at + part.n_frames] = part.frames
+            else:
+                for i, frame in enumerate(part.frames):
+                    frames[at + i] = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
+                # frame pixel u of the resized frame is u * w / width of the part's own frame
+                maps[k][:, :, 0] *= w / width
+                maps[k][:, :, 1] *= h / height
+            at += part.n_frames
+
+    def joined(boxes_of):
+        return None if boxes_of(parts[0]) is None else [b for part in parts for b in boxes_of(part)]
+
+    metadata = {
+        "builder": "concatenation",
+        "parts": [
+            {
+                "name": part.name,
+                "content_digest": part.content_digest(),
+                "time_shift_us": shift,
+                "n_frames": part.n_frames,
+                "n_events": int(part.events.size),
+                "frame_shape": None if part.frames is None else list(part.frames.shape[1:]),
+                "metadata": part.metadata,
+            }
+            for part, shift in zip(parts, shifts)
+        ],
+        "gaps_us": gaps,
+        "notes": "the parts played one after another; each part's events, frames and labels are its own, "
+        "shifted by time_shift_us (frames resized to the first part's frame size, frame_to_sensor adjusted)",
+    }
+    if oracles[0] is not None:
+        # each part's own labelling record (cache key, input) stays in its metadata
+        times = [part.metadata["oracle"].get("ms_per_frame") for part in parts]
+        metadata["oracle"] = {"identity": oracles[0]}
+        if all(isinstance(t, (int, float)) for t in times):
+            metadata["oracle"]["ms_per_frame"] = float(np.mean(times))  # a wall-clock figure
+    return Sequence(
+        events,
+        sensors[0],
+        frames,
+        frame_times,
+        joined(lambda part: part.boxes),
+        np.concatenate(maps),
+        metadata,
+        name if name is not None else "+".join(names),
+        joined(lambda part: part.oracle_boxes),
+    )
