@@ -3,6 +3,7 @@
 # attention maps and the event-density reference are scored by threshold + DBSCAN (peak F1).
 #   snn-cl-run                                   # 3 folds on vtest-drone, paper defaults
 #   snn-cl-run data=synthetic                    # procedural scenes with exact boxes, no downloads
+#   snn-cl-run data=vtest_drone_long             # ~2-min learning sequences (5 flights per third), the paper's length
 #   snn-cl-run baseline=cnn_dvs                  # the paper's CNN on DVS frames, trained offline per fold
 #   snn-cl-run -m learner.gamma=0,0.5,1,2        # a Hydra multirun sweep (one folder per run)
 #   snn-cl-run -m hydra/launcher=joblib learner.lambda_u=0,0.2 learner.lambda_s=1,0.8   # parallel

@@ -6,9 +6,9 @@ it runs, usable without Hydra's command line.  It turns the config groups into o
 continual learner learns once over one sequence with on-line oracle labels and is tested on another;
 the SNN's attention maps and the event-density reference are scored by threshold + DBSCAN, and the
 figures are reported as means over seeds with 95 % intervals. Groups: ``data`` (vtest_drone,
-vtest_drone_tune, synthetic, recording), ``model`` (the SNN and readout sizes), ``learner`` (the
-continual rules and their strengths), ``oracle`` (the labeller), ``eval`` (post-processing and
-matching). The groups are structured configs, one dataclass each (:mod:`snn_cl.config`), so Hydra
+vtest_drone_tune, vtest_drone_long, vtest_drone_long_tune, synthetic, synthetic_paper, recording),
+``model`` (the SNN and readout sizes), ``learner`` (the continual rules and their strengths),
+``oracle`` (the labeller), ``eval`` (post-processing and matching). The groups are structured configs, one dataclass each (:mod:`snn_cl.config`), so Hydra
 refuses a key they do not have while it composes the config; every value is then checked before any
 work against one constraint table read off those dataclasses (the library's own for the learner and
 the scorer); a bad one ends the app with one line naming its key (exit status 2).
@@ -118,7 +118,8 @@ def check_config(cfg: DictConfig) -> None:
         if trajectories is not None and len(trajectories) != len(sequences):
             raise ConfigError(
                 f"config key data.trajectory_seeds: expected one seed per entry of data.sequences "
-                f"({len(sequences)}), got {list(trajectories)!r}"
+                f"({len(sequences)}; an entry may be a list of seeds, flights joined into one sequence), "
+                f"got {_plain(trajectories)!r}"
             )
     size = _input_size(data)
     if size is not None:

@@ -118,11 +118,31 @@ class DataSection:
     dt_us: Any = _value(_COUNT)
 
 
+def _trajectory_seeds(value) -> bool:
+    """A non-empty list whose entries are each a trajectory seed (an integer >= 0) or a non-empty
+    list of them (the flights joined into one long sequence, ``data=vtest_drone_long``)."""
+    items = list(value)  # not a list: TypeError, refused by Check
+    seed, seeds = Interval(int, 0, None), IntList(0)
+    return (
+        not isinstance(value, (str, bytes))
+        and bool(items)
+        and all(seed.accepts(v) or (not isinstance(v, (str, bytes)) and seeds.accepts(v)) for v in items)
+    )
+
+
+_TRAJECTORY_SEEDS = Check(
+    _trajectory_seeds,
+    "a non-empty list with one entry per sequence, each a trajectory seed (an integer >= 0) "
+    "or a non-empty list of them (flights joined into one sequence)",
+)
+
+
 @dataclass
 class VtestDroneData(DataSection):
-    """``data=vtest_drone`` and ``data=vtest_drone_tune``: the emulated vtest-drone benchmark."""
+    """``data=vtest_drone``, ``data=vtest_drone_tune``, ``data=vtest_drone_long`` and
+    ``data=vtest_drone_long_tune``: the emulated vtest-drone benchmark."""
 
-    trajectory_seeds: Any = _value(NoneOr(IntList(0)))
+    trajectory_seeds: Any = _value(NoneOr(_TRAJECTORY_SEEDS))
     emulator: Any = _value(Options(("davis346", "textbook")))
     cache_dir: Any = _value()
 

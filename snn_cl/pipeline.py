@@ -6,7 +6,8 @@ the same way for each:
 
 * ``vtest_drone``: the benchmark sequence from the sequence cache (built on a miss), labelled by the
   oracle, its boxes cached in ``cache_dir / "labels"`` when ``cache_dir`` is given (else the default
-  label cache) -- :func:`load_vtest_drone`, :func:`build_vtest_drone`;
+  label cache) -- :func:`load_vtest_drone`, :func:`build_vtest_drone`; several flights over one third
+  joined into one long sequence -- :func:`load_long_vtest_drone`;
 * ``synthetic``: a procedural scene (exact boxes), labelled by the oracle (the configs use the
   ground-truth oracle) -- :func:`load_synthetic`;
 * ``recording``: a saved sequence folder or an event file with APS frames, labelled by the oracle --
@@ -29,9 +30,11 @@ from snn_cl.labels.base import PersonOracle
 __all__ = [
     "DATA_KINDS",
     "build_vtest_drone",
+    "load_long_vtest_drone",
     "load_recording",
     "load_synthetic",
     "load_vtest_drone",
+    "long_vtest_drone_name",
     "make_oracle_from_choice",
     "prepare_sequences",
     "sequence_loaders",
@@ -122,6 +125,27 @@ def load_recording(path, oracle: PersonOracle, sort: bool = False, progress: boo
     return label_sequence(sequence, oracle, progress=progress)
 
 
+def long_vtest_drone_name(index: int, trajectory_seeds) -> str:
+    """``vtest-drone-<index>-t<s1>+<s2>+...``: the name of a concatenation of flights over one third."""
+    return f"vtest-drone-{int(index)}-t" + "+".join(str(int(s)) for s in trajectory_seeds)
+
+
+def load_long_vtest_drone(index: int, trajectory_seeds, load_flight: Callable[[int], Sequence]) -> Sequence:
+    """The flights ``load_flight(seed)`` of vtest-drone third ``index`` for each of ``trajectory_seeds``,
+    in that order, joined into one unshuffled sequence (:func:`snn_cl.data.sequence.concatenate_sequences`,
+    one frame period between flights), named by :func:`long_vtest_drone_name`.
+
+    Each flight is built, labelled and cached on its own (``load_flight`` is
+    :func:`load_vtest_drone` for one trajectory seed); the concatenation is cheap and not cached.
+    """
+    from snn_cl.data.sequence import concatenate_sequences
+
+    seeds = [int(s) for s in trajectory_seeds]
+    if not seeds:
+        raise ValueError(f"vtest-drone sequence {index}: a list of trajectory seeds must not be empty")
+    return concatenate_sequences([load_flight(s) for s in seeds], name=long_vtest_drone_name(index, seeds))
+
+
 def make_oracle_from_choice(oracle: Mapping) -> PersonOracle:
     """The oracle an oracle choice names: ``{"name": ..., "params": {...}, "tile": ...}`` (the app's
     ``oracle`` config group as a plain mapping) through :func:`snn_cl.labels.registry.make_oracle`."""
@@ -138,6 +162,10 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
     :data:`DATA_KINDS`), ``sequences``; for ``vtest_drone`` also ``emulator`` (``"davis346"`` or
     ``"textbook"``), ``trajectory_seeds`` and ``cache_dir`` (both may be absent or ``None``); for
     ``synthetic`` ``duration_s`` and ``n_people``; for ``recording`` ``sort`` (optional).
+
+    An entry of ``trajectory_seeds`` is one trajectory seed, or a list of them: the flights over
+    that third with these seeds, in order, as one sequence (:func:`load_long_vtest_drone`; the
+    long-learning variant ``data=vtest_drone_long``).
     """
     kind = data["kind"]
     if kind not in DATA_KINDS:
@@ -150,8 +178,9 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
     for i, item in enumerate(data["sequences"]):
         if kind == "vtest_drone":
             trajectories = data.get("trajectory_seeds")
+            trajectory = None if trajectories is None else trajectories[i]
 
-            def load(index=int(item), trajectory=None if trajectories is None else int(trajectories[i])):
+            def load(index=int(item), trajectory=trajectory):
                 from snn_cl.data import VtestDroneParams
                 from snn_cl.events.emulator import EmulatorParams
 
@@ -160,14 +189,21 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
                     if data["emulator"] == "davis346"
                     else VtestDroneParams(emulator=EmulatorParams())
                 )
-                return load_vtest_drone(
-                    index,
-                    cache_dir=data.get("cache_dir"),
-                    params=params,
-                    progress=progress,
-                    oracle=make_oracle(),
-                    trajectory_seed=trajectory,
-                )
+                labeller = make_oracle()  # one oracle for every flight of a long sequence
+
+                def flight(seed):
+                    return load_vtest_drone(
+                        index,
+                        cache_dir=data.get("cache_dir"),
+                        params=params,
+                        progress=progress,
+                        oracle=labeller,
+                        trajectory_seed=None if seed is None else int(seed),
+                    )
+
+                if isinstance(trajectory, (list, tuple)):
+                    return load_long_vtest_drone(index, [int(s) for s in trajectory], flight)
+                return flight(trajectory)
         elif kind == "synthetic":
 
             def load(seed=int(item)):

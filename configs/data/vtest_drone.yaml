@@ -8,6 +8,6 @@ sequences: [0, 1, 2]          # frames 0-264, 265-529, 530-794
 folds: [[0, 1], [1, 2], [2, 0]]   # the paper's 3 folds: learn -> test
 downsample: 2
 dt_us: 5000
-trajectory_seeds: null        # null: the benchmark's drone trajectories (seeds 0, 1, 2); data=vtest_drone_tune flies others
+trajectory_seeds: null        # null: the benchmark's drone trajectories (seeds 0, 1, 2); data=vtest_drone_tune flies others; an entry may be a list of seeds, flights joined into one sequence (data=vtest_drone_long)
 emulator: davis346            # davis346 (calibrated preset) or textbook (the emulator's defaults)
 cache_dir: null               # default: snn_cl.data.default_cache_dir()
