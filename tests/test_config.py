@@ -88,6 +88,7 @@ BEFORE_DEFAULT_RUN = {
         "n_thresholds": 101,
         "match_method": "centroid",
         "assignment": "greedy",
+        "refine": "none",
         "label_source": "auto",
     },
     "baseline": {
