@@ -50,10 +50,9 @@ def figure(name: str, folder: Path) -> dict:
     import matplotlib.pyplot as plt
 
     from snn_cl._atomic import atomic_path
+    from snn_cl.config import result_configuration
     from snn_cl.eval.collect import collect_sweep
     from snn_cl.eval.stats import interval_text
-
-    from snn_cl.config import result_configuration
 
     key, reading, reference = EXPERIMENTS[name]
     rows = collect_sweep(folder, configuration=result_configuration)["rows"]
