@@ -238,3 +238,25 @@ def test_the_learner_learns_to_attend_to_the_labelled_person_on_held_out_input(o
     assert abs(margin_before) < 0.1  # a fresh readout does not know where the person is
     assert margin_after > 0.4  # measured 0.62 (0.82 inside, 0.20 outside)
     assert float(after[inside].min()) > float(after[~inside].median())
+
+
+def test_a_test_step_may_skip_the_readout_and_leaves_the_same_state_and_maps(one_thread):
+    # test_sequence needs the map only at label frames; skipping the readout elsewhere changes nothing
+    det = ContinualDetector(**SMALL)
+    lab = _label(det.grid)
+    for k, s in enumerate(_spikes(30, seed=4)):
+        det.step(s, lab if k == 0 else None)
+    every, sparse = det.export_inference(), det.export_inference()
+    for k, s in enumerate(_spikes(40, seed=5)):
+        a = every.step(s)
+        b = sparse.step(s, readout=k % 7 == 3)
+        if k % 7 == 3:
+            assert torch.equal(a, b)
+        else:
+            assert b is None
+    for key, value in every.state_dict().items():
+        assert torch.equal(value, sparse.state_dict()[key]), key
+    # the flag is ignored where the readout changes state: learning, or a scaler that adapts at test time
+    assert det.train().step(_spikes(1, seed=6)[0], readout=False) is not None
+    adapting = ContinualDetector(**SMALL, scaler_adapts_in_eval=True).eval()
+    assert adapting.step(_spikes(1, seed=6)[0], readout=False) is not None

@@ -344,11 +344,19 @@ class ContinualDetector(nn.Module):
     def _readout_input(self, rates: torch.Tensor) -> torch.Tensor:
         return self.scaler(channel_normalize(rates, eps=self.config.norm_eps))
 
-    def step(self, spikes: torch.Tensor, label: torch.Tensor | None = None) -> torch.Tensor:
+    def step(
+        self, spikes: torch.Tensor, label: torch.Tensor | None = None, readout: bool = True
+    ) -> torch.Tensor | None:
         """Advance one dt on ``[C, H, W]`` (or ``[1, C, H, W]``) binary spikes; return the attention ``[D_x, D_y]``.
 
         ``label``: a new label map ``[D_x, D_y]`` (ones inside person boxes) that is held from this
         step on, or None to keep the held one. Labels are used only while learning.
+
+        ``readout=False`` skips the readout when nothing needs this step's map and nothing depends
+        on computing it: learning off and the scaler frozen (``scaler_adapts_in_eval=False``), where
+        the map is a pure function of the rate window; the step then returns None and every state
+        is what ``readout=True`` leaves (tested).  A test scores 1 step in 20 (the label frames),
+        and the readout is about half an inference step.  Otherwise the flag is ignored.
 
         The step leaves the process's threads alone: a loop of your own that should follow the
         machine's load calls :func:`snn_cl.runtime.adapt_threads` before each step (what
@@ -377,6 +385,8 @@ class ContinualDetector(nn.Module):
         supervise = self.learning and bool(self.has_label) and (cfg.readout_every == "step" or bool(self.new_label))
         if supervise:
             attention, stats = self._supervised_step(rates)
+        elif not readout and not self.learning and not self.scaler.adapting:
+            attention = None  # the map of this step is not wanted and computing it changes nothing
         else:
             with torch.no_grad():
                 attention = torch.sigmoid(self.readout(self._readout_input(rates)))[0, 0]

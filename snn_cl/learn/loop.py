@@ -399,7 +399,7 @@ def test_sequence(
         if k >= n_steps:
             break
         adapt_threads()  # the loop owns the thread policy (snn_cl.runtime)
-        a = detector.step(spikes)
+        a = detector.step(spikes, readout=k in wanted)  # the readout only where a label frame is scored
         window.push(k, spikes)
         for i in wanted.get(k, ()):
             j = slot[i]

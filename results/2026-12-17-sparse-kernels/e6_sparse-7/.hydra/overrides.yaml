@@ -1,0 +1,5 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- model.sparse_kernels=True
+- seeds=[7]
