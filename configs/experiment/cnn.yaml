@@ -9,7 +9,7 @@ progress: false
 hydra:
   mode: MULTIRUN
   launcher:
-    n_jobs: -1   # one single-threaded job per core (joblib: -1 = all cores), ~1.3x the fold-runs per hour of one job on all cores (benchmarks/bench_sweep.py)
+    n_jobs: -1   # one single-threaded job per core (joblib: -1 = all): x1.48 the fold-runs/h of one 2-thread job on 2 cores (benchmarks/bench_sweep.py)
   sweep:
     dir: multirun/cnn
   sweeper:
