@@ -217,6 +217,7 @@ class LearnerSection:
     stdp_mode: Any = _learner("stdp_mode")
     gamma: Any = _learner("gamma")
     theta_th: Any = _learner("theta_th")
+    prune: Any = _learner("prune")
     lr: Any = _learner("lr")
     td_loss: Any = _learner("td_loss")
     v_gain: Any = _learner("v_gain")

@@ -65,6 +65,7 @@ BEFORE_DEFAULT_RUN = {
         "stdp_mode": "trace",
         "gamma": 0.5,
         "theta_th": 0.2,
+        "prune": "step",
         "lr": 5e-06,
         "td_loss": "sum",
         "v_gain": 1.0,

@@ -260,3 +260,34 @@ def test_a_test_step_may_skip_the_readout_and_leaves_the_same_state_and_maps(one
     assert det.train().step(_spikes(1, seed=6)[0], readout=False) is not None
     adapting = ContinualDetector(**SMALL, scaler_adapts_in_eval=True).eval()
     assert adapting.step(_spikes(1, seed=6)[0], readout=False) is not None
+
+
+def test_per_entry_pruning_drops_only_the_easy_cells_from_the_td_signal(one_thread):
+    # prune="entry": a cell whose own focal loss is below theta_th leaves v, the others keep the full
+    # signal; theta_th = 0 prunes nothing (as prune="step"), a huge theta_th prunes every cell
+    spikes = _spikes(6, seed=7)
+
+    def held_v(**changes):
+        det = ContinualDetector(**SMALL, **changes)
+        lab = _label(det.grid)
+        for k, s in enumerate(spikes):  # unlabelled steps (no TD), then one labelled step: same rates for all
+            det.step(s, lab if k == len(spikes) - 1 else None)
+        return det.held_v.clone(), det.last_stats, det
+
+    full, _, _ = held_v(theta_th=0.0)
+    same, stats, _ = held_v(theta_th=0.0, prune="entry")
+    assert torch.equal(full, same) and stats["pruned"] == 0.0
+    rows = full[0].abs().sum(1) > 0  # cells with a signal at all
+    none, stats, det = held_v(theta_th=1e9, prune="entry")
+    assert torch.all(none == 0) and stats["pruned"] == 1.0 and not det.td.enabled
+    # at initialisation every cell's loss is near -log(1/2) (1/2)^gamma = 0.49: a threshold among them
+    for theta in np.linspace(0.40, 0.60, 41):
+        some, stats, det = held_v(theta_th=float(theta), prune="entry")
+        if 0.0 < stats["pruned"] < 1.0:
+            break
+    kept = some[0].abs().sum(1) > 0
+    assert torch.equal(some[0][kept], full[0][kept])  # a kept cell has the whole signal ...
+    assert kept.any() and (rows & ~kept).any()  # ... and both kinds occur
+    assert 0.0 < stats["pruned"] < 1.0 and det.td.enabled
+    with pytest.raises(ValueError, match="prune"):
+        LearnerConfig(prune="batch")

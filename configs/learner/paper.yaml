@@ -8,6 +8,7 @@ unsupervised: negative   # negative (paper), positive (standard STDP), none
 stdp_mode: trace         # trace (eq. stdppp) or rate (eq. approx)
 gamma: 0.5               # focal loss (Fig. choosegamma)
 theta_th: 0.2            # TD pruning threshold on the weighted-mean loss
+prune: step              # step: TD off for a step below theta_th (paper reading); entry: only the cells below it leave v
 lr: 5.0e-06              # Adam, default betas
 td_loss: sum             # sum: per-entry loss summed over the K outputs drives v; mean: weighted mean
 v_gain: 1.0

@@ -52,6 +52,7 @@ LEARNER_CONSTRAINTS = {
     "stdp_mode": Options(("trace", "rate")),
     "gamma": _NON_NEGATIVE,
     "theta_th": _NON_NEGATIVE,
+    "prune": Options(("step", "entry")),
     "lr": _POSITIVE,
     "readout_kernel": _COUNT,
     "window_steps": _COUNT,
@@ -103,6 +104,11 @@ class LearnerConfig:
         stdp_mode: ``"trace"`` (eq. ``stdppp``) or ``"rate"`` (eq. ``approx``).
         gamma: focal-loss gamma (0.5, Fig. ``choosegamma``).
         theta_th: TD pruning threshold on the weighted-mean loss (0.2).
+        prune: how theta_th prunes the TD term: ``"step"`` (the default reading: the whole step's TD
+            update is off when the weighted-mean loss is below theta_th) or ``"entry"`` (an option:
+            only the cells whose own focal loss, unweighted, is below theta_th drop out of v, so
+            the TD term follows the hard cells of every step: "sporadically learning hard
+            examples only" read per output; docs/decisions.md).
         lr: Adam learning rate of the readout (5e-6), default betas.
         readout_kernel: r = 12.
         window_steps: N_s = 20.
@@ -143,6 +149,7 @@ class LearnerConfig:
     stdp_mode: str = "trace"
     gamma: float = 0.5
     theta_th: float = 0.2
+    prune: str = "step"
     lr: float = 5e-6
     readout_kernel: int = 12
     window_steps: int = 20
@@ -437,7 +444,15 @@ class ContinualDetector(nn.Module):
             v_grad = v_grad * weights.sum()  # d(sum_i w_i L_i)/dT: the weights do not depend on T
         if has_person:
             self.optimizer.step()
-        pruned = float(loss_mean.detach()) < cfg.theta_th
+        if cfg.prune == "entry":
+            # the cells whose own (unweighted) focal loss is below theta_th leave v; pruned is their share
+            hard = (per_entry.detach() / weights) >= cfg.theta_th
+            v_grad = v_grad * hard
+            pruned_share = 1.0 - float(hard.float().mean())
+            pruned = not bool(hard.any())
+        else:
+            pruned = float(loss_mean.detach()) < cfg.theta_th
+            pruned_share = float(pruned)
         if self.td is not None:
             # v = dL/dT per (patch, kernel), the TD synapse's [B, P, M] layout
             self.held_v.copy_(v_grad.detach().permute(0, 2, 3, 1).reshape_as(self.held_v))
@@ -445,7 +460,7 @@ class ContinualDetector(nn.Module):
         attention = torch.sigmoid(logits.detach())[0, 0]
         return attention, {
             "loss": float(loss_mean.detach()),
-            "pruned": pruned,
+            "pruned": pruned_share,
             "psi_frozen": not has_person,
             "v_abs_max": float(v_grad.abs().max()),
         }
