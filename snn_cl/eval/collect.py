@@ -263,10 +263,16 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     if plot:
         from snn_cl.eval.plots import plot_seed_pr_curves
 
-        curves = {}
+        curves, references = {}, []
         for row in rows:
             name = row["overrides"] or "defaults"
-            curves[f"SNN {name}"] = row["_curves"][0]
-            curves[f"event density ({name})"] = row["_curves"][1]
+            curves[name if "detector=" in name else f"SNN {name}"] = row["_curves"][0]
+            # configurations scored on the same frames share one reference: draw it once
+            # (it learns nothing: every seed's curve is the same, so its first seed's identifies it)
+            first = row["_curves"][1][0]
+            reference = (first.precision.tolist(), first.recall.tolist())
+            if reference not in references:
+                references.append(reference)
+                curves[f"event density ({name})"] = row["_curves"][1]
         paths["plot"] = plot_seed_pr_curves(curves, folder / "sweep_pr.png", title=f"sweep {folder.name}")
     return paths

@@ -1,0 +1,3 @@
+- baseline=cnn_rgb
+- seeds=[1]
+- +experiment=cnn

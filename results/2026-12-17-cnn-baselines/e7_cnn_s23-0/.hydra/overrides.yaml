@@ -1,0 +1,3 @@
+- baseline=cnn_rgb
+- seeds=[2]
+- +experiment=cnn

@@ -1,0 +1,3 @@
+- baseline=cnn_dvs
+- seeds=[2]
+- +experiment=cnn
