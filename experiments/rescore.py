@@ -19,22 +19,22 @@ from pathlib import Path
 
 
 def rescore(run: Path, refine: str) -> list[dict]:
+    from dataclasses import replace
+
     from snn_cl.config import build_eval_settings
-    from snn_cl.eval import average_curves, peak_f1, pr_curve
-    from snn_cl.eval.refine import refine_maps
-    from snn_cl.learn.protocol import load_test
+    from snn_cl.eval import average_curves, peak_f1
+    from snn_cl.learn.protocol import load_test, refined_curve
 
     metrics = json.loads((run / "metrics.json").read_text())
     cfg = metrics["config"]
-    settings = build_eval_settings(cfg["eval"])
-    kw = settings.pr_kwargs()
+    settings = replace(build_eval_settings(cfg["eval"]), refine=refine)
     rows = []
     for seed_row in metrics["per_seed"]:
         seed = seed_row["seed"]
         curves = []
         for i in range(len(cfg["data"]["folds"])):
             result = load_test(run / f"seed{seed}" / f"fold{i}" / "test.npz")
-            curves.append(pr_curve(list(refine_maps(result.attention, result.density, refine)), result.boxes, **kw))
+            curves.append(refined_curve(result, settings))
         rows.append(
             {
                 "run": str(run),

@@ -392,12 +392,18 @@ def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), dens
     snn = pr_curve(list(result.attention), result.boxes, **kw)
     if density is None:
         density = pr_curve(list(result.density), result.boxes, **kw)
-    refined = None
-    if settings.refine != "none":
-        from snn_cl.eval.refine import refine_maps
-
-        refined = pr_curve(list(refine_maps(result.attention, result.density, settings.refine)), result.boxes, **kw)
+    refined = refined_curve(result, settings) if settings.refine != "none" else None
     return FoldScore(snn, density, refined)
+
+
+def refined_curve(result: TestResult, settings: EvalSettings):
+    """The PR curve of a fold's attention refined with its events under ``settings.refine``
+    (:func:`snn_cl.eval.refine.refine_maps`), scored with ``settings``."""
+    from snn_cl.eval import pr_curve
+    from snn_cl.eval.refine import refine_maps
+
+    maps = refine_maps(result.attention, result.density, settings.refine)
+    return pr_curve(list(maps), result.boxes, **settings.pr_kwargs())
 
 
 def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, learn_row: dict, score: FoldScore) -> dict:
