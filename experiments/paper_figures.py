@@ -27,11 +27,22 @@ import sys
 from pathlib import Path
 
 EXPERIMENTS = {
-    # name: (the stored setting that varies, how its value reads as a number or label, the paper's reference)
-    "gamma": ("learner.gamma", float, "learner.gamma=0.5"),
-    "lambdas": ("learner.lambda_u", float, "learner.lambda_u=0.0"),
-    "stdp_sign": ("learner.unsupervised", str, "learner.unsupervised=negative"),
-    "cnn": ("detector", str, "detector=snn"),
+    # name: (the stored setting that varies, how its value reads as a number or label, the paper's
+    # reference, the settings every point of the experiment holds)
+    "gamma": (
+        "learner.gamma",
+        float,
+        "learner.gamma=0.5",
+        ("learner.lambda_u=0.0", "learner.lambda_s=1.0", "learner.unsupervised=negative", "detector=snn"),
+    ),
+    "lambdas": ("learner.lambda_u", float, "learner.lambda_u=0.0", ("learner.gamma=0.5", "learner.unsupervised=negative", "detector=snn")),
+    "stdp_sign": (
+        "learner.unsupervised",
+        str,
+        "learner.unsupervised=negative",
+        ("learner.gamma=0.5", "learner.lambda_u=0.2", "learner.lambda_s=0.8", "detector=snn"),
+    ),
+    "cnn": ("detector", str, "detector=snn", ()),
 }
 
 
@@ -41,6 +52,23 @@ def _value(overrides: str, key: str) -> str | None:
         if name == key:
             return value
     return None
+
+
+def experiment_points(name: str, rows: list, with_reference: bool = False) -> list:
+    """The rows of a collected folder that are points of experiment ``name``, as ``(number or label,
+    value, row)`` sorted by the swept value: rows holding every setting the experiment fixes (so the
+    paper's default runs, pooled into the same folder, are the (0.2, 0.8) point of ``lambdas`` and
+    not a second gamma = 0.5 point of ``gamma``).  ``with_reference``: only the reference setting's."""
+    key, reading, reference, fixed = EXPERIMENTS[name]
+    points = []
+    for row in rows:
+        settings = set(row["overrides"].split()) | set(row["_common"])
+        if not settings.issuperset(fixed) or (with_reference and reference not in settings):
+            continue
+        value = _value(" ".join(sorted(settings)), key)
+        if value is not None:
+            points.append((reading(value), value, row))
+    return sorted(points, key=lambda p: p[0])
 
 
 def figure(name: str, folder: Path) -> dict:
@@ -54,17 +82,12 @@ def figure(name: str, folder: Path) -> dict:
     from snn_cl.eval.collect import collect_sweep
     from snn_cl.eval.stats import interval_text
 
-    key, reading, reference = EXPERIMENTS[name]
+    key, reading, reference, fixed = EXPERIMENTS[name]
     rows = collect_sweep(folder, configuration=result_configuration)["rows"]
-    if any(reference in (r["overrides"].split() + r["_common"]) for r in rows):
-        rows = collect_sweep(folder, baseline=reference, configuration=result_configuration)["rows"]
-    points = []
-    for row in rows:
-        value = _value(row["overrides"] + " " + " ".join(row["_common"]), key)
-        if value is None:
-            continue
-        points.append((reading(value), value, row))
-    points.sort(key=lambda p: p[0])
+    baseline = " ".join((reference, *fixed))
+    if len(experiment_points(name, rows, with_reference=True)) == 1:
+        rows = collect_sweep(folder, baseline=baseline, configuration=result_configuration)["rows"]
+    points = experiment_points(name, rows)
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     xs = list(range(len(points))) if reading is str else [p[0] for p in points]
     for what, colour, offset in (("snn", "C0", 0.0), ("density", "C7", 0.02 if reading is not str else 0.1)):

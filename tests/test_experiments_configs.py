@@ -76,3 +76,59 @@ def test_an_experiment_runs_on_tiny_scenes_into_its_figure(tmp_path):
     assert (sweep / "stdp_sign.png").exists() and (sweep / "sweep.md").exists()
     assert "learner.unsupervised=negative" in out and "learner.unsupervised=positive" in out
     assert "over seeds [0, 1]" in out
+
+
+def _jobs(cmdline: list[str]) -> list[list[str]]:
+    """The jobs Hydra's basic sweeper forms from an experiment and a command line (its own code)."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    experiment = next(a for a in cmdline if a.startswith("+experiment="))
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[experiment], return_hydra_config=True)
+    params = [f"{k}={v}" for k, v in OmegaConf.to_container(cfg.hydra.sweeper.params).items()]
+    overrides = OverridesParser.create().parse_overrides(params + cmdline)
+    return BasicSweeper.split_arguments(overrides, None)[0]
+
+
+def test_a_sweep_is_narrowed_by_giving_its_keys_on_the_command_line():
+    # docs/results.md: a later session runs only the missing points of an experiment this way
+    jobs = _jobs(["+experiment=lambdas", "+lambdas=u0_s1,u04_s06", "seeds=[3],[4]"])
+    assert sorted(" ".join(sorted(j)) for j in jobs) == sorted(
+        f"+experiment=lambdas +lambdas={p} seeds=[{s}]" for p in ("u0_s1", "u04_s06") for s in (3, 4)
+    )
+    jobs = _jobs(["+experiment=gamma", "learner.gamma=0.25", "seeds=[0]"])
+    assert len(jobs) == 1 and "learner.gamma=0.25" in jobs[0] and "learner.lambda_u=0.0" in jobs[0]
+
+
+def _paper_figures():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "paper_figures.py"
+    spec = importlib.util.spec_from_file_location("paper_figures", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_figure_takes_only_the_points_of_its_experiment_from_a_pooled_folder():
+    common = ["detector=snn", "learner.unsupervised=negative"]
+
+    def row(**settings):
+        return {"overrides": " ".join(f"learner.{k}={v}" for k, v in settings.items()), "_common": common}
+
+    default = row(gamma=0.5, lambda_u=0.2, lambda_s=0.8)
+    rows = [
+        default,
+        row(gamma=0.5, lambda_u=0.0, lambda_s=1.0),
+        row(gamma=0.0, lambda_u=0.0, lambda_s=1.0),
+        row(gamma=2.0, lambda_u=0.0, lambda_s=1.0),
+        row(gamma=0.5, lambda_u=0.4, lambda_s=0.6),
+    ]
+    figures = _paper_figures()
+    gamma = figures.experiment_points("gamma", rows)
+    assert [value for _, value, _ in gamma] == ["0.0", "0.5", "2.0"]  # the default (0.2, 0.8) is no gamma point
+    lambdas = figures.experiment_points("lambdas", rows)
+    assert [value for _, value, _ in lambdas] == ["0.0", "0.2", "0.4"]  # the gamma sweep's others are not
+    assert figures.experiment_points("stdp_sign", rows) == [(("negative"), "negative", default)]
+    assert len(figures.experiment_points("gamma", rows, with_reference=True)) == 1
