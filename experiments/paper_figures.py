@@ -35,7 +35,12 @@ EXPERIMENTS = {
         "learner.gamma=0.5",
         ("learner.lambda_u=0.0", "learner.lambda_s=1.0", "learner.unsupervised=negative", "detector=snn"),
     ),
-    "lambdas": ("learner.lambda_u", float, "learner.lambda_u=0.0", ("learner.gamma=0.5", "learner.unsupervised=negative", "detector=snn")),
+    "lambdas": (
+        "learner.lambda_u",
+        float,
+        "learner.lambda_u=0.0",
+        ("learner.gamma=0.5", "learner.unsupervised=negative", "detector=snn"),
+    ),
     "stdp_sign": (
         "learner.unsupervised",
         str,
