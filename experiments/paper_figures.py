@@ -137,8 +137,54 @@ def figure(name: str, folder: Path) -> dict:
             f"{key}={value}: {interval_text(row['snn'])} over seeds {row['seeds']}; reference "
             f"{interval_text(row['density'])}; minus reference {interval_text(row['difference'])}{extra}"
         )
+    false_alarms = false_alarm_figures(points, reference)
+    for value, line in false_alarms["lines"]:
+        print(f"{key}={value}: {line}")
     print(f"figure: {out}")
-    return {"figure": out, "points": [(value, row) for _, value, row in points]}
+    return {"figure": out, "points": [(value, row) for _, value, row in points], "false_alarms": false_alarms}
+
+
+#: the recall at which precisions are compared: one that every SNN setting measured so far reaches
+#: (the default's 3-fold curve peaks near recall 0.35)
+RECALL_FOR_PRECISION = 0.25
+
+
+def false_alarm_figures(points, reference: str, recall: float = RECALL_FOR_PRECISION) -> dict:
+    """Per point, over its seeds (mean [95 % interval]): the false alarms of the 3-fold averaged curve at
+    its peak-F1 threshold (detections matching no box, summed over the three test sequences) and the
+    interpolated precision at ``recall`` (false alarms at an equal share of people found); with the
+    paired differences against the reference point's seeds (the paper: positive STDP gives "more
+    false alarms")."""
+    from snn_cl.eval.metrics import precision_at_recall
+    from snn_cl.eval.stats import interval_text, mean_interval, paired_difference
+
+    def per_seed(row):
+        curves = dict(zip(row["seeds"], row["_curves"][0]))
+        return (
+            {s: float(c.fp[c.peak_index]) for s, c in curves.items()},
+            {s: precision_at_recall(c, recall) for s, c in curves.items()},
+        )
+
+    figures = {value: per_seed(row) for _, value, row in points}
+    reference_value = reference.partition("=")[2]
+    base = next((figures[value] for _, value, _ in points if value == reference_value), None)
+    lines = []
+    for value, (fp, precision) in figures.items():
+        line = (
+            f"false alarms at the peak {interval_text(mean_interval(list(fp.values())).as_dict(), 1)}, "
+            f"precision at recall {recall} {interval_text(mean_interval(list(precision.values())).as_dict())}"
+        )
+        if base is not None and value != reference_value:
+            shared = sorted(set(fp) & set(base[0]))
+            if len(shared) > 1:
+                d_fp = paired_difference([fp[s] for s in shared], [base[0][s] for s in shared]).as_dict()
+                d_p = paired_difference([precision[s] for s in shared], [base[1][s] for s in shared]).as_dict()
+                line += (
+                    f"; minus {reference} (paired, n = {len(shared)}): false alarms {interval_text(d_fp, 1)}, "
+                    f"precision {interval_text(d_p)}"
+                )
+        lines.append((value, line))
+    return {"per_seed": figures, "lines": lines, "recall": recall}
 
 
 def main(argv=None) -> int:

@@ -24,6 +24,7 @@ from snn_cl.eval import (
     plot_pr_curves,
     pr_curve,
     pr_curves_figure,
+    precision_at_recall,
 )
 from snn_cl.events import SensorSize
 
@@ -278,3 +279,21 @@ def test_attention_figure_takes_a_polarity_frame_and_refuses_a_mismatched_one():
     np.testing.assert_allclose(centroids, [(d.x, d.y) for d in detect(maps[0], 0.5)])
     with pytest.raises(ValueError, match=r"events must be \[H, W\] or \[C, H, W\]"):
         attention_figure(maps[0], boxes[0], np.zeros((36, 47)))
+
+
+def test_precision_at_recall_is_the_best_precision_at_that_recall_or_beyond():
+    # thresholds rising: recall falls, precision first rises then falls (a real curve is not monotone)
+    curve = PRCurve(
+        thresholds=[0.1, 0.2, 0.3, 0.4],
+        precision=[0.2, 0.5, 0.4, 0.9],
+        recall=[0.8, 0.6, 0.3, 0.1],
+        tp=[8, 6, 3, 1],
+        fp=[32, 6, 4, 0],
+        fn=[2, 4, 7, 9],
+    )
+    assert precision_at_recall(curve, 0.7) == 0.2
+    assert precision_at_recall(curve, 0.3) == 0.5  # 0.6's 0.5 beats 0.3's own 0.4 (VOC interpolation)
+    assert precision_at_recall(curve, 0.05) == 0.9
+    assert np.isnan(precision_at_recall(curve, 0.9))  # no threshold finds 90 % of the people
+    with pytest.raises(ValueError, match="recall in \\[0, 1\\]"):
+        precision_at_recall(curve, 1.5)

@@ -132,3 +132,31 @@ def test_a_figure_takes_only_the_points_of_its_experiment_from_a_pooled_folder()
     assert [value for _, value, _ in lambdas] == ["0.0", "0.2", "0.4"]  # the gamma sweep's others are not
     assert figures.experiment_points("stdp_sign", rows) == [(("negative"), "negative", default)]
     assert len(figures.experiment_points("gamma", rows, with_reference=True)) == 1
+
+
+def test_false_alarm_figures_pair_each_setting_with_the_reference_on_shared_seeds():
+    from snn_cl.eval import PRCurve
+
+    def curve(fp_at_peak, precision_at_quarter):
+        # peak F1 at the middle threshold; recall 0.25 is reached by the first two thresholds
+        return PRCurve(
+            thresholds=[0.1, 0.5, 0.9],
+            precision=[0.1, precision_at_quarter, 0.99],
+            recall=[0.9, 0.5, 0.01],
+            tp=[90, 50, 1],
+            fp=[810, fp_at_peak, 0],
+            fn=[10, 50, 99],
+        )
+
+    def row(per_seed):
+        return {"seeds": sorted(per_seed), "_curves": ([per_seed[s] for s in sorted(per_seed)], [])}
+
+    negative = row({0: curve(40, 0.6), 1: curve(60, 0.5), 2: curve(50, 0.55)})
+    positive = row({0: curve(70, 0.5), 1: curve(80, 0.45)})  # seed 2 not run
+    points = [("negative", "negative", negative), ("positive", "positive", positive)]
+    out = _paper_figures().false_alarm_figures(points, "learner.unsupervised=negative", recall=0.25)
+    assert out["per_seed"]["positive"][0] == {0: 70.0, 1: 80.0}
+    assert out["per_seed"]["negative"][1] == {0: 0.6, 1: 0.5, 2: 0.55}
+    line = dict(out["lines"])["positive"]
+    assert "paired, n = 2" in line and "false alarms 25.0" in line and "precision -0.075" in line
+    assert "paired" not in dict(out["lines"])["negative"]

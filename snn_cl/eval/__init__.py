@@ -10,7 +10,16 @@ from __future__ import annotations
 
 import importlib
 
-from .metrics import PRCurve, average_curves, box_attention_map, check_boxes, match, peak_f1, pr_curve
+from .metrics import (
+    PRCurve,
+    average_curves,
+    box_attention_map,
+    check_boxes,
+    match,
+    peak_f1,
+    pr_curve,
+    precision_at_recall,
+)
 from .postprocess import Detection, DetectionTable, check_attention, cluster_points, detect, detect_sweep, grid_offsets
 from .settings import EVAL_CONSTRAINTS, EvalSettings
 from .stats import SeedSummary, mean_interval, paired_difference
@@ -47,6 +56,7 @@ __all__ = [
     "grid_offsets",
     "match",
     "peak_f1",
+    "precision_at_recall",
     "pr_curve",
     "SeedSummary",
     "mean_interval",

@@ -54,6 +54,7 @@ __all__ = [
     "match",
     "peak_f1",
     "pr_curve",
+    "precision_at_recall",
 ]
 
 MATCH_METHODS = ("centroid", "iou")
@@ -231,6 +232,20 @@ def peak_f1(curve: PRCurve) -> float:
     if not isinstance(curve, PRCurve):
         raise ValueError(f"peak_f1: expected a PRCurve, got {type(curve).__name__}")
     return float(curve.f1[curve.peak_index])
+
+
+def precision_at_recall(curve: PRCurve, recall: float) -> float:
+    """Interpolated precision at ``recall``: the highest precision of the thresholds whose recall is at
+    least ``recall`` (PASCAL VOC's ``p_interp(r) = max_{r' >= r} p(r')``), ``nan`` where no threshold
+    reaches it.  Compares the false alarms of two detectors at the same share of people found, which
+    the peak F1 (each at its own threshold) does not.
+    """
+    if not isinstance(curve, PRCurve):
+        raise ValueError(f"precision_at_recall: expected a PRCurve, got {type(curve).__name__}")
+    if not 0.0 <= float(recall) <= 1.0:
+        raise ValueError(f"precision_at_recall: expected a recall in [0, 1], got {recall!r}")
+    reached = curve.recall >= float(recall)
+    return float(curve.precision[reached].max()) if reached.any() else float("nan")
 
 
 def average_curves(curves) -> PRCurve:
