@@ -26,6 +26,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 EXPERIMENTS = {
     # name: (the stored setting that varies, how its value reads as a number or label, the paper's
     # reference, the settings every point of the experiment holds)
@@ -144,47 +146,60 @@ def figure(name: str, folder: Path) -> dict:
     return {"figure": out, "points": [(value, row) for _, value, row in points], "false_alarms": false_alarms}
 
 
-#: the recall at which precisions are compared: one that every SNN setting measured so far reaches
-#: (the default's 3-fold curve peaks near recall 0.35)
-RECALL_FOR_PRECISION = 0.25
+#: the recalls at which precisions are compared: below the default's peak (recall 0.29-0.40 on its
+#: seeds' 3-fold curves, which is also nearly the most it reaches at any threshold: 0.29-0.42) and at
+#: it (the paper says negative STDP gives "less false alarms at higher recalls")
+RECALLS_FOR_PRECISION = (0.25, 0.35)
 
 
-def false_alarm_figures(points, reference: str, recall: float = RECALL_FOR_PRECISION) -> dict:
+def false_alarm_figures(points, reference: str, recalls=RECALLS_FOR_PRECISION) -> dict:
     """Per point, over its seeds (mean [95 % interval]): the false alarms of the 3-fold averaged curve at
     its peak-F1 threshold (detections matching no box, summed over the three test sequences) and the
-    interpolated precision at ``recall`` (false alarms at an equal share of people found); with the
-    paired differences against the reference point's seeds (the paper: positive STDP gives "more
-    false alarms")."""
+    interpolated precision at each of ``recalls`` (false alarms at an equal share of people found), and
+    the recall ceiling (the highest recall at any threshold);
+    with the paired differences against the reference point's seeds (the paper: positive STDP gives
+    lower performance "due to an increase in false alarms")."""
     from snn_cl.eval.metrics import precision_at_recall
     from snn_cl.eval.stats import interval_text, mean_interval, paired_difference
 
+    names = ["false alarms at the peak", "recall ceiling", *(f"precision at recall {r}" for r in recalls)]
+
     def per_seed(row):
         curves = dict(zip(row["seeds"], row["_curves"][0]))
-        return (
-            {s: float(c.fp[c.peak_index]) for s, c in curves.items()},
-            {s: precision_at_recall(c, recall) for s, c in curves.items()},
-        )
+        figures = {
+            names[0]: {s: float(c.fp[c.peak_index]) for s, c in curves.items()},
+            # the most people any threshold finds: a peak F1 at it is bounded by 2R / (1 + R)
+            names[1]: {s: float(c.recall.max()) for s, c in curves.items()},
+        }
+        for name, r in zip(names[2:], recalls):
+            figures[name] = {s: precision_at_recall(c, r) for s, c in curves.items()}
+        return figures
+
+    def text(values, digits):
+        finite = [v for v in values if np.isfinite(v)]
+        if len(finite) < 2:
+            return f"not reached ({len(finite)} of {len(values)} seeds)"
+        out = interval_text(mean_interval(finite).as_dict(), digits)
+        return out if len(finite) == len(values) else f"{out} ({len(finite)} of {len(values)} seeds reach it)"
 
     figures = {value: per_seed(row) for _, value, row in points}
     reference_value = reference.partition("=")[2]
-    base = next((figures[value] for _, value, _ in points if value == reference_value), None)
+    base = figures.get(reference_value)
+    digits = {names[0]: 1}
     lines = []
-    for value, (fp, precision) in figures.items():
-        line = (
-            f"false alarms at the peak {interval_text(mean_interval(list(fp.values())).as_dict(), 1)}, "
-            f"precision at recall {recall} {interval_text(mean_interval(list(precision.values())).as_dict())}"
-        )
-        if base is not None and value != reference_value:
-            shared = sorted(set(fp) & set(base[0]))
-            if len(shared) > 1:
-                d_fp = paired_difference([fp[s] for s in shared], [base[0][s] for s in shared]).as_dict()
-                d_p = paired_difference([precision[s] for s in shared], [base[1][s] for s in shared]).as_dict()
-                line += (
-                    f"; minus {reference} (paired, n = {len(shared)}): false alarms {interval_text(d_fp, 1)}, "
-                    f"precision {interval_text(d_p)}"
-                )
+    for value, per in figures.items():
+        line = ", ".join(f"{n} {text(list(per[n].values()), digits.get(n, 3))}" for n in names)
+        if value != reference_value and base is not None:
+            differences = []
+            for n in names:
+                shared = [s for s in sorted(set(per[n]) & set(base[n])) if np.isfinite(per[n][s] + base[n][s])]
+                if len(shared) > 1:
+                    d = paired_difference([per[n][s] for s in shared], [base[n][s] for s in shared]).as_dict()
+                    differences.append(f"{n} {interval_text(d, digits.get(n, 3))} (n = {len(shared)})")
+            if differences:
+                line += f"; minus {reference}, paired: " + ", ".join(differences)
         lines.append((value, line))
-    return {"per_seed": figures, "lines": lines, "recall": recall}
+    return {"per_seed": figures, "lines": lines, "recalls": tuple(recalls)}
 
 
 def main(argv=None) -> int:

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
@@ -154,9 +155,12 @@ def test_false_alarm_figures_pair_each_setting_with_the_reference_on_shared_seed
     negative = row({0: curve(40, 0.6), 1: curve(60, 0.5), 2: curve(50, 0.55)})
     positive = row({0: curve(70, 0.5), 1: curve(80, 0.45)})  # seed 2 not run
     points = [("negative", "negative", negative), ("positive", "positive", positive)]
-    out = _paper_figures().false_alarm_figures(points, "learner.unsupervised=negative", recall=0.25)
-    assert out["per_seed"]["positive"][0] == {0: 70.0, 1: 80.0}
-    assert out["per_seed"]["negative"][1] == {0: 0.6, 1: 0.5, 2: 0.55}
+    out = _paper_figures().false_alarm_figures(points, "learner.unsupervised=negative", recalls=(0.25, 0.95))
+    assert out["per_seed"]["positive"]["false alarms at the peak"] == {0: 70.0, 1: 80.0}
+    assert out["per_seed"]["negative"]["precision at recall 0.25"] == {0: 0.6, 1: 0.5, 2: 0.55}
+    assert np.isnan(out["per_seed"]["negative"]["precision at recall 0.95"][0])  # no threshold reaches it
     line = dict(out["lines"])["positive"]
-    assert "paired, n = 2" in line and "false alarms 25.0" in line and "precision -0.075" in line
+    assert "false alarms at the peak 25.0 [" in line and "precision at recall 0.25 -0.075 [" in line
+    assert "recall ceiling 0.000 [" in line  # both settings' curves reach recall 0.9 at most
+    assert line.count("(n = 2)") == 3 and "not reached (0 of 2 seeds)" in line
     assert "paired" not in dict(out["lines"])["negative"]
