@@ -10,8 +10,10 @@ event-density reference above zero):
 * ``background``: mean attention on event pixels outside the boxes;
 * ``quiet``: mean attention on pixels outside the boxes with no event;
 * ``selectivity = person / background`` (scale-free: 1 = the map answers people's events and the
-  background's alike), and the same figure of the event-density reference (events per pixel) for
-  comparison;
+  background's alike), and the same figure of the event-density reference (events per pixel) and of
+  that reference brought to the SNN's grid (events summed over each cell's receptive field, back to
+  pixels as the attention map is: ``grid_density``), which separates what the grid's resolution costs
+  from what the learning adds;
 * the selectivity by ego-motion: frames split into thirds by the share of background pixels with
   events (the pans and zooms that make the street flash).
 
@@ -34,11 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
-FIGURES = ("person", "background", "quiet", "selectivity", "density_selectivity")
+FIGURES = ("person", "background", "quiet", "selectivity", "density_selectivity", "grid_density_selectivity")
 THIRDS = ("still", "moving", "fast")
 
 
-def frame_figures(attention: np.ndarray, density: np.ndarray, inside: np.ndarray) -> dict[str, np.ndarray]:
+def frame_figures(
+    attention: np.ndarray, density: np.ndarray, inside: np.ndarray, grid_density: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """Per frame ``[F]`` arrays of the figures above from ``[F, H, W]`` maps and the boxes' mask."""
     events = density > 0
     person_px, background_px, quiet_px = events & inside, events & ~inside, ~events & ~inside
@@ -58,7 +62,22 @@ def frame_figures(attention: np.ndarray, density: np.ndarray, inside: np.ndarray
     with np.errstate(divide="ignore", invalid="ignore"):
         out["selectivity"] = out["person"] / out["background"]
         out["density_selectivity"] = out["density_person"] / out["density_background"]
+        if grid_density is not None:
+            out["grid_density_selectivity"] = mean(grid_density, person_px) / mean(grid_density, background_px)
     return out
+
+
+def density_on_grid(density: np.ndarray, model: dict, geometry: str) -> np.ndarray:
+    """The reference at the SNN's resolution: events averaged over each cell's l x l receptive field at
+    stride d, back to pixels by the attention map's own interpolation (``snn_cl.labels.maps``)."""
+    import torch
+    import torch.nn.functional as F
+
+    from snn_cl.labels.maps import attention_to_input
+
+    l, d = int(model["kernel_size"]), int(model["stride"])
+    pooled = F.avg_pool2d(torch.from_numpy(density)[:, None], l, d)
+    return attention_to_input(pooled, tuple(density.shape[1:]), l, d, geometry=geometry)[:, 0].numpy()
 
 
 def run_figures(run: Path) -> dict[int, dict]:
@@ -66,6 +85,7 @@ def run_figures(run: Path) -> dict[int, dict]:
     from snn_cl.eval import box_attention_map
 
     metrics = json.loads((run / "metrics.json").read_text())
+    geometry = str(metrics["config"]["learner"].get("label_geometry", "receptive"))
     out = {}
     for seed in metrics["seeds"]:
         frames = []
@@ -77,13 +97,16 @@ def run_figures(run: Path) -> dict[int, dict]:
                 boxes = np.split(data["boxes"], np.cumsum(data["box_counts"])[:-1])
                 shape = data["attention"].shape[1:]
                 inside = np.stack([box_attention_map(b, tuple(shape)) > 0 for b in boxes])
-                frames.append(frame_figures(data["attention"], data["density"], inside))
+                grid = density_on_grid(data["density"], metrics["config"]["model"], geometry)
+                frames.append(frame_figures(data["attention"], data["density"], inside, grid))
         pooled = {k: np.concatenate([f[k] for f in frames]) for k in frames[0]}
         row = {k: float(np.nanmean(pooled[k])) for k in FIGURES}
         cut = np.nanquantile(pooled["background_event_share"], [1 / 3, 2 / 3])
         third = np.digitize(pooled["background_event_share"], cut)
         for i, name in enumerate(THIRDS):
             row[f"selectivity_{name}"] = float(np.nanmean(pooled["selectivity"][third == i]))
+            for k in ("density_selectivity", "grid_density_selectivity"):
+                row[f"{k}_{name}"] = float(np.nanmean(pooled[k][third == i]))
         row["background_event_share_cuts"] = [float(c) for c in cut]
         out[int(seed)] = row
     return out
@@ -102,7 +125,10 @@ def group_figures(runs: list[Path]) -> dict[int, dict]:
 def summarise(a: dict[int, dict], b: dict[int, dict] | None, names=("a", "b")) -> dict:
     from snn_cl.eval.stats import interval_text, mean_interval, paired_difference
 
-    keys = [*FIGURES, *(f"selectivity_{t}" for t in THIRDS)]
+    keys = [
+        *FIGURES,
+        *(f"{k}_{t}" for k in ("selectivity", "density_selectivity", "grid_density_selectivity") for t in THIRDS),
+    ]
     result = {"groups": {}, "difference": {}}
     for name, group in zip(names, (a, b)):
         if group is None:

@@ -24,12 +24,13 @@ def test_frame_figures_equal_the_hand_computed_means_and_ratios():
     attention[:, 0, 0] = 0.8
     attention[:, 3, 5] = 0.2
     attention[1, 3, 4] = 0.6
-    f = _script().frame_figures(attention, density, inside)
+    f = _script().frame_figures(attention, density, inside, grid_density=2 * attention)
     np.testing.assert_allclose(f["person"], [0.8, 0.8])
     np.testing.assert_allclose(f["background"], [0.2, 0.4])
     np.testing.assert_allclose(f["quiet"], [0.1, 0.1])  # the map's floor off the events
     np.testing.assert_allclose(f["selectivity"], [4.0, 2.0], rtol=1e-6)
     np.testing.assert_allclose(f["density_selectivity"], [2.0, 2.0])
+    np.testing.assert_allclose(f["grid_density_selectivity"], [4.0, 2.0], rtol=1e-6)  # scale-free
     np.testing.assert_allclose(f["background_event_share"], [1 / 20, 2 / 20])
 
 
