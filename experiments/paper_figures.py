@@ -142,8 +142,50 @@ def figure(name: str, folder: Path) -> dict:
     false_alarms = false_alarm_figures(points, reference)
     for value, line in false_alarms["lines"]:
         print(f"{key}={value}: {line}")
+    learning = learning_figures(folder, points)
+    for value, line in learning["lines"]:
+        print(f"{key}={value}: {line}")
     print(f"figure: {out}")
-    return {"figure": out, "points": [(value, row) for _, value, row in points], "false_alarms": false_alarms}
+    return {
+        "figure": out,
+        "points": [(value, row) for _, value, row in points],
+        "false_alarms": false_alarms,
+        "learning": learning,
+    }
+
+
+#: what a learning pass ends with (``metrics.json``'s ``runs[*].learn_stats``), per seed the mean over folds
+LEARNING_FIGURES = ("phi_norm_end", "coding_rate", "td_spike_rate", "pruned_fraction")
+
+
+def learning_figures(folder: Path, points) -> dict:
+    """Per point, over its seeds: the learning passes' end figures (|Φ| at the end of the pass — it
+    starts at the initialisation's norm —, the coding layer's spike rate, the TD synapse's, the share
+    of steps θ_th pruned), each the mean over a seed's folds; a CNN point has none."""
+    import json
+
+    from snn_cl.eval.stats import interval_text, mean_interval
+
+    figures, lines = {}, []
+    for _, value, row in points:
+        per_seed: dict[int, dict[str, list]] = {}
+        for run in row["runs"]:
+            metrics = json.loads((Path(folder) / run / "metrics.json").read_text())
+            for fold_run in metrics["runs"]:
+                stats = fold_run.get("learn_stats") or {}
+                for name in LEARNING_FIGURES:
+                    if isinstance(stats.get(name), (int, float)):
+                        per_seed.setdefault(fold_run["seed"], {}).setdefault(name, []).append(float(stats[name]))
+        if not per_seed:
+            continue
+        figures[value] = {s: {k: float(np.mean(v)) for k, v in f.items()} for s, f in per_seed.items()}
+        parts = []
+        for name in LEARNING_FIGURES:
+            values = [f[name] for f in figures[value].values() if name in f]
+            if len(values) > 1:
+                parts.append(f"{name} {interval_text(mean_interval(values).as_dict())}")
+        lines.append((value, "learning passes: " + ", ".join(parts)))
+    return {"per_seed": figures, "lines": lines}
 
 
 #: the recalls at which precisions are compared: below the default's peak (recall 0.29-0.40 on its

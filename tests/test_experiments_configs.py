@@ -77,6 +77,12 @@ def test_an_experiment_runs_on_tiny_scenes_into_its_figure(tmp_path):
     assert (sweep / "stdp_sign.png").exists() and (sweep / "sweep.md").exists()
     assert "learner.unsupervised=negative" in out and "learner.unsupervised=positive" in out
     assert "over seeds [0, 1]" in out
+    # the false alarms and the learning passes' end figures per point, paired against negative STDP
+    assert (
+        "learner.unsupervised=positive: false alarms at the peak" in out
+        and "minus learner.unsupervised=negative" in out
+    )
+    assert "learner.unsupervised=negative: learning passes: phi_norm_end" in out
 
 
 def _jobs(cmdline: list[str]) -> list[list[str]]:
