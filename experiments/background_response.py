@@ -164,10 +164,9 @@ def main(argv=None) -> int:
     result = summarise(a, b, tuple(args.names))
     result["per_seed"] = {args.names[0]: a, **({args.names[1]: b} if b else {})}
     if args.out:
-        from snn_cl._atomic import atomic_path
+        from snn_cl._atomic import write_json
 
-        with atomic_path(args.out) as tmp:
-            tmp.write_text(json.dumps(result, indent=1))
+        write_json(args.out, result)
     return 0
 
 

@@ -24,13 +24,14 @@ spread of runs that differ only by rounding; docs/decisions.md, "Opt-in spike-dr
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from snn_cl._atomic import write_json
 
 VARIANTS = {
     "paper": {},
@@ -214,7 +215,7 @@ def main(argv=None) -> int:
             plot_pr_curves(
                 curves, Path(f"{stem}-{name}-pr.png"), title=f"{name}: learn {args.learn} -> test {args.test}"
             )
-            args.out.write_text(json.dumps(results, indent=1, default=float))
+            write_json(args.out, results, default=float)
     return 0
 
 

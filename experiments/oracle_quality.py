@@ -41,6 +41,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from snn_cl._atomic import write_json
 from snn_cl.data.trajectory import crop_window, smooth_crop_trajectory
 from snn_cl.data.vtest_drone import (
     SOURCE_SIZE,
@@ -376,7 +377,7 @@ def main(argv=None) -> int:
             for r in rows
         ]
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(document, indent=1) + "\n")
+        write_json(args.json, document)
     return 0
 
 

@@ -90,10 +90,9 @@ def main(argv=None) -> int:
             f"{key}: mean {sum(values) / len(values):.3f} over {len(values)} checkpoints (range {min(values):.3f}-{max(values):.3f})"
         )
     if args.json:
-        from snn_cl._atomic import atomic_path
+        from snn_cl._atomic import write_json
 
-        with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(rows, indent=1))
+        write_json(args.json, rows)
     return 0
 
 

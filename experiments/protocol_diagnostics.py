@@ -177,10 +177,9 @@ def main(argv=None) -> int:
     if args.cross:
         result["cross"] = cross_matrix(args.run, config, seed)
     if args.out:
-        from snn_cl._atomic import atomic_path
+        from snn_cl._atomic import write_json
 
-        with atomic_path(args.out) as tmp:
-            tmp.write_text(json.dumps(result, indent=1))
+        write_json(args.out, result)
     return 0
 
 

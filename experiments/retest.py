@@ -19,6 +19,8 @@ import json
 import sys
 from pathlib import Path
 
+from snn_cl._atomic import write_json
+
 TEST_TIME_FIELDS = ("scaler_adapts_in_eval",)
 
 
@@ -98,7 +100,7 @@ def main(argv=None) -> int:
     diff = paired_difference([r["retested"] for r in rows], [r["stored"] for r in rows])
     print(f"re-tested with {overrides} minus as run, over {diff.n} seeds: {diff.text()}")
     if args.json:
-        args.json.write_text(json.dumps({"overrides": overrides, "rows": rows, "difference": diff.as_dict()}, indent=1))
+        write_json(args.json, {"overrides": overrides, "rows": rows, "difference": diff.as_dict()})
     return 0
 
 

@@ -30,3 +30,15 @@ def atomic_path(path, suffix: str = ".tmp"):
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_json(path, document, indent: int = 1, **dumps) -> Path:
+    """``document`` as JSON (with a final newline) into ``path`` in one step: a reader sees the old
+    file or the new one, never a part (the experiments' ``--out`` / ``--json`` results)."""
+    import json
+
+    path = Path(path)
+    text = json.dumps(document, indent=indent, **dumps) + "\n"
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return path
