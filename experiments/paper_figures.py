@@ -161,16 +161,19 @@ LEARNING_FIGURES = ("phi_norm_end", "coding_rate", "td_spike_rate", "pruned_frac
 def learning_figures(folder: Path, points) -> dict:
     """Per point, over its seeds: the learning passes' end figures (|Φ| at the end of the pass — it
     starts at the initialisation's norm —, the coding layer's spike rate, the TD synapse's, the share
-    of steps θ_th pruned), each the mean over a seed's folds; a CNN point has none."""
+    of steps θ_th pruned), each the mean over a seed's folds (a CNN point has none), and the point's
+    wall time (``metrics.json``'s ``wall_s``, summed over its runs: what the point cost)."""
     import json
 
     from snn_cl.eval.stats import interval_text, mean_interval
 
-    figures, lines = {}, []
+    figures, lines, wall = {}, [], {}
     for _, value, row in points:
         per_seed: dict[int, dict[str, list]] = {}
+        wall[value] = 0.0
         for run in row["runs"]:
             metrics = json.loads((Path(folder) / run / "metrics.json").read_text())
+            wall[value] += float(metrics.get("wall_s") or 0.0)
             for fold_run in metrics["runs"]:
                 stats = fold_run.get("learn_stats") or {}
                 for name in LEARNING_FIGURES:
@@ -185,7 +188,12 @@ def learning_figures(folder: Path, points) -> dict:
             if len(values) > 1:
                 parts.append(f"{name} {interval_text(mean_interval(values).as_dict())}")
         lines.append((value, "learning passes: " + ", ".join(parts)))
-    return {"per_seed": figures, "lines": lines}
+    for _, value, row in points:
+        n = len(row["seeds"])
+        lines.append(
+            (value, f"wall time: {wall[value] / 3600:.2f} h for {n} seeds ({wall[value] / 60 / n:.1f} min per seed)")
+        )
+    return {"per_seed": figures, "lines": lines, "wall_s": wall}
 
 
 #: the recalls at which precisions are compared: below the default's peak (recall 0.29-0.40 on its
