@@ -50,6 +50,7 @@ def test_an_experiment_runs_on_tiny_scenes_into_its_figure(tmp_path):
             "-m",
             "snn_cl",
             "+experiment=stdp_sign",
+            "learner.unsupervised=negative,positive",  # the paper's two (the control is a third)
             "data=synthetic",
             "data.duration_s=0.3",
             "hydra.sweeper.params.seeds='[0],[1]'",

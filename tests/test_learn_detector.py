@@ -82,6 +82,34 @@ def test_td_term_is_zero_while_the_loss_is_below_theta(one_thread):
     assert not torch.equal(live.snn.phi, pruned.snn.phi)
 
 
+def test_the_sign_only_control_moves_phi_exactly_opposite_to_negative_stdp(one_thread):
+    """``unsupervised="positive_a100"``: standard STDP at negative STDP's amplitudes A/100, so where
+    the unsupervised rule alone moves Phi (no TD term, no decay), the two moves are each other's
+    negatives while the states agree (the first steps); ``"positive"`` (amplitudes A) moves 100x as far."""
+    steps = _spikes(6, density=0.3, seed=3)
+    fixed = dict(lambda_s=0.0, lambda_u=1.0, weight_decay=0.0)
+    runs = {}
+    for rule in ("negative", "positive_a100", "positive"):
+        det = ContinualDetector(**{**SMALL, **fixed, "unsupervised": rule})
+        phi0 = det.snn.phi.detach().clone()
+        moves = []
+        for s in steps:
+            before = det.snn.phi.detach().clone()
+            det.step(s)
+            moves.append(det.snn.phi.detach() - before)
+        runs[rule] = (phi0, moves)
+    assert torch.equal(runs["negative"][0], runs["positive_a100"][0])  # same seed, same start
+    first = next(k for k, m in enumerate(runs["negative"][1]) if m.abs().max() > 0)  # pairs need traces
+    neg, pos, full = (runs[r][1][first] for r in ("negative", "positive_a100", "positive"))
+    # moves read back from float32 weights: equal up to the weights' rounding (1e-7 of |Phi|)
+    atol = 1e-6 * float(runs["negative"][0].abs().max())
+    assert float(neg.abs().max()) > 100 * atol  # a move well above that rounding
+    torch.testing.assert_close(pos, -neg, rtol=0.0, atol=atol)
+    torch.testing.assert_close(full, 100.0 * pos, rtol=1e-3, atol=100 * atol)
+    with pytest.raises(ValueError, match="unsupervised"):
+        LearnerConfig(unsupervised="positive_a10")
+
+
 def test_v_equals_a_finite_difference_estimate_of_the_summed_loss_gradient():
     torch.manual_seed(0)
     det = ContinualDetector(**SMALL).double()

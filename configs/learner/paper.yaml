@@ -4,7 +4,7 @@ defaults:
   - _self_
 lambda_u: 0.2            # unsupervised term (negative STDP, amplitudes A/100)
 lambda_s: 0.8            # supervised TD term
-unsupervised: negative   # negative (paper), positive (standard STDP), none
+unsupervised: negative   # negative (paper), positive (standard STDP), positive_a100 (standard STDP at A/100), none
 stdp_mode: trace         # trace (eq. stdppp) or rate (eq. approx)
 gamma: 0.5               # focal loss (Fig. choosegamma)
 theta_th: 0.2            # TD pruning threshold on the weighted-mean loss

@@ -48,7 +48,7 @@ _FLAG = Options((True, False))
 LEARNER_CONSTRAINTS = {
     "lambda_u": _RATE,
     "lambda_s": _RATE,
-    "unsupervised": Options(("negative", "positive", "none")),
+    "unsupervised": Options(("negative", "positive", "positive_a100", "none")),
     "stdp_mode": Options(("trace", "rate")),
     "gamma": _NON_NEGATIVE,
     "theta_th": _NON_NEGATIVE,
@@ -99,8 +99,9 @@ class LearnerConfig:
     Attributes:
         lambda_u: strength of the unsupervised term (negative STDP, amplitudes A/100): 0.2.
         lambda_s: strength of the supervised TD term and of L_sup for Psi: 0.8.
-        unsupervised: ``"negative"`` (the paper), ``"positive"`` (standard STDP, the paper's worse
-            ablation) or ``"none"``.
+        unsupervised: ``"negative"`` (the paper), ``"positive"`` (standard STDP at its amplitudes A,
+            the paper's worse ablation), ``"positive_a100"`` (standard STDP at the negative rule's
+            amplitudes A/100: a control that changes the sign only) or ``"none"``.
         stdp_mode: ``"trace"`` (eq. ``stdppp``) or ``"rate"`` (eq. ``approx``).
         gamma: focal-loss gamma (0.5, Fig. ``choosegamma``).
         theta_th: TD pruning threshold on the weighted-mean loss (0.2).
@@ -274,7 +275,8 @@ class ContinualDetector(nn.Module):
                 cfg.stdp_mode,
                 negative=cfg.unsupervised == "negative",
                 strength=cfg.lambda_u,
-                params=stdp,
+                # the sign-only control: standard STDP with the amplitudes A/100 negative STDP uses
+                params=stdp.negative() if cfg.unsupervised == "positive_a100" else stdp,
                 weight_decay=decay,
             )
         td_decay = decay if (self.stdp_rule is None and not cfg.freeze_phi) else 0.0
