@@ -12,6 +12,7 @@ Images use the continuous pixel coordinates of the boxes: pixel ``(r, c)`` cover
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -126,6 +127,8 @@ def seed_pr_curves_figure(
 
     if not isinstance(curves, dict) or not curves or any(not list(v) for v in curves.values()):
         raise ValueError("seed_pr_curves_figure: expected a non-empty dict {name: [PRCurve per seed]}")
+    # the legend goes below the axes (a sweep's labels are long), and the figure grows by its lines
+    figsize = (figsize[0], figsize[1] + 0.3 * len(curves))
     figure = Figure(figsize=figsize, layout="constrained")
     ax = figure.add_subplot()
     _iso_f1_lines(ax)
@@ -135,7 +138,8 @@ def seed_pr_curves_figure(
         mean = average_curves(per_seed)
         peaks = mean_interval([peak_f1(c) for c in per_seed], confidence)
         over = f"{peaks.text()}, {peaks.n} seeds" if peaks.n > 1 else f"{peaks.mean:.3f}, 1 seed"
-        (line,) = ax.plot(mean.recall, mean.precision, lw=1.8, label=f"{name}: peak F1 {over}")
+        label = textwrap.fill(f"{name}: peak F1 {over}", 100, subsequent_indent="    ")
+        (line,) = ax.plot(mean.recall, mean.precision, lw=1.8, label=label)
         if len(per_seed) > 1:
             from scipy.stats import t
 
@@ -151,7 +155,7 @@ def seed_pr_curves_figure(
                 )
     ax.set(xlim=(0, 1.02), ylim=(0, 1.02), xlabel="recall", ylabel="precision", title=title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
+    figure.legend(loc="outside lower center", fontsize=7)
     return figure
 
 

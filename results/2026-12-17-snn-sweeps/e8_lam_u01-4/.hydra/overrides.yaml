@@ -1,0 +1,3 @@
+- +lambdas=u01_s09
+- seeds=[4]
+- +experiment=lambdas

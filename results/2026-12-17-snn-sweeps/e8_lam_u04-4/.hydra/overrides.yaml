@@ -1,0 +1,3 @@
+- +lambdas=u04_s06
+- seeds=[4]
+- +experiment=lambdas
