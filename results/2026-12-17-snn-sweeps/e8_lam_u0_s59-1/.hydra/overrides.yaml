@@ -1,0 +1,3 @@
+- +lambdas=u0_s1
+- seeds=[6]
+- +experiment=lambdas

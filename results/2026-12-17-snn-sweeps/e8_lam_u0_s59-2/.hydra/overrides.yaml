@@ -1,0 +1,3 @@
+- +lambdas=u0_s1
+- seeds=[7]
+- +experiment=lambdas

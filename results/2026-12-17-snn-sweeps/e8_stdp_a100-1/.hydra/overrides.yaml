@@ -1,0 +1,5 @@
+- learner.unsupervised=positive_a100
+- learner.lambda_u=0.2
+- learner.lambda_s=0.8
+- seeds=[1]
+- +experiment=stdp_sign
