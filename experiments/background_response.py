@@ -11,9 +11,9 @@ event-density reference above zero):
 * ``quiet``: mean attention on pixels outside the boxes with no event;
 * ``selectivity = person / background`` (scale-free: 1 = the map answers people's events and the
   background's alike), and the same figure of the event-density reference (events per pixel) and of
-  that reference brought to the SNN's grid (events summed over each cell's receptive field, back to
-  pixels as the attention map is: ``grid_density``), which separates what the grid's resolution costs
-  from what the learning adds;
+  that reference brought to the SNN's grid (events averaged over each cell's receptive field, back to
+  pixels as the attention map is: ``grid_density``, ``snn_cl.labels.maps.through_grid``), which
+  separates what the grid's resolution costs from what the learning adds;
 * the selectivity by ego-motion: frames split into thirds by the share of background pixels with
   events (the pans and zooms that make the street flash).
 
@@ -67,25 +67,15 @@ def frame_figures(
     return out
 
 
-def density_on_grid(density: np.ndarray, model: dict, geometry: str) -> np.ndarray:
-    """The reference at the SNN's resolution: events averaged over each cell's l x l receptive field at
-    stride d, back to pixels by the attention map's own interpolation (``snn_cl.labels.maps``)."""
-    import torch
-    import torch.nn.functional as F
-
-    from snn_cl.labels.maps import attention_to_input
-
-    l, d = int(model["kernel_size"]), int(model["stride"])
-    pooled = F.avg_pool2d(torch.from_numpy(density)[:, None], l, d)
-    return attention_to_input(pooled, tuple(density.shape[1:]), l, d, geometry=geometry)[:, 0].numpy()
-
-
 def run_figures(run: Path) -> dict[int, dict]:
     """``{seed: {figure: value}}`` for a run folder, its folds' label frames pooled."""
-    from snn_cl.eval import box_attention_map
+    from snn_cl.eval import boxes_mask
+    from snn_cl.labels.maps import through_grid
+    from snn_cl.learn.protocol import load_test
 
     metrics = json.loads((run / "metrics.json").read_text())
     geometry = str(metrics["config"]["learner"].get("label_geometry", "receptive"))
+    model = metrics["config"]["model"]
     out = {}
     for seed in metrics["seeds"]:
         frames = []
@@ -93,12 +83,10 @@ def run_figures(run: Path) -> dict[int, dict]:
             file = run / f"seed{seed}" / f"fold{fold}" / "test.npz"
             if not file.is_file():
                 raise FileNotFoundError(f"{file}: no test maps (was the run finished, and kept with its maps?)")
-            with np.load(file, allow_pickle=False) as data:
-                boxes = np.split(data["boxes"], np.cumsum(data["box_counts"])[:-1])
-                shape = data["attention"].shape[1:]
-                inside = np.stack([box_attention_map(b, tuple(shape)) > 0 for b in boxes])
-                grid = density_on_grid(data["density"], metrics["config"]["model"], geometry)
-                frames.append(frame_figures(data["attention"], data["density"], inside, grid))
+            test = load_test(file)
+            inside = boxes_mask(test.boxes, tuple(test.attention.shape[1:]))
+            grid = through_grid(test.density, int(model["kernel_size"]), int(model["stride"]), geometry)
+            frames.append(frame_figures(test.attention, test.density, inside, grid))
         pooled = {k: np.concatenate([f[k] for f in frames]) for k in frames[0]}
         row = {k: float(np.nanmean(pooled[k])) for k in FIGURES}
         cut = np.nanquantile(pooled["background_event_share"], [1 / 3, 2 / 3])

@@ -6,8 +6,9 @@ with the run's own post-processing settings, on each fold's test label frames:
 * ``snn`` / ``density``: the run's two maps (the figures the main job printed);
 * ``snn_max_norm``: the SNN's map divided by its per-frame maximum, as the density reference is
   (does the fixed threshold fail across frames, i.e. calibration rather than ranking?);
-* ``density_on_grid``: the density reference at the SNN's resolution, events summed over each
-  cell's receptive field (l x l at stride d) and interpolated back to pixels like the attention map
+* ``density_on_grid``: the density reference at the SNN's resolution, events averaged over each
+  cell's receptive field (l x l at stride d), normalised per frame and interpolated back to pixels
+  like the attention map (``snn_cl.labels.maps.through_grid``)
   (what the reference scores at the resolution the SNN works with);
 * ``label_grid``: the readout's own target, the oracle boxes' label map on the grid, interpolated
   back the same way (the best any readout on that grid can score: a ceiling, not an estimate);
@@ -30,14 +31,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
-
-
-def _inside_mask(shape, boxes_per_frame) -> np.ndarray:
-    """Pixels whose centre lies in a box, per frame (the rule of ``snn_cl.eval.box_attention_map``)."""
-    from snn_cl.eval import box_attention_map
-
-    return np.stack([box_attention_map(b, tuple(shape[1:])) > 0 for b in boxes_per_frame])
 
 
 def _peak(curve) -> dict:
@@ -70,8 +63,8 @@ def _missed_boxes(attention, boxes_per_frame, threshold, eps, min_samples) -> di
 
 
 def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
-    from snn_cl.eval import pr_curve
-    from snn_cl.labels.maps import attention_to_input, label_map
+    from snn_cl.eval import boxes_mask, pr_curve
+    from snn_cl.labels.maps import attention_to_input, label_map, through_grid
 
     ev, model = config["eval"], config["model"]
     kw = dict(
@@ -93,12 +86,10 @@ def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
         "snn_max_norm": att / np.maximum(att.max(axis=(1, 2), keepdims=True), 1e-12),
         "density": den,
     }
-    pooled = F.avg_pool2d(torch.from_numpy(den)[:, None], l, d)
-    pooled = pooled / pooled.amax(dim=(2, 3), keepdim=True).clamp_min(1e-12)
-    maps["density_on_grid"] = attention_to_input(pooled, (H, W), l, d, geometry=geometry)[:, 0].numpy()
+    maps["density_on_grid"] = through_grid(den, l, d, geometry, normalise=True)
     labels = torch.stack([label_map(b, (H, W), l, d, geometry=geometry, rule=rule) for b in boxes])
     maps["label_grid"] = attention_to_input(labels[:, None], (H, W), l, d, geometry=geometry)[:, 0].numpy()
-    inside = _inside_mask(att.shape, boxes)
+    inside = boxes_mask(boxes, (H, W))
     row = {
         "test_frames": len(boxes),
         "boxes": int(data["box_counts"].sum()),
@@ -117,7 +108,7 @@ def cross_matrix(run: Path, config: dict, seed: int = 0) -> list[dict]:
     from omegaconf import OmegaConf
 
     from snn_cl.app import learner_config, sequence_loaders
-    from snn_cl.eval import peak_f1, pr_curve
+    from snn_cl.eval import boxes_mask, peak_f1, pr_curve
     from snn_cl.learn import ContinualDetector
     from snn_cl.learn.loop import test_sequence
 
@@ -135,7 +126,7 @@ def cross_matrix(run: Path, config: dict, seed: int = 0) -> list[dict]:
         det.load_checkpoint_state(torch.load(checkpoint, weights_only=False)["detector"])
         for key, seq in sequences.items():
             r = test_sequence(det, seq, downsample=f, dt_us=int(cfg.data.dt_us), progress=False)
-            inside = _inside_mask(r.attention.shape, r.boxes)
+            inside = boxes_mask(r.boxes, tuple(r.attention.shape[1:]))
             rows.append(
                 {
                     "seed": seed,

@@ -18,6 +18,7 @@ from snn_cl.eval import (
     attention_montage_figure,
     average_curves,
     box_attention_map,
+    boxes_mask,
     detect,
     match,
     peak_f1,
@@ -201,6 +202,16 @@ def test_box_attention_map_fills_pixels_whose_centres_are_inside():
     # boxes partly or wholly outside the map are clipped
     clipped = box_attention_map([[-5, -5, 2, 2], [60, 0, 70, 10], [-9, 0, -4, 5]], (40, 50))
     assert clipped.sum() == 4 and clipped[:2, :2].all()
+
+
+def test_boxes_mask_is_the_box_map_per_frame():
+    frames = [np.array([[3, 4, 12, 20, 0.9]]), np.zeros((0, 4)), np.array([[30.2, 10.7, 35.6, 18.1]])]
+    mask = boxes_mask(frames, (40, 50))
+    assert mask.dtype == bool and mask.shape == (3, 40, 50)
+    for m, b in zip(mask, frames):
+        np.testing.assert_array_equal(m, box_attention_map(b, (40, 50)) > 0)
+    assert mask[0].sum() == 9 * 16 and not mask[1].any()
+    assert boxes_mask([], SensorSize(50, 40)).shape == (0, 40, 50)
 
 
 def test_box_attention_map_round_trip():

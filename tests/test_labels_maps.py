@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from snn_cl.events import SensorSize
-from snn_cl.labels import attention_to_input, boxes_without_cells, cell_centres, label_map, scale_boxes
+from snn_cl.labels import attention_to_input, boxes_without_cells, cell_centres, label_map, scale_boxes, through_grid
 
 SMALL = dict(input_size=(40, 50), kernel_size=10, stride=5)
 
@@ -230,3 +230,45 @@ def test_every_box_rule_gives_nothing_to_a_box_outside_the_image():
     assert boxes_without_cells(outside, rule="every_box").tolist() == [True, True]
     with pytest.raises(ValueError, match="rule 'centre' or 'every_box'"):
         label_map(outside, rule="nearest")
+
+
+@pytest.mark.parametrize("geometry", ["receptive", "proportional"])
+def test_through_grid_keeps_a_constant_map_and_the_leading_shape(geometry):
+    maps = np.full((2, 3, 40, 50), 0.25, dtype=np.float32)
+    out = through_grid(maps, 10, 5, geometry)
+    assert isinstance(out, np.ndarray) and out.dtype == np.float32 and out.shape == maps.shape
+    np.testing.assert_allclose(out, 0.25, rtol=1e-6)
+    # a tensor comes back as a tensor; normalise brings each map's cells to a maximum of 1, zeros stay zero
+    t = torch.zeros(2, 40, 50, dtype=torch.float64)
+    t[0] = 3.0
+    normed = through_grid(t, 10, 5, geometry, normalise=True)
+    assert isinstance(normed, torch.Tensor) and normed.dtype == torch.float64
+    torch.testing.assert_close(normed[0], torch.ones(40, 50, dtype=torch.float64))
+    assert normed[1].abs().max() == 0
+
+
+def test_through_grid_cells_are_receptive_field_means():
+    """Odd l puts the receptive centres 2 i + 2.5 on pixel centres (row 2 i + 2): there the output is
+    exactly the mean of the cell's l x l patch, computed here by hand."""
+    rng = np.random.default_rng(3)
+    density = rng.random((20, 24)).astype(np.float32)
+    out = through_grid(density, kernel_size=5, stride=2)
+    rows, cols = (20 - 5) // 2 + 1, (24 - 5) // 2 + 1
+    for i in range(rows):
+        for j in range(cols):
+            assert out[2 * i + 2, 2 * j + 2] == pytest.approx(
+                density[2 * i : 2 * i + 5, 2 * j : 2 * j + 5].mean(), rel=1e-5
+            )
+    # an event in one pixel lights only the cells whose patch holds it, and nothing beyond their centres' span
+    one = np.zeros((20, 24), dtype=np.float32)
+    one[10, 12] = 1.0
+    spread = through_grid(one, kernel_size=5, stride=2)
+    assert spread[10, 12] == pytest.approx(1 / 25 * 1.0, rel=1e-5)  # cells i, j = 4, 5 hold it; row 10 = 2*4+2
+    assert spread[:4].max() == 0 and spread[:, :6].max() == 0
+
+
+def test_through_grid_refuses_bad_maps():
+    with pytest.raises(ValueError, match=r"through_grid: expected floating-point maps"):
+        through_grid(torch.zeros(40, 50, dtype=torch.int64))
+    with pytest.raises(ValueError, match=r"through_grid: expected kernel_size <= min\(height, width\) = 8"):
+        through_grid(np.zeros((8, 9)))

@@ -47,6 +47,7 @@ from .postprocess import (
 )
 
 __all__ = [
+    "boxes_mask",
     "PRCurve",
     "average_curves",
     "box_attention_map",
@@ -389,3 +390,17 @@ def box_attention_map(boxes, size, fill: str = "ones") -> np.ndarray:
         if c1 > c0 and r1 > r0:
             np.maximum(out[r0:r1, c0:c1], np.float32(value), out=out[r0:r1, c0:c1])
     return out
+
+
+def boxes_mask(boxes_per_frame, size) -> np.ndarray:
+    """Boolean ``[F, height, width]``: the pixels whose centre lies in one of each frame's boxes.
+
+    The rule of :func:`box_attention_map` (closed boxes, pixel centres ``(c + 0.5, r + 0.5)``), one
+    frame per entry of ``boxes_per_frame`` (each ``[k, 4]`` or ``[k, 5]``); ``size`` as there.  The
+    "inside the people" region of the per-pixel diagnostics (experiments/background_response.py).
+    """
+    frames = [box_attention_map(boxes, size) > 0 for boxes in boxes_per_frame]
+    if not frames:
+        height, width = size.shape if hasattr(size, "shape") and hasattr(size, "width") else size
+        return np.zeros((0, int(height), int(width)), dtype=bool)
+    return np.stack(frames)

@@ -66,6 +66,7 @@ __all__ = [
     "label_map",
     "boxes_without_cells",
     "attention_to_input",
+    "through_grid",
     "scale_boxes",
 ]
 
@@ -261,6 +262,32 @@ def attention_to_input(
     a_rows = _interpolation_matrix(height, rows, attention.dtype, attention.device)
     a_cols = _interpolation_matrix(width, cols, attention.dtype, attention.device)
     return a_rows @ attention @ a_cols.t()
+
+
+def through_grid(maps, kernel_size: int = 30, stride: int = 5, geometry: str = "receptive", normalise: bool = False):
+    """A per-pixel map seen at the network's resolution: ``[..., H, W]`` in, ``[..., H, W]`` out.
+
+    Each cell of the grid takes the mean of its ``l x l`` receptive field at stride ``d`` (the patch
+    the SNN codes), and the cells go back to pixels by :func:`attention_to_input`, the attention map's
+    own interpolation.  Applied to the event-density reference this is the reference with the SNN's
+    resolution and nothing learnt, which separates what the grid costs from what the learning adds
+    (``experiments/background_response.py``, ``experiments/protocol_diagnostics.py``).
+    ``normalise``: each map's cells divided by their maximum before the interpolation (all-zero maps
+    stay zero).  A numpy array comes back as float32 numpy, a tensor as a tensor of its dtype.
+    """
+    where = "through_grid"
+    as_numpy = not isinstance(maps, torch.Tensor)
+    tensor = torch.from_numpy(np.asarray(maps, dtype=np.float32)) if as_numpy else maps
+    if tensor.ndim < 2 or not tensor.is_floating_point():
+        raise ValueError(f"{where}: expected floating-point maps [..., H, W], got {tensor.dtype} {list(tensor.shape)}")
+    height, width, kernel_size, stride = _grid(where, tuple(tensor.shape[-2:]), kernel_size, stride, geometry)
+    lead = tensor.shape[:-2]
+    cells = F.avg_pool2d(tensor.reshape(-1, 1, height, width), kernel_size, stride)[:, 0]
+    if normalise:
+        cells = cells / cells.amax(dim=(1, 2), keepdim=True).clamp_min(torch.finfo(cells.dtype).tiny)
+    out = attention_to_input(cells, (height, width), kernel_size, stride, geometry=geometry)
+    out = out.reshape(*lead, height, width)
+    return out.numpy() if as_numpy else out
 
 
 def scale_boxes(boxes, from_size, to_size) -> np.ndarray:
