@@ -65,6 +65,7 @@ def _missed_boxes(attention, boxes_per_frame, threshold, eps, min_samples) -> di
 def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
     from snn_cl.eval import boxes_mask, pr_curve
     from snn_cl.labels.maps import attention_to_input, label_map, through_grid
+    from snn_cl.learn.protocol import load_test
 
     ev, model = config["eval"], config["model"]
     kw = dict(
@@ -74,9 +75,9 @@ def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
         match_method=str(ev["match_method"]),
         assignment=str(ev["assignment"]),
     )
-    data = np.load(run / f"seed{seed}" / f"fold{fold}" / "test.npz", allow_pickle=True)
-    boxes = np.split(data["boxes"], np.cumsum(data["box_counts"])[:-1])
-    att, den = data["attention"], data["density"]
+    test = load_test(run / f"seed{seed}" / f"fold{fold}" / "test.npz")
+    boxes, att, den = test.boxes, test.attention, test.density
+    box_counts = np.array([len(b) for b in boxes])
     H, W = att.shape[1:]
     l, d = int(model["kernel_size"]), int(model["stride"])
     geometry = str(config["learner"].get("label_geometry", "receptive"))
@@ -92,8 +93,8 @@ def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
     inside = boxes_mask(boxes, (H, W))
     row = {
         "test_frames": len(boxes),
-        "boxes": int(data["box_counts"].sum()),
-        "boxes_per_frame": round(float(data["box_counts"].mean()), 2),
+        "boxes": int(box_counts.sum()),
+        "boxes_per_frame": round(float(box_counts.mean()), 2),
         "box_area_fraction": round(float(inside.mean()), 4),
     }
     for name, m in maps.items():

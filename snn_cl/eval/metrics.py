@@ -47,10 +47,10 @@ from .postprocess import (
 )
 
 __all__ = [
-    "boxes_mask",
     "PRCurve",
     "average_curves",
     "box_attention_map",
+    "boxes_mask",
     "check_boxes",
     "match",
     "peak_f1",
@@ -400,7 +400,5 @@ def boxes_mask(boxes_per_frame, size) -> np.ndarray:
     "inside the people" region of the per-pixel diagnostics (experiments/background_response.py).
     """
     frames = [box_attention_map(boxes, size) > 0 for boxes in boxes_per_frame]
-    if not frames:
-        height, width = size.shape if hasattr(size, "shape") and hasattr(size, "width") else size
-        return np.zeros((0, int(height), int(width)), dtype=bool)
-    return np.stack(frames)
+    # no frames: the shape from box_attention_map itself, which also checks ``size``
+    return np.stack(frames) if frames else np.zeros((0, *box_attention_map(np.zeros((0, 4)), size).shape), dtype=bool)
