@@ -1,0 +1,3 @@
+- baseline=cnn_dvs
+- seeds=[7]
+- +experiment=cnn

@@ -1,0 +1,3 @@
+- baseline=cnn_rgb
+- seeds=[6]
+- +experiment=cnn

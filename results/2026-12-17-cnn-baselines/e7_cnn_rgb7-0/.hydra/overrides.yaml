@@ -1,0 +1,3 @@
+- baseline=cnn_rgb
+- seeds=[7]
+- +experiment=cnn

@@ -1,0 +1,3 @@
+- baseline=cnn_rgb
+- seeds=[8]
+- +experiment=cnn

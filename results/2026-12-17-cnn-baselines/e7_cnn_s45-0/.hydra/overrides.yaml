@@ -1,0 +1,3 @@
+- baseline=cnn_rgb
+- seeds=[4]
+- +experiment=cnn
