@@ -1,0 +1,6 @@
+- data=vtest_drone_tune
+- learner.lr=2.25e-05
+- seeds=[0]
+- threads=1
+- tensorboard=False
+- progress=False
