@@ -1,0 +1,6 @@
+- data=vtest_drone_tune
+- learner.label_rule=every_box
+- seeds=[5]
+- threads=1
+- tensorboard=False
+- progress=False

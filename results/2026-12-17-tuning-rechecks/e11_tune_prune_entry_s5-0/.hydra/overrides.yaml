@@ -1,0 +1,6 @@
+- data=vtest_drone_tune
+- learner.prune=entry
+- seeds=[5]
+- threads=1
+- tensorboard=False
+- progress=False
