@@ -155,6 +155,7 @@ class SyntheticData(DataSection):
 
     duration_s: Any = _value(Interval(float, 0.0, None, closed="neither"))
     n_people: Any = _value(Interval(int, 0, None))
+    cache_dir: Any = _value()
 
 
 @dataclass

@@ -8,8 +8,8 @@ the same way for each:
   oracle, its boxes cached in ``cache_dir / "labels"`` when ``cache_dir`` is given (else the default
   label cache) -- :func:`load_vtest_drone`, :func:`build_vtest_drone`; several flights over one third
   joined into one long sequence -- :func:`load_long_vtest_drone`;
-* ``synthetic``: a procedural scene (exact boxes), labelled by the oracle (the configs use the
-  ground-truth oracle) -- :func:`load_synthetic`;
+* ``synthetic``: a procedural scene (exact boxes) from the sequence cache (rendered on a miss),
+  labelled by the oracle (the configs use the ground-truth oracle) -- :func:`load_synthetic`;
 * ``recording``: a saved sequence folder or an event file with APS frames, labelled by the oracle --
   :func:`load_recording`.
 
@@ -102,14 +102,18 @@ def build_vtest_drone(
 
 
 def load_synthetic(
-    duration_s: float, n_people: int, seed: int, oracle: PersonOracle, progress: bool = True
+    duration_s: float, n_people: int, seed: int, oracle: PersonOracle, progress: bool = True, cache_dir=None
 ) -> Sequence:
-    """A synthetic scene (:func:`snn_cl.data.make_synthetic_sequence`) labelled by ``oracle`` (cached)."""
-    from snn_cl.data.synthetic import make_synthetic_sequence
+    """A synthetic scene (:func:`snn_cl.data.make_synthetic_sequence`) from the sequence cache
+    (rendered on a miss, :func:`snn_cl.data.load_synthetic_sequence`), labelled by ``oracle``
+    (its boxes cached in ``cache_dir / "labels"`` when ``cache_dir`` is given, else in the default
+    label cache)."""
+    from snn_cl.data.synthetic import load_synthetic_sequence
     from snn_cl.labels.labelling import label_sequence
 
-    sequence = make_synthetic_sequence(float(duration_s), int(n_people), seed, progress=progress)
-    return label_sequence(sequence, oracle, progress=progress)
+    sequence = load_synthetic_sequence(float(duration_s), int(n_people), seed, cache_dir=cache_dir, progress=progress)
+    labels_dir = None if cache_dir is None else Path(cache_dir) / "labels"
+    return label_sequence(sequence, oracle, cache_dir=labels_dir, progress=progress)
 
 
 def load_recording(path, oracle: PersonOracle, sort: bool = False, progress: bool = True) -> Sequence:
@@ -161,7 +165,7 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
     ``data`` holds the app's ``data`` config keys as plain values: ``kind`` (one of
     :data:`DATA_KINDS`), ``sequences``; for ``vtest_drone`` also ``emulator`` (``"davis346"`` or
     ``"textbook"``), ``trajectory_seeds`` and ``cache_dir`` (both may be absent or ``None``); for
-    ``synthetic`` ``duration_s`` and ``n_people``; for ``recording`` ``sort`` (optional).
+    ``synthetic`` ``duration_s``, ``n_people`` and ``cache_dir`` (may be absent or ``None``); for ``recording`` ``sort`` (optional).
 
     An entry of ``trajectory_seeds`` is one trajectory seed, or a list of them: the flights over
     that third with these seeds, in order, as one sequence (:func:`load_long_vtest_drone`; the
@@ -207,7 +211,9 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
         elif kind == "synthetic":
 
             def load(seed=int(item)):
-                return load_synthetic(data["duration_s"], data["n_people"], seed, make_oracle(), progress)
+                return load_synthetic(
+                    data["duration_s"], data["n_people"], seed, make_oracle(), progress, data.get("cache_dir")
+                )
         else:
 
             def load(path=str(item)):

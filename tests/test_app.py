@@ -197,6 +197,24 @@ def test_sequences_prepared_in_worker_processes_equal_the_lazily_loaded_ones():
     assert prepare_sequences(_cfg(), lazy) is lazy  # prepare_workers=1: the lazy loaders themselves
 
 
+def test_synthetic_scenes_are_rendered_once_into_data_cache_dir(tmp_path, monkeypatch):
+    from snn_cl.app import sequence_loaders
+    from snn_cl.data import synthetic
+
+    cfg = _cfg("data.duration_s=0.2", f"data.cache_dir={tmp_path}")
+    first = sequence_loaders(cfg)[0]()
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names[0] == "labels" and names[1].startswith("synthetic-s0-p2-d0.2-") and len(names) == 2
+    assert any((tmp_path / "labels").iterdir())  # the oracle's boxes beside them
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("rendered again")
+
+    monkeypatch.setattr(synthetic, "make_synthetic_sequence", no_render)
+    again = sequence_loaders(cfg)[0]()
+    assert again.content_digest() == first.content_digest()
+
+
 def _snn_cl_run(args, cwd, timeout=900):
     env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(

@@ -124,6 +124,7 @@ BEFORE_DATA = {
         "n_people": 2,
         "downsample": 2,
         "dt_us": 5000,
+        "cache_dir": None,  # added 2026-12-18: rendered scenes are cached like vtest-drone's
     },
     "recording": {
         "kind": "recording",

@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from snn_cl.data.synthetic import SyntheticParams, SyntheticScene, make_synthetic_sequence
+from snn_cl.data import synthetic
+from snn_cl.data.synthetic import SyntheticParams, SyntheticScene, load_synthetic_sequence, make_synthetic_sequence
 
 STATIC = SyntheticParams(pan_speed_px_s=0.0, zoom_range=(1.2, 1.2), rgb_fps=100.0)
 
@@ -113,6 +114,35 @@ def test_seeded_and_deterministic():
     b.metadata.pop("build_time_s")
     assert a == b
     assert not np.array_equal(a.frames, c.frames)
+
+
+def test_a_cached_scene_reads_back_what_was_rendered(tmp_path, monkeypatch):
+    small = SyntheticParams(sensor_width=120, sensor_height=90)
+    first = load_synthetic_sequence(0.3, n_people=1, seed=4, params=small, cache_dir=tmp_path)
+    fresh = make_synthetic_sequence(0.3, n_people=1, seed=4, params=small)
+    for key in ("events", "frames", "frame_times"):
+        np.testing.assert_array_equal(getattr(first, key), getattr(fresh, key))
+    assert all(np.array_equal(a, b) for a, b in zip(first.boxes, fresh.boxes, strict=True))
+    (folder,) = tmp_path.iterdir()
+    assert folder.name.startswith("synthetic-s4-p1-d0.3-")
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("rendered again")
+
+    monkeypatch.setattr(synthetic, "make_synthetic_sequence", no_render)
+    again = load_synthetic_sequence(0.3, n_people=1, seed=4, params=small, cache_dir=tmp_path)
+    assert again == first and again.content_digest() == first.content_digest()
+    # another scene, other parameters, or an edited renderer is a miss: it renders
+    for call in (
+        lambda: load_synthetic_sequence(0.3, n_people=1, seed=5, params=small, cache_dir=tmp_path),
+        lambda: load_synthetic_sequence(0.3, n_people=1, seed=4, cache_dir=tmp_path),
+        lambda: load_synthetic_sequence(0.3, n_people=1, seed=4, params=small, cache_dir=tmp_path, rebuild=True),
+    ):
+        with pytest.raises(AssertionError, match="rendered again"):
+            call()
+    monkeypatch.setattr(synthetic, "_renderer_digest", lambda: "0" * 64)
+    with pytest.raises(AssertionError, match="rendered again"):
+        load_synthetic_sequence(0.3, n_people=1, seed=4, params=small, cache_dir=tmp_path)
 
 
 def test_parameters_are_validated():

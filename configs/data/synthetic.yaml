@@ -11,3 +11,4 @@ downsample: 2
 dt_us: 5000
 duration_s: 20.0
 n_people: 2
+cache_dir: null               # rendered scenes are cached; default: snn_cl.data.default_cache_dir()

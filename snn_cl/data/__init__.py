@@ -40,6 +40,7 @@ _LAZY = {
     "Walker": "synthetic",
     "make_room_canvas": "synthetic",
     "make_synthetic_sequence": "synthetic",
+    "load_synthetic_sequence": "synthetic",
     "event_frame": "preview",
     "render_strip": "preview",
     "strip_image": "preview",

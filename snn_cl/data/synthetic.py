@@ -19,9 +19,11 @@ Download-free data with **exact** ground truth, for tests and quick demos (docs/
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -29,10 +31,17 @@ import numpy as np
 from snn_cl.events.emulator import DVSEmulator, EmulatorParams
 from snn_cl.events.types import SensorSize, empty_events
 
-from .sequence import Sequence
+from .sequence import Sequence, load_or_build
 from .trajectory import crop_window, smooth_crop_trajectory
 
-__all__ = ["SyntheticParams", "SyntheticScene", "Walker", "make_synthetic_sequence", "make_room_canvas"]
+__all__ = [
+    "SyntheticParams",
+    "SyntheticScene",
+    "Walker",
+    "load_synthetic_sequence",
+    "make_synthetic_sequence",
+    "make_room_canvas",
+]
 
 
 @dataclass(frozen=True)
@@ -513,4 +522,58 @@ def make_synthetic_sequence(
         None,
         metadata,
         name or f"synthetic-s{seed}-p{n_people}",
+    )
+
+
+#: The sources that decide a scene's pixels and events: a change to any of them is a new build.
+_RENDERER_SOURCES = (
+    Path(__file__),
+    Path(__file__).with_name("trajectory.py"),
+    Path(__file__).parent.parent / "events" / "emulator.py",
+)
+
+
+def _renderer_digest() -> str:
+    digest = hashlib.sha256()
+    for path in _RENDERER_SOURCES:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def load_synthetic_sequence(
+    duration_s: float,
+    n_people: int = 1,
+    seed: int = 0,
+    params: SyntheticParams | None = None,
+    cache_dir=None,
+    rebuild: bool = False,
+    progress: bool = False,
+) -> Sequence:
+    """:func:`make_synthetic_sequence` through the sequence cache: a scene rendered once is read back.
+
+    A 120-s scene (``data=synthetic_paper``) takes ~3 min of CPU to render and ~1.4 GB on disk (events and RGB frames);
+    reading it back takes seconds.  The cache folder is ``cache_dir`` (default
+    :func:`snn_cl.data.default_cache_dir`) ``/ synthetic-s<seed>-p<n_people>-d<duration>-<hash>``,
+    keyed by the scene's arguments and parameters, the sha256 of the renderer's sources (this
+    module, the trajectory and the emulator) and the OpenCV and NumPy versions (their drawing and
+    resizing make the pixels); ``rebuild`` renders again even on a hit.
+    """
+    params = SyntheticParams() if params is None else params
+    name = f"synthetic-s{int(seed)}-p{int(n_people)}"
+    build_params = {
+        "builder": "synthetic",
+        "duration_s": float(duration_s),
+        "n_people": int(n_people),
+        "seed": int(seed),
+        "params": dataclasses.asdict(params),
+        "renderer_sha256": _renderer_digest(),
+        "opencv_version": cv2.__version__,
+        "numpy_version": np.__version__,
+    }
+    return load_or_build(
+        f"{name}-d{float(duration_s):g}",
+        build_params,
+        lambda: make_synthetic_sequence(duration_s, n_people, seed, params, progress=progress, name=name),
+        cache_dir=cache_dir,
+        rebuild=rebuild,
     )
