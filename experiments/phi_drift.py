@@ -6,9 +6,12 @@ draws (``ContinualDetector(config, seed)``, rebuilt from the run's stored config
 cosine similarity with its initial atom, the scale ``<phi, phi0> / |phi0|^2`` (the part of the
 initial atom that is left: the lambda_2 decay alone would leave ``(1 - eta2 lambda2)^steps``), and
 the share of the atom's norm orthogonal to its initial direction (what was learned rather than
-decayed).  Printed per fold, and the means over every checkpoint; ``--json`` writes the rows.
+decayed).  Printed per fold, and the means over every checkpoint; ``--json`` writes the rows;
+``--atoms DIR`` draws, per checkpoint, the first 16 atoms at their initialisation and learned
+(``<run>-seed<s>-fold<f>-atoms.png``: ON - OFF weights per pixel, each atom on its own colour scale,
+:func:`snn_cl.eval.plots.dictionary_figure`'s rendering).
 
-    python experiments/phi_drift.py RUN [RUN ...] [--json out.json]
+    python experiments/phi_drift.py RUN [RUN ...] [--json out.json] [--atoms DIR]
 """
 
 from __future__ import annotations
@@ -19,7 +22,28 @@ import sys
 from pathlib import Path
 
 
-def drift(run: Path) -> list[dict]:
+def atoms_figure(phi0, phi1, channels: int, kernel: int, title: str, n: int = 16):
+    """Two rows of ``n`` atoms: ``phi0`` (initialisation) over ``phi1`` (learned), both ``[M, N]``."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(n * 0.9, 2.3))
+    axes = fig.subplots(2, n)
+    for row, (phi, name) in enumerate(((phi0, "init"), (phi1, "learned"))):
+        atoms = phi[:n].reshape(-1, channels, kernel, kernel)
+        img = atoms[:, -1] - atoms[:, 0] if channels == 2 else atoms.sum(1)
+        for k, ax in enumerate(axes[row]):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            v = float(img[k].abs().max()) or 1.0
+            ax.imshow(np.asarray(img[k]), cmap="seismic", vmin=-v, vmax=v)
+            if k == 0:
+                ax.set_ylabel(name, fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    return fig
+
+
+def drift(run: Path, atoms_dir: Path | None = None) -> list[dict]:
     import torch
 
     from snn_cl.learn import ContinualDetector, LearnerConfig
@@ -41,6 +65,15 @@ def drift(run: Path) -> list[dict]:
             residual = (phi1 - scale[:, None] * phi0).norm(dim=1) / phi1.norm(dim=1)
             cosine = torch.nn.functional.cosine_similarity(phi1, phi0, dim=1)
             steps = steps_of.get((seed, fold))
+            if atoms_dir is not None:
+                from snn_cl._atomic import atomic_path
+
+                title = f"{run.parent.name}/{run.name} seed {seed} fold {fold}: Phi atoms (ON - OFF), cosine {float(cosine.mean()):.2f}"
+                fig = atoms_figure(phi0, phi1, config.in_channels, config.kernel_size, title)
+                atoms_dir.mkdir(parents=True, exist_ok=True)
+                path = atoms_dir / f"{run.parent.name}-{run.name}-seed{seed}-fold{fold}-atoms.png"
+                with atomic_path(path) as tmp:
+                    fig.savefig(tmp, format="png", dpi=110)
             rows.append(
                 {
                     "run": str(run),
@@ -71,6 +104,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--atoms", type=Path, default=None, help="a folder for the atoms figures")
     args = ap.parse_args(argv)
     import torch
 
@@ -80,7 +114,7 @@ def main(argv=None) -> int:
         if not (run / "metrics.json").is_file():
             print(f"phi_drift: {run}: no metrics.json (not a finished snn-cl-run folder)", file=sys.stderr)
             return 2
-        rows += drift(run)
+        rows += drift(run, args.atoms)
     if not rows:
         print("phi_drift: no checkpoint found", file=sys.stderr)
         return 2
