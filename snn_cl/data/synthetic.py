@@ -551,7 +551,7 @@ def load_synthetic_sequence(
 ) -> Sequence:
     """:func:`make_synthetic_sequence` through the sequence cache: a scene rendered once is read back.
 
-    A 120-s scene (``data=synthetic_paper``) takes ~3 min of CPU to render and ~1.4 GB on disk (events and RGB frames);
+    A 120-s scene (``data=synthetic_paper``) takes ~3 min of CPU to render and 0.7-0.9 GB on disk (events and RGB frames);
     reading it back takes seconds.  The cache folder is ``cache_dir`` (default
     :func:`snn_cl.data.default_cache_dir`) ``/ synthetic-s<seed>-p<n_people>-d<duration>-<hash>``,
     keyed by the scene's arguments and parameters, the sha256 of the renderer's sources (this
