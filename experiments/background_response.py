@@ -129,7 +129,10 @@ def summarise(a: dict[int, dict], b: dict[int, dict] | None, names=("a", "b")) -
     if b is not None:
         shared = sorted(set(a) & set(b))
         result["difference"]["seeds"] = shared
-        for k in keys:
+        if not shared:
+            # two settings run on other seeds (e.g. two data sets): each group stands on its own
+            print(f"{names[1]} - {names[0]}: no seed in both groups, no paired difference")
+        for k in keys if shared else ():
             d = paired_difference([b[s][k] for s in shared], [a[s][k] for s in shared]).as_dict()
             result["difference"][k] = d
             print(f"{names[1]} - {names[0]} {k} (paired, n = {len(shared)}): {interval_text(d)}")
@@ -140,7 +143,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--a", nargs="+", type=Path, required=True, help="run folders of the first setting")
     parser.add_argument("--b", nargs="+", type=Path, help="run folders of the second setting (paired by seed)")
-    parser.add_argument("--names", nargs=2, default=("a", "b"))
+    parser.add_argument("--names", nargs="+", default=["a", "b"], help="the groups' names (one or two)")
     parser.add_argument("--out", type=Path, help="write the figures as JSON")
     args = parser.parse_args(argv)
     try:
@@ -149,8 +152,11 @@ def main(argv=None) -> int:
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"background_response: {exc}", file=sys.stderr)
         return 2
-    result = summarise(a, b, tuple(args.names))
-    result["per_seed"] = {args.names[0]: a, **({args.names[1]: b} if b else {})}
+    if len(args.names) > 2:
+        parser.error(f"--names: expected one or two names, got {len(args.names)}")
+    names = (*args.names, "b")[:2]
+    result = summarise(a, b, names)
+    result["per_seed"] = {names[0]: a, **({names[1]: b} if b else {})}
     if args.out:
         from snn_cl._atomic import write_json
 

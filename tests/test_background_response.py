@@ -41,3 +41,33 @@ def test_a_frame_without_person_events_has_no_selectivity_and_does_not_count():
     density[0, 2, 2] = 1.0  # events on the background only
     f = _script().frame_figures(np.ones((1, 3, 3), np.float32), density, inside)
     assert np.isnan(f["person"][0]) and np.isnan(f["selectivity"][0]) and f["background"][0] == 1.0
+
+
+def _row(value: float) -> dict:
+    script = _script()
+    keys = [
+        *script.FIGURES,
+        *(
+            f"{k}_{t}"
+            for k in ("selectivity", "density_selectivity", "grid_density_selectivity")
+            for t in script.THIRDS
+        ),
+    ]
+    return dict.fromkeys(keys, value)
+
+
+def test_paired_difference_is_on_the_shared_seeds_only():
+    script = _script()
+    a = {0: _row(1.0), 1: _row(2.0), 5: _row(9.0)}
+    b = {0: _row(1.5), 1: _row(3.0), 7: _row(0.0)}
+    result = script.summarise(a, b, ("a", "b"))
+    assert result["difference"]["seeds"] == [0, 1]
+    assert np.isclose(result["difference"]["selectivity"]["mean"], 0.75)
+    assert np.isclose(result["groups"]["a"]["selectivity"]["mean"], 4.0)
+
+
+def test_groups_without_a_shared_seed_get_their_figures_and_no_difference():
+    # e.g. a synthetic run against a vtest-drone run: other data, other seeds
+    result = _script().summarise({1: _row(1.5)}, {4: _row(2.5)}, ("synthetic", "long"))
+    assert result["difference"] == {"seeds": []}
+    assert result["groups"]["long"]["selectivity"]["mean"] == 2.5
