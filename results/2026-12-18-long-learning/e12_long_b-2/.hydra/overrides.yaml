@@ -1,0 +1,6 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- prepare_workers=1
+- data=vtest_drone_long
+- seeds=[8]
