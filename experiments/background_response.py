@@ -38,6 +38,11 @@ import numpy as np
 
 FIGURES = ("person", "background", "quiet", "selectivity", "density_selectivity", "grid_density_selectivity")
 THIRDS = ("still", "moving", "fast")
+# what summarise() pools per group: the figures over all frames, then the selectivities per ego-motion third
+SUMMARY_KEYS = (
+    *FIGURES,
+    *(f"{k}_{t}" for k in ("selectivity", "density_selectivity", "grid_density_selectivity") for t in THIRDS),
+)
 
 
 def frame_figures(
@@ -113,16 +118,12 @@ def group_figures(runs: list[Path]) -> dict[int, dict]:
 def summarise(a: dict[int, dict], b: dict[int, dict] | None, names=("a", "b")) -> dict:
     from snn_cl.eval.stats import interval_text, mean_interval, paired_difference
 
-    keys = [
-        *FIGURES,
-        *(f"{k}_{t}" for k in ("selectivity", "density_selectivity", "grid_density_selectivity") for t in THIRDS),
-    ]
     result = {"groups": {}, "difference": {}}
     for name, group in zip(names, (a, b)):
         if group is None:
             continue
         result["groups"][name] = {"seeds": sorted(group)}
-        for k in keys:
+        for k in SUMMARY_KEYS:
             summary = mean_interval([group[s][k] for s in sorted(group)]).as_dict()
             result["groups"][name][k] = summary
             print(f"{name} {k}: {interval_text(summary)}")
@@ -132,10 +133,11 @@ def summarise(a: dict[int, dict], b: dict[int, dict] | None, names=("a", "b")) -
         if not shared:
             # two settings run on other seeds (e.g. two data sets): each group stands on its own
             print(f"{names[1]} - {names[0]}: no seed in both groups, no paired difference")
-        for k in keys if shared else ():
-            d = paired_difference([b[s][k] for s in shared], [a[s][k] for s in shared]).as_dict()
-            result["difference"][k] = d
-            print(f"{names[1]} - {names[0]} {k} (paired, n = {len(shared)}): {interval_text(d)}")
+        else:
+            for k in SUMMARY_KEYS:
+                d = paired_difference([b[s][k] for s in shared], [a[s][k] for s in shared]).as_dict()
+                result["difference"][k] = d
+                print(f"{names[1]} - {names[0]} {k} (paired, n = {len(shared)}): {interval_text(d)}")
     return result
 
 
@@ -146,15 +148,15 @@ def main(argv=None) -> int:
     parser.add_argument("--names", nargs="+", default=["a", "b"], help="the groups' names (one or two)")
     parser.add_argument("--out", type=Path, help="write the figures as JSON")
     args = parser.parse_args(argv)
+    if len(args.names) > 2:
+        parser.error(f"--names: expected one or two names, got {len(args.names)}")
+    names = (*args.names, "b")[:2]
     try:
         a = group_figures(args.a)
         b = group_figures(args.b) if args.b else None
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"background_response: {exc}", file=sys.stderr)
         return 2
-    if len(args.names) > 2:
-        parser.error(f"--names: expected one or two names, got {len(args.names)}")
-    names = (*args.names, "b")[:2]
     result = summarise(a, b, names)
     result["per_seed"] = {names[0]: a, **({names[1]: b} if b else {})}
     if args.out:

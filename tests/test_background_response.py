@@ -44,16 +44,7 @@ def test_a_frame_without_person_events_has_no_selectivity_and_does_not_count():
 
 
 def _row(value: float) -> dict:
-    script = _script()
-    keys = [
-        *script.FIGURES,
-        *(
-            f"{k}_{t}"
-            for k in ("selectivity", "density_selectivity", "grid_density_selectivity")
-            for t in script.THIRDS
-        ),
-    ]
-    return dict.fromkeys(keys, value)
+    return dict.fromkeys(_script().SUMMARY_KEYS, value)
 
 
 def test_paired_difference_is_on_the_shared_seeds_only():
