@@ -1,4 +1,4 @@
-"""experiments/protocol_diagnostics.py on a tiny finished run: it reproduces the run's own scores."""
+"""The run-diagnosis experiments (protocol_diagnostics, retest, feature_shift) on a tiny finished run."""
 
 from __future__ import annotations
 
@@ -113,3 +113,40 @@ def test_retest_with_the_runs_own_setting_reproduces_its_scores_and_refuses_lear
     assert result["difference"]["mean"] == 0.0
     with pytest.raises(SystemExit, match="only test-time fields"):
         script.main([str(tiny_run), "--set", "gamma=2"])
+
+
+def test_feature_shift_is_measured_against_the_checkpoints_frozen_statistics(tiny_run, tmp_path, capsys):
+    """Moving one channel's stored learning mean up by k of its standard deviations moves that
+    channel's measured test-time shift down by exactly k and leaves every other channel's alone."""
+    import shutil
+
+    import numpy as np
+    import torch
+
+    from experiments import feature_shift as script
+
+    assert script.main([str(tiny_run), "--json", str(tmp_path / "a.json")]) == 0
+    before = json.loads((tmp_path / "a.json").read_text())
+    metrics = json.loads((tiny_run / "metrics.json").read_text())
+    assert len(before) == len(metrics["runs"])
+    for row in before:
+        assert row["frames"] > 0 and len(row["shift"]) == len(row["weight"]) == 64
+        assert row["logit_shift"] == pytest.approx(float(np.dot(row["shift"], row["weight"])))
+    moved = tmp_path / "moved"
+    shutil.copytree(tiny_run, moved)
+    channel, k = 5, 2.0
+    for row in before:
+        path = moved / f"seed{row['seed']}" / f"fold{row['fold']}" / "checkpoint.pt"
+        checkpoint = torch.load(path, weights_only=False)
+        scaler = checkpoint["detector"]["module"]
+        scaler["scaler.mean"][channel] += k * (scaler["scaler.var"][channel] + 1e-5).sqrt()
+        torch.save(checkpoint, path)
+    assert script.main([str(moved), "--json", str(tmp_path / "b.json")]) == 0
+    after = json.loads((tmp_path / "b.json").read_text())
+    for a, b in zip(before, after):
+        difference = np.subtract(b["shift"], a["shift"])
+        assert difference[channel] == pytest.approx(-k, abs=1e-4)
+        assert np.abs(np.delete(difference, channel)).max() < 1e-6
+    capsys.readouterr()
+    assert script.main([str(tmp_path / "nothing")]) == 2
+    assert "no metrics.json" in capsys.readouterr().err
