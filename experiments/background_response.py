@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_cl.cli.arguments import finished_run
+
 FIGURES = ("person", "background", "quiet", "selectivity", "density_selectivity", "grid_density_selectivity")
 THIRDS = ("still", "moving", "fast")
 # what summarise() pools per group: the figures over all frames, then the selectivities per ego-motion third
@@ -143,8 +145,8 @@ def summarise(a: dict[int, dict], b: dict[int, dict] | None, names=("a", "b")) -
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--a", nargs="+", type=Path, required=True, help="run folders of the first setting")
-    parser.add_argument("--b", nargs="+", type=Path, help="run folders of the second setting (paired by seed)")
+    parser.add_argument("--a", nargs="+", type=finished_run, required=True, help="run folders of the first setting")
+    parser.add_argument("--b", nargs="+", type=finished_run, help="run folders of the second setting (paired by seed)")
     parser.add_argument("--names", nargs="+", default=["a", "b"], help="the groups' names (one or two)")
     parser.add_argument("--out", type=Path, help="write the figures as JSON")
     args = parser.parse_args(argv)

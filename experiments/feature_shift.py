@@ -25,6 +25,8 @@ import json
 import sys
 from pathlib import Path
 
+from snn_cl.cli.arguments import FINISHED_RUNS_HELP, finished_run
+
 
 def fold_shift(run: Path, cfg, seed: int, fold: int, sequence, max_steps: int | None = None) -> dict:
     """The row of one (seed, fold): shifts, readout weights and logit shift on the fold's test sequence."""
@@ -119,14 +121,10 @@ def shifts(run: Path, max_steps: int | None = None) -> list[dict]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("runs", nargs="+", type=finished_run, help=FINISHED_RUNS_HELP)
     ap.add_argument("--max-steps", type=int, default=None, help="test only the first N steps of each sequence")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    for run in args.runs:
-        if not (run / "metrics.json").is_file():
-            print(f"feature_shift: {run}: no metrics.json (not a finished snn-cl-run folder)", file=sys.stderr)
-            return 2
     import torch
 
     torch.set_num_threads(1)

@@ -21,6 +21,8 @@ import json
 import sys
 from pathlib import Path
 
+from snn_cl.cli.arguments import FINISHED_RUNS_HELP, finished_run
+
 
 def atoms_figure(phi0, phi1, channels: int, kernel: int, title: str, n: int = 16):
     """Two rows of ``n`` atoms: ``phi0`` (initialisation) over ``phi1`` (learned), both ``[M, N]``."""
@@ -102,7 +104,7 @@ def drift(run: Path, atoms_dir: Path | None = None) -> list[dict]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("runs", nargs="+", type=finished_run, help=FINISHED_RUNS_HELP)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--atoms", type=Path, default=None, help="a folder for the atoms figures")
     args = ap.parse_args(argv)
@@ -111,9 +113,6 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     rows = []
     for run in args.runs:
-        if not (run / "metrics.json").is_file():
-            print(f"phi_drift: {run}: no metrics.json (not a finished snn-cl-run folder)", file=sys.stderr)
-            return 2
         rows += drift(run, args.atoms)
     if not rows:
         print("phi_drift: no checkpoint found", file=sys.stderr)

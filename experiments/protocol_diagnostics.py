@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from snn_cl.cli.arguments import finished_run
+
 
 def _peak(curve) -> dict:
     k = curve.peak_index
@@ -146,16 +148,12 @@ def cross_matrix(run: Path, config: dict, seed: int = 0) -> list[dict]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("run", type=Path, help="a main-job run folder (with metrics.json)")
+    parser.add_argument("run", type=finished_run, help="a finished snn-cl-run folder (with its metrics.json)")
     parser.add_argument("--cross", action="store_true", help="test every fold's weights on every sequence")
     parser.add_argument("--seed", type=int, default=None, help="which of the run's seeds (default: its first)")
     parser.add_argument("--out", type=Path, help="write the figures as JSON")
     args = parser.parse_args(argv)
-    metrics_file = args.run / "metrics.json"
-    if not metrics_file.is_file():
-        print(f"{args.run}: no metrics.json (not a finished main-job run)", file=sys.stderr)
-        return 2
-    metrics = json.loads(metrics_file.read_text())
+    metrics = json.loads((args.run / "metrics.json").read_text())
     config = metrics["config"]
     seed = metrics["seeds"][0] if args.seed is None else args.seed
     if seed not in metrics["seeds"]:

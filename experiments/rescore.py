@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from snn_cl.cli.arguments import FINISHED_RUNS_HELP, finished_run
+
 
 def rescore(run: Path, refine: str) -> list[dict]:
     from dataclasses import replace
@@ -59,14 +61,10 @@ def main(argv=None) -> int:
     from snn_cl.eval.stats import interval_text, paired_difference
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("runs", nargs="+", type=finished_run, help=FINISHED_RUNS_HELP)
     ap.add_argument("--refine", default="events", choices=REFINEMENTS)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    for run in args.runs:
-        if not (run / "metrics.json").exists():
-            print(f"rescore: {run}: no metrics.json (not a finished snn-cl-run folder)", file=sys.stderr)
-            return 2
     rows = [row for run in args.runs for row in rescore(run, args.refine)]
     seeds = [r["seed"] for r in rows]
     if len(set(seeds)) != len(seeds):

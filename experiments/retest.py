@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from snn_cl._atomic import write_json
+from snn_cl.cli.arguments import FINISHED_RUNS_HELP, finished_run
 
 TEST_TIME_FIELDS = ("scaler_adapts_in_eval",)
 
@@ -87,7 +88,7 @@ def retest(run: Path, overrides: dict) -> list[dict]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="finished snn-cl-run folders (with metrics.json)")
+    parser.add_argument("runs", nargs="+", type=finished_run, help=FINISHED_RUNS_HELP)
     parser.add_argument("--set", dest="pairs", action="append", default=[], help="field=value (test-time fields)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)

@@ -1,4 +1,5 @@
-"""The run-diagnosis experiments (protocol_diagnostics, retest, feature_shift) on a tiny finished run."""
+"""The run-diagnosis experiments (protocol_diagnostics, retest, feature_shift) on a tiny finished run, and
+the refusal of an unfinished run folder by every script that reads run folders."""
 
 from __future__ import annotations
 
@@ -99,9 +100,32 @@ def test_diagnostics_of_a_hand_made_run_equal_the_values_computed_by_hand(tmp_pa
     assert row["density"]["inside"] == 0.25 and row["density"]["outside"] == round(4 / (2000 - 450), 3)
 
 
-def test_a_folder_without_a_finished_run_is_refused(tmp_path, capsys):
-    assert _load_script().main([str(tmp_path)]) == 2
-    assert "no metrics.json" in capsys.readouterr().err
+# every script that reads finished run folders, with the rest of a valid command line
+RUN_READING_SCRIPTS = {
+    "protocol_diagnostics": lambda run, out: [run, "--out", out],
+    "feature_shift": lambda run, out: [run, "--json", out],
+    "phi_drift": lambda run, out: [run, "--json", out],
+    "rescore": lambda run, out: [run, "--json", out],
+    "retest": lambda run, out: [run, "--set", "scaler_adapts_in_eval=true", "--json", out],
+    "background_response": lambda run, out: ["--a", run, "--out", out],
+}
+
+
+@pytest.mark.parametrize("name", sorted(RUN_READING_SCRIPTS))
+def test_a_folder_without_a_finished_run_is_refused_before_any_work(name, tmp_path, capsys):
+    """A run folder that was never finished (its seed folders there, no metrics.json) is refused at
+    the command line, exit status 2, with a message naming the folder; nothing is written."""
+    import importlib
+
+    script = importlib.import_module(f"experiments.{name}")
+    unfinished = tmp_path / "unfinished"
+    (unfinished / "seed0" / "fold0").mkdir(parents=True)
+    out = tmp_path / "out.json"
+    with pytest.raises(SystemExit) as exit_info:
+        script.main(RUN_READING_SCRIPTS[name](str(unfinished), str(out)))
+    assert exit_info.value.code == 2
+    assert f"{unfinished}: no metrics.json (not a finished snn-cl-run folder)" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_retest_with_the_runs_own_setting_reproduces_its_scores_and_refuses_learning_fields(tiny_run, tmp_path):
@@ -115,7 +139,7 @@ def test_retest_with_the_runs_own_setting_reproduces_its_scores_and_refuses_lear
         script.main([str(tiny_run), "--set", "gamma=2"])
 
 
-def test_feature_shift_is_measured_against_the_checkpoints_frozen_statistics(tiny_run, tmp_path, capsys):
+def test_feature_shift_is_measured_against_the_checkpoints_frozen_statistics(tiny_run, tmp_path):
     """Moving one channel's stored learning mean up by k of its standard deviations moves that
     channel's measured test-time shift down by exactly k and leaves every other channel's alone."""
     import shutil
@@ -147,6 +171,3 @@ def test_feature_shift_is_measured_against_the_checkpoints_frozen_statistics(tin
         difference = np.subtract(b["shift"], a["shift"])
         assert difference[channel] == pytest.approx(-k, abs=1e-4)
         assert np.abs(np.delete(difference, channel)).max() < 1e-6
-    capsys.readouterr()
-    assert script.main([str(tmp_path / "nothing")]) == 2
-    assert "no metrics.json" in capsys.readouterr().err
