@@ -1,0 +1,4 @@
+- threads=1
+- tensorboard=False
+- data=synthetic_paper
+- seeds=[4]
