@@ -28,18 +28,13 @@ from pathlib import Path
 from snn_cl.cli.arguments import FINISHED_RUNS_HELP, finished_run
 
 
-def fold_shift(run: Path, cfg, seed: int, fold: int, sequence, max_steps: int | None = None) -> dict:
-    """The row of one (seed, fold): shifts, readout weights and logit shift on the fold's test sequence."""
+def fold_shift(learned, sequence, inputs: dict) -> dict:
+    """The row of one (seed, fold), from its learned detector (:func:`snn_cl.app.stored_folds`): shifts,
+    readout weights and logit shift on the fold's test sequence."""
     import numpy as np
-    import torch
 
-    from snn_cl.app import _input_size, learner_config
-    from snn_cl.learn import ContinualDetector
     from snn_cl.learn.loop import test_sequence
 
-    learned = ContinualDetector(learner_config(cfg, _input_size(cfg.data), seed))
-    state = torch.load(run / f"seed{seed}" / f"fold{fold}" / "checkpoint.pt", weights_only=False)["detector"]
-    learned.load_checkpoint_state(state)
     learned.reset_state()
     detector = learned.export_inference()  # what test_sequence runs, with a scaler we can listen to
     sums = {"normalised": 0.0, "scaled": 0.0, "calls": 0}
@@ -52,15 +47,7 @@ def fold_shift(run: Path, cfg, seed: int, fold: int, sequence, max_steps: int | 
 
     handle = detector.scaler.register_forward_hook(listen)
     try:
-        result = test_sequence(
-            detector,
-            sequence,
-            downsample=int(cfg.data.downsample),
-            dt_us=int(cfg.data.dt_us),
-            label_source=str(cfg.eval.label_source),
-            progress=False,
-            max_steps=max_steps,
-        )
+        result = test_sequence(detector, sequence, **inputs)
     finally:
         handle.remove()
     calls = max(sums["calls"], 1)
@@ -70,9 +57,6 @@ def fold_shift(run: Path, cfg, seed: int, fold: int, sequence, max_steps: int | 
     contribution = weight * shift
     top = np.argsort(-contribution)[:3]
     return {
-        "run": str(run),
-        "seed": seed,
-        "fold": fold,
         "frames": int(sums["calls"]),
         "logit_shift": float(contribution.sum()),
         "mean_attention": float(np.mean(result.attention)),
@@ -87,35 +71,26 @@ def fold_shift(run: Path, cfg, seed: int, fold: int, sequence, max_steps: int | 
 
 
 def shifts(run: Path, max_steps: int | None = None) -> list[dict]:
-    from omegaconf import OmegaConf
-
-    from snn_cl.app import sequence_loaders
+    from snn_cl.app import stored_folds
 
     metrics = json.loads((run / "metrics.json").read_text())
-    cfg = OmegaConf.create(metrics["config"])
-    cfg.progress = False
-    loaders = sequence_loaders(cfg)
-    sequences = {}
     peak_of = {(r["seed"], r["fold"]): r.get("snn_peak_f1") for r in metrics["runs"]}
     rows = []
-    for seed_row in metrics["per_seed"]:
-        seed = seed_row["seed"]
-        for fold, (_, test_key) in enumerate(cfg.data.folds):
-            if test_key not in sequences:
-                sequences[test_key] = loaders[test_key]()
-            row = fold_shift(run, cfg, seed, fold, sequences[test_key], max_steps)
-            row["snn_peak_f1"] = peak_of.get((seed, fold))
-            rows.append(row)
-            tops = ", ".join(
-                f"c{t['channel']} z {t['shift']:+.2f} (x{t['ratio']:.1f} of learning) w {t['weight']:+.2f}"
-                for t in row["top_channels"]
-            )
-            peak = row["snn_peak_f1"]
-            print(
-                f"{run} seed {seed} fold {fold}: peak F1 {peak if peak is None else round(peak, 3)}, mean attention "
-                f"{row['mean_attention']:.3f}, logit shift {row['logit_shift']:+.2f}; raising most: {tops}",
-                flush=True,
-            )
+    for seed, fold, learned, sequence, inputs in stored_folds(run, metrics):
+        inputs["max_steps"] = max_steps  # the whole test sequence unless told
+        row = {"run": str(run), "seed": seed, "fold": fold, **fold_shift(learned, sequence, inputs)}
+        row["snn_peak_f1"] = peak_of.get((seed, fold))
+        rows.append(row)
+        tops = ", ".join(
+            f"c{t['channel']} z {t['shift']:+.2f} (x{t['ratio']:.1f} of learning) w {t['weight']:+.2f}"
+            for t in row["top_channels"]
+        )
+        peak = row["snn_peak_f1"]
+        print(
+            f"{run} seed {seed} fold {fold}: peak F1 {peak if peak is None else round(peak, 3)}, mean attention "
+            f"{row['mean_attention']:.3f}, logit shift {row['logit_shift']:+.2f}; raising most: {tops}",
+            flush=True,
+        )
     return rows
 
 

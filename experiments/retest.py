@@ -36,53 +36,34 @@ def _parse(pairs) -> dict:
 
 
 def retest(run: Path, overrides: dict) -> list[dict]:
-    import torch
     from omegaconf import OmegaConf
 
-    from snn_cl.app import _input_size, learner_config, sequence_loaders
+    from snn_cl.app import stored_folds
     from snn_cl.config import build_eval_settings
     from snn_cl.eval import average_curves, peak_f1, pr_curve
-    from snn_cl.learn import ContinualDetector
     from snn_cl.learn.loop import test_sequence
 
     metrics = json.loads((run / "metrics.json").read_text())
-    cfg = OmegaConf.create(metrics["config"])
-    cfg.progress = False
-    settings = build_eval_settings(cfg.eval)
-    loaders = sequence_loaders(cfg)
-    sequences = {}
-    rows = []
-    for seed_row in metrics["per_seed"]:
-        seed = seed_row["seed"]
-        config = learner_config(cfg, _input_size(cfg.data), seed)
-        curves = []
-        for i, (_, test_key) in enumerate(cfg.data.folds):
-            if test_key not in sequences:
-                sequences[test_key] = loaders[test_key]()
-            det = ContinualDetector(config, **overrides)
-            state = torch.load(run / f"seed{seed}" / f"fold{i}" / "checkpoint.pt", weights_only=False)["detector"]
-            det.load_checkpoint_state(state)
-            result = test_sequence(
-                det,
-                sequences[test_key],
-                downsample=int(cfg.data.downsample),
-                dt_us=int(cfg.data.dt_us),
-                label_source=str(cfg.eval.label_source),
-                progress=False,
-                max_steps=cfg.max_steps,
+    settings = build_eval_settings(OmegaConf.create(metrics["config"]["eval"]))
+    n_folds = len(metrics["config"]["data"]["folds"])
+    stored = {seed_row["seed"]: seed_row for seed_row in metrics["per_seed"]}
+    curves, rows = [], []
+    for seed, fold, detector, sequence, inputs in stored_folds(run, metrics, **overrides):
+        result = test_sequence(detector, sequence, **inputs)
+        curves.append(pr_curve(list(result.attention), result.boxes, **settings.pr_kwargs()))
+        if fold == n_folds - 1:  # the seed's last fold: its row
+            rows.append(
+                {
+                    "run": str(run),
+                    "seed": seed,
+                    "stored": stored[seed]["snn_peak_f1"],
+                    "retested": peak_f1(average_curves(curves)),
+                    "retested_per_fold": [peak_f1(c) for c in curves],
+                    "stored_per_fold": stored[seed]["snn_peak_f1_per_fold"],
+                }
             )
-            curves.append(pr_curve(list(result.attention), result.boxes, **settings.pr_kwargs()))
-        rows.append(
-            {
-                "run": str(run),
-                "seed": seed,
-                "stored": seed_row["snn_peak_f1"],
-                "retested": peak_f1(average_curves(curves)),
-                "retested_per_fold": [peak_f1(c) for c in curves],
-                "stored_per_fold": seed_row["snn_peak_f1_per_fold"],
-            }
-        )
-        print(json.dumps(rows[-1]), flush=True)
+            print(json.dumps(rows[-1]), flush=True)
+            curves = []
     return rows
 
 

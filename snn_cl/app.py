@@ -155,6 +155,39 @@ def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
     )
 
 
+def stored_folds(run: Path, metrics: dict, **test_time):
+    """Each (seed, fold) of a finished ``snn-cl-run`` folder, ready to be tested again.
+
+    ``metrics`` is the folder's ``metrics.json``.  Yields ``(seed, fold, detector, sequence, inputs)``:
+    the learner rebuilt from the fold's ``checkpoint.pt`` (``test_time``: learner fields that act at
+    test time, e.g. ``scaler_adapts_in_eval``), the fold's test sequence (each built or read from the
+    caches once), and the keyword arguments the run gave :func:`snn_cl.learn.loop.test_sequence`.
+    """
+    from snn_cl.learn import ContinualDetector
+
+    cfg = OmegaConf.create(metrics["config"])
+    cfg.progress = False
+    loaders = sequence_loaders(cfg)
+    inputs = {
+        "downsample": int(cfg.data.downsample),
+        "dt_us": int(cfg.data.dt_us),
+        "label_source": str(cfg.eval.label_source),
+        "progress": False,
+        "max_steps": cfg.max_steps,
+    }
+    sequences = {}
+    for seed_row in metrics["per_seed"]:
+        seed = seed_row["seed"]
+        config = learner_config(cfg, _input_size(cfg.data), seed)
+        for fold, (_, test_key) in enumerate(cfg.data.folds):
+            if test_key not in sequences:
+                sequences[test_key] = loaders[test_key]()
+            detector = ContinualDetector(config, **test_time)
+            checkpoint = run / f"seed{seed}" / f"fold{fold}" / "checkpoint.pt"
+            detector.load_checkpoint_state(torch.load(checkpoint, weights_only=False)["detector"])
+            yield seed, fold, detector, sequences[test_key], dict(inputs)
+
+
 def run(cfg: DictConfig, out_dir: Path) -> dict:
     """Run the configured protocol, writing into ``out_dir``; returns the metrics dict."""
     from dataclasses import replace
