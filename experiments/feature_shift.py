@@ -77,7 +77,8 @@ def shifts(run: Path, max_steps: int | None = None) -> list[dict]:
     peak_of = {(r["seed"], r["fold"]): r.get("snn_peak_f1") for r in metrics["runs"]}
     rows = []
     for seed, fold, learned, sequence, inputs in stored_folds(run, metrics):
-        inputs["max_steps"] = max_steps  # the whole test sequence unless told
+        if max_steps is not None:  # else as far as the run itself tested
+            inputs["max_steps"] = max_steps
         row = {"run": str(run), "seed": seed, "fold": fold, **fold_shift(learned, sequence, inputs)}
         row["snn_peak_f1"] = peak_of.get((seed, fold))
         rows.append(row)
@@ -97,7 +98,12 @@ def shifts(run: Path, max_steps: int | None = None) -> list[dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("runs", nargs="+", type=finished_run, help=FINISHED_RUNS_HELP)
-    ap.add_argument("--max-steps", type=int, default=None, help="test only the first N steps of each sequence")
+    ap.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="test only the first N steps of each sequence (default: as far as the run itself tested, its max_steps)",
+    )
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     import torch

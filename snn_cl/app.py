@@ -59,6 +59,12 @@ def _input_size(data: DictConfig) -> tuple[int, int] | None:
     return sensor.height // factor, sensor.width // factor
 
 
+def _sequence_input_size(sequence, data: DictConfig) -> tuple[int, int]:
+    """(H, W) of the network input for a sequence already read (recordings: any sensor)."""
+    factor = int(data.downsample)
+    return sequence.sensor_size.height // factor, sequence.sensor_size.width // factor
+
+
 def learner_config(cfg: DictConfig, input_size: tuple[int, int], seed: int = 0):
     """The :class:`~snn_cl.learn.LearnerConfig` of a run for ``seed``, from its ``model`` and
     ``learner`` sections (:func:`snn_cl.config.build_learner_config`; ``cfg`` may also be a stored
@@ -176,9 +182,13 @@ def stored_folds(run: Path, metrics: dict, **test_time):
         "max_steps": cfg.max_steps,
     }
     sequences = {}
+    size = _input_size(cfg.data)
+    if size is None:  # recordings: sized, as the run was, from its first sequence once it is read
+        sequences[0] = loaders[0]()
+        size = _sequence_input_size(sequences[0], cfg.data)
     for seed_row in metrics["per_seed"]:
         seed = seed_row["seed"]
-        config = learner_config(cfg, _input_size(cfg.data), seed)
+        config = learner_config(cfg, size, seed)
         for fold, (_, test_key) in enumerate(cfg.data.folds):
             if test_key not in sequences:
                 sequences[test_key] = loaders[test_key]()
@@ -208,8 +218,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     if size is None:  # recordings: the sensor is known once the first one is read
         first = loaders[0]()
         loaders[0] = lambda seq=first: seq
-        f = int(cfg.data.downsample)
-        size = (first.sensor_size.height // f, first.sensor_size.width // f)
+        size = _sequence_input_size(first, cfg.data)
     learner = learner_config(cfg, size)
     settings = build_eval_settings(cfg.eval)
     return run_protocol(

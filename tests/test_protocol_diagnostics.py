@@ -171,3 +171,64 @@ def test_feature_shift_is_measured_against_the_checkpoints_frozen_statistics(tin
         difference = np.subtract(b["shift"], a["shift"])
         assert difference[channel] == pytest.approx(-k, abs=1e-4)
         assert np.abs(np.delete(difference, channel)).max() < 1e-6
+
+
+def test_a_run_on_recordings_is_retested_at_the_size_of_its_own_sensor(tmp_path):
+    """Recordings (``data=recording``) have no sensor known in advance: the re-test sizes each learner
+    from the run's first sequence, as the run did, and reproduces its stored scores."""
+    from experiments import retest as script
+    from snn_cl.data.sequence import save_sequence
+    from snn_cl.data.synthetic import SyntheticParams, make_synthetic_sequence
+
+    sensor = SyntheticParams(sensor_width=160, sensor_height=120)  # not a size the code knows of
+    folders = [
+        save_sequence(make_synthetic_sequence(0.5, 1, seed, sensor), tmp_path / f"recording{seed}") for seed in (0, 1)
+    ]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(
+            config_name="config",
+            overrides=[
+                "data=recording",
+                f"data.sequences=[{folders[0]},{folders[1]}]",
+                "data.folds=[[0,1],[1,0]]",
+                "oracle=ground_truth",
+                "progress=false",
+                "tensorboard=false",
+                "prepare_workers=1",
+            ],
+        )
+    run(cfg, tmp_path / "run")
+    assert (
+        script.main([str(tmp_path / "run"), "--set", "scaler_adapts_in_eval=false", "--json", str(tmp_path / "r.json")])
+        == 0
+    )
+    rows = json.loads((tmp_path / "r.json").read_text())["rows"]
+    assert len(rows) == 1 and len(rows[0]["stored_per_fold"]) == 2
+    assert rows[0]["retested_per_fold"] == rows[0]["stored_per_fold"]
+    assert rows[0]["retested"] == rows[0]["stored"]
+
+
+def test_feature_shift_tests_as_far_as_the_run_did_unless_told(tmp_path):
+    from experiments import feature_shift as script
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(
+            config_name="config",
+            overrides=[
+                "data=synthetic",
+                "data.duration_s=0.5",
+                "max_steps=40",
+                "progress=false",
+                "tensorboard=false",
+                "prepare_workers=1",
+            ],
+        )
+    run(cfg, tmp_path / "run")
+
+    def frames(*flags):
+        assert script.main([str(tmp_path / "run"), *flags, "--json", str(tmp_path / "s.json")]) == 0
+        return [row["frames"] for row in json.loads((tmp_path / "s.json").read_text())]
+
+    as_run = frames()
+    assert as_run == frames("--max-steps", "40")
+    assert all(0 < a < b for a, b in zip(as_run, frames("--max-steps", "100")))
