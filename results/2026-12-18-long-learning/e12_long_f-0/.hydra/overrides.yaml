@@ -1,0 +1,4 @@
+- threads=1
+- tensorboard=False
+- data=vtest_drone_long
+- seeds=[9]
