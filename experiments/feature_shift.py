@@ -76,10 +76,11 @@ def shifts(run: Path, max_steps: int | None = None) -> list[dict]:
     metrics = json.loads((run / "metrics.json").read_text())
     peak_of = {(r["seed"], r["fold"]): r.get("snn_peak_f1") for r in metrics["runs"]}
     rows = []
-    for seed, fold, learned, sequence, inputs in stored_folds(run, metrics):
+    for stored in stored_folds(run, metrics):
+        seed, fold, inputs = stored.seed, stored.fold, stored.inputs
         if max_steps is not None:  # else as far as the run itself tested
             inputs["max_steps"] = max_steps
-        row = {"run": str(run), "seed": seed, "fold": fold, **fold_shift(learned, sequence, inputs)}
+        row = {"run": str(run), "seed": seed, "fold": fold, **fold_shift(stored.detector, stored.sequence, inputs)}
         row["snn_peak_f1"] = peak_of.get((seed, fold))
         rows.append(row)
         tops = ", ".join(

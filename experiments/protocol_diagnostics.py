@@ -107,42 +107,34 @@ def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
     return row
 
 
-def cross_matrix(run: Path, config: dict, seed: int = 0) -> list[dict]:
+def cross_matrix(run: Path, metrics: dict, seed: int) -> list[dict]:
+    """Each fold's final weights of ``seed`` tested on every sequence of the run, scored with the run's
+    own test-time arguments and post-processing settings."""
     from omegaconf import OmegaConf
 
-    from snn_cl.app import learner_config, sequence_loaders
+    from snn_cl.app import stored_folds
+    from snn_cl.config import build_eval_settings
     from snn_cl.eval import boxes_mask, peak_f1, pr_curve
-    from snn_cl.learn import ContinualDetector
     from snn_cl.learn.loop import test_sequence
 
-    cfg = OmegaConf.create(config)
-    cfg.progress = False
-    loaders = sequence_loaders(cfg)
-    sequences = {key: load() for key, load in loaders.items()}
-    f = int(cfg.data.downsample)
-    first = next(iter(sequences.values()))
-    size = (first.sensor_size.height // f, first.sensor_size.width // f)
+    pr_kwargs = build_eval_settings(OmegaConf.create(metrics["config"]["eval"])).pr_kwargs()
     rows = []
-    for i, (learn, _) in enumerate(cfg.data.folds):
-        det = ContinualDetector(learner_config(cfg, size, seed))
-        checkpoint = run / f"seed{seed}" / f"fold{i}" / "checkpoint.pt"
-        det.load_checkpoint_state(torch.load(checkpoint, weights_only=False)["detector"])
-        for key, seq in sequences.items():
-            r = test_sequence(det, seq, downsample=f, dt_us=int(cfg.data.dt_us), progress=False)
-            inside = boxes_mask(r.boxes, tuple(r.attention.shape[1:]))
-            rows.append(
-                {
-                    "seed": seed,
-                    "fold": i,
-                    "learned_on": int(learn),
-                    "tested_on": int(key),
-                    "snn_peak_f1": round(peak_f1(pr_curve(list(r.attention), r.boxes)), 3),
-                    "density_peak_f1": round(peak_f1(pr_curve(list(r.density), r.boxes)), 3),
-                    "snn_inside": round(float(r.attention[inside].mean()), 3),
-                    "snn_outside": round(float(r.attention[~inside].mean()), 3),
-                }
-            )
-            print(json.dumps(rows[-1]), flush=True)
+    for stored in stored_folds(run, metrics, seeds=[seed], every_sequence=True):
+        r = test_sequence(stored.detector, stored.sequence, **stored.inputs)
+        inside = boxes_mask(r.boxes, tuple(r.attention.shape[1:]))
+        rows.append(
+            {
+                "seed": seed,
+                "fold": stored.fold,
+                "learned_on": stored.learned_on,
+                "tested_on": stored.tested_on,
+                "snn_peak_f1": round(peak_f1(pr_curve(list(r.attention), r.boxes, **pr_kwargs)), 3),
+                "density_peak_f1": round(peak_f1(pr_curve(list(r.density), r.boxes, **pr_kwargs)), 3),
+                "snn_inside": round(float(r.attention[inside].mean()), 3),
+                "snn_outside": round(float(r.attention[~inside].mean()), 3),
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
     return rows
 
 
@@ -165,7 +157,7 @@ def main(argv=None) -> int:
         result["folds"].append(row)
         print(f"fold {i}: " + json.dumps(row), flush=True)
     if args.cross:
-        result["cross"] = cross_matrix(args.run, config, seed)
+        result["cross"] = cross_matrix(args.run, metrics, seed)
     if args.out:
         from snn_cl._atomic import write_json
 

@@ -48,10 +48,11 @@ def retest(run: Path, overrides: dict) -> list[dict]:
     n_folds = len(metrics["config"]["data"]["folds"])
     stored = {seed_row["seed"]: seed_row for seed_row in metrics["per_seed"]}
     curves, rows = [], []
-    for seed, fold, detector, sequence, inputs in stored_folds(run, metrics, **overrides):
-        result = test_sequence(detector, sequence, **inputs)
+    for rebuilt in stored_folds(run, metrics, **overrides):
+        seed = rebuilt.seed
+        result = test_sequence(rebuilt.detector, rebuilt.sequence, **rebuilt.inputs)
         curves.append(pr_curve(list(result.attention), result.boxes, **settings.pr_kwargs()))
-        if fold == n_folds - 1:  # the seed's last fold: its row
+        if rebuilt.fold == n_folds - 1:  # the seed's last fold: its row
             rows.append(
                 {
                     "run": str(run),

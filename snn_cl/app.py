@@ -17,6 +17,7 @@ the scorer); a bad one ends the app with one line naming its key (exit status 2)
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -161,13 +162,28 @@ def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
     )
 
 
-def stored_folds(run: Path, metrics: dict, **test_time):
-    """Each (seed, fold) of a finished ``snn-cl-run`` folder, ready to be tested again.
+class StoredFold(NamedTuple):
+    """One (seed, fold) of a finished run, rebuilt to be tested again (:func:`stored_folds`)."""
 
-    ``metrics`` is the folder's ``metrics.json``.  Yields ``(seed, fold, detector, sequence, inputs)``:
-    the learner rebuilt from the fold's ``checkpoint.pt`` (``test_time``: learner fields that act at
-    test time, e.g. ``scaler_adapts_in_eval``), the fold's test sequence (each built or read from the
-    caches once), and the keyword arguments the run gave :func:`snn_cl.learn.loop.test_sequence`.
+    seed: int
+    fold: int
+    learned_on: int  # index into data.sequences
+    tested_on: int
+    detector: object  # the ContinualDetector, its learned state loaded from the fold's checkpoint
+    sequence: object  # the Sequence data.sequences[tested_on], labelled by the run's oracle
+    inputs: dict  # the keyword arguments the run gave snn_cl.learn.loop.test_sequence
+
+
+def stored_folds(run: Path, metrics: dict, *, seeds=None, every_sequence: bool = False, **test_time):
+    """Each (seed, fold) of a finished ``snn-cl-run`` folder as a :class:`StoredFold`, ready to be
+    tested again.
+
+    ``metrics`` is the folder's ``metrics.json``; ``seeds``: only these of its seeds (default: all).
+    Each fold's learner is rebuilt from its ``checkpoint.pt`` (``test_time``: learner fields that act at
+    test time, e.g. ``scaler_adapts_in_eval``), sized as the run sized it, and comes with its test
+    sequence (each sequence is built or read from the caches once) and the run's own test-time
+    arguments. ``every_sequence``: one item for each sequence of the run instead, its own learning
+    sequence included (a fresh learner for each: is a weak fold the learner's or the test sequence's?).
     """
     from snn_cl.learn import ContinualDetector
 
@@ -182,20 +198,26 @@ def stored_folds(run: Path, metrics: dict, **test_time):
         "max_steps": cfg.max_steps,
     }
     sequences = {}
+
+    def sequence(key: int):
+        if key not in sequences:
+            sequences[key] = loaders[key]()
+        return sequences[key]
+
     size = _input_size(cfg.data)
     if size is None:  # recordings: sized, as the run was, from its first sequence once it is read
-        sequences[0] = loaders[0]()
-        size = _sequence_input_size(sequences[0], cfg.data)
+        size = _sequence_input_size(sequence(0), cfg.data)
     for seed_row in metrics["per_seed"]:
         seed = seed_row["seed"]
+        if seeds is not None and seed not in seeds:
+            continue
         config = learner_config(cfg, size, seed)
-        for fold, (_, test_key) in enumerate(cfg.data.folds):
-            if test_key not in sequences:
-                sequences[test_key] = loaders[test_key]()
-            detector = ContinualDetector(config, **test_time)
+        for fold, (learn_key, test_key) in enumerate(cfg.data.folds):
             checkpoint = run / f"seed{seed}" / f"fold{fold}" / "checkpoint.pt"
-            detector.load_checkpoint_state(torch.load(checkpoint, weights_only=False)["detector"])
-            yield seed, fold, detector, sequences[test_key], dict(inputs)
+            for key in sorted(loaders) if every_sequence else [test_key]:
+                detector = ContinualDetector(config, **test_time)
+                detector.load_checkpoint_state(torch.load(checkpoint, weights_only=False)["detector"])
+                yield StoredFold(seed, fold, int(learn_key), int(key), detector, sequence(key), dict(inputs))
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:

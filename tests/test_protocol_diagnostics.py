@@ -49,7 +49,12 @@ def test_diagnostics_reproduce_the_runs_scores_and_account_for_every_box(tiny_ru
         assert missed <= round(row["boxes"] * (1 - row["snn"]["recall"]))
     # the cross matrix re-tests each fold's final weights; on the fold's own test sequence it is
     # the run's test again (same checkpoint, state reset), so the score is the same
-    for fold, (learn, test) in enumerate(metrics["config"]["data"]["folds"]):
+    folds, sequences = metrics["config"]["data"]["folds"], metrics["config"]["data"]["sequences"]
+    assert sorted((r["fold"], r["tested_on"]) for r in result["cross"]) == [
+        (fold, key) for fold in range(len(folds)) for key in range(len(sequences))
+    ]
+    assert all(r["learned_on"] == folds[r["fold"]][0] for r in result["cross"])
+    for fold, (learn, test) in enumerate(folds):
         same = [r for r in result["cross"] if r["fold"] == fold and r["tested_on"] == test]
         assert len(same) == 1 and same[0]["snn_peak_f1"] == round(metrics["folds"][fold]["snn_peak_f1"], 3)
 

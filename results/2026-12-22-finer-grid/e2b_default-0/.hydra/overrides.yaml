@@ -1,0 +1,4 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- seeds=[9]
