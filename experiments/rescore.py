@@ -1,7 +1,8 @@
 """Rescore finished runs from their stored test maps with another post-processing, paired on their seeds.
 
 A scoring option (``refine=events``: the attention multiplied by the event density of the same
-window, :mod:`snn_cl.eval.refine`) needs neither learning nor testing again: every (seed, fold) of a
+window; ``refine=frame_max``: each frame's attention divided by its maximum; :mod:`snn_cl.eval.refine`)
+needs neither learning nor testing again: every (seed, fold) of a
 finished ``snn-cl-run`` folder has its ``test.npz``.  This rescores each with the run's own eval
 settings and the option, and prints, per seed, the 3-fold peak F1 of the raw SNN, of the refined
 maps and of the reference, with the paired differences over seeds (mean and 95 % Student-t

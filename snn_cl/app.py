@@ -286,7 +286,7 @@ def summary_lines(metrics: dict) -> list[str]:
         refined = metrics["refined"]
         option = metrics.get("eval", {}).get("refine", "events")
         lines.append(
-            f"refined with the events (eval.refine={option}, beyond the paper): {interval_text(refined['refined'])}; "
+            f"refined (eval.refine={option}, beyond the paper): {interval_text(refined['refined'])}; "
             f"refined - {name} (paired) {interval_text(refined['minus_snn'])}, refined - reference (paired) "
             f"{interval_text(refined['minus_density'])}"
         )

@@ -1,4 +1,4 @@
-"""eval.refine: the attention refined with the events (an option beyond the paper)."""
+"""eval.refine: the attention refined with the events, or divided by each frame's maximum (options beyond the paper)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,19 @@ def test_events_refinement_keeps_only_attention_where_events_are_and_spans_zero_
     assert out[0, 2, 3] == 1.0 and out.max() == 1.0  # both: the frame's maximum, renormalised to 1
     assert np.all(out[1] == 0.0)
     np.testing.assert_array_equal(refine_maps(attention, density, "none"), attention)
+
+
+def test_frame_max_refinement_scales_each_frame_to_its_peak_and_keeps_its_ranking():
+    rng = np.random.default_rng(0)
+    attention = rng.uniform(0.1, 1.0, (3, 4, 5)).astype(np.float32)
+    attention[0, 0, 0] = -0.5  # negative attention is no attention
+    attention[1] = 0.25 * attention[0]  # the same frame at a quarter of the scale ...
+    attention[2] = 0.0  # ... and a frame with no attention at all
+    out = refine_maps(attention, None, "frame_max")
+    assert out.dtype == np.float32 and out[0].max() == pytest.approx(1.0)
+    np.testing.assert_allclose(out[1], out[0], rtol=1e-6)  # the frame's scale is gone
+    np.testing.assert_allclose(out[0], np.clip(attention[0], 0, None) / attention[0].max(), rtol=1e-6)
+    assert out[0, 0, 0] == 0.0 and np.all(out[2] == 0.0)
 
 
 def test_bad_refinements_are_refused():

@@ -7,7 +7,12 @@ two, frame by frame: each map is first divided by its own maximum (so neither sc
 product is divided by its maximum again, so that the d_th sweep over [0, 1] covers it as it covers
 the raw maps.  A pixel then needs both the learned attention *and* recent events to be detected.
 
-Why it is an option and not the SNN's figure: a map that contains the reference can score well
+``refine="frame_max"`` only divides each frame's attention by its own maximum, the normalisation the
+event-density reference gets: d_th then means a fraction of the frame's peak, not a fixed logit.  It
+adds no events; it asks whether the raw map fails at one threshold across frames and acquisitions
+(calibration) rather than in ranking places within a frame.
+
+Why they are options and not the SNN's figure: a map that contains the reference can score well
 only because the reference does; the raw SNN is always reported beside it (issue "A learner that
 clearly beats the detector that learns nothing", item 2).
 """
@@ -18,7 +23,7 @@ import numpy as np
 
 __all__ = ["REFINEMENTS", "refine_maps"]
 
-REFINEMENTS = ("none", "events")
+REFINEMENTS = ("none", "events", "frame_max")
 
 
 def _per_frame_max_normalised(maps: np.ndarray) -> np.ndarray:
@@ -28,7 +33,8 @@ def _per_frame_max_normalised(maps: np.ndarray) -> np.ndarray:
 
 def refine_maps(attention: np.ndarray, density: np.ndarray, refine: str = "none") -> np.ndarray:
     """``attention`` ``[F, H, W]`` as scored under ``refine`` (``"none"``: unchanged; ``"events"``:
-    the per-frame-normalised product with ``density`` (same shape), renormalised to a maximum of 1).
+    the per-frame-normalised product with ``density`` (same shape), renormalised to a maximum of 1;
+    ``"frame_max"``: each frame divided by its own maximum, ``density`` unused).
 
     Negative attention (the readout is signed before the map's floor) counts as none: a product of
     two negatives must not become attention.
@@ -38,6 +44,8 @@ def refine_maps(attention: np.ndarray, density: np.ndarray, refine: str = "none"
     attention = np.asarray(attention, np.float32)
     if refine == "none":
         return attention
+    if refine == "frame_max":
+        return _per_frame_max_normalised(np.clip(attention, 0, None)).astype(np.float32)
     density = np.asarray(density, np.float32)
     if density.shape != attention.shape:
         raise ValueError(f"refine='events': density {density.shape} and attention {attention.shape} differ")

@@ -372,7 +372,7 @@ def run_baseline_fold(
 @dataclass(frozen=True)
 class FoldScore:
     """One (seed, fold)'s PR curves: the SNN's attention, the event-density reference's and, with
-    ``EvalSettings.refine``, the SNN's attention refined with the events (else ``None``)."""
+    ``EvalSettings.refine``, the SNN's attention refined under it (else ``None``)."""
 
     snn: object  # PRCurve
     density: object  # PRCurve
@@ -397,7 +397,7 @@ def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), dens
 
 
 def refined_curve(result: TestResult, settings: EvalSettings):
-    """The PR curve of a fold's attention refined with its events under ``settings.refine``
+    """The PR curve of a fold's attention refined (with its events) under ``settings.refine``
     (:func:`snn_cl.eval.refine.refine_maps`), scored with ``settings``."""
     from snn_cl.eval import pr_curve
     from snn_cl.eval.refine import refine_maps
