@@ -17,22 +17,22 @@ def _load_script():
     return protocol_diagnostics
 
 
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
+TINY = ["data=synthetic", "data.duration_s=0.5"]
+
+
+def _finished_run(out, overrides):
+    """``snn-cl-run`` with ``overrides`` (quiet, in-process) into ``out``; returns ``out``."""
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(
-            config_name="config",
-            overrides=[
-                "data=synthetic",
-                "data.duration_s=0.5",
-                "progress=false",
-                "tensorboard=false",
-                "prepare_workers=1",
-            ],
+            config_name="config", overrides=[*overrides, "progress=false", "tensorboard=false", "prepare_workers=1"]
         )
     run(cfg, out)
     return out
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    return _finished_run(tmp_path_factory.mktemp("run"), TINY)
 
 
 def test_diagnostics_reproduce_the_runs_scores_and_account_for_every_box(tiny_run, tmp_path):
@@ -189,20 +189,8 @@ def test_a_run_on_recordings_is_retested_at_the_size_of_its_own_sensor(tmp_path)
     folders = [
         save_sequence(make_synthetic_sequence(0.5, 1, seed, sensor), tmp_path / f"recording{seed}") for seed in (0, 1)
     ]
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            config_name="config",
-            overrides=[
-                "data=recording",
-                f"data.sequences=[{folders[0]},{folders[1]}]",
-                "data.folds=[[0,1],[1,0]]",
-                "oracle=ground_truth",
-                "progress=false",
-                "tensorboard=false",
-                "prepare_workers=1",
-            ],
-        )
-    run(cfg, tmp_path / "run")
+    recordings = [f"data.sequences=[{folders[0]},{folders[1]}]", "data.folds=[[0,1],[1,0]]"]
+    _finished_run(tmp_path / "run", ["data=recording", *recordings, "oracle=ground_truth"])
     assert (
         script.main([str(tmp_path / "run"), "--set", "scaler_adapts_in_eval=false", "--json", str(tmp_path / "r.json")])
         == 0
@@ -216,19 +204,7 @@ def test_a_run_on_recordings_is_retested_at_the_size_of_its_own_sensor(tmp_path)
 def test_feature_shift_tests_as_far_as_the_run_did_unless_told(tmp_path):
     from experiments import feature_shift as script
 
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            config_name="config",
-            overrides=[
-                "data=synthetic",
-                "data.duration_s=0.5",
-                "max_steps=40",
-                "progress=false",
-                "tensorboard=false",
-                "prepare_workers=1",
-            ],
-        )
-    run(cfg, tmp_path / "run")
+    _finished_run(tmp_path / "run", [*TINY, "max_steps=40"])
 
     def frames(*flags):
         assert script.main([str(tmp_path / "run"), *flags, "--json", str(tmp_path / "s.json")]) == 0
