@@ -1,0 +1,4 @@
+- threads=1
+- tensorboard=False
+- model.stride=3
+- seeds=[9]
