@@ -65,18 +65,13 @@ def _missed_boxes(attention, boxes_per_frame, threshold, eps, min_samples) -> di
 
 
 def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
+    from snn_cl.config import build_eval_settings
     from snn_cl.eval import boxes_mask, pr_curve
     from snn_cl.labels.maps import attention_to_input, label_map, through_grid
     from snn_cl.learn.protocol import load_test
 
-    ev, model = config["eval"], config["model"]
-    kw = dict(
-        eps=float(ev["eps"]),
-        min_samples=int(ev["min_samples"]),
-        thresholds=np.linspace(0.0, 1.0, int(ev["n_thresholds"])),
-        match_method=str(ev["match_method"]),
-        assignment=str(ev["assignment"]),
-    )
+    model = config["model"]
+    kw = build_eval_settings(config["eval"]).pr_kwargs()
     test = load_test(run / f"seed{seed}" / f"fold{fold}" / "test.npz")
     boxes, att, den = test.boxes, test.attention, test.density
     box_counts = np.array([len(b) for b in boxes])
@@ -110,14 +105,12 @@ def fold_diagnostics(run: Path, fold: int, config: dict, seed: int = 0) -> dict:
 def cross_matrix(run: Path, metrics: dict, seed: int) -> list[dict]:
     """Each fold's final weights of ``seed`` tested on every sequence of the run, scored with the run's
     own test-time arguments and post-processing settings."""
-    from omegaconf import OmegaConf
-
     from snn_cl.app import stored_folds
     from snn_cl.config import build_eval_settings
     from snn_cl.eval import boxes_mask, peak_f1, pr_curve
     from snn_cl.learn.loop import test_sequence
 
-    pr_kwargs = build_eval_settings(OmegaConf.create(metrics["config"]["eval"])).pr_kwargs()
+    pr_kwargs = build_eval_settings(metrics["config"]["eval"]).pr_kwargs()
     rows = []
     for stored in stored_folds(run, metrics, seeds=[seed], every_sequence=True):
         r = test_sequence(stored.detector, stored.sequence, **stored.inputs)

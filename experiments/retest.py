@@ -36,7 +36,7 @@ def _parse(pairs) -> dict:
 
 
 def retest(run: Path, overrides: dict) -> list[dict]:
-    from omegaconf import OmegaConf
+    from itertools import groupby
 
     from snn_cl.app import stored_folds
     from snn_cl.config import build_eval_settings
@@ -44,27 +44,25 @@ def retest(run: Path, overrides: dict) -> list[dict]:
     from snn_cl.learn.loop import test_sequence
 
     metrics = json.loads((run / "metrics.json").read_text())
-    settings = build_eval_settings(OmegaConf.create(metrics["config"]["eval"]))
-    n_folds = len(metrics["config"]["data"]["folds"])
+    settings = build_eval_settings(metrics["config"]["eval"])
     stored = {seed_row["seed"]: seed_row for seed_row in metrics["per_seed"]}
-    curves, rows = [], []
-    for rebuilt in stored_folds(run, metrics, **overrides):
-        seed = rebuilt.seed
-        result = test_sequence(rebuilt.detector, rebuilt.sequence, **rebuilt.inputs)
-        curves.append(pr_curve(list(result.attention), result.boxes, **settings.pr_kwargs()))
-        if rebuilt.fold == n_folds - 1:  # the seed's last fold: its row
-            rows.append(
-                {
-                    "run": str(run),
-                    "seed": seed,
-                    "stored": stored[seed]["snn_peak_f1"],
-                    "retested": peak_f1(average_curves(curves)),
-                    "retested_per_fold": [peak_f1(c) for c in curves],
-                    "stored_per_fold": stored[seed]["snn_peak_f1_per_fold"],
-                }
-            )
-            print(json.dumps(rows[-1]), flush=True)
-            curves = []
+    rows = []
+    for seed, rebuilt_folds in groupby(stored_folds(run, metrics, **overrides), key=lambda rebuilt: rebuilt.seed):
+        curves = []
+        for rebuilt in rebuilt_folds:
+            result = test_sequence(rebuilt.detector, rebuilt.sequence, **rebuilt.inputs)
+            curves.append(pr_curve(list(result.attention), result.boxes, **settings.pr_kwargs()))
+        rows.append(
+            {
+                "run": str(run),
+                "seed": seed,
+                "stored": stored[seed]["snn_peak_f1"],
+                "retested": peak_f1(average_curves(curves)),
+                "retested_per_fold": [peak_f1(c) for c in curves],
+                "stored_per_fold": stored[seed]["snn_peak_f1_per_fold"],
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
     return rows
 
 
