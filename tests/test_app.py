@@ -302,11 +302,12 @@ def test_submitit_local_executor_runs_one_job(tmp_path):
     assert (sweep / ".submitit").is_dir()  # the job went through submitit's executor
 
 
-def test_collector_pools_runs_whose_overrides_differ_only_in_order(tmp_path):
+def test_collector_pools_runs_whose_overrides_differ_only_in_order_or_spelling(tmp_path):
     metrics = run(_cfg("tensorboard=false"), tmp_path / "0")
     for name, seed, overrides in (
-        ("0", 0, ["- threads=1", "- learner.gamma=2"]),
-        ("1", 1, ["- learner.gamma=2", "- threads=1"]),
+        ("0", 0, ["- threads=1", "- learner.gamma=2", "- learner.freeze_phi=true", "- learner.lr=2.25e-5"]),
+        ("1", 1, ["- learner.lr=2.25e-05", "- learner.freeze_phi=True", "- learner.gamma=2", "- threads=1"]),
+        ("2", 0, ["- learner.lr=1e-5", "- learner.freeze_phi=True", "- learner.gamma=2", "- threads=1"]),
     ):
         stored = json.loads(json.dumps(metrics, default=float))
         for row in stored["per_seed"] + stored["runs"]:
@@ -316,8 +317,11 @@ def test_collector_pools_runs_whose_overrides_differ_only_in_order(tmp_path):
         (tmp_path / name / "metrics.json").write_text(json.dumps(stored))
     from snn_cl.eval.collect import collect_sweep
 
-    rows = collect_sweep(tmp_path, plot=False)["rows"]
-    assert len(rows) == 1 and rows[0]["seeds"] == [0, 1]
+    rows = {r["overrides"]: r for r in collect_sweep(tmp_path, plot=False)["rows"]}
+    # Hydra reads each value: true/True and 2.25e-5/2.25e-05 are one setting, written as stored settings are
+    assert sorted(rows) == ["learner.lr=1e-05", "learner.lr=2.25e-05"]
+    assert rows["learner.lr=2.25e-05"]["seeds"] == [0, 1] and rows["learner.lr=1e-05"]["seeds"] == [0]
+    assert "learner.freeze_phi=True" in rows["learner.lr=1e-05"]["_common"]
 
 
 def test_collector_refuses_a_folder_without_runs(tmp_path):

@@ -68,12 +68,18 @@ def _read_run(metrics_file: Path) -> dict:
 
 def override_configuration(metrics: dict, run_dir: Path) -> dict[str, str]:
     """A run's configuration as its Hydra overrides less ``seeds=...`` (``{key: value}``): runs
-    pool when they were launched with the same overrides, in any order."""
+    pool when they were launched with the same overrides, in any order and in any spelling of the
+    same value (``true`` / ``True``, ``2.25e-5`` / ``2.25e-05``: Hydra's override parser reads each
+    value, which is then written as ``result_configuration`` writes a stored setting)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from snn_cl.config import _text
+
     items = {}
-    for override in _overrides(run_dir):
-        key, _, value = override.partition("=")
+    for override in OverridesParser.create().parse_overrides(_overrides(run_dir)):
+        key = override.get_key_element()
         if key != "seeds":
-            items[key] = value
+            items[key] = _text(override.value())
     return items
 
 
