@@ -261,9 +261,11 @@ def test_joblib_multirun_and_the_collector_pooling_seeds(tmp_path):
     table = paths["csv"].read_text().splitlines()
     assert table[0].startswith("overrides,seeds,snn_mean,snn_ci_low,snn_ci_high,density_mean") and len(table) == 3
     assert paths["markdown"].read_text().count("learner.gamma=") == 2
-    assert paths["plot"].stat().st_size > 0
-    # a paired comparison with a baseline configuration, over the seeds both ran
-    compared = {r["overrides"]: r for r in collect_sweep(sweep, plot=False, baseline="learner.gamma=0")["rows"]}
+    assert paths["plot"].stat().st_size > 0 and "differences_plot" not in paths
+    # a paired comparison with a baseline configuration, over the seeds both ran, drawn seed by seed
+    with_baseline = collect_sweep(sweep, baseline="learner.gamma=0")
+    assert with_baseline["differences_plot"] == sweep / "sweep_vs_baseline.png"
+    compared = {r["overrides"]: r for r in with_baseline["rows"]}
     a = compared["learner.gamma=2"]["_per_seed_snn"]
     b = compared["learner.gamma=0"]["_per_seed_snn"]
     expected = paired_difference([a[s] for s in (0, 1, 2)], [b[s] for s in (0, 1, 2)]).as_dict()

@@ -308,3 +308,37 @@ def test_precision_at_recall_is_the_best_precision_at_that_recall_or_beyond():
     assert np.isnan(precision_at_recall(curve, 0.9))  # no threshold finds 90 % of the people
     with pytest.raises(ValueError, match="recall in \\[0, 1\\]"):
         precision_at_recall(curve, 1.5)
+
+
+def test_paired_differences_figure_draws_each_configurations_seeds_mean_and_interval(tmp_path):
+    from snn_cl.eval.plots import paired_differences_figure, plot_paired_differences
+    from snn_cl.eval.stats import mean_interval
+
+    differences = {
+        "learner.gamma=1": {0: 0.05, 1: 0.07, 2: 0.06},  # interval above zero: a filled marker
+        "learner.td_loss=mean": {0: -0.15, 1: 0.02, 2: -0.04},  # straddles zero: an open one
+        "learner.v_gain=2": {3: 0.01},  # one seed: no interval
+    }
+    figure = paired_differences_figure(differences, "defaults")
+    ax = figure.axes[0]
+    # rows from the largest mean (top) down: y = 0 is the lowest mean
+    assert [t.get_text() for t in ax.get_yticklabels()] == [
+        "learner.td_loss=mean",
+        "learner.v_gain=2",
+        "learner.gamma=1",
+    ]
+    dots = [c.get_offsets() for c in ax.collections]
+    assert [sorted(d[:, 0]) for d in dots] == [[-0.15, -0.04, 0.02], [0.01], [0.05, 0.06, 0.07]]
+    lines = [line for line in ax.lines if len(line.get_xdata()) == 2 and line.get_ydata()[0] == line.get_ydata()[1]]
+    intervals = {round(float(line.get_ydata()[0])): tuple(line.get_xdata()) for line in lines}
+    for y, name in ((0, "learner.td_loss=mean"), (2, "learner.gamma=1")):
+        s = mean_interval(list(differences[name].values()))
+        np.testing.assert_allclose(intervals[y], (s.low, s.high))
+    assert 1 not in intervals  # one seed draws no interval
+    means = [line for line in ax.lines if line.get_marker() == "o"]
+    assert [m.get_markerfacecolor() == "white" for m in means] == [True, True, False]
+    path = plot_paired_differences(differences, "defaults", tmp_path / "d.png", dpi=40)
+    with Image.open(path) as image:
+        assert image.format == "PNG"
+    with pytest.raises(ValueError, match="non-empty dict"):
+        paired_differences_figure({"a": {}}, "defaults")

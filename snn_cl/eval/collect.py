@@ -16,7 +16,8 @@ and writes into the sweep folder:
 A seed that two runs of one configuration both hold is refused (which of the two would count?).
 With ``baseline`` (``--baseline "learner.label_rule=centre"``, the overrides as the table shows them,
 or ``defaults``) every configuration is also compared with that one: the paired difference of the
-3-fold peak F1 over the seeds both ran, with its interval (``snn_minus_baseline``).
+3-fold peak F1 over the seeds both ran, with its interval (``snn_minus_baseline``), and
+``sweep_vs_baseline.png`` draws those differences, seed by seed, one row per configuration.
 
 Command line: ``snn-cl collect MULTIRUN_DIR`` (:mod:`snn_cl.cli.collect`).
 """
@@ -193,6 +194,8 @@ def compare_with(rows, baseline: str) -> None:
                 [row["_per_seed_snn"][s] for s in shared], [base[s] for s in shared]
             ).as_dict()
             row["snn_minus_baseline"]["seeds"] = shared
+            row["_per_seed_minus_baseline"] = {s: row["_per_seed_snn"][s] - base[s] for s in shared}
+        row["_is_baseline"] = row is chosen
 
 
 def _fold_columns(rows) -> list[str]:
@@ -281,4 +284,15 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
                 references.append(reference)
                 curves[f"event density ({name})"] = row["_curves"][1]
         paths["plot"] = plot_seed_pr_curves(curves, folder / "sweep_pr.png", title=f"sweep {folder.name}")
+        differences = {
+            row["overrides"] or "defaults": row["_per_seed_minus_baseline"]
+            for row in rows
+            if not row.get("_is_baseline", True) and row.get("_per_seed_minus_baseline")
+        }
+        if differences:
+            from snn_cl.eval.plots import plot_paired_differences
+
+            paths["differences_plot"] = plot_paired_differences(
+                differences, baseline, folder / "sweep_vs_baseline.png", title=f"sweep {folder.name}: paired on seed"
+            )
     return paths

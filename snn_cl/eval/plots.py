@@ -30,6 +30,8 @@ __all__ = [
     "attention_montage_figure",
     "montage_indices",
     "dictionary_figure",
+    "paired_differences_figure",
+    "plot_paired_differences",
     "plot_pr_curves",
     "plot_seed_pr_curves",
     "pr_curves_figure",
@@ -168,6 +170,49 @@ def plot_seed_pr_curves(
 ) -> Path:
     """Write :func:`seed_pr_curves_figure` to ``path`` and return the path."""
     return _save(seed_pr_curves_figure(curves, title, figsize), path, dpi)
+
+
+def paired_differences_figure(
+    differences: dict[str, dict[int, float]],
+    baseline: str,
+    title: str = "Paired difference in peak F1",
+    confidence: float = 0.95,
+) -> Figure:
+    """One row per configuration: its per-seed differences from ``baseline`` (``{name: {seed:
+    difference}}``, paired on the seed) as dots, their mean and Student-t ``confidence`` interval as a
+    bar, a line at zero.  A difference whose interval excludes zero is drawn filled; rows run from the
+    largest mean down.  For a sweep's candidates against its default (``snn-cl collect --baseline``)."""
+    from .stats import mean_interval
+
+    if not isinstance(differences, dict) or not differences or any(not d for d in differences.values()):
+        raise ValueError("paired_differences_figure: expected a non-empty dict {name: {seed: difference}}")
+    summaries = {name: mean_interval(list(d.values()), confidence) for name, d in differences.items()}
+    names = sorted(differences, key=lambda name: summaries[name].mean)
+    figure = Figure(figsize=(7.0, 1.2 + 0.45 * len(names)), layout="constrained")
+    ax = figure.add_subplot()
+    ax.axvline(0.0, color="0.3", lw=0.8)
+    rng = np.random.default_rng(0)  # the seeds' dots spread vertically only to stay apart
+    for y, name in enumerate(names):
+        values = np.asarray(list(differences[name].values()), dtype=float)
+        ax.scatter(values, y + rng.uniform(-0.12, 0.12, values.size), s=10, color="0.55", zorder=2)
+        summary = summaries[name]
+        clear = summary.n > 1 and (summary.low > 0 or summary.high < 0)
+        if summary.n > 1:
+            ax.plot([summary.low, summary.high], [y, y], color="C0", lw=2.2, zorder=3)
+        ax.plot(summary.mean, y, "o", ms=7, zorder=4, markeredgecolor="C0", markerfacecolor="C0" if clear else "white")
+        ax.annotate(f"n = {summary.n}", (1.0, y), xycoords=("axes fraction", "data"), xytext=(4, 0),
+                    textcoords="offset points", va="center", fontsize=7)  # fmt: skip
+    ax.set_yticks(range(len(names)), [textwrap.fill(n, 40) for n in names], fontsize=7)
+    ax.set(xlabel=f"peak F1 minus {baseline} (per seed; mean, {confidence:.0%} interval)", title=title)
+    ax.grid(axis="x", alpha=0.3)
+    return figure
+
+
+def plot_paired_differences(
+    differences: dict[str, dict[int, float]], baseline: str, path, dpi: float = 100, **kw
+) -> Path:
+    """Write :func:`paired_differences_figure` to ``path`` and return the path."""
+    return _save(paired_differences_figure(differences, baseline, **kw), path, dpi)
 
 
 def dictionary_figure(phi, channels: int, kernel: int, n: int = 32) -> Figure:
