@@ -1,0 +1,6 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- data=vtest_drone_tune
+- learner.lr=2.25e-05
+- seeds=[5]
