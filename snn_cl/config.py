@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, get_type_hints
@@ -51,6 +50,7 @@ from omegaconf import MISSING, OmegaConf
 
 from snn_cl._validation import Check, Constraint, Interval, IntList, NoneOr, Options
 from snn_cl.baselines.train import BASELINE_CONSTRAINTS, BaselineConfig
+from snn_cl.eval.collect import setting_text
 from snn_cl.eval.settings import EVAL_CONSTRAINTS, EvalSettings
 from snn_cl.labels.registry import oracle_names
 from snn_cl.learn.detector import LEARNER_CONSTRAINTS, LearnerConfig
@@ -430,12 +430,6 @@ def _flat(node, prefix: str = "") -> dict:
     return {prefix[:-1]: node}
 
 
-def _text(value) -> str:
-    if isinstance(value, (list, dict, tuple)):
-        return json.dumps(value, sort_keys=True)
-    return "null" if value is None else str(value)
-
-
 def result_configuration(metrics: dict, run_dir=None) -> dict[str, str]:
     """What made a stored run's results, as ``{dotted key: value}`` from its ``metrics.json``: the
     config's result sections (:data:`RESULT_SECTIONS`, locations left out) and ``detector``.
@@ -459,6 +453,6 @@ def result_configuration(metrics: dict, run_dir=None) -> dict[str, str]:
         bound = any(b in f.metadata for b in ("learner_field", "eval_field", "baseline_field"))
         if bound and key.split(".")[0] in sections and key not in flat and f.default is not MISSING:
             flat[key] = f.default
-    items = {key: _text(value) for key, value in sorted(flat.items()) if key not in LOCATION_KEYS}
+    items = {key: setting_text(value) for key, value in sorted(flat.items()) if key not in LOCATION_KEYS}
     items["detector"] = detector
     return items

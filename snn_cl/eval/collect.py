@@ -34,7 +34,7 @@ import numpy as np
 from snn_cl._atomic import atomic_path
 from snn_cl.eval.stats import interval_text, snn_vs_reference
 
-__all__ = ["SweepRow", "collect_sweep", "override_configuration", "read_sweep"]
+__all__ = ["SweepRow", "collect_sweep", "override_configuration", "read_sweep", "setting_text"]
 
 
 class SweepRow(dict):
@@ -71,17 +71,22 @@ def override_configuration(metrics: dict, run_dir: Path) -> dict[str, str]:
     """A run's configuration as its Hydra overrides less ``seeds=...`` (``{key: value}``): runs
     pool when they were launched with the same overrides, in any order and in any spelling of the
     same value (``true`` / ``True``, ``2.25e-5`` / ``2.25e-05``: Hydra's override parser reads each
-    value, which is then written as ``result_configuration`` writes a stored setting)."""
+    value, which is then written as ``result_configuration`` writes a stored setting: :func:`setting_text`)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    from snn_cl.config import _text
 
     items = {}
     for override in OverridesParser.create().parse_overrides(_overrides(run_dir)):
         key = override.get_key_element()
         if key != "seeds":
-            items[key] = _text(override.value())
+            items[key] = setting_text(override.value())
     return items
+
+
+def setting_text(value) -> str:
+    """A setting's value as a configuration's text: lists and dicts as sorted JSON, None as ``null``."""
+    if isinstance(value, (list, dict, tuple)):
+        return json.dumps(value, sort_keys=True)
+    return "null" if value is None else str(value)
 
 
 def read_sweep(folder, configuration=None) -> list[SweepRow]:
