@@ -174,8 +174,9 @@ def _interval(summary: dict) -> str:
     return interval_text(summary, 4)
 
 
-def compare_with(rows, baseline: str) -> None:
-    """Add ``snn_minus_baseline`` (paired over the seeds both hold) to every row."""
+def compare_with(rows, baseline: str) -> SweepRow:
+    """Add ``snn_minus_baseline`` (paired over the seeds both hold) to every row; return the
+    baseline's row."""
     from snn_cl.eval.stats import paired_difference
 
     names = {r["overrides"] or "defaults": r for r in rows}
@@ -199,8 +200,7 @@ def compare_with(rows, baseline: str) -> None:
                 [row["_per_seed_snn"][s] for s in shared], [base[s] for s in shared]
             ).as_dict()
             row["snn_minus_baseline"]["seeds"] = shared
-            row["_per_seed_minus_baseline"] = {s: row["_per_seed_snn"][s] - base[s] for s in shared}
-        row["_is_baseline"] = row is chosen
+    return chosen
 
 
 def _fold_columns(rows) -> list[str]:
@@ -226,8 +226,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     the rows (``configuration``: see :func:`read_sweep`)."""
     folder = Path(folder)
     rows = read_sweep(folder, configuration)
-    if baseline is not None:
-        compare_with(rows, baseline)
+    chosen = compare_with(rows, baseline) if baseline is not None else None
     folds = _fold_columns(rows)
     cols = [
         "overrides",
@@ -290,9 +289,11 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
                 curves[f"event density ({name})"] = row["_curves"][1]
         paths["plot"] = plot_seed_pr_curves(curves, folder / "sweep_pr.png", title=f"sweep {folder.name}")
         differences = {
-            row["overrides"] or "defaults": row["_per_seed_minus_baseline"]
+            row["overrides"] or "defaults": {
+                s: row["_per_seed_snn"][s] - chosen["_per_seed_snn"][s] for s in row["snn_minus_baseline"]["seeds"]
+            }
             for row in rows
-            if not row.get("_is_baseline", True) and row.get("_per_seed_minus_baseline")
+            if chosen is not None and row is not chosen and "snn_minus_baseline" in row
         }
         if differences:
             from snn_cl.eval.plots import plot_paired_differences
