@@ -326,6 +326,55 @@ def test_collector_pools_runs_whose_overrides_differ_only_in_order_or_spelling(t
     assert "learner.freeze_phi=True" in rows["learner.lr=1e-05"]["_common"]
 
 
+def test_collector_pairs_each_folds_own_peak_with_the_baseline(tmp_path):
+    # a candidate that raises every fold's own peak while its folds peak at other thresholds: the
+    # second table shows the per-fold gains and what the averaged curve's one threshold costs
+    metrics = run(_cfg("tensorboard=false"), tmp_path / "src")
+    n_folds = len(metrics["folds"])
+    rng = np.random.default_rng(0)
+    peaks = {}
+    for name, setting in (("0", "learner.gamma=0.5"), ("1", "learner.gamma=2")):
+        for seed in (0, 1, 2):
+            folds = rng.uniform(0.2, 0.6, n_folds).round(4).tolist()
+            averaged = round(float(np.mean(folds)) - rng.uniform(0.0, 0.1), 4)
+            peaks[setting, seed] = (folds, averaged)
+        stored = json.loads(json.dumps(metrics, default=float))
+        stored["per_seed"] = [
+            {
+                **stored["per_seed"][0],
+                "seed": s,
+                "snn_peak_f1_per_fold": peaks[setting, s][0],
+                "snn_peak_f1": peaks[setting, s][1],
+            }
+            for s in (0, 1, 2)
+        ]
+        stored["runs"] = [{**r, "seed": s} for s in (0, 1, 2) for r in stored["runs"] if r["seed"] == 0]
+        (tmp_path / name / ".hydra").mkdir(parents=True)
+        (tmp_path / name / ".hydra" / "overrides.yaml").write_text(f"- {setting}\n- seeds=[0,1,2]\n")
+        (tmp_path / name / "metrics.json").write_text(json.dumps(stored))
+    from snn_cl.eval.collect import collect_sweep
+    from snn_cl.eval.stats import mean_interval, paired_difference
+
+    paths = collect_sweep(tmp_path, plot=False, baseline="learner.gamma=0.5")
+    rows = {r["overrides"]: r for r in paths["rows"]}
+    mine = {s: peaks["learner.gamma=2", s] for s in (0, 1, 2)}
+    theirs = {s: peaks["learner.gamma=0.5", s] for s in (0, 1, 2)}
+    row = rows["learner.gamma=2"]
+    assert row["fold_mean"] == mean_interval([np.mean(mine[s][0]) for s in (0, 1, 2)]).as_dict()
+    cost = paired_difference([np.mean(mine[s][0]) for s in (0, 1, 2)], [mine[s][1] for s in (0, 1, 2)])
+    assert row["averaging_cost"] == cost.as_dict() and cost.mean > 0
+    for i in range(n_folds):
+        expected = paired_difference([mine[s][0][i] for s in (0, 1, 2)], [theirs[s][0][i] for s in (0, 1, 2)])
+        assert row["folds_minus_baseline"][i] == expected.as_dict()
+    expected = paired_difference([np.mean(mine[s][0]) for s in (0, 1, 2)], [np.mean(theirs[s][0]) for s in (0, 1, 2)])
+    assert row["fold_mean_minus_baseline"] == expected.as_dict()
+    text = paths["markdown"].read_text()
+    table = text[text.index("Each fold's own curve") :].splitlines()
+    assert table[2].split(" | ")[-1] == "fold_mean_minus_baseline |"
+    line = next(t for t in table if t.startswith("| learner.gamma=2 |"))
+    assert f"{expected.mean:.4f} [{expected.low:.4f}, {expected.high:.4f}]" in line
+
+
 def test_collector_refuses_a_folder_without_runs(tmp_path):
     from snn_cl.eval.collect import collect_sweep
 

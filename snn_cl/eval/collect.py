@@ -13,11 +13,19 @@ and writes into the sweep folder:
 * ``sweep_pr.png`` — each configuration's seed-mean averaged SNN curve with its band, and each
   configuration's own reference.
 
+``sweep.md`` also holds a second table, on the folds' own curves: the mean of each seed's fold peaks
+(each fold at its own best threshold) and what the averaged curve's single threshold costs against it
+(``averaging_cost``, the mean of the fold peaks minus the 3-fold peak, per seed), because a setting
+can raise every acquisition's peak and still not the averaged curve's when the folds peak at
+different thresholds (docs/decisions.md, "Tuning split").
+
 A seed that two runs of one configuration both hold is refused (which of the two would count?).
 With ``baseline`` (``--baseline "learner.label_rule=centre"``, the overrides as the table shows them,
 or ``defaults``) every configuration is also compared with that one: the paired difference of the
 3-fold peak F1 over the seeds both ran, with its interval (``snn_minus_baseline``), and
-``sweep_vs_baseline.png`` draws those differences, seed by seed, one row per configuration.
+``sweep_vs_baseline.png`` draws those differences, seed by seed, one row per configuration; the
+second table then also pairs each fold's own peak (``folds_minus_baseline``) and the mean of the
+fold peaks (``fold_mean_minus_baseline``) with the baseline's on the same seeds.
 
 Command line: ``snn-cl collect MULTIRUN_DIR`` (:mod:`snn_cl.cli.collect`).
 """
@@ -32,15 +40,17 @@ from pathlib import Path
 import numpy as np
 
 from snn_cl._atomic import atomic_path
-from snn_cl.eval.stats import interval_text, snn_vs_reference
+from snn_cl.eval.stats import interval_text, mean_interval, paired_difference, snn_vs_reference
 
 __all__ = ["SweepRow", "collect_sweep", "override_configuration", "read_sweep", "setting_text"]
 
 
 class SweepRow(dict):
     """One configuration: ``overrides`` (text), ``seeds``, ``runs`` (folders), the summaries
-    ``snn``, ``density``, ``difference`` (mean, ci_low, ci_high, ...), per-fold means, and
-    ``_curves`` (per-seed averaged SNN and reference curves)."""
+    ``snn``, ``density``, ``difference``, ``fold_mean`` (the mean of each seed's fold peaks) and
+    ``averaging_cost`` (that minus the 3-fold peak; mean, ci_low, ci_high, ...), per-fold means,
+    ``_per_seed_snn`` / ``_per_seed_folds`` (seed -> 3-fold peak / fold peaks) and ``_curves``
+    (per-seed averaged SNN and reference curves)."""
 
 
 def _overrides(run_dir: Path) -> list[str]:
@@ -160,8 +170,13 @@ def read_sweep(folder, configuration=None) -> list[SweepRow]:
         for i in range(group["n_folds"]):
             row[f"snn_fold{i}"] = float(np.mean([r["snn_peak_f1_per_fold"][i] for r in per]))
             row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
+        folds = [list(map(float, r["snn_peak_f1_per_fold"])) for r in per]
+        fold_means = [float(np.mean(f)) for f in folds]
+        row["fold_mean"] = mean_interval(fold_means).as_dict()
+        row["averaging_cost"] = paired_difference(fold_means, snn).as_dict()
         row["_common"] = sorted(common)
         row["_per_seed_snn"] = dict(zip(seeds, snn))
+        row["_per_seed_folds"] = dict(zip(seeds, folds))
         row["_curves"] = (
             [group["seeds"][s]["snn_curve"] for s in seeds],
             [group["seeds"][s]["density_curve"] for s in seeds],
@@ -175,10 +190,9 @@ def _interval(summary: dict) -> str:
 
 
 def compare_with(rows, baseline: str) -> SweepRow:
-    """Add ``snn_minus_baseline`` (paired over the seeds both hold) to every row; return the
+    """Add ``snn_minus_baseline``, ``folds_minus_baseline`` (one per fold) and
+    ``fold_mean_minus_baseline`` (paired over the seeds both hold) to every row; return the
     baseline's row."""
-    from snn_cl.eval.stats import paired_difference
-
     names = {r["overrides"] or "defaults": r for r in rows}
     if baseline in names:
         chosen = names[baseline]
@@ -200,6 +214,15 @@ def compare_with(rows, baseline: str) -> SweepRow:
                 [row["_per_seed_snn"][s] for s in shared], [base[s] for s in shared]
             ).as_dict()
             row["snn_minus_baseline"]["seeds"] = shared
+            mine, theirs = row["_per_seed_folds"], chosen["_per_seed_folds"]
+            if len(mine[shared[0]]) == len(theirs[shared[0]]):  # folds pair only on the same protocol
+                row["folds_minus_baseline"] = [
+                    paired_difference([mine[s][i] for s in shared], [theirs[s][i] for s in shared]).as_dict()
+                    for i in range(len(mine[shared[0]]))
+                ]
+                row["fold_mean_minus_baseline"] = paired_difference(
+                    [np.mean(mine[s]) for s in shared], [np.mean(theirs[s]) for s in shared]
+                ).as_dict()
     return chosen
 
 
@@ -219,6 +242,42 @@ def _cells(row: SweepRow) -> dict:
     if "snn_minus_baseline" in row:
         out["snn_minus_baseline"] = f"{_interval(row['snn_minus_baseline'])} (n = {row['snn_minus_baseline']['n']})"
     return out
+
+
+def _fold_table(rows, baseline: str | None) -> list[str]:
+    """The second table of ``sweep.md``: the folds' own peaks, and with a baseline their paired differences."""
+    n_folds = max(len(next(iter(r["_per_seed_folds"].values()))) for r in rows)
+    cols = ["overrides", "n_seeds", "mean_of_fold_peaks", "averaging_cost"]
+    if baseline is not None:
+        cols += [f"fold{i}_minus_baseline" for i in range(n_folds)] + ["fold_mean_minus_baseline"]
+    lines = [
+        "",
+        "Each fold's own curve (each at its own best threshold): the mean over folds of the fold peaks, "
+        "and what the averaged curve's single threshold costs against it (mean of the fold peaks - 3-fold "
+        "peak, per seed)"
+        + (
+            "; minus baseline: each fold's peak and their mean, paired on the seeds shared with the baseline"
+            if baseline is not None
+            else ""
+        )
+        + ".",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "---|" * len(cols),
+    ]
+    for row in sorted(rows, key=lambda r: -r["fold_mean"]["mean"]):
+        cells = {
+            "overrides": row["overrides"] or "defaults",
+            "n_seeds": str(len(row["seeds"])),
+            "mean_of_fold_peaks": _interval(row["fold_mean"]),
+            "averaging_cost": _interval(row["averaging_cost"]),
+        }
+        for i, d in enumerate(row.get("folds_minus_baseline", [])):
+            cells[f"fold{i}_minus_baseline"] = _interval(d)
+        if "fold_mean_minus_baseline" in row:
+            cells["fold_mean_minus_baseline"] = _interval(row["fold_mean_minus_baseline"])
+        lines.append("| " + " | ".join(cells.get(k, "") for k in cols) + " |")
+    return lines
 
 
 def collect_sweep(folder, plot: bool = True, baseline: str | None = None, configuration=None) -> dict:
@@ -270,6 +329,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     for row in sorted(rows, key=lambda r: -r["snn"]["mean"]):
         cells = _cells(row)
         lines.append("| " + " | ".join(cells.get(k, "") for k in cols) + " |")
+    lines += _fold_table(rows, baseline)
     with atomic_path(folder / "sweep.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     paths = {"csv": folder / "sweep.csv", "markdown": folder / "sweep.md", "rows": rows}
