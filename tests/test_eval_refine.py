@@ -1,4 +1,5 @@
-"""eval.refine: the attention refined with the events, or divided by each frame's maximum (options beyond the paper)."""
+"""eval.refine: the attention refined with the events, divided by each frame's maximum, or calibrated per
+sequence on its running logit statistics (options beyond the paper)."""
 
 from __future__ import annotations
 
@@ -35,8 +36,47 @@ def test_frame_max_refinement_scales_each_frame_to_its_peak_and_keeps_its_rankin
     assert out[0, 0, 0] == 0.0 and np.all(out[2] == 0.0)
 
 
+def _logit(p):
+    return np.log(p) - np.log1p(-p)
+
+
+def test_sequence_logit_standardises_each_frame_by_the_running_statistics_of_the_frames_so_far():
+    rng = np.random.default_rng(1)
+    attention = rng.uniform(0.02, 0.98, (5, 3, 4))
+    out = refine_maps(attention, None, "sequence_logit")
+    assert out.dtype == np.float32 and out.shape == attention.shape
+    for t in range(5):
+        seen = _logit(attention[: t + 1])
+        expected = 1 / (1 + np.exp(-(_logit(attention[t]) - seen.mean()) / seen.std()))
+        np.testing.assert_allclose(out[t], expected, rtol=1e-5)
+    # causal: what comes later changes nothing before it
+    later = attention.copy()
+    later[3:] = rng.uniform(0.9, 0.99, (2, 3, 4))
+    np.testing.assert_array_equal(refine_maps(later, None, "sequence_logit")[:3], out[:3])
+    # ranking within a frame is kept
+    for t in range(5):
+        np.testing.assert_array_equal(np.argsort(out[t], axis=None), np.argsort(attention[t], axis=None))
+
+
+def test_sequence_logit_removes_an_acquisitions_affine_shift_of_the_logits():
+    # the same maps from a readout whose logits are doubled and raised by 4 (an acquisition
+    # with other event rates): after calibration both sequences are one, so one d_th suits both
+    rng = np.random.default_rng(2)
+    logits = rng.normal(-1.0, 1.0, (6, 4, 4))
+    low = 1 / (1 + np.exp(-logits))
+    high = 1 / (1 + np.exp(-(2.0 * logits + 4.0)))
+    assert np.median(high) > 0.8 > 0.4 > np.median(low)
+    np.testing.assert_allclose(
+        refine_maps(high, None, "sequence_logit"), refine_maps(low, None, "sequence_logit"), atol=1e-5
+    )
+    # frame_max cannot do this: both sequences' frames peak near the same value
+    assert np.abs(refine_maps(high, None, "frame_max") - refine_maps(low, None, "frame_max")).max() > 0.3
+
+
 def test_bad_refinements_are_refused():
     with pytest.raises(ValueError, match="refine"):
         refine_maps(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), "gated")
     with pytest.raises(ValueError, match="differ"):
         refine_maps(np.zeros((1, 2, 2)), np.zeros((1, 2, 3)), "events")
+    with pytest.raises(ValueError, match=r"sequence_logit.*\[0, 1\].*maximum of 3"):
+        refine_maps(np.full((1, 2, 2), 3.0), None, "sequence_logit")

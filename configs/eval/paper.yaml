@@ -7,5 +7,5 @@ min_samples: 2
 n_thresholds: 101        # d_th = linspace(0, 1, n)
 match_method: centroid   # centroid (a cluster centroid inside the box) or iou
 assignment: greedy       # greedy (by cluster score) or optimal (maximum bipartite matching)
-refine: none             # none; events: also score the attention x the event density; frame_max: also score it divided by each frame's maximum (both beyond the paper; the raw SNN stays the figure)
+refine: none             # none; events: also score the attention x the event density; frame_max: also score it divided by each frame's maximum; sequence_logit: also score it calibrated per test sequence on its running logit statistics (all beyond the paper; the raw SNN stays the figure)
 label_source: auto       # auto, oracle, ground_truth: the boxes learned from and scored against

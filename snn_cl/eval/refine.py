@@ -12,6 +12,17 @@ event-density reference gets: d_th then means a fraction of the frame's peak, no
 adds no events; it asks whether the raw map fails at one threshold across frames and acquisitions
 (calibration) rather than in ranking places within a frame.
 
+``refine="sequence_logit"`` calibrates each test sequence on its own, causally: every frame's
+logits (``log(a / (1 - a))``, the readout's sigmoid undone) are standardised by the mean and the
+standard deviation of all logits of that sequence's frames up to and including it, and put back
+through the sigmoid.  A learned readout's output level moves between acquisitions (the frozen
+scaler meets other event rates; on the tuning split one fold's maps sit near 1 where the others'
+median is 0.2), so the folds peak at different d_th and one threshold for all of them loses what
+each fold's own peak had (docs/decisions.md, "Tuning split").  The standardisation removes a
+sequence's affine shift of the logits and keeps the ranking within each frame and, as far as the
+running statistics move slowly, between frames; it uses nothing a deployed detector would not have
+seen by then (no labels, no future frames).
+
 Why they are options and not the SNN's figure: a map that contains the reference can score well
 only because the reference does; the raw SNN is always reported beside it (issue "A learner that
 clearly beats the detector that learns nothing", item 2).
@@ -23,7 +34,7 @@ import numpy as np
 
 __all__ = ["REFINEMENTS", "refine_maps"]
 
-REFINEMENTS = ("none", "events", "frame_max")
+REFINEMENTS = ("none", "events", "frame_max", "sequence_logit")
 
 
 def _per_frame_max_normalised(maps: np.ndarray) -> np.ndarray:
@@ -31,10 +42,27 @@ def _per_frame_max_normalised(maps: np.ndarray) -> np.ndarray:
     return maps / np.where(peak > 0, peak, 1.0)[:, None, None]
 
 
+def _sequence_logit_standardised(maps: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Each frame's logits standardised by the mean and spread of all logits of the frames up to it
+    (probabilities clipped to ``[eps, 1 - eps]``, so that a zero is a large negative logit, not -inf)."""
+    p = np.clip(maps, eps, 1 - eps).astype(np.float64)
+    logits = np.log(p) - np.log1p(-p)
+    flat = logits.reshape(logits.shape[0], -1).astype(np.float64)
+    count = np.cumsum(np.full(flat.shape[0], flat.shape[1], np.float64))
+    mean = np.cumsum(flat.sum(axis=1)) / count
+    var = np.cumsum((flat**2).sum(axis=1)) / count - mean**2
+    sd = np.sqrt(np.maximum(var, 1e-12))
+    z = (logits - mean[:, None, None]) / sd[:, None, None]
+    return 1.0 / (1.0 + np.exp(-z))
+
+
 def refine_maps(attention: np.ndarray, density: np.ndarray, refine: str = "none") -> np.ndarray:
     """``attention`` ``[F, H, W]`` as scored under ``refine`` (``"none"``: unchanged; ``"events"``:
     the per-frame-normalised product with ``density`` (same shape), renormalised to a maximum of 1;
-    ``"frame_max"``: each frame divided by its own maximum, ``density`` unused).
+    ``"frame_max"``: each frame divided by its own maximum, ``density`` unused;
+    ``"sequence_logit"``: each frame's logits standardised by the running mean and standard deviation
+    of the sequence's logits so far, through the sigmoid again, ``density`` unused; ``attention`` must
+    then be probabilities, at most 1).
 
     Negative attention (the readout is signed before the map's floor) counts as none: a product of
     two negatives must not become attention.
@@ -44,6 +72,12 @@ def refine_maps(attention: np.ndarray, density: np.ndarray, refine: str = "none"
     attention = np.asarray(attention, np.float32)
     if refine == "none":
         return attention
+    if refine == "sequence_logit":
+        if attention.size and attention.max() > 1.0:
+            raise ValueError(
+                f"refine='sequence_logit': expected attention in [0, 1] (a sigmoid's), got a maximum of {attention.max():g}"
+            )
+        return _sequence_logit_standardised(attention).astype(np.float32)
     if refine == "frame_max":
         return _per_frame_max_normalised(np.clip(attention, 0, None)).astype(np.float32)
     density = np.asarray(density, np.float32)

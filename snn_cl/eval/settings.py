@@ -31,7 +31,8 @@ class EvalSettings:
     """Threshold sweep d_th = linspace(0, 1, n_thresholds), DBSCAN(eps, min_samples), matching.
 
     ``refine``: a second score beside the detector's own, of its maps refined with the events
-    (``"events"``) or divided by each frame's maximum (``"frame_max"``)
+    (``"events"``), divided by each frame's maximum (``"frame_max"``) or calibrated per test sequence
+    on its running logit statistics (``"sequence_logit"``)
     (:func:`snn_cl.eval.refine.refine_maps`; ``"none"``: no second score).  An option beyond the
     paper: the detector's own figure is always the raw maps'.
     """
