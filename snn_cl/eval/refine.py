@@ -18,7 +18,7 @@ standard deviation of all logits of that sequence's frames up to and including i
 through the sigmoid.  A learned readout's output level moves between acquisitions (the frozen
 scaler meets other event rates; on the tuning split one fold's maps sit near 1 where the others'
 median is 0.2), so the folds peak at different d_th and one threshold for all of them loses what
-each fold's own peak had (docs/decisions.md, "Tuning split").  The standardisation removes a
+each fold's own peak had (docs/eval.md, "each test sequence calibrated on its own").  The standardisation removes a
 sequence's affine shift of the logits and keeps the ranking within each frame and, as far as the
 running statistics move slowly, between frames; it uses nothing a deployed detector would not have
 seen by then (no labels, no future frames).
@@ -47,7 +47,7 @@ def _sequence_logit_standardised(maps: np.ndarray, eps: float = 1e-6) -> np.ndar
     (probabilities clipped to ``[eps, 1 - eps]``, so that a zero is a large negative logit, not -inf)."""
     p = np.clip(maps, eps, 1 - eps).astype(np.float64)
     logits = np.log(p) - np.log1p(-p)
-    flat = logits.reshape(logits.shape[0], -1).astype(np.float64)
+    flat = logits.reshape(logits.shape[0], -1)
     count = np.cumsum(np.full(flat.shape[0], flat.shape[1], np.float64))
     mean = np.cumsum(flat.sum(axis=1)) / count
     var = np.cumsum((flat**2).sum(axis=1)) / count - mean**2
