@@ -260,7 +260,9 @@ def test_joblib_multirun_and_the_collector_pooling_seeds(tmp_path):
         assert row["difference"] == paired_difference(snn, ref).as_dict()
     table = paths["csv"].read_text().splitlines()
     assert table[0].startswith("overrides,seeds,snn_mean,snn_ci_low,snn_ci_high,density_mean") and len(table) == 3
-    assert paths["markdown"].read_text().count("learner.gamma=") == 2
+    # one row per configuration in each of the two tables (3-fold curve; the folds' own curves)
+    averaged, per_fold = paths["markdown"].read_text().split("Each fold's own curve")
+    assert averaged.count("learner.gamma=") == 2 and per_fold.count("learner.gamma=") == 2
     assert paths["plot"].stat().st_size > 0 and "differences_plot" not in paths
     # a paired comparison with a baseline configuration, over the seeds both ran, drawn seed by seed
     with_baseline = collect_sweep(sweep, baseline="learner.gamma=0")
