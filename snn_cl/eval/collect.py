@@ -167,10 +167,10 @@ def read_sweep(folder, configuration=None) -> list[SweepRow]:
             runs=group["runs"],
             **snn_vs_reference(snn, ref),
         )
-        for i in range(group["n_folds"]):
-            row[f"snn_fold{i}"] = float(np.mean([r["snn_peak_f1_per_fold"][i] for r in per]))
-            row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
         folds = [list(map(float, r["snn_peak_f1_per_fold"])) for r in per]
+        for i in range(group["n_folds"]):
+            row[f"snn_fold{i}"] = float(np.mean([f[i] for f in folds]))
+            row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
         fold_means = [float(np.mean(f)) for f in folds]
         row["fold_mean"] = mean_interval(fold_means).as_dict()
         row["averaging_cost"] = paired_difference(fold_means, snn).as_dict()

@@ -18,10 +18,10 @@ standard deviation of all logits of that sequence's frames up to and including i
 through the sigmoid.  A learned readout's output level moves between acquisitions (the frozen
 scaler meets other event rates; on the tuning split one fold's maps sit near 1 where the others'
 median is 0.2), so the folds peak at different d_th and one threshold for all of them loses what
-each fold's own peak had (docs/eval.md, "each test sequence calibrated on its own").  The standardisation removes a
-sequence's affine shift of the logits and keeps the ranking within each frame and, as far as the
-running statistics move slowly, between frames; it uses nothing a deployed detector would not have
-seen by then (no labels, no future frames).
+each fold's own peak had (docs/eval.md, "each test sequence calibrated on its own").  The
+standardisation removes a sequence's affine shift of the logits and keeps the ranking within each
+frame and, as far as the running statistics move slowly, between frames; it uses nothing a
+deployed detector would not have seen by then (no labels, no future frames).
 
 Why they are options and not the SNN's figure: a map that contains the reference can score well
 only because the reference does; the raw SNN is always reported beside it (issue "A learner that
