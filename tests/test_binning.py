@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from snn_cl.events import SensorSize, empty_events, make_events
+from snn_cl.events import SensorSize, empty_events, make_events, time_index
 from snn_cl.events.binning import (
     StreamingBinner,
     bin_event_counts,
@@ -244,3 +244,22 @@ def test_device_scatter_equals_cpu(street_events):
     n = street_events.shape[0]
     streamed, _ = _stream(street_events, list(range(0, n, 5000)) + [n], device="cuda")
     assert streamed.device.type == "cuda" and torch.equal(streamed.cpu(), cpu > 0)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_time_index_agrees_with_numpy_searchsorted(side):
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.integers(0, 500, 2_000))  # many repeated timestamps
+    events = make_events(t, rng.integers(0, 40, t.size), rng.integers(0, 30, t.size), rng.integers(0, 2, t.size))
+    queries = np.array([[-5, 0, 1, 250], [499, 500, 10_000, int(t[7])]])
+    expected = np.searchsorted(t, queries, side)
+    got = time_index(events, queries, side)
+    assert got.dtype == np.int64 and got.shape == queries.shape
+    np.testing.assert_array_equal(got, expected)
+    assert time_index(events, int(t[100]), side) == int(np.searchsorted(t, t[100], side))
+    assert time_index(empty_events(), [3, 9], side).tolist() == [0, 0]
+
+
+def test_time_index_refuses_an_unknown_side():
+    with pytest.raises(ValueError, match="side must be 'left' or 'right'"):
+        time_index(empty_events(3), 0, side="middle")

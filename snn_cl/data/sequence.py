@@ -42,7 +42,7 @@ import numpy as np
 
 from snn_cl._atomic import fresh_sibling
 from snn_cl.boxes import check_scored_boxes
-from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize
+from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize, time_index
 
 __all__ = [
     "CODE_VERSION",
@@ -312,8 +312,8 @@ class Sequence:
 
     def events_between(self, t_start: int, t_end: int) -> np.ndarray:
         """Events with ``t_start <= t < t_end`` (a view; events are sorted)."""
-        t = self.events["t"]
-        return self.events[np.searchsorted(t, t_start, "left") : np.searchsorted(t, t_end, "left")]
+        lo, hi = time_index(self.events, [t_start, t_end])
+        return self.events[lo:hi]
 
     def slice(self, t_start: int, t_end: int) -> "Sequence":
         """The part of the sequence with ``t_start <= t < t_end`` (events and frames; times kept)."""

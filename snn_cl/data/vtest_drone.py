@@ -37,7 +37,7 @@ import numpy as np
 
 from snn_cl.assets import file_sha256
 from snn_cl.events.emulator import DVSEmulator, EmulatorParams
-from snn_cl.events.types import SensorSize, empty_events
+from snn_cl.events.types import SensorSize, empty_events, time_index
 
 from .sequence import Sequence, load_or_build
 from .trajectory import crop_window, smooth_crop_trajectory
@@ -394,8 +394,7 @@ def bins_set_fraction(
     fractions = []
     for first in range(0, n_steps, steps_per_chunk):
         k = min(steps_per_chunk, n_steps - first)
-        lo = np.searchsorted(small["t"], t0 + first * dt_us)
-        hi = np.searchsorted(small["t"], t0 + (first + k) * dt_us)
+        lo, hi = time_index(small, [t0 + first * dt_us, t0 + (first + k) * dt_us])
         spikes = bin_events(small[lo:hi], small_sensor, dt_us, t_start=t0 + first * dt_us, n_steps=k)
         fractions.append(spikes.flatten(1).float().mean(1).numpy())
     return np.concatenate(fractions)

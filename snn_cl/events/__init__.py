@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from snn_cl._lazy import lazy_getattr
 
-from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events
+from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events, time_index
 
 # public name -> submodule that defines it
 _LAZY = {
@@ -33,7 +33,16 @@ _LAZY = {
     "frame_rhythm_ratio": "flow",
 }
 
-__all__ = ["EVENT_DTYPE", "EventFileError", "Recording", "SensorSize", "empty_events", "make_events", *_LAZY]
+__all__ = [
+    "EVENT_DTYPE",
+    "EventFileError",
+    "Recording",
+    "SensorSize",
+    "empty_events",
+    "make_events",
+    "time_index",
+    *_LAZY,
+]
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals())

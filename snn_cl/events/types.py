@@ -7,6 +7,7 @@ library popularised.  The sensor geometry travels beside the array as a :class:`
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,3 +73,21 @@ def make_events(t, x, y, p) -> np.ndarray:
     out["y"] = np.asarray(y)
     out["p"] = np.asarray(p)
     return out
+
+
+def time_index(events: np.ndarray, times, side: str = "left"):
+    """Where ``times`` (µs) fall in time-sorted ``events``: ``numpy.searchsorted(events["t"], times, side)``.
+
+    ``events["t"]`` of the structured layout is a strided view, and ``numpy.searchsorted`` copies a
+    strided array whole before it searches (tens of milliseconds per query on a long recording,
+    whatever the query).  Bisecting the view reads about log2(N) timestamps per query and copies
+    nothing.  A scalar gives an ``int``, an array of times an int64 array of the same shape.
+    """
+    if side not in ("left", "right"):
+        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+    search = bisect.bisect_left if side == "left" else bisect.bisect_right
+    t = events["t"]
+    if np.ndim(times) == 0:
+        return search(t, int(times))
+    flat = [search(t, int(v)) for v in np.asarray(times).ravel()]
+    return np.asarray(flat, dtype=np.int64).reshape(np.shape(times))

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from snn_cl.events.binning import bin_events, downsample_events
-from snn_cl.events.types import SensorSize
+from snn_cl.events.types import SensorSize, time_index
 from snn_cl.runtime import adapt_threads
 
 from .detector import ContinualDetector
@@ -71,11 +71,10 @@ class SequenceInput:
         """Yield ``(k, spikes [2, H, W] bool)`` for steps ``first .. n_steps - 1``."""
         H, W = self.input_size
         sensor = SensorSize(W, H)
-        t = self.events["t"]
         for c0 in range(first, self.n_steps, CHUNK_STEPS):
             k = min(CHUNK_STEPS, self.n_steps - c0)
             a = self.t_start + c0 * self.dt_us
-            lo, hi = np.searchsorted(t, a, "left"), np.searchsorted(t, a + k * self.dt_us, "left")
+            lo, hi = time_index(self.events, [a, a + k * self.dt_us])
             block = bin_events(self.events[lo:hi], sensor, self.dt_us, t_start=a, n_steps=k)
             for j in range(k):
                 yield c0 + j, block[j]
