@@ -1,0 +1,5 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- data=synthetic_paper
+- seeds=[9]
