@@ -1,0 +1,6 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- data=vtest_drone_tune
+- learner.scaler_momentum=0.001
+- seeds=[8]
