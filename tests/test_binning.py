@@ -257,6 +257,7 @@ def test_time_index_agrees_with_numpy_searchsorted(side):
     assert got.dtype == np.int64 and got.shape == queries.shape
     np.testing.assert_array_equal(got, expected)
     assert time_index(events, int(t[100]), side) == int(np.searchsorted(t, t[100], side))
+    assert time_index(events, t[100] + 0.5, side) == int(np.searchsorted(t, t[100] + 0.5, side))
     assert time_index(empty_events(), [3, 9], side).tolist() == [0, 0]
 
 

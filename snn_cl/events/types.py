@@ -88,6 +88,6 @@ def time_index(events: np.ndarray, times, side: str = "left"):
     search = bisect.bisect_left if side == "left" else bisect.bisect_right
     t = events["t"]
     if np.ndim(times) == 0:
-        return search(t, int(times))
-    flat = [search(t, int(v)) for v in np.asarray(times).ravel()]
+        return search(t, np.asarray(times).item())
+    flat = [search(t, v) for v in np.asarray(times).ravel().tolist()]
     return np.asarray(flat, dtype=np.int64).reshape(np.shape(times))
