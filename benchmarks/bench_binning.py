@@ -8,11 +8,11 @@ Two inputs, both at the DAVIS346 size (346 x 260):
   (the vtest-drone prototype measured 0.43-0.47 M events/s).
 
 Whole-array binning runs over consecutive windows of ``--window-steps`` steps (one ``bin_events``
-call per window on the events of that window, found by ``searchsorted``) so memory stays bounded;
-streaming pushes chunks of ``--chunk`` events.  Each is run at full resolution and downsampled by 2
-(the paper's 173 x 130 input).  Printed: events/s and real-time factor (simulated s / wall s at
-dt = 5 ms), timing only the binning calls (the consistency check that both paths set the same
-number of bins runs outside the timed part).  Run:
+call per window on the events of that window, found by ``time_index`` as the learner's loop finds
+them) so memory stays bounded; streaming pushes chunks of ``--chunk`` events.  Each is run at full
+resolution and downsampled by 2 (the paper's 173 x 130 input).  Printed: events/s and real-time
+factor (simulated s / wall s at dt = 5 ms), timing only the binning calls (the consistency check
+that both paths set the same number of bins runs outside the timed part).  Run:
 
     SNN_CL_ASSETS=/work/shared/data .venv/bin/python benchmarks/bench_binning.py
 """
@@ -27,7 +27,7 @@ import torch
 from tqdm.auto import tqdm
 
 from snn_cl.assets import asset_path
-from snn_cl.events import SensorSize, make_events, read_events
+from snn_cl.events import SensorSize, make_events, read_events, time_index
 from snn_cl.events.binning import StreamingBinner, bin_events, downsample_events
 
 DAVIS346 = SensorSize(346, 260)
@@ -62,13 +62,12 @@ def whole_windows(events, dt_us, window_steps, factor):
     if factor > 1:
         events, sensor = downsample_events(events, sensor, factor)
     wall = time.perf_counter() - start
-    t = np.ascontiguousarray(events["t"])  # a strided field view would be copied by every searchsorted
-    t0 = int(t[0])
-    total_steps = (int(t[-1]) - t0) // dt_us + 1
+    t0 = int(events["t"][0])
+    total_steps = (int(events["t"][-1]) - t0) // dt_us + 1
     set_bins = 0
     for first in range(0, total_steps, window_steps):
         start = time.perf_counter()
-        lo, hi = np.searchsorted(t, [t0 + first * dt_us, t0 + (first + window_steps) * dt_us])
+        lo, hi = time_index(events, [t0 + first * dt_us, t0 + (first + window_steps) * dt_us])
         n = min(window_steps, total_steps - first)
         spikes = bin_events(events[lo:hi], sensor, dt_us, t_start=t0 + first * dt_us, n_steps=n)
         wall += time.perf_counter() - start
