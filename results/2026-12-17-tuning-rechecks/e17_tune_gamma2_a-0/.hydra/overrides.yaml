@@ -1,0 +1,6 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- data=vtest_drone_tune
+- learner.gamma=2
+- seeds=[0]
