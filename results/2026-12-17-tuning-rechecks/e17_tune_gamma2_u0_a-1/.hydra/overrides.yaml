@@ -1,0 +1,7 @@
+- threads=1
+- tensorboard=False
+- progress=False
+- data=vtest_drone_tune
+- learner.gamma=2
+- +lambdas=u0_s1
+- seeds=[1]
