@@ -21,11 +21,11 @@ seeds: [0]               # learner seeds: a list, or a count n for 0..n-1 (10 se
 threads: null            # torch CPU threads (null: chosen from the machine's load, snn_cl.runtime)
 prepare_workers: 3       # vtest-drone: processes that build and label the sequences at once (1: lazily, in turn)
 max_steps: null          # per sequence (null = whole sequences); for quick checks
-progress: true
+progress: true           # progress bars (tqdm) while sequences are built, learned and tested
 log_every: 50            # steps between TensorBoard scalars
 image_every: 1000        # steps between TensorBoard figures (attention with boxes, atoms)
 checkpoint_every: 1000   # steps between atomic checkpoints; a rerun in the same run dir resumes
-tensorboard: true
+tensorboard: true        # TensorBoard logs in <run>/tb (tensorboard --logdir outputs)
 
 hydra:
   run:
@@ -37,3 +37,44 @@ hydra:
     # the log file is <name>.log; Hydra would name it after the module holding main (snn_cl/cli/run.py)
     name: app
     chdir: false
+  job_logging:
+    # snn_cl logs through `logging`: the console shows the plain lines, app.log keeps them with time and source
+    formatters:
+      plain:
+        format: '%(message)s'
+    handlers:
+      console:
+        formatter: plain
+  help:
+    app_name: snn-cl-run
+    header: |
+      snn-cl-run: the main job of snn_cl. For each learner seed and fold, a fresh spiking network learns
+      on the fly (STDP, negative STDP and a task-driven readout, labelled on line by an oracle) over one
+      event sequence, is tested with learning off on another, and is scored (threshold + DBSCAN, peak F1)
+      beside the event-density reference; means over seeds with 95 % intervals. Writes metrics.json,
+      PR plots, montages, TensorBoard logs and checkpoints into the run folder (outputs/<date>/<time>).
+
+      Usage: snn-cl-run [GROUP=OPTION ...] [KEY=VALUE ...]     one run
+             snn-cl-run -m KEY=A,B ...                         a sweep, one folder per run (multirun/)
+    footer: |
+      Examples:
+        snn-cl-run data=synthetic                          procedural scenes, exact boxes, no downloads
+        snn-cl-run 'seeds=[0,1,2,3,4]' threads=1           five seeds: means with 95 % intervals
+        snn-cl-run data=recording 'data.sequences=[a.aedat4,b.aedat4]'   your own recordings
+        snn-cl-run -m hydra/launcher=joblib learner.lambda_u=0,0.2        a parallel sweep
+        snn-cl-run +experiment=gamma                       a paper experiment
+        snn-cl collect multirun/<date>/<time>              a sweep -> one table and PR plot
+      --cfg job prints the composed config without running; --hydra-help lists Hydra's own options.
+      snn-cl-run --version prints the version. Documentation: README.md and docs/ (the API reference).
+    template: |
+      ${hydra.help.header}
+      Config groups (GROUP=OPTION, * the default):
+      ${snn_cl_help:groups}
+
+      Run settings (KEY=VALUE; any key of the composed config, snn-cl-run --cfg job, is set the same way: learner.lambda_u=0.1):
+      ${snn_cl_help:options}
+
+      Hydra's flags:
+      $FLAGS_HELP
+
+      ${hydra.help.footer}

@@ -1,6 +1,7 @@
 """snn_cl: continual people detection from event-camera data with a convolutional SNN trained by STDP.
 
-The whole system as one module is :class:`snn_cl.ContinualDetector` (imported lazily).
+The whole system as one module is :class:`snn_cl.ContinualDetector` (imported lazily, as is every
+subpackage: ``import snn_cl`` loads nothing heavy, ``dir(snn_cl)`` lists the public names).
 
 Rooms, lowest first.  A room imports only rooms below it (function-level imports included), so
 the import graph has no circle; ``tests/test_architecture.py`` reads every module's imports and
@@ -35,10 +36,34 @@ between them is a convention that keeps the list total, not a dependency.
 
 from __future__ import annotations
 
+import importlib
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("snn-cl")
+except PackageNotFoundError:  # the source tree on sys.path without an install
+    __version__ = "0+unknown"
+
+# public name -> the module that defines it
+_LAZY = {
+    "ContinualDetector": "snn_cl.learn.detector",
+    "LearnerConfig": "snn_cl.learn.detector",
+}
+# the subpackages, imported on first attribute access (``snn_cl.events.read_recording``)
+_SUBPACKAGES = ("baselines", "data", "eval", "events", "labels", "learn", "nn")
+
+__all__ = ["__version__", *_LAZY, *_SUBPACKAGES]
+
 
 def __getattr__(name):
-    if name in ("ContinualDetector", "LearnerConfig"):
-        from snn_cl.learn import detector
-
-        return getattr(detector, name)
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'snn_cl' has no attribute {name!r}")
+
+
+def __dir__():  # lazy_loader's convention: the public names, whether imported yet or not
+    return sorted(set(__all__) | {n for n in globals() if n.startswith("__")})

@@ -22,3 +22,15 @@ def lazy_getattr(package: str, table: dict, namespace: dict, moved: dict | None 
         return value
 
     return __getattr__
+
+
+def lazy_dir(table: dict, namespace: dict):
+    """A module ``__dir__`` (lazy_loader's convention) that lists the lazy public names of ``table``
+    beside what the module already holds, so ``dir(package)`` and tab completion show the API before
+    anything was imported."""
+
+    def __dir__():
+        public = namespace.get("__all__", table)
+        return sorted(set(public) | set(table) | {n for n in namespace if n.startswith("__")})
+
+    return __dir__

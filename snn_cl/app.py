@@ -16,12 +16,13 @@ the scorer); a bad one ends the app with one line naming its key (exit status 2)
 
 from __future__ import annotations
 
+import importlib.resources
 from pathlib import Path
 from typing import NamedTuple
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 
+from snn_cl._optional import require
 from snn_cl._validation import check_value
 from snn_cl.config import (
     APP_CONSTRAINTS,
@@ -36,7 +37,12 @@ from snn_cl.eval.stats import interval_text
 from snn_cl.events.types import SensorSize
 from snn_cl.learn.protocol import seed_list
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+_omegaconf = require("omegaconf", "snn_cl.app (the main job)")
+DictConfig, OmegaConf = _omegaconf.DictConfig, _omegaconf.OmegaConf
+
+#: the main job's configs: the package data ``snn_cl.configs`` (the repository's top-level ``configs/``
+#: folder, mapped into the package by pyproject.toml), a real folder in a wheel and an editable install
+CONFIG_DIR = Path(str(importlib.resources.files("snn_cl.configs")))
 
 
 class ConfigError(ValueError):
@@ -228,7 +234,9 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
 
     check_config(cfg)
     if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
+        from snn_cl.runtime import set_threads
+
+        set_threads(int(cfg.threads))  # torch's threads and numpy's / scikit-learn's pools (threadpoolctl)
     if bool(cfg.model.get("fused", False)) or bool(cfg.model.get("sparse_kernels", False)):
         # the first run on a machine compiles the C++ kernels (~30-40 s): do it while the first
         # sequence is built and labelled instead of at the first learning step
@@ -268,17 +276,21 @@ def summary_lines(metrics: dict) -> list[str]:
     """What the main job prints: peak F1 per fold and of the 3-fold averaged curve, SNN and
     reference, as means over seeds with 95 % intervals (Student t), the paired difference, the plots."""
     n = len(metrics["seeds"])
-    over = f"mean of {n} seeds [95 % interval]" if n > 1 else f"1 seed ({metrics['seeds'][0]}): no interval"
+    if n > 1:
+        over = f"peak F1, mean of {n} seeds [95 % interval]:"
+    else:
+        over = f"peak F1 of seed {metrics['seeds'][0]} (one seed gives no interval; seeds=10 for means with intervals):"
     name = {"snn": "SNN", "cnn_rgb": "CNN-RGB", "cnn_dvs": "CNN-DVS"}.get(metrics.get("detector", "snn"), "SNN")
-    lines = [f"peak F1, {over}:"]
+    lines = [over]
     for i, row in enumerate(metrics["folds"]):
         lines.append(
             f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: {name} "
             f"{interval_text(row['snn'])}, event-density reference {interval_text(row['density'])}"
         )
     summary = metrics["summary"]
+    curve = f"{len(metrics['folds'])}-fold averaged PR curve" if len(metrics["folds"]) > 1 else "the fold's PR curve"
     lines.append(
-        f"averaged PR curve: {name} {interval_text(summary['snn'])}, event-density reference "
+        f"{curve}: {name} {interval_text(summary['snn'])}, event-density reference "
         f"{interval_text(summary['density'])}, {name} - reference (paired) "
         f"{interval_text(summary['difference'])}"
     )

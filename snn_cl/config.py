@@ -46,8 +46,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, get_type_hints
 
-from omegaconf import MISSING, OmegaConf
-
+from snn_cl._optional import require
 from snn_cl._validation import Check, Constraint, Interval, IntList, NoneOr, Options
 from snn_cl.baselines.train import BASELINE_CONSTRAINTS, BaselineConfig
 from snn_cl.eval.collect import setting_text
@@ -56,6 +55,9 @@ from snn_cl.labels.registry import oracle_names
 from snn_cl.learn.detector import LEARNER_CONSTRAINTS, LearnerConfig
 from snn_cl.learn.protocol import seed_list
 from snn_cl.pipeline import DATA_KINDS
+
+_omegaconf = require("omegaconf", "snn_cl.config (the main job's configs)")
+MISSING, OmegaConf = _omegaconf.MISSING, _omegaconf.OmegaConf
 
 __all__ = [
     "RunConfig",

@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
+from snn_cl._optional import require
 from snn_cl.data.sequence import Sequence
 from snn_cl.labels.base import PersonOracle
 
@@ -225,7 +226,7 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
 
 def _prepare_sequence(data: dict, oracle: dict, index: int) -> Sequence:
     """Worker process of :func:`prepare_sequences`: build (or load) and label one sequence, one thread."""
-    import cv2
+    cv2 = require("cv2", "preparing sequences (snn_cl.pipeline)")
     import torch
 
     cv2.setNumThreads(1)

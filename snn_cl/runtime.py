@@ -164,10 +164,15 @@ _threads_seen = torch.get_num_threads()  # what torch had when this module was i
 
 
 def set_threads(n: int) -> None:
-    """Fix torch's intra-op threads to ``n`` and turn the policy off."""
+    """Fix torch's intra-op threads to ``n`` and turn the policy off; the BLAS and OpenMP pools of
+    numpy, scipy and scikit-learn (DBSCAN, the scorer's linear algebra) are limited to ``n`` too
+    (:func:`threadpoolctl.threadpool_limits`), so ``threads=1`` jobs side by side do not oversubscribe."""
     global _enabled, _threads_seen
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"set_threads: expected an integer >= 1, got {n!r}")
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=n)
     torch.set_num_threads(n)
     _enabled, _threads_seen = False, n
 

@@ -161,7 +161,7 @@ def test_bad_settings_are_refused_with_the_field_named():
 
 
 # ------------------------------------------------------------------ through the protocol, beside the SNN
-def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_results(tmp_path, capsys):
+def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_results(tmp_path, caplog):
     from snn_cl.data import make_synthetic_sequence
     from snn_cl.learn import ContinualDetector, LearnerConfig, run_protocol
 
@@ -207,4 +207,4 @@ def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_result
         baseline=BaselineConfig(modality="dvs", epochs=1, batch_size=4),
         **common,
     )
-    assert "another configuration" in capsys.readouterr().err
+    assert "another configuration" in caplog.text  # a warning logged by snn_cl.learn.protocol

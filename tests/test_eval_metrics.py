@@ -342,3 +342,30 @@ def test_paired_differences_figure_draws_each_configurations_seeds_mean_and_inte
         assert image.format == "PNG"
     with pytest.raises(ValueError, match="non-empty dict"):
         paired_differences_figure({"a": {}}, "defaults")
+
+
+def test_the_iou_is_torchvisions_and_equals_the_formula_bit_for_bit():
+    """eval's IoU is torchvision.ops.box_iou in float64 with 0 where two empty boxes meet; it gives the
+    same bits as the formula it replaced (inter / (area_a + area_b - inter), 0 where the union is 0)."""
+    from snn_cl.eval.metrics import _iou
+
+    def formula(a, b):
+        w = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+        h = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+        inter = w * h
+        area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+        area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+        union = area_a[:, None] + area_b[None, :] - inter
+        return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        n, m = rng.integers(0, 6, 2)
+
+        def boxes(k):
+            xy = rng.uniform(0, 50, (k, 2))
+            wh = rng.uniform(0, 20, (k, 2)) * (rng.random((k, 1)) > 0.2)  # some empty boxes
+            return np.concatenate([xy, xy + wh], 1)
+
+        a, b = boxes(n), boxes(m)
+        assert np.array_equal(_iou(a, b), formula(a, b))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from snn_cl.eval import mean_interval, paired_difference
@@ -46,3 +47,19 @@ def test_bad_inputs_are_refused():
         paired_difference([0.1, 0.2], [0.1])
     with pytest.raises(ValueError, match="confidence"):
         mean_interval([0.1, 0.2], confidence=1.5)
+
+
+def test_the_interval_agrees_with_scipys_t_interval():
+    """The half-width is t.ppf(0.5 + c/2) * s / sqrt(n) with scipy's quantile; scipy.stats.t.interval gives
+    the same interval up to rounding (it is not used: it rounds the last bit differently in about one case
+    in eight, and the stored results keep their bits)."""
+    from scipy.stats import t
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        n = int(rng.integers(2, 12))
+        x = rng.normal(0.4, 0.1, n)
+        summary = mean_interval(x)
+        low, high = t.interval(0.95, n - 1, loc=x.mean(), scale=x.std(ddof=1) / math.sqrt(n))
+        assert summary.low == pytest.approx(low, rel=1e-12, abs=1e-15)
+        assert summary.high == pytest.approx(high, rel=1e-12, abs=1e-15)

@@ -5,6 +5,7 @@ recomputed."""
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 
 import numpy as np
@@ -55,14 +56,17 @@ def _stamp(out, fold=0):
     return (out / "seed0" / f"fold{fold}" / "test.npz").stat().st_mtime_ns
 
 
-def test_same_config_reuses_a_changed_learner_value_recomputes(scenes, tmp_path, capsys):
+def test_same_config_reuses_a_changed_learner_value_recomputes(scenes, tmp_path, caplog):
     first = _run(scenes, tmp_path)
     stamp = _stamp(tmp_path)
+    caplog.set_level(logging.INFO, logger="snn_cl")
+    caplog.clear()
     assert _run(scenes, tmp_path)["runs"][0]["snn_curve"] == first["runs"][0]["snn_curve"]
-    assert _stamp(tmp_path) == stamp and "recomputing" not in capsys.readouterr().err
+    # the fold's results are logged (snn_cl.learn.protocol), the reuse is silent
+    assert _stamp(tmp_path) == stamp and "peak F1" in caplog.text and "recomputing" not in caplog.text
     changed = _run(scenes, tmp_path, gamma=2.0)
     assert _stamp(tmp_path) != stamp
-    assert "another configuration" in capsys.readouterr().err
+    assert "another configuration" in caplog.text
     # the stored results are the new configuration's: a fresh run of it gives the same maps
     fresh = _run(scenes, tmp_path / "fresh", gamma=2.0)
     assert changed["runs"][0]["snn_curve"] == fresh["runs"][0]["snn_curve"]
@@ -83,22 +87,22 @@ def test_a_changed_eval_setting_only_rescores(scenes, tmp_path):
     assert coarse["runs"][0]["snn_curve"]["tp"] == fine.tolist()  # the same maps, scored on a subgrid
 
 
-def test_reordered_folds_are_recomputed(scenes, tmp_path, capsys):
+def test_reordered_folds_are_recomputed(scenes, tmp_path, caplog):
     _run(scenes, tmp_path, folds=((0, 1),))
     swapped = _run(scenes, tmp_path, folds=((1, 0),))
-    assert "another configuration" in capsys.readouterr().err
+    assert "another configuration" in caplog.text
     fresh = _run(scenes, tmp_path / "fresh", folds=((1, 0),))
     assert swapped["runs"][0]["snn_curve"] == fresh["runs"][0]["snn_curve"]
     assert swapped["runs"][0]["test_name"] == scenes[0].name
 
 
-def test_a_checkpoint_of_another_config_is_not_resumed(scenes, tmp_path, capsys):
+def test_a_checkpoint_of_another_config_is_not_resumed(scenes, tmp_path, caplog):
     _run(scenes, tmp_path / "other", gamma=2.0)
     fold = tmp_path / "run" / "seed0" / "fold0"
     fold.mkdir(parents=True)
     shutil.copy(tmp_path / "other" / "seed0" / "fold0" / "checkpoint.pt", fold / "checkpoint.pt")
     resumed = _run(scenes, tmp_path / "run")
-    assert "holds a run of another configuration" in capsys.readouterr().err
+    assert "holds a run of another configuration" in caplog.text
     fresh = _run(scenes, tmp_path / "fresh")
     assert resumed["runs"][0]["snn_curve"] == fresh["runs"][0]["snn_curve"]
 

@@ -404,3 +404,23 @@ def test_kernel_isa_follows_the_avx2_settings_and_names_the_build(monkeypatch):
     monkeypatch.setenv("SNN_CL_KERNEL_ISA", "avx512")
     with pytest.raises(ValueError, match="SNN_CL_KERNEL_ISA: expected native or avx2"):
         backend.kernel_isa()
+
+
+def test_set_threads_limits_the_blas_and_openmp_pools_too():
+    """``threads=n`` (runtime.set_threads) holds numpy's / scipy's / scikit-learn's pools to n as well
+    (threadpoolctl), not only torch's intra-op threads."""
+    import threadpoolctl
+
+    from snn_cl import runtime
+
+    before, active = torch.get_num_threads(), runtime.thread_policy_active()
+    try:
+        runtime.set_threads(1)
+        pools = threadpoolctl.threadpool_info()
+        assert pools and all(pool["num_threads"] == 1 for pool in pools)
+        assert torch.get_num_threads() == 1
+    finally:
+        threadpoolctl.threadpool_limits(limits=before)
+        runtime.set_threads(before)
+        if active:
+            runtime.use_thread_policy()

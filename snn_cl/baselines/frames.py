@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from snn_cl._optional import require
+
 __all__ = ["FrameSet", "Normaliser", "rgb_frames", "dvs_frames", "frame_set", "MODALITIES"]
 
 MODALITIES = ("rgb", "dvs")
@@ -91,7 +93,7 @@ def _boxes(sequence, scale: np.ndarray, label_source: str) -> list:
 
 def rgb_frames(sequence, *, downsample: int = 2, label_source: str = "auto") -> FrameSet:
     """The sequence's RGB frames warped to the network input (sensor / ``downsample``), in [0, 1]."""
-    import cv2
+    cv2 = require("cv2", "the CNN baseline's RGB frames (snn_cl.baselines.frames)")
 
     if sequence.frames is None:
         raise ValueError(f"sequence {sequence.name!r} has no RGB frames: the CNN-RGB baseline needs them")

@@ -48,6 +48,37 @@ def _info(args) -> int:
     return status
 
 
+DESCRIPTION = """\
+snn_cl's tools for event-camera data and the continual people detector: read and summarise
+recordings, fetch the real assets, build and label sequences, preview them, calibrate the DVS
+emulator, and collect a sweep of the main job into one table.  The main job itself (learn on one
+sequence, test on another, the paper's protocol) is snn-cl-run."""
+
+EPILOG = """\
+examples:
+  snn-cl info recording.aedat4                 # sensor, events, time span, APS frames
+  snn-cl label vtest-drone:0                   # an oracle's boxes for a sequence (cached)
+  snn-cl collect multirun/2026-01-01/12-00-00  # a sweep of snn-cl-run -> sweep.csv, sweep.md
+  snn-cl-run data=synthetic                    # the main job on procedural scenes (snn-cl-run --help)
+
+each command has its own options: snn-cl COMMAND --help"""
+
+
+def version_line(program: str) -> str:
+    """``snn-cl 0.1.0 (torch 2.14.1, Python 3.11.2)``: what a bug report needs."""
+    import platform
+
+    import snn_cl
+
+    try:
+        from importlib.metadata import version
+
+        torch_version = version("torch")
+    except Exception:  # noqa: BLE001 - torch is a dependency; a broken install still prints a version
+        torch_version = "?"
+    return f"{program} {snn_cl.__version__} (torch {torch_version}, Python {platform.python_version()})"
+
+
 # subcommand -> (module of this package whose main(argv) does the work, help text); imported only
 # when asked for, so that `snn-cl info` does not load OpenCV DNN or matplotlib
 DELEGATED = {
@@ -69,16 +100,22 @@ def main(argv=None) -> int:
         # the module parses its own options (argparse.REMAINDER would reject leading --flags)
         return int(importlib.import_module(f".{DELEGATED[argv[0]][0]}", __name__).main(argv[1:]) or 0)
 
-    parser = argparse.ArgumentParser(prog="snn-cl", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(
+        prog="snn-cl",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=version_line("snn-cl"))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     info = sub.add_parser("info", help="summarise event recordings (any supported format)")
-    info.add_argument("paths", nargs="+")
+    info.add_argument("paths", nargs="+", help="event files (aedat4, raw, dat, h5, npz, npy, csv, txt, ...)")
     info.add_argument("--sort", action="store_true", help="sort events by time instead of refusing")
     info.set_defaults(func=_info)
 
     for name, (_, text) in DELEGATED.items():
-        sub.add_parser(name, help=f"{text} (options: snn-cl {name} --help)")
+        sub.add_parser(name, help=text)
 
     args = parser.parse_args(argv)
     return args.func(args)

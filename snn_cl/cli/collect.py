@@ -15,7 +15,7 @@ def main(argv=None) -> int:
         description="Collect a Hydra sweep folder into one table (CSV and Markdown) and one PR plot, seeds pooled.",
     )
     parser.add_argument("folder", type=Path, help="a multirun sweep folder (multirun/<date>/<time>)")
-    parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument("--no-plot", action="store_true", help="write the tables only, no sweep_pr.png")
     parser.add_argument(
         "--baseline",
         default=None,

@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-import cv2
 import numpy as np
 
+from snn_cl._optional import require
 from snn_cl.assets import asset_path
 from snn_cl.events.emulator import EmulatorParams
 from snn_cl.events.flow import frame_rhythm_profile, measure_frame_rhythm
+
+cv2 = require("cv2", "snn_cl.cli.flow")
 
 
 def main(argv=None) -> int:

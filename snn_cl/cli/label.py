@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     parser.add_argument("--cache-dir", type=Path, default=None, help="label cache (default: <cache>/labels)")
     parser.add_argument("--refresh", action="store_true", help="run the oracle even when its boxes are cached")
     parser.add_argument("--per-frame", action="store_true", help="also print the number of people in each frame")
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.tile is not None and len(args.tile) not in (0, 2):
         parser.error(f"--tile takes no value (the default grid) or COLUMNS ROWS, got {args.tile}")

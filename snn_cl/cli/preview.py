@@ -45,13 +45,15 @@ def main(argv=None) -> int:
     parser.add_argument("source", help="sequence folder, 'synthetic' or 'vtest-drone:K'")
     parser.add_argument("--out", type=Path, default=Path("preview.png"), help="image strip (.png) or video (.mp4/.gif)")
     parser.add_argument("--video", type=Path, default=None, help="also write a video here (.mp4/.gif)")
-    parser.add_argument("--columns", type=int, default=6)
+    parser.add_argument("--columns", type=int, default=6, help="panels in the image strip (default 6)")
     parser.add_argument("--window-ms", type=float, default=None, help="event accumulation window (ms)")
     parser.add_argument("--fps", type=float, default=20.0, help="video frame rate")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--people", type=int, default=2)
-    parser.add_argument("--duration", type=float, default=2.0)
-    parser.add_argument("--cache-dir", type=Path, default=None)
+    parser.add_argument("--seed", type=int, default=0, help="synthetic only: the scene's seed (default 0)")
+    parser.add_argument("--people", type=int, default=2, help="synthetic only: walkers in the scene (default 2)")
+    parser.add_argument("--duration", type=float, default=2.0, help="synthetic only: seconds (default 2)")
+    parser.add_argument(
+        "--cache-dir", type=Path, default=None, help="sequence cache (default: snn_cl.data.default_cache_dir())"
+    )
     parser.add_argument(
         "--oracle", default="default", help="vtest-drone:K only: the oracle whose boxes are drawn ('none' for none)"
     )

@@ -38,7 +38,7 @@ def main(argv=None) -> int:
         default="default",
         help="oracle that labels the RGB frames (snn_cl.labels.registry name; 'none' for no boxes)",
     )
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     oracle = labelling.resolve_oracle(None if args.oracle == "none" else args.oracle)
     for index in args.indices:

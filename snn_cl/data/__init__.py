@@ -8,7 +8,7 @@ or anything above (see :mod:`snn_cl`).  Labelled sequences of every data kind co
 
 from __future__ import annotations
 
-from snn_cl._lazy import lazy_getattr
+from snn_cl._lazy import lazy_dir, lazy_getattr
 
 # public name -> submodule that defines it
 _LAZY = {
@@ -41,6 +41,10 @@ _LAZY = {
     "make_room_canvas": "synthetic",
     "make_synthetic_sequence": "synthetic",
     "load_synthetic_sequence": "synthetic",
+    "ToSpikeTensor": "datasets",
+    "EventFileDataset": "datasets",
+    "SequenceDataset": "datasets",
+    "SequenceItem": "datasets",
     "event_frame": "preview",
     "render_strip": "preview",
     "strip_image": "preview",
@@ -57,3 +61,4 @@ _MOVED = {
 }
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals(), _MOVED)
+__dir__ = lazy_dir(_LAZY, globals())

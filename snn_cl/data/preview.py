@@ -24,13 +24,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from snn_cl._atomic import atomic_path, fresh_sibling
+from snn_cl._optional import require
 from snn_cl.events.types import SensorSize
 
 from .sequence import Sequence
+
+cv2 = require("cv2", "snn_cl.data.preview")
 
 __all__ = [
     "ON_COLOUR",
@@ -226,7 +228,7 @@ def render_video(
             writer.release()
             writer = None
         if suffix == ".gif":
-            from PIL import Image
+            Image = require("PIL.Image", "GIF previews (snn_cl.data.preview)")
 
             if not frames:
                 raise ValueError(f"sequence {sequence.name!r} is too short for a video at {fps} fps")

@@ -37,10 +37,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from snn_cl._atomic import fresh_sibling
+from snn_cl._optional import require
 from snn_cl.boxes import check_scored_boxes
 from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize, time_index
 
@@ -533,6 +533,7 @@ def save_sequence(sequence: Sequence, path) -> Path:
         if sequence.frames is not None:
             (tmp / "frames").mkdir()
             frame_shape = list(sequence.frames.shape)
+            cv2 = require("cv2", "saving a Sequence's RGB frames (snn_cl.data.save_sequence)")
             for k, frame in enumerate(sequence.frames):
                 ok, buf = cv2.imencode(".png", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 3])
                 if not ok:
@@ -639,6 +640,7 @@ def load_sequence(path) -> Sequence:
     if header.get("frame_shape") is not None:
         shape = tuple(header["frame_shape"])
         frames = np.empty(shape, dtype=np.uint8)
+        cv2 = require("cv2", "reading a Sequence's RGB frames (snn_cl.data.load_sequence)")
         for k in range(shape[0]):
             file = path / "frames" / f"{k:06d}.png"
             if not file.is_file():
@@ -812,6 +814,7 @@ def concatenate_sequences(sequences, name: str | None = None, gap_us: int | None
             if (h, w) == (height, width):
                 frames[at : at + part.n_frames] = part.frames
             else:
+                cv2 = require("cv2", "joining sequences with frames of other sizes (snn_cl.data.concatenate_sequences)")
                 for i, frame in enumerate(part.frames):
                     frames[at + i] = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
                 # frame pixel u of the resized frame is u * w / width of the part's own frame

@@ -25,14 +25,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from snn_cl._optional import require
 from snn_cl.events.emulator import DVSEmulator, EmulatorParams
 from snn_cl.events.types import SensorSize, empty_events
 
 from .sequence import Sequence, load_or_build
 from .trajectory import crop_window, smooth_crop_trajectory
+
+cv2 = require("cv2", "snn_cl.data.synthetic")
 
 __all__ = [
     "SyntheticParams",

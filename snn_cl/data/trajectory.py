@@ -25,8 +25,11 @@ import math
 import warnings
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+
+from snn_cl._optional import require
+
+cv2 = require("cv2", "snn_cl.data.trajectory")
 
 __all__ = ["CropTrajectory", "smooth_crop_trajectory", "crop_window", "window_affine"]
 

@@ -32,15 +32,17 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from snn_cl._optional import require
 from snn_cl.assets import file_sha256
 from snn_cl.events.emulator import DVSEmulator, EmulatorParams
 from snn_cl.events.types import SensorSize, empty_events, time_index
 
 from .sequence import Sequence, load_or_build
 from .trajectory import crop_window, smooth_crop_trajectory
+
+cv2 = require("cv2", "snn_cl.data.vtest_drone")
 
 __all__ = [
     "VTEST_DRONE_SPLITS",

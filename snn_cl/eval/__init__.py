@@ -43,6 +43,10 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def __dir__():  # the public names, the lazy plots included
+    return sorted(set(__all__) | {n for n in globals() if n.startswith("__")})
+
+
 __all__ = [
     "Detection",
     "DetectionTable",

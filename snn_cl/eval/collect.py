@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from snn_cl._atomic import atomic_path
+from snn_cl._optional import require
 from snn_cl.eval.stats import interval_text, mean_interval, paired_difference, snn_vs_reference
 
 __all__ = ["SweepRow", "collect_sweep", "override_configuration", "read_sweep", "setting_text"]
@@ -57,7 +58,7 @@ def _overrides(run_dir: Path) -> list[str]:
     file = run_dir / ".hydra" / "overrides.yaml"
     if not file.is_file():
         return []
-    import yaml
+    yaml = require("yaml", "snn-cl collect (snn_cl.eval.collect)")
 
     values = yaml.safe_load(file.read_text()) or []
     return [str(v) for v in values]
@@ -82,7 +83,9 @@ def override_configuration(metrics: dict, run_dir: Path) -> dict[str, str]:
     pool when they were launched with the same overrides, in any order and in any spelling of the
     same value (``true`` / ``True``, ``2.25e-5`` / ``2.25e-05``: Hydra's override parser reads each
     value, which is then written as ``result_configuration`` writes a stored setting: :func:`setting_text`)."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
+    OverridesParser = require(
+        "hydra.core.override_parser.overrides_parser", "snn-cl collect (snn_cl.eval.collect)"
+    ).OverridesParser
 
     items = {}
     for override in OverridesParser.create().parse_overrides(_overrides(run_dir)):
@@ -244,17 +247,26 @@ def _cells(row: SweepRow) -> dict:
     return out
 
 
+def _n_folds(rows) -> int:
+    return max(len(next(iter(r["_per_seed_folds"].values()))) for r in rows)
+
+
+def curve_name(n_folds: int) -> str:
+    """What the sweep's peak F1 is the peak of: ``3-fold averaged curve``, or ``one fold's curve``."""
+    return f"{n_folds}-fold averaged curve" if n_folds > 1 else "one fold's curve (a single fold: nothing averaged)"
+
+
 def _fold_table(rows, baseline: str | None) -> list[str]:
     """The second table of ``sweep.md``: the folds' own peaks, and with a baseline their paired differences."""
-    n_folds = max(len(next(iter(r["_per_seed_folds"].values()))) for r in rows)
+    n_folds = _n_folds(rows)
     cols = ["overrides", "n_seeds", "mean_of_fold_peaks", "averaging_cost"]
     if baseline is not None:
         cols += [f"fold{i}_minus_baseline" for i in range(n_folds)] + ["fold_mean_minus_baseline"]
     lines = [
         "",
         "Each fold's own curve (each at its own best threshold): the mean over folds of the fold peaks, "
-        "and what the averaged curve's single threshold costs against it (mean of the fold peaks - 3-fold "
-        "peak, per seed)"
+        "and what the averaged curve's single threshold costs against it (mean of the fold peaks - "
+        f"{n_folds}-fold peak, per seed)"
         + (
             "; minus baseline: each fold's peak and their mean, paired on the seeds shared with the baseline"
             if baseline is not None
@@ -318,7 +330,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
         tmp.write_text(text.getvalue())
     lines = [
         f"Sweep {folder}; overrides shared by every run: {' '.join(rows[0]['_common']) or 'none'}",
-        "Peak F1 of the 3-fold averaged curve: mean over seeds [95 % Student-t interval]; SNN - density is "
+        f"Peak F1 of the {curve_name(_n_folds(rows))}: mean over seeds [95 % Student-t interval]; SNN - density is "
         "paired on the same seeds"
         + (f"; minus baseline: paired on the seeds shared with {baseline}" if baseline is not None else "")
         + ".",
@@ -329,7 +341,8 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     for row in sorted(rows, key=lambda r: -r["snn"]["mean"]):
         cells = _cells(row)
         lines.append("| " + " | ".join(cells.get(k, "") for k in cols) + " |")
-    lines += _fold_table(rows, baseline)
+    if _n_folds(rows) > 1:  # one fold: its own peak is the figure above, nothing was averaged
+        lines += _fold_table(rows, baseline)
     with atomic_path(folder / "sweep.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     paths = {"csv": folder / "sweep.csv", "markdown": folder / "sweep.md", "rows": rows}

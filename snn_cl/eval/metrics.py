@@ -74,14 +74,13 @@ def _check_choice(caller: str, name: str, value, choices) -> str:
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pairwise intersection over union of ``[n, 4]`` and ``[m, 4]`` boxes, ``[n, m]``."""
-    w = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
-    h = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
-    inter = w * h
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    """Pairwise intersection over union of ``[n, 4]`` and ``[m, 4]`` boxes, ``[n, m]``
+    (:func:`torchvision.ops.box_iou` in float64; 0 where two empty boxes meet, where it gives 0/0)."""
+    import torch
+    from torchvision.ops import box_iou
+
+    iou = box_iou(torch.from_numpy(np.asarray(a, np.float64)), torch.from_numpy(np.asarray(b, np.float64))).numpy()
+    return np.nan_to_num(iou, nan=0.0)
 
 
 def _count_true_positives(

@@ -16,13 +16,15 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Rectangle
 
 from snn_cl._atomic import atomic_path
+from snn_cl._optional import require
 
 from .metrics import PRCurve, check_boxes, peak_f1
 from .postprocess import Detection, check_attention, detect
+
+Figure = require("matplotlib.figure", "snn_cl.eval.plots").Figure
+Rectangle = require("matplotlib.patches", "snn_cl.eval.plots").Rectangle
 
 __all__ = [
     "attention_figure",

@@ -7,9 +7,19 @@ submodule can be used on its own.
 
 from __future__ import annotations
 
-from snn_cl._lazy import lazy_getattr
+from snn_cl._lazy import lazy_dir, lazy_getattr
 
-from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize, empty_events, make_events, time_index
+from .types import (
+    EVENT_DTYPE,
+    FIELD_ALIASES,
+    EventFileError,
+    Recording,
+    SensorSize,
+    as_event_layout,
+    empty_events,
+    make_events,
+    time_index,
+)
 
 # public name -> submodule that defines it
 _LAZY = {
@@ -25,6 +35,7 @@ _LAZY = {
     "StreamingBinner": "binning",
     "bin_event_counts": "binning",
     "event_count_frames": "binning",
+    "spikes_from_counts": "binning",
     "iter_spike_steps": "binning",
     "EmulatorParams": "emulator",
     "DVSEmulator": "emulator",
@@ -35,6 +46,8 @@ _LAZY = {
 
 __all__ = [
     "EVENT_DTYPE",
+    "FIELD_ALIASES",
+    "as_event_layout",
     "EventFileError",
     "Recording",
     "SensorSize",
@@ -46,3 +59,4 @@ __all__ = [
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals())
+__dir__ = lazy_dir(_LAZY, globals())

@@ -34,29 +34,33 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 import torch
 
-from .types import SensorSize
+from .types import SensorSize, as_event_layout
 
 __all__ = [
     "downsample_events",
     "bin_events",
     "bin_event_counts",
     "event_count_frames",
+    "spikes_from_counts",
     "StreamingBinner",
     "iter_spike_steps",
 ]
 
-_FIELDS = ("t", "x", "y", "p")
-
 
 # --------------------------------------------------------------------------- validation helpers
 def _check_sensor_size(sensor_size) -> SensorSize:
+    """A :class:`SensorSize` from itself, ``(width, height)`` or tonic's ``(width, height, polarities)``."""
     if isinstance(sensor_size, SensorSize):
         return sensor_size
     try:
-        width, height = sensor_size
+        values = tuple(sensor_size)
+        if len(values) == 3 and int(values[2]) not in (1, 2):
+            raise ValueError
+        width, height = values[:2] if len(values) == 3 else values
     except (TypeError, ValueError):
         raise TypeError(
-            f"sensor_size must be a SensorSize(width, height) or a (width, height) pair, got {sensor_size!r}"
+            "sensor_size must be a SensorSize(width, height), a (width, height) pair or tonic's "
+            f"(width, height, 2), got {sensor_size!r}"
         ) from None
     return SensorSize(int(width), int(height))
 
@@ -68,16 +72,9 @@ def _check_positive_int(value, name: str) -> int:
 
 
 def _check_events(events, sensor_size: SensorSize, name: str = "events") -> np.ndarray:
-    """Refuse anything that is not a structured event array inside the sensor, saying why."""
-    if not isinstance(events, np.ndarray) or events.dtype.names is None:
-        raise TypeError(
-            f"{name} must be a structured numpy array with fields t, x, y, p "
-            f"(snn_cl.events.EVENT_DTYPE), got {type(events).__name__}"
-            + (f" of dtype {events.dtype}" if isinstance(events, np.ndarray) else "")
-        )
-    missing = [f for f in _FIELDS if f not in events.dtype.names]
-    if missing:
-        raise ValueError(f"{name} lacks the field(s) {missing}; expected fields t, x, y, p (EVENT_DTYPE)")
+    """Refuse anything that is not a structured event array inside the sensor, saying why; tonic's and
+    dv-processing's layouts are taken as they come (:func:`snn_cl.events.types.as_event_layout`)."""
+    events = as_event_layout(events, name)
     if events.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {events.shape}")
     if events.shape[0] == 0:
@@ -325,6 +322,34 @@ def event_count_frames(events: np.ndarray, sensor_size, frame_times, window_us: 
         if b > a:
             out[i] = np.bincount(pixel[a:b], minlength=plane).reshape(2, sensor.height, sensor.width)
     return out
+
+
+def spikes_from_counts(counts, *, name: str = "counts") -> torch.Tensor:
+    """Spikes from event-count frames: bool, set where a bin holds at least one event (``counts > 0``).
+
+    The conversion for count frames where a spike tensor is expected (tonic's ``ToFrame``, event
+    histograms, :func:`bin_event_counts`): a bin of one event and a bin of ten are the same spike,
+    as in :func:`bin_events`, so ``spikes_from_counts(bin_event_counts(e, s, dt)) == bin_events(e, s, dt)``
+    for the same bins.  A frame that spans several simulation steps is not split into sub-steps (the
+    events' times inside it are gone); bin the events at the network's dt instead.  ``counts`` is a
+    torch tensor or numpy array of any shape (``[T, 2, H, W]`` for the network) holding non-negative
+    whole numbers (integers, bool, or whole-valued floats); anything else is refused.
+    """
+    tensor = torch.as_tensor(counts)
+    if tensor.dtype == torch.bool:
+        return tensor
+    if tensor.is_complex():
+        raise TypeError(f"{name} must hold event counts (integers or whole-valued floats), got dtype {tensor.dtype}")
+    if tensor.numel():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all() and (tensor == tensor.floor()).all()):
+            raise ValueError(
+                f"{name} holds values that are not whole numbers (dtype {tensor.dtype}); expected event counts "
+                "(a normalised frame or a time surface is not a count: bin the events with bin_events instead)"
+            )
+        low = float(tensor.min())
+        if low < 0:
+            raise ValueError(f"{name} holds negative values (min {low:g}); expected event counts >= 0")
+    return tensor > 0
 
 
 class StreamingBinner:

@@ -24,10 +24,13 @@ import math
 from dataclasses import dataclass, replace
 from typing import Iterable, NamedTuple
 
-import cv2
 import numpy as np
 
+from snn_cl._optional import require
+
 from .types import empty_events, make_events
+
+cv2 = require("cv2", "snn_cl.events.emulator")
 
 __all__ = [
     "EmulatorParams",

@@ -14,8 +14,11 @@ from __future__ import annotations
 import math
 from typing import Iterable, Iterator
 
-import cv2
 import numpy as np
+
+from snn_cl._optional import require
+
+cv2 = require("cv2", "snn_cl.events.flow")
 
 __all__ = ["FlowInterpolator", "upsample_frames", "frame_rhythm_ratio", "frame_rhythm_profile", "measure_frame_rhythm"]
 

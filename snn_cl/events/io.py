@@ -36,7 +36,7 @@ from snn_cl._atomic import atomic_path
 from .readers import FATAL as _FATAL
 from .readers import FIELDS as _FIELDS
 from .readers import one_length_1d
-from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize
+from .types import EVENT_DTYPE, EventFileError, Recording, SensorSize, event_field_names
 
 __all__ = [
     "read_events",
@@ -81,21 +81,28 @@ def _as_sensor_size(sensor_size, source) -> SensorSize | None:
 
 
 def _columns(events, source) -> dict:
+    """The columns ``t, x, y, p`` of a structured array or a dict of columns, each found under its own
+    name or an alias (:data:`~snn_cl.events.types.FIELD_ALIASES`: tonic's ``on``, dv-processing's
+    ``timestamp`` / ``polarity``); a dv-processing ``EventStore`` is read through its ``numpy()``."""
+    if not isinstance(events, (dict, np.ndarray)) and callable(getattr(events, "numpy", None)):
+        events = events.numpy()  # dv_processing.EventStore
     if isinstance(events, dict):
-        missing = [f for f in _FIELDS if f not in events]
-        columns = events
+        names = tuple(events)
+        source_columns = events
     else:
         array = np.asarray(events)
         names = array.dtype.names or ()
-        missing = [f for f in _FIELDS if f not in names]
         if not names:
             raise EventFileError(
                 source, f"events must be a structured array with fields t, x, y, p, got dtype {array.dtype}"
             )
-        columns = {f: array[f] for f in _FIELDS if f in names}
+        source_columns = array
+    found, missing = event_field_names(names)
     if missing:
-        raise EventFileError(source, f"events lack the fields {missing} (expected t, x, y, p)")
-    columns = {f: np.asarray(columns[f]) for f in _FIELDS}
+        raise EventFileError(
+            source, f"events lack the fields {missing} (expected t, x, y, p; their fields are {list(names)})"
+        )
+    columns = {f: np.asarray(source_columns[found[f]]) for f in _FIELDS}
     shapes = {f: c.shape for f, c in columns.items()}
     if not one_length_1d(shapes):
         raise EventFileError(source, f"event columns must be 1-D of one length, got shapes {shapes}")

@@ -15,6 +15,11 @@ import numpy as np
 
 EVENT_DTYPE = np.dtype([("t", "<i8"), ("x", "<u2"), ("y", "<u2"), ("p", "i1")])
 
+#: the names other libraries give the fields, accepted wherever events are taken in: tonic's arrays
+#: (``t, x, y, p``; its AEDAT 4 reader names the polarity ``on``), dv-processing's
+#: ``EventStore.numpy()`` (``timestamp, x, y, polarity``), loris / Prophesee tools (``ts``)
+FIELD_ALIASES = {"t": ("t", "timestamp", "ts"), "x": ("x",), "y": ("y",), "p": ("p", "polarity", "on")}
+
 
 class EventFileError(ValueError):
     """A recording that cannot be read: the message names the file and the problem."""
@@ -41,6 +46,12 @@ class SensorSize:
     def shape(self) -> tuple[int, int]:
         """``(height, width)``, the order of image arrays."""
         return (int(self.height), int(self.width))
+
+    @property
+    def tonic(self) -> tuple[int, int, int]:
+        """``(width, height, 2)``: tonic's ``sensor_size`` (two polarities), which snn_cl's functions
+        also accept."""
+        return (int(self.width), int(self.height), 2)
 
 
 @dataclass
@@ -91,3 +102,80 @@ def time_index(events: np.ndarray, times, side: str = "left"):
         return search(t, np.asarray(times).item())
     flat = [search(t, v) for v in np.asarray(times).ravel().tolist()]
     return np.asarray(flat, dtype=np.int64).reshape(np.shape(times))
+
+
+def event_field_names(names) -> tuple[dict, list]:
+    """``({field: name in the array}, missing fields)`` for the field ``names`` of a structured array,
+    each field found under its own name or one of :data:`FIELD_ALIASES`."""
+    found, missing = {}, []
+    for key, aliases in FIELD_ALIASES.items():
+        name = next((a for a in aliases if a in names), None)
+        if name is None:
+            missing.append(key)
+        else:
+            found[key] = name
+    return found, missing
+
+
+def as_event_layout(events, name: str = "events") -> np.ndarray:
+    """A structured event array with the fields ``t, x, y, p`` (p in {0, 1}) from what other libraries give.
+
+    Accepted as they come: the project layout (returned as it is, no copy); tonic's arrays (fields in
+    any order and dtype, ``p`` bool or int); dv-processing's ``EventStore`` (its ``numpy()``) and
+    ``EventStore.numpy()`` arrays (``timestamp``, ``polarity``); the aliases of :data:`FIELD_ALIASES`;
+    polarity in {0, 1}, {-1, +1} (OFF = -1) or bool.  Renamed fields are a view of the caller's array;
+    a polarity that must be mapped gives a new :data:`EVENT_DTYPE` array.  Coordinates and times are
+    checked where the events are used (against the sensor size; :func:`snn_cl.events.validate_events`
+    checks everything at once).
+    """
+    if not isinstance(events, np.ndarray) and callable(getattr(events, "numpy", None)):
+        events = events.numpy()  # dv_processing.EventStore
+    if not isinstance(events, np.ndarray) or events.dtype.names is None:
+        raise TypeError(
+            f"{name} must be a structured numpy array with fields t, x, y, p "
+            f"(snn_cl.events.EVENT_DTYPE, or tonic's / dv-processing's layout), got {type(events).__name__}"
+            + (f" of dtype {events.dtype}" if isinstance(events, np.ndarray) else "")
+        )
+    found, missing = event_field_names(events.dtype.names)
+    if missing:
+        wanted = "; ".join(f"{f}: {' or '.join(FIELD_ALIASES[f])}" for f in missing)
+        raise ValueError(
+            f"{name} lacks the field(s) {missing} (looked for {wanted}); its fields are {list(events.dtype.names)}"
+        )
+    if any(found[f] != f for f in found):
+        fields = events.dtype.fields
+        chosen = {found[f]: f for f in found}
+        names = [chosen.get(n, n) for n in events.dtype.names]
+        renamed = np.dtype(
+            {
+                "names": names,
+                "formats": [fields[n][0] for n in events.dtype.names],
+                "offsets": [fields[n][1] for n in events.dtype.names],
+                "itemsize": events.dtype.itemsize,
+            }
+        )
+        events = events.view(renamed)
+    p = events["p"]
+    if p.dtype.kind == "b":
+        return _with_polarity(events, p.astype(np.int8))
+    if p.dtype.kind not in "iu" or p.size == 0:
+        if p.dtype.kind == "f" and p.size and np.isin(p, (-1.0, 0.0, 1.0)).all():
+            p = p.astype(np.int8)
+        elif p.size:
+            raise ValueError(f"{name}: polarity p has dtype {p.dtype}; expected integers (0/1 or -1/+1) or bool")
+        else:
+            return events
+    lo, hi = (int(p.min()), int(p.max())) if p.size else (0, 0)
+    if lo >= 0 and hi <= 1:
+        return events if events["p"].dtype.kind in "iu" else _with_polarity(events, p)
+    if lo == -1 and hi <= 1 and not (p == 0).any():
+        return _with_polarity(events, (p > 0).astype(np.int8))
+    values = np.unique(p)
+    shown = ", ".join(str(v) for v in values[:8]) + (" ..." if values.size > 8 else "")
+    raise ValueError(f"{name}: polarity p takes the values {shown}; expected 0 (OFF) / 1 (ON), -1 / +1 or bool")
+
+
+def _with_polarity(events: np.ndarray, p: np.ndarray) -> np.ndarray:
+    out = np.empty(events.shape[0], dtype=EVENT_DTYPE)
+    out["t"], out["x"], out["y"], out["p"] = events["t"], events["x"], events["y"], p
+    return out

@@ -14,7 +14,7 @@ that ``import snn_cl.labels`` stays cheap (OpenCV DNN and torchvision load only 
 
 from __future__ import annotations
 
-from snn_cl._lazy import lazy_getattr
+from snn_cl._lazy import lazy_dir, lazy_getattr
 
 # public name -> submodule that defines it
 _LAZY = {
@@ -55,3 +55,4 @@ __all__ = list(_LAZY)
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals())
+__dir__ = lazy_dir(_LAZY, globals())

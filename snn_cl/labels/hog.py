@@ -23,10 +23,13 @@ A window ``(x, y, w, h)`` covers pixels ``x .. x + w - 1``, i.e. the continuous 
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
+from snn_cl._optional import require
+
 from .base import PersonOracle, empty_boxes
+
+cv2 = require("cv2", "snn_cl.labels.hog")
 
 __all__ = ["HOGOracle"]
 

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from snn_cl._atomic import atomic_path
+from snn_cl._optional import require
 
 from .base import PersonOracle, check_boxes, empty_boxes
 
@@ -271,7 +272,7 @@ class VideoLabels:
 
 def _video_frames(path: Path, start: int, stop: int | None):
     """``(index, time µs, RGB frame)`` of frames ``start .. stop - 1`` (sequential decode)."""
-    import cv2
+    cv2 = require("cv2", "labelling a video (snn_cl.labels.labelling)")
 
     capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():

@@ -40,10 +40,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from snn_cl._optional import require
+
 from .base import PersonOracle, empty_boxes
+
+cv2 = require("cv2", "snn_cl.labels.ssdlite")
 
 __all__ = ["SSDLiteOracle", "ssd_text_graph", "ssdlite_pipeline_config"]
 

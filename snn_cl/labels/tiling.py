@@ -30,12 +30,15 @@ Merging, in frame pixels, of the boxes of all tiles and (``full_frame=True``) of
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import torch
 from torchvision.ops import nms
 
+from snn_cl._optional import require
+
 from .base import PersonOracle, empty_boxes
+
+cv2 = require("cv2", "snn_cl.labels.tiling")
 
 __all__ = ["TiledOracle", "tile_windows"]
 

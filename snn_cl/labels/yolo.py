@@ -39,10 +39,13 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from snn_cl._optional import require
+
 from .base import PersonOracle, empty_boxes
+
+cv2 = require("cv2", "snn_cl.labels.yolo")
 
 __all__ = ["YOLOOracle", "RESIZE_MODES", "read_class_names"]
 

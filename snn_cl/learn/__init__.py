@@ -8,7 +8,7 @@ stays cheap.
 
 from __future__ import annotations
 
-from snn_cl._lazy import lazy_getattr
+from snn_cl._lazy import lazy_dir, lazy_getattr
 
 _LAZY = {
     "ContinualDetector": "detector",
@@ -32,9 +32,13 @@ _LAZY = {
     "write_report": "protocol",
     "EvalSettings": "protocol",
     "PAPER_FOLDS": "protocol",
+    "save_inference": "export",
+    "load_inference": "export",
+    "INFERENCE_FORMAT": "export",
 }
 
 __all__ = list(_LAZY)
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals())
+__dir__ = lazy_dir(_LAZY, globals())

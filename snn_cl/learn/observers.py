@@ -17,7 +17,7 @@ subclass it and override the hooks you need.
 
 from __future__ import annotations
 
-import sys
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,6 +25,8 @@ import numpy as np
 import torch
 
 from snn_cl._atomic import atomic_path
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:  # pragma: no cover
     from .detector import ContinualDetector
@@ -186,11 +188,7 @@ class Checkpoints(Observer):
             return 0, None
         saved = torch.load(self.path, weights_only=False)
         if self.fingerprint is not None and saved["extra"].get("fingerprint") != self.fingerprint:
-            print(
-                f"{self.tag}: {self.path} holds a run of another configuration, code or data: starting afresh",
-                file=sys.stderr,
-                flush=True,
-            )
+            log.warning(f"{self.tag}: {self.path} holds a run of another configuration, code or data: starting afresh")
             return 0, None
         detector.load_checkpoint_state(saved["detector"])
         torch.set_rng_state(saved["torch_rng"])

@@ -15,6 +15,7 @@ seed is an anecdote.
 Outputs in ``out_dir`` (all written atomically; a rerun resumes):
 
 * ``seed<s>/fold<i>/checkpoint.pt`` — the learner's whole state while it learns (resume mid-sequence);
+* ``seed<s>/fold<i>/inference.pt`` — the learned network for inference only (:func:`snn_cl.learn.load_inference`);
 * ``seed<s>/fold<i>/test.npz`` — the test maps, density maps and boxes;
 * ``seed<s>/fold<i>/learn.json`` — the learning run's summary;
 * ``seed<s>/fold<i>/pr.png``, ``montage.png`` — the fold's PR curves and attention montage;
@@ -38,8 +39,8 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import logging
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,11 +50,15 @@ import numpy as np
 import torch
 
 from snn_cl._atomic import atomic_path
+from snn_cl._optional import require
 from snn_cl.eval.settings import EvalSettings
 from snn_cl.eval.stats import mean_interval, paired_difference, snn_vs_reference
 
 from .detector import ContinualDetector
+from .export import save_inference
 from .loop import TestResult, learn_sequence, test_baseline, test_sequence
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "EvalSettings",
@@ -243,11 +248,7 @@ def _stored_fold(fold_dir: Path, fingerprints, tag: str) -> tuple[TestResult, di
         return None
     if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
         return load_test(test_file), json.loads(learn_file.read_text())
-    print(
-        f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing",
-        file=sys.stderr,
-        flush=True,
-    )
+    log.warning(f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing")
     test_file.unlink()
     return None
 
@@ -297,6 +298,7 @@ def run_fold(
     learn_row["fingerprint"] = learn_key
     with atomic_path(learn_file) as tmp:
         tmp.write_text(json.dumps(learn_row, indent=1))
+    save_inference(detector, fold_dir / "inference.pt")  # the learned network, ~0.5 MB (snn_cl.learn.export)
     result = test_sequence(detector, test_seq, progress=progress, **inputs)
     _save_test(test_file, result, test_key)
     return result, learn_row
@@ -338,11 +340,7 @@ def run_baseline_fold(
     if checkpoint.exists():
         stored = torch.load(checkpoint, weights_only=False)
         if stored.get("fingerprint") != learn_key:
-            print(
-                f"{tag}: {checkpoint} was made by another configuration, code or data: training again",
-                file=sys.stderr,
-                flush=True,
-            )
+            log.warning(f"{tag}: {checkpoint} was made by another configuration, code or data: training again")
             checkpoint.unlink()
     trained = train_baseline(
         frames,
@@ -614,6 +612,7 @@ def run_protocol(
     out_dir.mkdir(parents=True, exist_ok=True)
     writer = None
     if tensorboard:
+        require("tensorboard", "TensorBoard logging (tensorboard=true)")
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(log_dir=str(out_dir / "tb"))
@@ -664,10 +663,9 @@ def run_protocol(
                 detector_name=name,
             )
             refined = f", refined ({settings.refine}) {runs[-1]['refined_peak_f1']:.3f}" if score.refined else ""
-            print(
+            log.info(
                 f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 {name} "
-                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}{refined}",
-                flush=True,
+                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}{refined}"
             )
     entries, seed_curves = summarize(seeds, folds, scores)
     metrics = {
