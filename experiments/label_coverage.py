@@ -1,7 +1,7 @@
 """How many oracle boxes set no cell of the label map?  Per sequence and label rule.
 
 The scorer counts every person in the image; a box that sets no cell is a person the learner is
-never shown (docs/decisions.md, "Labels for every person").  For each sequence of a data config, the
+never shown (docs/lab/decisions.md, "Labels for every person").  For each sequence of a data config, the
 oracle boxes of every frame (cached by the labelling) are mapped to the network input and counted
 under each rule and geometry.
 

@@ -18,7 +18,7 @@ Examples::
 ``--set key=value`` overrides any :class:`snn_cl.learn.LearnerConfig` field for every variant
 (``--set seed=S``, ``--set sparse_kernels=true``); ``--opt-in snn|readout`` turns on one part of the
 opt-in kernels only, ``--perturb-phi 1e-6`` starts from a Phi perturbed at the rounding scale (the
-spread of runs that differ only by rounding; docs/decisions.md, "Opt-in spike-driven kernels").
+spread of runs that differ only by rounding; docs/lab/decisions.md, "Opt-in spike-driven kernels").
 """
 
 from __future__ import annotations

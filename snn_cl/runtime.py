@@ -1,4 +1,4 @@
-"""CPU thread policy for the learner on a machine it may share (issue 10, docs/model.md "Performance").
+"""CPU thread policy for the learner on a machine it may share (docs/model.md, "Performance").
 
 torch splits each operator over its intra-op (OpenMP) threads, and every parallel region ends in a
 barrier.  On a 2-core machine where another process keeps one core busy, one of the learner's two

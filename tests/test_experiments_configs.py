@@ -100,7 +100,7 @@ def _jobs(cmdline: list[str]) -> list[list[str]]:
 
 
 def test_a_sweep_is_narrowed_by_giving_its_keys_on_the_command_line():
-    # docs/results.md: a later session runs only the missing points of an experiment this way
+    # docs/lab/results.md: a later session runs only the missing points of an experiment this way
     jobs = _jobs(["+experiment=lambdas", "+lambdas=u0_s1,u04_s06", "seeds=[3],[4]"])
     assert sorted(" ".join(sorted(j)) for j in jobs) == sorted(
         f"+experiment=lambdas +lambdas={p} seeds=[{s}]" for p in ("u0_s1", "u04_s06") for s in (3, 4)

@@ -66,7 +66,7 @@ def test_paper_size_centres_and_geometry_offsets():
     assert np.allclose(p_rows, 130 / 21 * np.arange(21) + 65 / 21) and np.isclose(
         p_rows[1] - p_rows[0], 6.19, atol=5e-3
     )
-    # the two geometries disagree most at the borders: 11.9 px in rows, 15.0 px in columns (docs/decisions.md)
+    # the two geometries disagree most at the borders: 11.9 px in rows, 15.0 px in columns (docs/lab/decisions.md)
     assert np.isclose(np.abs(rows - p_rows).max(), 11.905, atol=1e-3)
     assert np.isclose(np.abs(cols - p_cols).max(), 15.017, atol=1e-3)
     assert label_map([[0, 0, 173, 130]]).shape == (21, 29)

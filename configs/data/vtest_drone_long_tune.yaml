@@ -1,7 +1,7 @@
 # The tuning split's twin of data=vtest_drone_long: each third flown along the tuning trajectory
 # (seeds 100-102) and four more (400s), joined into one ~2-min learning sequence, tested on the
 # tuning split's standard-length sequences (data=vtest_drone_tune). Choices about long learning are
-# made here; data=vtest_drone_long is only measured (docs/decisions.md, "Tuning split").
+# made here; data=vtest_drone_long is only measured (docs/lab/decisions.md, "Tuning split").
 defaults:
   - vtest_drone
   - _self_

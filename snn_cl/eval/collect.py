@@ -17,7 +17,7 @@ and writes into the sweep folder:
 (each fold at its own best threshold) and what the averaged curve's single threshold costs against it
 (``averaging_cost``, the mean of the fold peaks minus the 3-fold peak, per seed), because a setting
 can raise every acquisition's peak and still not the averaged curve's when the folds peak at
-different thresholds (docs/decisions.md, "Tuning split").
+different thresholds (docs/lab/decisions.md, "Tuning split").
 
 A seed that two runs of one configuration both hold is refused (which of the two would count?).
 With ``baseline`` (``--baseline "learner.label_rule=centre"``, the overrides as the table shows them,
@@ -341,8 +341,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     for row in sorted(rows, key=lambda r: -r["snn"]["mean"]):
         cells = _cells(row)
         lines.append("| " + " | ".join(cells.get(k, "") for k in cols) + " |")
-    if _n_folds(rows) > 1:  # one fold: its own peak is the figure above, nothing was averaged
-        lines += _fold_table(rows, baseline)
+    lines += _fold_table(rows, baseline)
     with atomic_path(folder / "sweep.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     paths = {"csv": folder / "sweep.csv", "markdown": folder / "sweep.md", "rows": rows}

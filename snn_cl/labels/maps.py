@@ -21,7 +21,7 @@ Geometries (centres in continuous coordinates, row first):
 * ``"proportional"``: the paper's words read literally, the box scaled to the map's size: cell
   centres at ``((i + 1/2) H / D_x, (j + 1/2) W / D_y)`` (6.19 i + 3.10 rows, 5.97 j + 2.98 columns at
   130 x 173 -> 21 x 29).  This puts a cell up to 11.9 px (rows) and 15.0 px (columns) away from the
-  patch it codes at the map's borders; docs/decisions.md, "Label-map geometry", has the numbers.
+  patch it codes at the map's borders; docs/lab/decisions.md, "Label-map geometry", has the numbers.
 
 What agrees, exactly:
 
@@ -181,7 +181,7 @@ def label_map(
             receptive fields' centres do not reach, rows < 15 or >= 115 and columns < 15 or >= 155
             at the paper's sizes, or one narrower than the 5-px spacing), the box takes the row
             (column) of cells nearest to its centre, so every person in the image has a cell whose
-            receptive field holds part of it (docs/decisions.md, "Labels for every person").
+            receptive field holds part of it (docs/lab/decisions.md, "Labels for every person").
     """
     where = "label_map"
     height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)

@@ -94,7 +94,7 @@ LEARNER_CONSTRAINTS = {
 class LearnerConfig:
     """Hyper-parameters of the continual learner; defaults are the paper's (Tables
     ``paramsdvstrain1`` / ``paramsdvstrain2``, sections ``wherethresh``, ``expres``, ``antistd``)
-    except where docs/decisions.md records a measured choice.
+    except where docs/lab/decisions.md records a measured choice.
 
     Attributes:
         lambda_u: strength of the unsupervised term (negative STDP, amplitudes A/100): 0.2.
@@ -109,12 +109,12 @@ class LearnerConfig:
             update is off when the weighted-mean loss is below theta_th) or ``"entry"`` (an option:
             only the cells whose own focal loss, unweighted, is below theta_th drop out of v, so
             the TD term follows the hard cells of every step: "sporadically learning hard
-            examples only" read per output; docs/decisions.md).
+            examples only" read per output; docs/lab/decisions.md).
         lr: Adam learning rate of the readout (5e-6), default betas.
         readout_kernel: r = 12.
         window_steps: N_s = 20.
         td_loss: the loss whose gradient drives the TD synapse: ``"sum"`` (the per-entry loss of
-            eq. ``foc1`` summed over the K outputs, weights included; the default, see docs/decisions.md,
+            eq. ``foc1`` summed over the K outputs, weights included; the default, see docs/lab/decisions.md,
             "Summed TD loss") or
             ``"mean"`` (the weighted mean used for theta_th and Adam).
         v_gain: extra factor on v before the TD push-pull LIF.
@@ -127,20 +127,20 @@ class LearnerConfig:
         label_rule: ``"every_box"`` (default: cells whose centre lies in a box, and the nearest
             cells of a box that holds no centre, e.g. people in the border band, so the learner is
             shown every person the scorer counts) or ``"centre"`` (the former only), see
-            :func:`snn_cl.labels.maps.label_map` and docs/decisions.md, "Labels for every person".
+            :func:`snn_cl.labels.maps.label_map` and docs/lab/decisions.md, "Labels for every person".
         weight_decay: lambda_2 (0.002) of the per-step decay -eta_2 lambda_2 Phi.
         decay_mode: ``"step"``: ``-eta_2 lambda_2 Phi`` every step (the paper read literally; over a
             2-minute sequence it shrinks Phi to 0.09 of its init and the coding layer falls silent);
             ``"bounded"``: the same decay acts only on the part of each atom's norm above its norm at
             initialisation, ``phi_j -= eta_2 lambda_2 max(0, 1 - n0_j / |phi_j|) phi_j``, so it still
             bounds growth but cannot fade an atom below its init; ``"none"``: no decay. See
-            docs/decisions.md, "Decay mode (lambda_2 fade)".
+            docs/lab/decisions.md, "Decay mode (lambda_2 fade)".
         freeze_phi: Phi frozen (readout-only ablation).
         fused: fused C++ error-layer kernel (bit-identical to eager).
         sparse_kernels: the opt-in spike-driven C++ kernels of the SNN, the TD synapse and the
             readout (``ConvDLBP(sparse_kernels=True)``, ``AttentionReadout(direct=True)``): ~1.6x the
             learner's speed, equal to the default to float32 rounding only, so runs part after a
-            hundred steps (docs/decisions.md, "Opt-in spike-driven kernels", has the measured F1).
+            hundred steps (docs/lab/decisions.md, "Opt-in spike-driven kernels", has the measured F1).
         seed: initialisation seed of Phi and the readout.
     """
 

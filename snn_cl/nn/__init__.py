@@ -3,8 +3,8 @@
 Everything here is autograd-free: weights are ``nn.Parameter(requires_grad=False)`` and change only
 through the plasticity rules, under ``torch.no_grad()`` -- except the readout (``readout.py``,
 ``losses.py``), whose Psi and b are ordinary autograd parameters of the focal loss. Equations cite the labels of the paper
-(Safa et al., ``paper/continual-snn-stdp-people-detection.tex``); the model is in ``docs/model.md``,
-the choices in ``docs/decisions.md``.
+(Safa et al., *Continuously Learning to Detect People on the Fly*; ``docs/equations.md``); the model is in ``docs/model.md``,
+the choices in ``docs/lab/decisions.md``.
 
 A room of its own in the layering of :mod:`snn_cl`: it imports nothing of snn_cl but itself.  The
 network's output grid (:func:`patch_grid`) is defined here, and ``snn_cl.labels.maps`` builds the

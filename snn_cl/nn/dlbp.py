@@ -9,7 +9,7 @@ docs/equations.md; all currents are PSC-filtered, eq. ``inee``)::
     error layer  (eq. eerr):   J_e = PSC{q Phi c_k - s}                             e_k = LIF_pp{J_e}
 
 Input rates are in Hz (unit-area PSC). ``q`` (``spike_charge``) is the value a network spike carries
-(the unit convention, docs/decisions.md): ``"charge"`` (default, q = tau_m * mu: the current that makes a
+(the unit convention, docs/lab/decisions.md): ``"charge"`` (default, q = tau_m * mu: the current that makes a
 non-leaky LIF fire at that rate; the push-pull LIF is then a unit-slope soft threshold and the rate
 fixed point is the Lasso of eq. ``lassodefdivc`` with lambda_1 ~ mu / (2 eta_1)), ``"step"``
 (q = dt: coding rates counted per step; an elastic net with a large ridge, kept for comparison) or a
@@ -89,7 +89,7 @@ class ConvDLBP(nn.Module):
             update, and, through the rules that follow this flag (:class:`TraceSTDP` on the error
             layer, :class:`TDFeedbackSynapse`), their outer products over the spikes. The same sums
             in another order than the BLAS/oneDNN calls of the default path: results agree with it to
-            float32 rounding, not bit for bit (docs/decisions.md, "Opt-in spike-driven kernels", for the
+            float32 rounding, not bit for bit (docs/lab/decisions.md, "Opt-in spike-driven kernels", for the
             measured effect).
             Both flags are this module's choice; :func:`snn_cl.nn.backend.use` (or ``SNN_CL_KERNELS``)
             can turn every C++ kernel off, and :func:`snn_cl.nn.backend.kernels` decides.

@@ -7,7 +7,7 @@ Discretisation: the continuous kernel averaged over each step of length ``dt``,
 realised by the recursion ``i[k] = beta * i[k-1] + (1 - beta)/dt * x[k]`` with ``beta = e^{-dt/tau_s}``.
 The discrete kernel keeps the continuous kernel's unit area (sum_k h[k] dt = 1), so a spike train of
 rate r (spikes/s) gives a current of mean exactly r: J is a rate estimate in Hz, as the paper says
-("estimating the spiking rate"). See docs/decisions.md, "PSC kernel", for why this and not the
+("estimating the spiking rate"). See docs/lab/decisions.md, "PSC kernel", for why this and not the
 point-sampled kernel.
 """
 

@@ -1,0 +1,55 @@
+# The user documentation and the API reference (generated from the docstrings by mkdocstrings).
+# Build: .venv/bin/mkdocs build --strict (warnings are errors; .ci/run builds it), serve: mkdocs serve.
+site_name: snn_cl
+site_description: Continual people detection from event-camera data with a convolutional SNN trained by STDP
+docs_dir: docs
+site_dir: site
+theme:
+  name: mkdocs
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: ["."]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_signature_annotations: false
+            members_order: source
+            filters: ["!^_"]
+            heading_level: 2
+nav:
+  - Home: index.md
+  - Quickstart: tutorial/quickstart.md
+  - Extending: extending.md
+  - The model: model.md
+  - Equations: equations.md
+  - Event files: events.md
+  - Data: data.md
+  - Labels: labels.md
+  - Evaluation: eval.md
+  - Baselines: baselines.md
+  - Emulator: emulator.md
+  - Assets: assets.md
+  - API reference:
+      - snn_cl.learn: api/learn.md
+      - snn_cl.nn: api/nn.md
+      - snn_cl.events: api/events.md
+      - snn_cl.data: api/data.md
+      - snn_cl.eval: api/eval.md
+      - snn_cl.labels: api/labels.md
+  - Lab notebook:
+      - Results: lab/results.md
+      - Decisions: lab/decisions.md
+      - Measurements: lab/measurements.md
