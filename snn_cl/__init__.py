@@ -8,7 +8,8 @@ the import graph has no circle; ``tests/test_architecture.py`` reads every modul
 holds the code to this order:
 
 1. infrastructure, importing nothing of snn_cl: ``_atomic`` (atomic file writes), ``_lazy`` (lazy
-   public names), ``_validation`` (value constraints), ``boxes`` (the box type: scored ``[k, 5]``
+   public names), ``_optional`` (optional dependencies named by their extra), ``_validation`` (value
+   constraints), ``_version`` (the package's version), ``boxes`` (the box type: scored ``[k, 5]``
    and plain ``[k, 4]`` checks), ``runtime`` (thread settings);
 2. ``assets``: finding and fetching the real files;
 3. ``events``: the event layout, readers and writers, binning into spikes, the DVS emulator;
@@ -37,12 +38,8 @@ between them is a convention that keeps the list total, not a dependency.
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
 
-try:
-    __version__ = version("snn-cl")
-except PackageNotFoundError:  # the source tree on sys.path without an install
-    __version__ = "0+unknown"
+from snn_cl._version import __version__
 
 # public name -> the module that defines it
 _LAZY = {

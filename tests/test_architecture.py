@@ -18,7 +18,15 @@ PACKAGE = Path(__file__).resolve().parents[1] / "snn_cl"
 #: the declared order, lowest first; a room may import only rooms of a strictly lower tier (and itself).
 #: Keep in sync with the docstring of snn_cl/__init__.py.
 TIERS = (
-    ("_atomic", "_lazy", "_optional", "_validation", "boxes", "runtime"),  # infrastructure, imports nothing of snn_cl
+    (
+        "_atomic",
+        "_lazy",
+        "_optional",
+        "_validation",
+        "_version",
+        "boxes",
+        "runtime",
+    ),  # infrastructure, imports nothing of snn_cl
     ("assets",),  # finding and fetching the real files (writes them atomically)
     ("events",),
     ("data",),

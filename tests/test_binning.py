@@ -219,8 +219,10 @@ def test_bad_input_is_refused_with_clear_message():
         bin_events(make_events([0], [4], [0], [1]), sensor)
     with pytest.raises(ValueError, match=r"y spans \[3, 3\] but the sensor height is 3"):
         bin_event_counts(make_events([0], [0], [3], [1]), sensor)
-    with pytest.raises(ValueError, match=r"polarity p spans \[-1, -1\]"):
-        bin_events(make_events([0], [0], [0], [-1]), sensor)
+    # -1 / +1 is a polarity convention (OFF = -1, tonic / text datasets): mapped, not refused
+    assert bin_events(make_events([0], [0], [0], [-1]), sensor)[0, 0, 0, 0]
+    with pytest.raises(ValueError, match=r"polarity p takes the values 2; expected 0 \(OFF\) / 1 \(ON\)"):
+        bin_events(make_events([0], [0], [0], [2]), sensor)
     with pytest.raises(ValueError, match="dt_us must be a positive integer"):
         bin_events(good, sensor, dt_us=0)
     with pytest.raises(ValueError, match="n_steps must be a non-negative integer"):

@@ -68,7 +68,7 @@ def version_line(program: str) -> str:
     """``snn-cl 0.1.0 (torch 2.14.1, Python 3.11.2)``: what a bug report needs."""
     import platform
 
-    import snn_cl
+    from snn_cl._version import __version__
 
     try:
         from importlib.metadata import version
@@ -76,7 +76,7 @@ def version_line(program: str) -> str:
         torch_version = version("torch")
     except Exception:  # noqa: BLE001 - torch is a dependency; a broken install still prints a version
         torch_version = "?"
-    return f"{program} {snn_cl.__version__} (torch {torch_version}, Python {platform.python_version()})"
+    return f"{program} {__version__} (torch {torch_version}, Python {platform.python_version()})"
 
 
 # subcommand -> (module of this package whose main(argv) does the work, help text); imported only

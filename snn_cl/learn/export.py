@@ -37,7 +37,7 @@ def save_inference(detector: ContinualDetector, path) -> Path:
     if not isinstance(detector, ContinualDetector):
         raise TypeError(f"save_inference: expected a ContinualDetector, got {type(detector).__name__}")
     path = Path(os.fspath(path))
-    from snn_cl import __version__
+    from snn_cl._version import __version__
 
     payload = {
         "format": INFERENCE_FORMAT,
