@@ -363,7 +363,7 @@ def test_the_switch_turns_every_kernel_off_and_back(monkeypatch):
 def test_one_function_reads_the_module_flags(monkeypatch):
     """The per-module flags keep their meaning: fused (default) or sparse_kernels -> the exact passes
     (the TD synapse follows its network's); sparse_kernels -> the spike-driven ones; direct -> the
-    readout's; CPU tensors only, float32 for the opt-in ones."""
+    readout's; CPU float32 tensors only (and bool spikes): float64 runs the eager kernels."""
     monkeypatch.delenv(backend.ENV, raising=False)
     x, x64 = torch.zeros(3), torch.zeros(3, dtype=torch.float64)
     default, eager = ConvDLBP(20, 24, 2, 10, 5, 8), ConvDLBP(20, 24, 2, 10, 5, 8, fused=False)
@@ -372,7 +372,8 @@ def test_one_function_reads_the_module_flags(monkeypatch):
     assert backend.kernels(default, "exact", x) is module and backend.kernels(default, "spike", x) is None
     assert backend.kernels(eager, "exact", x) is None
     assert backend.kernels(sparse_only, "exact", x) is module and backend.kernels(sparse_only, "spike", x) is module
-    assert backend.kernels(sparse_only, "spike", x64) is None and backend.kernels(default, "exact", x64) is module
+    assert backend.kernels(sparse_only, "spike", x64) is None and backend.kernels(default, "exact", x64) is None
+    assert backend.kernels(default, "exact", x.bool(), x) is module
     assert backend.kernels(AttentionReadout(8, 4), "readout", x) is None
     assert backend.kernels(AttentionReadout(8, 4, direct=True), "readout", x) is module
     assert backend.kernels(AttentionReadout(8, 4, direct=True), "readout", x64) is None

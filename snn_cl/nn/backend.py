@@ -21,7 +21,7 @@ been made:
 
 **The per-module flags** (user-facing, unchanged): each kernel family runs in C++ where the module
 that owns the step asks for it with one of its flags (and the backend is ``"auto"``, the kernels
-built, the tensors CPU ones; float32 for the opt-in families):
+built, the tensors CPU float32 ones; elsewhere, e.g. in float64 or on a GPU, the eager kernels):
 
 =========  =================================================  ========================================
 family     kernels                                            flags (any of them)
@@ -125,8 +125,8 @@ def kernels(module, family: str, *tensors: torch.Tensor):
     """The compiled kernels for one step of ``module``, or None to run the eager ones.
 
     ``family``: ``"exact"``, ``"spike"`` or ``"readout"`` (the module's docstring says which flags
-    of ``module`` ask for each); ``tensors``: the step's tensors, which must be on the CPU (and
-    float32 for the opt-in families).  None also where the backend is ``"eager"`` or the kernels
+    of ``module`` ask for each); ``tensors``: the step's tensors, which must be on the CPU and
+    float32 (bool spikes for the exact family).  None also where the backend is ``"eager"`` or the kernels
     cannot be built (then after one warning).
     """
     flags = _FLAGS.get(family)
@@ -135,7 +135,8 @@ def kernels(module, family: str, *tensors: torch.Tensor):
     if not any(getattr(module, flag, False) for flag in flags):
         return None
     for t in tensors:
-        if t.device.type != "cpu" or (family != "exact" and t.dtype != torch.float32):
+        # the kernels take float32 state (and bool spikes): another dtype (float64) or device runs eager
+        if t.device.type != "cpu" or ((family != "exact" or t.is_floating_point()) and t.dtype != torch.float32):
             return None
     return load()
 

@@ -291,7 +291,9 @@ class ConvDLBP(nn.Module):
 
     def patch_input(self) -> torch.Tensor:
         """This step's input unfolded per patch, ``[B, P, N]`` float 0/1 (the ``s`` each patch sees)."""
-        out = torch.zeros(self.batch_size * self.n_patches * self.n_inputs, device=self.phi.device)
+        out = torch.zeros(
+            self.batch_size * self.n_patches * self.n_inputs, dtype=self.phi.dtype, device=self.phi.device
+        )
         out[self.input_pairs] = 1.0
         return out.view(self.batch_size, self.n_patches, self.n_inputs)
 
@@ -385,7 +387,8 @@ class ConvDLBP(nn.Module):
         beta = self.psc_params.decay
         p_lif = self.lif_params
 
-        kernels = backend.kernels(self, "exact", s)  # fused or sparse_kernels, on the CPU (backend.py)
+        # fused or sparse_kernels, on CPU float32 state (backend.py)
+        kernels = backend.kernels(self, "exact", s, self.input_current)
         # active pixels -> flat (b * P + patch) * N + offset pairs, sorted; bp = row, n = offset
         flat, bp, n, offsets = self._active_pairs(s, kernels)
         # per-step buffers set through _buffers: Module.__setattr__ costs ~20 us a call here
@@ -477,7 +480,7 @@ class ConvDLBP(nn.Module):
         else:
             j_e.mul_(beta)
         if flat.numel():
-            j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -gain, device=flat.device))
+            j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -gain, dtype=j_e.dtype, device=j_e.device))
         if kernels is not None:
             kernels.lif_pp_fused_(
                 j_e,

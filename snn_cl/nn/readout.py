@@ -131,8 +131,9 @@ class OnlineStandardScaler(nn.Module):
     the buffers are left untouched.  (Whether statistics keep adapting at test time is the learner's
     choice; both work.)  The statistics are treated as constants by autograd.
 
-    Statistics (float64 buffers ``mean``, ``var``, ``count``; ``var`` is the population variance,
-    ``ddof = 0``, like scikit-learn's ``StandardScaler``):
+    Statistics (float64 buffers ``mean``, ``var``, ``count``, which stay float64 when the module is
+    cast to another dtype; ``var`` is the population variance, ``ddof = 0``, like scikit-learn's
+    ``StandardScaler``):
 
     * ``momentum=None``: cumulative, the mean and variance of everything seen so far (Chan et al.'s
       parallel form of Welford's update, one combination per step: exact up to float64 rounding).
@@ -148,9 +149,19 @@ class OnlineStandardScaler(nn.Module):
         momentum: None (cumulative) or alpha in (0, 1] (exponential).
         eps: added to the variance (a constant channel gives ``(x - mu) / sqrt(eps)``, i.e. 0).
         adapting: initial value of the ``adapting`` flag.
+        streams: None (the default): one set of statistics pooled over the batch dimension; an int
+            S: statistics per stream, ``x`` is ``[S, C, ...]`` and stream ``s`` is scaled by its
+            own (buffers ``[S, C]`` and ``[S]``), exactly as S scalers fed one stream each (tested).
     """
 
-    def __init__(self, num_channels: int, momentum: float | None = None, eps: float = 1e-5, adapting: bool = True):
+    def __init__(
+        self,
+        num_channels: int,
+        momentum: float | None = None,
+        eps: float = 1e-5,
+        adapting: bool = True,
+        streams: int | None = None,
+    ):
         super().__init__()
         where = "OnlineStandardScaler"
         self.num_channels = _positive_int(where, "num_channels", num_channels)
@@ -163,9 +174,11 @@ class OnlineStandardScaler(nn.Module):
         self.momentum = None if momentum is None else float(momentum)
         self.eps = float(eps)
         self.adapting = bool(adapting)
-        self.register_buffer("mean", torch.zeros(self.num_channels, dtype=torch.float64))
-        self.register_buffer("var", torch.ones(self.num_channels, dtype=torch.float64))
-        self.register_buffer("count", torch.zeros((), dtype=torch.int64))  # samples per channel seen
+        self.streams = None if streams is None else _positive_int(where, "streams", streams)
+        lead = () if self.streams is None else (self.streams,)
+        self.register_buffer("mean", torch.zeros(*lead, self.num_channels, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(*lead, self.num_channels, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros(lead, dtype=torch.int64))  # samples per channel seen
 
     def reset_state(self) -> None:
         """Forget the statistics (``mean = 0``, ``var = 1``, ``count = 0``)."""
@@ -175,47 +188,77 @@ class OnlineStandardScaler(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        """Add every entry of ``x`` ``[B, C, ...]`` to the statistics of its channel."""
-        samples = self._check(x).detach().transpose(0, 1).reshape(self.num_channels, -1).to(torch.float64)
+        """Add every entry of ``x`` ``[B, C, ...]`` to the statistics of its channel (of its stream)."""
+        x = self._check(x).detach()
+        if self.streams is None:
+            self._update(x, self.mean, self.var, self.count)
+        else:
+            for s in range(self.streams):  # each stream's statistics as a scaler of its own computes them
+                self._update(x[s : s + 1], self.mean[s], self.var[s], self.count[s])
+
+    def _update(self, x, mean, var, count) -> None:
+        samples = x.transpose(0, 1).reshape(self.num_channels, -1).to(torch.float64)
         n = samples.shape[1]
         if n == 0:
             return
         step_mean = samples.mean(dim=1)
         step_var = samples.var(dim=1, correction=0)
-        seen = int(self.count)
+        seen = int(count)
         if seen == 0:
-            self.mean.copy_(step_mean)
-            self.var.copy_(step_var)
+            mean.copy_(step_mean)
+            var.copy_(step_var)
         elif self.momentum is None:
             total = seen + n
-            delta = step_mean - self.mean
+            delta = step_mean - mean
             # Chan et al.: M2 = M2_a + M2_b + delta^2 n_a n_b / n, with var = M2 / n
-            self.var.mul_(seen / total).add_(step_var, alpha=n / total).add_(delta.square(), alpha=seen * n / total**2)
-            self.mean.add_(delta, alpha=n / total)
+            var.mul_(seen / total).add_(step_var, alpha=n / total).add_(delta.square(), alpha=seen * n / total**2)
+            mean.add_(delta, alpha=n / total)
         else:
             a = self.momentum
-            delta = step_mean - self.mean
-            self.var.mul_(1.0 - a).add_(step_var, alpha=a).add_(delta.square(), alpha=a * (1.0 - a))
-            self.mean.add_(delta, alpha=a)
-        self.count.add_(n)
+            delta = step_mean - mean
+            var.mul_(1.0 - a).add_(step_var, alpha=a).add_(delta.square(), alpha=a * (1.0 - a))
+            mean.add_(delta, alpha=a)
+        count.add_(n)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self._check(x)
         if self.adapting:
             self.update(x)
-        shape = (1, self.num_channels) + (1,) * (x.ndim - 2)
+        lead = 1 if self.streams is None else self.streams
+        shape = (lead, self.num_channels) + (1,) * (x.ndim - 2)
         mean = self.mean.to(x.dtype).view(shape)
         scale = torch.rsqrt(self.var + self.eps).to(x.dtype).view(shape)
         return (x - mean) * scale
 
+    def _apply(self, fn, recurse=True):
+        # the statistics stay float64 whatever the module is cast to (.float(), .double(), .to(dtype)):
+        # only their device follows
+        kept = {name: self._buffers[name] for name in ("mean", "var")}
+        super()._apply(fn, recurse)
+        for name, before in kept.items():
+            after = self._buffers[name]
+            if after.dtype != torch.float64:
+                self._buffers[name] = before.to(device=after.device)
+        return self
+
     def _check(self, x):
-        if not isinstance(x, torch.Tensor) or x.ndim < 2 or x.shape[1] != self.num_channels:
+        if self.streams is None:
+            ok = isinstance(x, torch.Tensor) and x.ndim >= 2 and x.shape[1] == self.num_channels
+            expected = f"[B, C = {self.num_channels}, ...]"
+        else:
+            ok = isinstance(x, torch.Tensor) and x.ndim >= 2 and tuple(x.shape[:2]) == (self.streams, self.num_channels)
+            expected = f"[S = {self.streams}, C = {self.num_channels}, ...] (one entry per stream)"
+        if not ok:
             got = list(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__
-            raise ValueError(f"OnlineStandardScaler: expected a tensor [B, C = {self.num_channels}, ...], got {got}")
+            raise ValueError(f"OnlineStandardScaler: expected a tensor {expected}, got {got}")
         return x
 
     def extra_repr(self) -> str:
-        return f"num_channels={self.num_channels}, momentum={self.momentum}, eps={self.eps}, adapting={self.adapting}"
+        streams = "" if self.streams is None else f", streams={self.streams}"
+        return (
+            f"num_channels={self.num_channels}, momentum={self.momentum}, eps={self.eps}, "
+            f"adapting={self.adapting}{streams}"
+        )
 
 
 def same_padding(kernel_size: int) -> tuple[int, int]:

@@ -106,11 +106,11 @@ class TDFeedbackSynapse(nn.Module):
     @torch.no_grad()
     def forward(self, v: torch.Tensor) -> torch.Tensor:
         net = self.net[0]
-        v = self._as_rows(v.detach()).to(torch.float32)
+        v = self._as_rows(v.detach()).to(self.v_pos.dtype)  # the state's dtype: float32, or float64 after .double()
         if self.v_gain != 1.0:  # v * 1 is v: skip the copy
             v = v * self.v_gain
         p, sp = self.lif_params, self.params
-        s = net.input_spikes.to(torch.float32)
+        s = net.input_spikes.to(self.v_pos.dtype)
         learn = self.enabled and self.strength != 0.0
         kernels = backend.kernels(net, "exact", v)  # the network's fused or sparse_kernels (backend.py)
         if kernels is not None:
