@@ -177,6 +177,18 @@ def test_state_dict_round_trip_of_a_batch_resumes_bit_for_bit(one_thread):
     assert straight.stream(1).export_inference().n_streams == 1
 
 
+def test_an_inference_file_of_a_batch_keeps_its_streams(tmp_path, one_thread):
+    from snn_cl.learn import load_inference, save_inference
+
+    batch = ContinualDetector(**SMALL).export_inference(streams=3).train()
+    batch(_spikes(20, streams=3, seed=8))  # per-stream statistics
+    loaded = load_inference(save_inference(batch.eval(), tmp_path / "batch.pt"))
+    assert loaded.n_streams == 3 and torch.equal(loaded.scaler.mean, batch.scaler.mean)
+    batch.reset_state()
+    x = _spikes(15, streams=3, seed=9)
+    assert torch.equal(loaded(x), batch(x))
+
+
 def test_float64_runs_end_to_end_on_the_eager_kernels(one_thread):
     x, labels = _spikes(30, seed=5), {0: _label(), 15: _label(slice(0, 3))}
     single = ContinualDetector(**SMALL)(x, labels)

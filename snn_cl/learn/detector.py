@@ -544,7 +544,9 @@ class ContinualDetector(nn.Module):
         return None if maps[0] is None else torch.stack(maps)
 
     # ------------------------------------------------------------------ a whole sequence
-    def forward(self, spikes: torch.Tensor, labels=None) -> torch.Tensor:
+    def forward(
+        self, spikes: torch.Tensor, labels: torch.Tensor | Mapping[int, torch.Tensor] | None = None
+    ) -> torch.Tensor:
         """Run a time-major sequence of binary spike frames; return the attention maps.
 
         Args:

@@ -43,6 +43,7 @@ def save_inference(detector: ContinualDetector, path) -> Path:
         "format": INFERENCE_FORMAT,
         "snn_cl_version": __version__,
         "config": detector.config.to_dict(),
+        "streams": detector.n_streams,  # an inference network of B streams keeps B scalers' statistics
         "state": {k: v.detach().cpu() for k, v in detector.inference_state_dict().items()},
     }
     with atomic_path(path) as tmp:
@@ -68,7 +69,7 @@ def load_inference(path, *, map_location="cpu", **test_time) -> ContinualDetecto
         hint = " (a resume checkpoint? load it with ContinualDetector.load_checkpoint_state)" if found is None else ""
         raise ValueError(f"{path}: expected an inference file of format {INFERENCE_FORMAT!r}, got {found!r}{hint}")
     config = LearnerConfig(**{**payload["config"], **test_time})
-    net = ContinualDetector(config, learning_state=False)
+    net = ContinualDetector(config, learning_state=False, streams=int(payload.get("streams", 1)))
     missing, unexpected = net.load_state_dict(payload["state"], strict=False)
     learned = ("snn.phi", "snn.w_tilde", "readout.", "scaler.")
     bad = [k for k in missing if k.startswith(learned)]
