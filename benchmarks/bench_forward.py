@@ -52,34 +52,34 @@ def _build(mode, streams):
     return ContinualDetector(streams=streams).train()
 
 
-def measure(mode: str, streams: int, steps: int, warmup: int, density: float, seed: int) -> dict:
+def measure(mode: str, streams: int, steps: int, warmup: int, density: float, seed: int, rounds: int) -> dict:
     x = _frames(warmup + steps, streams, density, seed)
     labels = _labels(warmup + steps, streams, (21, 29)) if mode == "learning" else None
-
-    def run(det, frames, lab):
-        t0 = time.perf_counter()
-        det(frames, lab)
-        return time.perf_counter() - t0
-
-    # B streams in one detector
-    batched = _build(mode, streams)
     head = {t: m for t, m in (labels or {}).items() if t < warmup} or None
     tail = {t - warmup: m for t, m in (labels or {}).items() if t >= warmup} or None
+    one = lambda lab, b: None if lab is None else {t: m[b] for t, m in lab.items()}
+    batched = _build(mode, streams)  # B streams in one detector
+    singles = [_build(mode, 1) for _ in range(streams)]  # B single-stream detectors, one after the other
     batched(x[:warmup], head)
-    batched_s = run(batched, x[warmup:], tail)
-    # B single-stream detectors, one after the other
-    loop_s = 0.0
-    for b in range(streams):
-        det = _build(mode, 1)
-        one = lambda lab: None if lab is None else {t: m[b] for t, m in lab.items()}
-        det(x[:warmup, b], one(head))
-        loop_s += run(det, x[warmup:, b], one(tail))
+    for b, det in enumerate(singles):
+        det(x[:warmup, b], one(head, b))
+    batched_s = loop_s = 0.0
+    for _ in range(rounds):  # in turns, so that a change of the machine's load hits both ways
+        t0 = time.perf_counter()
+        batched(x[warmup:], tail)
+        t1 = time.perf_counter()
+        for b, det in enumerate(singles):
+            det(x[warmup:, b], one(tail, b))
+        t2 = time.perf_counter()
+        batched_s += t1 - t0
+        loop_s += t2 - t1
+    n = rounds * streams * steps
     return {
         "mode": mode,
         "streams": streams,
-        "steps": steps,
-        "batched_stream_steps_per_s": streams * steps / batched_s,
-        "loop_stream_steps_per_s": streams * steps / loop_s,
+        "steps": rounds * steps,
+        "batched_stream_steps_per_s": n / batched_s,
+        "loop_stream_steps_per_s": n / loop_s,
         "speedup": loop_s / batched_s,
     }
 
@@ -90,6 +90,7 @@ def main(argv=None) -> None:
     parser.add_argument("--streams", nargs="+", type=int, default=[1, 4, 8], help="batch sizes B")
     parser.add_argument("--steps", type=int, default=100, help="timed steps per stream")
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps per stream first")
+    parser.add_argument("--rounds", type=int, default=2, help="the two ways timed in turns, this often")
     parser.add_argument("--density", type=float, default=0.03, help="probability of a spike per bin and step")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--seed", type=int, default=0)
@@ -104,21 +105,26 @@ def main(argv=None) -> None:
     backend.load()  # the C++ kernels built before any timing
     load_before = os.getloadavg()
     rows = [
-        measure(mode, b, args.steps, args.warmup, args.density, args.seed) for mode in args.modes for b in args.streams
+        measure(mode, b, args.steps, args.warmup, args.density, args.seed, args.rounds)
+        for mode in args.modes
+        for b in args.streams
     ]
     load_after = os.getloadavg()
     if args.json:
         for row in rows:
             print(json.dumps(row))
     else:
-        print(f"threads {args.threads}, density {args.density}, {args.steps} timed steps per stream")
+        print(f"threads {args.threads}, density {args.density}, {args.rounds} x {args.steps} timed steps per stream")
         print(f"{'mode':10s} {'B':>3s} {'batched':>14s} {'B loops':>14s} {'ratio':>6s}   (stream-steps/s)")
         for r in rows:
             print(
                 f"{r['mode']:10s} {r['streams']:3d} {r['batched_stream_steps_per_s']:14.1f} "
                 f"{r['loop_stream_steps_per_s']:14.1f} {r['speedup']:6.2f}"
             )
-    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} ({os.cpu_count()} CPUs)")
+    print(
+        f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} ({os.cpu_count()} CPUs), "
+        f"this process's nice {os.nice(0)}"
+    )
 
 
 if __name__ == "__main__":
