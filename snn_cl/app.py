@@ -273,34 +273,51 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
 
 
 def summary_lines(metrics: dict) -> list[str]:
-    """What the main job prints: peak F1 per fold and of the 3-fold averaged curve, SNN and
-    reference, as means over seeds with 95 % intervals (Student t), the paired difference, the plots."""
+    """What the main job prints: peak F1 per fold and of the 3-fold averaged curve for the detector,
+    the reference (the strongest no-learning detector) and the naive event density, as means over
+    seeds with 95 % intervals (Student t), the paired differences, the other references, the plots."""
+    from snn_cl.eval.references import reference_label
+
     n = len(metrics["seeds"])
-    if n > 1:
-        over = f"peak F1, mean of {n} seeds [95 % interval]:"
-    else:
-        over = f"peak F1 of seed {metrics['seeds'][0]} (one seed gives no interval; seeds=10 for means with intervals):"
+    over = (
+        f"mean of {n} seeds [95 % interval]"
+        if n > 1
+        else f"seed {metrics['seeds'][0]}; one seed gives no interval, seeds=10 for means with intervals"
+    )
     name = {"snn": "SNN", "cnn_rgb": "CNN-RGB", "cnn_dvs": "CNN-DVS"}.get(metrics.get("detector", "snn"), "SNN")
-    lines = [over]
+    summary = metrics["summary"]
+    reference = metrics.get("reference", "density")
+    lines = [f"peak F1 ({over}); the reference: {reference_label(reference)}, no learning"]
     for i, row in enumerate(metrics["folds"]):
+        strong = f", reference {row['reference_peak_f1']:.3f}" if "reference_peak_f1" in row and n == 1 else ""
+        if "minus_reference" in row and n > 1:
+            strong = f", {name} - reference (paired) {interval_text(row['minus_reference'])}"
         lines.append(
             f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: {name} "
-            f"{interval_text(row['snn'])}, event-density reference {interval_text(row['density'])}"
+            f"{interval_text(row['snn'])}, event density {interval_text(row['density'])}{strong}"
         )
-    summary = metrics["summary"]
-    curve = f"{len(metrics['folds'])}-fold averaged PR curve" if len(metrics["folds"]) > 1 else "the fold's PR curve"
+    n_folds = len(metrics["folds"])
+    curve = f"{n_folds}-fold averaged PR curve" if n_folds > 1 else "PR curve"
+    if "reference" in summary:
+        lines.append(
+            f"{curve}: {name} {interval_text(summary['snn'])}, reference {interval_text(summary['reference'])}, "
+            f"{name} - reference (paired) {interval_text(summary['minus_reference'])}"
+        )
     lines.append(
-        f"{curve}: {name} {interval_text(summary['snn'])}, event-density reference "
-        f"{interval_text(summary['density'])}, {name} - reference (paired) "
+        f"{curve}: event density {interval_text(summary['density'])}, {name} - event density (paired) "
         f"{interval_text(summary['difference'])}"
     )
+    others = {k: v for k, v in summary.get("references", {}).items() if k not in ("density", reference)}
+    if others:
+        lines.append("other references (no learning): " + ", ".join(f"{k} {interval_text(v)}" for k, v in others.items()))
     if "refined" in metrics:
         refined = metrics["refined"]
         option = metrics.get("eval", {}).get("refine", "events")
+        against = refined.get("minus_reference", refined["minus_density"])
         lines.append(
             f"refined (eval.refine={option}, beyond the paper): {interval_text(refined['refined'])}; "
             f"refined - {name} (paired) {interval_text(refined['minus_snn'])}, refined - reference (paired) "
-            f"{interval_text(refined['minus_density'])}"
+            f"{interval_text(against)}"
         )
     lines.append(f"PR plot: {metrics['plots']['pr']}")
     montages = metrics["plots"]["montages"]

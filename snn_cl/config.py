@@ -205,6 +205,7 @@ class ModelSection:
     lif: LIFSection = field(default_factory=LIFSection)
     psc: PSCSection = field(default_factory=PSCSection)
     readout_kernel: Any = _learner("readout_kernel")
+    readout_input: Any = _learner("readout_input")
     window_steps: Any = _learner("window_steps")
     fused: Any = _learner("fused")
     sparse_kernels: Any = _learner("sparse_kernels")
@@ -250,6 +251,10 @@ class EvalSection:
     match_method: Any = _eval("match_method")
     assignment: Any = _eval("assignment")
     refine: Any = _eval("refine")
+    detector: Any = _eval("detector")
+    peak_radius: Any = _eval("peak_radius")
+    references: Any = _eval("references")
+    reference: Any = _eval("reference")
     label_source: Any = _value(Options(("auto", "oracle", "ground_truth")))
 
 

@@ -54,6 +54,7 @@ BEFORE_DEFAULT_RUN = {
         "lif": {"tau_mem": 0.07, "v_th": 0.15},
         "psc": {"tau_syn": 0.01},
         "readout_kernel": 12,
+        "readout_input": "rates",
         "window_steps": 20,
         "fused": True,
         "sparse_kernels": False,
@@ -90,6 +91,11 @@ BEFORE_DEFAULT_RUN = {
         "match_method": "centroid",
         "assignment": "greedy",
         "refine": "none",
+        # scoring keys added later: they change no learner fingerprint, only what is scored beside it
+        "detector": "dbscan",
+        "peak_radius": 4.0,
+        "references": ["density", "box:10", "gaussian:3", "box:6x16"],
+        "reference": "box:6x16",
         "label_source": "auto",
     },
     "baseline": {

@@ -14,6 +14,7 @@ lif:
 psc:
   tau_syn: 0.01
 readout_kernel: 12
+readout_input: rates     # rates (the paper: T*); rates_magnitude / rates_events: T* and one channel giving back the activity / event level eq. norm removes (beyond the paper)
 window_steps: 20
 fused: true              # fused C++ kernels (bit-identical to eager; built once per machine on first use)
 sparse_kernels: false    # opt-in spike-driven kernels (~1.6x faster learner; equal to float32 rounding, not bit for bit)

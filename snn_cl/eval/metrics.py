@@ -43,6 +43,7 @@ from .postprocess import (
     _table_from_labels,
     check_attention,
     cluster_points,
+    peak_sweep_tables,
     resolve_method,
 )
 
@@ -60,6 +61,8 @@ __all__ = [
 
 MATCH_METHODS = ("centroid", "iou")
 ASSIGNMENTS = ("greedy", "optimal")
+#: how a thresholded map becomes detections: the paper's DBSCAN clusters, or local maxima
+DETECTORS = ("dbscan", "peaks")
 DEFAULT_THRESHOLDS = np.linspace(0.0, 1.0, 101)
 
 
@@ -295,6 +298,8 @@ def pr_curve(
     assignment: str = "greedy",
     iou_threshold: float = 0.5,
     method: str = "auto",
+    detector: str = "dbscan",
+    peak_radius: float = 4.0,
 ) -> PRCurve:
     """Precision-recall over thresholds d_th for a sequence of attention maps (paper sec. ``expres``).
 
@@ -309,6 +314,9 @@ def pr_curve(
         method: ``"auto"`` (``"fast"`` for min_samples <= 2, else ``"sklearn"``), ``"fast"``
             (incremental exact sweep, :func:`~snn_cl.eval.detect_sweep`) or
             ``"sklearn"`` (scikit-learn's DBSCAN at every threshold: the reference, slow).
+        detector: ``"dbscan"`` (the paper: threshold + DBSCAN clusters) or ``"peaks"`` (an option
+            beyond the paper: the map's local maxima above d_th, at least ``peak_radius`` pixels
+            apart, :func:`snn_cl.eval.postprocess.peak_sweep_tables`), which separates neighbours.
 
     Returns:
         A :class:`PRCurve` with P and R from the totals over all maps at each threshold.
@@ -319,6 +327,9 @@ def pr_curve(
     _check_choice("pr_curve", "assignment", assignment, ASSIGNMENTS)
     iou_threshold = _check_iou_threshold("pr_curve", iou_threshold)
     thresholds = DEFAULT_THRESHOLDS if thresholds is None else _check_thresholds("pr_curve", thresholds)
+    _check_choice("pr_curve", "detector", detector, DETECTORS)
+    if isinstance(peak_radius, bool) or not isinstance(peak_radius, Real) or not (0 < peak_radius < math.inf):
+        raise ValueError(f"pr_curve: expected peak_radius to be a positive number of pixels, got {peak_radius!r}")
     maps = _iter_maps("pr_curve", attention_maps)
     boxes_per_map = list(boxes_per_map)
     if len(boxes_per_map) != len(maps):
@@ -327,7 +338,9 @@ def pr_curve(
     fp, fn = tp.copy(), tp.copy()
     for i, (values, boxes) in enumerate(zip(maps, boxes_per_map)):
         boxes = check_boxes(boxes, f"pr_curve: boxes_per_map[{i}]")
-        if method == "fast":
+        if detector == "peaks":
+            tables = peak_sweep_tables(values, thresholds, float(peak_radius))
+        elif method == "fast":
             tables = _sweep_tables(values, thresholds, eps, min_samples)
         else:
             tables = [

@@ -441,3 +441,55 @@ def detect_sweep(attention, thresholds, eps: float = 5.0, min_samples: int = 2) 
     values = check_attention(attention)
     tables = _sweep_tables(values, _check_thresholds("detect_sweep", thresholds), eps, min_samples)
     return [table.to_detections() for table in tables]
+
+
+# ------------------------------------------------------------------ local maxima (an option beyond the paper)
+def _peak_points(values: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The map's peaks: ``(y, x, values)`` (pixel-centre coordinates) in descending value.
+
+    A peak is a positive local maximum of its ``(2r + 1)``-wide square window (``r = floor(radius)``);
+    a plateau of such pixels (they touch only where their values are equal) is one peak, at its
+    pixels' centroid; peaks within ``radius`` (Euclidean) of a higher-ranked peak are dropped
+    (greedy non-maximum suppression, ties in row-major order of the plateaus' first pixels)."""
+    from scipy.ndimage import label, maximum_filter
+
+    size = 2 * int(math.floor(radius)) + 1
+    local = maximum_filter(values, size=size, mode="constant", cval=-np.inf)
+    plateaus, n = label((values == local) & (values > 0), structure=np.ones((3, 3), dtype=bool))
+    if n == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    flat = plateaus.ravel()
+    pixels = np.flatnonzero(flat)
+    ids = flat[pixels] - 1
+    rows, cols = np.divmod(pixels, values.shape[1])
+    count = np.bincount(ids, minlength=n)
+    y = np.bincount(ids, rows, minlength=n) / count + 0.5
+    x = np.bincount(ids, cols, minlength=n) / count + 0.5
+    score = np.full(n, -np.inf)
+    np.maximum.at(score, ids, values.ravel()[pixels])
+    order = np.argsort(-score, kind="stable")  # plateaus are numbered by their first pixel (row-major)
+    y, x, score = y[order], x[order], score[order]
+    keep = np.ones(n, dtype=bool)
+    r2 = radius * radius
+    for i in range(n):
+        if keep[i]:
+            keep[i + 1 :] &= (y[i + 1 :] - y[i]) ** 2 + (x[i + 1 :] - x[i]) ** 2 > r2
+    return y[keep], x[keep], score[keep]
+
+
+def peak_sweep_tables(values: np.ndarray, thresholds: np.ndarray, radius: float) -> list[DetectionTable]:
+    """Detections as local maxima: at each threshold d_th, every peak of ``values`` (:func:`_peak_points`)
+    with value ``>= d_th`` is one detection at its pixel's centre.
+
+    Two people a few pixels apart make one DBSCAN cluster (their pixels touch above d_th) but two
+    peaks when their maxima are more than ``radius`` apart: the rule that separates neighbours.  A
+    detection's box is the ``(2 radius + 1)`` square around its peak (for IoU matching), its score and
+    mean score the peak's value.  The peaks do not depend on d_th, so the sweep is one pass.
+    """
+    y, x, score = _peak_points(np.asarray(values, np.float64), float(radius))
+    boxes = np.stack([x - radius - 0.5, y - radius - 0.5, x + radius + 0.5, y + radius + 0.5], axis=1)
+    tables = []
+    for t in np.asarray(thresholds, np.float64):
+        n = int(np.searchsorted(-score, -t, side="right"))  # score is descending: the first n reach t
+        tables.append(DetectionTable(x[:n], y[:n], boxes[:n], score[:n], score[:n], np.ones(n, np.int64)))
+    return tables

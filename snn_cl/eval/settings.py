@@ -7,10 +7,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snn_cl._validation import Interval, Options, validate
+from snn_cl._validation import Check, Interval, Options, validate
 
-from .metrics import ASSIGNMENTS, MATCH_METHODS
+from .metrics import ASSIGNMENTS, DETECTORS, MATCH_METHODS
+from .references import parse_reference
 from .refine import REFINEMENTS
+
+
+def _reference_list(value) -> bool:
+    items = list(value)
+    return bool(items) and not isinstance(value, (str, bytes)) and all(parse_reference(v) for v in items)
 
 __all__ = ["EvalSettings", "EVAL_CONSTRAINTS"]
 
@@ -23,7 +29,16 @@ EVAL_CONSTRAINTS = {
     "match_method": Options(MATCH_METHODS),
     "assignment": Options(ASSIGNMENTS),
     "refine": Options(REFINEMENTS),
+    "detector": Options(DETECTORS),
+    "peak_radius": Interval(float, 0.0, 1000.0, closed="right"),
+    "references": Check(_reference_list, "a non-empty list of reference specs ('density', 'box:K', 'box:WxH', 'gaussian:S')"),
+    "reference": Check(parse_reference, "a reference spec ('density', 'box:K', 'box:WxH', 'gaussian:S', 'gaussian:SXxSY')"),
 }
+
+#: the no-learning references every run reports (snn_cl.eval.references); the strongest on the
+#: tuning split is the one a learner is judged against (``reference``; docs/eval.md)
+DEFAULT_REFERENCES = ("density", "box:10", "gaussian:3", "box:6x16")
+DEFAULT_REFERENCE = "box:6x16"
 
 
 @dataclass(frozen=True)
@@ -35,6 +50,14 @@ class EvalSettings:
     on its running logit statistics (``"sequence_logit"``)
     (:func:`snn_cl.eval.refine.refine_maps`; ``"none"``: no second score).  An option beyond the
     paper: the detector's own figure is always the raw maps'.
+
+    ``detector``: ``"dbscan"`` (the paper's clusters) or ``"peaks"`` (local maxima at least
+    ``peak_radius`` pixels apart: neighbours stay apart), for every map scored.
+
+    ``references``: the no-learning detectors scored beside every learned map
+    (:mod:`snn_cl.eval.references`); ``reference``, one of them (added when missing), is "the
+    reference": the strongest on the tuning split, which paired differences are taken against.
+    The plain ``"density"`` is always among them.
     """
 
     eps: float = 5.0
@@ -43,9 +66,17 @@ class EvalSettings:
     match_method: str = "centroid"
     assignment: str = "greedy"
     refine: str = "none"
+    detector: str = "dbscan"
+    peak_radius: float = 4.0
+    references: tuple = DEFAULT_REFERENCES
+    reference: str = DEFAULT_REFERENCE
 
     def __post_init__(self):
         validate(self, EVAL_CONSTRAINTS)
+        # canonical names, the naive density first, "the reference" included, each once
+        names = ["density", *(parse_reference(v).name for v in self.references), parse_reference(self.reference).name]
+        object.__setattr__(self, "references", tuple(dict.fromkeys(names)))
+        object.__setattr__(self, "reference", parse_reference(self.reference).name)
 
     @property
     def thresholds(self) -> np.ndarray:
@@ -59,4 +90,6 @@ class EvalSettings:
             min_samples=self.min_samples,
             match_method=self.match_method,
             assignment=self.assignment,
+            detector=self.detector,
+            peak_radius=self.peak_radius,
         )

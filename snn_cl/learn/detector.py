@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass
 from numbers import Integral
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from snn_cl._validation import Interval, NoneOr, Options, validate
@@ -44,7 +45,11 @@ from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TD
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
 
-__all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS"]
+__all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS", "READOUT_INPUTS"]
+
+#: what the readout sees: the paper's normalised coding rates T*, or T* with one more channel that
+#: gives back the event magnitude eq. norm removes (docs/model.md, "What the readout sees")
+READOUT_INPUTS = ("rates", "rates_magnitude", "rates_events")
 
 _RATE = Interval(float, 0.0, 1.0)
 _NON_NEGATIVE = Interval(float, 0.0, None)
@@ -74,6 +79,7 @@ LEARNER_CONSTRAINTS = {
     "norm_eps": _POSITIVE,
     "label_geometry": Options(("receptive", "proportional")),
     "label_rule": Options(("centre", "every_box")),
+    "readout_input": Options(READOUT_INPUTS),
     "weight_decay": _NON_NEGATIVE,
     "decay_mode": Options(("step", "bounded", "none")),
     "freeze_phi": _FLAG,
@@ -138,6 +144,14 @@ class LearnerConfig:
             cells of a box that holds no centre, e.g. people in the border band, so the learner is
             shown every person the scorer counts) or ``"centre"`` (the former only), see
             :func:`snn_cl.labels.maps.label_map` and docs/lab/decisions.md, "Labels for every person".
+        readout_input: what the readout reads (an option beyond the paper, docs/model.md "What the
+            readout sees"): ``"rates"`` (the paper: T*, eqs. ``norm`` / ``norm2`` of the coding
+            rates, which removes each cell's activity level), ``"rates_magnitude"`` (T* and one
+            channel more, each cell's ``sum_c |T|``: the magnitude eq. ``norm`` divides out,
+            differentiable, so it also reaches v) or ``"rates_events"`` (T* and the input events
+            per step in each cell's receptive field over the same N_s window: the density the
+            no-learning references see, pooled on the cell grid).  The extra channel goes through
+            eq. ``norm2``'s scaler with the others and the readout learns its weights on line.
         weight_decay: lambda_2 (0.002) of the per-step decay -eta_2 lambda_2 Phi.
         decay_mode: ``"step"``: ``-eta_2 lambda_2 Phi`` every step (the paper read literally; over a
             2-minute sequence it shrinks Phi to 0.09 of its init and the coding layer falls silent);
@@ -172,6 +186,7 @@ class LearnerConfig:
     norm_eps: float = 1e-12
     label_geometry: str = "receptive"
     label_rule: str = "every_box"
+    readout_input: str = "rates"
     weight_decay: float = 0.002
     decay_mode: str = "step"
     freeze_phi: bool = False
@@ -285,12 +300,15 @@ class ContinualDetector(nn.Module):
         )
         grid = self.snn.grid
         self.window = RateWindow(cfg.n_kernels, grid, n_steps=cfg.window_steps, batch_size=streams)
-        self.scaler = OnlineStandardScaler(
-            cfg.n_kernels, momentum=cfg.scaler_momentum, streams=None if streams == 1 else streams
+        channels = cfg.n_kernels + (cfg.readout_input != "rates")
+        # the input events per step in each cell's receptive field, over the same N_s steps
+        self.event_window = (
+            RateWindow(1, grid, n_steps=cfg.window_steps, batch_size=streams)
+            if cfg.readout_input == "rates_events"
+            else None
         )
-        self.readout = AttentionReadout(
-            cfg.n_kernels, cfg.readout_kernel, generator=generator, direct=cfg.sparse_kernels
-        )
+        self.scaler = OnlineStandardScaler(channels, momentum=cfg.scaler_momentum, streams=None if streams == 1 else streams)
+        self.readout = AttentionReadout(channels, cfg.readout_kernel, generator=generator, direct=cfg.sparse_kernels)
         label_shape = grid if streams == 1 else (streams, *grid)
         self.register_buffer("held_label", torch.zeros(label_shape), persistent=True)
         self.register_buffer("has_label", torch.zeros((), dtype=torch.bool))
@@ -394,6 +412,8 @@ class ContinualDetector(nn.Module):
             return
         self.snn.reset_state()
         self.window.reset_state()
+        if self.event_window is not None:
+            self.event_window.reset_state()
         if self.td is not None:
             self.td.reset_state()
             self.held_v.zero_()
@@ -451,7 +471,22 @@ class ContinualDetector(nn.Module):
 
     # ------------------------------------------------------------------ one step
     def _readout_input(self, rates: torch.Tensor) -> torch.Tensor:
-        return self.scaler(channel_normalize(rates, eps=self.config.norm_eps))
+        normalised = channel_normalize(rates, eps=self.config.norm_eps)
+        if self.config.readout_input == "rates_magnitude":
+            normalised = torch.cat([normalised, rates.abs().sum(dim=1, keepdim=True)], dim=1)
+        elif self.event_window is not None:
+            normalised = torch.cat([normalised, self._event_rates], dim=1)
+        return self.scaler(normalised)
+
+    @torch.no_grad()
+    def _push_events(self, spikes: torch.Tensor) -> None:
+        """Add this step's input events, counted per cell over its receptive field (a sum pool with
+        the coding layer's kernel and stride: integers, so the window's mean is exact)."""
+        cfg = self.config
+        counts = F.avg_pool2d(
+            spikes.sum(dim=1, keepdim=True, dtype=torch.float32), cfg.kernel_size, cfg.stride, divisor_override=1
+        )
+        self._event_rates = self.event_window(counts)
 
     def step(
         self, spikes: torch.Tensor, label: torch.Tensor | None = None, readout: bool = True
@@ -492,6 +527,8 @@ class ContinualDetector(nn.Module):
             self.held_label.copy_(label)
             self.has_label.fill_(True)
             self.new_label.fill_(True)
+        if self.event_window is not None:
+            self._push_events(spikes)
         coding = self.snn(spikes)  # STDP hook (unsupervised term) runs inside
         if self.learning and cfg.decay_mode == "bounded" and not cfg.freeze_phi:
             self._bounded_decay()

@@ -4,11 +4,13 @@ reference and its outputs.
 For each seed and each fold ``(learn, test)`` a fresh :class:`ContinualDetector` (initialised from
 that seed) is shown the learning sequence once, in order, then learning stops and the test sequence
 is run; at each test label time the attention map (interpolated back to H x W) and the
-**event-density reference** (events per pixel in the same N_s-step window, normalised; no learning)
-are scored by the same post-processing (threshold d_th + DBSCAN, :mod:`snn_cl.eval`).  Per seed,
+**references that learn nothing** (:mod:`snn_cl.eval.references`: the naive event density -- events
+per pixel in the same N_s-step window, normalised -- and the density blurred at the people's scale;
+the strongest on the tuning split is "the reference", ``EvalSettings.reference``) are scored by the
+same post-processing (threshold d_th + DBSCAN, :mod:`snn_cl.eval`).  Per seed,
 the averaged PR curve is the mean of the folds' P and R at each d_th (paper) and its peak F1 is that
 seed's 3-fold figure.  Over seeds, every figure is a mean with a 95 % Student-t interval, and SNN -
-reference a paired difference (:mod:`snn_cl.eval.stats`): one learning run's peak F1 moves by about
+density and SNN - reference paired differences (:mod:`snn_cl.eval.stats`): one learning run's peak F1 moves by about
 +-0.06 with a rounding-level change (docs/lab/decisions.md, "Opt-in spike-driven kernels"), so a single
 seed is an anecdote.
 
@@ -19,8 +21,8 @@ Outputs in ``out_dir`` (all written atomically; a rerun resumes):
 * ``seed<s>/fold<i>/test.npz`` — the test maps, density maps and boxes;
 * ``seed<s>/fold<i>/learn.json`` — the learning run's summary;
 * ``seed<s>/fold<i>/pr.png``, ``montage.png`` — the fold's PR curves and attention montage;
-* ``pr.png`` — the seed-mean averaged curves of the SNN and of the reference with 95 % bands;
-* ``metrics.json`` — every (seed, fold) peak F1 of the SNN and the reference, each seed's
+* ``pr.png`` — the seed-mean averaged curves of the SNN and of every reference with 95 % bands;
+* ``metrics.json`` — every (seed, fold) peak F1 of the SNN and the references, each seed's
   averaged-curve peak, means with intervals and the paired difference, P/R arrays, config, code
   version, seeds;
 * ``tb/`` — TensorBoard scalars, attention figures, PR curves.
@@ -369,29 +371,52 @@ def run_baseline_fold(
 
 @dataclass(frozen=True)
 class FoldScore:
-    """One (seed, fold)'s PR curves: the SNN's attention, the event-density reference's and, with
-    ``EvalSettings.refine``, the SNN's attention refined under it (else ``None``)."""
+    """One (seed, fold)'s PR curves: the detector's attention, every no-learning reference's
+    (``references``: ``{spec: curve}``, the naive event density first; :mod:`snn_cl.eval.references`)
+    and, with ``EvalSettings.refine``, the detector's attention refined under it (else ``None``).
+    ``reference`` names the one a learner is judged against (``EvalSettings.reference``)."""
 
     snn: object  # PRCurve
-    density: object  # PRCurve
+    references: dict  # {spec: PRCurve}
     refined: object = None  # PRCurve or None
+    reference: str = "density"
+
+    @property
+    def density(self):
+        """The naive event-density reference's curve."""
+        return self.references["density"]
+
+    @property
+    def strongest(self):
+        """The curve of "the reference" (``reference``)."""
+        return self.references[self.reference]
 
 
-def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), density=None) -> FoldScore:
+def reference_curves(result: TestResult, settings: EvalSettings = EvalSettings()) -> dict:
+    """``{spec: PRCurve}`` of every reference of ``settings`` on a fold's test maps (they learn
+    nothing: one set per test sequence and window, whatever the seed)."""
+    from snn_cl.eval import pr_curve
+    from snn_cl.eval.references import reference_maps
+
+    kw = settings.pr_kwargs()
+    return {spec: pr_curve(list(reference_maps(result.density, spec)), result.boxes, **kw) for spec in settings.references}
+
+
+def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), references=None) -> FoldScore:
     """Score a fold's test maps (threshold + DBSCAN, :func:`snn_cl.eval.pr_curve`) with ``settings``.
 
     Scores come only from the test result (a fold's ``test.npz``), so a change of the eval settings
-    rescores without learning or testing again.  ``density``: the reference's curve when already
-    scored (it learns nothing: one curve per test sequence and window, whatever the seed).
+    rescores without learning or testing again.  ``references``: the references' curves when
+    already scored (:func:`reference_curves`), else they are scored here.
     """
     from snn_cl.eval import pr_curve
 
     kw = settings.pr_kwargs()
     snn = pr_curve(list(result.attention), result.boxes, **kw)
-    if density is None:
-        density = pr_curve(list(result.density), result.boxes, **kw)
+    if references is None:
+        references = reference_curves(result, settings)
     refined = refined_curve(result, settings) if settings.refine != "none" else None
-    return FoldScore(snn, density, refined)
+    return FoldScore(snn, dict(references), refined, settings.reference)
 
 
 def refined_curve(result: TestResult, settings: EvalSettings):
@@ -416,12 +441,16 @@ def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, lear
         "test_name": result.name,
         "snn_peak_f1": peak_f1(score.snn),
         "density_peak_f1": peak_f1(score.density),
+        "reference": score.reference,
+        "reference_peak_f1": peak_f1(score.strongest),
+        "references_peak_f1": {spec: peak_f1(curve) for spec, curve in score.references.items()},
         "test_frames": len(result.boxes),
         "test_boxes": int(sum(len(b) for b in result.boxes)),
         "test_real_time_factor": result.real_time_factor,
         "learn_stats": learn_row,
         "snn_curve": _curve_json(score.snn),
         "density_curve": _curve_json(score.density),
+        "reference_curve": _curve_json(score.strongest),
     }
     if score.refined is not None:
         row["refined_peak_f1"] = peak_f1(score.refined)
@@ -437,16 +466,22 @@ def write_fold_report(
     from snn_cl.eval import peak_f1
     from snn_cl.eval.plots import attention_montage, plot_pr_curves
 
+    from snn_cl.eval.references import reference_label
+
     label = "SNN (learned)" if detector_name == "SNN" else f"{detector_name} (trained offline)"
-    plot_pr_curves({label: score.snn, "event density (no learning)": score.density}, fold_dir / "pr.png", title=title)
+    curves = {label: score.snn}
+    curves.update({f"{reference_label(spec)} (no learning)": curve for spec, curve in score.references.items()})
+    plot_pr_curves(curves, fold_dir / "pr.png", title=title)
     attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
     if writer is not None:
         from snn_cl.eval.plots import attention_montage_figure
 
         writer.add_scalar(f"{tag}/snn_peak_f1", peak_f1(score.snn), 0)
         writer.add_scalar(f"{tag}/density_peak_f1", peak_f1(score.density), 0)
+        writer.add_scalar(f"{tag}/reference_peak_f1", peak_f1(score.strongest), 0)
         _add_pr_curve(writer, f"{tag}/snn", score.snn)
         _add_pr_curve(writer, f"{tag}/density", score.density)
+        _add_pr_curve(writer, f"{tag}/reference", score.strongest)
         writer.add_figure(
             f"{tag}/test_attention",
             attention_montage_figure(result.attention, result.boxes, events=result.event_frames),
@@ -456,27 +491,35 @@ def write_fold_report(
 
 def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
     """Per seed the folds' averaged curve (paper) and its peak; over seeds the means, intervals and
-    paired differences.  ``scores``: ``{seed: [FoldScore per fold]}``.
+    paired differences, against the naive event density and against "the reference" (the strongest
+    no-learning detector of the eval settings).  ``scores``: ``{seed: [FoldScore per fold]}``.
 
     Returns ``(entries, seed_curves)``: the metrics' score entries (``snn_peak_f1`` ... ``folds``)
-    and ``{"SNN": [...], "event density": [...]}``, each seed's averaged curve."""
+    and ``{"SNN": [...], "event density": [...], "reference": [...]}``, each seed's averaged curve."""
     from snn_cl.eval import average_curves, peak_f1
 
+    first = scores[seeds[0]][0]
+    specs, reference = list(first.references), first.reference
     with_refined = all(score.refined is not None for seed in seeds for score in scores[seed])
-    seed_rows, snn_means, ref_means, refined_means = [], [], [], []
+    seed_rows, snn_means, refined_means = [], [], []
+    ref_means = {spec: [] for spec in specs}
     for seed in seeds:
         snn = [score.snn for score in scores[seed]]
-        ref = [score.density for score in scores[seed]]
-        snn_mean, ref_mean = average_curves(snn), average_curves(ref)
+        snn_mean = average_curves(snn)
         snn_means.append(snn_mean)
-        ref_means.append(ref_mean)
+        refs = {spec: [score.references[spec] for score in scores[seed]] for spec in specs}
+        for spec in specs:
+            ref_means[spec].append(average_curves(refs[spec]))
         seed_rows.append(
             {
                 "seed": seed,
                 "snn_peak_f1": peak_f1(snn_mean),
-                "density_peak_f1": peak_f1(ref_mean),
+                "density_peak_f1": peak_f1(ref_means["density"][-1]),
+                "reference_peak_f1": peak_f1(ref_means[reference][-1]),
+                "references_peak_f1": {spec: peak_f1(ref_means[spec][-1]) for spec in specs},
                 "snn_peak_f1_per_fold": [peak_f1(c) for c in snn],
-                "density_peak_f1_per_fold": [peak_f1(c) for c in ref],
+                "density_peak_f1_per_fold": [peak_f1(c) for c in refs["density"]],
+                "reference_peak_f1_per_fold": [peak_f1(c) for c in refs[reference]],
             }
         )
         if with_refined:
@@ -488,34 +531,48 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
     for i, (learn_key, test_key) in enumerate(folds):
         snn_i = [r["snn_peak_f1_per_fold"][i] for r in seed_rows]
         ref_i = [r["density_peak_f1_per_fold"][i] for r in seed_rows]
+        strong_i = [r["reference_peak_f1_per_fold"][i] for r in seed_rows]
         fold_rows.append(
             {
                 "learn_sequence": str(learn_key),
                 "test_sequence": str(test_key),
                 "snn_peak_f1": float(np.mean(snn_i)),
                 "density_peak_f1": float(np.mean(ref_i)),
+                "reference_peak_f1": float(np.mean(strong_i)),
                 **snn_vs_reference(snn_i, ref_i),
+                "minus_reference": paired_difference(snn_i, strong_i).as_dict(),
             }
         )
-    summary = snn_vs_reference([r["snn_peak_f1"] for r in seed_rows], [r["density_peak_f1"] for r in seed_rows])
+    snn_seeds = [r["snn_peak_f1"] for r in seed_rows]
+    summary = snn_vs_reference(snn_seeds, [r["density_peak_f1"] for r in seed_rows])
+    summary["reference"] = mean_interval([r["reference_peak_f1"] for r in seed_rows]).as_dict()
+    summary["minus_reference"] = paired_difference(snn_seeds, [r["reference_peak_f1"] for r in seed_rows]).as_dict()
+    summary["references"] = {
+        spec: mean_interval([r["references_peak_f1"][spec] for r in seed_rows]).as_dict() for spec in specs
+    }
     entries = {
         # the 3-fold figure: per seed the peak of the folds' averaged curve; here its mean over seeds
         "snn_peak_f1": summary["snn"]["mean"],
         "density_peak_f1": summary["density"]["mean"],
+        "reference": reference,
+        "reference_peak_f1": summary["reference"]["mean"],
         "summary": summary,
         "snn_peak_f1_per_fold": [r["snn_peak_f1"] for r in fold_rows],
         "density_peak_f1_per_fold": [r["density_peak_f1"] for r in fold_rows],
+        "reference_peak_f1_per_fold": [r["reference_peak_f1"] for r in fold_rows],
         "per_seed": seed_rows,
         "folds": fold_rows,
     }
-    curves = {"SNN": snn_means, "event density": ref_means}
+    curves = {"SNN": snn_means, "event density": ref_means["density"], "reference": ref_means[reference]}
+    curves.update({f"reference {spec}": ref_means[spec] for spec in specs if spec not in ("density", reference)})
     if with_refined:
-        # the option beside the raw maps, never instead of them: refined - raw and refined - reference
+        # the option beside the raw maps, never instead of them: refined - raw and refined - references
         refined = [r["refined_peak_f1"] for r in seed_rows]
         entries["refined"] = {
             "refined": mean_interval(refined).as_dict(),
-            "minus_snn": paired_difference(refined, [r["snn_peak_f1"] for r in seed_rows]).as_dict(),
+            "minus_snn": paired_difference(refined, snn_seeds).as_dict(),
             "minus_density": paired_difference(refined, [r["density_peak_f1"] for r in seed_rows]).as_dict(),
+            "minus_reference": paired_difference(refined, [r["reference_peak_f1"] for r in seed_rows]).as_dict(),
             "per_fold": [
                 mean_interval([r["refined_peak_f1_per_fold"][i] for r in seed_rows]).as_dict()
                 for i in range(len(fold_rows))
@@ -531,11 +588,23 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
     (with a ``writer``, then closed) and ``metrics.json``; returns ``metrics``."""
     from snn_cl.eval import average_curves
     from snn_cl.eval.plots import plot_seed_pr_curves
+    from snn_cl.eval.references import reference_label
 
     n_folds = len(metrics["folds"])
-    labels = {"SNN": detector_name, "refined": f"{detector_name} x event density (eval.refine, beyond the paper)"}
+    reference = metrics.get("reference", "density")
+    refine = metrics.get("eval", {}).get("refine", "none")
+    labels = {
+        "SNN": detector_name,
+        "refined": f"{detector_name}, eval.refine={refine} (beyond the paper)",
+        "event density": "event density (no learning)",
+        "reference": f"{reference_label(reference)} (the reference, no learning)",
+    }
+    for key in seed_curves:
+        if key.startswith("reference "):
+            labels[key] = f"{reference_label(key.split(' ', 1)[1])} (no learning)"
+    shown = {k: v for k, v in seed_curves.items() if not (k == "reference" and reference == "density")}
     plot_seed_pr_curves(
-        {labels.get(k, k): v for k, v in seed_curves.items()},
+        {labels.get(k, k): v for k, v in shown.items()},
         out_dir / "pr.png",
         title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)",
     )
@@ -544,6 +613,9 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
         _add_pr_curve(writer, "mean/density", average_curves(seed_curves["event density"]))
         writer.add_scalar("mean/snn_peak_f1", metrics["summary"]["snn"]["mean"], 0)
         writer.add_scalar("mean/density_peak_f1", metrics["summary"]["density"]["mean"], 0)
+        _add_pr_curve(writer, "mean/reference", average_curves(seed_curves["reference"]))
+        writer.add_scalar("mean/reference_peak_f1", metrics["summary"]["reference"]["mean"], 0)
+        writer.add_scalar("mean/snn_minus_reference", metrics["summary"]["minus_reference"]["mean"], 0)
         if "refined" in seed_curves:
             _add_pr_curve(writer, "mean/refined", average_curves(seed_curves["refined"]))
             writer.add_scalar("mean/refined_peak_f1", metrics["refined"]["refined"]["mean"], 0)
@@ -621,7 +693,7 @@ def run_protocol(
     runs, t0 = [], time.perf_counter()
     name = "SNN" if baseline is None else f"CNN-{baseline.modality.upper()}"
     scores = {seed: [] for seed in seeds}
-    density_curves = {}  # (test sequence digest, window) -> the reference's curve
+    reference_cache = {}  # (test sequence digest, window) -> the references' curves (they learn nothing)
     for seed in seeds:
         for i, (learn_key, test_key) in enumerate(folds):
             tag = f"seed{seed}/fold{i}"
@@ -649,8 +721,8 @@ def run_protocol(
                     **fold_kw
                 )  # fmt: skip
             ref_key = (seqs.digests[test_key], window_steps)
-            score = score_fold(result, settings, density_curves.get(ref_key))
-            density_curves[ref_key] = score.density
+            score = score_fold(result, settings, reference_cache.get(ref_key))
+            reference_cache[ref_key] = score.references
             scores[seed].append(score)
             runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score))
             write_fold_report(
@@ -665,7 +737,8 @@ def run_protocol(
             refined = f", refined ({settings.refine}) {runs[-1]['refined_peak_f1']:.3f}" if score.refined else ""
             log.info(
                 f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 {name} "
-                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}{refined}"
+                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}, "
+                f"reference ({score.reference}) {runs[-1]['reference_peak_f1']:.3f}{refined}"
             )
     entries, seed_curves = summarize(seeds, folds, scores)
     metrics = {
@@ -674,6 +747,7 @@ def run_protocol(
         # P and R of the seeds' averaged curves, averaged over seeds at each d_th
         "snn_curve": _curve_json(average_curves(seed_curves["SNN"])),
         "density_curve": _curve_json(average_curves(seed_curves["event density"])),
+        "reference_curve": _curve_json(average_curves(seed_curves["reference"])),
         **({"refined_curve": _curve_json(average_curves(seed_curves["refined"]))} if "refined" in seed_curves else {}),
         "seeds": seeds,
         "eval": settings.__dict__,
