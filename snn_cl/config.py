@@ -141,12 +141,20 @@ _TRAJECTORY_SEEDS = Check(
 )
 
 
+def _zoom_range(value) -> bool:
+    low, high = (float(v) for v in value)
+    return 1.0 <= low <= high and not isinstance(value, (str, bytes))
+
+
 @dataclass
 class VtestDroneData(DataSection):
     """``data=vtest_drone``, ``data=vtest_drone_tune``, ``data=vtest_drone_long`` and
     ``data=vtest_drone_long_tune``: the emulated vtest-drone benchmark."""
 
     trajectory_seeds: Any = _value(NoneOr(_TRAJECTORY_SEEDS))
+    # the virtual drone's flight: zoom 1 = the widest view; the close-flight variant flies nearer
+    zoom_range: Any = _value(Check(_zoom_range, "a pair [z_min, z_max] with 1 <= z_min <= z_max"))
+    pan_speed_px_s: Any = _value(Interval(float, 0.0, None, closed="neither"))
     emulator: Any = _value(Options(("davis346", "textbook")))
     cache_dir: Any = _value()
 

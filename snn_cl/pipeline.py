@@ -165,7 +165,8 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
 
     ``data`` holds the app's ``data`` config keys as plain values: ``kind`` (one of
     :data:`DATA_KINDS`), ``sequences``; for ``vtest_drone`` also ``emulator`` (``"davis346"`` or
-    ``"textbook"``), ``trajectory_seeds`` and ``cache_dir`` (both may be absent or ``None``); for
+    ``"textbook"``), ``trajectory_seeds``, ``zoom_range``, ``pan_speed_px_s`` and ``cache_dir`` (each
+    may be absent or ``None``: the benchmark's flight); for
     ``synthetic`` ``duration_s``, ``n_people`` and ``cache_dir`` (may be absent or ``None``); for ``recording`` ``sort`` (optional).
 
     An entry of ``trajectory_seeds`` is one trajectory seed, or a list of them: the flights over
@@ -189,10 +190,15 @@ def sequence_loaders(data: Mapping, oracle: Mapping, progress: bool = True) -> d
                 from snn_cl.data import VtestDroneParams
                 from snn_cl.events.emulator import EmulatorParams
 
+                flight_params = {}
+                if data.get("zoom_range") is not None:
+                    flight_params["zoom_range"] = tuple(float(z) for z in data["zoom_range"])
+                if data.get("pan_speed_px_s") is not None:
+                    flight_params["pan_speed_px_s"] = float(data["pan_speed_px_s"])
                 params = (
-                    VtestDroneParams()
+                    VtestDroneParams(**flight_params)
                     if data["emulator"] == "davis346"
-                    else VtestDroneParams(emulator=EmulatorParams())
+                    else VtestDroneParams(emulator=EmulatorParams(), **flight_params)
                 )
                 labeller = make_oracle()  # one oracle for every flight of a long sequence
 
