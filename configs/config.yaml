@@ -15,6 +15,7 @@ defaults:
   - learner: paper
   - eval: paper
   - baseline: none        # the SNN; baseline=cnn_rgb / cnn_dvs: the paper's offline CNN contrast
+  - preset: people        # people: the network sized to the people (the default); paper: the paper's exact configuration
   - _self_
 
 seeds: [0]               # learner seeds: a list, or a count n for 0..n-1 (10 seeds: ~10x the learning time)

@@ -17,9 +17,11 @@ the scorer); a bad one ends the app with one line naming its key (exit status 2)
 from __future__ import annotations
 
 import importlib.resources
+import logging
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from snn_cl._optional import require
@@ -39,6 +41,7 @@ from snn_cl.learn.protocol import seed_list
 
 _omegaconf = require("omegaconf", "snn_cl.app (the main job)")
 DictConfig, OmegaConf = _omegaconf.DictConfig, _omegaconf.OmegaConf
+log = logging.getLogger(__name__)
 
 #: the main job's configs: the package data ``snn_cl.configs`` (the repository's top-level ``configs/``
 #: folder, mapped into the package by pyproject.toml), a real folder in a wheel and an editable install
@@ -251,10 +254,25 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         size = _sequence_input_size(first, cfg.data)
     learner = learner_config(cfg, size)
     settings = build_eval_settings(cfg.eval)
+    person = cfg.model.get("person_size")
+    if person is None:
+
+        def make_detector(seed):
+            return ContinualDetector(replace(learner, seed=seed))
+    else:
+
+        def make_detector(seed, learn_sequence):
+            from snn_cl.labels.scale import network_for_people
+
+            width, height = _person_size(learn_sequence, cfg, size) if person == "auto" else (float(v) for v in person)
+            sizes = network_for_people(width, height, size)
+            log.info(f"{learn_sequence.name}: people {width:.1f} x {height:.1f} px -> model sizes {sizes}")
+            return ContinualDetector(replace(learner, seed=seed, **sizes))
+
     return run_protocol(
         loaders,
         [tuple(f) for f in cfg.data.folds],
-        lambda seed: ContinualDetector(replace(learner, seed=seed)),
+        make_detector,
         out_dir,
         seeds=seed_list(cfg.seeds),
         settings=settings,
@@ -270,6 +288,24 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         config=OmegaConf.to_container(cfg, resolve=True),
         baseline=build_baseline_config(cfg.get("baseline")),
     )
+
+
+def _person_size(sequence, cfg: DictConfig, input_size) -> tuple[float, float]:
+    """The median person box of ``sequence``'s labels (``eval.label_source``) in network-input pixels."""
+    from snn_cl.labels.scale import person_size
+
+    source = str(cfg.eval.label_source)
+    if source == "auto":
+        source = "oracle" if getattr(sequence, "oracle_boxes", None) is not None else "ground_truth"
+    sx, sy = input_size[1] / sequence.sensor_size.width, input_size[0] / sequence.sensor_size.height
+    boxes = [np.asarray(b, np.float64).reshape(-1, np.shape(b)[1] if np.size(b) else 4)[:, :4] for b in sequence.label_boxes(source)]
+    try:
+        return person_size([b * np.array([sx, sy, sx, sy]) for b in boxes])
+    except ValueError:
+        raise ConfigError(
+            f"config key model.person_size: auto needs person boxes, and {sequence.name} has none "
+            "(give [width, height] in pixels, or null and the sizes)"
+        ) from None
 
 
 def summary_lines(metrics: dict) -> list[str]:
@@ -297,16 +333,21 @@ def summary_lines(metrics: dict) -> list[str]:
             f"{interval_text(row['snn'])}, event density {interval_text(row['density'])}{strong}"
         )
     n_folds = len(metrics["folds"])
-    curve = f"{n_folds}-fold averaged PR curve" if n_folds > 1 else "PR curve"
+    curve = f"{n_folds}-fold averaged PR curve" if n_folds > 1 else "the fold's PR curve"
     if "reference" in summary:
         lines.append(
             f"{curve}: {name} {interval_text(summary['snn'])}, reference {interval_text(summary['reference'])}, "
             f"{name} - reference (paired) {interval_text(summary['minus_reference'])}"
         )
-    lines.append(
-        f"{curve}: event density {interval_text(summary['density'])}, {name} - event density (paired) "
-        f"{interval_text(summary['difference'])}"
-    )
+        lines.append(
+            f"{curve}: event density {interval_text(summary['density'])}, {name} - event density (paired) "
+            f"{interval_text(summary['difference'])}"
+        )
+    else:  # a run scored before the references were
+        lines.append(
+            f"{curve}: {name} {interval_text(summary['snn'])}, event density {interval_text(summary['density'])}, "
+            f"{name} - event density (paired) {interval_text(summary['difference'])}"
+        )
     others = {k: v for k, v in summary.get("references", {}).items() if k not in ("density", reference)}
     if others:
         lines.append("other references (no learning): " + ", ".join(f"{k} {interval_text(v)}" for k, v in others.items()))

@@ -40,6 +40,8 @@ values, ``_value(constraint)``), and its line, with a comment, to the group's YA
 
 from __future__ import annotations
 
+import math
+
 import dataclasses
 import difflib
 from collections.abc import Iterator
@@ -201,10 +203,21 @@ class PSCSection:
     tau_syn: Any = _learner("tau_syn")
 
 
+def _person_size(value) -> bool:
+    if value is None or value == "auto":
+        return True
+    width, height = (float(v) for v in value)
+    return 0 < width < math.inf and 0 < height < math.inf and not isinstance(value, (str, bytes))
+
+
 @dataclass
 class ModelSection:
-    """The SNN and readout sizes and constants (the ``model`` group)."""
+    """The SNN and readout sizes and constants (the ``model`` group).  ``person_size`` (null, ``auto``
+    or ``[width, height]`` in network-input pixels): when set, the coding kernel, stride and readout
+    kernel come from :func:`snn_cl.labels.scale.network_for_people` instead of the three keys
+    (``auto``: the median oracle box of each fold's learning sequence)."""
 
+    person_size: Any = _value(Check(_person_size, "null, 'auto' or [width, height] in pixels of the network input"))
     kernel_size: Any = _learner("kernel_size")
     stride: Any = _learner("stride")
     n_kernels: Any = _learner("n_kernels")

@@ -40,12 +40,16 @@ BEFORE_DEFAULT_RUN = {
         "sequences": [0, 1, 2],
         "folds": [[0, 1], [1, 2], [2, 0]],
         "trajectory_seeds": None,
+        # the flight's keys, added later at the build parameters' defaults (the cached sequences' keys)
+        "zoom_range": [1.1, 1.8],
+        "pan_speed_px_s": 17.0,
         "emulator": "davis346",
         "cache_dir": None,
         "downsample": 2,
         "dt_us": 5000,
     },
     "model": {
+        "person_size": None,
         "kernel_size": 30,
         "stride": 5,
         "n_kernels": 64,

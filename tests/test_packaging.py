@@ -229,7 +229,10 @@ def test_the_summary_of_one_seed_and_one_fold_says_what_it_is():
     from snn_cl.app import summary_lines
 
     lines = summary_lines(_metrics([0], 1))
-    assert lines[0] == ("peak F1 of seed 0 (one seed gives no interval; seeds=10 for means with intervals):")
+    assert lines[0] == (
+        "peak F1 (seed 0; one seed gives no interval, seeds=10 for means with intervals); "
+        "the reference: event density, no learning"
+    )
     assert lines[2].startswith("the fold's PR curve: SNN 0.500")
     assert not any(line.endswith("no interval:") or "3-fold" in line for line in lines)
     assert summary_lines(_metrics([0, 1, 2], 3))[4].startswith("3-fold averaged PR curve: SNN")

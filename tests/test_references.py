@@ -156,3 +156,74 @@ def test_every_run_reports_the_references_and_the_paired_difference_against_the_
     run = metrics["runs"][0]
     assert run["reference"] == "box:2x5" and set(run["references_peak_f1"]) == set(summary["references"])
     assert "minus_reference" in metrics["folds"][0]
+
+
+def test_the_network_sized_to_the_people_follows_their_median_box():
+    from snn_cl.labels.scale import network_for_people, person_size
+
+    frames = [np.array([[0, 0, 9, 25], [10, 0, 19, 26]], float), np.zeros((0, 4)), np.array([[5, 5, 14, 30, 0.9]])]
+    assert person_size(frames) == (9.0, 25.0)
+    # vtest-drone's people (~9 x 25 px of the 173 x 130 input): a person-wide patch, three cells across
+    assert network_for_people(9.0, 25.4, (130, 173)) == {"kernel_size": 10, "stride": 3, "readout_kernel": 5}
+    # larger people get a larger network, never wider than the input
+    assert network_for_people(22.0, 60.0, (130, 173)) == {"kernel_size": 23, "stride": 8, "readout_kernel": 5}
+    assert network_for_people(400.0, 900.0, (130, 173))["kernel_size"] == 130
+    with pytest.raises(ValueError, match="no person box"):
+        person_size([np.zeros((0, 4))])
+    with pytest.raises(ValueError, match="width"):
+        network_for_people(0, 10, (130, 173))
+
+
+def test_the_close_flight_variant_flies_nearer_and_the_default_flight_builds_the_same_sequences():
+    from hydra import compose, initialize_config_dir
+
+    from snn_cl.app import CONFIG_DIR
+    from snn_cl.data import VtestDroneParams
+    from snn_cl.pipeline import sequence_loaders
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        close = compose(config_name="config", overrides=["data=vtest_drone_close_tune"])
+        default = compose(config_name="config")
+    assert list(close.data.zoom_range) == [3.0, 4.0] and close.data.trajectory_seeds == [100, 101, 102]
+    # the benchmark's own flight keys equal the build parameters' defaults: its cached sequences stay valid
+    assert tuple(default.data.zoom_range) == VtestDroneParams().zoom_range
+    assert default.data.pan_speed_px_s == VtestDroneParams().pan_speed_px_s
+    assert len(sequence_loaders(close.data, close.oracle)) == 3
+
+
+def test_person_size_sizes_each_folds_network_from_its_learning_sequence(tmp_path):
+    """``model.person_size=auto``: each fold's network comes from its learning sequence's median box;
+    ``[w, h]`` gives the sizes directly; a bad value is refused by its key before any work."""
+    import json
+
+    from hydra import compose, initialize_config_dir
+
+    from snn_cl.app import CONFIG_DIR, ConfigError, check_config, run
+
+    overrides = [
+        "data=synthetic", "data.duration_s=0.2", "data.downsample=4", "model.n_kernels=8", "max_steps=30",
+        "progress=false", "tensorboard=false", "prepare_workers=1", f"data.cache_dir={tmp_path / 'cache'}",
+        "data.sequences=[0,1]", "data.folds=[[0,1]]",
+    ]  # fmt: skip
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        auto = compose(config_name="config", overrides=[*overrides, "model.person_size=auto"])
+        fixed = compose(config_name="config", overrides=[*overrides, "model.person_size=[9,25]"])
+        bad = compose(config_name="config", overrides=[*overrides, "model.person_size=[0,25]"])
+    with pytest.raises(ConfigError, match="model.person_size"):
+        check_config(bad)
+    run(fixed, tmp_path / "fixed")
+    stored = json.loads((tmp_path / "fixed" / "metrics.json").read_text())
+    assert stored["config"]["model"]["person_size"] == [9, 25]
+    network = stored["runs"][0]["network"]
+    assert (network["kernel_size"], network["stride"], network["readout_kernel"]) == (10, 3, 5)
+    run(auto, tmp_path / "auto")
+    network = json.loads((tmp_path / "auto" / "metrics.json").read_text())["runs"][0]["network"]
+    from snn_cl.app import _person_size
+    from snn_cl.labels.scale import network_for_people
+    from snn_cl.pipeline import sequence_loaders
+
+    learn = sequence_loaders(auto.data, auto.oracle, progress=False)[0]()
+    size = (learn.sensor_size.height // 4, learn.sensor_size.width // 4)
+    expected = network_for_people(*_person_size(learn, auto, size), size)
+    assert {k: network[k] for k in expected} == expected
+    assert expected != {"kernel_size": 10, "stride": 3, "readout_kernel": 5}  # not the fixed run's sizes

@@ -3,6 +3,7 @@
 # three folds each, beside the event-density reference (docs/baselines.md).
 # Run: snn-cl-run +experiment=cnn; then: python experiments/paper_figures.py cnn multirun/cnn
 defaults:
+  - override /preset: paper   # the paper's experiment, on the paper's configuration
   - override /hydra/launcher: joblib
 threads: 1
 progress: false

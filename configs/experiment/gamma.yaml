@@ -4,6 +4,7 @@
 # (two single-threaded jobs at once); then: python experiments/paper_figures.py gamma multirun/gamma
 # The sweep folder is fixed, so a rerun (another session) reuses every finished (seed, fold).
 defaults:
+  - override /preset: paper   # the paper's experiment, on the paper's configuration
   - override /hydra/launcher: joblib
 threads: 1
 progress: false

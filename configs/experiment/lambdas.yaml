@@ -3,6 +3,7 @@
 # (0.4, 0.6)} with negative STDP, five seeds x three folds each (the pairs are the lambdas group).
 # Run: snn-cl-run +experiment=lambdas; then: python experiments/paper_figures.py lambdas multirun/lambdas
 defaults:
+  - override /preset: paper   # the paper's experiment, on the paper's configuration
   - override /hydra/launcher: joblib
 threads: 1
 progress: false

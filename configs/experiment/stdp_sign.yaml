@@ -4,6 +4,7 @@
 # the negative rule's amplitudes A/100, which changes the sign only (docs/model.md, "Sign conventions").
 # Run: snn-cl-run +experiment=stdp_sign; then: python experiments/paper_figures.py stdp_sign multirun/stdp_sign
 defaults:
+  - override /preset: paper   # the paper's experiment, on the paper's configuration
   - override /hydra/launcher: joblib
 threads: 1
 progress: false

@@ -3,6 +3,7 @@
 defaults:
   - schema
   - _self_
+person_size: null         # null: the sizes below; auto or [w, h] (network-input px): kernel, stride, readout kernel sized to the people (snn_cl.labels.scale; auto: each fold's learning sequence's median oracle box)
 kernel_size: 30
 stride: 5
 n_kernels: 64

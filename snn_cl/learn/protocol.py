@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import inspect
 import json
 import logging
 import subprocess
@@ -668,7 +669,9 @@ def run_protocol(
         sequences: ``{key: Sequence or zero-argument callable returning one}`` (callables are
             called once, when a fold first needs that sequence).
         folds: ``[(learn_key, test_key), ...]``.
-        make_detector: ``make_detector(seed)`` builds a fresh learner initialised from ``seed``.
+        make_detector: ``make_detector(seed)`` builds a fresh learner initialised from ``seed``;
+            a callable of two parameters is called ``make_detector(seed, learn_sequence)`` with the
+            fold's learning sequence (e.g. to size the network to its people).
         seeds: a list of seeds, or a count ``n`` for ``0 .. n - 1``.
         baseline: a :class:`snn_cl.baselines.BaselineConfig` to run the paper's CNN contrast instead
             of the SNN (:func:`run_baseline_fold`: trained offline on each fold's learning sequence,
@@ -680,6 +683,8 @@ def run_protocol(
     from snn_cl.eval import average_curves
 
     seeds = seed_list(seeds)
+    # make_detector(seed), or make_detector(seed, learn_sequence) to size a fold's network to its data
+    takes_sequence = len(inspect.signature(make_detector).parameters) >= 2
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     writer = None
@@ -700,7 +705,7 @@ def run_protocol(
             fold_dir = out_dir / f"seed{seed}" / f"fold{i}"
             fold_dir.mkdir(parents=True, exist_ok=True)
             learn_seq, test_seq = seqs[learn_key], seqs[test_key]
-            detector = make_detector(seed)
+            detector = make_detector(seed, learn_seq) if takes_sequence else make_detector(seed)
             window_steps = detector.config.window_steps
             fold_kw = dict(inputs=inputs, progress=progress, writer=writer, tag=tag)
             if baseline is None:
@@ -725,6 +730,13 @@ def run_protocol(
             reference_cache[ref_key] = score.references
             scores[seed].append(score)
             runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score))
+            if baseline is None:  # the fold's network (sized per fold when make_detector takes its sequence)
+                cfg = detector.config
+                runs[-1]["network"] = {
+                    "kernel_size": cfg.kernel_size, "stride": cfg.stride, "n_kernels": cfg.n_kernels,
+                    "readout_kernel": cfg.readout_kernel, "grid": list(detector.grid),
+                    "parameter_bytes": detector.parameter_bytes(),
+                }  # fmt: skip
             write_fold_report(
                 fold_dir,
                 tag,
