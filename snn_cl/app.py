@@ -298,7 +298,10 @@ def _person_size(sequence, cfg: DictConfig, input_size) -> tuple[float, float]:
     if source == "auto":
         source = "oracle" if getattr(sequence, "oracle_boxes", None) is not None else "ground_truth"
     sx, sy = input_size[1] / sequence.sensor_size.width, input_size[0] / sequence.sensor_size.height
-    boxes = [np.asarray(b, np.float64).reshape(-1, np.shape(b)[1] if np.size(b) else 4)[:, :4] for b in sequence.label_boxes(source)]
+    boxes = [
+        np.asarray(b, np.float64).reshape(-1, np.shape(b)[1] if np.size(b) else 4)[:, :4]
+        for b in sequence.label_boxes(source)
+    ]
     try:
         return person_size([b * np.array([sx, sy, sx, sy]) for b in boxes])
     except ValueError:
@@ -350,7 +353,9 @@ def summary_lines(metrics: dict) -> list[str]:
         )
     others = {k: v for k, v in summary.get("references", {}).items() if k not in ("density", reference)}
     if others:
-        lines.append("other references (no learning): " + ", ".join(f"{k} {interval_text(v)}" for k, v in others.items()))
+        lines.append(
+            "other references (no learning): " + ", ".join(f"{k} {interval_text(v)}" for k, v in others.items())
+        )
     if "refined" in metrics:
         refined = metrics["refined"]
         option = metrics.get("eval", {}).get("refine", "events")

@@ -40,10 +40,9 @@ values, ``_value(constraint)``), and its line, with a comment, to the group's YA
 
 from __future__ import annotations
 
-import math
-
 import dataclasses
 import difflib
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, get_type_hints

@@ -43,7 +43,9 @@ def test_a_box_reference_is_the_mean_over_the_window_with_zeros_beyond_the_edge_
     density[2] = 0  # a silent frame stays silent
     maps = reference_maps(density, "box:3x5")
     padded = np.pad(density, ((0, 0), (2, 2), (1, 1)))
-    manual = np.stack([[[padded[f, r : r + 5, c : c + 3].mean() for c in range(30)] for r in range(20)] for f in range(3)])
+    manual = np.stack(
+        [[[padded[f, r : r + 5, c : c + 3].mean() for c in range(30)] for r in range(20)] for f in range(3)]
+    )
     for f in range(2):
         np.testing.assert_allclose(maps[f], manual[f] / manual[f].max(), rtol=1e-5, atol=1e-6)
         assert maps[f].max() == pytest.approx(1.0)

@@ -71,9 +71,7 @@ def parse_reference(spec) -> ReferenceSpec:
     width = float(w)
     height = width if h is None else float(h)
     if width <= 0 or height <= 0 or (kind == "box" and (width != int(width) or height != int(height))):
-        raise ValueError(
-            f"reference: expected positive sizes (whole pixels for a box), got {spec!r}"
-        )
+        raise ValueError(f"reference: expected positive sizes (whole pixels for a box), got {spec!r}")
     return ReferenceSpec(kind, (width, height))
 
 

@@ -18,6 +18,7 @@ def _reference_list(value) -> bool:
     items = list(value)
     return bool(items) and not isinstance(value, (str, bytes)) and all(parse_reference(v) for v in items)
 
+
 __all__ = ["EvalSettings", "EVAL_CONSTRAINTS"]
 
 #: one constraint per EvalSettings field
@@ -31,8 +32,12 @@ EVAL_CONSTRAINTS = {
     "refine": Options(REFINEMENTS),
     "detector": Options(DETECTORS),
     "peak_radius": Interval(float, 0.0, 1000.0, closed="right"),
-    "references": Check(_reference_list, "a non-empty list of reference specs ('density', 'box:K', 'box:WxH', 'gaussian:S')"),
-    "reference": Check(parse_reference, "a reference spec ('density', 'box:K', 'box:WxH', 'gaussian:S', 'gaussian:SXxSY')"),
+    "references": Check(
+        _reference_list, "a non-empty list of reference specs ('density', 'box:K', 'box:WxH', 'gaussian:S')"
+    ),
+    "reference": Check(
+        parse_reference, "a reference spec ('density', 'box:K', 'box:WxH', 'gaussian:S', 'gaussian:SXxSY')"
+    ),
 }
 
 #: the no-learning references every run reports (snn_cl.eval.references); the strongest on the

@@ -400,7 +400,9 @@ def reference_curves(result: TestResult, settings: EvalSettings = EvalSettings()
     from snn_cl.eval.references import reference_maps
 
     kw = settings.pr_kwargs()
-    return {spec: pr_curve(list(reference_maps(result.density, spec)), result.boxes, **kw) for spec in settings.references}
+    return {
+        spec: pr_curve(list(reference_maps(result.density, spec)), result.boxes, **kw) for spec in settings.references
+    }
 
 
 def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), references=None) -> FoldScore:
@@ -466,7 +468,6 @@ def write_fold_report(
     and attention montage."""
     from snn_cl.eval import peak_f1
     from snn_cl.eval.plots import attention_montage, plot_pr_curves
-
     from snn_cl.eval.references import reference_label
 
     label = "SNN (learned)" if detector_name == "SNN" else f"{detector_name} (trained offline)"
