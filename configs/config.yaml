@@ -1,7 +1,8 @@
 # Main job of snn_cl (snn-cl-run): the paper's learn-on-one / test-on-another protocol (section expres).
 # Each fold learns once over one sequence with on-line oracle labels, then tests on another; the SNN's
-# attention maps and the event-density reference are scored by threshold + DBSCAN (peak F1).
-#   snn-cl-run                                   # 3 folds on vtest-drone, paper defaults
+# attention maps and the references that learn nothing are scored by threshold + DBSCAN (peak F1).
+#   snn-cl-run                                   # 3 folds on vtest-drone, the network sized to the people
+#   snn-cl-run preset=paper                      # the paper's exact configuration
 #   snn-cl-run data=synthetic                    # procedural scenes with exact boxes, no downloads
 #   snn-cl-run data=vtest_drone_long             # ~2-min learning sequences (5 flights per third), the paper's length
 #   snn-cl-run baseline=cnn_dvs                  # the paper's CNN on DVS frames, trained offline per fold

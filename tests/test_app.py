@@ -30,9 +30,9 @@ def _cfg(*overrides):
         return compose(config_name="config", overrides=[*QUICK, *lazy, *overrides])
 
 
-def test_defaults_are_the_papers():
+def test_the_paper_preset_is_the_papers():
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(config_name="config")
+        cfg = compose(config_name="config", overrides=["preset=paper"])
     assert cfg.data.kind == "vtest_drone" and [list(f) for f in cfg.data.folds] == [[0, 1], [1, 2], [2, 0]]
     assert cfg.oracle.name == "yolov3-tiny"
     assert (cfg.learner.lambda_u, cfg.learner.lambda_s, cfg.learner.gamma, cfg.learner.theta_th) == (0.2, 0.8, 0.5, 0.2)
@@ -134,8 +134,11 @@ def test_every_config_key_is_checked_against_one_constraint_table():
         return out
 
     cfg = _cfg()
-    # every model and learner key of the YAML is a LearnerConfig field, checked by the library's table
-    assert set(keys(cfg.model, "model")) | set(keys(cfg.learner, "learner")) == set(LEARNER_KEYS)
+    # every model and learner key of the YAML is a LearnerConfig field, checked by the library's table,
+    # but model.person_size, the app's rule that sets three of them (checked by its own constraint)
+    model_keys = set(keys(cfg.model, "model")) - {"model.person_size"}
+    assert model_keys | set(keys(cfg.learner, "learner")) == set(LEARNER_KEYS)
+    assert "model.person_size" in APP_CONSTRAINTS
     assert set(LEARNER_CONSTRAINTS) == {f.name for f in fields(LearnerConfig)}
     assert set(LEARNER_KEYS.values()) <= set(LEARNER_CONSTRAINTS)
     assert set(EVAL_CONSTRAINTS) == {f.name for f in fields(EvalSettings)}

@@ -161,14 +161,27 @@ def _compose(*overrides):
         return compose(config_name="config", overrides=list(overrides))
 
 
-def test_the_default_run_composes_to_the_same_config_learner_and_scorer_as_before():
-    cfg = _compose()
+def test_the_paper_preset_composes_to_the_same_config_learner_and_scorer_as_before():
+    cfg = _compose("preset=paper")
     assert OmegaConf.to_container(cfg, resolve=True) == BEFORE_DEFAULT_RUN  # metrics.json's "config"
     assert isinstance(OmegaConf.to_object(cfg), RunConfig)
     # the learner's dict is what fingerprints hash: unchanged, so cached runs stay valid
     assert learner_config(cfg, _input_size(cfg.data), 0).to_dict() == LearnerConfig().to_dict()
     assert build_eval_settings(cfg.eval) == EvalSettings()
     assert build_baseline_config(cfg.baseline) is None  # the SNN is the detector under test
+
+
+def test_the_default_preset_is_the_paper_with_a_network_sized_to_the_people():
+    default, paper = _compose(), _compose("preset=paper")
+    sizes = ("kernel_size", "stride", "readout_kernel")
+    assert [default.model[k] for k in sizes] == [10, 3, 5] and [paper.model[k] for k in sizes] == [30, 5, 12]
+    # only the sizes differ: every mechanism and constant of the paper is kept
+    assert {k: v for k, v in default.model.items() if k not in sizes} == {
+        k: v for k, v in paper.model.items() if k not in sizes
+    }
+    assert default.learner == paper.learner and default.data == paper.data
+    learner = learner_config(default, _input_size(default.data), 0)
+    assert learner == LearnerConfig(kernel_size=10, stride=3, readout_kernel=5)
 
 
 @pytest.mark.parametrize("choice, modality", [("cnn_rgb", "rgb"), ("cnn_dvs", "dvs")])
@@ -183,7 +196,7 @@ def test_the_baseline_group_builds_the_cnn_config_and_refuses_bad_values(choice,
 @pytest.mark.parametrize("oracle", [None, *BEFORE_ORACLE])
 @pytest.mark.parametrize("data", list(BEFORE_DATA))
 def test_every_data_and_oracle_option_builds_what_it_built_before(data, oracle):
-    overrides = [f"data={data}", *([f"oracle={oracle}"] if oracle else [])]
+    overrides = ["preset=paper", f"data={data}", *([f"oracle={oracle}"] if oracle else [])]
     if data == "recording":
         overrides.append("data.sequences=[a.aedat4,b.aedat4]")
     cfg = _compose(*overrides)
@@ -271,7 +284,9 @@ def test_an_own_learner_option_sets_only_what_it_changes(tmp_path):
     (tmp_path / "learner" / "mine.yaml").write_text("defaults:\n  - schema\n  - _self_\nlambda_u: 0.1\n")
     (tmp_path / "learner" / "typo.yaml").write_text("defaults:\n  - schema\n  - _self_\nlamda_u: 0.1\n")
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["learner=mine", f"hydra.searchpath=[file://{tmp_path}]"])
+        cfg = compose(
+            config_name="config", overrides=["preset=paper", "learner=mine", f"hydra.searchpath=[file://{tmp_path}]"]
+        )
         assert learner_config(cfg, (130, 173)) == LearnerConfig(lambda_u=0.1)
         with pytest.raises(ConfigCompositionException):
             compose(config_name="config", overrides=["learner=typo", f"hydra.searchpath=[file://{tmp_path}]"])
