@@ -378,6 +378,11 @@ def test_collector_pairs_each_folds_own_peak_with_the_baseline(tmp_path):
     assert table[2].split(" | ")[-1] == "fold_mean_minus_baseline |"
     line = next(t for t in table if t.startswith("| learner.gamma=2 |"))
     assert f"{expected.mean:.4f} [{expected.low:.4f}, {expected.high:.4f}]" in line
+    # the strongest no-learning reference beside every configuration, paired on the seeds
+    strong = [r["reference_peak_f1"] for r in json.loads((tmp_path / "1" / "metrics.json").read_text())["per_seed"]]
+    minus = paired_difference([mine[s][1] for s in (0, 1, 2)], strong)
+    assert row["minus_reference"] == minus.as_dict() and row["reference"]["spec"] == metrics["reference"]
+    assert "snn_minus_reference" in text and f"({metrics['reference']})" in text
 
 
 def test_collector_refuses_a_folder_without_runs(tmp_path):

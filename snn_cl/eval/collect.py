@@ -170,6 +170,11 @@ def read_sweep(folder, configuration=None) -> list[SweepRow]:
             runs=group["runs"],
             **snn_vs_reference(snn, ref),
         )
+        if all("reference_peak_f1" in r for r in per):  # runs scored since the references were added
+            strong = [r["reference_peak_f1"] for r in per]
+            row["reference"] = mean_interval(strong).as_dict()
+            row["reference"]["spec"] = ", ".join(sorted({str(r.get("reference", "?")) for r in per}))
+            row["minus_reference"] = paired_difference(snn, strong).as_dict()
         folds = [list(map(float, r["snn_peak_f1_per_fold"])) for r in per]
         for i in range(group["n_folds"]):
             row[f"snn_fold{i}"] = float(np.mean([f[i] for f in folds]))
@@ -241,6 +246,9 @@ def _cells(row: SweepRow) -> dict:
         "density_peak_f1": _interval(row["density"]),
         "snn_minus_density": _interval(row["difference"]),
     }
+    if "reference" in row:
+        out["reference_peak_f1"] = f"{_interval(row['reference'])} ({row['reference']['spec']})"
+        out["snn_minus_reference"] = _interval(row["minus_reference"])
     out.update({k: f"{v:.4f}" for k, v in row.items() if k.startswith(("snn_fold", "density_fold"))})
     if "snn_minus_baseline" in row:
         out["snn_minus_baseline"] = f"{_interval(row['snn_minus_baseline'])} (n = {row['snn_minus_baseline']['n']})"
@@ -305,6 +313,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
         "snn_peak_f1",
         "density_peak_f1",
         "snn_minus_density",
+        *(["reference_peak_f1", "snn_minus_reference"] if any("reference" in r for r in rows) else []),
         *(["snn_minus_baseline"] if baseline is not None else []),
         *folds,
     ]
@@ -313,6 +322,10 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     header = ["overrides", "seeds"]
     for key in ("snn", "density", "difference"):
         header += [f"{key}_mean", f"{key}_ci_low", f"{key}_ci_high"]
+    with_reference = any("reference" in r for r in rows)
+    if with_reference:
+        header += ["reference", "reference_mean", "reference_ci_low", "reference_ci_high"]
+        header += ["minus_reference_mean", "minus_reference_ci_low", "minus_reference_ci_high"]
     if baseline is not None:
         header += ["minus_baseline_mean", "minus_baseline_ci_low", "minus_baseline_ci_high"]
     header += folds
@@ -321,6 +334,11 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
         values = [row["overrides"] or "defaults", " ".join(map(str, row["seeds"]))]
         for key in ("snn", "density", "difference"):
             values += [f"{row[key][k]:.4f}" if row[key][k] is not None else "" for k in ("mean", "ci_low", "ci_high")]
+        if with_reference:
+            values.append(row["reference"]["spec"] if "reference" in row else "")
+            for key in ("reference", "minus_reference"):
+                d = row.get(key, {})
+                values += [f"{d[k]:.4f}" if d.get(k) is not None else "" for k in ("mean", "ci_low", "ci_high")]
         if baseline is not None:
             d = row.get("snn_minus_baseline", {})
             values += [f"{d[k]:.4f}" if d.get(k) is not None else "" for k in ("mean", "ci_low", "ci_high")]
@@ -331,7 +349,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     lines = [
         f"Sweep {folder}; overrides shared by every run: {' '.join(rows[0]['_common']) or 'none'}",
         f"Peak F1 of the {curve_name(_n_folds(rows))}: mean over seeds [95 % Student-t interval]; SNN - density is "
-        "paired on the same seeds"
+        "paired on the same seeds, as is SNN - reference (the strongest no-learning detector, named in its column)"
         + (f"; minus baseline: paired on the seeds shared with {baseline}" if baseline is not None else "")
         + ".",
         "",

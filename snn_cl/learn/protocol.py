@@ -517,6 +517,7 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
                 "seed": seed,
                 "snn_peak_f1": peak_f1(snn_mean),
                 "density_peak_f1": peak_f1(ref_means["density"][-1]),
+                "reference": reference,
                 "reference_peak_f1": peak_f1(ref_means[reference][-1]),
                 "references_peak_f1": {spec: peak_f1(ref_means[spec][-1]) for spec in specs},
                 "snn_peak_f1_per_fold": [peak_f1(c) for c in snn],
