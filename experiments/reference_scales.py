@@ -57,7 +57,10 @@ def density_frames(data: str, window_steps: int, overrides=()) -> dict:
     out = {}
     for key, load in sequence_loaders(cfg.data, cfg.oracle, progress=False).items():
         inp = prepare_input(
-            load(), downsample=int(cfg.data.downsample), dt_us=int(cfg.data.dt_us), label_source=str(cfg.eval.label_source)
+            load(),
+            downsample=int(cfg.data.downsample),
+            dt_us=int(cfg.data.dt_us),
+            label_source=str(cfg.eval.label_source),
         )
         wanted, frames = test_frames(inp, inp.n_steps)
         slot = {i: j for j, i in enumerate(frames)}
@@ -97,15 +100,24 @@ def _score(job):
     from snn_cl.eval import peak_f1 as peak
     from snn_cl.eval.references import reference_maps
 
-    curves = [pr_curve(list(reference_maps(frames[test][0], spec)), frames[test][1], **_scorer(detector)) for _, test in folds]
-    return {"spec": spec, "detector": detector, "peak_f1": peak(average_curves(curves)), "per_fold": [peak(c) for c in curves]}
+    curves = [
+        pr_curve(list(reference_maps(frames[test][0], spec)), frames[test][1], **_scorer(detector)) for _, test in folds
+    ]
+    return {
+        "spec": spec,
+        "detector": detector,
+        "peak_f1": peak(average_curves(curves)),
+        "per_fold": [peak(c) for c in curves],
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="vtest_drone_tune", help="a data config (default: the tuning split)")
     ap.add_argument("--window-steps", type=int, default=20, help="the rate window N_s the maps are counted over (20)")
-    ap.add_argument("--specs", nargs="+", default=list(DEFAULT_SPECS), help="reference specs (box:WxH, gaussian:S, ...)")
+    ap.add_argument(
+        "--specs", nargs="+", default=list(DEFAULT_SPECS), help="reference specs (box:WxH, gaussian:S, ...)"
+    )
     ap.add_argument("--detectors", nargs="+", default=list(DEFAULT_DETECTORS), help="dbscan and/or peaks:<radius>")
     ap.add_argument("--workers", type=int, default=1, help="processes scoring at once")
     ap.add_argument("--json", default=None, help="also write the rows here")

@@ -21,11 +21,19 @@ One call of :meth:`ContinualDetector.step` is one simulation step of dt (5 ms). 
 
 Learning is on in ``train()`` mode and off in ``eval()`` mode (or with ``learning=False``): no
 plasticity, no Adam, scaler statistics frozen unless ``scaler_adapts_in_eval``.
+
+As a torch module, ``det(spikes, labels=None)`` runs a whole time-major sequence, ``[T, C, H, W]``
+or ``[T, B, C, H, W]`` for a detector built with ``streams=B``, and returns the attention maps
+``[T, (B,) D_x, D_y]``: a loop of :meth:`ContinualDetector.step`, the same numerics
+(docs/model.md, "Using the detector as a torch module").
 """
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
+from numbers import Integral
 
 import torch
 import torch.nn.functional as F
@@ -33,7 +41,7 @@ from torch import nn
 
 from snn_cl._validation import Interval, NoneOr, Options, validate
 from snn_cl.labels.maps import attention_to_input
-from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse
+from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse, patch_grid
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
 
@@ -48,6 +56,8 @@ _NON_NEGATIVE = Interval(float, 0.0, None)
 _POSITIVE = Interval(float, 0.0, None, closed="neither")
 _COUNT = Interval(int, 1, None)
 _FLAG = Options((True, False))
+
+_INTEGER_DTYPES = (torch.int8, torch.uint8, torch.int16, torch.int32, torch.int64)
 
 #: one constraint per LearnerConfig field (the app checks its config keys against the same objects)
 LEARNER_CONSTRAINTS = {
@@ -217,24 +227,58 @@ class LearnerConfig:
 class ContinualDetector(nn.Module):
     """SNN + TD synapse + readout; ``step(spikes, label=None)`` returns the attention map.
 
+    ``det(spikes, labels=None)`` (:meth:`forward`) runs a time-major sequence ``[T, C, H, W]``
+    (``[T, B, C, H, W]`` with ``streams=B``) and returns the maps ``[T, (B,) D_x, D_y]``.
+
     Args:
         config: :class:`LearnerConfig` (paper defaults), or keyword overrides of it.
         learning_state: build the learning machinery (error layer, STDP, TD synapse, Adam). With
             ``False`` it is an inference-only network (coding layer + readout), see
             :meth:`export_inference`.
+        streams: B independent input streams (default 1).  A learner of B streams is B learners,
+            each with its own state, Phi, W~, readout, scaler and Adam, all starting from this
+            config (the same seed: B copies of one detector), stepped one after the other
+            (:meth:`stream` returns one of them).  An inference network of B streams shares its
+            weights and carries the B streams in the batch dimension of its tensors (the state and
+            the scaler's statistics per stream).  Either way stream ``b`` gives the maps a
+            single-stream detector gives on stream ``b`` alone, bit for bit (tested).
 
     State (all in buffers or the optimiser, saved by :meth:`checkpoint_state`): the SNN's
     membranes, currents and traces, the TD synapse, the rate window, the scaler's statistics, the
     readout, Adam's moments, the held label and the held v.
+
+    dtype and device: float32 (the default, the C++ kernels) or float64 (``.double()``: the eager
+    kernels, for checking against references); float16 and bfloat16 are refused at the first step
+    (their resolution is coarser than a step's STDP update).  On a CUDA device the eager kernels
+    run; the meta device and others are refused at the first step.
     """
 
-    def __init__(self, config: LearnerConfig | None = None, *, learning_state: bool = True, **overrides):
+    def __init__(
+        self,
+        config: LearnerConfig | None = None,
+        *,
+        learning_state: bool = True,
+        streams: int = 1,
+        **overrides,
+    ):
         super().__init__()
         cfg = config if config is not None else LearnerConfig(**overrides)
         if config is not None and overrides:
             cfg = LearnerConfig(**{**config.to_dict(), **overrides})
+        if isinstance(streams, bool) or not isinstance(streams, int) or streams < 1:
+            raise ValueError(f"ContinualDetector: expected streams to be a positive int, got {streams!r}")
         self.config = cfg
         self.has_learning_state = bool(learning_state)
+        self.n_streams = streams
+        self.learning = True
+        self.last_stats: dict | list = {}
+        self.last_rates: torch.Tensor | None = None
+        if self.has_learning_state and streams > 1:
+            # independent learners (their own Phi, W~, readout and Adam): one single-stream learner each
+            self.stream_learners = nn.ModuleList(ContinualDetector(cfg) for _ in range(streams))
+            self.last_stats = [{} for _ in range(streams)]
+            return
+        self.stream_learners = None
         generator = torch.Generator().manual_seed(int(cfg.seed))
         lif = LIFParameters(tau_mem=cfg.tau_mem, v_th=cfg.v_th, dt=cfg.dt)
         self.snn = ConvDLBP(
@@ -248,32 +292,35 @@ class ContinualDetector(nn.Module):
             lif=lif,
             psc=PSCParameters(tau_syn=cfg.tau_syn, dt=cfg.dt),
             init_std=cfg.init_std,
+            batch_size=streams,
             error_layer=self.has_learning_state,
             generator=generator,
             fused=cfg.fused,
             sparse_kernels=cfg.sparse_kernels,
         )
         grid = self.snn.grid
-        self.window = RateWindow(cfg.n_kernels, grid, n_steps=cfg.window_steps)
+        self.window = RateWindow(cfg.n_kernels, grid, n_steps=cfg.window_steps, batch_size=streams)
         channels = cfg.n_kernels + (cfg.readout_input != "rates")
         # the input events per step in each cell's receptive field, over the same N_s steps
         self.event_window = (
-            RateWindow(1, grid, n_steps=cfg.window_steps) if cfg.readout_input == "rates_events" else None
+            RateWindow(1, grid, n_steps=cfg.window_steps, batch_size=streams)
+            if cfg.readout_input == "rates_events"
+            else None
         )
-        self.scaler = OnlineStandardScaler(channels, momentum=cfg.scaler_momentum)
+        self.scaler = OnlineStandardScaler(
+            channels, momentum=cfg.scaler_momentum, streams=None if streams == 1 else streams
+        )
         self.readout = AttentionReadout(channels, cfg.readout_kernel, generator=generator, direct=cfg.sparse_kernels)
-        self.register_buffer("held_label", torch.zeros(grid), persistent=True)
+        label_shape = grid if streams == 1 else (streams, *grid)
+        self.register_buffer("held_label", torch.zeros(label_shape), persistent=True)
         self.register_buffer("has_label", torch.zeros((), dtype=torch.bool))
         self.register_buffer("new_label", torch.zeros((), dtype=torch.bool))
         self.register_buffer("steps", torch.zeros((), dtype=torch.int64))
-        self.learning = True
         self.stdp_rule = None
         self.td = None
         self.optimizer = None
         if self.has_learning_state:
             self._build_learning()
-        self.last_stats: dict = {}
-        self.last_rates: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ construction
     def _build_learning(self):
@@ -315,8 +362,10 @@ class ContinualDetector(nn.Module):
 
     # ------------------------------------------------------------------ modes
     def train(self, mode: bool = True):
-        super().train(mode)
+        super().train(mode)  # the stream learners' own train() too
         self.learning = bool(mode) and self.has_learning_state
+        if self.stream_learners is not None:
+            return self
         self.scaler.adapting = bool(mode) or self.config.scaler_adapts_in_eval
         if self.stdp_rule is not None:
             self.stdp_rule.enabled = self.learning
@@ -324,10 +373,33 @@ class ContinualDetector(nn.Module):
 
     @property
     def grid(self) -> tuple[int, int]:
-        return self.snn.grid
+        """``(D_x, D_y)``: the attention map's rows and columns (eq. ``dimension``)."""
+        cfg = self.config
+        return patch_grid(cfg.height, cfg.width, cfg.kernel_size, cfg.stride)
+
+    def stream(self, index: int) -> "ContinualDetector":
+        """The single-stream learner of stream ``index`` (a learner of one stream: itself).
+
+        An inference network of several streams carries them in its tensors' batch dimension, not
+        as modules: it has no per-stream detector to return.
+        """
+        if self.stream_learners is not None:
+            if not (isinstance(index, int) and 0 <= index < self.n_streams):
+                raise ValueError(f"ContinualDetector.stream: expected an index in [0, {self.n_streams}), got {index!r}")
+            return self.stream_learners[index]
+        if self.n_streams == 1 and index == 0:
+            return self
+        if self.n_streams == 1:
+            raise ValueError(f"ContinualDetector.stream: expected index 0 (one stream), got {index!r}")
+        raise ValueError(
+            "ContinualDetector.stream: an inference network of several streams shares its weights and "
+            "holds its streams in the batch dimension of its tensors; it has no per-stream module"
+        )
 
     def parameter_count(self) -> int:
-        """Phi + W~ + Psi + b: 128,513 values at the paper configuration (Tables ``paramsdvstrain1/2``: the paper's "514 KB")."""
+        """Phi + W~ + Psi + b: 128,513 values at the paper configuration (Tables ``paramsdvstrain1/2``: the paper's "514 KB"); B times that for a learner of B streams."""
+        if self.stream_learners is not None:
+            return sum(learner.parameter_count() for learner in self.stream_learners)
         return self.snn.parameter_count() + sum(p.numel() for p in self.readout.parameters())
 
     def parameter_bytes(self) -> int:
@@ -336,6 +408,10 @@ class ContinualDetector(nn.Module):
 
     def reset_state(self) -> None:
         """Dynamics back to rest (membranes, traces, window, held label and v); weights, scaler and Adam kept."""
+        if self.stream_learners is not None:
+            for learner in self.stream_learners:
+                learner.reset_state()
+            return
         self.snn.reset_state()
         self.window.reset_state()
         if self.event_window is not None:
@@ -346,6 +422,32 @@ class ContinualDetector(nn.Module):
         self.held_label.zero_()
         self.has_label.zero_()
         self.new_label.zero_()
+
+    def _apply(self, fn, recurse=True):
+        # .double(), .to(device), ...: Adam's moments follow the parameters they belong to (the
+        # parameters stay the same objects, their data is converted); its step count stays as it is
+        super()._apply(fn, recurse)
+        optimizer = getattr(self, "optimizer", None)  # a learner of several streams has one per stream learner
+        if optimizer is not None:
+            for state in optimizer.state.values():
+                for key, value in state.items():
+                    if key != "step" and isinstance(value, torch.Tensor):
+                        state[key] = fn(value)
+        return self
+
+    def _check_runnable(self, where: str) -> None:
+        """One line for a dtype or device the step cannot run on, before any work."""
+        weight = (self if self.stream_learners is None else self.stream_learners[0]).readout.weight
+        if weight.dtype not in (torch.float32, torch.float64):
+            raise TypeError(
+                f"ContinualDetector.{where}: expected float32 or float64 weights and state, got {weight.dtype} "
+                "(in half precision the per-step weight decay, a factor 0.9999, rounds to 1): use .float() or .double()"
+            )
+        if weight.device.type not in ("cpu", "cuda"):
+            raise ValueError(
+                f"ContinualDetector.{where}: expected the detector on the CPU or a CUDA device, got {weight.device}"
+                + (" (meta tensors hold no values to step)" if weight.device.type == "meta" else "")
+            )
 
     # ------------------------------------------------------------------ labels
     def label_from_boxes(self, boxes) -> torch.Tensor:
@@ -396,6 +498,10 @@ class ContinualDetector(nn.Module):
         ``label``: a new label map ``[D_x, D_y]`` (ones inside person boxes) that is held from this
         step on, or None to keep the held one. Labels are used only while learning.
 
+        A detector of B streams takes ``[B, C, H, W]`` (one frame per stream) and returns
+        ``[B, D_x, D_y]``; its ``label`` is None, ``[B, D_x, D_y]`` (a map of NaN: no new label for
+        that stream) or a sequence of B maps or Nones.
+
         ``readout=False`` skips the readout when nothing needs this step's map and nothing depends
         on computing it: learning off and the scaler frozen (``scaler_adapts_in_eval=False``), where
         the map is a pure function of the rate window; the step then returns None and every state
@@ -407,14 +513,17 @@ class ContinualDetector(nn.Module):
         :func:`~snn_cl.learn.learn_sequence` and :func:`~snn_cl.learn.test_sequence` do), or fixes
         them once with :func:`snn_cl.runtime.set_threads`.
         """
+        self._check_runnable("step")
+        if self.stream_learners is not None:
+            return self._step_streams(spikes, label, readout)
         cfg = self.config
-        if spikes.dim() == 3:
+        if spikes.dim() == 3 and self.n_streams == 1:
             spikes = spikes.unsqueeze(0)
         if label is not None:
             label = torch.as_tensor(label, dtype=torch.float32)
-            if tuple(label.shape) != tuple(self.grid):
+            if tuple(label.shape) != tuple(self.held_label.shape):
                 raise ValueError(
-                    f"ContinualDetector.step: expected a label map of shape {tuple(self.grid)}, "
+                    f"ContinualDetector.step: expected a label map of shape {tuple(self.held_label.shape)}, "
                     f"got {tuple(label.shape)}"
                 )
             self.held_label.copy_(label)
@@ -435,13 +544,192 @@ class ContinualDetector(nn.Module):
             attention = None  # the map of this step is not wanted and computing it changes nothing
         else:
             with torch.no_grad():
-                attention = torch.sigmoid(self.readout(self._readout_input(rates)))[0, 0]
+                logits = self.readout(self._readout_input(rates))
+                if self.n_streams == 1:
+                    attention = torch.sigmoid(logits)[0, 0]
+                else:
+                    # a stream's map at a time: the vectorised sigmoid rounds the tail of a tensor
+                    # differently, so one call over the batch would not give each stream's own bits
+                    attention = torch.empty_like(logits[:, 0])
+                    for b in range(self.n_streams):
+                        torch.sigmoid(logits[b, 0], out=attention[b])
         if self.learning and self.td is not None:
             self.td(self.held_v)
         self.new_label.fill_(False)
         self.steps += 1
         self.last_stats = stats
         return attention
+
+    def _step_streams(self, spikes, label, readout):
+        """One step of each stream's learner, in stream order."""
+        B = self.n_streams
+        if not isinstance(spikes, torch.Tensor) or spikes.dim() != 4 or spikes.shape[0] != B:
+            got = list(spikes.shape) if isinstance(spikes, torch.Tensor) else type(spikes).__name__
+            raise ValueError(
+                f"ContinualDetector.step: expected spikes [B = {B}, C, H, W] (a frame per stream), got {got}"
+            )
+        if label is None:
+            labels = [None] * B
+        elif isinstance(label, (list, tuple)):
+            if len(label) != B:
+                raise ValueError(
+                    f"ContinualDetector.step: expected {B} labels (a map or None per stream), got {len(label)}"
+                )
+            labels = list(label)
+        else:
+            labels = self._stream_maps(torch.as_tensor(label, dtype=torch.float32), "ContinualDetector.step", "")
+        maps = [learner.step(spikes[b], labels[b], readout) for b, learner in enumerate(self.stream_learners)]
+        self.last_stats = [learner.last_stats for learner in self.stream_learners]
+        return None if maps[0] is None else torch.stack(maps)
+
+    # ------------------------------------------------------------------ a whole sequence
+    def forward(
+        self, spikes: torch.Tensor, labels: torch.Tensor | Mapping[int, torch.Tensor] | None = None
+    ) -> torch.Tensor:
+        """Run a time-major sequence of binary spike frames; return the attention maps.
+
+        Args:
+            spikes: ``[T, C, H, W]`` (one stream) or ``[T, B, C, H, W]`` (B = ``streams``), bool or
+                0/1 of any numeric dtype, on any device (moved to the detector's).  Checked once,
+                before the first step.
+            labels: None (no supervision), or the label maps (ones inside person boxes) that
+                arrive during the sequence, each held from its step on until the next (as
+                :meth:`step`'s ``label``):
+
+                * a tensor ``[T, D_x, D_y]`` (``[T, B, D_x, D_y]``): a map per step, where a map of
+                  NaN means "no new label at this step" (for that stream);
+                * a mapping ``{step: map}`` with maps ``[D_x, D_y]`` (``[B, D_x, D_y]``, NaN maps
+                  for the streams without a label then): the sparse form, e.g. one label frame in
+                  ten steps.
+
+                Labels drive learning in ``train()`` mode only; in ``eval()`` mode (or given to an
+                inference network) they are ignored, with a warning.
+
+        Returns:
+            ``[T, D_x, D_y]`` (``[T, B, D_x, D_y]`` for batched input) in the detector's dtype and
+            device, outside autograd.
+
+        The state carries over from one call to the next (a sequence may come in chunks);
+        :meth:`reset_state` starts again.  The numerics are those of :meth:`step` called T times.
+        """
+        self._check_runnable("forward")
+        frames, batched = self._check_frames(spikes)
+        T, B = frames.shape[0], frames.shape[1]
+        schedule = self._label_schedule(labels, T, batched)
+        if schedule and not self.learning:
+            warnings.warn(
+                "ContinualDetector.forward: labels are ignored in eval() mode and by an inference network",
+                stacklevel=2,
+            )
+        weight = (self if self.stream_learners is None else self.stream_learners[0]).readout.weight
+        out = torch.empty(T, B, *self.grid, dtype=weight.dtype, device=weight.device)
+        if self.stream_learners is not None:
+            # one stream after the other: each learner's state stays in cache for its T steps
+            for b, learner in enumerate(self.stream_learners):
+                for t in range(T):
+                    out[t, b] = learner.step(frames[t, b], schedule[t][b] if t in schedule else None)
+            self.last_stats = [learner.last_stats for learner in self.stream_learners]
+        elif self.n_streams == 1:
+            for t in range(T):
+                out[t, 0] = self.step(frames[t, 0], schedule[t][0] if t in schedule else None)
+        else:  # an inference network: B streams in one batch, labels have no use
+            for t in range(T):
+                out[t] = self.step(frames[t])
+        return out if batched else out[:, 0]
+
+    def _check_frames(self, spikes):
+        """``spikes`` as bool ``[T, B, C, H, W]`` on the detector's device, and whether it came batched."""
+        cfg = self.config
+        B, frame = self.n_streams, (cfg.in_channels, cfg.height, cfg.width)
+        where = "ContinualDetector.forward"
+        if not isinstance(spikes, torch.Tensor):
+            raise ValueError(
+                f"{where}: expected spikes as a torch.Tensor [T, (B,) C, H, W], got {type(spikes).__name__}"
+            )
+        shape = tuple(spikes.shape)
+        if len(shape) == 5 and shape[1:] == (B, *frame):
+            batched = True
+        elif len(shape) == 4 and B == 1 and shape[1:] == frame:
+            spikes, batched = spikes.unsqueeze(1), False
+        else:
+            expected = f"[T, B, C, H, W] = [T, {B}, {', '.join(map(str, frame))}]"
+            if B == 1:
+                expected += f" or [T, C, H, W] = [T, {', '.join(map(str, frame))}]"
+            hint = ""
+            if len(shape) == 5 and shape[2:] == frame:
+                hint = f" (this detector runs {B} stream{'s' if B > 1 else ''}; build one with streams={shape[1]})"
+            elif len(shape) == 3:
+                hint = " (one frame: use step(), or add the time dimension)"
+            raise ValueError(f"{where}: expected time-major spikes {expected}, got {list(shape)}{hint}")
+        if spikes.dtype != torch.bool:
+            if spikes.is_complex() or not (spikes.is_floating_point() or spikes.dtype in _INTEGER_DTYPES):
+                raise ValueError(f"{where}: expected bool or numeric spikes, got dtype {spikes.dtype}")
+            bad = (spikes != 0) & (spikes != 1)
+            if bool(bad.any()):
+                raise ValueError(
+                    f"{where}: expected binary spikes (bool or 0/1), got other values (e.g. {spikes[bad][0].item()}); "
+                    "event counts per bin become spikes with counts > 0"
+                )
+            spikes = spikes != 0
+        weight = (self if self.stream_learners is None else self.stream_learners[0]).readout.weight
+        return spikes.to(weight.device), batched
+
+    def _stream_maps(self, maps: torch.Tensor, where: str, at: str) -> list:
+        """``[B, D_x, D_y]`` -> B maps or None (a map of NaN: no new label for that stream)."""
+        B, grid = self.n_streams, tuple(self.grid)
+        if tuple(maps.shape) != (B, *grid):
+            raise ValueError(f"{where}: expected label maps of shape {[B, *grid]}{at}, got {list(maps.shape)}")
+        out = []
+        for b, m in enumerate(maps):
+            nan = torch.isnan(m)
+            stream = f" (stream {b})" if B > 1 else ""
+            if bool(nan.all()):
+                out.append(None)
+                continue
+            if bool(nan.any()):
+                raise ValueError(
+                    f"{where}: expected a label map of 0 and 1, or all NaN for no new label, got a partly NaN map{at}{stream}"
+                )
+            bad = (m != 0) & (m != 1)
+            if bool(bad.any()):
+                raise ValueError(
+                    f"{where}: expected label maps of 0 and 1 (NaN: no new label), got {m[bad][0].item()}{at}{stream}"
+                )
+            out.append(m)
+        return out
+
+    def _label_schedule(self, labels, T: int, batched: bool) -> dict:
+        """``{step: [map or None per stream]}`` for the steps where some stream receives a new label."""
+        if labels is None:
+            return {}
+        where = "ContinualDetector.forward"
+        B, grid = self.n_streams, tuple(self.grid)
+        per_step = (B, *grid) if batched else grid
+        if isinstance(labels, Mapping):
+            items = []
+            for t, maps in labels.items():
+                if isinstance(t, bool) or not isinstance(t, Integral) or not 0 <= t < T:
+                    raise ValueError(f"{where}: expected label steps as ints in [0, {T}), got {t!r}")
+                items.append((int(t), maps))
+        else:
+            dense = torch.as_tensor(labels, dtype=torch.float32)
+            if tuple(dense.shape) != (T, *per_step):
+                raise ValueError(
+                    f"{where}: expected labels [T, {'B, ' if batched else ''}D_x, D_y] = {[T, *per_step]} "
+                    f"(or a mapping {{step: map}}), got {list(dense.shape)}"
+                )
+            items = list(enumerate(dense))
+        schedule = {}
+        for t, maps in sorted(items, key=lambda item: item[0]):
+            maps = torch.as_tensor(maps, dtype=torch.float32)
+            if tuple(maps.shape) != per_step:
+                raise ValueError(
+                    f"{where}: expected label maps of shape {list(per_step)} at step {t}, got {list(maps.shape)}"
+                )
+            entries = self._stream_maps(maps if batched else maps[None], where, f" at step {t}")
+            if any(entry is not None for entry in entries):
+                schedule[t] = entries
+        return schedule
 
     @torch.no_grad()
     def _bounded_decay(self) -> None:
@@ -506,33 +794,79 @@ class ContinualDetector(nn.Module):
 
     # ------------------------------------------------------------------ state
     def checkpoint_state(self) -> dict:
-        """Everything needed to resume bit for bit: module state, Adam, flags, RNG."""
+        """Everything needed to resume bit for bit: module state, Adam, flags, RNG (per stream learner)."""
+        if self.stream_learners is not None:
+            return {
+                "module": self.state_dict(),
+                "optimizer": [learner.optimizer.state_dict() for learner in self.stream_learners],
+                "td_enabled": [learner.td.enabled for learner in self.stream_learners],
+                "learning": self.learning,
+                "config": self.config.to_dict(),
+                "streams": self.n_streams,
+            }
         return {
             "module": self.state_dict(),
             "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
             "td_enabled": None if self.td is None else self.td.enabled,
             "learning": self.learning,
             "config": self.config.to_dict(),
+            "streams": self.n_streams,
         }
 
     def load_checkpoint_state(self, state: dict) -> None:
+        streams = int(state.get("streams", 1))
+        if streams != self.n_streams:
+            raise ValueError(
+                f"ContinualDetector.load_checkpoint_state: the checkpoint holds {streams} stream(s), this "
+                f"detector runs {self.n_streams}: build it with streams={streams}"
+            )
         self.load_state_dict(state["module"])
-        if self.optimizer is not None and state.get("optimizer") is not None:
-            self.optimizer.load_state_dict(state["optimizer"])
-        if self.td is not None and state.get("td_enabled") is not None:
-            self.td.enabled = bool(state["td_enabled"])
+        if self.stream_learners is not None:
+            for learner, optimizer, td_enabled in zip(self.stream_learners, state["optimizer"], state["td_enabled"]):
+                learner.optimizer.load_state_dict(optimizer)
+                learner.td.enabled = bool(td_enabled)
+        else:
+            if self.optimizer is not None and state.get("optimizer") is not None:
+                self.optimizer.load_state_dict(state["optimizer"])
+            if self.td is not None and state.get("td_enabled") is not None:
+                self.td.enabled = bool(state["td_enabled"])
         self.train(bool(state.get("learning", True)))
 
     def inference_state_dict(self) -> dict:
         """The learned weights and the scaler's statistics, for an inference-only network."""
+        self._one_weight_set("inference_state_dict")
         keep = ("snn.phi", "snn.w_tilde", "readout.", "scaler.")
         return {k: v.clone() for k, v in self.state_dict().items() if k.startswith(keep)}
 
-    def export_inference(self) -> "ContinualDetector":
-        """An inference-only copy (coding layer + readout, ``error_layer=False``) with the learned weights."""
-        net = ContinualDetector(self.config, learning_state=False)
-        missing, unexpected = net.load_state_dict(self.inference_state_dict(), strict=False)
+    def export_inference(self, streams: int = 1) -> "ContinualDetector":
+        """An inference-only copy (coding layer + readout, ``error_layer=False``) with the learned weights.
+
+        ``streams``: B, the streams the copy runs at once (sharing these weights, each stream
+        starting from this detector's scaler statistics).
+        """
+        self._one_weight_set("export_inference")
+        net = ContinualDetector(self.config, learning_state=False, streams=streams)
+        state = self.inference_state_dict()
+        if self.n_streams == 1 and streams > 1:  # one scaler's statistics for each stream
+            for name in ("scaler.mean", "scaler.var", "scaler.count"):
+                state[name] = state[name].expand(streams, *state[name].shape).clone()
+        elif self.n_streams != streams:
+            raise ValueError(
+                f"ContinualDetector.export_inference: an inference network of {self.n_streams} streams "
+                f"exports {self.n_streams} streams, got streams={streams}"
+            )
+        weight = self.readout.weight
+        if weight.dtype != torch.float32 or weight.device.type != "cpu":
+            net.to(dtype=weight.dtype, device=weight.device)
+        missing, unexpected = net.load_state_dict(state, strict=False)
         bad = [k for k in missing if k.startswith(("snn.phi", "snn.w_tilde", "readout.", "scaler."))]
         if bad or unexpected:
             raise RuntimeError(f"export_inference: state mismatch (missing {bad}, unexpected {unexpected})")
         return net.eval()
+
+    def _one_weight_set(self, where: str) -> None:
+        if self.stream_learners is not None:
+            raise ValueError(
+                f"ContinualDetector.{where}: a learner of {self.n_streams} streams holds {self.n_streams} sets of "
+                "weights; take one stream's with det.stream(b)"
+            )
