@@ -98,8 +98,8 @@ BEFORE_DEFAULT_RUN = {
         # scoring keys added later: they change no learner fingerprint, only what is scored beside it
         "detector": "dbscan",
         "peak_radius": 4.0,
-        "references": ["density", "box:10", "gaussian:3", "box:6x16"],
-        "reference": "box:6x16",
+        "references": ["density", "box:10", "gaussian:3", "box:5x18"],
+        "reference": "box:5x18",
         "label_source": "auto",
     },
     "baseline": {

@@ -229,3 +229,13 @@ def test_person_size_sizes_each_folds_network_from_its_learning_sequence(tmp_pat
     expected = network_for_people(*_person_size(learn, auto, size), size)
     assert {k: network[k] for k in expected} == expected
     assert expected != {"kernel_size": 10, "stride": 3, "readout_kernel": 5}  # not the fixed run's sizes
+
+
+def test_the_events_channel_keeps_each_stream_of_a_batch_equal_to_its_single_run(one_thread):
+    config = LearnerConfig(**SMALL, readout_input="rates_events")
+    frames = torch.stack([torch.stack(_spikes(12, seed=s)) for s in (4, 5)], dim=1)  # [T, B, C, H, W]
+    batched = ContinualDetector(config, learning_state=False, streams=2).eval()
+    out = batched(frames)
+    for b in range(2):
+        single = ContinualDetector(config, learning_state=False).eval()
+        assert torch.equal(out[:, b], single(frames[:, b]))

@@ -42,8 +42,8 @@ EVAL_CONSTRAINTS = {
 
 #: the no-learning references every run reports (snn_cl.eval.references); the strongest on the
 #: tuning split is the one a learner is judged against (``reference``; docs/eval.md)
-DEFAULT_REFERENCES = ("density", "box:10", "gaussian:3", "box:6x16")
-DEFAULT_REFERENCE = "box:6x16"
+DEFAULT_REFERENCES = ("density", "box:10", "gaussian:3", "box:5x18")
+DEFAULT_REFERENCE = "box:5x18"
 
 
 @dataclass(frozen=True)
