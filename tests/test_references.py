@@ -239,3 +239,21 @@ def test_the_events_channel_keeps_each_stream_of_a_batch_equal_to_its_single_run
     for b in range(2):
         single = ContinualDetector(config, learning_state=False).eval()
         assert torch.equal(out[:, b], single(frames[:, b]))
+
+
+def test_core_targets_leave_a_gap_between_neighbours_that_box_targets_fill():
+    from snn_cl.labels.maps import boxes_without_cells, label_map
+
+    # two people 10 px wide side by side, touching, on the people-sized grid (stride 3)
+    boxes = np.array([[40, 40, 50, 70], [50, 40, 60, 70]], float)
+    full = label_map(boxes, (130, 173), 10, 3, rule="every_box")
+    core = label_map(boxes, (130, 173), 10, 3, rule="core")
+    cols_full, cols_core = full.any(0).nonzero().flatten(), core.any(0).nonzero().flatten()
+    assert (torch.diff(cols_full) == 1).all()  # one band over both people
+    assert (torch.diff(cols_core) > 1).any()  # a column without label between them
+    assert core.sum() < full.sum() and bool((core <= full).all())
+    # a person narrower than the cell spacing still gets a cell
+    thin = np.array([[100.5, 60, 101.5, 80]])
+    assert not boxes_without_cells(thin, (130, 173), 10, 3, rule="core").any()
+    with pytest.raises(ValueError, match="rule"):
+        label_map(boxes, (130, 173), 10, 3, rule="middle")

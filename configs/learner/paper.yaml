@@ -16,7 +16,7 @@ readout_every: step      # step: every SNN step with the held label; label: once
 scaler_momentum: null    # null: cumulative statistics (eq. norm2); a float in (0, 1): exponential
 scaler_adapts_in_eval: false
 label_geometry: receptive   # receptive (cells' receptive fields) or proportional (the paper's resize)
-label_rule: every_box    # every_box: cells whose centre is in a box, and the nearest cells of a box holding none (border people); centre: the former only
+label_rule: every_box    # every_box: cells whose centre is in a box, and the nearest cells of a box holding none (border people); centre: the former only; core: every_box on each box's central part (centre-weighted, beyond the paper)
 eta2: 0.05
 weight_decay: 0.002      # lambda_2
 decay_mode: step         # step: -eta2 lambda2 Phi every step (paper reading); none

@@ -73,7 +73,16 @@ __all__ = [
 #: the two ways of placing the grid's cells on the input (module docstring)
 GEOMETRIES = ("receptive", "proportional")
 #: which cells a box sets (:func:`label_map`)
-LABEL_RULES = ("centre", "every_box")
+LABEL_RULES = ("centre", "every_box", "core")
+#: the part of a box that the ``core`` rule labels: its central half in width, three quarters in height
+CORE_FRACTION = (0.5, 0.75)
+
+
+def _core_boxes(b: np.ndarray) -> np.ndarray:
+    """Each box shrunk about its centre to :data:`CORE_FRACTION` of its width and height."""
+    cx, cy = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2
+    hw, hh = (b[:, 2] - b[:, 0]) * CORE_FRACTION[0] / 2, (b[:, 3] - b[:, 1]) * CORE_FRACTION[1] / 2
+    return np.stack([cx - hw, cy - hh, cx + hw, cy + hh], axis=1)
 
 
 def _positive_int(where, name, value):
@@ -182,12 +191,17 @@ def label_map(
             at the paper's sizes, or one narrower than the 5-px spacing), the box takes the row
             (column) of cells nearest to its centre, so every person in the image has a cell whose
             receptive field holds part of it (docs/lab/decisions.md, "Labels for every person").
+            ``"core"`` (beyond the paper): ``every_box`` on each box's core, its central half in
+            width and three quarters in height (:data:`CORE_FRACTION`): centre-weighted targets,
+            so that the map of two people side by side has a gap between them.
     """
     where = "label_map"
     height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)
     if rule not in LABEL_RULES:
-        raise ValueError(f"{where}: expected rule 'centre' or 'every_box', got {rule!r}")
+        raise ValueError(f"{where}: expected rule to be one of {LABEL_RULES}, got {rule!r}")
     b = _as_boxes(where, boxes)
+    if rule == "core":
+        b, rule = _core_boxes(b), "every_box"
     rows, cols = _centres(height, width, kernel_size, stride, geometry)
     in_rows, in_cols = _cells_of_boxes(b, rows, cols, height, width, rule)
     inside = (in_rows[:, :, None] & in_cols[:, None, :]).any(axis=0)  # k = 0: all False
@@ -208,8 +222,10 @@ def boxes_without_cells(
     where = "boxes_without_cells"
     height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)
     if rule not in LABEL_RULES:
-        raise ValueError(f"{where}: expected rule 'centre' or 'every_box', got {rule!r}")
+        raise ValueError(f"{where}: expected rule to be one of {LABEL_RULES}, got {rule!r}")
     b = _as_boxes(where, boxes)
+    if rule == "core":
+        b, rule = _core_boxes(b), "every_box"
     in_rows, in_cols = _cells_of_boxes(b, *_centres(height, width, kernel_size, stride, geometry), height, width, rule)
     return ~(in_rows.any(axis=1) & in_cols.any(axis=1))
 

@@ -40,7 +40,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from snn_cl._validation import Interval, NoneOr, Options, validate
-from snn_cl.labels.maps import attention_to_input
+from snn_cl.labels.maps import LABEL_RULES, attention_to_input
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse, patch_grid
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
@@ -78,7 +78,7 @@ LEARNER_CONSTRAINTS = {
     "scaler_adapts_in_eval": _FLAG,
     "norm_eps": _POSITIVE,
     "label_geometry": Options(("receptive", "proportional")),
-    "label_rule": Options(("centre", "every_box")),
+    "label_rule": Options(LABEL_RULES),
     "readout_input": Options(READOUT_INPUTS),
     "weight_decay": _NON_NEGATIVE,
     "decay_mode": Options(("step", "bounded", "none")),
@@ -143,7 +143,9 @@ class LearnerConfig:
         label_rule: ``"every_box"`` (default: cells whose centre lies in a box, and the nearest
             cells of a box that holds no centre, e.g. people in the border band, so the learner is
             shown every person the scorer counts) or ``"centre"`` (the former only), see
-            :func:`snn_cl.labels.maps.label_map` and docs/lab/decisions.md, "Labels for every person".
+            :func:`snn_cl.labels.maps.label_map` and docs/lab/decisions.md, "Labels for every person";
+            ``"core"``: the every_box rule on each box's central part (centre-weighted targets, beyond
+            the paper), which leaves a gap between neighbours.
         readout_input: what the readout reads (an option beyond the paper, docs/model.md "What the
             readout sees"): ``"rates"`` (the paper: T*, eqs. ``norm`` / ``norm2`` of the coding
             rates, which removes each cell's activity level), ``"rates_magnitude"`` (T* and one
