@@ -213,3 +213,24 @@ def test_feature_shift_tests_as_far_as_the_run_did_unless_told(tmp_path):
     as_run = frames()
     assert as_run == frames("--max-steps", "40")
     assert all(0 < a < b for a, b in zip(as_run, frames("--max-steps", "100")))
+
+
+def test_rescore_with_the_runs_own_scoring_reproduces_it_and_scores_the_reference_alike(tiny_run, tmp_path):
+    from experiments import rescore as script
+
+    stored = json.loads((tiny_run / "metrics.json").read_text())
+    out = tmp_path / "r.json"
+    assert script.main([str(tiny_run), "--refine", "none", "--reference", "density", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["refined"] for r in rows] == [r["snn_peak_f1"] for r in stored["per_seed"]]
+    assert [r["reference_peak_f1"] for r in rows] == [r["density_peak_f1"] for r in stored["per_seed"]]
+    # another post-processing rescales both the same way, from the stored maps
+    assert (
+        script.main(
+            [str(tiny_run), "--refine", "none", "--detector", "peaks", "--peak-radius", "3", "--json", str(out)]
+        )
+        == 0
+    )
+    result = json.loads(out.read_text())
+    assert result["changes"] == {"detector": "peaks", "peak_radius": 3.0}
+    assert all(0.0 <= r["refined"] <= 1.0 and r["reference"] == stored["reference"] for r in result["rows"])
