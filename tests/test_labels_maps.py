@@ -228,7 +228,7 @@ def test_every_box_rule_gives_nothing_to_a_box_outside_the_image():
     outside = np.array([[-20.0, 10.0, -5.0, 40.0], [180.0, 10.0, 200.0, 40.0]])
     assert label_map(outside, rule="every_box").sum() == 0
     assert boxes_without_cells(outside, rule="every_box").tolist() == [True, True]
-    with pytest.raises(ValueError, match="rule 'centre' or 'every_box'"):
+    with pytest.raises(ValueError, match="rule to be one of"):
         label_map(outside, rule="nearest")
 
 
