@@ -558,9 +558,29 @@ class ContinualDetector(nn.Module):
         if self.learning and self.td is not None:
             self.td(self.held_v)
         self.new_label.fill_(False)
-        self.steps += 1
+        self.steps.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
         self.last_stats = stats
         return attention
+
+    def compile_step(self, **options) -> "ContinualDetector":
+        """Compile the per-step function with ``torch.compile(**options)``; :meth:`forward` runs it.
+
+        Meant for an inference network (``export_inference``) or a learner in ``eval()`` mode:
+        their step traces into one graph without a break (tested), the C++ kernels entering it as
+        the operators ``torch.ops.snn_cl.*``.  The count of active inputs depends on the data, so
+        the calls run with ``torch._dynamo.config.capture_dynamic_output_shape_ops`` on (for these
+        calls only).  Compiled maps agree with the eager ones to float32 rounding (the compiler
+        fuses and reorders the elementwise arithmetic), not bit for bit; ``backend="aot_eager"``
+        keeps the bits.  ``del det.step`` goes back to the eager step.  Returns the detector.
+        """
+        compiled = torch.compile(ContinualDetector.step.__get__(self), **options)
+
+        def step(spikes, label=None, readout=True):
+            with torch._dynamo.config.patch(capture_dynamic_output_shape_ops=True):
+                return compiled(spikes, label, readout)
+
+        self.step = step  # an instance attribute: forward's self.step(...) finds it first
+        return self
 
     def _step_streams(self, spikes, label, readout):
         """One step of each stream's learner, in stream order."""

@@ -46,6 +46,11 @@ per machine (~1 min, a one-line notice on stderr), cached by torch in its extens
 names the CPU, the instruction set, the torch installation and the sources' content, so an edit
 of a source builds a new extension beside the old one.  torch's builder needs ``ninja`` (a
 dependency of the package; its binary is found on ``PATH`` or in the ``ninja`` package).
+
+**Under torch.compile.** The extension also registers each kernel as a torch operator
+(``torch.ops.snn_cl.*``, :data:`OPS`; their fake implementations in :mod:`snn_cl.nn.custom_ops`).
+While ``torch.compile`` traces a layer, :func:`kernels` returns the operators instead of the
+extension's functions, so the kernels enter the graph; eager calls are unchanged.
 """
 
 from __future__ import annotations
@@ -80,6 +85,9 @@ HEADERS = ("kernels.h",)
 UNIT = "extension.cpp"
 
 _FLAGS = {"exact": ("fused", "sparse_kernels"), "spike": ("sparse_kernels",), "readout": ("direct",)}
+
+#: the kernels as torch operators (registered by the extension, their fakes in custom_ops.py)
+OPS = torch.ops.snn_cl
 
 _mode: str | None = None  # None: SNN_CL_KERNELS decides
 _MODULE = None
@@ -138,7 +146,24 @@ def kernels(module, family: str, *tensors: torch.Tensor):
         # the kernels take float32 state (and bool spikes): another dtype (float64) or device runs eager
         if t.device.type != "cpu" or ((family != "exact" or t.is_floating_point()) and t.dtype != torch.float32):
             return None
+    if torch.compiler.is_compiling():
+        # traced by torch.compile: the same kernels as registered operators (custom_ops.py), which
+        # enter the graph instead of breaking it
+        return OPS if load() is not None else None
     return load()
+
+
+def push_pull(kernels, j, v_pos, v_neg_negated, e, alpha: float, v_th: float, count_spikes: bool) -> int:
+    """``kernels.lif_pp_fused_``: the push-pull update, and the number of spikes when asked for.
+
+    Traced by ``torch.compile`` (``kernels`` is then :data:`OPS`) the operator returns no count:
+    this returns 1, so that the layers take the branch that is right whatever the spikes (a
+    product with zero spikes adds zeros).
+    """
+    if torch.compiler.is_compiling():
+        kernels.lif_pp_fused_(j, v_pos, v_neg_negated, e, alpha, v_th)
+        return 1
+    return kernels.lif_pp_fused_(j, v_pos, v_neg_negated, e, alpha, v_th, count_spikes)
 
 
 def available() -> bool:
@@ -250,6 +275,11 @@ def load():
         return None
     if _MODULE is not None or _FAILED:
         return _MODULE
+    return _load_once()
+
+
+@torch.compiler.disable  # a build under torch.compile's tracing runs eagerly (then the trace goes on)
+def _load_once():
     with _LOCK:
         return _load_locked()
 
@@ -275,9 +305,14 @@ def _load_locked():
                 file=sys.stderr,
                 flush=True,
             )
-        _MODULE = load_extension(
+        module = load_extension(
             name, sources=source_paths(), extra_cflags=_cflags(), extra_ldflags=["-fopenmp"], verbose=False
         )
+        from .custom_ops import register_fakes
+
+        register_fakes()  # the operators' fake implementations, for torch.compile
+
+        _MODULE = module
     except Exception as exc:  # no compiler, no ninja, no headers, ...: fall back to the eager kernels
         _FAILED = True
         warnings.warn(f"snn_cl.nn: the C++ kernels could not be built ({exc}); using the eager kernels", RuntimeWarning)

@@ -28,6 +28,7 @@ the spikes, equal to the default only to rounding.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -37,7 +38,7 @@ from torch import nn
 
 from . import backend
 from .functional.lif import LIFParameters, lif_pp_step_
-from .functional.numerics import FLUSH_EVERY, flush_tiny_, single_threaded
+from .functional.numerics import FLUSH_EVERY, flush_tiny_, flush_tiny_due_, single_threaded
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters
 from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
@@ -52,6 +53,10 @@ def _positive_int(name, value):
 def patch_grid(height: int, width: int, kernel_size: int, stride: int) -> tuple[int, int]:
     """Eq. ``dimension``: ``(D_x, D_y) = ((H - l) // d + 1, (W - l) // d + 1)`` (floor; 130x173 -> 21x29)."""
     return (height - kernel_size) // stride + 1, (width - kernel_size) // stride + 1
+
+
+def _refresh_after_load(module, incompatible_keys) -> None:
+    module._refresh()
 
 
 class ConvDLBP(nn.Module):
@@ -183,6 +188,10 @@ class ConvDLBP(nn.Module):
         self._build_pixel_table()
         self._allocate_state()
         self._cache_key = None
+        # the caches a traced step reads as they are (forward, "traced"): set now, after a load
+        # and after a cast; an eager step refreshes them itself whenever Phi or W~ changed
+        self._refresh()
+        self.register_load_state_dict_post_hook(_refresh_after_load)
 
     # ------------------------------------------------------------------ construction helpers
     def _build_pixel_table(self):
@@ -260,6 +269,12 @@ class ConvDLBP(nn.Module):
         self.input_pairs = self.input_pairs[:0]
         for rule in self.plasticity.values():
             rule.reset_state()
+
+    def _apply(self, fn, recurse=True):
+        super()._apply(fn, recurse)
+        self._cache_key = None  # the cached products follow the new dtype or device
+        self._refresh()
+        return self
 
     # ------------------------------------------------------------------ derived quantities
     @property
@@ -350,7 +365,7 @@ class ConvDLBP(nn.Module):
         pair of each row (rows without active inputs start where the next one does)."""
         P, N = self.n_patches, self.n_inputs
         CHW = self.in_channels * self.height * self.width
-        if s.is_cuda:
+        if s.is_cuda or (kernels is None and torch.compiler.is_compiling()):  # torch's ops (numpy is not traced)
             active = s.reshape(-1).nonzero().squeeze(1)
             b, pix = active // CHW, active % CHW
             pairs = self._pair_table[pix].to(torch.int64)
@@ -382,7 +397,12 @@ class ConvDLBP(nn.Module):
     @torch.no_grad()
     def forward(self, spikes: torch.Tensor) -> torch.Tensor:
         s = self._check_input(spikes)
-        self._refresh()
+        # traced by torch.compile (docs/model.md, "Compiling"): the same arithmetic without the
+        # branches on data (the spike counts, the step count), which a graph cannot hold, and with
+        # the cached lateral product as the last eager step, construction, load or cast left it
+        traced = torch.compiler.is_compiling()
+        if not traced:
+            self._refresh()
         B, P, M = self.batch_size, self.n_patches, self.n_kernels
         beta = self.psc_params.decay
         p_lif = self.lif_params
@@ -398,13 +418,14 @@ class ConvDLBP(nn.Module):
         # coding layer: J_c = PSC{eta_1 Phi^T s} + PSC{-q W c_prev}
         a_in = self.input_current.view(B * P, M)
         a_in.mul_(beta)
-        if flat.numel():
+        if traced or flat.numel():  # a sum over no pair adds zeros
             a_in.add_(F.embedding_bag(n, self.phi, offsets, mode="sum"), alpha=self.psc_params.gain * self.eta1)
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
         c = self.coding_spikes.view(B * P, M)
         if kernels is not None:  # the push-pull update and c = z_pos - z_neg in one pass (bit-identical)
             any_c = (
-                kernels.lif_pp_fused_(
+                backend.push_pull(
+                    kernels,
                     j_c,
                     self.coding_v_pos.view(B * P, M),
                     self.coding_v_neg_negated.view(B * P, M),
@@ -426,10 +447,10 @@ class ConvDLBP(nn.Module):
                 self._coding_z_neg,
             )
             torch.sub(z_pos, z_neg, out=c)
-            any_c = bool(c.any())
+            any_c = traced or bool(c.any())
         lat = self.lateral_current.view(B * P, M)
         if any_c:
-            with single_threaded():  # MKL's two-thread rounding of this small product differs
+            with contextlib.nullcontext() if traced else single_threaded():  # MKL's two-thread rounding differs
                 lat.addmm_(c, self._lat_mat, beta=beta)  # beta * PSC + gain * (-q W c), one pass
         else:
             lat.mul_(beta)
@@ -437,7 +458,18 @@ class ConvDLBP(nn.Module):
         if self.error_layer:
             self._error_layer_step(c, flat, offsets, any_c, kernels)
         self.step.add_(1)  # in place: "self.step += 1" would go through Module.__setattr__
-        if int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
+        if traced:
+            flush_tiny_due_(
+                self.step,
+                self.input_current,
+                self.lateral_current,
+                self.coding_v_pos,
+                self.coding_v_neg_negated,
+                self.error_current,
+                self.error_v_pos,
+                self.error_v_neg_negated,
+            )
+        elif int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
             flush_tiny_(
                 self.input_current,
                 self.lateral_current,
@@ -479,10 +511,11 @@ class ConvDLBP(nn.Module):
             j_e.addmm_(c, self.phi.t(), beta=beta, alpha=gain * self.spike_charge)
         else:
             j_e.mul_(beta)
-        if flat.numel():
+        if torch.compiler.is_compiling() or flat.numel():
             j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -gain, dtype=j_e.dtype, device=j_e.device))
         if kernels is not None:
-            kernels.lif_pp_fused_(
+            backend.push_pull(
+                kernels,
                 j_e,
                 v_pos,
                 v_neg_negated,

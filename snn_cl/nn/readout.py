@@ -83,6 +83,8 @@ class RateWindow(nn.Module):
         if not isinstance(spikes, torch.Tensor) or list(spikes.shape) != expected:
             got = list(spikes.shape) if isinstance(spikes, torch.Tensor) else type(spikes).__name__
             raise ValueError(f"RateWindow: expected coding spikes of shape [B, M, D_x, D_y] = {expected}, got {got}")
+        if torch.compiler.is_compiling():
+            return self._push_traced(spikes)
         slot = int(self.steps) % self.n_steps
         self.total.sub_(self.history[slot])
         self.history[slot].copy_(spikes)
@@ -90,6 +92,18 @@ class RateWindow(nn.Module):
         self.steps.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
         if slot == self.n_steps - 1:  # a full lap: resynchronise (a no-op for integer-valued spikes)
             torch.sum(self.history, dim=0, out=self.total)
+        return self.total / self.n_steps
+
+    def _push_traced(self, spikes: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` as ``torch.compile`` traces it: the slot as a tensor and the lap's
+        resynchronisation selected, not branched on (the same values)."""
+        slot = (self.steps % self.n_steps).view(1)
+        self.total.sub_(self.history.index_select(0, slot)[0])
+        self.history.index_copy_(0, slot, spikes.unsqueeze(0).to(self.history.dtype))
+        self.total.add_(self.history.index_select(0, slot)[0])
+        self.steps.add_(1)
+        lap_done = slot[0] == self.n_steps - 1
+        self.total.copy_(torch.where(lap_done, self.history.sum(dim=0), self.total))
         return self.total / self.n_steps
 
     def extra_repr(self) -> str:
@@ -403,7 +417,7 @@ class _DirectConvolution(torch.autograd.Function):
     def forward(ctx, padded, weight, bias, kernels):
         padded, weight = padded.contiguous(), weight.contiguous()
         ctx.save_for_backward(padded, weight)
-        ctx.kernels = kernels
+        ctx.kernels = kernels  # the extension's functions, or torch.ops.snn_cl when traced
         return kernels.readout_forward(padded, weight, bias.contiguous())
 
     @staticmethod

@@ -116,8 +116,8 @@ class TDFeedbackSynapse(nn.Module):
         if kernels is not None:
             # the same arithmetic as the eager branch, in three passes instead of ~20 kernels (bit-identical)
             u = self.td_spikes
-            kernels.lif_pp_fused_(
-                v.contiguous(), self.v_pos, self.v_neg_negated, u, float(p.alpha), float(p.v_th), False
+            backend.push_pull(
+                kernels, v.contiguous(), self.v_pos, self.v_neg_negated, u, float(p.alpha), float(p.v_th), False
             )
             z_u = torch.empty_like(u) if learn else None
             z_s = torch.empty_like(s) if learn else None

@@ -33,6 +33,16 @@ def flush_tiny_(*tensors: torch.Tensor, threshold: float = TINY) -> None:
             t.masked_fill_(t.abs() < threshold, 0.0)
 
 
+@torch.no_grad()
+def flush_tiny_due_(step: torch.Tensor, *tensors: torch.Tensor, threshold: float = TINY) -> None:
+    """:func:`flush_tiny_` where ``step`` (a step count, a 0-d tensor) is a multiple of
+    ``FLUSH_EVERY``, with no branch on its value: the form ``torch.compile`` traces (the same values)."""
+    due = step % FLUSH_EVERY == 0
+    for t in tensors:
+        if t.is_floating_point() and t.numel():
+            t.masked_fill_(due & (t.abs() < threshold), 0.0)
+
+
 @contextmanager
 def single_threaded():
     """Run the enclosed torch calls on one intra-op thread, then restore the thread count.
