@@ -2,7 +2,8 @@
 
 ``pip install snn-cl`` gives the torch modules, event I/O, binning and scoring; the rest comes with
 extras (pyproject.toml): ``[oracles]`` (OpenCV: the person oracles, the DVS emulator, synthetic scenes,
-the vtest-drone benchmark), ``[app]`` (the commands: Hydra, TensorBoard, matplotlib, ...).  A module that needs one imports it through :func:`require`, so a
+the vtest-drone benchmark), ``[app]`` (the commands: Hydra, TensorBoard, matplotlib, ...), ``[nir]``
+(NIR export of the inference network).  A module that needs one imports it through :func:`require`, so a
 missing package ends in one line that says what to install instead of a bare ``ModuleNotFoundError``.
 """
 
@@ -21,6 +22,7 @@ EXTRAS = {
     "PIL": ("pillow", "app"),
     "yaml": ("PyYAML", "app"),
     "tensorboard": ("tensorboard", "app"),
+    "nir": ("nir", "nir"),
 }
 
 

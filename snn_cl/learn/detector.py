@@ -30,11 +30,13 @@ or ``[T, B, C, H, W]`` for a detector built with ``streams=B``, and returns the 
 
 from __future__ import annotations
 
+import json
 import warnings
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from numbers import Integral
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -43,6 +45,7 @@ from snn_cl._validation import Interval, NoneOr, Options, validate
 from snn_cl.labels.maps import LABEL_RULES, attention_to_input
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse, patch_grid
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
+from snn_cl.nn.nir_graph import conv_dlbp_from_nir, require_nir, snn_nodes
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
 
 __all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS", "READOUT_INPUTS"]
@@ -885,6 +888,123 @@ class ContinualDetector(nn.Module):
         if bad or unexpected:
             raise RuntimeError(f"export_inference: state mismatch (missing {bad}, unexpected {unexpected})")
         return net.eval()
+
+    # ------------------------------------------------------------------ NIR
+    def to_nir(self):
+        """The inference network (coding layer and readout) as a ``nir.NIRGraph``.
+
+        Two parts, as far as NIR can express the network (docs/model.md, "NIR export"): the
+        coding layer, ``input`` ``[C, H, W]`` -> ``output`` ``[M, D_x, D_y]`` (the push-pull pairs
+        as two CubaLIF populations with the lateral recurrence, :mod:`snn_cl.nn.nir_graph`), and
+        the readout, ``readout_input`` ``[M, D_x, D_y]`` (T*) -> ``readout`` (Conv2d, Psi and b,
+        "same" padding) -> ``readout_output`` (the logits).  What joins them, the rate window,
+        eq. ``norm`` and eq. ``norm2`` with the scaler's statistics, and the sigmoid after them
+        have no NIR node: the graph's metadata holds them (``readout_link`` says how), with the
+        config, so that :meth:`from_nir` rebuilds this inference network bit for bit.  The error
+        layer, the plasticity rules, the TD synapse and Adam are not exported (not inference).
+        """
+        self._one_weight_set("to_nir")
+        nir = require_nir()
+        nodes, edges, metadata = snn_nodes(self.snn)
+        cfg, (Dx, Dy) = self.config, self.grid
+        nodes["readout_input"] = nir.Input(input_type=np.array([cfg.n_kernels, Dx, Dy]))
+        nodes["readout"] = nir.Conv2d(
+            input_shape=(Dx, Dy),
+            weight=self.readout.weight.detach().to("cpu", torch.float64).numpy().copy(),
+            stride=1,
+            padding="same",  # PyTorch's split for an even kernel: (r - 1) // 2 before, the rest after
+            dilation=1,
+            groups=1,
+            bias=self.readout.bias.detach().to("cpu", torch.float64).numpy().copy(),
+        )
+        nodes["readout_output"] = nir.Output(output_type=np.array([1, Dx, Dy]))
+        edges += [("readout_input", "readout"), ("readout", "readout_output")]
+        scaler = self.scaler
+        metadata.update(
+            {
+                "config": json.dumps(cfg.to_dict()),
+                "streams": self.n_streams,
+                "window_steps": cfg.window_steps,
+                "norm_eps": cfg.norm_eps,
+                "scaler_mean": scaler.mean.detach().cpu().numpy().copy(),
+                "scaler_var": scaler.var.detach().cpu().numpy().copy(),
+                "scaler_count": np.atleast_1d(scaler.count.detach().cpu().numpy()).copy(),  # HDF5: no 0-d arrays
+                "scaler_eps": scaler.eps,
+                "readout_link": (
+                    "readout_input = T* from output c: T = mean of c over the last window_steps steps; "
+                    "T~ = |T| / max(sum over channels of |T|, norm_eps) (eq. norm); "
+                    "T* = (T~ - scaler_mean) / sqrt(scaler_var + scaler_eps) per channel (eq. norm2); "
+                    "attention = sigmoid(readout_output)"
+                ),
+                "not_expressed": (
+                    metadata["not_expressed"]
+                    + "; rate window, eq. norm, eq. norm2 (the scaler), sigmoid (in readout_link)"
+                ),
+            }
+        )
+        return nir.NIRGraph(nodes=nodes, edges=edges, metadata=metadata)
+
+    @classmethod
+    def from_nir(cls, graph) -> "ContinualDetector":
+        """The inference network a graph of :meth:`to_nir` describes (``eval()`` mode).
+
+        The weights come from the graph's nodes, the hyper-parameters, the window and the scaler
+        from its metadata; the two must agree (a graph edited by hand gets one ValueError naming
+        what differs).
+        """
+        where = "ContinualDetector.from_nir"
+        require_nir()
+        meta = dict(getattr(graph, "metadata", None) or {})
+        for key in ("config", "scaler_mean", "scaler_var", "scaler_count"):
+            if key not in meta:
+                raise ValueError(
+                    f"{where}: expected a graph written by ContinualDetector.to_nir (no {key!r} in its metadata)"
+                )
+        config = meta["config"]
+        cfg = LearnerConfig(**json.loads(config.decode() if isinstance(config, bytes) else str(config)))
+        snn = conv_dlbp_from_nir(graph)
+        mean = torch.as_tensor(np.asarray(meta["scaler_mean"]), dtype=torch.float64)
+        streams = 1 if mean.dim() == 1 else int(mean.shape[0])
+        det = cls(cfg, learning_state=False, streams=streams)
+        if snn.lateral != "exact":
+            raise ValueError(
+                f"{where}: the graph's lateral weights are not -q (eta_1 Phi^T Phi - I) of its input weights"
+            )
+        ours = det.snn
+        for name, a, b in (
+            ("the input", (ours.in_channels, ours.height, ours.width), (snn.in_channels, snn.height, snn.width)),
+            (
+                "kernel_size, stride, n_kernels",
+                (ours.kernel_size, ours.stride, ours.n_kernels),
+                (snn.kernel_size, snn.stride, snn.n_kernels),
+            ),
+            ("eta1, spike_charge, dt", (ours.eta1, ours.spike_charge, ours.dt), (snn.eta1, snn.spike_charge, snn.dt)),
+            (
+                "tau_mem, v_th",
+                (float(ours.lif_params.tau_mem), float(ours.lif_params.v_th)),
+                (float(snn.lif_params.tau_mem), float(snn.lif_params.v_th)),
+            ),
+            ("tau_syn", ours.psc_params.tau_syn, snn.psc_params.tau_syn),
+        ):
+            if a != b:
+                raise ValueError(f"{where}: the graph's nodes and its config differ in {name}: {b} against {a}")
+        readout = graph.nodes.get("readout")
+        weight = torch.as_tensor(np.asarray(getattr(readout, "weight", np.zeros(0))), dtype=torch.float32)
+        if tuple(weight.shape) != tuple(det.readout.weight.shape):
+            raise ValueError(
+                f"{where}: expected a readout Conv2d of weight {list(det.readout.weight.shape)}, got {list(weight.shape)}"
+            )
+        with torch.no_grad():
+            ours.phi.copy_(snn.phi)
+            ours.w_tilde.copy_(snn.w_tilde)
+            det.readout.weight.copy_(weight)
+            det.readout.bias.copy_(torch.as_tensor(np.asarray(readout.bias), dtype=torch.float32).reshape(1))
+            det.scaler.mean.copy_(mean)
+            det.scaler.var.copy_(torch.as_tensor(np.asarray(meta["scaler_var"]), dtype=torch.float64))
+            count = torch.as_tensor(np.asarray(meta["scaler_count"]), dtype=torch.int64)
+            det.scaler.count.copy_(count.reshape(det.scaler.count.shape))
+        ours._refresh()
+        return det.eval()
 
     def _one_weight_set(self, where: str) -> None:
         if self.stream_learners is not None:

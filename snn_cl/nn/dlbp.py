@@ -175,7 +175,7 @@ class ConvDLBP(nn.Module):
                 raise ValueError(
                     f"ConvDLBP: expected dictionary of shape {(N, M)} (N = C*l*l, M), got {tuple(dictionary.shape)}"
                 )
-            phi = dictionary.clone()
+            phi = dictionary.clone(memory_format=torch.contiguous_format)  # a transposed one too
         else:
             if not (init_std > 0):
                 raise ValueError(f"ConvDLBP: expected init_std > 0, got {init_std!r}")
