@@ -268,3 +268,6 @@ def test_bad_input_gets_one_line_before_any_work():
         ContinualDetector(**SMALL, streams=0)
     with pytest.warns(UserWarning, match="labels are ignored in eval"):
         det.eval()(_spikes(2), {0: _label()})
+    built = ContinualDetector(**SMALL, learning_state=False)  # an inference network built directly
+    with pytest.warns(UserWarning, match="by an inference network"):
+        assert built(_spikes(3), {0: _label()}).shape == (3, *GRID)

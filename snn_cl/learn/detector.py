@@ -275,7 +275,7 @@ class ContinualDetector(nn.Module):
         self.config = cfg
         self.has_learning_state = bool(learning_state)
         self.n_streams = streams
-        self.learning = True
+        self.learning = self.has_learning_state  # an inference network never learns (train() keeps it so)
         self.last_stats: dict | list = {}
         self.last_rates: torch.Tensor | None = None
         if self.has_learning_state and streams > 1:
