@@ -90,7 +90,10 @@ def main(argv=None) -> None:
             f"{r['speedup']:6.2f} {r['compile_s']:10.1f} {r['max_abs_diff']:9.1e}"
         )
     print("(steps/s of the whole batch; multiply by B for stream-steps/s)")
-    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} ({os.cpu_count()} CPUs)")
+    print(
+        f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} ({os.cpu_count()} CPUs), "
+        f"this process's nice {os.nice(0)}"
+    )
 
 
 if __name__ == "__main__":
