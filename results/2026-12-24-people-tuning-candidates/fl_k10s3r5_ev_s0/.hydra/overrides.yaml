@@ -1,0 +1,8 @@
+- data=vtest_drone_tune
+- model.kernel_size=10
+- model.stride=3
+- model.readout_kernel=5
+- model.readout_input=rates_events
+- threads=1
+- tensorboard=false
+- progress=false

@@ -1,0 +1,11 @@
+- threads=1
+- data=vtest_drone_tune
+- model.kernel_size=10
+- model.stride=3
+- model.readout_kernel=5
+- learner.lr=5e-05
+- model.readout_input=rates_events
+- seeds=[0]
+- tensorboard=False
+- progress=False
+- prepare_workers=1

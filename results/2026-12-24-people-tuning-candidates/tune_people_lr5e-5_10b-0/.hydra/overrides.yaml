@@ -1,0 +1,7 @@
+- threads=1
+- data=vtest_drone_tune
+- learner.lr=5e-05
+- seeds=[4]
+- tensorboard=False
+- progress=False
+- prepare_workers=1

@@ -1,0 +1,9 @@
+- threads=1
+- data=vtest_drone_tune
+- learner.lr=5e-05
+- learner.label_rule=core
+- model.readout_input=rates
+- seeds=[0]
+- tensorboard=False
+- progress=False
+- prepare_workers=1

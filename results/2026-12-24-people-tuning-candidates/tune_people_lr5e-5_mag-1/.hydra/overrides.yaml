@@ -1,0 +1,8 @@
+- threads=1
+- data=vtest_drone_tune
+- learner.lr=5e-05
+- model.readout_input=rates_magnitude
+- seeds=[1]
+- tensorboard=False
+- progress=False
+- prepare_workers=1

@@ -1,0 +1,10 @@
+- threads=1
+- data=vtest_drone_tune
+- model.kernel_size=10
+- model.stride=3
+- model.readout_kernel=5
+- learner.lr=0.0005
+- seeds=[0]
+- tensorboard=False
+- progress=False
+- prepare_workers=1
