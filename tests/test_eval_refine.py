@@ -80,3 +80,47 @@ def test_bad_refinements_are_refused():
         refine_maps(np.zeros((1, 2, 2)), np.zeros((1, 2, 3)), "events")
     with pytest.raises(ValueError, match=r"sequence_logit.*\[0, 1\].*maximum of 3"):
         refine_maps(np.full((1, 2, 2), 3.0), None, "sequence_logit")
+
+
+def test_reference_refinement_is_the_events_product_with_the_reference_and_needs_its_maps():
+    rng = np.random.default_rng(1)
+    attention = rng.uniform(0.0, 1.0, (2, 6, 7)).astype(np.float32)
+    density = rng.uniform(0.0, 1.0, (2, 6, 7)).astype(np.float32)
+    reference = rng.uniform(0.0, 1.0, (2, 6, 7)).astype(np.float32)
+    out = refine_maps(attention, density, "reference", reference=reference)
+    # the product is taken with the reference's maps, not with the naive density
+    np.testing.assert_array_equal(out, refine_maps(attention, reference, "events"))
+    assert not np.allclose(out, refine_maps(attention, density, "events"))
+    # a map that says nothing (uniform) leaves the reference's ranking as it is
+    flat = refine_maps(np.full_like(attention, 0.7), density, "reference", reference=reference)
+    np.testing.assert_allclose(flat, reference / reference.reshape(2, -1).max(axis=1)[:, None, None], rtol=1e-6)
+    with pytest.raises(ValueError, match="expected the reference's maps"):
+        refine_maps(attention, density, "reference")
+    with pytest.raises(ValueError, match="differ"):
+        refine_maps(attention, density, "reference", reference=reference[:, :5])
+
+
+def test_a_fold_refined_with_the_reference_uses_the_runs_reference_spec():
+    from dataclasses import replace
+
+    from snn_cl.eval import pr_curve
+    from snn_cl.eval.references import reference_maps
+    from snn_cl.eval.settings import EvalSettings
+    from snn_cl.learn.protocol import refined_curve
+
+    rng = np.random.default_rng(2)
+    frames = 4
+    density = rng.uniform(0.0, 1.0, (frames, 20, 24)).astype(np.float32)
+    attention = rng.uniform(0.0, 1.0, (frames, 20, 24)).astype(np.float32)
+    boxes = [np.array([[3.0, 2.0, 9.0, 16.0]])] * frames
+
+    class Result:  # the fields of a TestResult that scoring reads
+        pass
+
+    result = Result()
+    result.attention, result.density, result.boxes = attention, density, boxes
+    settings = replace(EvalSettings(), refine="reference", reference="box:3x7")
+    got = refined_curve(result, settings)
+    maps = refine_maps(attention, density, "reference", reference=reference_maps(density, "box:3x7"))
+    want = pr_curve(list(maps), boxes, **settings.pr_kwargs())
+    np.testing.assert_array_equal(got.f1, want.f1)

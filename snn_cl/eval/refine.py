@@ -23,6 +23,11 @@ standardisation removes a sequence's affine shift of the logits and keeps the ra
 frame and, as far as the running statistics move slowly, between frames; it uses nothing a
 deployed detector would not have seen by then (no labels, no future frames).
 
+``refine="reference"`` is ``"events"`` with *the reference* (``EvalSettings.reference``, the events
+blurred at the people's scale, :mod:`snn_cl.eval.references`) in place of the naive density: the
+product scores above the reference only where the learned map adds something the blurred events do
+not have (it is scored paired with the reference, seed by seed).
+
 Why they are options and not the SNN's figure: a map that contains the reference can score well
 only because the reference does; the raw SNN is always reported beside it (issue "A learner that
 clearly beats the detector that learns nothing", item 2).
@@ -34,7 +39,7 @@ import numpy as np
 
 __all__ = ["REFINEMENTS", "refine_maps"]
 
-REFINEMENTS = ("none", "events", "frame_max", "sequence_logit")
+REFINEMENTS = ("none", "events", "frame_max", "sequence_logit", "reference")
 
 
 def _per_frame_max_normalised(maps: np.ndarray) -> np.ndarray:
@@ -56,13 +61,16 @@ def _sequence_logit_standardised(maps: np.ndarray, eps: float = 1e-6) -> np.ndar
     return 1.0 / (1.0 + np.exp(-z))
 
 
-def refine_maps(attention: np.ndarray, density: np.ndarray, refine: str = "none") -> np.ndarray:
+def refine_maps(
+    attention: np.ndarray, density: np.ndarray, refine: str = "none", reference: np.ndarray | None = None
+) -> np.ndarray:
     """``attention`` ``[F, H, W]`` as scored under ``refine`` (``"none"``: unchanged; ``"events"``:
     the per-frame-normalised product with ``density`` (same shape), renormalised to a maximum of 1;
     ``"frame_max"``: each frame divided by its own maximum, ``density`` unused;
     ``"sequence_logit"``: each frame's logits standardised by the running mean and standard deviation
     of the sequence's logits so far, through the sigmoid again, ``density`` unused; ``attention`` must
-    then be probabilities, at most 1).
+    then be probabilities, at most 1; ``"reference"``: as ``"events"`` with the ``reference`` maps,
+    same shape, in place of ``density``).
 
     Negative attention (the readout is signed before the map's floor) counts as none: a product of
     two negatives must not become attention.
@@ -80,9 +88,13 @@ def refine_maps(attention: np.ndarray, density: np.ndarray, refine: str = "none"
         return _sequence_logit_standardised(attention).astype(np.float32)
     if refine == "frame_max":
         return _per_frame_max_normalised(np.clip(attention, 0, None)).astype(np.float32)
+    if refine == "reference":
+        if reference is None:
+            raise ValueError("refine='reference': expected the reference's maps (reference=...), got None")
+        density = reference
     density = np.asarray(density, np.float32)
     if density.shape != attention.shape:
-        raise ValueError(f"refine='events': density {density.shape} and attention {attention.shape} differ")
+        raise ValueError(f"refine={refine!r}: its maps {density.shape} and attention {attention.shape} differ")
     product = _per_frame_max_normalised(np.clip(attention, 0, None)) * _per_frame_max_normalised(
         np.clip(density, 0, None)
     )

@@ -428,7 +428,12 @@ def refined_curve(result: TestResult, settings: EvalSettings):
     from snn_cl.eval import pr_curve
     from snn_cl.eval.refine import refine_maps
 
-    maps = refine_maps(result.attention, result.density, settings.refine)
+    reference = None
+    if settings.refine == "reference":
+        from snn_cl.eval.references import reference_maps
+
+        reference = reference_maps(result.density, settings.reference)
+    maps = refine_maps(result.attention, result.density, settings.refine, reference=reference)
     return pr_curve(list(maps), result.boxes, **settings.pr_kwargs())
 
 
