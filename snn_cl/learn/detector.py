@@ -41,12 +41,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from snn_cl._validation import Interval, NoneOr, Options, validate
+from snn_cl._validation import Check, Interval, NoneOr, Options, validate
 from snn_cl.labels.maps import LABEL_RULES, attention_to_input
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse, patch_grid
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.nir_graph import conv_dlbp_from_nir, require_nir, snn_nodes
-from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
+from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize, kernel_shape
 
 __all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS", "READOUT_INPUTS"]
 
@@ -60,6 +60,12 @@ _POSITIVE = Interval(float, 0.0, None, closed="neither")
 _COUNT = Interval(int, 1, None)
 _FLAG = Options((True, False))
 
+
+def _readout_kernel(value) -> bool:
+    kernel_shape("readout_kernel", value)  # raises ValueError for anything else
+    return True
+
+
 _INTEGER_DTYPES = (torch.int8, torch.uint8, torch.int16, torch.int32, torch.int64)
 
 #: one constraint per LearnerConfig field (the app checks its config keys against the same objects)
@@ -72,7 +78,9 @@ LEARNER_CONSTRAINTS = {
     "theta_th": _NON_NEGATIVE,
     "prune": Options(("step", "entry")),
     "lr": _POSITIVE,
-    "readout_kernel": _COUNT,
+    "readout_kernel": Check(
+        _readout_kernel, "a positive integer r or [height, width] of positive integers (grid cells)"
+    ),
     "window_steps": _COUNT,
     "td_loss": Options(("sum", "mean")),
     "v_gain": _NON_NEGATIVE,
@@ -130,7 +138,8 @@ class LearnerConfig:
             the TD term follows the hard cells of every step: "sporadically learning hard
             examples only" read per output; docs/lab/decisions.md).
         lr: Adam learning rate of the readout (5e-6), default betas.
-        readout_kernel: r = 12.
+        readout_kernel: r = 12, or ``[height, width]`` in grid cells (a field of a person's shape,
+            beyond the paper; stored as a tuple).
         window_steps: N_s = 20.
         td_loss: the loss whose gradient drives the TD synapse: ``"sum"`` (the per-entry loss of
             eq. ``foc1`` summed over the K outputs, weights included; the default, see docs/lab/decisions.md,
@@ -181,7 +190,7 @@ class LearnerConfig:
     theta_th: float = 0.2
     prune: str = "step"
     lr: float = 5e-6
-    readout_kernel: int = 12
+    readout_kernel: int | tuple[int, int] = 12
     window_steps: int = 20
     td_loss: str = "sum"
     v_gain: float = 1.0
@@ -219,6 +228,9 @@ class LearnerConfig:
 
     def __post_init__(self):
         validate(self, LEARNER_CONSTRAINTS)
+        if not isinstance(self.readout_kernel, int):  # [h, w] from YAML or JSON: one canonical form
+            kh, kw = kernel_shape("LearnerConfig.readout_kernel", self.readout_kernel)
+            self.readout_kernel = kh if kh == kw else (kh, kw)
         if self.kernel_size > min(self.height, self.width):
             raise ValueError(
                 f"LearnerConfig.kernel_size: expected at most the input's smaller side "

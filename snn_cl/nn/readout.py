@@ -281,6 +281,22 @@ def same_padding(kernel_size: int) -> tuple[int, int]:
     return (kernel_size - 1) // 2, kernel_size - 1 - (kernel_size - 1) // 2
 
 
+def kernel_shape(where: str, kernel_size) -> tuple[int, int]:
+    """``(height, width)`` of a readout kernel given as ``r`` (square) or ``(height, width)`` in grid
+    cells (torch's ``Conv2d`` order); one line naming ``where`` for anything else."""
+    if isinstance(kernel_size, (tuple, list)) or (
+        hasattr(kernel_size, "__len__") and not isinstance(kernel_size, (str, bytes, torch.Tensor))
+    ):
+        items = list(kernel_size)
+        if len(items) == 2 and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in items):
+            return int(items[0]), int(items[1])
+    elif isinstance(kernel_size, int) and not isinstance(kernel_size, bool) and kernel_size > 0:
+        return int(kernel_size), int(kernel_size)
+    raise ValueError(
+        f"{where}: expected kernel_size to be a positive int r or [height, width] of positive ints, got {kernel_size!r}"
+    )
+
+
 class AttentionReadout(nn.Module):
     """The convolutional readout: ``logits = Psi * T* + b``, ``A = sigmoid(logits)`` (eqs. ``foc1``, ``foc2``).
 
@@ -293,6 +309,10 @@ class AttentionReadout(nn.Module):
     ``forward(T_star)`` takes ``[B, M, D_x, D_y]`` and returns the logits ``[B, 1, D_x, D_y]``;
     :meth:`attention` the sigmoid.  ``weight`` (Psi, ``[1, M, r, r]``) and ``bias`` (b, ``[1]``) are
     ordinary autograd parameters: 64 * 12 * 12 + 1 = 9,217 values at the paper size.
+
+    ``kernel_size`` may also be ``(height, width)`` (torch's order, in grid cells): a field taller
+    than it is wide, like a standing person (beyond the paper; docs/model.md, "A network sized to the
+    people").  Each dimension is padded by :func:`same_padding` of its own size.
 
     Initialisation (the paper is silent): PyTorch's default for ``nn.Conv2d``, Psi and b uniform in
     ``+-1/sqrt(M r^2)`` (``kaiming_uniform_(a=sqrt(5))``; +-0.0104 at the paper size), drawn from
@@ -315,7 +335,7 @@ class AttentionReadout(nn.Module):
 
     Args:
         n_kernels: M (64).
-        kernel_size: r (12).
+        kernel_size: r (12), or ``(height, width)``.
         generator: torch.Generator for the initialisation (None: torch's global generator).
         direct: the direct C++ convolution (see above); an attribute, may be changed later.
     """
@@ -323,7 +343,7 @@ class AttentionReadout(nn.Module):
     def __init__(
         self,
         n_kernels: int = 64,
-        kernel_size: int = 12,
+        kernel_size: int | tuple[int, int] = 12,
         *,
         generator: torch.Generator | None = None,
         direct: bool = False,
@@ -331,16 +351,21 @@ class AttentionReadout(nn.Module):
         super().__init__()
         self.direct = bool(direct)
         self.n_kernels = _positive_int("AttentionReadout", "n_kernels", n_kernels)
-        self.kernel_size = _positive_int("AttentionReadout", "kernel_size", kernel_size)
-        self.padding = same_padding(self.kernel_size)
-        self.weight = nn.Parameter(torch.empty(1, self.n_kernels, self.kernel_size, self.kernel_size))
+        kh, kw = kernel_shape("AttentionReadout", kernel_size)
+        self.kernel_shape = (kh, kw)
+        #: r for a square kernel (the paper's), else (height, width)
+        self.kernel_size = kh if kh == kw else (kh, kw)
+        # (before, after) for a square kernel; per dimension ((top, bottom), (left, right)) otherwise
+        self.padding = same_padding(kh) if kh == kw else (same_padding(kh), same_padding(kw))
+        self._pad = (*same_padding(kw), *same_padding(kh))  # F.pad's (left, right, top, bottom)
+        self.weight = nn.Parameter(torch.empty(1, self.n_kernels, kh, kw))
         self.bias = nn.Parameter(torch.empty(1))
         self.reset_parameters(generator)
 
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
         """PyTorch's ``nn.Conv2d`` initialisation, from ``generator``."""
         nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5), generator=generator)
-        bound = 1.0 / math.sqrt(self.n_kernels * self.kernel_size**2)
+        bound = 1.0 / math.sqrt(self.n_kernels * self.kernel_shape[0] * self.kernel_shape[1])
         nn.init.uniform_(self.bias, -bound, bound, generator=generator)
 
     def parameter_count(self) -> int:
@@ -355,9 +380,13 @@ class AttentionReadout(nn.Module):
         ):
             got = list(scaled_rates.shape) if isinstance(scaled_rates, torch.Tensor) else type(scaled_rates).__name__
             raise ValueError(f"AttentionReadout: expected T* of shape [B, M = {self.n_kernels}, D_x, D_y], got {got}")
-        before, after = self.padding
-        padded = F.pad(scaled_rates, (before, after, before, after))  # (left, right, top, bottom): zeros
-        kernels = backend.kernels(self, "readout", padded, self.weight)  # direct, CPU float32 (backend.py)
+        padded = F.pad(scaled_rates, self._pad)  # (left, right, top, bottom): zeros
+        # direct, CPU float32 (backend.py); the C++ loop assumes a square kernel
+        kernels = (
+            backend.kernels(self, "readout", padded, self.weight)
+            if self.kernel_shape[0] == self.kernel_shape[1]
+            else None
+        )
         if kernels is not None:
             return _DirectConvolution.apply(padded, self.weight, self.bias, kernels)
         return _Convolution.apply(padded, self.weight, self.bias)
@@ -390,8 +419,8 @@ class _Convolution(torch.autograd.Function):
         need_input, need_weight, need_bias = ctx.needs_input_grad
         grad_input = grad_weight = grad_bias = None
         if need_input:
-            k = weight.shape[-1] - 1
-            grad_input = F.conv2d(F.pad(grad, (k, k, k, k)), weight.flip(-1, -2).transpose(0, 1))
+            kh, kw = weight.shape[-2] - 1, weight.shape[-1] - 1
+            grad_input = F.conv2d(F.pad(grad, (kw, kw, kh, kh)), weight.flip(-1, -2).transpose(0, 1))
         if need_weight or need_bias:  # the call autograd makes, for Psi and b only (thread-independent, tested)
             _, grad_weight, grad_bias = torch.ops.aten.convolution_backward(
                 grad,
