@@ -279,6 +279,15 @@ def test_a_misspelt_key_is_refused_before_any_work():
         check_config(_compose("data=recording"))
 
 
+def test_a_rectangular_readout_kernel_is_a_height_width_pair_checked_before_any_work():
+    cfg = _compose("model.readout_kernel=[5,1]")
+    check_config(cfg)
+    assert learner_config(cfg, (130, 173)).readout_kernel == (5, 1)
+    for bad in ("[5,0]", "[5,1,1]", "0"):
+        with pytest.raises(ConfigError, match=r"^config key model\.readout_kernel: expected a positive integer r or"):
+            check_config(_compose(f"model.readout_kernel={bad}"))
+
+
 def test_an_own_learner_option_sets_only_what_it_changes(tmp_path):
     (tmp_path / "learner").mkdir()
     (tmp_path / "learner" / "mine.yaml").write_text("defaults:\n  - schema\n  - _self_\nlambda_u: 0.1\n")

@@ -167,3 +167,15 @@ def test_what_cannot_be_exported_or_read_is_refused_in_one_line(tmp_path, monkey
     monkeypatch.setitem(sys.modules, "nir", None)
     with pytest.raises(ImportError, match=r"pip install 'snn-cl\[nir\]'"):
         ContinualDetector(**SMALL).to_nir()
+
+
+def test_a_rectangular_readout_round_trips_and_its_config_keeps_the_shape(tmp_path):
+    det = ContinualDetector(**{**SMALL, "readout_kernel": [3, 1]})
+    assert det.config.readout_kernel == (3, 1) and det.readout.weight.shape[-2:] == (3, 1)
+    y = torch.zeros(det.grid)
+    y[2:5, 3:6] = 1.0
+    det(_spikes(30, seed=2), {0: y})
+    back = ContinualDetector.from_nir(_through_a_file(det.to_nir(), tmp_path))
+    assert back.config.readout_kernel == (3, 1)
+    x = _spikes(30, seed=5)
+    assert torch.equal(back(x), det.export_inference()(x))

@@ -252,6 +252,38 @@ def test_readout_gradients_do_not_depend_on_the_thread_count_and_match_float64()
     assert (one[1].double() - xd.grad).abs().max() < 1e-6 * xd.grad.abs().max()
 
 
+@pytest.mark.parametrize("shape", [(5, 1), (4, 7), (1, 3)])
+def test_a_rectangular_readout_is_a_same_padded_conv_of_height_by_width_with_exact_gradients(shape):
+    kh, kw = shape
+    g = torch.Generator().manual_seed(3)
+    readout = AttentionReadout(8, shape, generator=g)
+    assert readout.weight.shape == (1, 8, kh, kw) and readout.kernel_size == shape
+    bound = 1.0 / (8 * kh * kw) ** 0.5  # nn.Conv2d's default initialisation for this shape
+    assert readout.weight.abs().max() <= bound and readout.bias.abs().max() <= bound
+    x0 = torch.randn(2, 8, 13, 17, generator=g)
+    x = x0.clone().requires_grad_(True)
+    y = readout(x)
+    assert y.shape == (2, 1, 13, 17)
+    w = readout.weight.detach().double().requires_grad_(True)
+    xd = x0.double().requires_grad_(True)
+    yd = F.conv2d(xd, w, readout.bias.detach().double(), padding="same")  # torch's own split per dimension
+    torch.testing.assert_close(y.double(), yd, rtol=1e-5, atol=1e-6)
+    probe = torch.linspace(-1, 1, y.numel()).reshape_as(y)
+    (y * probe).sum().backward()
+    (yd * probe.double()).sum().backward()
+    torch.testing.assert_close(x.grad.double(), xd.grad, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(readout.weight.grad.double(), w.grad, rtol=1e-5, atol=1e-5)
+
+
+def test_a_square_pair_is_the_square_kernel_and_bad_shapes_are_one_line():
+    a = AttentionReadout(4, 5, generator=torch.Generator().manual_seed(0))
+    b = AttentionReadout(4, [5, 5], generator=torch.Generator().manual_seed(0))
+    assert b.kernel_size == 5 and b.padding == a.padding and torch.equal(a.weight, b.weight)
+    for bad in (0, (5, 0), (5, 2, 1), "5", 2.5, (True, 3)):
+        with pytest.raises(ValueError, match="AttentionReadout: expected kernel_size to be a positive int r or"):
+            AttentionReadout(4, bad)
+
+
 def test_readout_refuses_the_wrong_channel_count():
     with pytest.raises(
         ValueError, match=r"AttentionReadout: expected T\* of shape \[B, M = 64, D_x, D_y\], got \[64, 21, 29\]"
