@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
@@ -113,6 +114,7 @@ RUN_READING_SCRIPTS = {
     "rescore": lambda run, out: [run, "--json", out],
     "retest": lambda run, out: [run, "--set", "scaler_adapts_in_eval=true", "--json", out],
     "background_response": lambda run, out: ["--a", run, "--out", out],
+    "grid_pooling": lambda run, out: [run, "--json", out],
 }
 
 
@@ -234,3 +236,21 @@ def test_rescore_with_the_runs_own_scoring_reproduces_it_and_scores_the_referenc
     result = json.loads(out.read_text())
     assert result["changes"] == {"detector": "peaks", "peak_radius": 3.0}
     assert all(0.0 <= r["refined"] <= 1.0 and r["reference"] == stored["reference"] for r in result["rows"])
+
+
+def test_grid_pooling_of_one_cell_is_the_density_on_the_grid_and_a_window_smooths_it(tiny_run, tmp_path):
+    from experiments import grid_pooling as script
+    from snn_cl.labels.maps import through_grid
+    from snn_cl.learn.protocol import load_test
+
+    metrics = json.loads((tiny_run / "metrics.json").read_text())
+    net = metrics["runs"][0]["network"]
+    result = load_test(tiny_run / f"seed{metrics['seeds'][0]}" / "fold0" / "test.npz")
+    l, d = int(net["kernel_size"]), int(net["stride"])
+    one = script.pooled_maps(result.density, l, d, (1, 1))
+    np.testing.assert_allclose(one, through_grid(result.density, l, d, normalise=True), rtol=1e-6, atol=1e-7)
+    tall = script.pooled_maps(result.density, l, d, (3, 1))
+    assert tall.shape == one.shape and not np.allclose(tall, one)
+    assert script.main([str(tiny_run), "--shapes", "1x1", "3x1", "--json", str(tmp_path / "g.json")]) == 0
+    out = json.loads((tmp_path / "g.json").read_text())
+    assert set(out["averaged"]) == {"1x1", "3x1"} and len(out["per_fold"]["1x1"]) == len(metrics["runs"])
