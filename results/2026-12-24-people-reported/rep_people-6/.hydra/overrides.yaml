@@ -1,0 +1,6 @@
+- threads=1
+- data=vtest_drone
+- seeds=[6]
+- tensorboard=False
+- progress=False
+- prepare_workers=1
