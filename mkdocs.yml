@@ -23,6 +23,10 @@ plugins:
           paths: ["."]
           options:
             docstring_style: google
+            # the types of array-like arguments (numpy or torch, a path or a str) are given in the
+            # argument's prose, not always as an annotation: griffe need not ask for one
+            docstring_options:
+              warn_missing_types: false
             show_source: false
             show_root_heading: true
             show_signature_annotations: false

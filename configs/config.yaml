@@ -66,8 +66,7 @@ hydra:
         snn-cl-run -m hydra/launcher=joblib learner.lambda_u=0,0.2        a parallel sweep
         snn-cl-run +experiment=gamma                       a paper experiment
         snn-cl collect multirun/<date>/<time>              a sweep -> one table and PR plot
-      --cfg job prints the composed config without running; --hydra-help lists Hydra's own options.
-      snn-cl-run --version prints the version. Documentation: README.md and docs/ (the API reference).
+      Documentation: README.md and docs/ (the quickstart, the model, the API reference).
     template: |
       ${hydra.help.header}
       Config groups (GROUP=OPTION, * the default):
@@ -76,7 +75,13 @@ hydra:
       Run settings (KEY=VALUE; any key of the composed config, snn-cl-run --cfg job, is set the same way: learner.lambda_u=0.1):
       ${snn_cl_help:options}
 
-      Hydra's flags:
-      $FLAGS_HELP
+      Flags (Hydra's; snn-cl-run --hydra-help lists all of them):
+        --cfg job, -c job        print the composed config instead of running (--resolve: interpolations resolved)
+        --multirun, -m           a sweep: every combination of the KEY=A,B values, one folder each (multirun/)
+        --config-dir, -cd DIR    also search DIR for config options (your own data/NAME.yaml, model/NAME.yaml)
+        --info, -i [WHAT]        Hydra's view of the config: all, config, defaults, defaults-tree, plugins, searchpath
+        --shell-completion, -sc  install=bash (or fish): tab completion of groups and keys
+        --version                the package's version (and torch's and Python's)
+        --help, -h               this help; --hydra-help: Hydra's own
 
       ${hydra.help.footer}

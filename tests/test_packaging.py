@@ -176,8 +176,18 @@ def test_the_main_jobs_help_leads_with_its_groups_and_hides_the_schemas():
     groups = text.split("Config groups")[1].split("Run settings")[0]
     assert "  data: recording, synthetic, synthetic_paper, vtest_drone*," in groups
     assert "  oracle: ground_truth, hog, ssdlite, yolov3_tiny*" in groups
-    settings = text.split("Run settings")[1].split("Hydra's flags")[0]
+    # every group says what it is (its options' line, then a description line)
+    lines = groups.splitlines()
+    undescribed = [
+        line for k, line in enumerate(lines) if re.match(r"  \w+: ", line) and not lines[k + 1].startswith("      ")
+    ]
+    assert undescribed == []
+    settings = text.split("Run settings")[1].split("Flags (Hydra's")[0]
     assert "  seeds=[0]\n      learner seeds" in settings and "  tensorboard=true\n      TensorBoard" in settings
+    # the flags: a help each, and --version is ours (Hydra's own list would say "Show Hydra's version")
+    flags = text.split("Flags (Hydra's")[1].split("Examples:")[0]
+    assert "Hydra's version" not in flags and "  --version                the package's version" in flags
+    assert all(len(line.split("  ", 2)[-1].strip()) > 5 for line in flags.splitlines()[1:] if line.strip())
 
 
 def test_snn_cl_help_describes_the_tools_and_every_flag_of_every_command_has_help(monkeypatch):

@@ -35,6 +35,7 @@ GROUPS = {
     "baseline": "none (the SNN) or the paper's offline CNN contrast",
     "experiment": "a paper experiment (+experiment=NAME: its sweep, seeds and folder)",
     "lambdas": "(lambda_u, lambda_s) pairs (+lambdas=NAME)",
+    "preset": "people: the paper's system with the network sized to the people; paper: the paper's exact one",
 }
 
 

@@ -43,7 +43,8 @@ class ToSpikeTensor:
         dt_us: the simulation step in µs (5000: the paper's 5 ms); step ``k`` covers
             ``[t_start + k dt, t_start + (k + 1) dt)``.
         downsample: pool ``downsample x downsample`` pixels into one (2: DAVIS346 -> the paper's 173 x 130).
-        t_start, n_steps: the window (default: from the first event, up to the last), as in
+        t_start: the window's first µs (default: the first event's), as in :func:`~snn_cl.events.bin_events`.
+        n_steps: the window's length in steps (default: up to the last event), as in
             :func:`~snn_cl.events.bin_events`.
 
     Channel 0 is OFF, 1 is ON.  Against tonic's ``ToFrame(sensor_size, time_window=dt)``:

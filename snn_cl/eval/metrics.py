@@ -309,8 +309,11 @@ def pr_curve(
         boxes_per_map: one ground-truth ``[k, 4]`` (or ``[k, 5]``) box array per map, in the map's
             pixel coordinates (scale sensor boxes to the map size first).
         thresholds: the d_th values, any order; default ``np.linspace(0, 1, 101)``.
-        eps, min_samples: DBSCAN's parameters (the paper's 5 and 2).
-        match_method, assignment, iou_threshold: as in :func:`match`.
+        eps: DBSCAN's neighbourhood radius in pixels (the paper's 5).
+        min_samples: DBSCAN's points per core neighbourhood (the paper's 2).
+        match_method: :func:`match`'s ``method`` (``"centroid"`` or ``"iou"``).
+        assignment: as in :func:`match`.
+        iou_threshold: as in :func:`match`.
         method: ``"auto"`` (``"fast"`` for min_samples <= 2, else ``"sklearn"``), ``"fast"``
             (incremental exact sweep, :func:`~snn_cl.eval.detect_sweep`) or
             ``"sklearn"`` (scikit-learn's DBSCAN at every threshold: the reference, slow).

@@ -304,7 +304,8 @@ def detect(
     Args:
         attention: the attention map ``[H, W]`` (numpy or torch), finite.
         threshold: d_th; pixels with ``attention >= threshold`` form the point cloud.
-        eps, min_samples: DBSCAN's parameters (the paper's 5 and 2).
+        eps: DBSCAN's neighbourhood radius in pixels (the paper's 5).
+        min_samples: DBSCAN's points per core neighbourhood (the paper's 2).
         method: ``"auto"`` (the default: fast where exact), ``"fast"`` (exact grid path,
             min_samples <= 2) or ``"sklearn"`` (the reference).
 

@@ -182,7 +182,8 @@ def label_map(
             continuous input pixel coordinates (:func:`scale_boxes` maps sensor boxes there); ``k = 0``
             gives the all-zero map of a frame without people.  Boxes may extend beyond the input.
         input_size: ``(H, W)`` of the network input (130, 173).
-        kernel_size, stride: the SNN's l and d (30, 5), which set ``D_x x D_y`` (eq. ``dimension``).
+        kernel_size: the SNN's patch size l (30), which with ``stride`` sets ``D_x x D_y`` (eq. ``dimension``).
+        stride: the SNN's stride d (5).
         geometry: ``"receptive"`` or ``"proportional"`` (module docstring).
         rule: ``"centre"``: cell ``(i, j)`` is 1 when its centre ``(y_c, x_c)`` satisfies
             ``x1 <= x_c < x2`` and ``y1 <= y_c < y2`` for some box.  ``"every_box"``: the same, and
