@@ -40,6 +40,7 @@ nav:
   - The model: model.md
   - Equations: equations.md
   - Event files: events.md
+  - snnTorch, Norse, tonic, dv-processing: interop.md
   - Data: data.md
   - Labels: labels.md
   - Evaluation: eval.md

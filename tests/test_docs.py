@@ -46,7 +46,8 @@ def test_the_quickstart_takes_the_real_davis_recording(monkeypatch, tmp_path, da
 
 
 def test_the_quickstart_page_includes_its_script():
-    # pymdownx.snippets' marker, exactly: a mangled one (``--8 < --``) renders as text, without an error
+    # pymdownx.snippets' marker, exactly: a mangled one (``--8 < --``, as ruff format writes it outside
+    # <!-- fmt: off -->) renders as text, without an error
     assert '--8<-- "docs/tutorial/quickstart.py"' in (ROOT / "docs" / "tutorial" / "quickstart.md").read_text()
 
 

@@ -110,7 +110,9 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     info = sub.add_parser("info", help="summarise event recordings (any supported format)")
-    info.add_argument("paths", nargs="+", help="event files (aedat4, raw, dat, h5, npz, npy, csv, txt, ...)")
+    info.add_argument(
+        "paths", nargs="+", help="event files (aedat4, aedat 2.0 / 3.1, raw, dat, h5, npz, npy, csv, txt, ...)"
+    )
     info.add_argument("--sort", action="store_true", help="sort events by time instead of refusing")
     info.set_defaults(func=_info)
 

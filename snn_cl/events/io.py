@@ -6,6 +6,8 @@ Reading (the format is chosen by the file extension):
 extension          what is read                                                library
 =================  ==========================================================  ==============
 ``.aedat4``        DAVIS / DVXplorer events, APS frames and their timestamps   ``aedat``
+``.aedat``         AEDAT 2.0 (jAER: DVS128, DAVIS) / 3.1 (polarity packets);   numpy
+                   an AEDAT 4.0 file is read as ``.aedat4``
 ``.raw``           Prophesee EVT 2.0 / EVT 3.0 (encoding from the header)      ``expelliarmus``
                                                                                (EVT 3.0: numpy)
 ``.dat``           Prophesee DAT CD events                                     ``expelliarmus``
@@ -52,6 +54,7 @@ __all__ = [
 #: extension -> reader kind (the key of the reader tables in _open_stream and _read_all)
 SUFFIXES = {
     ".aedat4": "aedat4",
+    ".aedat": "aedat",
     ".raw": "prophesee",
     ".dat": "prophesee",
     ".h5": "hdf5",
@@ -331,10 +334,11 @@ def _guarded_iter(path, kind, iterator):
 
 
 def _open_stream(path, kind, chunk_events):
-    from .readers import aedat4, hdf5, numpy_files, prophesee, text
+    from .readers import aedat4, aedat_legacy, hdf5, numpy_files, prophesee, text
 
     openers = {
         "aedat4": aedat4.open_stream,
+        "aedat": aedat_legacy.open_stream,
         "prophesee": prophesee.open_stream,
         "hdf5": hdf5.open_stream,
         "npz": numpy_files.open_npz_stream,
@@ -346,10 +350,11 @@ def _open_stream(path, kind, chunk_events):
 
 
 def _read_all(path, kind):
-    from .readers import RawRecording, aedat4, concat_columns, numpy_files, prophesee
+    from .readers import RawRecording, aedat4, aedat_legacy, concat_columns, numpy_files, prophesee
 
     whole = {
         "aedat4": aedat4.read_all,
+        "aedat": aedat_legacy.read_all,
         "prophesee": prophesee.read_all,
         "npz": numpy_files.read_npz,
         "npy": numpy_files.read_npy,
