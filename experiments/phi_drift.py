@@ -48,6 +48,7 @@ def atoms_figure(phi0, phi1, channels: int, kernel: int, title: str, n: int = 16
 def drift(run: Path, atoms_dir: Path | None = None) -> list[dict]:
     import torch
 
+    from snn_cl.app import stored_detector_state
     from snn_cl.learn import ContinualDetector, LearnerConfig
 
     metrics = json.loads((run / "metrics.json").read_text())
@@ -59,7 +60,7 @@ def drift(run: Path, atoms_dir: Path | None = None) -> list[dict]:
             checkpoint = run / f"seed{seed}" / f"fold{fold}" / "checkpoint.pt"
             if not checkpoint.is_file():
                 continue
-            state = torch.load(checkpoint, map_location="cpu", weights_only=False)["detector"]
+            state = stored_detector_state(checkpoint.parent)  # read without running code
             config = LearnerConfig(**state["config"])  # the learner's own config, seed included
             phi0 = ContinualDetector(config).snn.phi.detach().t()  # [M, N]
             phi1 = state["module"]["snn.phi"].t()

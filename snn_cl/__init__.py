@@ -8,9 +8,10 @@ the import graph has no circle; ``tests/test_architecture.py`` reads every modul
 holds the code to this order:
 
 1. infrastructure, importing nothing of snn_cl: ``_atomic`` (atomic file writes), ``_lazy`` (lazy
-   public names), ``_optional`` (optional dependencies named by their extra), ``_validation`` (value
-   constraints), ``_version`` (the package's version), ``boxes`` (the box type: scored ``[k, 5]``
-   and plain ``[k, 4]`` checks), ``runtime`` (thread settings);
+   public names), ``_locks`` (one writer per run folder and cache entry), ``_optional`` (optional
+   dependencies named by their extra), ``_stored`` (reading stored files back without running
+   code), ``_validation`` (value constraints), ``_version`` (the package's version), ``boxes`` (the
+   box type: scored ``[k, 5]`` and plain ``[k, 4]`` checks), ``runtime`` (thread settings);
 2. ``assets``: finding and fetching the real files;
 3. ``events``: the event layout, readers and writers, binning into spikes, the DVS emulator;
 4. ``data``: the ``Sequence`` type and its cache, vtest-drone and synthetic builds, previews --

@@ -1,4 +1,5 @@
-"""Atomic file writes: write a fresh sibling name, then ``os.replace`` it into place.
+"""Atomic file writes: write a fresh sibling name, then ``os.replace`` it into place; and results
+of another configuration moved aside (:func:`keep_aside`) rather than overwritten.
 
 The sibling is created by the writer itself, so it gets the umask's usual permissions; ``tempfile``'s
 mkstemp / mkdtemp would make it private (0600 / 0700) and every caller would have to fix that up.
@@ -6,10 +7,14 @@ mkstemp / mkdtemp would make it private (0600 / 0700) and every caller would hav
 
 from __future__ import annotations
 
+import logging
 import os
+import time
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 
 def fresh_sibling(path, suffix: str = ".tmp") -> Path:
@@ -42,3 +47,26 @@ def write_json(path, document, indent: int = 1, **dumps) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return path
+
+
+#: the folder, inside a run folder or a fold folder, where results of another configuration are kept
+SUPERSEDED = "superseded"
+
+
+def keep_aside(folder, names, key: str | None, what: str, tag: str) -> Path | None:
+    """Move the files ``names`` of ``folder`` (those that exist) into ``folder/superseded/<key>/``
+    with one notice line (``"<tag>: <what>; the old files are kept in <folder>"``), so that results of another
+    configuration are never overwritten.  ``key``: the fingerprint the files carry (its first 12
+    digits name the folder; None: the time of the first file).  Returns that folder."""
+    folder = Path(folder)
+    present = [n for n in names if (folder / n).exists()]
+    if not present:
+        return None
+    if not key:
+        key = time.strftime("unkeyed-%Y%m%d-%H%M%S", time.localtime((folder / present[0]).stat().st_mtime))
+    target = folder / SUPERSEDED / str(key)[:12]
+    target.mkdir(parents=True, exist_ok=True)
+    for name in present:
+        os.replace(folder / name, target / name)
+    log.warning(f"{tag}: {what}; the old files are kept in {target}")
+    return target

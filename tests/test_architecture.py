@@ -21,7 +21,9 @@ TIERS = (
     (
         "_atomic",
         "_lazy",
+        "_locks",
         "_optional",
+        "_stored",
         "_validation",
         "_version",
         "boxes",

@@ -96,7 +96,7 @@ def test_checkpoint_resume_gives_the_uninterrupted_state_history_and_hooks(tmp_p
         max_steps=53,
         observers=[first_seen],
     )
-    stored = torch.load(ckpt, weights_only=False)
+    stored = torch.load(ckpt, weights_only=True)
     last_label = int(np.flatnonzero(data.label_steps < 53)[-1])
     assert stored["step"] == 53 and stored["extra"]["held"] == last_label
     resumed_detector = ContinualDetector(**SMALL)

@@ -168,7 +168,7 @@ def test_feature_shift_is_measured_against_the_checkpoints_frozen_statistics(tin
     channel, k = 5, 2.0
     for row in before:
         path = moved / f"seed{row['seed']}" / f"fold{row['fold']}" / "checkpoint.pt"
-        checkpoint = torch.load(path, weights_only=False)
+        checkpoint = torch.load(path, weights_only=True)
         scaler = checkpoint["detector"]["module"]
         scaler["scaler.mean"][channel] += k * (scaler["scaler.var"][channel] + 1e-5).sqrt()
         torch.save(checkpoint, path)

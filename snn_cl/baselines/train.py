@@ -15,6 +15,7 @@ TensorBoard writer, when given, gets the loss terms per batch.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from snn_cl._validation import Interval, Options, validate
 from .centernet import centernet_loss, centernet_targets, decode
 from .frames import MODALITIES, FrameSet, Normaliser
 from .squeezenet import SqueezeCenterNet, squeeze_centernet
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "BaselineConfig",
@@ -121,9 +124,12 @@ def train_baseline(
     """Train a :func:`~snn_cl.baselines.squeeze_centernet` on ``frames`` (one learning sequence).
 
     ``checkpoint``: a file written after every epoch and resumed from when it exists (its config
-    must match; a different one is refused rather than mixed).  ``max_epochs`` stops early after
-    that many epochs *of this call* (to test resume; the schedule stays that of ``config.epochs``).
-    ``checkpoint_extra``: entries stored beside the state (the protocol's fingerprint).
+    must match; a different one is refused rather than mixed; a damaged one is set aside with a
+    one-line notice and the training starts afresh).  The file is read without running code
+    (:func:`snn_cl._stored.load_torch_state`: its header first, then ``weights_only=True``).
+    ``max_epochs`` stops early after that many epochs *of this call* (to test resume; the schedule
+    stays that of ``config.epochs``).  ``checkpoint_extra``: entries stored beside the state and in
+    the file's header (the protocol's fingerprint).
     """
     import time
 
@@ -150,13 +156,27 @@ def train_baseline(
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=config.epochs * batches)
     history = {"loss": [], "heatmap": [], "size": [], "offset": []}
     first_epoch, wall_before = 0, 0.0
+    state = None
     if checkpoint is not None and Path(checkpoint).exists():
-        state = torch.load(checkpoint, weights_only=False)
-        if state["config"] != config.to_dict():
+        from snn_cl._stored import StoredFileError, load_torch_state, read_torch_header
+
+        try:
+            stored_config = read_torch_header(checkpoint).get("config")
+        except StoredFileError:
+            stored_config = None  # damaged: set aside below
+        if stored_config is not None and stored_config != config.to_dict():
             raise ValueError(
-                f"{checkpoint}: a checkpoint of another baseline config ({state['config']}); "
+                f"{checkpoint}: a checkpoint of another baseline config ({stored_config}); "
                 f"remove it or use another folder"
             )
+        try:
+            state, _ = load_torch_state(checkpoint)
+            if state.get("config") != config.to_dict() or not isinstance(state.get("epoch"), int):
+                raise StoredFileError(checkpoint, "not a checkpoint of this baseline config")
+        except StoredFileError as exc:
+            log.warning(f"train_baseline: {exc}: training from the first epoch")
+            state = None
+    if state is not None:
         model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         scheduler.load_state_dict(state["scheduler"])
@@ -204,24 +224,22 @@ def train_baseline(
             history[key].append(sums[key] / batches)
         bar.set_postfix(loss=f"{history['loss'][-1]:.3f}")
         if checkpoint is not None:
+            from snn_cl._stored import write_torch_state
+
+            state = _checkpoint_state(
+                model,
+                optimiser,
+                scheduler,
+                generator,
+                epoch + 1,
+                history,
+                normaliser,
+                config,
+                wall_before + time.perf_counter() - t0,
+            )
+            header = {**(checkpoint_extra or {}), "config": config.to_dict(), "epoch": epoch + 1, "kind": "cnn"}
             with atomic_path(checkpoint) as tmp:
-                torch.save(
-                    {
-                        **(checkpoint_extra or {}),
-                        **_checkpoint_state(
-                            model,
-                            optimiser,
-                            scheduler,
-                            generator,
-                            epoch + 1,
-                            history,
-                            normaliser,
-                            config,
-                            wall_before + time.perf_counter() - t0,
-                        ),
-                    },
-                    tmp,
-                )
+                write_torch_state(tmp, {**(checkpoint_extra or {}), **state}, header)
     model.eval()
     return TrainedBaseline(model, normaliser, config, history, wall_before + time.perf_counter() - t0)
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import os
 import shutil
@@ -43,6 +44,8 @@ from snn_cl._atomic import fresh_sibling
 from snn_cl._optional import require
 from snn_cl.boxes import check_scored_boxes
 from snn_cl.events.types import EVENT_DTYPE, EventFileError, Recording, SensorSize, time_index
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "CODE_VERSION",
@@ -548,6 +551,8 @@ def save_sequence(sequence: Sequence, path) -> Path:
             "n_frames": sequence.n_frames,
             "frame_shape": frame_shape,
             "metadata": sequence.metadata,
+            # every file as written: a reader refuses a file changed since (damaged, or rewritten)
+            "files_sha256": {str(f.relative_to(tmp)): _file_sha256(f) for f in sorted(tmp.rglob("*")) if f.is_file()},
         }
         (tmp / "sequence.json").write_text(json.dumps(header, indent=1, sort_keys=True, allow_nan=False))
         if path.exists():
@@ -562,6 +567,34 @@ def save_sequence(sequence: Sequence, path) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
+
+
+def _file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _check_files(path: Path, header: dict) -> None:
+    """Each file the header lists has the SHA-256 it was written with (folders written before the
+    header listed them are not checked)."""
+    listed = header.get("files_sha256")
+    if listed is None:
+        return
+    if not isinstance(listed, dict):
+        raise SequenceFileError(path / "sequence.json", "files_sha256 is not a mapping")
+    for name, expected in listed.items():
+        file = path / name
+        if not file.is_file():
+            raise SequenceFileError(file, "missing file (the sequence's header lists it)")
+        actual = _file_sha256(file)
+        if actual != expected:
+            raise SequenceFileError(
+                file,
+                f"its content changed since it was written (sha256 {actual[:16]}..., written {str(expected)[:16]}...)",
+            )
 
 
 def _load_npz(path: Path, keys):
@@ -601,8 +634,12 @@ def read_header(path) -> dict:
     return header
 
 
-def load_sequence(path) -> Sequence:
+def load_sequence(path, *, verify_files: bool = False) -> Sequence:
     """Read a sequence folder written by :func:`save_sequence` (layout version 1 or 2); exact round trip.
+
+    ``verify_files``: also check each file against the SHA-256 the header recorded when it was
+    written (what the cache does: :func:`load_or_build`), so a file damaged or rewritten since is
+    refused naming it, even when its content would read as a valid sequence.
 
     The events get the checks :func:`snn_cl.events.read_events` applies (integer µs times,
     polarity 0/1, coordinates inside the sensor, sorted), failing with a
@@ -612,6 +649,8 @@ def load_sequence(path) -> Sequence:
 
     path = Path(path)
     header = read_header(path)
+    if verify_files:
+        _check_files(path, header)
     width, height = (int(v) for v in header["sensor_size"])
     events_file = path / "events.npz"
     ev = _load_npz(events_file, ["t", "x", "y", "p", "sensor_size"])
@@ -679,15 +718,40 @@ def load_or_build(
     content_hash(params)``; it is reused only when its stored ``build_hash`` equals the full
     hash.  The built sequence's metadata gets ``build_hash`` and ``build_params``.
     """
+    from snn_cl._locks import FolderLock
+
     digest = content_hash(params)
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     folder = root / f"{name}-{digest[:16]}"
-    if not rebuild and folder.is_dir():
-        try:
-            if read_header(folder).get("metadata", {}).get("build_hash") == digest:
-                return load_sequence(folder)
-        except SequenceFileError:
-            pass  # a damaged cache entry is rebuilt below
+    # one writer per entry: a second process waits, then reads what the first built
+    with FolderLock(root / f".{folder.name}.lock", f"the cache entry {folder}", wait=True, required=False):
+        _remove_unfinished_writes(root, folder.name)
+        if not rebuild and folder.is_dir():
+            try:
+                if read_header(folder).get("metadata", {}).get("build_hash") == digest:
+                    return load_sequence(folder, verify_files=True)
+                problem = "it holds another build"
+            except SequenceFileError as exc:
+                problem = str(exc)
+            log.warning(f"{name}: the cached sequence {folder} cannot be used ({problem}): building it again")
+        return _build_and_save(build, params, digest, folder)
+
+
+def _remove_unfinished_writes(root: Path, entry: str) -> None:
+    """The hidden temporary folders (``.<entry>.<pid>.<random>.tmp`` / ``.old``) that a process
+    killed while writing ``entry`` left behind: removed, with one notice each."""
+    import re
+
+    from snn_cl._locks import process_alive
+
+    for leftover in root.glob(f".{entry}.*"):
+        found = re.fullmatch(rf"\.{re.escape(entry)}\.(\d+)\.[0-9a-f]{{12}}\.(tmp|old)", leftover.name)
+        if found and leftover.is_dir() and not process_alive(int(found[1])):
+            shutil.rmtree(leftover, ignore_errors=True)
+            log.warning(f"{entry}: removed {leftover}, left by a write that did not finish")
+
+
+def _build_and_save(build, params, digest: str, folder: Path) -> Sequence:
     sequence = build()
     if not isinstance(sequence, Sequence):
         raise TypeError(f"build() must return a Sequence, got {type(sequence).__name__}")

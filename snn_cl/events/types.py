@@ -30,6 +30,9 @@ class EventFileError(ValueError):
         where = "<memory>" if path is None else str(path)
         super().__init__(f"{where}: {problem}")
 
+    def __reduce__(self):  # picklable: a worker process's error reaches its parent whole
+        return (type(self), (self.path, self.problem))
+
 
 @dataclass(frozen=True)
 class SensorSize:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import re
 import time
 from dataclasses import dataclass, replace
@@ -39,6 +40,8 @@ from snn_cl._atomic import atomic_path
 from snn_cl._optional import require
 
 from .base import PersonOracle, check_boxes, empty_boxes
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "LABEL_CODE_VERSION",
@@ -152,6 +155,10 @@ def _cache_file(cache_dir: Path, sequence, key: str) -> Path:
     return cache_dir / f"{stem}-{key[:16]}.npz"
 
 
+def _damaged(path: Path, why: str) -> None:
+    log.warning(f"labels: the cached boxes {path} are damaged ({why}): labelling again")
+
+
 def _read_cache(path: Path, key: str, n_frames: int):
     """``(frame boxes, ms per frame)`` from a cache entry with this exact key, else ``None``."""
     if not path.is_file():
@@ -161,9 +168,11 @@ def _read_cache(path: Path, key: str, n_frames: int):
             if str(data["key"]) != key:
                 return None
             counts, flat, ms = data["counts"], data["boxes"], float(data["ms_per_frame"])
-    except Exception:  # a damaged or foreign file: recomputed and replaced
+    except Exception as exc:  # a damaged or foreign file: recomputed and replaced
+        _damaged(path, f"{type(exc).__name__}: {str(exc)[:100]}")
         return None
     if counts.shape != (n_frames,) or int(counts.sum()) != flat.shape[0] or flat.shape[1:] != (5,):
+        _damaged(path, "its boxes do not fit the sequence's frames")
         return None
     return (np.split(flat, np.cumsum(counts)[:-1]) if n_frames else []), ms
 

@@ -184,6 +184,12 @@ class LearnRun:
     done: int = 0  # steps done, this run's and the resumed ones
     held: int | None = None  # index of the frame whose label is held
     wall_s: float = 0.0  # wall time of this run's steps (set at the end)
+    wall_before: float = 0.0  # wall time of the resumed parts (from the checkpoint)
+    started_at: float = 0.0  # perf_counter when this run's first step began
+
+    def wall_so_far(self) -> float:
+        """The pass's wall time up to now, resumed parts included."""
+        return self.wall_before + (time.perf_counter() - self.started_at)
 
 
 def run_learning(
@@ -194,21 +200,23 @@ def run_learning(
     n_steps: int | None = None,
     start: int = 0,
     held: int | None = None,
+    wall_before: float = 0.0,
 ) -> LearnRun:
     """Step ``detector`` (learning on) over ``data`` from step ``start`` to ``n_steps``, handing each
     frame's label at its step, and call the observers' hooks (:mod:`snn_cl.learn.observers`).
 
     The loop owns the thread policy: :func:`snn_cl.runtime.adapt_threads` runs once before every step
     (it changes only torch's thread count, which changes no result).  ``held``: the frame whose label
-    the detector already holds (on resume the label itself is in the detector's state).
+    the detector already holds (on resume the label itself is in the detector's state);
+    ``wall_before``: the wall time the resumed parts took (so the summary counts the whole pass).
     """
     n_steps = data.n_steps if n_steps is None else n_steps
-    run = LearnRun(detector, data, n_steps, start, start, held)
+    run = LearnRun(detector, data, n_steps, start, start, held, wall_before=float(wall_before))
     label_at = {int(k): i for i, k in enumerate(data.label_steps)}
     detector.train()
     for observer in observers:
         observer.on_start(run)
-    t_wall = time.perf_counter()
+    t_wall = run.started_at = time.perf_counter()
     for k, spikes in data.steps(start):
         if k >= n_steps:
             break
@@ -231,10 +239,11 @@ def run_learning(
 
 
 def learn_summary(run: LearnRun, history: History) -> LearnSummary:
-    """A pass's :class:`LearnSummary` from its run and its history."""
+    """A pass's :class:`LearnSummary` from its run and its history: the whole pass, resumed parts
+    included (``steps``, ``simulated_s``, ``wall_s``, ``real_time_factor``), and ``steps_this_run``."""
     steps_this_run = run.done - run.start
-    simulated = steps_this_run * run.data.dt_us / 1e6
-    wall = run.wall_s
+    simulated = run.done * run.data.dt_us / 1e6
+    wall = run.wall_before + run.wall_s
     return LearnSummary(
         run.done,
         steps_this_run,
@@ -310,8 +319,13 @@ def learn_sequence(
     if checkpoint is not None:
         saver = Checkpoints(checkpoint, history, every=checkpoint_every, fingerprint=fingerprint, tag=tag)
         start, held = saver.resume(detector)
+        wall_before = saver.wall_before
         parts.append(saver)
-    run = run_learning(detector, data, [*parts, *observers], n_steps=n_steps, start=start, held=held)
+    else:
+        wall_before = 0.0
+    run = run_learning(
+        detector, data, [*parts, *observers], n_steps=n_steps, start=start, held=held, wall_before=wall_before
+    )
     return learn_summary(run, history)
 
 

@@ -170,53 +170,94 @@ class TensorBoardLog(Observer):
 
 
 class Checkpoints(Observer):
-    """The pass's whole state (detector, step, ``history``, held label, torch's RNG) saved atomically to
-    ``path`` every ``every`` steps and at the end; :meth:`resume` continues from it.
+    """The pass's whole state (detector, step, ``history``, held label, torch's RNG, the wall time
+    spent so far) saved atomically to ``path`` every ``every`` steps and at the end; :meth:`resume`
+    continues from it.
 
-    ``fingerprint`` (optional) is stored with the state; a file carrying another one is a run of
-    another configuration, code or data and is not resumed (one-line notice; it is then replaced).
+    ``fingerprint`` (optional) is stored with the state, in the file's header
+    (:mod:`snn_cl._stored`); a file carrying another one is a run of another configuration, code or
+    data and is not resumed (one-line notice; it is then replaced).  The header is compared before
+    anything in the file is unpickled, and the state is read with ``torch.load(weights_only=True)``:
+    a checkpoint runs no code.  A damaged or unreadable file is not resumed either (one-line notice
+    naming it), and the pass starts afresh.
     """
 
     def __init__(self, path, history: History, every: int = 1000, fingerprint: str | None = None, tag: str = "learn"):
         self.path, self.history, self.every = Path(path), history, every
         self.fingerprint, self.tag = fingerprint, tag
+        self.wall_before = 0.0  # wall time of the parts before the resumed state (set by resume)
+
+    def _notice(self, why: str) -> None:
+        log.warning(f"{self.tag}: {self.path} {why}: starting afresh")
 
     def resume(self, detector: ContinualDetector) -> tuple[int, int | None]:
         """Load the saved state into ``detector``, torch's RNG and the history; returns ``(first step,
-        held frame)``, ``(0, None)`` when there is nothing of this run to resume."""
+        held frame)``, ``(0, None)`` when there is nothing of this run to resume (no file, a file of
+        another run, a damaged one: the detector is then left as it was)."""
+        import copy
+
+        from snn_cl._stored import OtherRunError, StoredFileError, load_torch_state, read_torch_header
+
         if not self.path.exists():
             return 0, None
-        saved = torch.load(self.path, weights_only=False)
-        if self.fingerprint is not None and saved["extra"].get("fingerprint") != self.fingerprint:
-            log.warning(f"{self.tag}: {self.path} holds a run of another configuration, code or data: starting afresh")
+        try:
+            saved, _ = load_torch_state(self.path, fingerprint=self.fingerprint)
+            step, extra, rng = saved["step"], saved["extra"], saved["torch_rng"]
+            history, phi_start, held = extra["history"], extra["phi_start"], extra["held"]
+            if not (
+                isinstance(step, int) and step >= 0 and isinstance(history, dict) and isinstance(rng, torch.Tensor)
+            ):
+                raise KeyError("step, history or torch_rng")
+        except OtherRunError:
+            from snn_cl._atomic import keep_aside
+
+            try:
+                made_by = read_torch_header(self.path).get("fingerprint")
+            except StoredFileError:
+                made_by = None
+            why = f"{self.path} holds a run of another configuration, code or data: starting afresh"
+            keep_aside(self.path.parent, [self.path.name], made_by, why, self.tag)
             return 0, None
-        detector.load_checkpoint_state(saved["detector"])
-        torch.set_rng_state(saved["torch_rng"])
-        extra = saved["extra"]
-        self.history.values, self.history.phi_start = extra["history"], extra["phi_start"]
-        return saved["step"], extra["held"]
+        except StoredFileError as exc:
+            self._notice(f"cannot be resumed ({exc.problem})")
+            return 0, None
+        except (KeyError, TypeError) as exc:
+            self._notice(f"cannot be resumed (not a learner checkpoint: lacks {exc})")
+            return 0, None
+        before = copy.deepcopy(detector.checkpoint_state())
+        try:
+            detector.load_checkpoint_state(saved["detector"])
+            torch.set_rng_state(rng)
+        except Exception as exc:  # a state of another shape: the detector goes back to what it was
+            detector.load_checkpoint_state(before)
+            self._notice(f"cannot be resumed (its state does not fit this learner: {str(exc).splitlines()[0][:120]})")
+            return 0, None
+        self.history.values, self.history.phi_start = history, phi_start
+        self.wall_before = float(extra.get("wall_s", 0.0))
+        return step, held
 
     def on_step(self, run, k, spikes, attention):
         if (k + 1) % self.every == 0:
-            self.save(run.detector, k + 1, run.held)
+            self.save(run.detector, k + 1, run.held, run.wall_so_far())
 
     def on_end(self, run):
-        self.save(run.detector, run.done, run.held)
+        self.save(run.detector, run.done, run.held, run.wall_before + run.wall_s)
 
-    def save(self, detector: ContinualDetector, step: int, held: int | None) -> None:
+    def save(self, detector: ContinualDetector, step: int, held: int | None, wall_s: float = 0.0) -> None:
+        from snn_cl._stored import write_torch_state
+
         extra = {
             "history": self.history.values,
             "phi_start": self.history.phi_start,
             "held": held,
             "fingerprint": self.fingerprint,
+            "wall_s": float(wall_s),  # the pass's wall time up to this step, resumed parts included
+        }
+        state = {
+            "detector": detector.checkpoint_state(),
+            "step": step,
+            "extra": extra,
+            "torch_rng": torch.get_rng_state(),
         }
         with atomic_path(self.path) as tmp:
-            torch.save(
-                {
-                    "detector": detector.checkpoint_state(),
-                    "step": step,
-                    "extra": extra,
-                    "torch_rng": torch.get_rng_state(),
-                },
-                tmp,
-            )
+            write_torch_state(tmp, state, {"fingerprint": self.fingerprint, "step": step, "kind": "learner checkpoint"})

@@ -52,7 +52,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from snn_cl._atomic import atomic_path
+from snn_cl._atomic import atomic_path, keep_aside
 from snn_cl._optional import require
 from snn_cl.eval.settings import EvalSettings
 from snn_cl.eval.stats import mean_interval, paired_difference, snn_vs_reference
@@ -179,33 +179,72 @@ def _save_test(path: Path, result: TestResult, fingerprint: str) -> None:
         )
 
 
+_TEST_ARRAYS = (
+    "name",
+    "frame_times",
+    "attention",
+    "attention_cells",
+    "density",
+    "box_counts",
+    "boxes",
+    "event_frames",
+    "real_time_factor",
+)
+
+
 def _stored_fingerprint(path: Path) -> str | None:
-    """The fingerprint a fold file carries (None: missing, unreadable, or from before fingerprints)."""
-    try:
-        if path.suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
-                return str(z["fingerprint"]) if "fingerprint" in z.files else None
-        return json.loads(path.read_text()).get("fingerprint")
-    except (OSError, ValueError, KeyError):
+    """The fingerprint a fold file carries (None: missing, or from before fingerprints); a file that
+    cannot be read raises :class:`snn_cl._stored.StoredFileError` naming it."""
+    from snn_cl._stored import StoredFileError, read_json_object
+
+    if not path.exists():
         return None
+    if path.suffix != ".npz":
+        return read_json_object(path).get("fingerprint")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["fingerprint"]) if "fingerprint" in z.files else None
+    except Exception as exc:  # zipfile / zlib / numpy errors of a truncated or foreign file
+        raise StoredFileError(path, f"unreadable ({type(exc).__name__}: {str(exc)[:120]})") from None
 
 
 def load_test(path) -> TestResult:
-    """A fold's ``test.npz`` as a :class:`TestResult`."""
-    with np.load(path, allow_pickle=False) as z:
-        counts = z["box_counts"]
-        boxes = np.split(z["boxes"], np.cumsum(counts)[:-1]) if len(counts) else []
-        rtf = float(z["real_time_factor"])
-        return TestResult(
-            str(z["name"]),
-            z["frame_times"],
-            z["attention"],
-            z["attention_cells"],
-            z["density"],
-            boxes,
-            z["event_frames"],
-            None if np.isnan(rtf) else rtf,
-        )
+    """A fold's ``test.npz`` as a :class:`TestResult`; a damaged file (truncated, a member failing its
+    CRC-32, arrays missing or of the wrong shapes) raises :class:`snn_cl._stored.StoredFileError`."""
+    from snn_cl._stored import StoredFileError
+
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in _TEST_ARRAYS if k not in z.files]
+            if missing:
+                raise StoredFileError(path, f"lacks the arrays {', '.join(missing)}")
+            a = {k: z[k] for k in _TEST_ARRAYS}  # every member read whole: its CRC-32 is checked
+    except StoredFileError:
+        raise
+    except Exception as exc:  # zipfile (bad CRC, truncated), zlib, numpy errors
+        raise StoredFileError(path, f"unreadable ({type(exc).__name__}: {str(exc)[:120]})") from None
+    counts, n = a["box_counts"], len(a["frame_times"])
+    shapes_fit = (
+        a["attention"].shape[0] == a["density"].shape[0] == a["event_frames"].shape[0] == n == len(counts)
+        and a["attention"].shape == a["density"].shape
+        and a["boxes"].ndim == 2
+        and int(counts.sum()) == a["boxes"].shape[0]
+    )
+    if not shapes_fit:
+        raise StoredFileError(path, "its arrays do not fit together (frames, maps and boxes differ in number)")
+    boxes = np.split(a["boxes"], np.cumsum(counts)[:-1]) if len(counts) else []
+    rtf = float(a["real_time_factor"])
+    return TestResult(
+        str(a["name"]),
+        a["frame_times"],
+        a["attention"],
+        a["attention_cells"],
+        a["density"],
+        boxes,
+        a["event_frames"],
+        None if np.isnan(rtf) else rtf,
+    )
 
 
 def _curve_json(curve) -> dict:
@@ -242,18 +281,48 @@ _LEARN_FIELDS = (
 )
 
 
+#: a fold's result files (the checkpoint is kept aside by the learner's checkpoints, cnn.pt here)
+_FOLD_FILES = ("test.npz", "learn.json", "inference.pt", "pr.png", "montage.png", "cnn.pt")
+
+
 def _stored_fold(fold_dir: Path, fingerprints, tag: str) -> tuple[TestResult, dict] | None:
-    """A fold's stored ``(test result, learning row)`` when both files carry ``fingerprints``; else
-    None, after removing a stale ``test.npz`` with a one-line notice (it is recomputed)."""
+    """A fold's stored ``(test result, learning row)`` when both files carry ``fingerprints`` and
+    read whole; else None, after removing a stale or damaged ``test.npz`` with a one-line notice
+    naming the file (it is recomputed)."""
+    from snn_cl._stored import StoredFileError, read_json_object
+
     learn_key, test_key = fingerprints
     test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
     if not test_file.exists():
         return None
-    if _stored_fingerprint(test_file) == test_key and _stored_fingerprint(learn_file) == learn_key:
-        return load_test(test_file), json.loads(learn_file.read_text())
-    log.warning(f"{tag}: the results in {fold_dir} were made by another configuration, code or data: recomputing")
-    test_file.unlink()
+    try:
+        stored_learn = _stored_fingerprint(learn_file)
+        if _stored_fingerprint(test_file) == test_key and stored_learn == learn_key:
+            return load_test(test_file), read_json_object(learn_file, ("fingerprint",))
+    except StoredFileError as exc:
+        log.warning(f"{tag}: {exc.path} is damaged ({exc.problem}): recomputing")
+        exc.path.unlink(missing_ok=True)
+        return None
+    keep_aside(
+        fold_dir,
+        _FOLD_FILES,
+        stored_learn,
+        f"the results in {fold_dir} were made by another configuration, code or data: recomputing",
+        tag,
+    )
     return None
+
+
+def _keep_other_learn_row(fold_dir: Path, learn_key: str, tag: str) -> None:
+    """A ``learn.json`` of another learning run (its test never finished) is kept aside, not overwritten."""
+    from snn_cl._stored import StoredFileError
+
+    try:
+        stored = _stored_fingerprint(fold_dir / "learn.json")
+    except StoredFileError:
+        return  # damaged: replaced
+    if stored is not None and stored != learn_key:
+        keep_aside(fold_dir, ["learn.json"], stored, f"{fold_dir / 'learn.json'} is of another configuration", tag)
 
 
 def run_fold(
@@ -299,6 +368,7 @@ def run_fold(
     )
     learn_row = {k: getattr(summary, k) for k in _LEARN_FIELDS}
     learn_row["fingerprint"] = learn_key
+    _keep_other_learn_row(fold_dir, learn_key, tag)
     with atomic_path(learn_file) as tmp:
         tmp.write_text(json.dumps(learn_row, indent=1))
     save_inference(detector, fold_dir / "inference.pt")  # the learned network, ~0.5 MB (snn_cl.learn.export)
@@ -341,10 +411,17 @@ def run_baseline_fold(
     frames = frame_set(learn_seq, config.modality, downsample=inputs["downsample"], label_source=inputs["label_source"])
     checkpoint = fold_dir / "cnn.pt"
     if checkpoint.exists():
-        stored = torch.load(checkpoint, weights_only=False)
-        if stored.get("fingerprint") != learn_key:
-            log.warning(f"{tag}: {checkpoint} was made by another configuration, code or data: training again")
+        from snn_cl._stored import StoredFileError, read_torch_header
+
+        # the header alone, read without unpickling: a file of another run is never loaded
+        try:
+            made_by = read_torch_header(checkpoint).get("fingerprint")
+        except StoredFileError as exc:
+            log.warning(f"{tag}: {checkpoint} is damaged ({exc.problem}): training again")
             checkpoint.unlink()
+        else:
+            if made_by != learn_key:
+                keep_aside(fold_dir, ["cnn.pt"], made_by, f"{checkpoint} was made by another run: training again", tag)
     trained = train_baseline(
         frames,
         config,
@@ -364,6 +441,7 @@ def run_baseline_fold(
         "test_ms_per_frame": result.ms_per_frame,
         "fingerprint": learn_key,
     }
+    _keep_other_learn_row(fold_dir, learn_key, tag)
     with atomic_path(learn_file) as tmp:
         tmp.write_text(json.dumps(learn_row, indent=1))
     _save_test(test_file, result, test_key)
@@ -590,6 +668,23 @@ def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
     return entries, curves
 
 
+def _keep_other_report(out_dir: Path, results_key: str | None) -> None:
+    """A ``metrics.json`` (with its ``pr.png``) of other results -- another configuration, other
+    seeds, eval settings, code or data -- is kept aside before the new report is written."""
+    from snn_cl._stored import StoredFileError, read_json_object
+
+    if not (out_dir / "metrics.json").exists():
+        return
+    try:
+        stored = read_json_object(out_dir / "metrics.json").get("results_key")
+    except StoredFileError:
+        stored = None
+    if results_key is None or stored != results_key:
+        keep_aside(
+            out_dir, ["metrics.json", "pr.png"], stored, f"{out_dir / 'metrics.json'} reports other results", "report"
+        )
+
+
 def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, detector_name: str = "SNN") -> dict:
     """The protocol's ``pr.png`` (seed-mean curves with 95 % bands over ``seed_curves``:
     ``{"SNN": [...], "event density": [...]}``, one averaged curve per seed), the TensorBoard means
@@ -598,6 +693,7 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
     from snn_cl.eval.plots import plot_seed_pr_curves
     from snn_cl.eval.references import reference_label
 
+    _keep_other_report(out_dir, metrics.get("results_key"))
     n_folds = len(metrics["folds"])
     reference = metrics.get("reference", "density")
     refine = metrics.get("eval", {}).get("refine", "none")
@@ -687,13 +783,43 @@ def run_protocol(
             The metrics keep their ``snn_*`` names for the detector under test; ``detector`` says
             which it was.
     """
+    from snn_cl._locks import LOCK_NAME, FolderLock
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    # one process at a time in a run folder (a second is refused naming the first); released at exit
+    with FolderLock(out_dir / LOCK_NAME, f"run folder {out_dir}"):
+        _remove_dead_writers_files(out_dir)
+        return _run_protocol(
+            sequences, folds, make_detector, out_dir, seeds=seeds, settings=settings, downsample=downsample,
+            dt_us=dt_us, label_source=label_source, progress=progress, tensorboard=tensorboard,
+            checkpoint_every=checkpoint_every, max_steps=max_steps, log_every=log_every, image_every=image_every,
+            config=config, baseline=baseline,
+        )  # fmt: skip
+
+
+def _remove_dead_writers_files(out_dir: Path) -> None:
+    """The hidden temporary files (``.<name>.<pid>.<random>.tmp``, :func:`snn_cl._atomic.fresh_sibling`)
+    that a process killed while writing left in the run folder's fold folders."""
+    import re
+
+    from snn_cl._locks import process_alive
+
+    for path in [*out_dir.glob(".*.tmp*"), *out_dir.glob("seed*/fold*/.*.tmp*")]:
+        found = re.match(r"^\..+\.(\d+)\.[0-9a-f]{12}\.", path.name)
+        if found and path.is_file() and not process_alive(int(found[1])):
+            path.unlink(missing_ok=True)
+
+
+def _run_protocol(
+    sequences, folds, make_detector, out_dir: Path, *, seeds, settings, downsample, dt_us, label_source, progress,
+    tensorboard, checkpoint_every, max_steps, log_every, image_every, config, baseline,
+) -> dict:  # fmt: skip
     from snn_cl.eval import average_curves
 
     seeds = seed_list(seeds)
     # make_detector(seed), or make_detector(seed, learn_sequence) to size a fold's network to its data
     takes_sequence = len(inspect.signature(make_detector).parameters) >= 2
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     writer = None
     if tensorboard:
         require("tensorboard", "TensorBoard logging (tensorboard=true)")
@@ -702,7 +828,7 @@ def run_protocol(
         writer = SummaryWriter(log_dir=str(out_dir / "tb"))
     seqs = _Sequences(sequences)
     inputs = dict(downsample=downsample, dt_us=dt_us, label_source=label_source, max_steps=max_steps)
-    runs, t0 = [], time.perf_counter()
+    runs, t0, fold_keys = [], time.perf_counter(), []
     name = "SNN" if baseline is None else f"CNN-{baseline.modality.upper()}"
     scores = {seed: [] for seed in seeds}
     reference_cache = {}  # (test sequence digest, window) -> the references' curves (they learn nothing)
@@ -710,8 +836,8 @@ def run_protocol(
         for i, (learn_key, test_key) in enumerate(folds):
             tag = f"seed{seed}/fold{i}"
             fold_dir = out_dir / f"seed{seed}" / f"fold{i}"
+            learn_seq, test_seq = seqs[learn_key], seqs[test_key]  # a sequence that cannot be read: no fold made
             fold_dir.mkdir(parents=True, exist_ok=True)
-            learn_seq, test_seq = seqs[learn_key], seqs[test_key]
             detector = make_detector(seed, learn_seq) if takes_sequence else make_detector(seed)
             window_steps = detector.config.window_steps
             fold_kw = dict(inputs=inputs, progress=progress, writer=writer, tag=tag)
@@ -732,6 +858,7 @@ def run_protocol(
                     fold_dir, seed, learn_seq, test_seq, fingerprints, baseline=baseline, window_steps=window_steps,
                     **fold_kw
                 )  # fmt: skip
+            fold_keys.append(fingerprints)
             ref_key = (seqs.digests[test_key], window_steps)
             score = score_fold(result, settings, reference_cache.get(ref_key))
             reference_cache[ref_key] = score.references
@@ -770,6 +897,11 @@ def run_protocol(
         **({"refined_curve": _curve_json(average_curves(seed_curves["refined"]))} if "refined" in seed_curves else {}),
         "seeds": seeds,
         "eval": settings.__dict__,
+        # what made these results (every fold's fingerprints, the scoring, the seeds): a report of
+        # other results found in the folder is kept aside, not overwritten (write_report)
+        "results_key": _sha256_json(
+            {"folds": fold_keys, "eval": settings.__dict__, "seeds": seeds, "baseline": baseline is not None}
+        ),
         "config": config or {},
         "detector": "snn" if baseline is None else f"cnn_{baseline.modality}",
         "code_version": code_version(),
