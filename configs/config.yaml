@@ -85,3 +85,7 @@ hydra:
         --help, -h               this help; --hydra-help: Hydra's own
 
       ${hydra.help.footer}
+  callbacks:
+    # a multirun checks every point of its sweep before the first job starts (one bad point: no job)
+    check_sweep:
+      _target_: snn_cl.cli.sweep.CheckSweep

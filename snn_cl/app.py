@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-import torch
 
 from snn_cl._optional import require
 from snn_cl._validation import check_value
@@ -116,20 +115,9 @@ def check_config(cfg: DictConfig) -> None:
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
     data = cfg.data
-    sequences = list(data.sequences)
-    if not sequences:
-        raise ConfigError("config key data.sequences: expected at least one sequence")
-    for i, fold in enumerate(data.folds):
-        if len(fold) != 2 or any(
-            isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(sequences) for k in fold
-        ):
-            raise ConfigError(
-                f"config key data.folds[{i}]: expected [learn, test] indices into data.sequences "
-                f"(0..{len(sequences) - 1}), got {list(fold)!r}"
-            )
+    sequences = _check_sequences(data)
+    _check_folds(data, len(sequences))
     if data.kind == "vtest_drone":
-        if any(s not in (0, 1, 2) for s in sequences):
-            raise ConfigError(f"config key data.sequences: vtest-drone has sequences 0, 1, 2, got {sequences!r}")
         trajectories = data.get("trajectory_seeds")
         if trajectories is not None and len(trajectories) != len(sequences):
             raise ConfigError(
@@ -137,9 +125,182 @@ def check_config(cfg: DictConfig) -> None:
                 f"({len(sequences)}; an entry may be a list of seeds, flights joined into one sequence), "
                 f"got {_plain(trajectories)!r}"
             )
+    _check_oracle_choice(cfg.oracle)
+    if data.kind in ("vtest_drone", "synthetic"):
+        _check_writable_folder("data.cache_dir", data.get("cache_dir"))
+    else:
+        _check_recordings(sequences)
     size = _input_size(data)
     if size is not None:
-        learner_config(cfg, size)
+        check_learner_fits(learner_config(cfg, size), size)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_sequences(data) -> list:
+    """``data.sequences`` as a plain list, each entry what its data kind reads: a scene seed
+    (synthetic), a third of the clip (vtest-drone) or a path (recordings)."""
+    sequences = data.sequences
+    if not OmegaConf.is_list(sequences):
+        raise ConfigError(f"config key data.sequences: expected a list, got {_plain_value(sequences)!r}")
+    sequences = _plain(sequences)
+    if not sequences:
+        raise ConfigError("config key data.sequences: expected at least one sequence, got []")
+    kind = data.kind
+    for i, item in enumerate(sequences):
+        if kind == "synthetic" and not (_is_int(item) and item >= 0):
+            raise ConfigError(f"config key data.sequences[{i}]: expected a scene seed (an integer >= 0), got {item!r}")
+        if kind == "vtest_drone" and not (_is_int(item) and item in (0, 1, 2)):
+            raise ConfigError(f"config key data.sequences[{i}]: vtest-drone has sequences 0, 1, 2, got {item!r}")
+        if kind == "recording" and not (isinstance(item, str) and item.strip()):
+            raise ConfigError(f"config key data.sequences[{i}]: expected the path of a recording, got {item!r}")
+    return sequences
+
+
+def _check_folds(data, n_sequences: int) -> None:
+    folds = data.folds
+    if not OmegaConf.is_list(folds):
+        raise ConfigError(f"config key data.folds: expected a list of [learn, test] pairs, got {_plain_value(folds)!r}")
+    if len(folds) == 0:
+        raise ConfigError("config key data.folds: expected at least one [learn, test] pair, got []")
+    for i, fold in enumerate(_plain(folds)):
+        if not (isinstance(fold, list) and len(fold) == 2 and all(_is_int(k) and 0 <= k < n_sequences for k in fold)):
+            raise ConfigError(
+                f"config key data.folds[{i}]: expected [learn, test] indices into data.sequences "
+                f"(0..{n_sequences - 1}), got {fold!r}"
+            )
+
+
+def _plain_value(node):
+    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+
+
+def _check_oracle_choice(oracle) -> None:
+    """The form of ``oracle.params`` and ``oracle.tile`` (the oracle itself is built, and so
+    checked whole, by :func:`check_oracle`)."""
+    from snn_cl.labels.registry import _tile_params
+
+    params = oracle.get("params")
+    if params is not None and not OmegaConf.is_dict(params):
+        raise ConfigError(f"config key oracle.params: expected a mapping of the oracle's arguments, got {params!r}")
+    try:
+        _tile_params(_plain_value(oracle.get("tile")))
+    except ValueError as exc:
+        raise ConfigError(f"config key oracle.tile: {exc}") from None
+
+
+def check_oracle(cfg: DictConfig):
+    """Build the configured oracle once (its files found and verified, its arguments checked by its
+    own constructor) and return it; what it refuses ends the app naming ``oracle.params`` or
+    ``oracle.tile``."""
+    from snn_cl.assets import AssetError
+    from snn_cl.labels.registry import _tile_params, make_oracle
+
+    choice = _plain(cfg.oracle)
+    key = "oracle.params"
+    try:
+        oracle = make_oracle(str(choice["name"]), **dict(choice.get("params") or {}))
+        tiling = _tile_params(choice.get("tile"))
+        if tiling is not None:
+            from snn_cl.labels.tiling import TiledOracle
+
+            key = "oracle.tile"
+            oracle = TiledOracle(oracle, **tiling)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"config key {key}: {' '.join(str(exc).split())}") from None
+    except AssetError as exc:
+        raise ConfigError(f"config key oracle.name ({choice['name']}): {str(exc).splitlines()[0]}") from None
+    return oracle
+
+
+def _check_writable_folder(key: str, folder) -> None:
+    """A folder that exists (or can be made) and can be written into: the sequence and label caches."""
+    import tempfile
+
+    from snn_cl.data.sequence import default_cache_dir
+
+    where = Path(folder).expanduser() if folder is not None else default_cache_dir()
+    named = f"config key {key}" if folder is not None else f"config key {key} (null: the default cache {where})"
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=where):
+            pass
+    except OSError as exc:
+        what = "is a file, not a folder" if where.is_file() else f"cannot be written into ({exc.strerror or exc})"
+        raise ConfigError(f"{named}: {where} {what}") from None
+
+
+def _check_recordings(paths: list) -> None:
+    """Each recording exists and starts as one: a saved sequence folder with its header, or a
+    non-empty event file whose first block reads (the rest is read, and checked, when it is loaded)."""
+    from snn_cl.data.sequence import read_header
+    from snn_cl.events import EventFileError, iter_events
+
+    for i, item in enumerate(paths):
+        path = Path(item).expanduser()
+        try:
+            if path.is_dir():
+                read_header(path)
+                continue
+            if not path.exists():
+                raise EventFileError(path, "no such file or folder")
+            if path.stat().st_size == 0:
+                raise EventFileError(path, "empty file")
+            next(iter(iter_events(path, chunk_events=1 << 12)), None)
+        except EventFileError as exc:
+            raise ConfigError(f"config key data.sequences[{i}]: {exc}") from None
+
+
+def check_learner_fits(learner, input_size: tuple[int, int]) -> None:
+    """Values that each pass their own check but not together, or not on this machine: the patch
+    grid (``model.stride``, ``model.kernel_size``) must have at least 2 cells on each side, the
+    readout kernel must see no more than the whole grid, and the learner must fit in the memory the
+    machine has free (the estimate of :func:`snn_cl.learn.detector.memory_estimate`)."""
+    from snn_cl.learn.detector import memory_estimate
+    from snn_cl.runtime import available_memory_bytes
+
+    height, width = input_size
+    rows, columns = learner.grid
+    if min(rows, columns) < 2:
+        room = min(height, width) - learner.kernel_size  # the largest stride that leaves 2 cells a side
+        if room < 1:
+            raise ConfigError(
+                f"config key model.kernel_size: expected at most {min(height, width) - 1} so that the "
+                f"{height}x{width} input (after data.downsample) gives at least 2x2 cells, got {learner.kernel_size}"
+            )
+        raise ConfigError(
+            f"config key model.stride: expected at most {room} so that the {height}x{width} input "
+            f"(after data.downsample) gives at least 2x2 cells with model.kernel_size={learner.kernel_size}, "
+            f"got {learner.stride} ({rows}x{columns} cells)"
+        )
+    from snn_cl.nn.readout import kernel_shape
+
+    kernel_height, kernel_width = kernel_shape("model.readout_kernel", learner.readout_kernel)
+    if kernel_height > 2 * rows - 1 or kernel_width > 2 * columns - 1:
+        raise ConfigError(
+            f"config key model.readout_kernel: expected at most [{2 * rows - 1}, {2 * columns - 1}] (beyond that "
+            f"the kernel sees only the zero padding around the {rows}x{columns} cell grid), got {learner.readout_kernel}"
+        )
+    parts = memory_estimate(learner)
+    free = available_memory_bytes()
+    if free is not None and sum(parts.values()) > free:
+        field = max(parts, key=parts.get)
+        key = next(k for k, name in LEARNER_KEYS.items() if name == field)
+        raise ConfigError(
+            f"config key {key}: the learner would need about {_bytes_text(sum(parts.values()))} of memory "
+            f"({_bytes_text(parts[field])} of it for {key}={getattr(learner, field)}), this machine has "
+            f"{_bytes_text(free)} available"
+        )
+
+
+def _bytes_text(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} EB"
 
 
 def _plain(node) -> dict:
@@ -158,7 +319,23 @@ def sequence_loaders(cfg: DictConfig) -> dict:
     labelled by the configured oracle (:func:`snn_cl.pipeline.sequence_loaders`)."""
     from snn_cl.pipeline import sequence_loaders as pipeline_loaders
 
-    return pipeline_loaders(_plain(cfg.data), _plain(cfg.oracle), progress=bool(cfg.progress))
+    loaders = pipeline_loaders(_plain(cfg.data), _plain(cfg.oracle), progress=bool(cfg.progress))
+    if cfg.data.kind != "recording":
+        return loaders
+    return {i: _named_recording(i, load) for i, load in loaders.items()}
+
+
+def _named_recording(i: int, load):
+    """A recording's loader whose unreadable file ends the app in one line naming its key."""
+    from snn_cl.events import EventFileError
+
+    def named():
+        try:
+            return load()
+        except EventFileError as exc:  # SequenceFileError too: a saved sequence folder
+            raise ConfigError(f"config key data.sequences[{i}]: {' '.join(str(exc).split())}") from None
+
+    return named
 
 
 def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
@@ -181,6 +358,24 @@ class StoredFold(NamedTuple):
     detector: object  # the ContinualDetector, its learned state loaded from the fold's checkpoint
     sequence: object  # the Sequence data.sequences[tested_on], labelled by the run's oracle
     inputs: dict  # the keyword arguments the run gave snn_cl.learn.loop.test_sequence
+
+
+def stored_detector_state(fold_dir: Path) -> dict:
+    """The learner's state in a finished fold's ``checkpoint.pt``, read without running code
+    (:func:`snn_cl._stored.load_torch_state`); a checkpoint whose header names another learning run
+    than the fold's ``learn.json`` is refused before it is unpickled (:class:`snn_cl._stored.StoredFileError`)."""
+    from snn_cl._stored import OtherRunError, StoredFileError, load_torch_state, read_json_object, read_torch_header
+
+    checkpoint = Path(fold_dir) / "checkpoint.pt"
+    expected = read_json_object(Path(fold_dir) / "learn.json").get("fingerprint")
+    made_by = read_torch_header(checkpoint).get("fingerprint")
+    if expected is not None and made_by is not None and made_by != expected:
+        raise OtherRunError(checkpoint, "was made by another learning run than the fold's learn.json")
+    state, _ = load_torch_state(checkpoint)
+    detector = state.get("detector")
+    if not isinstance(detector, dict) or "module" not in detector:
+        raise StoredFileError(checkpoint, "not a learner checkpoint (no detector state)")
+    return detector
 
 
 def stored_folds(run: Path, metrics: dict, *, seeds=None, every_sequence: bool = False, **test_time):
@@ -222,38 +417,59 @@ def stored_folds(run: Path, metrics: dict, *, seeds=None, every_sequence: bool =
             continue
         config = learner_config(cfg, size, seed)
         for fold, (learn_key, test_key) in enumerate(cfg.data.folds):
-            checkpoint = run / f"seed{seed}" / f"fold{fold}" / "checkpoint.pt"
+            state = stored_detector_state(run / f"seed{seed}" / f"fold{fold}")
             for key in sorted(loaders) if every_sequence else [test_key]:
                 detector = ContinualDetector(config, **test_time)
-                detector.load_checkpoint_state(torch.load(checkpoint, weights_only=False)["detector"])
+                detector.load_checkpoint_state(state)
                 yield StoredFold(seed, fold, int(learn_key), int(key), detector, sequence(key), dict(inputs))
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
-    """Run the configured protocol, writing into ``out_dir``; returns the metrics dict."""
-    from dataclasses import replace
+    """Run the configured protocol, writing into ``out_dir``; returns the metrics dict.
 
-    from snn_cl.learn import ContinualDetector, run_protocol
+    Every value is checked first (:func:`check_config`, :func:`check_oracle`), then ``out_dir`` is
+    locked for this process (a second run in it is refused naming the first:
+    :class:`snn_cl._locks.FolderBusyError`), then the sequences are built and the protocol runs."""
+    from snn_cl._locks import LOCK_NAME, FolderLock
 
     check_config(cfg)
+    check_oracle(cfg)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out_dir / LOCK_NAME, f"run folder {out_dir}"):
+        return _run_locked(cfg, out_dir)
+
+
+def _run_locked(cfg: DictConfig, out_dir: Path) -> dict:
+    from dataclasses import replace
+
+    from snn_cl.events import EventFileError
+    from snn_cl.learn import ContinualDetector, run_protocol
+
+    settings = build_eval_settings(cfg.eval)
     if cfg.get("threads"):
         from snn_cl.runtime import set_threads
 
         set_threads(int(cfg.threads))  # torch's threads and numpy's / scikit-learn's pools (threadpoolctl)
-    if bool(cfg.model.get("fused", False)) or bool(cfg.model.get("sparse_kernels", False)):
+    if any(bool(cfg.model.get(flag, False)) for flag in ("fused", "sparse_kernels", "readout_direct")):
         # the first run on a machine compiles the C++ kernels (~30-40 s): do it while the first
         # sequence is built and labelled instead of at the first learning step
         from snn_cl.nn import backend
 
         backend.prebuild()
-    loaders = prepare_sequences(cfg, sequence_loaders(cfg))
+    try:
+        loaders = prepare_sequences(cfg, sequence_loaders(cfg))
+    except EventFileError as exc:  # a recording that a worker process could not read
+        paths = [str(Path(p).expanduser()) for p in _plain(cfg.data.sequences)]
+        where = f"[{paths.index(str(exc.path))}]" if exc.path is not None and str(exc.path) in paths else ""
+        raise ConfigError(f"config key data.sequences{where}: {' '.join(str(exc).split())}") from None
     size = _input_size(cfg.data)
     if size is None:  # recordings: the sensor is known once the first one is read
         first = loaders[0]()
         loaders[0] = lambda seq=first: seq
         size = _sequence_input_size(first, cfg.data)
+        check_learner_fits(learner_config(cfg, size), size)
     learner = learner_config(cfg, size)
-    settings = build_eval_settings(cfg.eval)
     person = cfg.model.get("person_size")
     if person is None:
 

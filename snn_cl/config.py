@@ -229,6 +229,7 @@ class ModelSection:
     window_steps: Any = _learner("window_steps")
     fused: Any = _learner("fused")
     sparse_kernels: Any = _learner("sparse_kernels")
+    readout_direct: Any = _learner("readout_direct")
 
 
 @dataclass

@@ -41,6 +41,7 @@ __all__ = [
     "ThreadPolicy",
     "others_cpu_cores",
     "machine_busy_seconds",
+    "available_memory_bytes",
 ]
 
 _IMPORT_THREADS = torch.get_num_threads()
@@ -50,6 +51,22 @@ INTERVAL_S = 1.0
 FIRST_WINDOW_S = 0.1
 #: a core counts as free when the others leave at least 1 - HEADROOM of it
 HEADROOM = 0.25
+
+
+def available_memory_bytes() -> int | None:
+    """Memory this process may still use without swapping: ``MemAvailable`` of /proc/meminfo (Linux),
+    else the machine's physical memory, None when neither is known."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def machine_busy_seconds() -> tuple[float, int] | None:

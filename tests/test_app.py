@@ -206,7 +206,7 @@ def test_synthetic_scenes_are_rendered_once_into_data_cache_dir(tmp_path, monkey
 
     cfg = _cfg("data.duration_s=0.2", f"data.cache_dir={tmp_path}")
     first = sequence_loaders(cfg)[0]()
-    names = sorted(p.name for p in tmp_path.iterdir())
+    names = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))  # (hidden: entry locks)
     assert names[0] == "labels" and names[1].startswith("synthetic-s0-p2-d0.2-") and len(names) == 2
     assert any((tmp_path / "labels").iterdir())  # the oracle's boxes beside them
 

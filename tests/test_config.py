@@ -62,6 +62,7 @@ BEFORE_DEFAULT_RUN = {
         "window_steps": 20,
         "fused": True,
         "sparse_kernels": False,
+        "readout_direct": False,
     },
     "learner": {
         "lambda_u": 0.2,
@@ -195,9 +196,14 @@ def test_the_baseline_group_builds_the_cnn_config_and_refuses_bad_values(choice,
 
 @pytest.mark.parametrize("oracle", [None, *BEFORE_ORACLE])
 @pytest.mark.parametrize("data", list(BEFORE_DATA))
-def test_every_data_and_oracle_option_builds_what_it_built_before(data, oracle):
+def test_every_data_and_oracle_option_builds_what_it_built_before(data, oracle, tmp_path, monkeypatch, request):
     overrides = ["preset=paper", f"data={data}", *([f"oracle={oracle}"] if oracle else [])]
     if data == "recording":
+        # the recordings must exist to pass the check: two copies of the real one, by relative path
+        recording = request.getfixturevalue("davis346_path")
+        monkeypatch.chdir(tmp_path)
+        for name in ("a.aedat4", "b.aedat4"):
+            (tmp_path / name).symlink_to(recording)
         overrides.append("data.sequences=[a.aedat4,b.aedat4]")
     cfg = _compose(*overrides)
     check_config(cfg)

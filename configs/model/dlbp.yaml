@@ -19,3 +19,4 @@ readout_input: rates     # rates (the paper: T*); rates_magnitude / rates_events
 window_steps: 20
 fused: true              # fused C++ kernels (bit-identical to eager; built once per machine on first use)
 sparse_kernels: false    # opt-in spike-driven kernels (~1.6x faster learner; equal to float32 rounding, not bit for bit)
+readout_direct: false    # the readout's convolution by the direct C++ kernel, not oneDNN: the same bits under AVX-512 and AVX2

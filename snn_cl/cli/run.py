@@ -4,7 +4,12 @@ Hydra parses the command line and composes the config against its structured sch
 (:mod:`snn_cl.config`); :func:`snn_cl.app.run` checks it, builds and labels the sequences
 (:mod:`snn_cl.pipeline`) and runs the paper's protocol.  A config that cannot work ends the command
 with one line naming its key and exit status 2: a key the schema does not have or any other config
-Hydra cannot compose (:func:`main`), or a bad value (:class:`snn_cl.app.ConfigError`).
+Hydra cannot compose (:func:`main`), or a bad value (:class:`snn_cl.app.ConfigError`).  A multirun
+sweep checks every one of its points that way before its first job starts
+(:class:`snn_cl.cli.sweep.CheckSweep`, a Hydra callback named in ``configs/config.yaml``), so one bad
+point refuses the whole sweep and no job, sequential or parallel, is started or cut short.  A run
+folder in use by another process is refused naming that process (exit status 2); a file that cannot
+be written (a full disk, a read-only folder) ends the command with one line naming it (exit status 1).
 
 ``--help`` prints our groups and options (the ``hydra.help`` template of ``configs/config.yaml``,
 filled by :func:`help_groups` and :func:`help_options`); ``--version`` the package's version.  The
@@ -39,9 +44,37 @@ GROUPS = {
 }
 
 
-def _exit_config_error(line: str) -> None:
+def _exit_config_error(line: str, status: int = 2) -> None:
     print(f"snn-cl-run: {line}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(status)
+
+
+def _written_name(path) -> str:
+    """A file's own name for a hidden temporary sibling of it (``.name.<pid>.<random>.tmp``)."""
+    path = Path(str(path))
+    found = re.match(r"^\.(.+)\.\d+\.[0-9a-f]{12}\.", path.name)
+    return str(path.with_name(found[1])) if found else str(path)
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for a file that could not be written or read: the file and the system's reason."""
+    where = f"{_written_name(exc.filename)}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc}"
+
+
+def _os_error_of(exc: BaseException) -> OSError | None:
+    """The OSError at the root of ``exc`` (itself, or what it was raised from: Hydra's logging set-up
+    turns a folder it cannot write into a ValueError)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, OSError):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+_JOBS_STARTED = []  # set when a job's task function begins: an OSError before it is the run folder's
 
 
 def _config_dir() -> Path:
@@ -104,12 +137,16 @@ def _register_help_resolvers() -> None:
 def _task(cfg) -> None:
     from hydra.core.hydra_config import HydraConfig
 
+    from snn_cl._locks import FolderBusyError
     from snn_cl.app import ConfigError, run, summary_lines
 
+    _JOBS_STARTED.append(True)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         metrics = run(cfg, out_dir)
     except ConfigError as exc:  # one line naming the key, not a traceback; nothing was learned or written
+        _exit_config_error(str(exc))
+    except FolderBusyError as exc:  # another process runs in this folder: nothing was done
         _exit_config_error(str(exc))
     for line in summary_lines(metrics):
         log.info(line)
@@ -152,7 +189,8 @@ def main() -> None:
         require("yaml", "the main job")
         from hydra.errors import CompactHydraException
 
-        from snn_cl.app import CONFIG_DIR
+        from snn_cl._locks import FolderBusyError
+        from snn_cl.app import CONFIG_DIR, ConfigError
     except MissingDependency as exc:
         print(f"snn-cl-run: {exc}", file=sys.stderr)
         sys.exit(1)
@@ -166,6 +204,17 @@ def main() -> None:
         if users_choice is not None:
             raise
         _exit_config_error(composition_error_line(exc))
+    except (ConfigError, FolderBusyError) as exc:  # a sweep's point, or a job's own refusal
+        if users_choice is not None:
+            raise
+        _exit_config_error(str(exc))
+    except Exception as exc:
+        cause = _os_error_of(exc)
+        if cause is None or users_choice is not None:
+            raise
+        if not _JOBS_STARTED:  # Hydra could not make or write the run (or sweep) folder: nothing was done
+            _exit_config_error(f"config key hydra.run.dir (or hydra.sweep.dir): {os_error_line(cause)}")
+        _exit_config_error(os_error_line(cause), status=1)  # a full disk, a folder turned read-only
     finally:
         if users_choice is None:
             os.environ.pop("HYDRA_FULL_ERROR", None)

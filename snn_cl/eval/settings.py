@@ -26,7 +26,8 @@ EVAL_CONSTRAINTS = {
     "eps": Interval(float, 0.0, None, closed="neither"),
     # any min_samples works: the exact grid path for <= 2 (the paper's 2), scikit-learn's DBSCAN above
     "min_samples": Interval(int, 1, None),
-    "n_thresholds": Interval(int, 2, None),
+    # every threshold runs the DBSCAN of every test frame: 10,001 already scores ~100x the default's time
+    "n_thresholds": Interval(int, 2, 10_001),
     "match_method": Options(MATCH_METHODS),
     "assignment": Options(ASSIGNMENTS),
     "refine": Options(REFINEMENTS),

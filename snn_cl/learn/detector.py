@@ -48,7 +48,7 @@ from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.nir_graph import conv_dlbp_from_nir, require_nir, snn_nodes
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize, kernel_shape
 
-__all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS", "READOUT_INPUTS"]
+__all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS", "READOUT_INPUTS", "memory_estimate"]
 
 #: what the readout sees: the paper's normalised coding rates T*, or T* with one more channel that
 #: gives back the event magnitude eq. norm removes (docs/model.md, "What the readout sees")
@@ -77,7 +77,9 @@ LEARNER_CONSTRAINTS = {
     "gamma": _NON_NEGATIVE,
     "theta_th": _NON_NEGATIVE,
     "prune": Options(("step", "entry")),
-    "lr": _POSITIVE,
+    # Adam's step is about lr per step whatever the gradient's scale: above 1 the readout's weights
+    # leave any useful range within a few steps (and 1e300 overflows them to inf)
+    "lr": Interval(float, 0.0, 1.0, closed="right"),
     "readout_kernel": Check(
         _readout_kernel, "a positive integer r or [height, width] of positive integers (grid cells)"
     ),
@@ -96,6 +98,7 @@ LEARNER_CONSTRAINTS = {
     "freeze_phi": _FLAG,
     "fused": _FLAG,
     "sparse_kernels": _FLAG,
+    "readout_direct": _FLAG,
     "seed": Interval(int, 0, None),
     "height": _COUNT,
     "width": _COUNT,
@@ -179,6 +182,11 @@ class LearnerConfig:
             readout (``ConvDLBP(sparse_kernels=True)``, ``AttentionReadout(direct=True)``): ~1.6x the
             learner's speed, equal to the default to float32 rounding only, so runs part after a
             hundred steps (docs/lab/decisions.md, "Opt-in spike-driven kernels", has the measured F1).
+        readout_direct: the readout's convolution and its gradients by the direct C++ kernel
+            (``AttentionReadout(direct=True)``) instead of oneDNN's, the SNN's kernels left as they
+            are: oneDNN's convolution is the learner's only operation whose bits depend on the
+            CPU's instruction set (AVX-512 or AVX2), the direct kernel's do not (measured:
+            ``experiments/isa_dependence.py``); equal to the default to float32 rounding only.
         seed: initialisation seed of Phi and the readout.
     """
 
@@ -206,6 +214,7 @@ class LearnerConfig:
     freeze_phi: bool = False
     fused: bool = True
     sparse_kernels: bool = False
+    readout_direct: bool = False
     seed: int = 0
     # SNN (Table paramsdvstrain1/2)
     height: int = 130
@@ -239,6 +248,40 @@ class LearnerConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @property
+    def grid(self) -> tuple[int, int]:
+        """``(D_x, D_y)``: the cells of the attention map (eq. ``dimension``)."""
+        from snn_cl.nn.dlbp import patch_grid
+
+        return patch_grid(self.height, self.width, self.kernel_size, self.stride)
+
+
+def _kernel_cells(kernel) -> int:
+    kh, kw = kernel_shape("readout_kernel", kernel)
+    return kh * kw
+
+
+def memory_estimate(config: LearnerConfig) -> dict[str, int]:
+    """Bytes of memory a learner of ``config`` holds while it learns and tests, by the field that
+    sizes each part (the largest share of each part): ``n_kernels`` (Phi, W~, the per-patch
+    coding and TD states), ``window_steps`` (the rate window and the test's event window),
+    ``kernel_size`` (the error layer's per-patch inputs), ``readout_kernel`` (Psi with its gradient
+    and Adam's moments).  An upper estimate within a small factor (the temporaries of a step
+    included), for refusing a configuration the machine cannot hold before it is built."""
+    grid = config.grid
+    P = grid[0] * grid[1]
+    N, M = config.in_channels * config.kernel_size**2, config.n_kernels
+    floats = {
+        "n_kernels": 3 * N * M + 2 * M * M + 16 * P * M,  # Phi (and its update), W~, per-patch states
+        "window_steps": (config.window_steps + 2) * P * M,  # the rate window's ring and total
+        "kernel_size": 8 * P * N,  # error-layer currents, membranes, traces and the step's products
+        "readout_kernel": 4 * M * _kernel_cells(config.readout_kernel),  # Psi, its gradient, Adam's two moments
+    }
+    out = {key: 4 * n for key, n in floats.items()}
+    # the test's event-density window: int16 spikes per pixel and step of the window
+    out["window_steps"] += 2 * config.window_steps * config.in_channels * config.height * config.width
+    return out
 
 
 class ContinualDetector(nn.Module):
@@ -327,7 +370,9 @@ class ContinualDetector(nn.Module):
         self.scaler = OnlineStandardScaler(
             channels, momentum=cfg.scaler_momentum, streams=None if streams == 1 else streams
         )
-        self.readout = AttentionReadout(channels, cfg.readout_kernel, generator=generator, direct=cfg.sparse_kernels)
+        self.readout = AttentionReadout(
+            channels, cfg.readout_kernel, generator=generator, direct=cfg.sparse_kernels or cfg.readout_direct
+        )
         label_shape = grid if streams == 1 else (streams, *grid)
         self.register_buffer("held_label", torch.zeros(label_shape), persistent=True)
         self.register_buffer("has_label", torch.zeros((), dtype=torch.bool))
@@ -534,15 +579,17 @@ class ContinualDetector(nn.Module):
         if self.stream_learners is not None:
             return self._step_streams(spikes, label, readout)
         cfg = self.config
+        # every input is checked before any state changes: a refused step leaves the detector as it was
+        if not isinstance(spikes, torch.Tensor):
+            raise TypeError(
+                f"ContinualDetector.step: expected the spikes as a torch.Tensor [C, H, W] or [1, C, H, W], got "
+                f"{type(spikes).__name__}" + (" (torch.from_numpy converts it)" if hasattr(spikes, "__array__") else "")
+            )
         if spikes.dim() == 3 and self.n_streams == 1:
             spikes = spikes.unsqueeze(0)
+        spikes = self.snn._check_input(spikes)  # shape, binary values, a device with data
         if label is not None:
-            label = torch.as_tensor(label, dtype=torch.float32)
-            if tuple(label.shape) != tuple(self.held_label.shape):
-                raise ValueError(
-                    f"ContinualDetector.step: expected a label map of shape {tuple(self.held_label.shape)}, "
-                    f"got {tuple(label.shape)}"
-                )
+            label = self._checked_label(label)
             self.held_label.copy_(label)
             self.has_label.fill_(True)
             self.new_label.fill_(True)
@@ -615,7 +662,12 @@ class ContinualDetector(nn.Module):
             labels = list(label)
         else:
             labels = self._stream_maps(torch.as_tensor(label, dtype=torch.float32), "ContinualDetector.step", "")
-        maps = [learner.step(spikes[b], labels[b], readout) for b, learner in enumerate(self.stream_learners)]
+        # every stream's inputs are checked before any stream steps: a refused step changes no stream
+        checked = []
+        for b, learner in enumerate(self.stream_learners):
+            learner.snn._check_input(spikes[b].unsqueeze(0))
+            checked.append(None if labels[b] is None else learner._checked_label(labels[b]))
+        maps = [learner.step(spikes[b], checked[b], readout) for b, learner in enumerate(self.stream_learners)]
         self.last_stats = [learner.last_stats for learner in self.stream_learners]
         return None if maps[0] is None else torch.stack(maps)
 
@@ -767,6 +819,26 @@ class ContinualDetector(nn.Module):
             if any(entry is not None for entry in entries):
                 schedule[t] = entries
         return schedule
+
+    def _checked_label(self, label) -> torch.Tensor:
+        """``label`` as a float32 map of the held label's shape (``[D_x, D_y]``, ``[B, D_x, D_y]`` for streams) of 0 and 1, or ValueError / TypeError saying what it is."""
+        where = "ContinualDetector.step"
+        if isinstance(label, torch.Tensor) and label.device.type == "meta":
+            raise ValueError(f"{where}: expected a label map with values, got a tensor on the meta device (no data)")
+        try:
+            label = torch.as_tensor(label, dtype=torch.float32, device=self.held_label.device)
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise TypeError(f"{where}: expected a label map (a tensor of 0 and 1), got {type(label).__name__}: {exc}")
+        if tuple(label.shape) != tuple(self.held_label.shape):
+            raise ValueError(
+                f"{where}: expected a label map of shape {tuple(self.held_label.shape)}, got {tuple(label.shape)}"
+            )
+        bad = (label != 0) & (label != 1)  # NaN included
+        if bool(bad.any()):
+            raise ValueError(
+                f"{where}: expected a label map of 0 and 1, got other values (e.g. {label[bad][0].item()})"
+            )
+        return label
 
     @torch.no_grad()
     def _bounded_decay(self) -> None:

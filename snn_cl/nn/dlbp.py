@@ -337,6 +337,8 @@ class ConvDLBP(nn.Module):
         expected = (self.batch_size, self.in_channels, self.height, self.width)
         if not isinstance(spikes, torch.Tensor):
             raise ValueError(f"ConvDLBP: expected a torch.Tensor of shape {expected}, got {type(spikes).__name__}")
+        if spikes.device.type == "meta":
+            raise ValueError("ConvDLBP: expected input spikes with values, got a tensor on the meta device (no data)")
         if tuple(spikes.shape) != expected:
             raise ValueError(
                 f"ConvDLBP: expected input spikes of shape [B, C, H, W] = {list(expected)}, got {list(spikes.shape)}"
