@@ -110,15 +110,30 @@ def ssd_text_graph(graph, config_text: str) -> Path:
         config = Path(tmp) / "pipeline.config"
         config.write_text(config_text)
         with atomic_path(target, ".pbtxt") as out:
-            # the script imports tf_text_graph_common from beside itself; both may sit apart (env / cache)
-            env = {
-                **os.environ,
-                "PYTHONPATH": os.pathsep.join([str(common.parent), os.environ.get("PYTHONPATH", "")]),
-                "PYTHONDONTWRITEBYTECODE": "1",
-            }
+            # An isolated interpreter (-I: no PYTHON* variables, no user site, neither the working
+            # directory nor the script's folder on sys.path) in an environment of its own, so that
+            # nothing of the caller's (an argparse.py in the working directory, PYTHONPATH, a
+            # PYTHONSTARTUP file) runs inside it; sys.path gets exactly the two verified scripts'
+            # folders (the script imports tf_text_graph_common from beside itself; both may sit apart).
+            launcher = (
+                "import runpy, sys; sys.path[:0] = sys.argv[1:3]; sys.argv = sys.argv[3:]; "
+                "runpy.run_path(sys.argv[0], run_name='__main__')"
+            )
+            args = ["--input", str(graph), "--config", str(config), "--output", str(out)]
             run = subprocess.run(
-                [sys.executable, str(script), "--input", str(graph), "--config", str(config), "--output", str(out)],
-                env=env,
+                [
+                    sys.executable,
+                    "-I",
+                    "-B",
+                    "-c",
+                    launcher,
+                    str(common.parent),
+                    str(script.parent),
+                    str(script),
+                    *args,
+                ],
+                env={"PATH": os.defpath, "LC_ALL": "C.UTF-8"},
+                cwd=tmp,
                 capture_output=True,
                 text=True,
             )
