@@ -66,6 +66,10 @@ class Proc:
     def err_lines(self) -> list[str]:
         return [line for line in self.err.splitlines() if line.strip()]
 
+    def lines(self) -> list[str]:
+        """Every line it wrote (the package's notices reach the console through logging: stdout under Hydra)."""
+        return [line for line in self.text.splitlines() if line.strip()]
+
 
 @dataclass
 class Case:
@@ -219,7 +223,7 @@ def recomputed(proc: Proc, run_dir: Path, file_name: str, base: dict | None) -> 
         return ("clean", lines[0][:200]) if file_name in lines[0] else ("silent", f"refused: {lines[0][:160]}")
     if proc.rc != 0:
         return "traceback", f"exit {proc.rc}: {(lines or ['(no message)'])[-1][:160]}"
-    notice = [line for line in lines if file_name in line]
+    notice = [line for line in proc.lines() if file_name in line]
     if not same_scores(metrics_of(run_dir), base):
         return "silent", "other scores than the undamaged run"
     if not notice:
@@ -487,7 +491,7 @@ def another_configuration_in_the_same_run_dir(ctx: Context):
     if proc.rc == 0:
         if kept[0] == run_dir / "metrics.json":
             return "silent", "ran, and wrote its results nowhere visible?"
-        notice = next((line for line in lines if "kept in" in line), "")
+        notice = next((line for line in proc.lines() if "kept in" in line), "")
         return "clean", f"the first run's report kept in {kept[0].parent.relative_to(run_dir)}: {notice[:120]}"
     return "traceback", f"exit {proc.rc}"
 

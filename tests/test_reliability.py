@@ -22,6 +22,24 @@ import torch
 
 from snn_cl.learn import ContinualDetector, learn_sequence
 
+
+@pytest.fixture(autouse=True)
+def notices_on_stderr():
+    """The package's warnings on stderr, one line each, as the app's console shows them (the notices
+    these tests read: a file recomputed, set aside, refused)."""
+    import logging
+
+    class Stderr(logging.Handler):
+        def emit(self, record):
+            print(self.format(record), file=sys.stderr)
+
+    handler = Stderr(logging.WARNING)
+    logger = logging.getLogger("snn_cl")
+    logger.addHandler(handler)
+    yield
+    logger.removeHandler(handler)
+
+
 SMALL = dict(height=40, width=50, kernel_size=10, stride=5, n_kernels=8, readout_kernel=4, init_std=0.05)
 
 
