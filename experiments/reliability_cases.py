@@ -87,6 +87,7 @@ class Context:
     can_mount: bool
     base: dict = field(default_factory=dict)
     mounts: list = field(default_factory=list)
+    timeout_scale: float = 1.0  # every case's time limit times this (a loaded machine)
 
     # ------------------------------------------------------------------ running things
     def env(self, **extra) -> dict:
@@ -117,6 +118,7 @@ class Context:
                 cmd, cwd=cwd, env=env or self.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
             )
         t0 = time.perf_counter()
+        timeout = timeout * self.timeout_scale
         try:
             proc = subprocess.run(cmd, cwd=cwd, env=env or self.env(), capture_output=True, text=True, timeout=timeout)
         except subprocess.TimeoutExpired as exc:
@@ -500,11 +502,11 @@ def another_configuration_in_the_same_run_dir(ctx: Context):
 def two_runs_at_once_in_one_run_dir(ctx: Context):
     run_dir = ctx.fresh("concurrent")
     first = ctx.cli(["data.duration_s=2.0"], run_dir, popen=True)
-    deadline = time.time() + 120
+    deadline = time.time() + 120 * ctx.timeout_scale
     while not (run_dir / "seed0").exists() and time.time() < deadline and first.poll() is None:
         time.sleep(0.2)
     second = ctx.cli(["data.duration_s=2.0"], run_dir, timeout=300)
-    out, err = first.communicate(timeout=600)
+    out, err = first.communicate(timeout=600 * ctx.timeout_scale)
     if first.returncode != 0:
         return "traceback" if "Traceback" in err else "lost", f"the first run ended with status {first.returncode}"
     trace = crashed(second)
@@ -547,7 +549,7 @@ def joblib_sweep_with_one_bad_point(ctx: Context):
 
 def _kill_when(ctx: Context, run_dir: Path, ready, extra=()) -> None:
     proc = ctx.cli(["data.duration_s=2.0", *extra], run_dir, popen=True)
-    deadline = time.time() + 300
+    deadline = time.time() + 300 * ctx.timeout_scale
     while not ready() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
@@ -831,20 +833,29 @@ def step_input(ctx: Context, kind: str):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", default=None, help="run only the cases whose name holds one of these")
+    parser.add_argument("--skip-groups", nargs="*", default=(), help="leave out these groups of cases")
     parser.add_argument("--json", type=Path, default=None, help="write the rows here")
     parser.add_argument("--keep", type=Path, default=None, help="work in this folder and keep it")
     parser.add_argument("--python", default=sys.executable, help="the interpreter that runs the cases")
+    parser.add_argument(
+        "--timeout-scale",
+        type=float,
+        default=1.0,
+        help="multiply every case's time limit (a case over it counts as hung): for a loaded machine",
+    )
     args = parser.parse_args(argv)
 
     work = args.keep or Path(tempfile.mkdtemp(prefix="snn_cl_reliability_"))
     work.mkdir(parents=True, exist_ok=True)
     can_mount = os.geteuid() == 0 and shutil.which("mount") is not None
-    ctx = Context(work, args.python, os.environ.get("SNN_CL_ASSETS"), can_mount)
+    ctx = Context(work, args.python, os.environ.get("SNN_CL_ASSETS"), can_mount, timeout_scale=args.timeout_scale)
     have = {"assets": bool(ctx.assets), "mount": can_mount}
     rows = []
     try:
         for item in CASES:
             if args.only and not any(s in item.name for s in args.only):
+                continue
+            if item.group in args.skip_groups:
                 continue
             missing = [n for n in item.needs if not have[n]]
             if missing:

@@ -132,6 +132,7 @@ def check_config(cfg: DictConfig) -> None:
         _check_recordings(sequences)
     size = _input_size(data)
     if size is not None:
+        _check_input_size(size, data.downsample)
         check_learner_fits(learner_config(cfg, size), size)
 
 
@@ -251,6 +252,15 @@ def _check_recordings(paths: list) -> None:
             next(iter(iter_events(path, chunk_events=1 << 12)), None)
         except EventFileError as exc:
             raise ConfigError(f"config key data.sequences[{i}]: {exc}") from None
+
+
+def _check_input_size(size: tuple[int, int], downsample) -> None:
+    """The network input left by ``data.downsample``: at least 2 x 2 pixels."""
+    if min(size) < 2:
+        raise ConfigError(
+            f"config key data.downsample: expected a factor that leaves the network an input of at least "
+            f"2x2 pixels, got {downsample} ({size[0]}x{size[1]} pixels)"
+        )
 
 
 def check_learner_fits(learner, input_size: tuple[int, int]) -> None:
@@ -468,6 +478,7 @@ def _run_locked(cfg: DictConfig, out_dir: Path) -> dict:
         first = loaders[0]()
         loaders[0] = lambda seq=first: seq
         size = _sequence_input_size(first, cfg.data)
+        _check_input_size(size, cfg.data.downsample)
         check_learner_fits(learner_config(cfg, size), size)
     learner = learner_config(cfg, size)
     person = cfg.model.get("person_size")

@@ -316,6 +316,7 @@ def scene_cache(tmp_path_factory):
         ("model.n_kernels=100000000", "model.n_kernels"),
         ("model.window_steps=1000000000", "model.window_steps"),
         ("learner.lr=1e300", "learner.lr"),
+        ("data.downsample=1000", "data.downsample"),
         ("eval.n_thresholds=1000000000", "eval.n_thresholds"),
         ("data.cache_dir=/proc/no-such-folder", "data.cache_dir"),
         ("data.cache_dir=FILE", "data.cache_dir"),

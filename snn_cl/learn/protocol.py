@@ -43,6 +43,7 @@ import hashlib
 import inspect
 import json
 import logging
+import os
 import subprocess
 import time
 from dataclasses import dataclass
@@ -96,15 +97,21 @@ def code_version() -> dict:
         out = {"package": None}
     out["source_sha256"] = code_digest()
     root = _PACKAGE.parent
+    # git looks no higher than the package's own folder (an installed package inside someone else's
+    # repository is not that repository's code), and runs no command a repository's config names
+    # (core.fsmonitor is run by `git status`)
+    git = ["git", "-c", "core.fsmonitor=false", "-C", str(root)]
+    env = {**os.environ, "GIT_CEILING_DIRECTORIES": str(root.parent)}
     try:
         commit = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+            [*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, env=env
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            [*git, "status", "--porcelain", "--untracked-files=no"],
             capture_output=True,
             text=True,
             timeout=10,
+            env=env,
         ).stdout.strip()
         out.update(commit=commit or None, dirty=bool(dirty))
     except (OSError, subprocess.SubprocessError):
