@@ -1,6 +1,8 @@
 """Speed of the whole continual learner (``ContinualDetector.step``) on real vtest-drone input.
 
-One learner step at the paper configuration is what ``snn_cl.learn.learn_sequence`` runs per 5 ms
+``--preset people`` (the default network, kernel 10 / stride 3 / readout 5: 2,255 patches of 200
+inputs) or ``--preset paper`` (kernel 30 / stride 5 / readout 12: 609 patches of 1,800 inputs), as
+``snn-cl-run preset=NAME`` builds it.  One learner step is what ``snn_cl.learn.learn_sequence`` runs per 5 ms
 step: SNN coding and error layers, negative trace STDP on Phi (lambda_u = 0.2), the rate window,
 eqs. ``norm``/``norm2``, the readout forward, focal loss, backward and Adam (lambda_s = 0.8), and the
 TD-feedback synapse.  Inference is the exported network (coding layer + readout, learning off).
@@ -24,7 +26,9 @@ measurement beside them, ends them, and prints quiet and busy figures side by si
 measurement reports the 1-minute load average before and after, and the CPU time the *other*
 processes of the machine used during it (from ``/proc/stat``, in cores).
 
-Printed per row: steps/s, real-time factor (simulated s / wall s), and the time per step split by
+Printed per row: steps/s, real-time factor (simulated s / wall s), steps per second of the process's
+CPU time (``cpu``: at one thread the speed on the core it got, less sensitive to the machine's other
+processes than the wall clock), and the wall time per step split by
 stage (ms): ``snn`` coding + error layers (forward of ``ConvDLBP`` without its rules), ``stdp`` the
 unsupervised rule's update, ``window`` the rate window, ``scaler`` eq. ``norm2``, ``readout`` the
 convolution forward, ``backward`` autograd of the loss, ``adam``, ``td`` the TD synapse, ``other``
@@ -51,6 +55,8 @@ import numpy as np
 import torch
 
 TORCH_DEFAULT_THREADS = torch.get_num_threads()  # before anything here changes it
+
+from _presets import PRESETS, describe, preset_config  # noqa: E402 (benchmarks/_presets.py)
 
 from snn_cl.runtime import adapt_threads  # noqa: E402 (after reading torch's default threads)
 
@@ -229,29 +235,32 @@ def spike_driven(det):
     return det
 
 
-def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
+def measure(steps, variants, setting, warmup: int, block: int, inference: bool, config):
     """Learners of every variant, fresh, interleaved block by block; returns one result per variant."""
     results = {}
     learners = {}
     for name, (cls, configure) in variants.items():
-        det = configure(cls())
+        det = configure(cls(config))
         timed = Timed(det)
         _TIMED_BACKWARD.append(timed)
         learners[name] = (det, timed)
     names = list(learners)
     position = {name: 0 for name in names}
     walls = {name: [] for name in names}
+    cpus = {name: [] for name in names}
 
     def advance(name, n, record):
         det, timed = learners[name]
         _set_threads(setting, current=(name != "baseline"))
         timed.active = record
         k = position[name]
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         for spikes, label in steps[k : k + n]:
             adapt_threads()  # the loop owns the thread policy, as in learn_sequence (a no-op when fixed)
             det.step(spikes, label)
         wall = time.perf_counter() - t0
+        if record:
+            cpus[name].append(time.process_time() - c0)
         timed.active = False
         position[name] = k + n
         return wall
@@ -270,6 +279,9 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool):
         n = n_blocks * block
         results[name] = {
             "steps_per_s": n / wall,
+            # the process's CPU time: at one thread, steps per second of the core it got (less sensitive
+            # to other processes than the wall clock; at two threads it counts both)
+            "steps_per_cpu_s": n / sum(cpus[name]),
             "rtf": n * det.config.dt / wall,
             "blocks": walls[name],
             "split_ms": timed.split(n, wall),
@@ -331,26 +343,29 @@ def print_rows(tag, setting, results):
         )
         print(
             f"{tag:<6} {str(setting):>5} {name:<8} {r['steps_per_s']:7.1f} {r['rtf']:5.2f}x{speed:<7} "
+            f"cpu {r['steps_per_cpu_s']:6.1f} "
             f"load {r['load'][0]:4.2f}->{r['load'][1]:4.2f} others {others} | {split}{inf_text}",
             flush=True,
         )
 
 
-def start_busy(n: int, kind: str):
+def start_busy(n: int, kind: str, preset: str):
     """N CPU-bound children; each also ends by itself once this process is gone (even if killed)."""
     if kind == "loop":
         cmd = [sys.executable, "-c", "import os\nparent = os.getppid()\nwhile os.getppid() == parent: pass"]
     else:
-        cmd = [sys.executable, os.path.abspath(__file__), "--worker"]
+        cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--preset", preset]
     return [subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(n)]
 
 
-def worker():
+def worker(preset: str):
     """A second learner, stepping with the default thread policy while its parent lives (``--busy-kind learner``)."""
+    from _presets import preset_config
+
     from snn_cl.learn import ContinualDetector
 
     parent = os.getppid()
-    det = ContinualDetector()
+    det = ContinualDetector(preset_config(preset))
     steps = vtest_drone_steps(0, 0, 400, det.config)
     while os.getppid() == parent:
         for spikes, label in steps:
@@ -360,6 +375,7 @@ def worker():
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", choices=PRESETS, default="people", help="the network: people (default) or paper")
     ap.add_argument("--sequence", type=int, default=0, help="vtest-drone sequence (0, 1, 2)")
     ap.add_argument("--first", type=int, default=0, help="first step of the sequence used")
     ap.add_argument("--steps", type=int, default=300, help="timed steps per learner and setting")
@@ -379,14 +395,14 @@ def main(argv=None):
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        return worker()
+        return worker(args.preset)
     # a SIGTERM (e.g. from `timeout`) unwinds through the finally below, which ends the busy processes
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     for t in args.threads:
         if t != "auto" and not (t.isdigit() and int(t) >= 1):
             raise SystemExit(f"--threads: expected integers >= 1 or 'auto', got {t!r}")
 
-    from snn_cl.learn import ContinualDetector, LearnerConfig
+    from snn_cl.learn import ContinualDetector
 
     variants = {}
     if args.baseline is not None:
@@ -395,7 +411,8 @@ def main(argv=None):
     if args.sparse:
         variants["sparse"] = (ContinualDetector, spike_driven)
     _install_backward_timer()
-    steps = vtest_drone_steps(args.sequence, args.first, args.warmup + args.steps, LearnerConfig())
+    config = preset_config(args.preset)
+    steps = vtest_drone_steps(args.sequence, args.first, args.warmup + args.steps, config)
     density = float(np.mean([float(s.float().mean()) for s, _ in steps]))
     n_labels = sum(label is not None for _, label in steps)
     print(
@@ -403,20 +420,21 @@ def main(argv=None):
         f"{100 * density:.2f} % of bins, {n_labels} label frames; {os.cpu_count()} CPUs; torch default threads "
         f"{TORCH_DEFAULT_THREADS}; real time = 200 steps/s"
     )
+    print(f"preset {args.preset}: {describe(config)}; CPU capability {torch.backends.cpu.get_cpu_capability()}")
     print(
-        f"{'cond':<6} {'thr':>5} {'code':<8} {'steps/s':>7} {'RTF':>6} {'':7} {'':27} | "
+        f"{'cond':<6} {'thr':>5} {'code':<8} {'steps/s':>7} {'RTF':>6} {'':7} {'cpu':>10} {'':27} | "
         + " ".join(f"{k[:5]:>5}" for k in STAGES)
         + "  (ms/step)"
     )
-    report = {"density": density, "conditions": {}}
+    report = {"preset": args.preset, "config": config.to_dict(), "density": density, "conditions": {}}
     conditions = [("quiet", 0)] + ([("busy", args.busy_cores)] if args.busy_cores else [])
     for tag, n_busy in conditions:
-        busy = start_busy(n_busy, args.busy_kind) if n_busy else []
+        busy = start_busy(n_busy, args.busy_kind, args.preset) if n_busy else []
         try:
             if busy:
                 time.sleep(2.0)  # let them start (and learners load their input)
             for setting in args.threads:
-                res = measure(steps, variants, setting, args.warmup, args.block, not args.no_inference)
+                res = measure(steps, variants, setting, args.warmup, args.block, not args.no_inference, config)
                 print_rows(tag, setting, res)
                 report["conditions"].setdefault(tag, {})[setting] = res
         finally:
