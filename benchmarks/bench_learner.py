@@ -28,7 +28,8 @@ processes of the machine used during it (from ``/proc/stat``, in cores).
 
 Printed per row: steps/s, real-time factor (simulated s / wall s), steps per second of the process's
 CPU time (``cpu``: at one thread the speed on the core it got, less sensitive to the machine's other
-processes than the wall clock), and the wall time per step split by
+processes than the wall clock; with ``--baseline`` also the median per-block ratio in CPU time), and
+the time per step (wall, or with ``--split-clock cpu`` the stepping thread's CPU time) split by
 stage (ms): ``snn`` coding + error layers (forward of ``ConvDLBP`` without its rules), ``stdp`` the
 unsupervised rule's update, ``window`` the rate window, ``scaler`` eq. ``norm2``, ``readout`` the
 convolution forward, ``backward`` autograd of the loss, ``adam``, ``td`` the TD synapse, ``other``
@@ -106,8 +107,9 @@ def load_baseline(directory: Path):
     directory = Path(directory)
     if not (directory / "nn" / "__init__.py").is_file():
         raise SystemExit(f"--baseline: expected {directory}/nn/__init__.py (a copy of snn_cl/nn), not found")
+    nn_dir = _renamed_operators(directory / "nn")
     spec = importlib.util.spec_from_file_location(
-        "_baseline_nn", directory / "nn" / "__init__.py", submodule_search_locations=[str(directory / "nn")]
+        "_baseline_nn", nn_dir / "__init__.py", submodule_search_locations=[str(nn_dir)]
     )
     package = importlib.util.module_from_spec(spec)
     sys.modules["_baseline_nn"] = package
@@ -124,8 +126,36 @@ def load_baseline(directory: Path):
     return module.ContinualDetector
 
 
+#: the clock of the per-stage split: the wall clock, or with ``--split-clock cpu`` the CPU time of the
+#: stepping thread (at one thread the stage's own cost, whatever else runs on the machine)
+CLOCK = {"wall": time.perf_counter, "cpu": time.thread_time}
+_clock = time.perf_counter
+
+
+def _renamed_operators(nn_dir: Path) -> Path:
+    """A copy of ``nn_dir`` whose C++ operators are registered as ``torch.ops.snn_cl_baseline``: one
+    process cannot register the namespace ``snn_cl`` twice, and the current code's kernels are there."""
+    import shutil
+    import tempfile
+
+    copy = Path(tempfile.mkdtemp(prefix="snn_cl_baseline_")) / "nn"
+    shutil.copytree(nn_dir, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    for path in list(copy.rglob("*.cpp")) + list(copy.rglob("*.py")):
+        text = path.read_text()
+        renamed = (
+            text.replace("TORCH_LIBRARY(snn_cl,", "TORCH_LIBRARY(snn_cl_baseline,")
+            .replace("TORCH_LIBRARY_IMPL(snn_cl,", "TORCH_LIBRARY_IMPL(snn_cl_baseline,")
+            .replace("torch.ops.snn_cl", "torch.ops.snn_cl_baseline")
+            .replace('"snn_cl::', '"snn_cl_baseline::')
+            .replace('f"snn_cl::', 'f"snn_cl_baseline::')
+        )
+        if renamed != text:
+            path.write_text(renamed)
+    return copy
+
+
 class Timed:
-    """Per-stage wall time of a detector's steps, from hooks on its modules (no change to the code timed)."""
+    """Per-stage time of a detector's steps (``_clock``), from hooks on its modules (no change to the code timed)."""
 
     def __init__(self, det):
         self.det, self.total, self._start = det, defaultdict(float), {}
@@ -144,25 +174,25 @@ class Timed:
 
     def _pre(self, name):
         def hook(module, inputs):
-            self._start[name] = time.perf_counter()
+            self._start[name] = _clock()
 
         return hook
 
     def _post(self, name):
         def hook(module, inputs, output):
             if self.active:
-                self.total[name] += time.perf_counter() - self._start[name]
+                self.total[name] += _clock() - self._start[name]
 
         return hook
 
     def _wrap(self, name, fn):
         def timed(*args, **kwargs):
-            t0 = time.perf_counter()
+            t0 = _clock()
             try:
                 return fn(*args, **kwargs)
             finally:
                 if self.active:
-                    self.total[name] += time.perf_counter() - t0
+                    self.total[name] += _clock() - t0
 
         return timed
 
@@ -181,13 +211,13 @@ def _install_backward_timer():
     original = torch.Tensor.backward
 
     def backward(self, *args, **kwargs):
-        t0 = time.perf_counter()
+        t0 = _clock()
         try:
             return original(self, *args, **kwargs)
         finally:
             for timed in _TIMED_BACKWARD:
                 if timed.active:
-                    timed.total["backward"] += time.perf_counter() - t0
+                    timed.total["backward"] += _clock() - t0
 
     torch.Tensor.backward = backward
 
@@ -248,19 +278,21 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool, 
     position = {name: 0 for name in names}
     walls = {name: [] for name in names}
     cpus = {name: [] for name in names}
+    split_totals = {name: 0.0 for name in names}  # the split clock's time over the timed blocks
 
     def advance(name, n, record):
         det, timed = learners[name]
         _set_threads(setting, current=(name != "baseline"))
         timed.active = record
         k = position[name]
-        c0, t0 = time.process_time(), time.perf_counter()
+        c0, s0, t0 = time.process_time(), _clock(), time.perf_counter()
         for spikes, label in steps[k : k + n]:
             adapt_threads()  # the loop owns the thread policy, as in learn_sequence (a no-op when fixed)
             det.step(spikes, label)
         wall = time.perf_counter() - t0
         if record:
             cpus[name].append(time.process_time() - c0)
+            split_totals[name] += _clock() - s0
         timed.active = False
         position[name] = k + n
         return wall
@@ -284,7 +316,8 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool, 
             "steps_per_cpu_s": n / sum(cpus[name]),
             "rtf": n * det.config.dt / wall,
             "blocks": walls[name],
-            "split_ms": timed.split(n, wall),
+            "split_ms": timed.split(n, split_totals[name]),
+            "split_clock": "cpu" if _clock is time.thread_time else "wall",
             "load": meter.load,
             "others_cores": meter.others,
             "coding_density": float(det.snn.coding_spikes.abs().mean()),
@@ -292,9 +325,14 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool, 
     if "baseline" in names:
         for name in names[1:]:  # baseline wall / this variant's wall, per block
             results[name]["speedup_median"] = float(np.median([a / b for a, b in zip(walls["baseline"], walls[name])]))
+            # the same per block in the process's CPU time (at one thread: less sensitive to the machine's load)
+            results[name]["cpu_speedup_median"] = float(
+                np.median([a / b for a, b in zip(cpus["baseline"], cpus[name])])
+            )
     if inference:
         inf = {name: variants[name][1](learners[name][0].export_inference()) for name in names}
         inf_walls = {name: [] for name in names}
+        inf_cpus = {name: [] for name in names}
         for name in names:
             _set_threads(setting, current=(name != "baseline"))
             for spikes, _ in steps[:warmup]:
@@ -305,15 +343,17 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool, 
                 order = names if b % 2 == 0 else names[::-1]
                 for name in order:
                     _set_threads(setting, current=(name != "baseline"))
-                    t0 = time.perf_counter()
+                    c0, t0 = time.process_time(), time.perf_counter()
                     for spikes, _ in steps[warmup + b * block : warmup + (b + 1) * block]:
                         adapt_threads()
                         inf[name].step(spikes)
                     inf_walls[name].append(time.perf_counter() - t0)
+                    inf_cpus[name].append(time.process_time() - c0)
         for name in names:
             wall, n = sum(inf_walls[name]), n_blocks * block
             results[name]["inference"] = {
                 "steps_per_s": n / wall,
+                "steps_per_cpu_s": n / sum(inf_cpus[name]),
                 "rtf": n * 0.005 / wall,
                 "load": meter.load,
                 "others_cores": meter.others,
@@ -322,6 +362,9 @@ def measure(steps, variants, setting, warmup: int, block: int, inference: bool, 
             for name in names[1:]:
                 results[name]["inference"]["speedup_median"] = float(
                     np.median([a / b for a, b in zip(inf_walls["baseline"], inf_walls[name])])
+                )
+                results[name]["inference"]["cpu_speedup_median"] = float(
+                    np.median([a / b for a, b in zip(inf_cpus["baseline"], inf_cpus[name])])
                 )
     _TIMED_BACKWARD.clear()
     return results
@@ -332,6 +375,7 @@ def print_rows(tag, setting, results):
         split = " ".join(f"{r['split_ms'][k]:5.2f}" for k in STAGES)
         others = "  n/a" if r["others_cores"] is None else f"{r['others_cores']:5.2f}"
         speed = f" x{r['speedup_median']:.2f}" if "speedup_median" in r else ""
+        cpu_speed = f" x{r['cpu_speedup_median']:.2f}" if "cpu_speedup_median" in r else ""
         inf = r.get("inference")
         inf_text = (
             ""
@@ -339,11 +383,13 @@ def print_rows(tag, setting, results):
             else (
                 f" | inference {inf['steps_per_s']:7.1f} ({inf['rtf']:5.2f}x)"
                 + (f" x{inf['speedup_median']:.2f}" if "speedup_median" in inf else "")
+                + f" cpu {inf['steps_per_cpu_s']:6.1f}"
+                + (f" x{inf['cpu_speedup_median']:.2f}" if "cpu_speedup_median" in inf else "")
             )
         )
         print(
             f"{tag:<6} {str(setting):>5} {name:<8} {r['steps_per_s']:7.1f} {r['rtf']:5.2f}x{speed:<7} "
-            f"cpu {r['steps_per_cpu_s']:6.1f} "
+            f"cpu {r['steps_per_cpu_s']:6.1f}{cpu_speed:<6} "
             f"load {r['load'][0]:4.2f}->{r['load'][1]:4.2f} others {others} | {split}{inf_text}",
             flush=True,
         )
@@ -390,12 +436,20 @@ def main(argv=None):
         action="store_true",
         help="also the opt-in spike-driven kernels (sparse_kernels + direct readout), as 'sparse'",
     )
+    ap.add_argument(
+        "--split-clock",
+        choices=tuple(CLOCK),
+        default="wall",
+        help="clock of the per-stage split: wall, or cpu (the stepping thread's CPU time; meaningful at one thread)",
+    )
     ap.add_argument("--no-inference", action="store_true")
     ap.add_argument("--json", default=None)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         return worker(args.preset)
+    global _clock
+    _clock = CLOCK[args.split_clock]
     # a SIGTERM (e.g. from `timeout`) unwinds through the finally below, which ends the busy processes
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     for t in args.threads:

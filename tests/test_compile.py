@@ -47,6 +47,8 @@ def _operator_inputs() -> dict:
             0.8,
         ),
         "active_pairs": (spikes, 10, 5, 3, 3),
+        "welford_var": ((torch.rand(R, 50, generator=g, dtype=torch.float64) < 0.3).double() * r(R, 50).double(),),
+        "spikes_by_column": (c, int(torch.count_nonzero(c))),
         "error_layer_sparse_": (
             r(R, N),
             r(R, N),

@@ -164,6 +164,62 @@ def _close(fast, reference, what):
 
 
 @needs_kernels
+def test_welford_kernel_is_torch_var_bit_for_bit(threads):
+    # the scaler's per-step variance: rows of mostly zeros (silent cells), constant rows, odd sizes
+    g = torch.Generator().manual_seed(11)
+    kernels = backend.load()
+    for C, n in ((64, 2255), (65, 609), (7, 1), (9, 17), (16, 3000)):
+        x = torch.rand(C, n, generator=g, dtype=torch.float64) * (torch.rand(C, n, generator=g) < 0.1)
+        x[0] = 0.25  # a constant row
+        expected = x.var(dim=1, correction=0)
+        for n_threads in (1, 2):
+            torch.set_num_threads(n_threads)
+            assert torch.equal(kernels.welford_var(x), expected), (C, n, n_threads)
+    with pytest.raises(RuntimeError, match="float64"):
+        kernels.welford_var(torch.zeros(3, 4))
+
+
+@needs_kernels
+def test_fused_scaler_gives_the_statistics_and_output_of_torch_var(one_thread):
+    from snn_cl.nn.readout import OnlineStandardScaler
+
+    g = torch.Generator().manual_seed(12)
+    for momentum, streams in ((None, None), (0.01, None), (None, 2)):
+        fused = OnlineStandardScaler(8, momentum=momentum, streams=streams)
+        plain = OnlineStandardScaler(8, momentum=momentum, streams=streams, fused=False)
+        assert fused.fused and not plain.fused
+        for _ in range(30):
+            x = torch.rand(streams or 1, 8, 9, 11, generator=g) * (
+                torch.rand(streams or 1, 8, 9, 11, generator=g) < 0.2
+            )
+            assert torch.equal(fused(x), plain(x))
+        for key, value in fused.state_dict().items():
+            assert torch.equal(value, plain.state_dict()[key]), key
+
+
+@needs_kernels
+def test_spikes_by_column_gives_the_gather_path_bit_for_bit(one_thread):
+    from snn_cl.nn.functional import spike_outer_sum
+
+    g = torch.Generator().manual_seed(13)
+    kernels = backend.load()
+    for R, a, b, density in ((2255, 64, 200, 0.03), (63, 8, 200, 0.05), (40, 5, 9, 0.5)):
+        spikes = (torch.rand(R, a, generator=g) < density).float() - (torch.rand(R, a, generator=g) < density).float()
+        dense = torch.randn(R, b, generator=g)
+        nnz = int(torch.count_nonzero(spikes))
+        rows, offsets, values = kernels.spikes_by_column(spikes, nnz)
+        r, c = spikes.nonzero().unbind(1)
+        order = torch.argsort(c, stable=True)
+        assert torch.equal(rows, r[order]) and torch.equal(values, spikes[r, c][order])
+        assert torch.equal(offsets, torch.searchsorted(c[order], torch.arange(a)))
+        for below in (1.0, 0.08):  # the gather path, and whichever the density picks
+            by_kernel = spike_outer_sum(spikes, dense, sparse_below=below, nnz=nnz, kernels=kernels)
+            assert torch.equal(by_kernel, spike_outer_sum(spikes, dense, sparse_below=below))
+    with pytest.raises(RuntimeError, match="nonzero entries"):
+        kernels.spikes_by_column(spikes, nnz + 1)
+
+
+@needs_kernels
 def test_sparse_error_layer_equals_the_float64_psc_and_push_pull_update(one_thread):
     net = ConvDLBP(
         20, 24, 2, 10, 5, 8, batch_size=2, init_std=0.3, sparse_kernels=True, generator=torch.Generator().manual_seed(3)

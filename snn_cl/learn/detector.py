@@ -368,7 +368,7 @@ class ContinualDetector(nn.Module):
             else None
         )
         self.scaler = OnlineStandardScaler(
-            channels, momentum=cfg.scaler_momentum, streams=None if streams == 1 else streams
+            channels, momentum=cfg.scaler_momentum, streams=None if streams == 1 else streams, fused=cfg.fused
         )
         self.readout = AttentionReadout(
             channels, cfg.readout_kernel, generator=generator, direct=cfg.sparse_kernels or cfg.readout_direct

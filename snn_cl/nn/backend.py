@@ -75,6 +75,7 @@ _CSRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), "csrc")
 SOURCES = (
     "push_pull.cpp",
     "active_pairs.cpp",
+    "reductions.cpp",
     "td_synapse.cpp",
     "error_layer.cpp",
     "stdp.cpp",

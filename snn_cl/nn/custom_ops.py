@@ -16,6 +16,8 @@ operator                      fake
 ``trace_step_``               mutates ``x``, ``y`` and, when given, ``z``
 ``active_pairs``              ``[flat, row, col]`` of a data-dependent length (the active
                               (patch, offset) pairs) and ``row_start`` ``[B P]``, int64
+``welford_var``               ``[C]``, float64 (the variance of each row of ``[C, n]``)
+``spikes_by_column``          ``[rows [nnz], column starts [a], values [nnz]]`` (``nnz`` given)
 ``error_layer_sparse_``       mutates ``j``, ``v_pos``, ``v_neg_negated``, ``e``
 ``trace_stdp_sparse_``        mutates ``y``; returns ``dw`` ``[n_post, n_pre]``
 ``td_sparse_update``          ``dw`` ``[C l l, M]``
@@ -40,6 +42,8 @@ OPERATORS = (
     "lif_pp_fused_",
     "trace_step_",
     "active_pairs",
+    "welford_var",
+    "spikes_by_column",
     "error_layer_sparse_",
     "trace_stdp_sparse_",
     "td_sparse_update",
@@ -75,6 +79,18 @@ def _active_pairs_fake(spikes, l, d, Dx, Dy):
     return [*pairs, spikes.new_empty(spikes.shape[0] * Dx * Dy, dtype=torch.int64)]
 
 
+def _welford_var_fake(x):
+    return x.new_empty(x.shape[0])
+
+
+def _spikes_by_column_fake(spikes, nnz):
+    return [
+        spikes.new_empty(nnz, dtype=torch.int64),
+        spikes.new_empty(spikes.shape[1], dtype=torch.int64),
+        spikes.new_empty(nnz),
+    ]
+
+
 def _error_layer_sparse_fake(
     j, v_pos, v_neg_negated, e, c, phi_t, pairs, row_start, beta, alpha, gain, lif_alpha, v_th
 ):
@@ -102,6 +118,8 @@ _FAKES = {
     "lif_pp_fused_": _lif_pp_fused_fake,
     "trace_step_": _trace_step_fake,
     "active_pairs": _active_pairs_fake,
+    "welford_var": _welford_var_fake,
+    "spikes_by_column": _spikes_by_column_fake,
     "error_layer_sparse_": _error_layer_sparse_fake,
     "trace_stdp_sparse_": _trace_stdp_sparse_fake,
     "td_sparse_update": _td_sparse_update_fake,

@@ -294,6 +294,11 @@ class ConvDLBP(nn.Module):
         B, (Dx, Dy), M = self.batch_size, self.grid, self.n_kernels
         return self.coding_spikes.view(B, Dx, Dy, M).permute(0, 3, 1, 2)
 
+    def spike_count(self, name: str) -> int | None:
+        """The number of nonzero entries of this step's spikes ``name`` where the step counted them
+        (``"coding_spikes"`` on the fused kernels), else None: the rules' shortcut past counting."""
+        return self.__dict__.get("_coding_spike_count") if name == "coding_spikes" else None
+
     @property
     def error_spikes(self) -> torch.Tensor:
         """This step's signed error spikes ``[B, P, N]`` (float, computed on first access per step)."""
@@ -424,20 +429,21 @@ class ConvDLBP(nn.Module):
             a_in.add_(F.embedding_bag(n, self.phi, offsets, mode="sum"), alpha=self.psc_params.gain * self.eta1)
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
         c = self.coding_spikes.view(B * P, M)
+        self.__dict__["_coding_spike_count"] = None  # not through Module.__setattr__ (~20 us a call)
         if kernels is not None:  # the push-pull update and c = z_pos - z_neg in one pass (bit-identical)
-            any_c = (
-                backend.push_pull(
-                    kernels,
-                    j_c,
-                    self.coding_v_pos.view(B * P, M),
-                    self.coding_v_neg_negated.view(B * P, M),
-                    c,
-                    float(p_lif.alpha),
-                    float(p_lif.v_th),
-                    True,
-                )
-                > 0
+            n_coding = backend.push_pull(
+                kernels,
+                j_c,
+                self.coding_v_pos.view(B * P, M),
+                self.coding_v_neg_negated.view(B * P, M),
+                c,
+                float(p_lif.alpha),
+                float(p_lif.v_th),
+                True,
             )
+            any_c = n_coding > 0
+            if not traced:  # traced, push_pull returns 1, not a count
+                self.__dict__["_coding_spike_count"] = n_coding
         else:
             z_pos, z_neg = lif_pp_step_(
                 j_c,

@@ -183,8 +183,12 @@ class TraceSTDP(_STDPBase):
             self._apply_update(module, dw, pre.shape[0])
             return
         dw = spike_outer_sum(post, x).mul_(p.a_plus)  # a fresh tensor: scaled in place
-        # strictly earlier posts, decayed to now: (g- y)^T pre = g- (y^T pre), the decay on the small side
-        dw.sub_(spike_outer_sum(pre, y).t(), alpha=p.a_minus * p.decay_minus)
+        # strictly earlier posts, decayed to now: (g- y)^T pre = g- (y^T pre), the decay on the small side;
+        # the fused kernels' spike count and column sort where the module has them (the same sums)
+        exact = backend.kernels(module, "exact", x) if not torch.compiler.is_compiling() else None
+        counted = getattr(module, "spike_count", None)
+        nnz = counted(self.pre_name) if exact is not None and counted is not None else None
+        dw.sub_(spike_outer_sum(pre, y, nnz=nnz, kernels=exact).t(), alpha=p.a_minus * p.decay_minus)
         torch.add(post, y, alpha=p.decay_minus, out=y)  # y <- g- y + post in one pass
         self._apply_update(module, dw, pre.shape[0])
 

@@ -166,6 +166,9 @@ class OnlineStandardScaler(nn.Module):
         streams: None (the default): one set of statistics pooled over the batch dimension; an int
             S: statistics per stream, ``x`` is ``[S, C, ...]`` and stream ``s`` is scaled by its
             own (buffers ``[S, C]`` and ``[S]``), exactly as S scalers fed one stream each (tested).
+        fused: each step's variance by the C++ kernel ``welford_var`` (the default: the Welford
+            update torch's ``var`` runs, rounding by rounding, several channels at a time; bit-identical,
+            tested), on float32 input on the CPU; ``False``, or elsewhere: ``torch.var``.
     """
 
     def __init__(
@@ -175,9 +178,11 @@ class OnlineStandardScaler(nn.Module):
         eps: float = 1e-5,
         adapting: bool = True,
         streams: int | None = None,
+        fused: bool = True,
     ):
         super().__init__()
         where = "OnlineStandardScaler"
+        self.fused = bool(fused)
         self.num_channels = _positive_int(where, "num_channels", num_channels)
         if momentum is not None and not (
             isinstance(momentum, (int, float)) and not isinstance(momentum, bool) and 0.0 < momentum <= 1.0
@@ -204,19 +209,24 @@ class OnlineStandardScaler(nn.Module):
     def update(self, x: torch.Tensor) -> None:
         """Add every entry of ``x`` ``[B, C, ...]`` to the statistics of its channel (of its stream)."""
         x = self._check(x).detach()
+        # the exact Welford kernel (fused), not while traced: torch.compile keeps torch.var
+        kernels = None if torch.compiler.is_compiling() else backend.kernels(self, "exact", x)
         if self.streams is None:
-            self._update(x, self.mean, self.var, self.count)
+            self._update(x, self.mean, self.var, self.count, kernels)
         else:
             for s in range(self.streams):  # each stream's statistics as a scaler of its own computes them
-                self._update(x[s : s + 1], self.mean[s], self.var[s], self.count[s])
+                self._update(x[s : s + 1], self.mean[s], self.var[s], self.count[s], kernels)
 
-    def _update(self, x, mean, var, count) -> None:
+    def _update(self, x, mean, var, count, kernels=None) -> None:
         samples = x.transpose(0, 1).reshape(self.num_channels, -1).to(torch.float64)
         n = samples.shape[1]
         if n == 0:
             return
         step_mean = samples.mean(dim=1)
-        step_var = samples.var(dim=1, correction=0)
+        if kernels is not None and samples.is_contiguous():
+            step_var = kernels.welford_var(samples)  # torch.var's Welford update, bit for bit
+        else:
+            step_var = samples.var(dim=1, correction=0)
         seen = int(count)
         if seen == 0:
             mean.copy_(step_mean)
@@ -271,7 +281,7 @@ class OnlineStandardScaler(nn.Module):
         streams = "" if self.streams is None else f", streams={self.streams}"
         return (
             f"num_channels={self.num_channels}, momentum={self.momentum}, eps={self.eps}, "
-            f"adapting={self.adapting}{streams}"
+            f"adapting={self.adapting}{streams}, fused={self.fused}"
         )
 
 

@@ -85,6 +85,13 @@ class TDFeedbackSynapse(nn.Module):
         self.register_buffer("s_pre_trace", z(B, C, H, W))  # tau+, per pixel (patches share pixels)
         self.register_buffer("s_post_trace", z(B, C, H, W))  # tau-
         self.register_buffer("td_spikes", z(B, P, M), persistent=False)
+        # per-step work space, allocated once: the input as float, the Z terms, and the stacked
+        # operands of the update's convolution (see _conv_update)
+        self.register_buffer("_s", z(B, C, H, W), persistent=False)
+        self.register_buffer("_z_u", z(B, P, M), persistent=False)
+        self.register_buffer("_z_s", z(B, C, H, W), persistent=False)
+        self.register_buffer("_images", z(C, 2 * B, H, W), persistent=False)
+        self.register_buffer("_maps", z(M, 2 * B, *net.grid), persistent=False)
         self.register_buffer("steps", torch.zeros((), dtype=torch.int64, device=net.phi.device))
 
     def reset_state(self) -> None:
@@ -110,17 +117,17 @@ class TDFeedbackSynapse(nn.Module):
         if self.v_gain != 1.0:  # v * 1 is v: skip the copy
             v = v * self.v_gain
         p, sp = self.lif_params, self.params
-        s = net.input_spikes.to(self.v_pos.dtype)
         learn = self.enabled and self.strength != 0.0
         kernels = backend.kernels(net, "exact", v)  # the network's fused or sparse_kernels (backend.py)
         if kernels is not None:
             # the same arithmetic as the eager branch, in three passes instead of ~20 kernels (bit-identical)
+            s = self._s.copy_(net.input_spikes)  # 0/1 as float, into the buffer
             u = self.td_spikes
             backend.push_pull(
                 kernels, v.contiguous(), self.v_pos, self.v_neg_negated, u, float(p.alpha), float(p.v_th), False
             )
-            z_u = torch.empty_like(u) if learn else None
-            z_s = torch.empty_like(s) if learn else None
+            z_u = self._z_u if learn else None
+            z_s = self._z_s if learn else None
             kernels.trace_step_(
                 u, self.u_pre_trace, self.u_post_trace, z_u, sp.decay_plus, sp.decay_minus, sp.a_plus, sp.a_minus
             )
@@ -130,6 +137,7 @@ class TDFeedbackSynapse(nn.Module):
             if learn:
                 self._learn(net, u, s, z_u, z_s)
         else:
+            s = net.input_spikes.to(self.v_pos.dtype)
             z_pos, z_neg = lif_pp_step_(v.contiguous(), self.v_pos, self.v_neg_negated, float(p.alpha), float(p.v_th))
             u = torch.sub(z_pos, z_neg, out=self.td_spikes)
             self.u_pre_trace.mul_(sp.decay_plus).add_(u)  # includes this step (tau = 0 potentiates)
@@ -178,8 +186,16 @@ class TDFeedbackSynapse(nn.Module):
         than unfold + GEMM here."""
         B, M, N = net.batch_size, net.n_kernels, net.n_inputs
         C, l, d, (Dx, Dy) = net.in_channels, net.kernel_size, net.stride, net.grid
-        to_map = lambda t: t.view(B, Dx, Dy, M).permute(0, 3, 1, 2)  # [B, M, Dx, Dy]
-        images = torch.stack([s, z_s], dim=1).reshape(2 * B, C, net.height, net.width).transpose(0, 1)
-        maps = torch.stack([to_map(z_u), to_map(u)], dim=1).reshape(2 * B, M, Dx, Dy).transpose(0, 1)
-        out = F.conv2d(images.contiguous(), maps.contiguous(), dilation=d)  # [C, M, >= l, >= l]
+        H, W, P = net.height, net.width, net.n_patches
+        images, maps = self._images, self._maps
+        if images.dtype != s.dtype or torch.compiler.is_compiling():  # the buffers are the state's dtype
+            images = torch.empty(C, 2 * B, H, W, dtype=s.dtype, device=s.device)
+            maps = torch.empty(M, 2 * B, Dx, Dy, dtype=s.dtype, device=s.device)
+        # channel 2 b + k of both operands: (s, Z_u) for k = 0, (Z_s, u) for k = 1, written in place
+        image_slots, map_slots = images.view(C, B, 2, H, W), maps.view(M, B, 2, P)
+        image_slots[:, :, 0].copy_(s.transpose(0, 1))
+        image_slots[:, :, 1].copy_(z_s.transpose(0, 1))
+        map_slots[:, :, 0].copy_(z_u.view(B, P, M).permute(2, 0, 1))
+        map_slots[:, :, 1].copy_(u.view(B, P, M).permute(2, 0, 1))
+        out = F.conv2d(images, maps, dilation=d)  # [C, M, >= l, >= l]
         return out[:, :, :l, :l].permute(0, 2, 3, 1).reshape(N, M)  # [C, l, l, M], n = (c, ky, kx)

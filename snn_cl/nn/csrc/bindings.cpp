@@ -12,6 +12,8 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("lif_pp_fused_", torch::wrap_pybind_function(lif_pp_fused_), "lif_pp_fused_");
   m.def("trace_step_", torch::wrap_pybind_function(trace_step_), "trace_step_");
   m.def("active_pairs", torch::wrap_pybind_function(active_pairs), "active_pairs");
+  m.def("welford_var", torch::wrap_pybind_function(welford_var), "welford_var");
+  m.def("spikes_by_column", torch::wrap_pybind_function(spikes_by_column), "spikes_by_column");
   m.def("error_layer_sparse_", torch::wrap_pybind_function(error_layer_sparse_), "error_layer_sparse_");
   m.def("trace_stdp_sparse_", torch::wrap_pybind_function(trace_stdp_sparse_), "trace_stdp_sparse_");
   m.def("td_sparse_update", torch::wrap_pybind_function(td_sparse_update), "td_sparse_update");
@@ -38,6 +40,10 @@ void trace_step_op(const at::Tensor& s, at::Tensor& x, at::Tensor& y, const c10:
 std::vector<at::Tensor> active_pairs_op(const at::Tensor& spikes, int64_t l, int64_t d, int64_t Dx, int64_t Dy) {
   return active_pairs(spikes, l, d, Dx, Dy);
 }
+
+at::Tensor welford_var_op(const at::Tensor& x) { return welford_var(x); }
+
+std::vector<at::Tensor> spikes_by_column_op(const at::Tensor& spikes, int64_t nnz) { return spikes_by_column(spikes, nnz); }
 
 void error_layer_sparse_op(at::Tensor& j, at::Tensor& v_pos, at::Tensor& v_neg_negated, at::Tensor& e,
                            const at::Tensor& c, const at::Tensor& phi_t, const at::Tensor& pairs,
@@ -75,6 +81,8 @@ TORCH_LIBRARY(snn_cl, m) {
   m.def("trace_step_(Tensor s, Tensor(a!) x, Tensor(b!) y, Tensor(c!)? z, float g_plus, float g_minus, "
         "float a_plus, float a_minus) -> ()");
   m.def("active_pairs(Tensor spikes, int l, int d, int Dx, int Dy) -> Tensor[]");
+  m.def("welford_var(Tensor x) -> Tensor");
+  m.def("spikes_by_column(Tensor spikes, int nnz) -> Tensor[]");
   m.def("error_layer_sparse_(Tensor(a!) j, Tensor(b!) v_pos, Tensor(c!) v_neg_negated, Tensor(d!) e, Tensor c, "
         "Tensor phi_t, Tensor pairs, Tensor row_start, float beta, float alpha, float gain, float lif_alpha, "
         "float v_th) -> ()");
@@ -89,6 +97,8 @@ TORCH_LIBRARY_IMPL(snn_cl, CPU, m) {
   m.impl("lif_pp_fused_", &lif_pp_fused_op);
   m.impl("trace_step_", &trace_step_op);
   m.impl("active_pairs", &active_pairs_op);
+  m.impl("welford_var", &welford_var_op);
+  m.impl("spikes_by_column", &spikes_by_column_op);
   m.impl("error_layer_sparse_", &error_layer_sparse_op);
   m.impl("trace_stdp_sparse_", &trace_stdp_sparse_op);
   m.impl("td_sparse_update", &td_sparse_update_op);

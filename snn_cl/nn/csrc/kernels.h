@@ -17,12 +17,14 @@ inline void check_float_contiguous(const char* where, std::initializer_list<torc
   }
 }
 
-// bit-identical to the eager kernels (push_pull.cpp, td_synapse.cpp, active_pairs.cpp)
+// bit-identical to the eager kernels (push_pull.cpp, td_synapse.cpp, active_pairs.cpp, reductions.cpp)
 int64_t lif_pp_fused_(torch::Tensor j, torch::Tensor v_pos, torch::Tensor v_neg_negated, torch::Tensor e,
                       double alpha, double v_th, bool count_spikes);
 void trace_step_(torch::Tensor s, torch::Tensor x, torch::Tensor y, c10::optional<torch::Tensor> z,
                  double g_plus, double g_minus, double a_plus, double a_minus);
 std::vector<torch::Tensor> active_pairs(torch::Tensor spikes, int64_t l, int64_t d, int64_t Dx, int64_t Dy);
+torch::Tensor welford_var(torch::Tensor x);
+std::vector<torch::Tensor> spikes_by_column(torch::Tensor spikes, int64_t nnz);
 
 // spike-driven, opt-in: equal to the default path to float32 rounding (error_layer.cpp, stdp.cpp,
 // td_synapse.cpp, readout.cpp)

@@ -97,7 +97,14 @@ class STDPTraceState(NamedTuple):
     post_trace: torch.Tensor
 
 
-def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: float = 0.08) -> torch.Tensor:
+def spike_outer_sum(
+    spikes: torch.Tensor,
+    dense: torch.Tensor,
+    *,
+    sparse_below: float = 0.08,
+    nnz: int | None = None,
+    kernels=None,
+) -> torch.Tensor:
     """``spikes^T @ dense`` summed over rows: ``[R, a]`` x ``[R, b]`` -> ``[a, b]``.
 
     The spike factor is mostly zeros; when its rows are narrower than ``dense``'s (``a < b``, e.g.
@@ -106,6 +113,11 @@ def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: 
     signs as weights, and allocates no ``[nnz, b]`` temporary), otherwise one GEMM. The default
     threshold is the crossover measured at the paper size (609 x 64 spikes against 609 x 1800: the
     gather path took 0.62 ms at 5 % density and 1.49 ms at 14 % vs 1.15 ms for the GEMM, 1 thread).
+
+    ``nnz``: the number of nonzero spikes when the caller knows it (the layers' fused kernels count
+    them), which saves counting; ``kernels``: the C++ kernels (:func:`snn_cl.nn.backend.kernels`),
+    which group the spikes by column in one counting sort (``spikes_by_column``: the same indices
+    and weights as ``nonzero``, a stable sort and ``searchsorted``, so the same sums bit for bit).
     """
     a, b = spikes.shape[1], dense.shape[1]
 
@@ -115,11 +127,20 @@ def spike_outer_sum(spikes: torch.Tensor, dense: torch.Tensor, *, sparse_below: 
     if a >= b:
         # gathering rows of length b < a does not beat the GEMM; skip even counting the spikes
         return gemm()
-    nnz = int(torch.count_nonzero(spikes))
+    if nnz is None:
+        nnz = int(torch.count_nonzero(spikes))
     if nnz == 0:
         return torch.zeros(a, b, dtype=dense.dtype, device=dense.device)
     if nnz >= sparse_below * spikes.numel():
         return gemm()
+    if (
+        kernels is not None
+        and spikes.dtype == dense.dtype == torch.float32
+        and spikes.is_contiguous()
+        and not spikes.is_cuda
+    ):
+        rows, offsets, values = kernels.spikes_by_column(spikes, nnz)
+        return F.embedding_bag(rows, dense, offsets, mode="sum", per_sample_weights=values)
     rows, cols = spikes.nonzero().unbind(1)
     values = spikes[rows, cols].to(dense.dtype)
     order = torch.argsort(cols, stable=True)
