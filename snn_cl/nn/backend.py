@@ -27,8 +27,9 @@ built, the tensors CPU float32 ones; elsewhere, e.g. in float64 or on a GPU, the
 family     kernels                                            flags (any of them)
 =========  =================================================  ========================================
 exact      ``lif_pp_fused_``, ``trace_step_``,                ``ConvDLBP(fused=True)`` (the default)
-           ``active_pairs``: bit-identical to eager           or ``sparse_kernels=True``; the TD
-                                                              synapse follows its network's flags
+           ``active_pairs``, ``spikes_by_column``,            or ``sparse_kernels=True``; the TD
+           ``welford_var``: bit-identical to eager            synapse and STDP follow their network's
+                                                              flags; ``OnlineStandardScaler(fused=True)``
 spike      ``error_layer_sparse_``, ``trace_stdp_sparse_``,   ``ConvDLBP(sparse_kernels=True)``
            ``td_sparse_update``: equal to rounding            (opt-in), for the rules on it too
 readout    ``readout_forward`` / ``readout_backward``         ``AttentionReadout(direct=True)``
