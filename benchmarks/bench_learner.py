@@ -134,23 +134,32 @@ _clock = time.perf_counter
 
 def _renamed_operators(nn_dir: Path) -> Path:
     """A copy of ``nn_dir`` whose C++ operators are registered as ``torch.ops.snn_cl_baseline``: one
-    process cannot register the namespace ``snn_cl`` twice, and the current code's kernels are there."""
-    import shutil
+    process cannot register the namespace ``snn_cl`` twice, and the current code's kernels are there.
+    The copy's place depends only on ``nn_dir`` and a file is rewritten only when its text changed,
+    so torch's extension builder finds its earlier build of the copy up to date."""
+    import hashlib
     import tempfile
 
-    copy = Path(tempfile.mkdtemp(prefix="snn_cl_baseline_")) / "nn"
-    shutil.copytree(nn_dir, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    for path in list(copy.rglob("*.cpp")) + list(copy.rglob("*.py")):
-        text = path.read_text()
-        renamed = (
-            text.replace("TORCH_LIBRARY(snn_cl,", "TORCH_LIBRARY(snn_cl_baseline,")
-            .replace("TORCH_LIBRARY_IMPL(snn_cl,", "TORCH_LIBRARY_IMPL(snn_cl_baseline,")
-            .replace("torch.ops.snn_cl", "torch.ops.snn_cl_baseline")
-            .replace('"snn_cl::', '"snn_cl_baseline::')
-            .replace('f"snn_cl::', 'f"snn_cl_baseline::')
-        )
-        if renamed != text:
-            path.write_text(renamed)
+    digest = hashlib.sha1(str(nn_dir.resolve()).encode()).hexdigest()[:10]
+    copy = Path(tempfile.gettempdir()) / f"snn_cl_baseline_{digest}" / "nn"
+    for source in nn_dir.rglob("*"):
+        if "__pycache__" in source.parts or not source.is_file():
+            continue
+        target = copy / source.relative_to(nn_dir)
+        text = source.read_bytes()
+        if source.suffix in (".cpp", ".py"):
+            text = (
+                text.decode()
+                .replace("TORCH_LIBRARY(snn_cl,", "TORCH_LIBRARY(snn_cl_baseline,")
+                .replace("TORCH_LIBRARY_IMPL(snn_cl,", "TORCH_LIBRARY_IMPL(snn_cl_baseline,")
+                .replace("torch.ops.snn_cl", "torch.ops.snn_cl_baseline")
+                .replace('"snn_cl::', '"snn_cl_baseline::')
+                .replace('f"snn_cl::', 'f"snn_cl_baseline::')
+                .encode()
+            )
+        if not target.is_file() or target.read_bytes() != text:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(text)
     return copy
 
 

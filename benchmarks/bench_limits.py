@@ -3,18 +3,20 @@
 `bench_learner.py` says how fast the learner *is*; this script says how fast it *could* be on this
 machine, so the distance to the limit is visible beside every figure (issue "Speed, unblocked").
 
-What it counts, from a learner built at the paper configuration (``LearnerConfig()``, vtest-drone
-input size, P = 609 patches of N = 2 x 30 x 30 inputs, M = 64 atoms):
+What it counts, from a learner of ``--preset`` as ``snn-cl-run preset=NAME`` builds it at the
+vtest-drone input size (``people``, the default network: P = 2,255 patches of N = 2 x 10 x 10
+inputs, readout 5 x 5; ``paper``: P = 609 patches of N = 2 x 30 x 30, readout 12 x 12; M = 64 atoms):
 
 * **state traffic** — every buffer of the learner that holds one entry per (patch, input) pair, i.e.
   the error layer's current, both push-pull membranes, its spike indicators and the STDP post trace
   (``numel >= P * N``), found by walking the module tree, not by a hand-kept list.  Every step reads
   and writes each at least once (the leaky updates touch every entry), so ``2 x bytes`` is the least
   memory traffic of a step whatever the kernels do;
-* **dense FLOPs** — the four P x N x M products of a step (Phi^T s, Phi c and the two STDP outer
-  products), the Gram matrix Phi^T Phi (N x M x M) and the lateral product (P x M x M), and the
-  readout's convolution with its two gradients (3 x P x M x k_r^2).  Spike-driven kernels skip the
-  zero rows, so for them this is an upper bound of the work, not a lower bound.
+* **dense FLOPs** — the six P x N x M products of a step (Phi^T s, Phi c, the two STDP outer
+  products and the TD synapse's two terms), the Gram matrix Phi^T Phi (N x M x M) and the lateral
+  product (P x M x M), and the readout's convolution with its two gradients (3 x P x M x k_r^2).
+  Spike-driven kernels skip the zero rows, so for them this is an upper bound of the work, not a
+  lower bound.
 
 What it measures, at each ``--threads`` setting, best of ``--repeats``:
 
@@ -29,7 +31,7 @@ product's GEMM rate) and the steps/s and real-time factor (200 steps/s is real t
 they allow: for dense products the larger of the two bounds, for products that follow the spikes
 (whose FLOPs shrink with the spike counts) the traffic alone.
 
-    .venv/bin/python benchmarks/bench_limits.py --threads 1 2 [--json out.json]
+    .venv/bin/python benchmarks/bench_limits.py --preset people --threads 1 2 [--json out.json]
 """
 
 from __future__ import annotations
@@ -44,13 +46,15 @@ import torch
 REAL_TIME_STEPS_PER_S = 200.0  # dt = 5 ms
 
 
-def step_counts() -> dict:
-    """Bytes of the per-pair state and the dense FLOPs of one learner step at the paper configuration."""
+def step_counts(preset: str = "people") -> dict:
+    """Bytes of the per-pair state and the dense FLOPs of one learner step of the preset's network."""
+    from _presets import preset_config
+
     from snn_cl.learn import ContinualDetector
 
-    det = ContinualDetector()
+    det = ContinualDetector(preset_config(preset))
     cfg = det.config
-    P = det.snn.num_patches if hasattr(det.snn, "num_patches") else det.snn.error_current.shape[1]
+    P = det.snn.n_patches
     N = cfg.in_channels * cfg.kernel_size**2
     M = cfg.n_kernels
     big = {}
@@ -63,6 +67,7 @@ def step_counts() -> dict:
         "Phi^T s (2PNM)": (2 * P * N * M, "PN_NM"),
         "Phi c (2PMN)": (2 * P * M * N, "PM_MN"),
         "2 STDP outer products (2 x 2NPM)": (2 * 2 * N * P * M, "NP_PM"),
+        "2 TD terms (2 x 2NPM)": (2 * 2 * N * P * M, "NP_PM"),
         "Gram Phi^T Phi (2NM^2)": (2 * N * M * M, "PN_NM"),
         "lateral (2PM^2)": (2 * P * M * M, "PN_NM"),
         f"readout conv + 2 gradients (3 x 2PMk^2, k = {readout_k})": (3 * 2 * P * M * readout_k**2, "PN_NM"),
@@ -121,16 +126,17 @@ def load_average() -> float:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--preset", choices=("people", "paper"), default="people", help="the network (default people)")
     ap.add_argument("--threads", nargs="+", type=int, default=[1, 2])
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--big-mb", type=int, default=512, help="array size for the out-of-cache bandwidth")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
-    counts = step_counts()
+    counts = step_counts(args.preset)
     P, N, M = counts["P"], counts["N"], counts["M"]
     print(
-        f"paper configuration: P = {P} patches, N = {N} inputs, M = {M} atoms; "
+        f"preset {args.preset}: P = {P} patches, N = {N} inputs, M = {M} atoms; "
         f"CPU capability {torch.backends.cpu.get_cpu_capability()}"
     )
     print(
@@ -179,7 +185,7 @@ def main(argv=None) -> dict:
             f"products following the spikes (traffic-bound): at most {s_:.0f} steps/s "
             f"({s_ / REAL_TIME_STEPS_PER_S:.2f}x)"
         )
-    result = {"counts": {k: v for k, v in counts.items()}, "rows": rows}
+    result = {"preset": args.preset, "counts": {k: v for k, v in counts.items()}, "rows": rows}
     if args.json:
         from snn_cl._atomic import atomic_path
 
