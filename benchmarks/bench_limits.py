@@ -9,7 +9,8 @@ inputs, readout 5 x 5; ``paper``: P = 609 patches of N = 2 x 30 x 30, readout 12
 
 * **state traffic** — every buffer of the learner that holds one entry per (patch, input) pair, i.e.
   the error layer's current, both push-pull membranes, its spike indicators and the STDP post trace
-  (``numel >= P * N``), found by walking the module tree, not by a hand-kept list.  Every step reads
+  (``numel >= P * N``, less the rate window's ring, of which a step touches one slot), found by
+  walking the module tree, not by a hand-kept list.  Every step reads
   and writes each at least once (the leaky updates touch every entry), so ``2 x bytes`` is the least
   memory traffic of a step whatever the kernels do;
 * **dense FLOPs** — the six P x N x M products of a step (Phi^T s, Phi c, the two STDP outer
@@ -59,6 +60,8 @@ def step_counts(preset: str = "people") -> dict:
     M = cfg.n_kernels
     big = {}
     for name, tensor in list(det.named_buffers()) + list(det.named_parameters()):
+        if name.endswith("history"):  # the rate window's ring: one slot of it is touched a step
+            continue
         if tensor.numel() >= P * N and tensor.dtype.is_floating_point:
             big[name] = tensor.numel() * tensor.element_size()
     readout_k = det.readout.weight.shape[-1] if hasattr(det.readout, "weight") else 12
