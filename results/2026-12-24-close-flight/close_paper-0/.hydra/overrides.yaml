@@ -1,0 +1,7 @@
+- threads=1
+- data=vtest_drone_close
+- preset=paper
+- seeds=[0]
+- tensorboard=False
+- progress=False
+- prepare_workers=1

@@ -1,0 +1,7 @@
+- threads=1
+- data=vtest_drone_close
+- model.person_size=auto
+- seeds=[2]
+- tensorboard=False
+- progress=False
+- prepare_workers=1
