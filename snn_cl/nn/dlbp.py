@@ -466,27 +466,19 @@ class ConvDLBP(nn.Module):
         if self.error_layer:
             self._error_layer_step(c, flat, offsets, any_c, kernels)
         self.step.add_(1)  # in place: "self.step += 1" would go through Module.__setattr__
+        decaying = (
+            self.input_current,
+            self.lateral_current,
+            self.coding_v_pos,
+            self.coding_v_neg_negated,
+            self.error_current,
+            self.error_v_pos,
+            self.error_v_neg_negated,
+        )
         if traced:
-            flush_tiny_due_(
-                self.step,
-                self.input_current,
-                self.lateral_current,
-                self.coding_v_pos,
-                self.coding_v_neg_negated,
-                self.error_current,
-                self.error_v_pos,
-                self.error_v_neg_negated,
-            )
+            flush_tiny_due_(self.step, *decaying)
         elif int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
-            flush_tiny_(
-                self.input_current,
-                self.lateral_current,
-                self.coding_v_pos,
-                self.coding_v_neg_negated,
-                self.error_current,
-                self.error_v_pos,
-                self.error_v_neg_negated,
-            )
+            flush_tiny_(*decaying)
         return self.coding_spike_map
 
     def _error_layer_step(self, c, flat, offsets, any_c, kernels):

@@ -226,25 +226,9 @@ def conv_dlbp_from_nir(graph, *, dt: float | None = None, eta1: float | None = N
         params[field] = a
     phi = torch.from_numpy(weight.reshape(M, C * l * l).T / eta1).to(torch.float32)
     lateral = torch.from_numpy(np.asarray(graph.nodes["lateral_neg"].weight, dtype=np.float64).reshape(M, M))
-    net = ConvDLBP(
-        H,
-        W,
-        C,
-        l,
-        int(stride[0]),
-        M,
-        eta1=eta1,
-        lif=LIFParameters(tau_mem=params["tau_mem"], v_th=params["v_threshold"], dt=dt),
-        psc=PSCParameters(tau_syn=params["tau_syn"], dt=dt),
-        spike_charge=q,
-        dictionary=phi,
-        error_layer=False,
-    )
-    exact = q * (eta1 * net.w_tilde.detach().double() - torch.eye(M, dtype=torch.float64))
-    if not torch.equal(exact, lateral):
-        # not the exact W~ of these input weights: keep the graph's own
-        w_tilde = ((lateral / q + torch.eye(M, dtype=torch.float64)) / eta1).to(torch.float32)
-        net = ConvDLBP(
+
+    def coding_layer(**lateral):
+        return ConvDLBP(
             H,
             W,
             C,
@@ -257,8 +241,15 @@ def conv_dlbp_from_nir(graph, *, dt: float | None = None, eta1: float | None = N
             spike_charge=q,
             dictionary=phi,
             error_layer=False,
-            lateral="learned",
+            **lateral,
         )
+
+    net = coding_layer()
+    exact = q * (eta1 * net.w_tilde.detach().double() - torch.eye(M, dtype=torch.float64))
+    if not torch.equal(exact, lateral):
+        # not the exact W~ of these input weights: keep the graph's own
+        w_tilde = ((lateral / q + torch.eye(M, dtype=torch.float64)) / eta1).to(torch.float32)
+        net = coding_layer(lateral="learned")
         with torch.no_grad():
             net.w_tilde.copy_(w_tilde)
         net._refresh()
