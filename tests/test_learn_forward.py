@@ -177,6 +177,26 @@ def test_state_dict_round_trip_of_a_batch_resumes_bit_for_bit(one_thread):
     assert straight.stream(1).export_inference().n_streams == 1
 
 
+def test_detectors_loaded_from_a_live_detectors_state_learn_on_their_own(one_thread):
+    # the state of a running detector, loaded in memory into two others (a fork, no file between):
+    # each continues with moments and step counts of its own, and the source is untouched
+    T = 30
+    x, labels = _spikes(T, seed=6), {0: _label(), 15: _label(slice(1, 4), slice(2, 5))}
+    source = ContinualDetector(**SMALL)
+    source(x[:10], {0: labels[0]})
+    state = source.checkpoint_state()
+    adam_before = [{k: torch.as_tensor(v).clone() for k, v in s.items()} for s in source.optimizer.state.values()]
+    forks = [ContinualDetector(**SMALL) for _ in range(2)]
+    for fork in forks:
+        fork.load_checkpoint_state(state)
+    tails = [fork(x[10:], {5: labels[15]}) for fork in forks]
+    assert torch.equal(tails[0], tails[1])
+    _assert_same_adam(forks[0], forks[1])
+    for saved, now in zip(adam_before, source.optimizer.state.values()):
+        for key, value in saved.items():
+            assert torch.equal(value, torch.as_tensor(now[key])), key
+
+
 def test_an_inference_file_of_a_batch_keeps_its_streams(tmp_path, one_thread):
     from snn_cl.learn import load_inference, save_inference
 

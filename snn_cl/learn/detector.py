@@ -30,6 +30,7 @@ or ``[T, B, C, H, W]`` for a detector built with ``streams=B``, and returns the 
 
 from __future__ import annotations
 
+import copy
 import json
 import warnings
 from collections.abc import Mapping
@@ -929,14 +930,17 @@ class ContinualDetector(nn.Module):
                 f"ContinualDetector.load_checkpoint_state: the checkpoint holds {streams} stream(s), this "
                 f"detector runs {self.n_streams}: build it with streams={streams}"
             )
-        self.load_state_dict(state["module"])
+        self.load_state_dict(state["module"])  # copies into this detector's own tensors
+        # Adam's load_state_dict keeps the given tensors as its moments and step count when their dtype
+        # and device already fit: a state taken from a live detector would be shared with it, and
+        # each detector's steps would move the other's moments
         if self.stream_learners is not None:
             for learner, optimizer, td_enabled in zip(self.stream_learners, state["optimizer"], state["td_enabled"]):
-                learner.optimizer.load_state_dict(optimizer)
+                learner.optimizer.load_state_dict(copy.deepcopy(optimizer))
                 learner.td.enabled = bool(td_enabled)
         else:
             if self.optimizer is not None and state.get("optimizer") is not None:
-                self.optimizer.load_state_dict(state["optimizer"])
+                self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
             if self.td is not None and state.get("td_enabled") is not None:
                 self.td.enabled = bool(state["td_enabled"])
         self.train(bool(state.get("learning", True)))
