@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import torch
+import yaml
 from _presets import PRESETS, preset_config  # benchmarks/_presets.py
 from bench_learner import load_baseline, vtest_drone_steps
 
@@ -39,13 +40,26 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--inference-steps", type=int, default=60)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a LearnerConfig field for both learners, e.g. sparse_kernels=true or fused=false (repeatable)",
+    )
     args = ap.parse_args(argv)
 
     from snn_cl import runtime
     from snn_cl.learn import ContinualDetector
 
     runtime.set_threads(args.threads)
-    config = preset_config(args.preset)
+    overrides = {}
+    for item in args.set:
+        field, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--set: expected FIELD=VALUE, got {item!r}")
+        overrides[field] = yaml.safe_load(value)
+    config = preset_config(args.preset, **overrides)
     steps = vtest_drone_steps(args.sequence, args.first, args.steps, config)
     earlier, current = load_baseline(args.baseline)(config), ContinualDetector(config)
     for k, (spikes, label) in enumerate(steps):
@@ -67,7 +81,7 @@ def main(argv=None) -> int:
             print(f"inference maps differ at step {k}")
             return 1
     print(
-        f"identical: preset {args.preset}, {args.steps} learner steps from step {args.first} at {args.threads} "
+        f"identical: preset {args.preset} {' '.join(args.set)}, {args.steps} learner steps from step {args.first} at {args.threads} "
         f"thread(s) ({len(fa)} checkpoint entries), {min(args.inference_steps, len(steps))} inference steps"
     )
     return 0

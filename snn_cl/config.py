@@ -230,6 +230,7 @@ class ModelSection:
     fused: Any = _learner("fused")
     sparse_kernels: Any = _learner("sparse_kernels")
     readout_direct: Any = _learner("readout_direct")
+    neuron: Any = _learner("neuron")
 
 
 @dataclass

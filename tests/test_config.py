@@ -63,6 +63,7 @@ BEFORE_DEFAULT_RUN = {
         "fused": True,
         "sparse_kernels": False,
         "readout_direct": False,
+        "neuron": "lif",  # added 2026-12-24: the layers' neuron model, by its registered name
     },
     "learner": {
         "lambda_u": 0.2,

@@ -89,7 +89,7 @@ def test_every_python_block_of_the_extending_page_runs(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     text = (ROOT / "docs" / "extending.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 3  # a neuron, an oracle, a metric
+    assert len(blocks) == 4  # a neuron, the network's neuron model, an oracle, a metric
     module = types.ModuleType("docs_extending")  # dataclasses look their module up in sys.modules
     monkeypatch.setitem(sys.modules, module.__name__, module)
     for block in blocks:

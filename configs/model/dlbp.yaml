@@ -20,3 +20,4 @@ window_steps: 20
 fused: true              # fused C++ kernels (bit-identical to eager; built once per machine on first use)
 sparse_kernels: false    # opt-in spike-driven kernels (~1.6x faster learner; equal to float32 rounding, not bit for bit)
 readout_direct: false    # the readout's convolution by the direct C++ kernel, not oneDNN: the same bits under AVX-512 and AVX2
+neuron: lif              # the neuron model of the coding and error layers and the TD pair, by its registered name (snn_cl.nn.neuron_models; lif: the paper's push-pull LIF)

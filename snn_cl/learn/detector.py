@@ -46,6 +46,7 @@ from snn_cl._validation import Check, Interval, NoneOr, Options, validate
 from snn_cl.labels.maps import LABEL_RULES, attention_to_input
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse, patch_grid
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
+from snn_cl.nn.neuron_models import build_neuron, known_neuron
 from snn_cl.nn.nir_graph import conv_dlbp_from_nir, require_nir, snn_nodes
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize, kernel_shape
 
@@ -100,6 +101,7 @@ LEARNER_CONSTRAINTS = {
     "fused": _FLAG,
     "sparse_kernels": _FLAG,
     "readout_direct": _FLAG,
+    "neuron": Check(known_neuron, "the name of a registered neuron model (snn_cl.nn.register_neuron; built in: lif)"),
     "seed": Interval(int, 0, None),
     "height": _COUNT,
     "width": _COUNT,
@@ -188,6 +190,11 @@ class LearnerConfig:
             are: oneDNN's convolution is the learner's only operation whose bits depend on the
             CPU's instruction set (AVX-512 or AVX2), the direct kernel's do not (measured:
             ``experiments/isa_dependence.py``); equal to the default to float32 rounding only.
+        neuron: the neuron model of the coding and error layers and of the TD synapse's pair, by
+            its registered name (:mod:`snn_cl.nn.neuron_models`): ``"lif"``, the paper's push-pull
+            LIF pair (eq. ``liff``) with ``tau_mem``, ``v_th`` and ``dt``; a model of your own is one
+            :class:`~snn_cl.nn.PushPullNeuron` subclass and one :func:`~snn_cl.nn.register_neuron`
+            line (docs/extending.md, "A neuron model").
         seed: initialisation seed of Phi and the readout.
     """
 
@@ -216,6 +223,7 @@ class LearnerConfig:
     fused: bool = True
     sparse_kernels: bool = False
     readout_direct: bool = False
+    neuron: str = "lif"
     seed: int = 0
     # SNN (Table paramsdvstrain1/2)
     height: int = 130
@@ -342,6 +350,8 @@ class ContinualDetector(nn.Module):
         self.stream_learners = None
         generator = torch.Generator().manual_seed(int(cfg.seed))
         lif = LIFParameters(tau_mem=cfg.tau_mem, v_th=cfg.v_th, dt=cfg.dt)
+        # one neuron model for the coding and error layers and the TD synapse's pair
+        self.neuron = build_neuron(cfg.neuron, lif)
         self.snn = ConvDLBP(
             cfg.height,
             cfg.width,
@@ -358,6 +368,7 @@ class ContinualDetector(nn.Module):
             generator=generator,
             fused=cfg.fused,
             sparse_kernels=cfg.sparse_kernels,
+            neuron=self.neuron,
         )
         grid = self.snn.grid
         self.window = RateWindow(cfg.n_kernels, grid, n_steps=cfg.window_steps, batch_size=streams)
@@ -416,6 +427,7 @@ class ContinualDetector(nn.Module):
             v_gain=cfg.v_gain,
             params=stdp,
             weight_decay=td_decay,
+            neuron=self.neuron,
             enabled=not cfg.freeze_phi,
         )
         self.register_buffer("held_v", torch.zeros(1, self.snn.n_patches, cfg.n_kernels))

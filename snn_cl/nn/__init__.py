@@ -15,6 +15,7 @@ from .dlbp import ConvDLBP, patch_grid
 from .functional import LIFParameters, PSCParameters, STDPParameters
 from .lateral import LateralSTDP
 from .losses import focal_loss, median_frequency_weights
+from .neuron_models import PushPullLIF, PushPullNeuron, build_neuron, register_neuron
 from .neurons import LIF, PSC, LIFpp
 from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
 from .readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize
@@ -38,6 +39,10 @@ __all__ = [
     "LIF",
     "LIFpp",
     "PSC",
+    "PushPullNeuron",
+    "PushPullLIF",
+    "register_neuron",
+    "build_neuron",
     "LIFParameters",
     "PSCParameters",
     "STDPParameters",

@@ -37,10 +37,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import backend
-from .functional.lif import LIFParameters, lif_pp_step_
+from .functional.lif import LIFParameters
 from .functional.numerics import FLUSH_EVERY, flush_tiny_, flush_tiny_due_, single_threaded
 from .functional.psc import PSCParameters
 from .functional.stdp import STDPParameters
+from .neuron_models import PushPullLIF, PushPullNeuron
 from .plasticity import PlasticityRule, RateSTDP, TraceSTDP
 
 
@@ -75,6 +76,9 @@ class ConvDLBP(nn.Module):
         n_kernels: M = 64 coding neuron pairs per patch.
         eta1: output convergence rate eta_1 = 0.07 (eq. ``infer``).
         lif: LIF parameters (mu = 0.15, tau_m = 0.07 s, dt = 5 ms).
+        neuron: the layers' neuron model (:mod:`snn_cl.nn.neuron_models`); default the paper's
+            push-pull LIF pair with ``lif``'s parameters. Another model runs the eager kernels for its
+            own update (the fused C++ updates are the LIF's); ``dt`` is still ``lif.dt``.
         psc: PSC parameters (tau_s = 0.01 s).
         spike_charge: ``"charge"`` (default), ``"step"`` or a float (see module docstring).
         lateral: ``"exact"`` (W~ = Phi^T Phi, recomputed whenever Phi changes) or ``"learned"``
@@ -121,6 +125,7 @@ class ConvDLBP(nn.Module):
         generator: torch.Generator | None = None,
         fused: bool = True,
         sparse_kernels: bool = False,
+        neuron: PushPullNeuron | None = None,
     ):
         super().__init__()
         self.height = _positive_int("height", height)
@@ -138,13 +143,11 @@ class ConvDLBP(nn.Module):
             raise ValueError(f"ConvDLBP: expected a finite eta1 > 0, got {eta1!r}")
         if abs(lif.dt - psc.dt) > 1e-12:
             raise ValueError(f"ConvDLBP: expected the LIF and PSC to share dt, got {lif.dt} and {psc.dt}")
-        if isinstance(lif.v_th, torch.Tensor) or isinstance(lif.tau_mem, torch.Tensor):
-            raise ValueError("ConvDLBP: expected scalar LIF parameters (use the functional API for per-neuron ones)")
-        if isinstance(lif.v_reset, torch.Tensor) or float(lif.v_reset) != 0.0:
-            # the in-place layer kernels (lif_pp_step_, lif_pp_fused_) reset to 0, as eq. liff does
-            raise ValueError(
-                f"ConvDLBP: expected LIF v_reset = 0 (eq. liff; the layer kernels reset to 0), got {lif.v_reset!r}"
-            )
+        if neuron is None:
+            neuron = PushPullLIF(lif, owner="ConvDLBP")  # checks: scalar parameters, reset to 0
+        elif not isinstance(neuron, PushPullNeuron):
+            raise ValueError(f"ConvDLBP: expected neuron to be a PushPullNeuron, got {type(neuron).__name__}")
+        self.neuron = neuron
         if lateral not in ("exact", "learned"):
             raise ValueError(f"ConvDLBP: expected lateral 'exact' or 'learned', got {lateral!r}")
         self.eta1 = float(eta1)
@@ -153,7 +156,7 @@ class ConvDLBP(nn.Module):
         if spike_charge == "step":
             q = self.dt
         elif spike_charge == "charge":
-            q = float(lif.tau_mem) * float(lif.v_th)
+            q = neuron.charge
         elif isinstance(spike_charge, (int, float)) and not isinstance(spike_charge, bool) and spike_charge > 0:
             q = float(spike_charge)
         else:
@@ -223,24 +226,16 @@ class ConvDLBP(nn.Module):
         self.register_buffer("step", torch.zeros((), dtype=torch.int64, device=self.phi.device))
         self.register_buffer("input_current", z(B, P, M))  # PSC{eta_1 Phi^T s}
         self.register_buffer("lateral_current", z(B, P, M))  # PSC{-q W c}
-        self.register_buffer("coding_v_pos", z(B, P, M))
-        self.register_buffer("coding_v_neg_negated", z(B, P, M))  # holds -v_neg (see lif_pp_step_)
+        # the neuron model's state per coding neuron pair: coding_v_pos, coding_v_neg_negated for the LIF
+        for name in self.neuron.state_names:
+            self.register_buffer(f"coding_{name}", z(B, P, M))
         self.register_buffer("coding_spikes", z(B, P, M), persistent=False)
         self.register_buffer("_coding_current", z(B, P, M), persistent=False)
         NE = N if self.error_layer else 0
         self.register_buffer("error_current", z(B, P, NE))  # PSC{q Phi c - s}
-        self.register_buffer("error_v_pos", z(B, P, NE))
-        self.register_buffer("error_v_neg_negated", z(B, P, NE))
-        # float 0/1 spike indicators of the push-pull pairs (non-persistent buffers: they follow .to())
-        for name, shape in (
-            ("_coding_z_pos", (B * P, M)),
-            ("_coding_z_neg", (B * P, M)),
-            ("_error_z_pos", (B * P, NE)),
-            ("_error_z_neg", (B * P, NE)),
-            ("_error_spikes", (B, P, NE)),
-        ):
-            self.register_buffer(name, z(*shape), persistent=False)
-        self._error_spikes_current = False  # _error_spikes holds this step's z_pos - z_neg
+        for name in self.neuron.state_names:
+            self.register_buffer(f"error_{name}", z(B, P, NE))
+        self.register_buffer("_error_spikes", z(B, P, NE), persistent=False)  # this step's signed error spikes
         self.register_buffer(
             "input_spikes",
             torch.zeros(B, self.in_channels, self.height, self.width, dtype=torch.bool),
@@ -250,21 +245,10 @@ class ConvDLBP(nn.Module):
 
     def reset_state(self) -> None:
         """Set membranes, currents, the step count and all attached rules' traces back to rest."""
-        for name in (
-            "step",
-            "input_current",
-            "lateral_current",
-            "coding_v_pos",
-            "coding_v_neg_negated",
-            "coding_spikes",
-            "error_current",
-            "error_v_pos",
-            "error_v_neg_negated",
-        ):
+        for name in ("step", "input_current", "lateral_current", "coding_spikes", "error_current", "_error_spikes"):
             getattr(self, name).zero_()
-        for t in (self._coding_z_pos, self._coding_z_neg, self._error_z_pos, self._error_z_neg):
+        for t in (*self._neuron_state("coding"), *self._neuron_state("error")):
             t.zero_()
-        self._error_spikes_current = False
         self.input_spikes.zero_()
         self.input_pairs = self.input_pairs[:0]
         for rule in self.plasticity.values():
@@ -301,13 +285,16 @@ class ConvDLBP(nn.Module):
 
     @property
     def error_spikes(self) -> torch.Tensor:
-        """This step's signed error spikes ``[B, P, N]`` (float, computed on first access per step)."""
+        """This step's signed error spikes ``[B, P, N]`` (float)."""
         if not self.error_layer:
             raise RuntimeError("ConvDLBP: error_spikes needs error_layer=True")
-        if not self._error_spikes_current:
-            torch.sub(self._error_z_pos, self._error_z_neg, out=self._error_spikes.view(self._error_z_pos.shape))
-            self._error_spikes_current = True
         return self._error_spikes
+
+    def _neuron_state(self, layer: str, rows: int | None = None) -> tuple[torch.Tensor, ...]:
+        """The neuron model's state tensors of ``layer`` (``"coding"`` or ``"error"``), as ``[rows, -1]``
+        views when ``rows`` is given."""
+        state = tuple(self._buffers[f"{layer}_{name}"] for name in self.neuron.state_names)
+        return state if rows is None else tuple(t.view(rows, -1) for t in state)
 
     def patch_input(self) -> torch.Tensor:
         """This step's input unfolded per patch, ``[B, P, N]`` float 0/1 (the ``s`` each patch sees)."""
@@ -412,7 +399,6 @@ class ConvDLBP(nn.Module):
             self._refresh()
         B, P, M = self.batch_size, self.n_patches, self.n_kernels
         beta = self.psc_params.decay
-        p_lif = self.lif_params
 
         # fused or sparse_kernels, on CPU float32 state (backend.py)
         kernels = backend.kernels(self, "exact", s, self.input_current)
@@ -430,31 +416,14 @@ class ConvDLBP(nn.Module):
         j_c = torch.add(a_in, self.lateral_current.view(B * P, M), out=self._coding_current.view(B * P, M))
         c = self.coding_spikes.view(B * P, M)
         self.__dict__["_coding_spike_count"] = None  # not through Module.__setattr__ (~20 us a call)
-        if kernels is not None:  # the push-pull update and c = z_pos - z_neg in one pass (bit-identical)
-            n_coding = backend.push_pull(
-                kernels,
-                j_c,
-                self.coding_v_pos.view(B * P, M),
-                self.coding_v_neg_negated.view(B * P, M),
-                c,
-                float(p_lif.alpha),
-                float(p_lif.v_th),
-                True,
-            )
+        # the neuron model's update and c = z_pos - z_neg (the LIF's: one fused pass where the kernels run)
+        neuron_kernels = kernels if self.neuron.fused_lif else None
+        n_coding = self.neuron.step_(j_c, self._neuron_state("coding", B * P), c, neuron_kernels, True)
+        if n_coding is not None:
             any_c = n_coding > 0
-            if not traced:  # traced, push_pull returns 1, not a count
+            if not traced:  # traced, the fused update returns 1, not a count
                 self.__dict__["_coding_spike_count"] = n_coding
         else:
-            z_pos, z_neg = lif_pp_step_(
-                j_c,
-                self.coding_v_pos.view(B * P, M),
-                self.coding_v_neg_negated.view(B * P, M),
-                float(p_lif.alpha),
-                float(p_lif.v_th),
-                self._coding_z_pos,
-                self._coding_z_neg,
-            )
-            torch.sub(z_pos, z_neg, out=c)
             any_c = traced or bool(c.any())
         lat = self.lateral_current.view(B * P, M)
         if any_c:
@@ -469,11 +438,9 @@ class ConvDLBP(nn.Module):
         decaying = (
             self.input_current,
             self.lateral_current,
-            self.coding_v_pos,
-            self.coding_v_neg_negated,
+            *self.neuron.flush_state(self._neuron_state("coding")),
             self.error_current,
-            self.error_v_pos,
-            self.error_v_neg_negated,
+            *self.neuron.flush_state(self._neuron_state("error")),
         )
         if traced:
             flush_tiny_due_(self.step, *decaying)
@@ -484,16 +451,18 @@ class ConvDLBP(nn.Module):
     def _error_layer_step(self, c, flat, offsets, any_c, kernels):
         """Error layer (eq. ``eerr``): ``J_e = PSC{q Phi c - s}``, ``e = LIF_pp{J_e}``."""
         B, P, N = self.batch_size, self.n_patches, self.n_inputs
-        beta, gain, p_lif = self.psc_params.decay, self.psc_params.gain, self.lif_params
+        beta, gain = self.psc_params.decay, self.psc_params.gain
         j_e = self.error_current.view(B * P, N)
-        v_pos, v_neg_negated = self.error_v_pos.view(B * P, N), self.error_v_neg_negated.view(B * P, N)
-        if kernels is not None and backend.kernels(self, "spike", j_e) is not None:
-            # J_e <- beta J_e + g q Phi c - g s over each patch's coding spikes, then the push-pull update
+        state = self._neuron_state("error", B * P)
+        spikes = self._error_spikes.view(B * P, N)
+        fused = kernels is not None and self.neuron.fused_lif
+        if fused and backend.kernels(self, "spike", j_e) is not None:
+            # J_e <- beta J_e + g q Phi c - g s over each patch's coding spikes, then the push-pull
+            # LIF update, in one pass (the LIF's kernel: another neuron model takes the path below)
             kernels.error_layer_sparse_(
                 j_e,
-                v_pos,
-                v_neg_negated,
-                self._error_spikes.view(B * P, N),
+                *state,
+                spikes,
                 c,
                 self._phi_t,
                 flat,
@@ -501,10 +470,9 @@ class ConvDLBP(nn.Module):
                 beta,
                 gain * self.spike_charge,
                 gain,
-                float(p_lif.alpha),
-                float(p_lif.v_th),
+                self.neuron.alpha,
+                self.neuron.v_th,
             )
-            self._error_spikes_current = True
             return
         if any_c:
             # BLAS reads Phi^T as a transposed view: no per-step copy of the changing Phi
@@ -513,23 +481,7 @@ class ConvDLBP(nn.Module):
             j_e.mul_(beta)
         if torch.compiler.is_compiling() or flat.numel():
             j_e.view(-1).index_add_(0, flat, torch.full((flat.numel(),), -gain, dtype=j_e.dtype, device=j_e.device))
-        if kernels is not None:
-            backend.push_pull(
-                kernels,
-                j_e,
-                v_pos,
-                v_neg_negated,
-                self._error_spikes.view(B * P, N),
-                float(p_lif.alpha),
-                float(p_lif.v_th),
-                False,
-            )
-            self._error_spikes_current = True
-        else:
-            lif_pp_step_(
-                j_e, v_pos, v_neg_negated, float(p_lif.alpha), float(p_lif.v_th), self._error_z_pos, self._error_z_neg
-            )
-            self._error_spikes_current = False  # new spikes: the signed copy is stale
+        self.neuron.step_(j_e, state, spikes, kernels if fused else None)
 
     def run(self, spike_steps, *, progress: bool = False):
         """Feed ``[T, B, C, H, W]`` (or an iterable of steps) and return the coding spikes ``[T, B, P, M]`` (int8)."""

@@ -41,6 +41,7 @@ import torch
 from .dlbp import ConvDLBP
 from .functional.lif import LIFParameters
 from .functional.psc import PSCParameters
+from .neuron_models import PushPullLIF
 
 __all__ = ["conv_dlbp_to_nir", "conv_dlbp_from_nir", "SNN_NODES", "require_nir"]
 
@@ -85,6 +86,10 @@ def _array(t: torch.Tensor) -> np.ndarray:
 
 def snn_nodes(net: ConvDLBP) -> tuple[dict, list, dict]:
     """The coding layer's nodes, edges and metadata (for a graph of one's own)."""
+    if type(net.neuron) is not PushPullLIF:
+        raise ValueError(
+            f"to_nir: NIR's CubaLIF holds the paper's LIF pair only, the network's neuron model is {net.neuron!r}"
+        )
     nir = require_nir()
     net._refresh()  # W~ = Phi^T Phi as the next step would use it
     C, H, W, l, d = net.in_channels, net.height, net.width, net.kernel_size, net.stride

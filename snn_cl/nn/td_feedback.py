@@ -20,9 +20,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import backend
-from .functional.lif import LIFParameters, lif_pp_step_
+from .functional.lif import LIFParameters
 from .functional.numerics import FLUSH_EVERY, flush_tiny_
 from .functional.stdp import STDPParameters
+from .neuron_models import PushPullLIF, PushPullNeuron
 
 
 class TDFeedbackSynapse(nn.Module):
@@ -40,6 +41,9 @@ class TDFeedbackSynapse(nn.Module):
         weight_decay: lambda_2 applied by this rule (default 0: the unsupervised rule already applies
             ``-eta_2 lambda_2 Phi`` once per step, eq. ``taskdriveq``).
         enabled: when False (e.g. pruned because L_sup < theta_th) u is still produced, Phi is untouched.
+        neuron: the pair's neuron model (:mod:`snn_cl.nn.neuron_models`); default the push-pull LIF
+            with ``lif``'s parameters (the network's own model is for its layers; pass it here too
+            for one model throughout, as :class:`~snn_cl.learn.ContinualDetector` does).
 
     Kernels follow the network's flags (:func:`snn_cl.nn.backend.kernels`): with ``net.fused`` (the
     default) or ``net.sparse_kernels`` the push-pull step and the four trace steps run as C++ passes
@@ -58,6 +62,7 @@ class TDFeedbackSynapse(nn.Module):
         params: STDPParameters = STDPParameters(),
         weight_decay: float = 0.0,
         enabled: bool = True,
+        neuron: PushPullNeuron | None = None,
     ):
         super().__init__()
         for what, dt in (("LIF", lif.dt), ("STDP", params.dt)):
@@ -66,20 +71,19 @@ class TDFeedbackSynapse(nn.Module):
                     f"TDFeedbackSynapse: expected {what} parameters at the network's time step, got "
                     f"dt = {dt} for a network with dt = {net.dt}"
                 )
-        if isinstance(lif.v_th, torch.Tensor) or isinstance(lif.v_reset, torch.Tensor) or float(lif.v_reset) != 0.0:
-            # lif_pp_step_ resets to 0 and takes a scalar threshold
-            raise ValueError(
-                f"TDFeedbackSynapse: expected a scalar v_th and v_reset = 0, got v_th={lif.v_th!r}, "
-                f"v_reset={lif.v_reset!r}"
-            )
+        if neuron is None:
+            neuron = PushPullLIF(lif, owner="TDFeedbackSynapse")  # checks: scalar parameters, reset to 0
+        elif not isinstance(neuron, PushPullNeuron):
+            raise ValueError(f"TDFeedbackSynapse: expected neuron to be a PushPullNeuron, got {type(neuron).__name__}")
+        self.neuron = neuron
         self.net = [net]  # not a child: the network's state_dict stays its own
         self.strength, self.lif_params, self.v_gain = float(strength), lif, float(v_gain)
         self.params, self.weight_decay, self.enabled = params, float(weight_decay), bool(enabled)
         B, P, M = net.batch_size, net.n_patches, net.n_kernels
         C, H, W = net.in_channels, net.height, net.width
         z = lambda *s: torch.zeros(*s, dtype=torch.float32, device=net.phi.device)
-        self.register_buffer("v_pos", z(B, P, M))
-        self.register_buffer("v_neg_negated", z(B, P, M))
+        for name in neuron.state_names:  # v_pos, v_neg_negated for the LIF
+            self.register_buffer(name, z(B, P, M))
         self.register_buffer("u_pre_trace", z(B, P, M))  # tau+
         self.register_buffer("u_post_trace", z(B, P, M))  # tau-
         self.register_buffer("s_pre_trace", z(B, C, H, W))  # tau+, per pixel (patches share pixels)
@@ -97,6 +101,9 @@ class TDFeedbackSynapse(nn.Module):
     def reset_state(self) -> None:
         for buf in self.buffers():
             buf.zero_()
+
+    def _neuron_state(self) -> tuple[torch.Tensor, ...]:
+        return tuple(self._buffers[name] for name in self.neuron.state_names)
 
     def _as_rows(self, v: torch.Tensor) -> torch.Tensor:
         net = self.net[0]
@@ -116,16 +123,14 @@ class TDFeedbackSynapse(nn.Module):
         v = self._as_rows(v.detach()).to(self.v_pos.dtype)  # the state's dtype: float32, or float64 after .double()
         if self.v_gain != 1.0:  # v * 1 is v: skip the copy
             v = v * self.v_gain
-        p, sp = self.lif_params, self.params
+        sp = self.params
         learn = self.enabled and self.strength != 0.0
         kernels = backend.kernels(net, "exact", v)  # the network's fused or sparse_kernels (backend.py)
         if kernels is not None:
             # the same arithmetic as the eager branch, in three passes instead of ~20 kernels (bit-identical)
             s = self._s.copy_(net.input_spikes)  # 0/1 as float, into the buffer
             u = self.td_spikes
-            backend.push_pull(
-                kernels, v.contiguous(), self.v_pos, self.v_neg_negated, u, float(p.alpha), float(p.v_th), False
-            )
+            self.neuron.step_(v.contiguous(), self._neuron_state(), u, kernels if self.neuron.fused_lif else None)
             z_u = self._z_u if learn else None
             z_s = self._z_s if learn else None
             kernels.trace_step_(
@@ -138,8 +143,8 @@ class TDFeedbackSynapse(nn.Module):
                 self._learn(net, u, s, z_u, z_s)
         else:
             s = net.input_spikes.to(self.v_pos.dtype)
-            z_pos, z_neg = lif_pp_step_(v.contiguous(), self.v_pos, self.v_neg_negated, float(p.alpha), float(p.v_th))
-            u = torch.sub(z_pos, z_neg, out=self.td_spikes)
+            u = self.td_spikes
+            self.neuron.step_(v.contiguous(), self._neuron_state(), u)
             self.u_pre_trace.mul_(sp.decay_plus).add_(u)  # includes this step (tau = 0 potentiates)
             self.s_pre_trace.mul_(sp.decay_plus).add_(s)
             self.u_post_trace.mul_(sp.decay_minus)  # strictly earlier spikes, decayed to now
@@ -153,7 +158,11 @@ class TDFeedbackSynapse(nn.Module):
         self.steps.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
         if int(self.steps) % FLUSH_EVERY == 0:
             flush_tiny_(
-                self.v_pos, self.v_neg_negated, self.u_pre_trace, self.u_post_trace, self.s_pre_trace, self.s_post_trace
+                *self.neuron.flush_state(self._neuron_state()),
+                self.u_pre_trace,
+                self.u_post_trace,
+                self.s_pre_trace,
+                self.s_post_trace,
             )
         return u
 
