@@ -10,7 +10,8 @@ rm -rf "$work" && mkdir -p "$work/cache" "$work/extensions"
 git clone -q "$repo" "$work/clone" && cd "$work/clone"
 echo "commit $(git log --oneline -1 | cut -c1-7); install start $(date +%T), load $(cut -d' ' -f1-3 /proc/loadavg)"
 t0=$(date +%s.%N)
-python3 -m venv .venv && .venv/bin/pip install -q -e . > install.log 2>&1
+# the README's command, as it stands (extras and constraints included)
+python3 -m venv .venv && .venv/bin/pip install -q -c constraints.txt -e '.[app]' > install.log 2>&1
 t1=$(date +%s.%N)
 echo "install $(echo "$t1 - $t0" | bc) s; main job start $(date +%T), load $(cut -d' ' -f1-3 /proc/loadavg)"
 env -u SNN_CL_ASSETS SNN_CL_CACHE="$work/cache" TORCH_EXTENSIONS_DIR="$work/extensions" \

@@ -61,7 +61,7 @@ BEFORE_DEFAULT_RUN = {
         "readout_input": "rates",
         "window_steps": 20,
         "fused": True,
-        "sparse_kernels": False,
+        "sparse_kernels": True,  # the default since 2026-12-24 (docs/lab/decisions.md, "Spike-driven kernels")
         "readout_direct": False,
         "neuron": "lif",  # added 2026-12-24: the layers' neuron model, by its registered name
     },

@@ -319,12 +319,12 @@ def test_direct_readout_equals_onednn_in_value_and_gradients():
 
 
 @needs_kernels
-def test_sparse_learner_stays_close_to_the_default(one_thread):
-    # the spike-driven learner is a different rounding of the same sums: over a short run the
-    # spikes agree while the dynamics have not yet amplified the rounding
+def test_sparse_learner_stays_close_to_the_blas_path(one_thread):
+    # the spike-driven learner (the default) is a different rounding of the same sums as the BLAS /
+    # oneDNN one: over a short run the spikes agree while the dynamics have not yet amplified the rounding
     frames = _frames(25, (2, 40, 50), 0.08, 2)
-    default, sparse = ContinualDetector(**SMALL), ContinualDetector(**SMALL, sparse_kernels=True)
-    assert sparse.snn.sparse_kernels and sparse.readout.direct  # the option reaches both parts
+    default, sparse = ContinualDetector(**SMALL, sparse_kernels=False), ContinualDetector(**SMALL)
+    assert sparse.snn.sparse_kernels and sparse.readout.direct  # the default reaches both parts
     assert not (default.snn.sparse_kernels or default.readout.direct)
     phi0 = default.snn.phi.clone()
     a, b = _learn(default, frames), _learn(sparse, frames)
@@ -433,8 +433,8 @@ def test_one_function_reads_the_module_flags(monkeypatch):
     assert backend.kernels(AttentionReadout(8, 4), "readout", x) is None
     assert backend.kernels(AttentionReadout(8, 4, direct=True), "readout", x) is module
     assert backend.kernels(AttentionReadout(8, 4, direct=True), "readout", x64) is None
-    assert backend.kernels(ContinualDetector(**SMALL).readout, "readout", x) is None
-    assert backend.kernels(ContinualDetector(**SMALL, sparse_kernels=True).readout, "readout", x) is module
+    assert backend.kernels(ContinualDetector(**SMALL, sparse_kernels=False).readout, "readout", x) is None
+    assert backend.kernels(ContinualDetector(**SMALL).readout, "readout", x) is module  # the default
 
 
 def test_the_build_name_follows_the_sources_content(tmp_path):

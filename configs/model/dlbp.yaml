@@ -18,6 +18,6 @@ readout_kernel: 12
 readout_input: rates     # rates (the paper: T*); rates_magnitude / rates_events: T* and one channel giving back the activity / event level eq. norm removes (beyond the paper)
 window_steps: 20
 fused: true              # fused C++ kernels (bit-identical to eager; built once per machine on first use)
-sparse_kernels: false    # opt-in spike-driven kernels (~1.6x faster learner; equal to float32 rounding, not bit for bit)
+sparse_kernels: true     # spike-driven kernels (the default; false: the BLAS / oneDNN products, the earlier default, slower, equal to float32 rounding)
 readout_direct: false    # the readout's convolution by the direct C++ kernel, not oneDNN: the same bits under AVX-512 and AVX2
 neuron: lif              # the neuron model of the coding and error layers and the TD pair, by its registered name (snn_cl.nn.neuron_models; lif: the paper's push-pull LIF)

@@ -1,7 +1,7 @@
 """Seed statistics: means with Student-t confidence intervals, and paired differences.
 
 One learning run's peak F1 moves by about +-0.06 with a rounding-level change (docs/lab/decisions.md,
-"Opt-in spike-driven kernels"), so anything that learns is reported over seeds: the mean with a 95 %
+"Spike-driven kernels"), so anything that learns is reported over seeds: the mean with a 95 %
 interval ``mean +- t_{n-1} s / sqrt(n)`` (Student t, ``s`` the sample standard deviation), and a
 comparison of two settings as the interval of the per-seed differences on the same seeds (paired),
 which removes what the seeds share.

@@ -180,11 +180,14 @@ class LearnerConfig:
             bounds growth but cannot fade an atom below its init; ``"none"``: no decay. See
             docs/lab/decisions.md, "Decay mode (lambda_2 fade)".
         freeze_phi: Phi frozen (readout-only ablation).
-        fused: fused C++ error-layer kernel (bit-identical to eager).
-        sparse_kernels: the opt-in spike-driven C++ kernels of the SNN, the TD synapse and the
-            readout (``ConvDLBP(sparse_kernels=True)``, ``AttentionReadout(direct=True)``): ~1.6x the
-            learner's speed, equal to the default to float32 rounding only, so runs part after a
-            hundred steps (docs/lab/decisions.md, "Opt-in spike-driven kernels", has the measured F1).
+        fused: fused C++ kernels with the eager kernels' bits (where ``sparse_kernels`` is off).
+        sparse_kernels: the spike-driven C++ kernels of the SNN, the TD synapse and the readout
+            (``ConvDLBP(sparse_kernels=True)``, ``AttentionReadout(direct=True)``; the default): the
+            error current, STDP's and the TD term's outer products follow the spikes and the active
+            inputs, and the readout's convolution is the direct kernel. Each step is as close to the
+            same step in float64 as the BLAS / oneDNN path's (``False``, the earlier default) is;
+            the two float32 roundings part after some hundred steps as any rounding-level change
+            makes a spiking network's runs part (docs/lab/decisions.md, "Spike-driven kernels").
         readout_direct: the readout's convolution and its gradients by the direct C++ kernel
             (``AttentionReadout(direct=True)``) instead of oneDNN's, the SNN's kernels left as they
             are: oneDNN's convolution is the learner's only operation whose bits depend on the
@@ -194,7 +197,7 @@ class LearnerConfig:
             its registered name (:mod:`snn_cl.nn.neuron_models`): ``"lif"``, the paper's push-pull
             LIF pair (eq. ``liff``) with ``tau_mem``, ``v_th`` and ``dt``; a model of your own is one
             :class:`~snn_cl.nn.PushPullNeuron` subclass and one :func:`~snn_cl.nn.register_neuron`
-            line (docs/extending.md, "A neuron model").
+            line (docs/extending.md, "The network's neuron model").
         seed: initialisation seed of Phi and the readout.
     """
 
@@ -221,7 +224,7 @@ class LearnerConfig:
     decay_mode: str = "step"
     freeze_phi: bool = False
     fused: bool = True
-    sparse_kernels: bool = False
+    sparse_kernels: bool = True
     readout_direct: bool = False
     neuron: str = "lif"
     seed: int = 0

@@ -11,7 +11,7 @@ same post-processing (threshold d_th + DBSCAN, :mod:`snn_cl.eval`).  Per seed,
 the averaged PR curve is the mean of the folds' P and R at each d_th (paper) and its peak F1 is that
 seed's 3-fold figure.  Over seeds, every figure is a mean with a 95 % Student-t interval, and SNN -
 density and SNN - reference paired differences (:mod:`snn_cl.eval.stats`): one learning run's peak F1 moves by about
-+-0.06 with a rounding-level change (docs/lab/decisions.md, "Opt-in spike-driven kernels"), so a single
++-0.06 with a rounding-level change (docs/lab/decisions.md, "Spike-driven kernels"), so a single
 seed is an anecdote.
 
 Outputs in ``out_dir`` (all written atomically; a rerun resumes):

@@ -93,12 +93,13 @@ class ConvDLBP(nn.Module):
             bit-identical to the eager kernels, ~3x faster; the default; built once per machine on
             first use, ~40 s, with a notice; CPU only; falls back to eager with a warning if it cannot
             be built). ``False`` runs the eager kernels (the reference the fused one is tested against).
-        sparse_kernels: opt-in spike-driven C++ kernels for the learning path (``snn_cl/nn/csrc``):
+        sparse_kernels: spike-driven C++ kernels for the learning path (``snn_cl/nn/csrc``; off by
+            default here, on in :class:`~snn_cl.learn.ContinualDetector`'s default configuration):
             the error current's ``Phi c`` over each patch's coding spikes fused with the push-pull
             update, and, through the rules that follow this flag (:class:`TraceSTDP` on the error
             layer, :class:`TDFeedbackSynapse`), their outer products over the spikes. The same sums
             in another order than the BLAS/oneDNN calls of the default path: results agree with it to
-            float32 rounding, not bit for bit (docs/lab/decisions.md, "Opt-in spike-driven kernels", for the
+            float32 rounding, not bit for bit (docs/lab/decisions.md, "Spike-driven kernels", for the
             measured effect).
             Both flags are this module's choice; :func:`snn_cl.nn.backend.use` (or ``SNN_CL_KERNELS``)
             can turn every C++ kernel off, and :func:`snn_cl.nn.backend.kernels` decides.

@@ -9,7 +9,7 @@ only hold its state, as buffers named ``<layer prefix><state name>``, and call :
 :class:`PushPullLIF` is the paper's pair (eq. ``liff``, docs/equations.md), with the fused C++ update
 (``snn_cl/nn/csrc/push_pull.cpp``, bit-identical to the eager kernels) where the layers run their
 fused kernels. A new neuron model is one subclass of :class:`PushPullNeuron` with its state names and
-an eager :meth:`~PushPullNeuron.step_` (docs/extending.md, "A neuron model"), registered with
+an eager :meth:`~PushPullNeuron.step_` (docs/extending.md, "The network's neuron model"), registered with
 :func:`register_neuron` so that a configuration can name it (``LearnerConfig.neuron``).
 """
 

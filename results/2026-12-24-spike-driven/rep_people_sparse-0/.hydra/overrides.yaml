@@ -1,0 +1,6 @@
+- threads=1
+- data=vtest_drone
+- model.sparse_kernels=True
+- seeds=[0]
+- tensorboard=False
+- progress=False
