@@ -17,8 +17,9 @@ with ``--baseline DIR`` (a copy of an earlier ``snn_cl/nn`` package, ``DIR/nn``,
 **interleaved block by block** with the current code (order A B B A ...), so that a machine whose
 load changes affects both alike: the ratio of the two is the figure to trust on a shared machine.
 The baseline's "auto" is torch's default thread count (what the earlier code did).  ``--sparse``
-adds the current code with the opt-in spike-driven kernels (``ConvDLBP.sparse_kernels`` and
-``AttentionReadout.direct``) as a third variant, ``sparse``.
+adds the current code with the spike-driven kernels (``ConvDLBP.sparse_kernels`` and
+``AttentionReadout.direct``, the default's kernels) as a variant ``sparse``, ``--blas`` the BLAS /
+oneDNN path (``model.sparse_kernels=false``) as ``blas``.
 
 ``--busy-cores N`` then starts N busy-looping processes of its own (``--busy-kind loop``) or N
 copies of the learner itself (``--busy-kind learner``, default thread policy), repeats every
@@ -267,10 +268,18 @@ def _set_threads(setting, current: bool):
 
 # ---------------------------------------------------------------------------------------- measurement
 def spike_driven(det):
-    """The opt-in spike-driven kernels: ``ConvDLBP.sparse_kernels`` (error layer, trace STDP, TD) and
-    the direct readout convolution."""
+    """The spike-driven kernels (the default): ``ConvDLBP.sparse_kernels`` (error layer, trace STDP,
+    TD) and the direct readout convolution."""
     det.snn.sparse_kernels = True
     det.readout.direct = True
+    return det
+
+
+def blas_path(det):
+    """The BLAS / oneDNN products with the fused bit-identical passes (``model.sparse_kernels=false``,
+    the default before 2026-12-24)."""
+    det.snn.sparse_kernels = False
+    det.readout.direct = bool(det.config.readout_direct)
     return det
 
 
@@ -443,7 +452,12 @@ def main(argv=None):
     ap.add_argument(
         "--sparse",
         action="store_true",
-        help="also the opt-in spike-driven kernels (sparse_kernels + direct readout), as 'sparse'",
+        help="also the spike-driven kernels (sparse_kernels + direct readout, the default) set on the built learner, as 'sparse'",
+    )
+    ap.add_argument(
+        "--blas",
+        action="store_true",
+        help="also the BLAS / oneDNN path (model.sparse_kernels=false, the default before 2026-12-24), as 'blas'",
     )
     ap.add_argument(
         "--split-clock",
@@ -473,6 +487,8 @@ def main(argv=None):
     variants["current"] = (ContinualDetector, lambda det: det)
     if args.sparse:
         variants["sparse"] = (ContinualDetector, spike_driven)
+    if args.blas:
+        variants["blas"] = (ContinualDetector, blas_path)
     _install_backward_timer()
     config = preset_config(args.preset)
     steps = vtest_drone_steps(args.sequence, args.first, args.warmup + args.steps, config)
