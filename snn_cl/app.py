@@ -543,14 +543,18 @@ def summary_lines(metrics: dict) -> list[str]:
     the reference (the strongest no-learning detector) and the naive event density, as means over
     seeds with 95 % intervals (Student t), the paired differences, the other references, the plots."""
     from snn_cl.eval.references import reference_label
+    from snn_cl.eval.registry import HEADLINE, contender_key
+    from snn_cl.eval.registry import metrics as registered_metrics
 
     n = len(metrics["seeds"])
+    key = contender_key(metrics)  # the contender's scores: under "snn" in files written before they had their own
     over = (
         f"mean of {n} seeds [95 % interval]"
         if n > 1
         else f"seed {metrics['seeds'][0]}; one seed gives no interval, seeds=10 for means with intervals"
     )
-    name = {"snn": "SNN", "cnn_rgb": "CNN-RGB", "cnn_dvs": "CNN-DVS"}.get(metrics.get("detector", "snn"), "SNN")
+    detector = metrics.get("detector", "snn")
+    name = {"snn": "SNN", "cnn_rgb": "CNN-RGB", "cnn_dvs": "CNN-DVS"}.get(detector, detector)
     summary = metrics["summary"]
     reference = metrics.get("reference", "density")
     lines = [f"peak F1 ({over}); the reference: {reference_label(reference)}, no learning"]
@@ -560,13 +564,13 @@ def summary_lines(metrics: dict) -> list[str]:
             strong = f", {name} - reference (paired) {interval_text(row['minus_reference'])}"
         lines.append(
             f"fold {i}: learn {row['learn_sequence']} -> test {row['test_sequence']}: {name} "
-            f"{interval_text(row['snn'])}, event density {interval_text(row['density'])}{strong}"
+            f"{interval_text(row[key])}, event density {interval_text(row['density'])}{strong}"
         )
     n_folds = len(metrics["folds"])
     curve = f"{n_folds}-fold averaged PR curve" if n_folds > 1 else "the fold's PR curve"
     if "reference" in summary:
         lines.append(
-            f"{curve}: {name} {interval_text(summary['snn'])}, reference {interval_text(summary['reference'])}, "
+            f"{curve}: {name} {interval_text(summary[key])}, reference {interval_text(summary['reference'])}, "
             f"{name} - reference (paired) {interval_text(summary['minus_reference'])}"
         )
         lines.append(
@@ -575,7 +579,7 @@ def summary_lines(metrics: dict) -> list[str]:
         )
     else:  # a run scored before the references were
         lines.append(
-            f"{curve}: {name} {interval_text(summary['snn'])}, event density {interval_text(summary['density'])}, "
+            f"{curve}: {name} {interval_text(summary[key])}, event density {interval_text(summary['density'])}, "
             f"{name} - event density (paired) {interval_text(summary['difference'])}"
         )
     others = {k: v for k, v in summary.get("references", {}).items() if k not in ("density", reference)}
@@ -589,9 +593,17 @@ def summary_lines(metrics: dict) -> list[str]:
         against = refined.get("minus_reference", refined["minus_density"])
         lines.append(
             f"refined (eval.refine={option}, beyond the paper): {interval_text(refined['refined'])}; "
-            f"refined - {name} (paired) {interval_text(refined['minus_snn'])}, refined - reference (paired) "
+            f"refined - {name} (paired) {interval_text(refined[f'minus_{key}'])}, refined - reference (paired) "
             f"{interval_text(against)}"
         )
+    labels = {m.name: m.label for m in registered_metrics()}
+    for metric_name, entry in metrics.get("by_metric", {}).items():  # the metrics beside the peak F1
+        if metric_name != HEADLINE:
+            lines.append(
+                f"{labels.get(metric_name, metric_name)} ({curve}): {name} {interval_text(entry[key])}, reference "
+                f"{interval_text(entry['reference'])}, {name} - reference (paired) "
+                f"{interval_text(entry['minus_reference'])}, event density {interval_text(entry['density'])}"
+            )
     lines.append(f"PR plot: {metrics['plots']['pr']}")
     montages = metrics["plots"]["montages"]
     lines.extend(f"montage: {m}" for m in montages[:3])

@@ -188,6 +188,20 @@ def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_result
     cnn_config = BaselineConfig(modality="dvs", epochs=2, batch_size=4)
     cnn = run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=cnn_config, **common)
     assert cnn["detector"] == "cnn_dvs" and snn["detector"] == "snn"
+    # the CNN's scores under its own key, none under the SNN's
+    stored = (tmp_path / "cnn" / "metrics.json").read_text()
+    assert '"snn' not in stored and '"minus_snn' not in stored
+    assert cnn["summary"]["cnn_dvs"]["mean"] == cnn["cnn_dvs_peak_f1"] == cnn["runs"][0]["cnn_dvs_peak_f1"]
+    # the collector reads both runs, each contender's scores in the table's columns
+    from snn_cl.eval.collect import read_sweep
+
+    rows = {
+        r["overrides"] or "defaults": r for r in read_sweep(tmp_path, lambda metrics, run: {"d": metrics["detector"]})
+    }
+    assert (
+        rows["d=cnn_dvs"]["snn"]["mean"] == cnn["cnn_dvs_peak_f1"]
+        and rows["d=snn"]["snn"]["mean"] == snn["snn_peak_f1"]
+    )
     # the same test frames, boxes and event-density reference as the SNN's run of that fold
     assert cnn["runs"][0]["density_curve"] == snn["runs"][0]["density_curve"]
     assert cnn["runs"][0]["test_boxes"] == snn["runs"][0]["test_boxes"] > 0
@@ -197,7 +211,7 @@ def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_result
     # a rerun reuses the fold; another CNN config retrains
     stamp = (tmp_path / "cnn" / "seed0" / "fold0" / "test.npz").stat().st_mtime_ns
     again = run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=cnn_config, **common)
-    assert again["runs"][0]["snn_curve"] == cnn["runs"][0]["snn_curve"]
+    assert again["runs"][0]["cnn_dvs_curve"] == cnn["runs"][0]["cnn_dvs_curve"]
     assert (tmp_path / "cnn" / "seed0" / "fold0" / "test.npz").stat().st_mtime_ns == stamp
     run_protocol(
         scenes,

@@ -22,6 +22,7 @@ from .metrics import (
     precision_at_recall,
 )
 from .postprocess import Detection, DetectionTable, check_attention, cluster_points, detect, detect_sweep, grid_offsets
+from .registry import Metric, register_metric, unregister_metric
 from .settings import EVAL_CONSTRAINTS, EvalSettings
 from .stats import SeedSummary, mean_interval, paired_difference
 
@@ -69,5 +70,8 @@ __all__ = [
     "paired_difference",
     "EvalSettings",
     "EVAL_CONSTRAINTS",
+    "Metric",
+    "register_metric",
+    "unregister_metric",
     *_PLOTS,
 ]

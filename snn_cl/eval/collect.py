@@ -13,6 +13,12 @@ and writes into the sweep folder:
 * ``sweep_pr.png`` — each configuration's seed-mean averaged SNN curve with its band, and each
   configuration's own reference.
 
+The tables' ``snn_*`` columns are the contender's scores, whichever it is (the SNN, a CNN: a run's
+``detector``; :func:`snn_cl.eval.registry.contender_key` reads the key prefix of new and old
+files alike).  A metric registered beside the peak F1 (:mod:`snn_cl.eval.registry`) that every run
+of a configuration holds adds three columns: ``snn_<metric>``, ``density_<metric>`` and
+``snn_minus_density_<metric>`` (paired on the seeds).
+
 ``sweep.md`` also holds a second table, on the folds' own curves: the mean of each seed's fold peaks
 (each fold at its own best threshold) and what the averaged curve's single threshold costs against it
 (``averaging_cost``, the mean of the fold peaks minus the 3-fold peak, per seed), because a setting
@@ -41,6 +47,7 @@ import numpy as np
 
 from snn_cl._atomic import atomic_path
 from snn_cl._optional import require
+from snn_cl.eval.registry import HEADLINE, contender_key
 from snn_cl.eval.stats import interval_text, mean_interval, paired_difference, snn_vs_reference
 
 __all__ = ["SweepRow", "collect_sweep", "override_configuration", "read_sweep", "setting_text"]
@@ -52,6 +59,21 @@ class SweepRow(dict):
     ``averaging_cost`` (that minus the 3-fold peak; mean, ci_low, ci_high, ...), per-fold means,
     ``_per_seed_snn`` / ``_per_seed_folds`` (seed -> 3-fold peak / fold peaks) and ``_curves``
     (per-seed averaged SNN and reference curves)."""
+
+
+def _table_view(row: dict, key: str) -> dict:
+    """A per-seed row with its contender's scores (``<key>_*``) under the table's names (``snn_*``:
+    the tables' columns name the contender's scores so, whichever contender it is)."""
+    if key == "snn":
+        return row
+    view = dict(row)
+    view.update({f"snn_{k[len(key) + 1 :]}": v for k, v in row.items() if k.startswith(f"{key}_")})
+    return view
+
+
+def _extra_metrics(rows) -> list[str]:
+    """The metrics beside the peak F1 that some configuration holds, in first-seen order."""
+    return list(dict.fromkeys(m for r in rows for m in r.get("by_metric", {})))
 
 
 def _overrides(run_dir: Path) -> list[str]:
@@ -124,8 +146,11 @@ def read_sweep(folder, configuration=None) -> list[SweepRow]:
         overrides = tuple(sorted(f"{k}={v}" for k, v in configuration(metrics, metrics_file.parent).items()))
         group = groups.setdefault(overrides, {"runs": [], "seeds": {}, "n_folds": len(metrics["folds"])})
         group["runs"].append(metrics_file.parent.name)
+        group.setdefault("metric_names", []).append(metrics.get("metric_names", [HEADLINE]))
+        key = contender_key(metrics)  # "snn" for files of every contender before they had their own keys
         by_seed_fold = {(r["seed"], r["fold"]): r for r in metrics["runs"]}
         for row in metrics["per_seed"]:
+            row = _table_view(row, key)
             seed = row["seed"]
             if seed in group["seeds"]:
                 raise ValueError(
@@ -133,7 +158,8 @@ def read_sweep(folder, configuration=None) -> list[SweepRow]:
                     f"is in two runs ({group['seeds'][seed]['run']} and {metrics_file.parent.name})"
                 )
 
-            def curves(kind, seed=seed):
+            def curves(kind, seed=seed, key=key):
+                kind = f"{key}_curve" if kind == "snn_curve" else kind
                 return [
                     PRCurve(**{k: np.asarray(v) for k, v in by_seed_fold[(seed, i)][kind].items()})
                     for i in range(len(metrics["folds"]))
@@ -179,6 +205,11 @@ def read_sweep(folder, configuration=None) -> list[SweepRow]:
         for i in range(group["n_folds"]):
             row[f"snn_fold{i}"] = float(np.mean([f[i] for f in folds]))
             row[f"density_fold{i}"] = float(np.mean([r["density_peak_f1_per_fold"][i] for r in per]))
+        # the other metrics every run of the configuration holds (snn_cl.eval.registry)
+        extra = [m for m in dict.fromkeys(sum(group["metric_names"], [])) if m != HEADLINE]
+        for name in (m for m in extra if all(m in names for names in group["metric_names"])):
+            own, density = [r[f"snn_{name}"] for r in per], [r[f"density_{name}"] for r in per]
+            row.setdefault("by_metric", {})[name] = snn_vs_reference(own, density)
         fold_means = [float(np.mean(f)) for f in folds]
         row["fold_mean"] = mean_interval(fold_means).as_dict()
         row["averaging_cost"] = paired_difference(fold_means, snn).as_dict()
@@ -249,6 +280,10 @@ def _cells(row: SweepRow) -> dict:
     if "reference" in row:
         out["reference_peak_f1"] = f"{_interval(row['reference'])} ({row['reference']['spec']})"
         out["snn_minus_reference"] = _interval(row["minus_reference"])
+    for name, summary in row.get("by_metric", {}).items():
+        out[f"snn_{name}"] = _interval(summary["snn"])
+        out[f"density_{name}"] = _interval(summary["density"])
+        out[f"snn_minus_density_{name}"] = _interval(summary["difference"])
     out.update({k: f"{v:.4f}" for k, v in row.items() if k.startswith(("snn_fold", "density_fold"))})
     if "snn_minus_baseline" in row:
         out["snn_minus_baseline"] = f"{_interval(row['snn_minus_baseline'])} (n = {row['snn_minus_baseline']['n']})"
@@ -307,6 +342,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
     rows = read_sweep(folder, configuration)
     chosen = compare_with(rows, baseline) if baseline is not None else None
     folds = _fold_columns(rows)
+    extra = _extra_metrics(rows)
     cols = [
         "overrides",
         "n_seeds",
@@ -315,6 +351,7 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
         "snn_minus_density",
         *(["reference_peak_f1", "snn_minus_reference"] if any("reference" in r for r in rows) else []),
         *(["snn_minus_baseline"] if baseline is not None else []),
+        *(f"{who}_{name}" for name in extra for who in ("snn", "density", "snn_minus_density")),
         *folds,
     ]
     text = io.StringIO()
@@ -328,6 +365,10 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
         header += ["minus_reference_mean", "minus_reference_ci_low", "minus_reference_ci_high"]
     if baseline is not None:
         header += ["minus_baseline_mean", "minus_baseline_ci_low", "minus_baseline_ci_high"]
+    for name in extra:
+        header += [
+            f"{who}_{name}_{k}" for who in ("snn", "density", "difference") for k in ("mean", "ci_low", "ci_high")
+        ]
     header += folds
     out.writerow(header)
     for row in rows:
@@ -342,6 +383,11 @@ def collect_sweep(folder, plot: bool = True, baseline: str | None = None, config
         if baseline is not None:
             d = row.get("snn_minus_baseline", {})
             values += [f"{d[k]:.4f}" if d.get(k) is not None else "" for k in ("mean", "ci_low", "ci_high")]
+        for name in extra:
+            summary = row.get("by_metric", {}).get(name, {})
+            for who in ("snn", "density", "difference"):
+                d = summary.get(who, {})
+                values += [f"{d[k]:.4f}" if d.get(k) is not None else "" for k in ("mean", "ci_low", "ci_high")]
         values += [f"{row[c]:.4f}" for c in folds]
         out.writerow(values)
     with atomic_path(folder / "sweep.csv") as tmp:

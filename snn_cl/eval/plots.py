@@ -56,6 +56,17 @@ def _save(figure: Figure, path, dpi: float) -> Path:
     return path
 
 
+def _others() -> list:
+    """The registered metrics beside the peak F1 (:mod:`snn_cl.eval.registry`): each legend gives them too."""
+    from .registry import HEADLINE, metrics
+
+    return [m for m in metrics() if m.name != HEADLINE]
+
+
+def _other_metrics(curve: PRCurve) -> str:
+    return "".join(f", {m.label} {m(curve):.3f}" for m in _others())
+
+
 def pr_curves_figure(
     curves: dict[str, PRCurve], title: str = "Precision vs. recall", figsize: tuple[float, float] = (6.0, 5.0)
 ) -> Figure:
@@ -75,7 +86,7 @@ def pr_curves_figure(
             curve.recall,
             curve.precision,
             lw=1.6,
-            label=f"{name} (peak F1 {peak_f1(curve):.3f} at d_th {curve.thresholds[i]:.2f})",
+            label=f"{name} (peak F1 {peak_f1(curve):.3f} at d_th {curve.thresholds[i]:.2f}{_other_metrics(curve)})",
         )
         ax.plot(curve.recall[i], curve.precision[i], "o", color=line.get_color(), ms=6, mec="black", mew=0.6)
     ax.set(xlim=(0, 1.02), ylim=(0, 1.02), xlabel="recall", ylabel="precision", title=title)
@@ -142,7 +153,8 @@ def seed_pr_curves_figure(
         mean = average_curves(per_seed)
         peaks = mean_interval([peak_f1(c) for c in per_seed], confidence)
         over = f"{peaks.text()}, {peaks.n} seeds" if peaks.n > 1 else f"{peaks.mean:.3f}, 1 seed"
-        label = textwrap.fill(f"{name}: peak F1 {over}", 100, subsequent_indent="    ")
+        others = "".join(f"; {m.label} {mean_interval([m(c) for c in per_seed], confidence).text()}" for m in _others())
+        label = textwrap.fill(f"{name}: peak F1 {over}{others}", 100, subsequent_indent="    ")
         (line,) = ax.plot(mean.recall, mean.precision, lw=1.8, label=label)
         if len(per_seed) > 1:
             from scipy.stats import t

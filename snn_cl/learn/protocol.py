@@ -51,16 +51,15 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import torch
 
 from snn_cl._atomic import atomic_path, keep_aside
 from snn_cl._optional import require
 from snn_cl.eval.settings import EvalSettings
-from snn_cl.eval.stats import mean_interval, paired_difference, snn_vs_reference
+from snn_cl.eval.stats import mean_interval, paired_difference
 
+from .contenders import CNNContender, Contender, FoldRun, LearnerContender, as_contender
 from .detector import ContinualDetector
-from .export import save_inference
-from .loop import TestResult, learn_sequence, test_baseline, test_sequence
+from .loop import TestResult
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +67,7 @@ __all__ = [
     "EvalSettings",
     "run_protocol",
     "run_fold",
+    "run_contender_fold",
     "score_fold",
     "FoldScore",
     "write_fold_report",
@@ -273,26 +273,11 @@ def _add_pr_curve(writer, tag: str, curve, step: int = 0) -> None:
     )
 
 
-_LEARN_FIELDS = (
-    "steps",
-    "wall_s",
-    "simulated_s",
-    "real_time_factor",
-    "mean_loss",
-    "pruned_fraction",
-    "psi_frozen_fraction",
-    "td_spike_rate",
-    "coding_rate",
-    "phi_norm_start",
-    "phi_norm_end",
-)
-
-
 #: a fold's result files (the checkpoint is kept aside by the learner's checkpoints, cnn.pt here)
 _FOLD_FILES = ("test.npz", "learn.json", "inference.pt", "pr.png", "montage.png", "cnn.pt")
 
 
-def _stored_fold(fold_dir: Path, fingerprints, tag: str) -> tuple[TestResult, dict] | None:
+def _stored_fold(fold_dir: Path, fingerprints, tag: str, files=()) -> tuple[TestResult, dict] | None:
     """A fold's stored ``(test result, learning row)`` when both files carry ``fingerprints`` and
     read whole; else None, after removing a stale or damaged ``test.npz`` with a one-line notice
     naming the file (it is recomputed)."""
@@ -312,7 +297,7 @@ def _stored_fold(fold_dir: Path, fingerprints, tag: str) -> tuple[TestResult, di
         return None
     keep_aside(
         fold_dir,
-        _FOLD_FILES,
+        list(dict.fromkeys((*_FOLD_FILES, *files))),
         stored_learn,
         f"the results in {fold_dir} were made by another configuration, code or data: recomputing",
         tag,
@@ -332,6 +317,29 @@ def _keep_other_learn_row(fold_dir: Path, learn_key: str, tag: str) -> None:
         keep_aside(fold_dir, ["learn.json"], stored, f"{fold_dir / 'learn.json'} is of another configuration", tag)
 
 
+def run_contender_fold(contender: Contender, fold: FoldRun) -> tuple[TestResult, dict]:
+    """Learn (or train) and test one contender on one (seed, fold): returns its test result and
+    learning row.
+
+    ``fold.fold_dir``'s ``test.npz`` and ``learn.json`` are reused when both carry
+    ``fold.fingerprints`` (``(learn, test)``, :func:`fold_fingerprints`); otherwise they are
+    recomputed, with a one-line notice (the contender resumes what it can: the learner from
+    ``checkpoint.pt``, a CNN from ``cnn.pt``, each when it carries the learn fingerprint).
+    """
+    learn_key, test_key = fold.fingerprints
+    stored = _stored_fold(fold.fold_dir, fold.fingerprints, fold.tag, contender.files)
+    if stored is not None:
+        return stored
+    learn_row = contender.learn(fold)
+    result = contender.test(fold, learn_row)
+    learn_row["fingerprint"] = learn_key
+    _keep_other_learn_row(fold.fold_dir, learn_key, fold.tag)
+    with atomic_path(fold.fold_dir / "learn.json") as tmp:
+        tmp.write_text(json.dumps(learn_row, indent=1))
+    _save_test(fold.fold_dir / "test.npz", result, test_key)
+    return result, learn_row
+
+
 def run_fold(
     fold_dir: Path,
     seed: int,
@@ -348,40 +356,13 @@ def run_fold(
     tag: str,
     detector: ContinualDetector,
 ) -> tuple[TestResult, dict]:
-    """Learn and test one (seed, fold): returns its test result and learning row.
-
-    ``fold_dir``'s ``test.npz`` and ``learn.json`` are reused when both carry ``fingerprints``
-    (``(learn, test)``, :func:`fold_fingerprints`); otherwise they are recomputed, with a one-line
-    notice, and the learning resumes from ``checkpoint.pt`` when that carries the learn fingerprint.
-    """
-    learn_key, test_key = fingerprints
-    test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
-    stored = _stored_fold(fold_dir, fingerprints, tag)
-    if stored is not None:
-        return stored
-    torch.manual_seed(seed)  # every random draw of the (seed, fold) follows the seed
-    summary = learn_sequence(
-        detector,
-        learn_seq,
-        progress=progress,
-        writer=writer,
-        checkpoint=fold_dir / "checkpoint.pt",
-        checkpoint_every=checkpoint_every,
-        log_every=log_every,
-        image_every=image_every,
-        tag=f"{tag}/learn",
-        fingerprint=learn_key,
-        **inputs,
-    )
-    learn_row = {k: getattr(summary, k) for k in _LEARN_FIELDS}
-    learn_row["fingerprint"] = learn_key
-    _keep_other_learn_row(fold_dir, learn_key, tag)
-    with atomic_path(learn_file) as tmp:
-        tmp.write_text(json.dumps(learn_row, indent=1))
-    save_inference(detector, fold_dir / "inference.pt")  # the learned network, ~0.5 MB (snn_cl.learn.export)
-    result = test_sequence(detector, test_seq, progress=progress, **inputs)
-    _save_test(test_file, result, test_key)
-    return result, learn_row
+    """Learn and test one (seed, fold) of the learner: :func:`run_contender_fold` of a
+    :class:`~snn_cl.learn.contenders.LearnerContender`."""
+    fold = FoldRun(
+        fold_dir, seed, learn_seq, test_seq, fingerprints, inputs, progress, writer, tag, checkpoint_every,
+        log_every, image_every,
+    )  # fmt: skip
+    return run_contender_fold(LearnerContender(detector), fold)
 
 
 def run_baseline_fold(
@@ -398,61 +379,13 @@ def run_baseline_fold(
     writer,
     tag: str,
 ) -> tuple[TestResult, dict]:
-    """Train a CNN baseline offline on the learning sequence and test it (one (seed, fold)).
-
-    The same reuse rule as :func:`run_fold` (``test.npz`` and ``learn.json`` with matching
-    fingerprints), the training resuming from ``cnn.pt`` (written after every epoch; refused when
-    another config made it).  ``baseline`` is a :class:`snn_cl.baselines.BaselineConfig`; its seed
-    is replaced by ``seed``.
-    """
+    """Train a CNN baseline offline on the learning sequence and test it (one (seed, fold)):
+    :func:`run_contender_fold` of a :class:`~snn_cl.learn.contenders.CNNContender` (``baseline``, a
+    :class:`snn_cl.baselines.BaselineConfig`, its seed replaced by ``seed``)."""
     from dataclasses import replace
 
-    from snn_cl.baselines import frame_set, train_baseline
-
-    learn_key, test_key = fingerprints
-    test_file, learn_file = fold_dir / "test.npz", fold_dir / "learn.json"
-    stored = _stored_fold(fold_dir, fingerprints, tag)
-    if stored is not None:
-        return stored
-    config = replace(baseline, seed=seed)
-    frames = frame_set(learn_seq, config.modality, downsample=inputs["downsample"], label_source=inputs["label_source"])
-    checkpoint = fold_dir / "cnn.pt"
-    if checkpoint.exists():
-        from snn_cl._stored import StoredFileError, read_torch_header
-
-        # the header alone, read without unpickling: a file of another run is never loaded
-        try:
-            made_by = read_torch_header(checkpoint).get("fingerprint")
-        except StoredFileError as exc:
-            log.warning(f"{tag}: {checkpoint} is damaged ({exc.problem}): training again")
-            checkpoint.unlink()
-        else:
-            if made_by != learn_key:
-                keep_aside(fold_dir, ["cnn.pt"], made_by, f"{checkpoint} was made by another run: training again", tag)
-    trained = train_baseline(
-        frames,
-        config,
-        checkpoint=checkpoint,
-        progress=progress,
-        writer=writer,
-        checkpoint_extra={"fingerprint": learn_key},
-    )
-    result = test_baseline(trained, test_seq, window_steps=window_steps, progress=progress, **inputs)
-    learn_row = {
-        "detector": f"cnn_{config.modality}",
-        "train_frames": len(frames),
-        "epochs": config.epochs,
-        "wall_s": trained.wall_s,
-        "final_loss": trained.history["loss"][-1],
-        "parameter_bytes": trained.model.parameter_bytes(),
-        "test_ms_per_frame": result.ms_per_frame,
-        "fingerprint": learn_key,
-    }
-    _keep_other_learn_row(fold_dir, learn_key, tag)
-    with atomic_path(learn_file) as tmp:
-        tmp.write_text(json.dumps(learn_row, indent=1))
-    _save_test(test_file, result, test_key)
-    return result, learn_row
+    fold = FoldRun(fold_dir, seed, learn_seq, test_seq, fingerprints, inputs, progress, writer, tag)
+    return run_contender_fold(CNNContender(replace(baseline, seed=seed), window_steps), fold)
 
 
 @dataclass(frozen=True)
@@ -522,9 +455,25 @@ def refined_curve(result: TestResult, settings: EvalSettings):
     return pr_curve(list(maps), result.boxes, **settings.pr_kwargs())
 
 
-def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, learn_row: dict, score: FoldScore) -> dict:
-    """A (seed, fold)'s entry of ``metrics.json``'s ``runs``."""
-    from snn_cl.eval import peak_f1
+def _per_fold(prefix: str, curves) -> dict:
+    """``{f"{prefix}_{metric}_per_fold": [value per curve]}`` of every registered metric."""
+    from snn_cl.eval.registry import metrics
+
+    return {f"{prefix}_{m.name}_per_fold": [m(c) for c in curves] for m in metrics()}
+
+
+def _of_references(references: dict) -> dict:
+    """``{f"references_{metric}": {spec: value}}`` of every registered metric on every reference's curve."""
+    from snn_cl.eval.registry import metrics
+
+    return {f"references_{m.name}": {spec: m(curve) for spec, curve in references.items()} for m in metrics()}
+
+
+def _run_row(
+    seed: int, fold: int, learn_key, test_key, result: TestResult, learn_row: dict, score: FoldScore, key: str = "snn"
+) -> dict:
+    """A (seed, fold)'s entry of ``metrics.json``'s ``runs`` (the contender's scores under ``key``)."""
+    from snn_cl.eval.registry import score_curve
 
     row = {
         "seed": seed,
@@ -532,46 +481,55 @@ def _run_row(seed: int, fold: int, learn_key, test_key, result: TestResult, lear
         "learn_sequence": str(learn_key),
         "test_sequence": str(test_key),
         "test_name": result.name,
-        "snn_peak_f1": peak_f1(score.snn),
-        "density_peak_f1": peak_f1(score.density),
+        **score_curve(score.snn, key),
+        **score_curve(score.density, "density"),
         "reference": score.reference,
-        "reference_peak_f1": peak_f1(score.strongest),
-        "references_peak_f1": {spec: peak_f1(curve) for spec, curve in score.references.items()},
+        **score_curve(score.strongest, "reference"),
+        **_of_references(score.references),
         "test_frames": len(result.boxes),
         "test_boxes": int(sum(len(b) for b in result.boxes)),
         "test_real_time_factor": result.real_time_factor,
         "learn_stats": learn_row,
-        "snn_curve": _curve_json(score.snn),
+        f"{key}_curve": _curve_json(score.snn),
         "density_curve": _curve_json(score.density),
         "reference_curve": _curve_json(score.strongest),
     }
     if score.refined is not None:
-        row["refined_peak_f1"] = peak_f1(score.refined)
+        row.update(score_curve(score.refined, "refined"))
         row["refined_curve"] = _curve_json(score.refined)
     return row
 
 
 def write_fold_report(
-    fold_dir: Path, tag: str, title: str, result: TestResult, score: FoldScore, writer=None, detector_name: str = "SNN"
+    fold_dir: Path,
+    tag: str,
+    title: str,
+    result: TestResult,
+    score: FoldScore,
+    writer=None,
+    detector_name: str = "SNN",
+    key: str = "snn",
+    trained: str | None = None,
 ) -> None:
-    """A fold's ``pr.png`` and ``montage.png``, and (with a ``writer``) its TensorBoard peaks, curves
-    and attention montage."""
-    from snn_cl.eval import peak_f1
+    """A fold's ``pr.png`` and ``montage.png``, and (with a ``writer``) its TensorBoard scores (every
+    registered metric: ``<tag>/<key>_<metric>``), curves and attention montage.  ``trained``: how the
+    contender met the learning sequence (default: ``learned`` for the SNN, else ``trained offline``)."""
     from snn_cl.eval.plots import attention_montage, plot_pr_curves
     from snn_cl.eval.references import reference_label
+    from snn_cl.eval.registry import score_curve
 
-    label = "SNN (learned)" if detector_name == "SNN" else f"{detector_name} (trained offline)"
-    curves = {label: score.snn}
+    trained = trained or ("learned" if detector_name == "SNN" else "trained offline")
+    curves = {f"{detector_name} ({trained})": score.snn}
     curves.update({f"{reference_label(spec)} (no learning)": curve for spec, curve in score.references.items()})
     plot_pr_curves(curves, fold_dir / "pr.png", title=title)
     attention_montage(result.attention, result.boxes, fold_dir / "montage.png", events=result.event_frames)
     if writer is not None:
         from snn_cl.eval.plots import attention_montage_figure
 
-        writer.add_scalar(f"{tag}/snn_peak_f1", peak_f1(score.snn), 0)
-        writer.add_scalar(f"{tag}/density_peak_f1", peak_f1(score.density), 0)
-        writer.add_scalar(f"{tag}/reference_peak_f1", peak_f1(score.strongest), 0)
-        _add_pr_curve(writer, f"{tag}/snn", score.snn)
+        for prefix, curve in ((key, score.snn), ("density", score.density), ("reference", score.strongest)):
+            for name, value in score_curve(curve, prefix).items():
+                writer.add_scalar(f"{tag}/{name}", value, 0)
+        _add_pr_curve(writer, f"{tag}/{key}", score.snn)
         _add_pr_curve(writer, f"{tag}/density", score.density)
         _add_pr_curve(writer, f"{tag}/reference", score.strongest)
         writer.add_figure(
@@ -581,96 +539,118 @@ def write_fold_report(
         )
 
 
-def summarize(seeds: list[int], folds, scores: dict) -> tuple[dict, dict]:
-    """Per seed the folds' averaged curve (paper) and its peak; over seeds the means, intervals and
+def _comparison(key: str, own, density, strongest) -> dict:
+    """Means with intervals of the contender's, the density's and the reference's values over seeds
+    (``key``, ``density``, ``reference``), and the paired differences ``difference`` (contender -
+    density) and ``minus_reference``."""
+    return {
+        key: mean_interval(own).as_dict(),
+        "density": mean_interval(density).as_dict(),
+        "difference": paired_difference(own, density).as_dict(),
+        "reference": mean_interval(strongest).as_dict(),
+        "minus_reference": paired_difference(own, strongest).as_dict(),
+    }
+
+
+def summarize(seeds: list[int], folds, scores: dict, key: str = "snn") -> tuple[dict, dict]:
+    """Per seed the folds' averaged curve (paper) and its scores; over seeds the means, intervals and
     paired differences, against the naive event density and against "the reference" (the strongest
-    no-learning detector of the eval settings).  ``scores``: ``{seed: [FoldScore per fold]}``.
+    no-learning detector of the eval settings), for every registered metric
+    (:mod:`snn_cl.eval.registry`; the headline, peak F1, at the top level of each entry, every metric
+    under ``by_metric``).  ``scores``: ``{seed: [FoldScore per fold]}``; ``key``: the contender's key
+    prefix (``snn``, ``cnn_dvs``, ...).
 
-    Returns ``(entries, seed_curves)``: the metrics' score entries (``snn_peak_f1`` ... ``folds``)
-    and ``{"SNN": [...], "event density": [...], "reference": [...]}``, each seed's averaged curve."""
-    from snn_cl.eval import average_curves, peak_f1
+    Returns ``(entries, seed_curves)``: the metrics' score entries (``<key>_peak_f1`` ... ``folds``)
+    and ``{"SNN": [...], "event density": [...], "reference": [...]}``, each seed's averaged curve
+    (``"SNN"`` is the contender's, whatever it is)."""
+    from snn_cl.eval import average_curves
+    from snn_cl.eval.registry import HEADLINE, metric_names, score_curve
 
+    names = metric_names()
     first = scores[seeds[0]][0]
     specs, reference = list(first.references), first.reference
     with_refined = all(score.refined is not None for seed in seeds for score in scores[seed])
-    seed_rows, snn_means, refined_means = [], [], []
+    seed_rows, own_means, refined_means = [], [], []
     ref_means = {spec: [] for spec in specs}
     for seed in seeds:
-        snn = [score.snn for score in scores[seed]]
-        snn_mean = average_curves(snn)
-        snn_means.append(snn_mean)
+        own = [score.snn for score in scores[seed]]
+        own_means.append(average_curves(own))
         refs = {spec: [score.references[spec] for score in scores[seed]] for spec in specs}
         for spec in specs:
             ref_means[spec].append(average_curves(refs[spec]))
         seed_rows.append(
             {
                 "seed": seed,
-                "snn_peak_f1": peak_f1(snn_mean),
-                "density_peak_f1": peak_f1(ref_means["density"][-1]),
+                **score_curve(own_means[-1], key),
+                **score_curve(ref_means["density"][-1], "density"),
                 "reference": reference,
-                "reference_peak_f1": peak_f1(ref_means[reference][-1]),
-                "references_peak_f1": {spec: peak_f1(ref_means[spec][-1]) for spec in specs},
-                "snn_peak_f1_per_fold": [peak_f1(c) for c in snn],
-                "density_peak_f1_per_fold": [peak_f1(c) for c in refs["density"]],
-                "reference_peak_f1_per_fold": [peak_f1(c) for c in refs[reference]],
+                **score_curve(ref_means[reference][-1], "reference"),
+                **_of_references({spec: ref_means[spec][-1] for spec in specs}),
+                **_per_fold(key, own),
+                **_per_fold("density", refs["density"]),
+                **_per_fold("reference", refs[reference]),
             }
         )
         if with_refined:
             refined = [score.refined for score in scores[seed]]
             refined_means.append(average_curves(refined))
-            seed_rows[-1]["refined_peak_f1"] = peak_f1(refined_means[-1])
-            seed_rows[-1]["refined_peak_f1_per_fold"] = [peak_f1(c) for c in refined]
+            seed_rows[-1].update(score_curve(refined_means[-1], "refined"))
+            seed_rows[-1].update(_per_fold("refined", refined))
     fold_rows = []
     for i, (learn_key, test_key) in enumerate(folds):
-        snn_i = [r["snn_peak_f1_per_fold"][i] for r in seed_rows]
-        ref_i = [r["density_peak_f1_per_fold"][i] for r in seed_rows]
-        strong_i = [r["reference_peak_f1_per_fold"][i] for r in seed_rows]
-        fold_rows.append(
-            {
-                "learn_sequence": str(learn_key),
-                "test_sequence": str(test_key),
-                "snn_peak_f1": float(np.mean(snn_i)),
-                "density_peak_f1": float(np.mean(ref_i)),
-                "reference_peak_f1": float(np.mean(strong_i)),
-                **snn_vs_reference(snn_i, ref_i),
-                "minus_reference": paired_difference(snn_i, strong_i).as_dict(),
-            }
+        row, by_metric = {"learn_sequence": str(learn_key), "test_sequence": str(test_key)}, {}
+        for name in names:
+            own_i, density_i, strong_i = (
+                [r[f"{prefix}_{name}_per_fold"][i] for r in seed_rows] for prefix in (key, "density", "reference")
+            )
+            row.update({f"{key}_{name}": float(np.mean(own_i)), f"density_{name}": float(np.mean(density_i))})
+            row[f"reference_{name}"] = float(np.mean(strong_i))
+            by_metric[name] = _comparison(key, own_i, density_i, strong_i)
+        headline = by_metric[HEADLINE]
+        row.update({k: headline[k] for k in (key, "density", "difference", "minus_reference")})
+        if len(names) > 1:
+            row["by_metric"] = by_metric
+        fold_rows.append(row)
+    summaries = {}
+    for name in names:
+        own, density, strong = ([r[f"{p}_{name}"] for r in seed_rows] for p in (key, "density", "reference"))
+        summaries[name] = _comparison(key, own, density, strong)
+        summaries[name]["references"] = {
+            spec: mean_interval([r[f"references_{name}"][spec] for r in seed_rows]).as_dict() for spec in specs
+        }
+    entries = {}
+    # the 3-fold figure: per seed the score of the folds' averaged curve; here its mean over seeds
+    for name in names:
+        entries.update(
+            {f"{key}_{name}": summaries[name][key]["mean"], f"density_{name}": summaries[name]["density"]["mean"]}
         )
-    snn_seeds = [r["snn_peak_f1"] for r in seed_rows]
-    summary = snn_vs_reference(snn_seeds, [r["density_peak_f1"] for r in seed_rows])
-    summary["reference"] = mean_interval([r["reference_peak_f1"] for r in seed_rows]).as_dict()
-    summary["minus_reference"] = paired_difference(snn_seeds, [r["reference_peak_f1"] for r in seed_rows]).as_dict()
-    summary["references"] = {
-        spec: mean_interval([r["references_peak_f1"][spec] for r in seed_rows]).as_dict() for spec in specs
-    }
-    entries = {
-        # the 3-fold figure: per seed the peak of the folds' averaged curve; here its mean over seeds
-        "snn_peak_f1": summary["snn"]["mean"],
-        "density_peak_f1": summary["density"]["mean"],
-        "reference": reference,
-        "reference_peak_f1": summary["reference"]["mean"],
-        "summary": summary,
-        "snn_peak_f1_per_fold": [r["snn_peak_f1"] for r in fold_rows],
-        "density_peak_f1_per_fold": [r["density_peak_f1"] for r in fold_rows],
-        "reference_peak_f1_per_fold": [r["reference_peak_f1"] for r in fold_rows],
-        "per_seed": seed_rows,
-        "folds": fold_rows,
-    }
-    curves = {"SNN": snn_means, "event density": ref_means["density"], "reference": ref_means[reference]}
+    entries["reference"] = reference
+    entries.update({f"reference_{name}": summaries[name]["reference"]["mean"] for name in names})
+    entries["summary"] = dict(summaries[HEADLINE])
+    for name in names:
+        for prefix in (key, "density", "reference"):
+            entries[f"{prefix}_{name}_per_fold"] = [r[f"{prefix}_{name}"] for r in fold_rows]
+    if len(names) > 1:
+        entries["by_metric"] = summaries
+    entries["per_seed"], entries["folds"] = seed_rows, fold_rows
+    curves = {"SNN": own_means, "event density": ref_means["density"], "reference": ref_means[reference]}
     curves.update({f"reference {spec}": ref_means[spec] for spec in specs if spec not in ("density", reference)})
     if with_refined:
         # the option beside the raw maps, never instead of them: refined - raw and refined - references
-        refined = [r["refined_peak_f1"] for r in seed_rows]
-        entries["refined"] = {
-            "refined": mean_interval(refined).as_dict(),
-            "minus_snn": paired_difference(refined, snn_seeds).as_dict(),
-            "minus_density": paired_difference(refined, [r["density_peak_f1"] for r in seed_rows]).as_dict(),
-            "minus_reference": paired_difference(refined, [r["reference_peak_f1"] for r in seed_rows]).as_dict(),
-            "per_fold": [
-                mean_interval([r["refined_peak_f1_per_fold"][i] for r in seed_rows]).as_dict()
-                for i in range(len(fold_rows))
-            ],
-        }
+        for name in names:
+            refined = [r[f"refined_{name}"] for r in seed_rows]
+            block = {
+                "refined": mean_interval(refined).as_dict(),
+                f"minus_{key}": paired_difference(refined, [r[f"{key}_{name}"] for r in seed_rows]).as_dict(),
+                "minus_density": paired_difference(refined, [r[f"density_{name}"] for r in seed_rows]).as_dict(),
+                "minus_reference": paired_difference(refined, [r[f"reference_{name}"] for r in seed_rows]).as_dict(),
+                "per_fold": [
+                    mean_interval([r[f"refined_{name}_per_fold"][i] for r in seed_rows]).as_dict()
+                    for i in range(len(fold_rows))
+                ],
+            }
+            summaries[name]["refined"] = block
+        entries["refined"] = summaries[HEADLINE]["refined"]
         curves["refined"] = refined_means
     return entries, curves
 
@@ -720,13 +700,20 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
         title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)",
     )
     if writer is not None:
-        _add_pr_curve(writer, "mean/snn", average_curves(seed_curves["SNN"]))
+        from snn_cl.eval.registry import contender_key, metric_names
+
+        key, by_metric = contender_key(metrics), metrics.get("by_metric", {})
+        _add_pr_curve(writer, f"mean/{key}", average_curves(seed_curves["SNN"]))
         _add_pr_curve(writer, "mean/density", average_curves(seed_curves["event density"]))
-        writer.add_scalar("mean/snn_peak_f1", metrics["summary"]["snn"]["mean"], 0)
-        writer.add_scalar("mean/density_peak_f1", metrics["summary"]["density"]["mean"], 0)
         _add_pr_curve(writer, "mean/reference", average_curves(seed_curves["reference"]))
-        writer.add_scalar("mean/reference_peak_f1", metrics["summary"]["reference"]["mean"], 0)
-        writer.add_scalar("mean/snn_minus_reference", metrics["summary"]["minus_reference"]["mean"], 0)
+        for name in metric_names():
+            summary = metrics["summary"] if name == "peak_f1" else by_metric.get(name)
+            if summary is None:
+                continue
+            writer.add_scalar(f"mean/{key}_{name}", summary[key]["mean"], 0)
+            writer.add_scalar(f"mean/density_{name}", summary["density"]["mean"], 0)
+            writer.add_scalar(f"mean/reference_{name}", summary["reference"]["mean"], 0)
+            writer.add_scalar(f"mean/{key}_minus_reference_{name}", summary["minus_reference"]["mean"], 0)
         if "refined" in seed_curves:
             _add_pr_curve(writer, "mean/refined", average_curves(seed_curves["refined"]))
             writer.add_scalar("mean/refined_peak_f1", metrics["refined"]["refined"]["mean"], 0)
@@ -779,7 +766,8 @@ def run_protocol(
         sequences: ``{key: Sequence or zero-argument callable returning one}`` (callables are
             called once, when a fold first needs that sequence).
         folds: ``[(learn_key, test_key), ...]``.
-        make_detector: ``make_detector(seed)`` builds a fresh learner initialised from ``seed``;
+        make_detector: ``make_detector(seed)`` builds a fresh learner initialised from ``seed``
+            (a :class:`ContinualDetector`, or any :class:`~snn_cl.learn.contenders.Contender`);
             a callable of two parameters is called ``make_detector(seed, learn_sequence)`` with the
             fold's learning sequence (e.g. to size the network to its people).
         seeds: a list of seeds, or a count ``n`` for ``0 .. n - 1``.
@@ -787,8 +775,10 @@ def run_protocol(
             of the SNN (:func:`run_baseline_fold`: trained offline on each fold's learning sequence,
             tested on its test sequence, scored the same way, beside the same reference);
             ``make_detector(seed)`` then only gives the reference's window (``window_steps``).
-            The metrics keep their ``snn_*`` names for the detector under test; ``detector`` says
-            which it was.
+
+    Every contender's scores are stored under its own key (``metrics["detector"]``: ``snn``,
+    ``cnn_dvs``, ...; ``<key>_peak_f1``, ``<key>_curve``), every registered metric beside the peak F1
+    (:mod:`snn_cl.eval.registry`).
     """
     from snn_cl._locks import LOCK_NAME, FolderLock
 
@@ -823,6 +813,7 @@ def _run_protocol(
     tensorboard, checkpoint_every, max_steps, log_every, image_every, config, baseline,
 ) -> dict:  # fmt: skip
     from snn_cl.eval import average_curves
+    from snn_cl.eval.registry import METRICS_FORMAT, metric_names
 
     seeds = seed_list(seeds)
     # make_detector(seed), or make_detector(seed, learn_sequence) to size a fold's network to its data
@@ -836,48 +827,34 @@ def _run_protocol(
     seqs = _Sequences(sequences)
     inputs = dict(downsample=downsample, dt_us=dt_us, label_source=label_source, max_steps=max_steps)
     runs, t0, fold_keys = [], time.perf_counter(), []
-    name = "SNN" if baseline is None else f"CNN-{baseline.modality.upper()}"
     scores = {seed: [] for seed in seeds}
     reference_cache = {}  # (test sequence digest, window) -> the references' curves (they learn nothing)
+    contender = None
     for seed in seeds:
         for i, (learn_key, test_key) in enumerate(folds):
             tag = f"seed{seed}/fold{i}"
             fold_dir = out_dir / f"seed{seed}" / f"fold{i}"
             learn_seq, test_seq = seqs[learn_key], seqs[test_key]  # a sequence that cannot be read: no fold made
             fold_dir.mkdir(parents=True, exist_ok=True)
-            detector = make_detector(seed, learn_seq) if takes_sequence else make_detector(seed)
-            window_steps = detector.config.window_steps
-            fold_kw = dict(inputs=inputs, progress=progress, writer=writer, tag=tag)
-            if baseline is None:
-                fingerprints = fold_fingerprints(
-                    detector.config.to_dict(), seqs.digests[learn_key], seqs.digests[test_key], inputs
-                )
-                result, learn_row = run_fold(
-                    fold_dir, seed, learn_seq, test_seq, fingerprints, detector=detector,
-                    checkpoint_every=checkpoint_every, log_every=log_every, image_every=image_every, **fold_kw
-                )  # fmt: skip
-            else:
-                from dataclasses import replace
-
-                made_by = {"baseline": replace(baseline, seed=seed).to_dict(), "window_steps": window_steps}
-                fingerprints = fold_fingerprints(made_by, seqs.digests[learn_key], seqs.digests[test_key], inputs)
-                result, learn_row = run_baseline_fold(
-                    fold_dir, seed, learn_seq, test_seq, fingerprints, baseline=baseline, window_steps=window_steps,
-                    **fold_kw
-                )  # fmt: skip
+            made = make_detector(seed, learn_seq) if takes_sequence else make_detector(seed)
+            contender = as_contender(made, seed, baseline)
+            fingerprints = fold_fingerprints(
+                contender.made_by(), seqs.digests[learn_key], seqs.digests[test_key], inputs
+            )
+            fold = FoldRun(
+                fold_dir, seed, learn_seq, test_seq, fingerprints, inputs, progress, writer, tag, checkpoint_every,
+                log_every, image_every,
+            )  # fmt: skip
+            result, learn_row = run_contender_fold(contender, fold)
             fold_keys.append(fingerprints)
-            ref_key = (seqs.digests[test_key], window_steps)
+            ref_key = (seqs.digests[test_key], contender.window_steps)
             score = score_fold(result, settings, reference_cache.get(ref_key))
             reference_cache[ref_key] = score.references
             scores[seed].append(score)
-            runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score))
-            if baseline is None:  # the fold's network (sized per fold when make_detector takes its sequence)
-                cfg = detector.config
-                runs[-1]["network"] = {
-                    "kernel_size": cfg.kernel_size, "stride": cfg.stride, "n_kernels": cfg.n_kernels,
-                    "readout_kernel": cfg.readout_kernel, "grid": list(detector.grid),
-                    "parameter_bytes": detector.parameter_bytes(),
-                }  # fmt: skip
+            runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score, contender.key))
+            network = contender.network()  # sized per fold when make_detector takes its sequence
+            if network is not None:
+                runs[-1]["network"] = network
             write_fold_report(
                 fold_dir,
                 tag,
@@ -885,32 +862,36 @@ def _run_protocol(
                 result,
                 score,
                 writer,
-                detector_name=name,
+                detector_name=contender.label,
+                key=contender.key,
+                trained=contender.trained,
             )
-            refined = f", refined ({settings.refine}) {runs[-1]['refined_peak_f1']:.3f}" if score.refined else ""
             log.info(
-                f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): peak F1 {name} "
-                f"{runs[-1]['snn_peak_f1']:.3f}, event density {runs[-1]['density_peak_f1']:.3f}, "
-                f"reference ({score.reference}) {runs[-1]['reference_peak_f1']:.3f}{refined}"
+                f"seed {seed}, fold {i} (learn {learn_key} -> test {test_key}): {_fold_line(runs[-1], contender, score, settings)}"
             )
-    entries, seed_curves = summarize(seeds, folds, scores)
+    key, name = contender.key, contender.label
+    entries, seed_curves = summarize(seeds, folds, scores, key)
     metrics = {
         **entries,
         "runs": runs,
         # P and R of the seeds' averaged curves, averaged over seeds at each d_th
-        "snn_curve": _curve_json(average_curves(seed_curves["SNN"])),
+        f"{key}_curve": _curve_json(average_curves(seed_curves["SNN"])),
         "density_curve": _curve_json(average_curves(seed_curves["event density"])),
         "reference_curve": _curve_json(average_curves(seed_curves["reference"])),
         **({"refined_curve": _curve_json(average_curves(seed_curves["refined"]))} if "refined" in seed_curves else {}),
         "seeds": seeds,
         "eval": settings.__dict__,
         # what made these results (every fold's fingerprints, the scoring, the seeds): a report of
-        # other results found in the folder is kept aside, not overwritten (write_report)
+        # other results found in the folder is kept aside, not overwritten (write_report); "baseline"
+        # is whether the contender is other than the learner (kept in that form: the same key as before)
         "results_key": _sha256_json(
-            {"folds": fold_keys, "eval": settings.__dict__, "seeds": seeds, "baseline": baseline is not None}
+            {"folds": fold_keys, "eval": settings.__dict__, "seeds": seeds, "baseline": key != "snn"}
         ),
         "config": config or {},
-        "detector": "snn" if baseline is None else f"cnn_{baseline.modality}",
+        "detector": key,
+        # the form of the keys: 2 = every contender's scores under its own key (snn_cl.eval.registry)
+        "metrics_format": METRICS_FORMAT,
+        "metric_names": metric_names(),
         "code_version": code_version(),
         "wall_s": time.perf_counter() - t0,
         "plots": {
@@ -921,3 +902,18 @@ def _run_protocol(
         },
     }
     return write_report(out_dir, metrics, seed_curves, writer, detector_name=name)
+
+
+def _fold_line(row: dict, contender, score: FoldScore, settings: EvalSettings) -> str:
+    """A fold's scores as its log line: every registered metric of the contender, the event density
+    and the reference (and the refined maps')."""
+    from snn_cl.eval.registry import metrics
+
+    parts = []
+    for m in metrics():
+        refined = f", refined ({settings.refine}) {row[f'refined_{m.name}']:.3f}" if score.refined else ""
+        parts.append(
+            f"{m.label} {contender.label} {row[f'{contender.key}_{m.name}']:.3f}, event density "
+            f"{row[f'density_{m.name}']:.3f}, reference ({score.reference}) {row[f'reference_{m.name}']:.3f}{refined}"
+        )
+    return "; ".join(parts)

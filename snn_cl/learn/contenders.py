@@ -1,0 +1,244 @@
+"""The contenders the protocol runs: one interface for what learns (or is trained) on a fold's
+learning sequence and is then tested on its test sequence.
+
+:func:`snn_cl.learn.run_protocol` runs every (seed, fold) the same way for every contender: it asks
+the contender what made it (:meth:`Contender.made_by`, part of the fold's fingerprint), reuses the
+fold's stored ``test.npz`` and ``learn.json`` when they carry that fingerprint, else calls
+:meth:`Contender.learn` then :meth:`Contender.test` and stores both, then scores the test maps beside
+the no-learning references (:mod:`snn_cl.eval.references`, scored on the same test run's event
+density) with every registered metric (:mod:`snn_cl.eval.registry`).  The contenders here:
+
+* :class:`LearnerContender` -- the continual learner (:class:`~snn_cl.learn.ContinualDetector`),
+  shown the learning sequence once, on line, then tested with learning off;
+* :class:`CNNContender` -- the paper's CNN contrast (:mod:`snn_cl.baselines`), trained offline on
+  the learning sequence's frames, its boxes drawn as attention maps.
+
+A contender of your own subclasses :class:`Contender`; ``make_detector`` (the protocol's factory)
+returns it (docs/extending.md).  Its scores are stored under its own ``key`` (``<key>_peak_f1``).
+"""
+
+from __future__ import annotations
+
+import abc
+import logging
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import torch
+
+from snn_cl._atomic import keep_aside
+
+from .detector import ContinualDetector
+from .export import save_inference
+from .loop import TestResult, learn_sequence, test_baseline, test_sequence
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Contender", "FoldRun", "LearnerContender", "CNNContender", "as_contender"]
+
+#: the learning summary's fields a learner's ``learn.json`` keeps
+LEARN_FIELDS = (
+    "steps",
+    "wall_s",
+    "simulated_s",
+    "real_time_factor",
+    "mean_loss",
+    "pruned_fraction",
+    "psi_frozen_fraction",
+    "td_spike_rate",
+    "coding_rate",
+    "phi_norm_start",
+    "phi_norm_end",
+)
+
+
+@dataclass
+class FoldRun:
+    """One (seed, fold) as a contender sees it: its folder, seed, sequences, fingerprints ``(learn,
+    test)``, the input settings (``downsample``, ``dt_us``, ``label_source``, ``max_steps``) and the
+    run's reporting (progress bar, TensorBoard ``writer``, ``tag``, checkpoint and log periods)."""
+
+    fold_dir: Path
+    seed: int
+    learn_seq: object
+    test_seq: object
+    fingerprints: tuple[str, str]
+    inputs: dict
+    progress: bool = False
+    writer: object = None
+    tag: str = "fold"
+    checkpoint_every: int = 1000
+    log_every: int = 50
+    image_every: int = 1000
+
+    @property
+    def learn_key(self) -> str:
+        return self.fingerprints[0]
+
+
+class Contender(abc.ABC):
+    """What the protocol runs on a fold: learn (or train) on the learning sequence, then test.
+
+    Subclasses set ``key`` (the prefix of its scores in ``metrics.json``: lowercase, e.g. ``snn``),
+    ``label`` (how plots and logs name it), ``trained`` (how it met the learning sequence, for the
+    plots' legend) and ``window_steps`` (the event-density references' window, N_s steps), and
+    implement :meth:`made_by`, :meth:`learn` and :meth:`test`.
+    """
+
+    key: str = "contender"
+    label: str = "contender"
+    trained: str = "trained"
+    window_steps: int = 20
+    #: files of a fold folder this contender writes beside test.npz and learn.json (set aside together)
+    files: tuple[str, ...] = ()
+
+    @abc.abstractmethod
+    def made_by(self) -> dict:
+        """A JSON-able description of everything that makes this contender's results (its whole
+        configuration, its seed included): part of every fold's fingerprint."""
+
+    @abc.abstractmethod
+    def learn(self, fold: FoldRun) -> dict:
+        """Learn (or train) on ``fold.learn_seq``; returns the learning row (``learn.json``; JSON-able)."""
+
+    @abc.abstractmethod
+    def test(self, fold: FoldRun, learn_row: dict) -> TestResult:
+        """Test on ``fold.test_seq``: the attention map and the event density at every label frame
+        (:class:`~snn_cl.learn.loop.TestResult`); may add test figures to ``learn_row``."""
+
+    def network(self) -> dict | None:
+        """The network's sizes as ``metrics.json``'s ``runs[i]["network"]`` (None: not reported)."""
+        return None
+
+
+class LearnerContender(Contender):
+    """The continual learner (paper): one pass over the learning sequence, learning on line
+    (checkpointed, resumable), the learned network saved for inference (``inference.pt``), then the
+    test sequence with learning off."""
+
+    key, label, trained = "snn", "SNN", "learned"
+    files = ("inference.pt",)
+
+    def __init__(self, detector: ContinualDetector):
+        self.detector = detector
+        self.window_steps = detector.config.window_steps
+
+    def made_by(self) -> dict:
+        return self.detector.config.to_dict()
+
+    def learn(self, fold: FoldRun) -> dict:
+        torch.manual_seed(fold.seed)  # every random draw of the (seed, fold) follows the seed
+        summary = learn_sequence(
+            self.detector,
+            fold.learn_seq,
+            progress=fold.progress,
+            writer=fold.writer,
+            checkpoint=fold.fold_dir / "checkpoint.pt",
+            checkpoint_every=fold.checkpoint_every,
+            log_every=fold.log_every,
+            image_every=fold.image_every,
+            tag=f"{fold.tag}/learn",
+            fingerprint=fold.learn_key,
+            **fold.inputs,
+        )
+        # the learned network, ~0.5 MB (snn_cl.learn.export)
+        save_inference(self.detector, fold.fold_dir / "inference.pt")
+        return {k: getattr(summary, k) for k in LEARN_FIELDS}
+
+    def test(self, fold: FoldRun, learn_row: dict) -> TestResult:
+        return test_sequence(self.detector, fold.test_seq, progress=fold.progress, **fold.inputs)
+
+    def network(self) -> dict:
+        cfg = self.detector.config
+        return {
+            "kernel_size": cfg.kernel_size,
+            "stride": cfg.stride,
+            "n_kernels": cfg.n_kernels,
+            "readout_kernel": cfg.readout_kernel,
+            "grid": list(self.detector.grid),
+            "parameter_bytes": self.detector.parameter_bytes(),
+        }
+
+
+class CNNContender(Contender):
+    """A CNN baseline (:class:`snn_cl.baselines.BaselineConfig`) trained offline on the learning
+    sequence's frames (resuming from ``cnn.pt``, written after every epoch; a file of another run is
+    set aside), tested on the test sequence's frames, scored beside the same references.
+    ``window_steps``: the references' window (the learner's N_s)."""
+
+    trained = "trained offline"
+    files = ("cnn.pt",)
+
+    def __init__(self, config, window_steps: int):
+        self.config = config
+        self.window_steps = int(window_steps)
+        self.key = f"cnn_{config.modality}"
+        self.label = f"CNN-{config.modality.upper()}"
+        self.frames = None
+
+    def made_by(self) -> dict:
+        return {"baseline": self.config.to_dict(), "window_steps": self.window_steps}
+
+    def learn(self, fold: FoldRun) -> dict:
+        from snn_cl.baselines import frame_set, train_baseline
+
+        inputs, tag = fold.inputs, fold.tag
+        frames = frame_set(
+            fold.learn_seq, self.config.modality, downsample=inputs["downsample"], label_source=inputs["label_source"]
+        )
+        checkpoint = fold.fold_dir / "cnn.pt"
+        if checkpoint.exists():
+            from snn_cl._stored import StoredFileError, read_torch_header
+
+            # the header alone, read without unpickling: a file of another run is never loaded
+            try:
+                made_by = read_torch_header(checkpoint).get("fingerprint")
+            except StoredFileError as exc:
+                log.warning(f"{tag}: {checkpoint} is damaged ({exc.problem}): training again")
+                checkpoint.unlink()
+            else:
+                if made_by != fold.learn_key:
+                    why = f"{checkpoint} was made by another run: training again"
+                    keep_aside(fold.fold_dir, ["cnn.pt"], made_by, why, tag)
+        self.trained_model = train_baseline(
+            frames,
+            self.config,
+            checkpoint=checkpoint,
+            progress=fold.progress,
+            writer=fold.writer,
+            checkpoint_extra={"fingerprint": fold.learn_key},
+        )
+        trained = self.trained_model
+        return {
+            "detector": self.key,
+            "train_frames": len(frames),
+            "epochs": self.config.epochs,
+            "wall_s": trained.wall_s,
+            "final_loss": trained.history["loss"][-1],
+            "parameter_bytes": trained.model.parameter_bytes(),
+        }
+
+    def test(self, fold: FoldRun, learn_row: dict) -> TestResult:
+        result = test_baseline(
+            self.trained_model, fold.test_seq, window_steps=self.window_steps, progress=fold.progress, **fold.inputs
+        )
+        learn_row["test_ms_per_frame"] = result.ms_per_frame
+        return result
+
+
+def as_contender(made, seed: int, baseline=None) -> Contender:
+    """What ``make_detector`` gave, as a contender: a :class:`Contender` as it is, a
+    :class:`ContinualDetector` as the learner -- or, with ``baseline`` (a
+    :class:`snn_cl.baselines.BaselineConfig`), the CNN of that config with the seed ``seed`` beside
+    the learner's reference window."""
+    if isinstance(made, Contender):
+        if baseline is not None:
+            raise ValueError("run_protocol: baseline= names a CNN to run, and make_detector gave a Contender")
+        return made
+    if not isinstance(made, ContinualDetector):
+        raise TypeError(
+            f"run_protocol: make_detector must return a ContinualDetector or a Contender, got {type(made).__name__}"
+        )
+    if baseline is None:
+        return LearnerContender(made)
+    return CNNContender(replace(baseline, seed=seed), made.config.window_steps)
