@@ -55,7 +55,7 @@ class SequenceBoxesOracle(PersonOracle):
     """Like the ground-truth oracle: reads the exact boxes (in frame pixels), score 1."""
 
     name = "exact"
-    needs_sequence = True
+    reads = "sequence"
 
     def config(self):
         return {}

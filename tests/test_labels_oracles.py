@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import math
 import textwrap
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -423,7 +424,7 @@ def _synthetic_sequence(boxes):
 def test_ground_truth_maps_the_exact_boxes_into_frame_pixels():
     sequence = _synthetic_sequence([np.array([[4.0, 6.0, 10.5, 20.0]]), np.zeros((0, 4))])
     oracle = GroundTruthOracle()
-    assert oracle.needs_sequence and not YOLOOracle.needs_sequence
+    assert oracle.reads == "sequence" and YOLOOracle.reads == "frames" and oracle.needs_sequence
     np.testing.assert_allclose(oracle.boxes_for(sequence, 0), [[8, 12, 21, 40, 1.0]])
     assert oracle.boxes_for(sequence, 1).shape == (0, 5)
     with pytest.raises(NotImplementedError, match="cannot label a bare frame.*boxes_for"):
@@ -432,6 +433,57 @@ def test_ground_truth_maps_the_exact_boxes_into_frame_pixels():
         oracle.boxes_for(sequence, 2)
     with pytest.raises(ValueError, match="'synthetic' has no exact boxes"):
         oracle.boxes_for(_synthetic_sequence(None), 0)
+
+
+def test_every_oracle_answers_boxes_for_and_the_ground_truth_labels_are_those_of_before(tmp_path):
+    from snn_cl.labels import label_sequence
+    from snn_cl.labels.labelling import label_cache_key
+
+    boxes = [
+        np.array([[4.0, 6.0, 10.5, 20.0], [20.0, 2.0, 39.5, 29.0]]),
+        np.zeros((0, 4)),
+        np.array([[-3.0, 1.0, 8.0, 31.0]]),
+    ]
+    sequence = Sequence(
+        empty_events(), SensorSize(40, 30), np.zeros((3, 60, 80, 3), np.uint8), np.array([0, 40_000, 80_000]),
+        boxes=boxes, name="synthetic",
+    )  # fmt: skip
+    oracle = GroundTruthOracle()
+    labelled = label_sequence(sequence, oracle, cache_dir=tmp_path, progress=False)
+    # the labels and cache key the ground-truth oracle gave before it shared the oracles' contract
+    # (boxes_for; labelling branched on needs_sequence then): the same cache entries stay valid
+    assert label_cache_key(sequence, oracle) == "204a618d9727119bb6eb5167740b9ee05184a95a3c604192a82c8fa222ca6538"
+    assert [b.tolist() for b in labelled.oracle_boxes] == [
+        [[4.0, 6.0, 10.5, 20.0, 1.0], [20.0, 2.0, 39.5, 29.0, 1.0]],
+        [],
+        [[0.0, 1.0, 8.0, 30.0, 1.0]],
+    ]
+    assert labelled.metadata["oracle"]["input"] == "sequence"
+    # a frame oracle's boxes_for is its detector on the frame (all a new oracle implements is _detect)
+    fixed = _FixedBoxOracle()
+    np.testing.assert_array_equal(fixed.boxes_for(sequence, 1), fixed.detect(sequence.frames[1]))
+    assert label_sequence(sequence, fixed, cache_dir=tmp_path, progress=False).metadata["oracle"]["input"] == "frames"
+    with pytest.raises(ValueError, match="'bare' has no RGB frames for the oracle 'fixed'"):
+        label_sequence(replace(sequence, frames=None, name="bare"), fixed, cache_dir=tmp_path, progress=False)
+    with pytest.raises(ValueError, match="'synthetic' has no exact boxes"):  # refused before any frame
+        label_sequence(_synthetic_sequence(None), oracle, cache_dir=tmp_path, progress=False)
+
+
+def test_the_earlier_spelling_needs_sequence_still_means_reads_sequence():
+    class Exact(PersonOracle):
+        name = "exact"
+        needs_sequence = True
+
+        def _detect(self, rgb):
+            raise AssertionError("never shown frames")
+
+        def boxes_for(self, sequence, k):
+            return np.zeros((0, 5))
+
+        def config(self):
+            return {}
+
+    assert Exact.reads == "sequence" and Exact().needs_sequence
 
 
 # --------------------------------------------------------------------------- tiling

@@ -2,9 +2,10 @@
 
 Synthetic scenes know where their person is (``sequence.boxes[k]``, float64 ``[k, 4]`` in *sensor*
 pixels).  Used as the oracle, these boxes make label noise zero, which separates what the learner
-can do from what a detector's mistakes cost it.  The oracle cannot label a bare frame, so it has
-``needs_sequence = True``: :func:`snn_cl.labels.label_sequence` calls :meth:`boxes_for` instead of
-:meth:`~snn_cl.labels.PersonOracle.detect`.  Boxes are mapped into the frame's pixels with
+can do from what a detector's mistakes cost it.  It implements the oracles' contract,
+:meth:`~snn_cl.labels.PersonOracle.boxes_for` (what :func:`snn_cl.labels.label_sequence` asks every
+oracle), on the sequence's boxes: it reads the sequence, not its frames (``reads = "sequence"``),
+so it cannot label a bare frame or a video (:meth:`detect` says so).  Boxes are mapped into the frame's pixels with
 ``Sequence.sensor_boxes_to_frame`` (like every oracle's output) and scored 1; they are not clipped:
 they are exact, and the labelling clips them to the sensor anyway.
 """
@@ -22,7 +23,7 @@ class GroundTruthOracle(PersonOracle):
     """Person boxes read from a sequence's exact ground truth (synthetic data), score 1."""
 
     name = "ground-truth"
-    needs_sequence = True
+    reads = "sequence"
 
     def detect(self, frame) -> np.ndarray:
         raise NotImplementedError(
@@ -31,16 +32,17 @@ class GroundTruthOracle(PersonOracle):
             "oracle (make_oracle('yolov3-tiny'))"
         )
 
-    def _detect(self, rgb: np.ndarray) -> np.ndarray:
-        return self.detect(rgb)
-
-    def boxes_for(self, sequence, frame_index: int) -> np.ndarray:
-        """Boxes ``[k, 5]`` (x1, y1, x2, y2, 1.0) of frame ``frame_index`` of ``sequence``, in its pixels."""
+    def check_sequence(self, sequence) -> None:
+        """A sequence without exact boxes is refused, naming it."""
         if sequence.boxes is None:
             raise ValueError(
                 f"GroundTruthOracle: sequence {sequence.name!r} has no exact boxes (Sequence.boxes is "
                 "None; only synthetic sequences carry them): choose a detector oracle"
             )
+
+    def boxes_for(self, sequence, frame_index: int) -> np.ndarray:
+        """Boxes ``[k, 5]`` (x1, y1, x2, y2, 1.0) of frame ``frame_index`` of ``sequence``, in its pixels."""
+        self.check_sequence(sequence)
         if (
             isinstance(frame_index, bool)
             or not isinstance(frame_index, (int, np.integer))

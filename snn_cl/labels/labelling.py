@@ -5,8 +5,9 @@ the DVS data (section ``wherethresh``); its test-sequence ground truth is the sa
 (section ``expres``).  :func:`label_sequence` runs a :class:`~snn_cl.labels.PersonOracle` on every
 RGB frame of a :class:`~snn_cl.data.Sequence`, maps the boxes from frame pixels to sensor pixels
 (``Sequence.frame_boxes_to_sensor``), clips them to the sensor and returns a new sequence with
-``oracle_boxes`` and ``metadata["oracle"]``.  An oracle with ``needs_sequence = True`` (the
-ground-truth oracle) is asked ``oracle.boxes_for(sequence, k)`` instead of being shown frame ``k``.
+``oracle_boxes`` and ``metadata["oracle"]``.  Every oracle is asked the same:
+``oracle.boxes_for(sequence, k)`` (:class:`~snn_cl.labels.PersonOracle`: by default its detector on
+frame ``k``; the ground-truth oracle reads the sequence's exact boxes).
 
 Cache: the oracle's raw outputs (frame pixels, before mapping) are stored per (sequence, oracle)
 as one npz ``<cache>/labels/<name>-<key[:16]>.npz``, written atomically, with
@@ -15,8 +16,8 @@ as one npz ``<cache>/labels/<name>-<key[:16]>.npz``, written atomically, with
 
 where the sequence identity is its ``build_hash`` with the sha256 of its frame times (a slice of
 a built sequence is another input) when the sequence came from a builder's cache, else the sha256
-of its frames' bytes and frame times; an oracle that reads the sequence adds the sha256 of the
-exact boxes.  A rerun with the same key never runs the oracle; a changed oracle parameter or
+of its frames' bytes and frame times, with what the oracle reads beyond them
+(:meth:`~snn_cl.labels.PersonOracle.input_identity`: the ground-truth oracle's exact boxes' sha256).  A rerun with the same key never runs the oracle; a changed oracle parameter or
 weights checksum is another key.
 
 Command line (``snn-cl label``, :mod:`snn_cl.cli.label`)::
@@ -40,6 +41,7 @@ from snn_cl._atomic import atomic_path
 from snn_cl._optional import require
 
 from .base import PersonOracle, check_boxes, empty_boxes
+from .base import arrays_sha256 as _sha256
 
 log = logging.getLogger(__name__)
 
@@ -84,15 +86,6 @@ def resolve_oracle(oracle, **params) -> PersonOracle | None:
     return make_oracle(oracle, **params)
 
 
-def _sha256(*arrays) -> str:
-    digest = hashlib.sha256()
-    for array in arrays:
-        array = np.ascontiguousarray(array)
-        digest.update(f"{array.dtype.str}{array.shape}".encode("ascii"))
-        digest.update(array.tobytes())
-    return digest.hexdigest()
-
-
 def sequence_identity(sequence, oracle: PersonOracle | None = None) -> dict:
     """What the oracle's outputs on ``sequence`` depend on (see the module docstring)."""
     build_hash = sequence.metadata.get("build_hash")
@@ -101,10 +94,8 @@ def sequence_identity(sequence, oracle: PersonOracle | None = None) -> dict:
     else:
         frames = np.zeros((0,), np.uint8) if sequence.frames is None else sequence.frames
         identity = {"frames_sha256": _sha256(frames, sequence.frame_times)}
-    if getattr(oracle, "needs_sequence", False):
-        identity["boxes_sha256"] = (
-            None if sequence.boxes is None else _sha256(np.array([len(b) for b in sequence.boxes]), *sequence.boxes)
-        )
+    if oracle is not None:
+        identity.update(oracle.input_identity(sequence))
     return identity
 
 
@@ -135,7 +126,6 @@ def _run_oracle(sequence, oracle: PersonOracle, progress: bool) -> tuple[list, f
     """Frame-pixel boxes ``[k, 5]`` per frame, and the oracle's mean ms per frame."""
     from tqdm.auto import tqdm
 
-    needs_sequence = getattr(oracle, "needs_sequence", False)
     boxes = []
     spent = 0.0
     bar = tqdm(
@@ -143,7 +133,7 @@ def _run_oracle(sequence, oracle: PersonOracle, progress: bool) -> tuple[list, f
     )
     for k in bar:
         start = time.perf_counter()
-        found = oracle.boxes_for(sequence, k) if needs_sequence else oracle.detect(sequence.frames[k])
+        found = oracle.boxes_for(sequence, k)
         spent += time.perf_counter() - start
         boxes.append(check_boxes(found, f"{oracle.name} boxes of frame {k}"))
         bar.set_postfix(people=len(boxes[-1]), refresh=False)
@@ -209,12 +199,7 @@ def label_sequence_with_cache_file(sequence, oracle, cache_dir=None, progress: b
     if not isinstance(sequence, Sequence):
         raise TypeError(f"sequence must be a snn_cl.data.Sequence, got {type(sequence).__name__}")
     oracle = _check_oracle(oracle)
-    needs_sequence = bool(getattr(oracle, "needs_sequence", False))
-    if not needs_sequence and sequence.frames is None:
-        raise ValueError(
-            f"sequence {sequence.name!r} has no RGB frames for the oracle {oracle.name!r} to label "
-            "(frames=None); a sequence with exact boxes can use the ground-truth oracle"
-        )
+    oracle.check_sequence(sequence)  # what the oracle reads is there, before any work
     key = label_cache_key(sequence, oracle)
     path = _cache_file(Path(cache_dir) if cache_dir is not None else default_label_cache_dir(), sequence, key)
     cached = None if refresh else _read_cache(path, key, sequence.n_frames)
@@ -235,7 +220,7 @@ def label_sequence_with_cache_file(sequence, oracle, cache_dir=None, progress: b
     metadata = dict(sequence.metadata)
     metadata["oracle"] = {
         "identity": oracle.identity(),
-        "input": "sequence" if needs_sequence else "frames",
+        "input": oracle.reads,
         "coordinates": "sensor pixels, clipped to the sensor; boxes without area after clipping dropped",
         "cache_key": key,
         "code_version": LABEL_CODE_VERSION,
@@ -249,8 +234,8 @@ def label_sequence(sequence, oracle: PersonOracle, cache_dir=None, progress: boo
     """``sequence`` with ``oracle_boxes`` from ``oracle`` (paper sec. ``wherethresh``), cached.
 
     Args:
-        sequence: a :class:`~snn_cl.data.Sequence` with RGB frames (or any sequence, for an oracle
-            with ``needs_sequence``).
+        sequence: a :class:`~snn_cl.data.Sequence` holding what the oracle reads (RGB frames; the
+            exact boxes for the ground-truth oracle: :meth:`~snn_cl.labels.PersonOracle.check_sequence`).
         oracle: a :class:`~snn_cl.labels.PersonOracle`.
         cache_dir: folder of the label cache; default :func:`default_label_cache_dir`.
         progress: a tqdm bar over the frames, showing the people found in each.
@@ -319,7 +304,7 @@ def label_video(path, oracle: PersonOracle, out=None, progress: bool = True, fra
     from snn_cl.data.sequence import canonical_json
 
     oracle = _check_oracle(oracle)
-    if getattr(oracle, "needs_sequence", False):
+    if oracle.reads != "frames":  # a video is frames only
         raise ValueError(f"the oracle {oracle.name!r} reads boxes from a sequence, not from video frames")
     path = Path(path)
     if not path.is_file():

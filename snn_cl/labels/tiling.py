@@ -96,7 +96,7 @@ class TiledOracle(PersonOracle):
     ):
         if not isinstance(inner, PersonOracle):
             raise TypeError(f"TiledOracle: inner must be a PersonOracle, got {type(inner).__name__}")
-        if getattr(inner, "needs_sequence", False):
+        if inner.reads != "frames":
             raise ValueError(f"TiledOracle: {type(inner).__name__} reads a sequence, not frames; it cannot be tiled")
         grid = tuple(grid)
         if len(grid) != 2 or not all(
