@@ -199,3 +199,47 @@ def test_a_planted_circle_is_caught(tmp_path):
     with open(copy / "events" / "types.py", "a", encoding="utf-8") as handle:
         handle.write("\nfrom ..data import sequence  # relative, and upward: events <-> data\n")
     assert ["data", "events"] in cycles(room_graph(copy))
+
+
+def module_graph(root: Path = PACKAGE) -> dict[str, dict[str, list[str]]]:
+    """``{module: {imported module: ["file:line", ...]}}`` inside the package at ``root``: every import
+    (function-level and ``TYPE_CHECKING`` ones included: a type-only import is an arrow too), ``from
+    . import name`` read as the submodule ``name`` when there is one, else the package."""
+    paths = {_module_name(p, root): p for p in sorted(root.rglob("*.py"))}
+    graph: dict[str, dict[str, list[str]]] = {}
+    for module, path in paths.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        is_package = path.name == "__init__.py"
+        targets = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                base = module.split(".")
+                base = base[: len(base) - node.level + (1 if is_package else 0)] if node.level else []
+                package = ".".join(base + ([node.module] if node.module else []))
+                for alias in node.names:
+                    sub = f"{package}.{alias.name}"
+                    targets.append((sub if sub in paths else package, node.lineno))
+            elif isinstance(node, ast.Import):
+                targets += [(alias.name, node.lineno) for alias in node.names]
+        for target, line in targets:
+            while target not in paths and "." in target:
+                target = target.rsplit(".", 1)[0]
+            if target in paths and target != module:
+                graph.setdefault(module, {}).setdefault(target, []).append(f"{path.relative_to(root.parent)}:{line}")
+    return graph
+
+
+def test_modules_form_no_circle():
+    # inside a room too: a circle of modules (a type-only import included) is one unit that reads as two
+    assert cycles(module_graph()) == []
+
+
+def test_a_planted_module_circle_is_caught(tmp_path):
+    import shutil
+
+    copy = tmp_path / "snn_cl"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    with open(copy / "learn" / "export.py", "a", encoding="utf-8") as handle:
+        handle.write("\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .protocol import run_protocol\n")
+    found = cycles(module_graph(copy))
+    assert any({"snn_cl.learn.export", "snn_cl.learn.protocol"} <= set(circle) for circle in found), found

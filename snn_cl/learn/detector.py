@@ -50,6 +50,8 @@ from snn_cl.nn.neuron_models import build_neuron, known_neuron
 from snn_cl.nn.nir_graph import conv_dlbp_from_nir, require_nir, snn_nodes
 from snn_cl.nn.readout import AttentionReadout, OnlineStandardScaler, RateWindow, channel_normalize, kernel_shape
 
+from .records import StepRecord
+
 __all__ = ["LearnerConfig", "ContinualDetector", "LEARNER_CONSTRAINTS", "READOUT_INPUTS", "memory_estimate"]
 
 #: what the readout sees: the paper's normalised coding rates T*, or T* with one more channel that
@@ -639,6 +641,13 @@ class ContinualDetector(nn.Module):
         self.steps.add_(1)  # in place (an augmented assignment goes through Module.__setattr__)
         self.last_stats = stats
         return attention
+
+    def observables(self) -> StepRecord:
+        """The last step as observers see it (:class:`~snn_cl.learn.records.StepRecord`: the readout
+        update's loss and flags, the layers' spike rates, Phi), read during the hook that gets it."""
+        if self.stream_learners is not None:
+            raise ValueError("observables: a learner of several streams; ask each one (detector.stream(i))")
+        return StepRecord(self.last_stats, self.snn, self.td, self.last_rates, self.config.eta1)
 
     def compile_step(self, **options) -> "ContinualDetector":
         """Compile the per-step function with ``torch.compile(**options)``; :meth:`forward` runs it.

@@ -32,6 +32,7 @@ from snn_cl.runtime import adapt_threads
 
 from .detector import ContinualDetector
 from .observers import Checkpoints, History, Observer, ProgressBar, TensorBoardLog
+from .records import LearnRun
 
 __all__ = [
     "SequenceInput",
@@ -173,25 +174,6 @@ class TestResult:
     ms_per_frame: float | None = None  # CNN baselines: inference wall time per frame (not stored in test.npz)
 
 
-@dataclass
-class LearnRun:
-    """One learning pass as its observers see it (:mod:`snn_cl.learn.observers`)."""
-
-    detector: ContinualDetector
-    data: SequenceInput
-    n_steps: int  # the pass ends before this step
-    start: int = 0  # first step of this run (> 0 when resumed)
-    done: int = 0  # steps done, this run's and the resumed ones
-    held: int | None = None  # index of the frame whose label is held
-    wall_s: float = 0.0  # wall time of this run's steps (set at the end)
-    wall_before: float = 0.0  # wall time of the resumed parts (from the checkpoint)
-    started_at: float = 0.0  # perf_counter when this run's first step began
-
-    def wall_so_far(self) -> float:
-        """The pass's wall time up to now, resumed parts included."""
-        return self.wall_before + (time.perf_counter() - self.started_at)
-
-
 def run_learning(
     detector: ContinualDetector,
     data: SequenceInput,
@@ -230,6 +212,7 @@ def run_learning(
         adapt_threads()
         attention = detector.step(spikes, label)
         run.done = k + 1
+        run.record = detector.observables()
         for observer in observers:
             observer.on_step(run, k, spikes, attention)
     run.wall_s = time.perf_counter() - t_wall
@@ -256,7 +239,7 @@ def learn_summary(run: LearnRun, history: History) -> LearnSummary:
         history.mean("td_spikes"),
         history.mean("coding") or 0.0,
         history.phi_start,
-        float(run.detector.snn.phi.norm()),
+        run.detector.observables().phi_norm,
         history.values,
     )
 

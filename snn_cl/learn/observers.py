@@ -1,8 +1,10 @@
 """What watches a learning pass: observers that :func:`snn_cl.learn.loop.run_learning` calls.
 
 The learning loop only steps the detector; everything else a pass does is an observer with four
-hooks, each given the pass's :class:`~snn_cl.learn.loop.LearnRun` (detector, input, step counts,
-held label):
+hooks, each given the pass's :class:`~snn_cl.learn.records.LearnRun` (detector, input, step counts,
+held label, and ``run.record``: the last step's :class:`~snn_cl.learn.records.StepRecord`, the
+learner's figures as :meth:`ContinualDetector.observables` gives them -- loss, spike rates, Phi).
+Observers read that record, not the learner's internals:
 
 * ``on_start(run)`` — once, before the first step (after a resume: ``run.start > 0``);
 * ``on_label(run, k, frame)`` — a new label (``run.data.boxes[frame]``) is handed to the detector
@@ -26,11 +28,12 @@ import torch
 
 from snn_cl._atomic import atomic_path
 
+from .records import LearnRun, StepRecord
+
 log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:  # pragma: no cover
     from .detector import ContinualDetector
-    from .loop import LearnRun
 
 __all__ = ["Observer", "History", "ProgressBar", "TensorBoardLog", "Checkpoints"]
 
@@ -71,19 +74,18 @@ class History(Observer):
 
     def __init__(self, detector: ContinualDetector):
         self.values = empty_history()
-        self.phi_start = float(detector.snn.phi.norm())
+        self.phi_start = detector.observables().phi_norm
 
     def on_step(self, run, k, spikes, attention):
-        detector, values = run.detector, self.values
-        stats = detector.last_stats
-        if stats:
-            values["loss"].append(stats["loss"])
-            values["pruned"].append(stats["pruned"])
-            values["psi_frozen"].append(stats["psi_frozen"])
-        values["td_spikes"].append(float(detector.td.td_spikes.abs().mean()) if detector.td is not None else 0.0)
-        values["coding"].append(float(detector.snn.coding_spikes.abs().mean()))
+        record, values = run.record, self.values
+        if record.stats:
+            values["loss"].append(record.loss)
+            values["pruned"].append(record.pruned)
+            values["psi_frozen"].append(record.psi_frozen)
+        values["td_spikes"].append(record.td_rate)
+        values["coding"].append(record.coding_rate)
         if k % PHI_NORM_EVERY == 0:
-            values.setdefault("phi_norm", []).append(float(detector.snn.phi.norm()))
+            values.setdefault("phi_norm", []).append(record.phi_norm)
 
     def mean(self, key: str) -> float | None:
         """The mean of one record over the whole pass (resumed parts included), None when empty."""
@@ -113,19 +115,19 @@ class ProgressBar(Observer):
 
     def on_step(self, run, k, spikes, attention):
         self.bar.update(1)
-        stats = run.detector.last_stats
-        if stats and k % POSTFIX_EVERY == 0:
-            self.bar.set_postfix(loss=f"{stats['loss']:.3f}", pruned=stats["pruned"])
+        record = run.record
+        if record.stats and k % POSTFIX_EVERY == 0:
+            self.bar.set_postfix(loss=f"{record.loss:.3f}", pruned=record.pruned)
 
     def on_end(self, run):
         self.bar.close()
 
 
-def phi_stats(detector: ContinualDetector) -> dict:
-    """Phi's Frobenius norm and eta1 * lambda_max(Phi^T Phi) (the unsupervised rule's step size)."""
-    phi = detector.snn.phi
-    lam_max = float(torch.linalg.eigvalsh(phi.t() @ phi)[-1])
-    return {"phi_norm": float(phi.norm()), "eta1_lambda_max": detector.config.eta1 * lam_max}
+def phi_stats(detector: ContinualDetector | StepRecord) -> dict:
+    """Phi's Frobenius norm and eta1 * lambda_max(Phi^T Phi) (the unsupervised rule's step size), of
+    a learner or of its step record (:meth:`StepRecord.phi_stats`)."""
+    record = detector if isinstance(detector, StepRecord) else detector.observables()
+    return record.phi_stats()
 
 
 class TensorBoardLog(Observer):
@@ -138,21 +140,22 @@ class TensorBoardLog(Observer):
 
     def on_step(self, run, k, spikes, attention):
         if (k + 1) % self.log_every == 0:
-            self._scalars(run.detector, k)
+            self._scalars(run.record, k)
         if (k + 1) % self.image_every == 0:
             self._figures(run, k, spikes, attention)
 
-    def _scalars(self, detector, k):
+    def _scalars(self, record: StepRecord, k):
         add, tag, n, history = self.writer.add_scalar, self.tag, self.log_every, self.history
         if history.values["loss"]:
             add(f"{tag}/loss", history.recent_mean("loss", n), k)
             add(f"{tag}/pruned_fraction", history.recent_mean("pruned", n), k)
         add(f"{tag}/td_spike_rate", history.recent_mean("td_spikes", n), k)
         add(f"{tag}/coding_rate", history.recent_mean("coding", n), k)
-        if detector.snn.error_layer:
-            add(f"{tag}/error_rate", float(detector.snn.error_spikes.abs().mean()), k)
-        add(f"{tag}/coding_saturated_fraction", float((detector.last_rates.abs() >= 1.0).float().mean()), k)
-        for name, value in phi_stats(detector).items():
+        error_rate = record.error_rate
+        if error_rate is not None:
+            add(f"{tag}/error_rate", error_rate, k)
+        add(f"{tag}/coding_saturated_fraction", record.saturated_fraction, k)
+        for name, value in record.phi_stats().items():
             add(f"{tag}/{name}", value, k)
 
     def _figures(self, run, k, spikes, attention):
@@ -165,7 +168,7 @@ class TensorBoardLog(Observer):
             f"{self.tag}/attention", attention_figure(full.numpy(), boxes, spikes.float().numpy()), k
         )
         self.writer.add_figure(
-            f"{self.tag}/phi_atoms", dictionary_figure(detector.snn.phi, cfg.in_channels, cfg.kernel_size), k
+            f"{self.tag}/phi_atoms", dictionary_figure(run.record.phi, cfg.in_channels, cfg.kernel_size), k
         )
 
 
