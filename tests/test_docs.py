@@ -89,11 +89,18 @@ def test_every_python_block_of_the_extending_page_runs(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     text = (ROOT / "docs" / "extending.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 4  # a neuron, the network's neuron model, an oracle, a metric
+    assert len(blocks) == 7  # a neuron, the network's neuron model, two oracles, a contender, a metric, its reports
     module = types.ModuleType("docs_extending")  # dataclasses look their module up in sys.modules
     monkeypatch.setitem(sys.modules, module.__name__, module)
-    for block in blocks:
-        exec(compile(block, "docs/extending.md", "exec"), module.__dict__)
+    from snn_cl.eval.registry import metric_names, unregister_metric
+
+    before = metric_names()
+    try:
+        for block in blocks:
+            exec(compile(block, "docs/extending.md", "exec"), module.__dict__)
+    finally:  # the page registers a metric: the other tests see the library's own
+        for name in set(metric_names()) - set(before):
+            unregister_metric(name)
 
 
 def test_every_docs_path_named_in_the_docs_and_the_code_exists():
