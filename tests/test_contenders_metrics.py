@@ -151,7 +151,7 @@ def test_old_metrics_files_collect_to_the_same_tables(tmp_path):
     # results/2026-12-17-cnn-baselines: SNN and CNN runs written before contenders had their own keys
     # (a CNN's scores under snn_*); the tables were captured with the collector of that time
     from snn_cl.config import result_configuration
-    from snn_cl.eval.collect import collect_sweep
+    from snn_cl.eval.collect import collect_sweep, override_configuration
 
     source = RESULTS / "2026-12-17-cnn-baselines"
     sweep = tmp_path / "2026-12-17-cnn-baselines"
@@ -160,5 +160,10 @@ def test_old_metrics_files_collect_to_the_same_tables(tmp_path):
     cnn = json.loads((sweep / "e7_cnn_dvs4-0" / "metrics.json").read_text())
     assert cnn["detector"] == "cnn_dvs" and "snn_peak_f1" in cnn and contender_key(cnn) == "snn"
     paths = collect_sweep(sweep, plot=False, baseline="detector=snn", configuration=result_configuration)
-    assert paths["markdown"].read_text().replace(str(sweep), sweep.name) == (DATA / "cnn-baselines.md").read_text()
+    # the first line lists the settings every run shares, the stored ones completed with today's
+    # defaults (a setting added since, e.g. model.neuron, joins it): the tables below it are the runs'
+    table = paths["markdown"].read_text().splitlines()
+    assert table[1:] == (DATA / "cnn-baselines.md").read_text().splitlines()[1:]
     assert paths["csv"].read_text() == (DATA / "cnn-baselines.csv").read_text()
+    by_overrides = collect_sweep(sweep, plot=False, configuration=override_configuration)["markdown"].read_text()
+    assert by_overrides.replace(str(sweep), sweep.name) == (DATA / "cnn-baselines-by-overrides.md").read_text()

@@ -700,14 +700,14 @@ def write_report(out_dir: Path, metrics: dict, seed_curves: dict, writer=None, d
         title=f"{n_folds}-fold precision vs. recall, {len(metrics['seeds'])} seed(s)",
     )
     if writer is not None:
-        from snn_cl.eval.registry import contender_key, metric_names
+        from snn_cl.eval.registry import HEADLINE, contender_key, metric_names
 
         key, by_metric = contender_key(metrics), metrics.get("by_metric", {})
         _add_pr_curve(writer, f"mean/{key}", average_curves(seed_curves["SNN"]))
         _add_pr_curve(writer, "mean/density", average_curves(seed_curves["event density"]))
         _add_pr_curve(writer, "mean/reference", average_curves(seed_curves["reference"]))
         for name in metric_names():
-            summary = metrics["summary"] if name == "peak_f1" else by_metric.get(name)
+            summary = metrics["summary"] if name == HEADLINE else by_metric.get(name)
             if summary is None:
                 continue
             writer.add_scalar(f"mean/{key}_{name}", summary[key]["mean"], 0)
