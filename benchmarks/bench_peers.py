@@ -6,11 +6,11 @@ sequence ``--sequence`` (events halved to 173 x 130, binned at dt = 5 ms: input 
 binary per step, as ``snn_cl.learn.prepare_input`` gives it, with the default oracle's labels):
 
 * ``learner``: the whole continual learner, ``ContinualDetector.step(spikes, label)`` of
-  ``--preset`` (``snn-cl-run preset=NAME``'s config): coding and error layers, negative trace STDP on
-  Phi, the rate window, eqs. ``norm``/``norm2``, the readout, focal loss, backward and Adam, the
-  TD-feedback synapse (benchmarks/bench_learner.py splits it by stage);
-* ``sparse`` (``--sparse``): the same with the opt-in spike-driven kernels (``ConvDLBP.sparse_kernels``
-  and the direct readout convolution, as ``bench_learner.py --sparse``);
+  ``--preset`` (``snn-cl-run preset=NAME``'s config, with its default spike-driven kernels): coding
+  and error layers, negative trace STDP on Phi, the rate window, eqs. ``norm``/``norm2``, the readout,
+  focal loss, backward and Adam, the TD-feedback synapse (benchmarks/bench_learner.py splits it by stage);
+* ``blas`` (``--blas``): the same on the BLAS / oneDNN products (``model.sparse_kernels=false``, as
+  ``bench_learner.py --blas``);
 * ``inference``: the exported inference network (coding layer + readout, learning off), exported from
   the learner after its warm-up;
 * ``bindsnet``: BindsNET 0.3.4's single layer of the same size, the way its convolutional STDP example
@@ -44,7 +44,7 @@ BindsNET is not a dependency of snn_cl (it brings an Atari emulator and a GUI Op
 venv of its own, set up as benchmarks/peers-requirements.txt says (that venv links the project venv's
 torch instead of installing it again).  Without it the script says so in one line and times ours.
 
-    SNN_CL_ASSETS=/work/shared/data .peers-venv/bin/python benchmarks/bench_peers.py --threads 1 2 --sparse
+    SNN_CL_ASSETS=/work/shared/data .peers-venv/bin/python benchmarks/bench_peers.py --threads 1 2 --blas
     ... --preset paper  # kernel 30, stride 5: 609 patches of 1,800 inputs
 """
 
@@ -63,7 +63,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from _presets import PRESETS, describe, preset_config  # benchmarks/_presets.py
-from bench_learner import LoadMeter, spike_driven, vtest_drone_steps
+from bench_learner import LoadMeter, blas_path, vtest_drone_steps
 
 REAL_TIME_STEPS_PER_S = 200  # dt = 5 ms
 BINDSNET_NODES = ("lif", "diehl-cook")
@@ -176,13 +176,13 @@ def sizes_match(config, layer: BindsnetLayer) -> None:
 
 
 # ---------------------------------------------------------------------------------------- measurement
-def build_variants(config, sparse: bool, bindsnet: bool, bindsnet_nodes: str = "lif", bindsnet_norm: bool = False):
+def build_variants(config, blas: bool, bindsnet: bool, bindsnet_nodes: str = "lif", bindsnet_norm: bool = False):
     """``{name: (make, kind)}``: ``make()`` builds the variant; kind "learner", "inference" or "peer"."""
     from snn_cl.learn import ContinualDetector
 
     variants = {"learner": (lambda: ContinualDetector(config), "learner")}
-    if sparse:
-        variants["sparse"] = (lambda: spike_driven(ContinualDetector(config)), "learner")
+    if blas:
+        variants["blas"] = (lambda: blas_path(ContinualDetector(config)), "learner")
     variants["inference"] = (None, "inference")  # exported from "learner" after its warm-up
     if bindsnet:
         variants["bindsnet"] = (lambda: BindsnetLayer(config, bindsnet_nodes, bindsnet_norm), "peer")
@@ -282,7 +282,7 @@ def parse_args(argv=None):
     ap.add_argument("--warmup", type=int, default=40)
     ap.add_argument("--block", type=int, default=20, help="steps per interleaved block")
     ap.add_argument("--threads", nargs="+", type=_threads, default=[1, 2], help="torch threads, integers >= 1")
-    ap.add_argument("--sparse", action="store_true", help="also our learner with the spike-driven kernels")
+    ap.add_argument("--blas", action="store_true", help="also our learner on the BLAS / oneDNN products")
     ap.add_argument("--bindsnet-nodes", choices=BINDSNET_NODES, default="lif")
     ap.add_argument("--bindsnet-norm", action="store_true", help="BindsNET's per-filter weight normalisation too")
     ap.add_argument("--no-bindsnet", action="store_true", help="time ours only")
@@ -308,7 +308,7 @@ def main(argv=None):
     version, line = (None, "BindsNET left out (--no-bindsnet)") if args.no_bindsnet else bindsnet_status()
     print(line, flush=True)
     config = preset_config(args.preset)
-    variants = build_variants(config, args.sparse, version is not None, args.bindsnet_nodes, args.bindsnet_norm)
+    variants = build_variants(config, args.blas, version is not None, args.bindsnet_nodes, args.bindsnet_norm)
     if version is not None:
         sizes_match(config, variants["bindsnet"][0]())
     load_start = os.getloadavg()

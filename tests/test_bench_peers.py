@@ -57,9 +57,9 @@ def test_without_bindsnet_ours_are_timed_over_the_same_blocks(threads):
     config = LearnerConfig(height=30, width=40, kernel_size=10, stride=5, n_kernels=4, readout_kernel=3)
     g = torch.Generator().manual_seed(0)
     steps = [(torch.rand(2, 30, 40, generator=g) < 0.05, None) for _ in range(12)]
-    variants = bench_peers.build_variants(config, sparse=True, bindsnet=False)
+    variants = bench_peers.build_variants(config, blas=True, bindsnet=False)
     res = bench_peers.measure(steps, variants, threads=1, warmup=2, block=5)
-    assert list(res["variants"]) == ["learner", "sparse", "inference"]
+    assert list(res["variants"]) == ["learner", "blas", "inference"]
     assert res["steps"] == 10 and res["threads"] == 1 and torch.get_num_threads() == 1
     for r in res["variants"].values():
         assert len(r["blocks_s"]) == 2 and r["steps_per_s"] > 0 and "vs_bindsnet" not in r
