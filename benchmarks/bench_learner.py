@@ -72,12 +72,12 @@ def vtest_drone_steps(sequence: int, first: int, n_steps: int, grid_config):
     The label held at ``first`` (the last frame at or before it) is given at the first step.
     """
     from snn_cl.labels.maps import label_map
-    from snn_cl.learn.loop import prepare_input
+    from snn_cl.learn.loop import InputSettings, prepare_input
     from snn_cl.pipeline import load_vtest_drone
 
     cfg = grid_config
     seq = load_vtest_drone(sequence, oracle="default", progress=False)
-    data = prepare_input(seq, label_source="oracle", input_size=(cfg.height, cfg.width))
+    data = prepare_input(seq, InputSettings(label_source="oracle"), input_size=(cfg.height, cfg.width))
     frames = {int(k): i for i, k in enumerate(data.label_steps)}
     held = max((k for k in frames if k <= first), default=None)
     out = []

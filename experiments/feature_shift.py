@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from snn_cl.cli.arguments import FINISHED_RUNS_HELP, finished_run
@@ -47,7 +48,7 @@ def fold_shift(learned, sequence, inputs: dict) -> dict:
 
     handle = detector.scaler.register_forward_hook(listen)
     try:
-        result = test_sequence(detector, sequence, **inputs)
+        result = test_sequence(detector, sequence, inputs, progress=False)
     finally:
         handle.remove()
     calls = max(sums["calls"], 1)
@@ -79,7 +80,7 @@ def shifts(run: Path, max_steps: int | None = None) -> list[dict]:
     for stored in stored_folds(run, metrics):
         seed, fold, inputs = stored.seed, stored.fold, stored.inputs
         if max_steps is not None:  # else as far as the run itself tested
-            inputs["max_steps"] = max_steps
+            inputs = replace(inputs, max_steps=max_steps)
         row = {"run": str(run), "seed": seed, "fold": fold, **fold_shift(stored.detector, stored.sequence, inputs)}
         row["snn_peak_f1"] = peak_of.get((seed, fold))
         rows.append(row)

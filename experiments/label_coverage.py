@@ -21,14 +21,14 @@ def coverage(data: str = "vtest_drone") -> list[dict]:
 
     from snn_cl.app import CONFIG_DIR, sequence_loaders
     from snn_cl.labels.maps import GEOMETRIES, LABEL_RULES, boxes_without_cells
-    from snn_cl.learn.loop import prepare_input
+    from snn_cl.learn.loop import InputSettings, prepare_input
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name="config", overrides=[f"data={data}", "progress=false"])
     rows = []
     for key, load in sequence_loaders(cfg).items():
         seq = load()
-        inp = prepare_input(seq, downsample=int(cfg.data.downsample), dt_us=int(cfg.data.dt_us))
+        inp = prepare_input(seq, InputSettings(downsample=int(cfg.data.downsample), dt_us=int(cfg.data.dt_us)))
         n_boxes = sum(len(b) for b in inp.boxes)
         row = {"sequence": seq.name, "frames": len(inp.boxes), "boxes": n_boxes}
         for geometry in GEOMETRIES:

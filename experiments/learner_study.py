@@ -136,9 +136,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    from snn_cl.learn import ContinualDetector, learn_sequence, test_sequence
+    from snn_cl.learn import ContinualDetector, InputSettings, learn_sequence, test_sequence
 
     learn, test, source = load_pair(args, not args.quiet)
+    inputs = InputSettings(label_source=source, max_steps=args.max_steps)
     overrides = dict(kv.split("=", 1) for kv in args.set)
     overrides = {k: _parse_value(v) for k, v in overrides.items()}
     results = {"args": vars(args) | {"out": str(args.out)}, "variants": {}}
@@ -156,17 +157,15 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         summaries = []
         for _ in range(args.repeat):
-            summaries.append(
-                learn_sequence(det, learn, label_source=source, max_steps=args.max_steps, progress=not args.quiet)
-            )
+            summaries.append(learn_sequence(det, learn, inputs, progress=not args.quiet))
         learned = det.checkpoint_state()
-        res = test_sequence(det, test, label_source=source, max_steps=args.max_steps, progress=not args.quiet)
+        res = test_sequence(det, test, inputs, progress=not args.quiet)
         figures = score(res)
         curves = figures.pop("curves")
         # the same learned weights tested with eq. norm2's statistics still adapting (issue: decide by measurement)
         det.load_checkpoint_state(learned)
         det.config.scaler_adapts_in_eval = True
-        adapting = score(test_sequence(det, test, label_source=source, max_steps=args.max_steps, progress=False))
+        adapting = score(test_sequence(det, test, inputs, progress=False))
         det.config.scaler_adapts_in_eval = False
         figures["snn_peak_f1_scaler_adapting"] = adapting["snn_peak_f1"]
         figures["snn_inside_scaler_adapting"] = adapting["snn_inside"]

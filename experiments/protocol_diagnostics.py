@@ -113,7 +113,7 @@ def cross_matrix(run: Path, metrics: dict, seed: int) -> list[dict]:
     pr_kwargs = build_eval_settings(metrics["config"]["eval"]).pr_kwargs()
     rows = []
     for stored in stored_folds(run, metrics, seeds=[seed], every_sequence=True):
-        r = test_sequence(stored.detector, stored.sequence, **stored.inputs)
+        r = test_sequence(stored.detector, stored.sequence, stored.inputs, progress=False)
         inside = boxes_mask(r.boxes, tuple(r.attention.shape[1:]))
         rows.append(
             {

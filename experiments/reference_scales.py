@@ -49,19 +49,17 @@ def density_frames(data: str, window_steps: int, overrides=()) -> dict:
     from hydra import compose, initialize_config_dir
 
     from snn_cl.app import CONFIG_DIR
-    from snn_cl.learn.loop import EventWindow, prepare_input, test_frames
+    from snn_cl.learn.loop import EventWindow, InputSettings, prepare_input, test_frames
     from snn_cl.pipeline import sequence_loaders
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name="config", overrides=[f"data={data}", "progress=false", *overrides])
     out = {}
     for key, load in sequence_loaders(cfg.data, cfg.oracle, progress=False).items():
-        inp = prepare_input(
-            load(),
-            downsample=int(cfg.data.downsample),
-            dt_us=int(cfg.data.dt_us),
-            label_source=str(cfg.eval.label_source),
+        inputs = InputSettings(
+            downsample=int(cfg.data.downsample), dt_us=int(cfg.data.dt_us), label_source=str(cfg.eval.label_source)
         )
+        inp = prepare_input(load(), inputs)
         wanted, frames = test_frames(inp, inp.n_steps)
         slot = {i: j for j, i in enumerate(frames)}
         H, W = inp.input_size

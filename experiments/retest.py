@@ -50,7 +50,7 @@ def retest(run: Path, overrides: dict) -> list[dict]:
     for seed, rebuilt_folds in groupby(stored_folds(run, metrics, **overrides), key=lambda rebuilt: rebuilt.seed):
         curves = []
         for rebuilt in rebuilt_folds:
-            result = test_sequence(rebuilt.detector, rebuilt.sequence, **rebuilt.inputs)
+            result = test_sequence(rebuilt.detector, rebuilt.sequence, rebuilt.inputs, progress=False)
             curves.append(pr_curve(list(result.attention), result.boxes, **settings.pr_kwargs()))
         rows.append(
             {

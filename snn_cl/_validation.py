@@ -1,20 +1,35 @@
 """Declarative parameter constraints, checked once at the boundary (after scikit-learn's
 ``utils/_param_validation.py``).
 
-A dataclass of settings declares one constraint per field in a class-level table; :func:`validate`
-checks every field against it in ``__post_init__`` and raises ``ValueError`` with a message that
-says what was expected.  The main job (:mod:`snn_cl.app`) checks its config keys against the *same*
+A dataclass of settings declares each field's constraint beside its default, in the field's metadata
+(:func:`constrained`: ``lr: float = constrained(5e-6, Interval(float, 0.0, 1.0))``); :func:`validate_fields`
+checks every field against its own in ``__post_init__`` and raises ``ValueError`` with a message that
+says what was expected (:func:`validate` does the same against a table ``{field: constraint}``).  The main job (:mod:`snn_cl.app`) checks its config keys against the *same*
 constraint objects before any work, naming the key instead of the field, so no value the library
 would refuse gets past the app.  The core code behind the boundary stays free of defensive checks.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from numbers import Integral, Real
 
-__all__ = ["Constraint", "Interval", "Options", "NoneOr", "IntList", "Check", "validate", "check_value"]
+__all__ = [
+    "Constraint",
+    "Interval",
+    "Options",
+    "NoneOr",
+    "IntList",
+    "Check",
+    "constrained",
+    "field_constraints",
+    "validate",
+    "validate_fields",
+    "check_value",
+]
 
 
 class Constraint:
@@ -148,3 +163,30 @@ def validate(obj, table: dict, prefix: str | None = None) -> None:
     prefix = type(obj).__name__ if prefix is None else prefix
     for name, constraint in table.items():
         check_value(f"{prefix}.{name}", getattr(obj, name), constraint)
+
+
+def constrained(default=dataclasses.MISSING, constraint: Constraint | None = None, **metadata):
+    """A dataclass field whose value must follow ``constraint`` (checked by :func:`validate_fields`).
+
+    ``default`` may be a zero-argument callable given as ``default_factory=``; the other keywords
+    go into the field's metadata beside ``constraint`` (e.g. the config key the field is set by)."""
+    factory = metadata.pop("default_factory", dataclasses.MISSING)
+    return dataclasses.field(default=default, default_factory=factory, metadata={"constraint": constraint, **metadata})
+
+
+@functools.cache
+def _field_constraints(cls) -> dict:
+    return {
+        f.name: f.metadata["constraint"] for f in dataclasses.fields(cls) if f.metadata.get("constraint") is not None
+    }
+
+
+def field_constraints(cls) -> dict:
+    """``{field: Constraint}`` of the dataclass ``cls`` (or an instance): the fields declared with
+    :func:`constrained` and a constraint."""
+    return dict(_field_constraints(cls if isinstance(cls, type) else type(cls)))
+
+
+def validate_fields(obj, prefix: str | None = None) -> None:
+    """Check each field of the dataclass instance ``obj`` against the constraint in its metadata."""
+    validate(obj, _field_constraints(type(obj)), prefix)

@@ -367,7 +367,7 @@ class StoredFold(NamedTuple):
     tested_on: int
     detector: object  # the ContinualDetector, its learned state loaded from the fold's checkpoint
     sequence: object  # the Sequence data.sequences[tested_on], labelled by the run's oracle
-    inputs: dict  # the keyword arguments the run gave snn_cl.learn.loop.test_sequence
+    inputs: object  # the run's snn_cl.learn.InputSettings: test_sequence(detector, sequence, inputs)
 
 
 def stored_detector_state(fold_dir: Path) -> dict:
@@ -404,13 +404,7 @@ def stored_folds(run: Path, metrics: dict, *, seeds=None, every_sequence: bool =
     cfg = OmegaConf.create(metrics["config"])
     cfg.progress = False
     loaders = sequence_loaders(cfg)
-    inputs = {
-        "downsample": int(cfg.data.downsample),
-        "dt_us": int(cfg.data.dt_us),
-        "label_source": str(cfg.eval.label_source),
-        "progress": False,
-        "max_steps": cfg.max_steps,
-    }
+    inputs = input_settings(cfg)
     sequences = {}
 
     def sequence(key: int):
@@ -431,7 +425,20 @@ def stored_folds(run: Path, metrics: dict, *, seeds=None, every_sequence: bool =
             for key in sorted(loaders) if every_sequence else [test_key]:
                 detector = ContinualDetector(config, **test_time)
                 detector.load_checkpoint_state(state)
-                yield StoredFold(seed, fold, int(learn_key), int(key), detector, sequence(key), dict(inputs))
+                yield StoredFold(seed, fold, int(learn_key), int(key), detector, sequence(key), inputs)
+
+
+def input_settings(cfg: DictConfig):
+    """The run's :class:`~snn_cl.learn.InputSettings` (``data.downsample``, ``data.dt_us``,
+    ``eval.label_source``, ``max_steps``)."""
+    from snn_cl.learn import InputSettings
+
+    return InputSettings(
+        downsample=int(cfg.data.downsample),
+        dt_us=int(cfg.data.dt_us),
+        label_source=str(cfg.eval.label_source),
+        max_steps=None if cfg.max_steps is None else int(cfg.max_steps),
+    )
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
@@ -503,13 +510,10 @@ def _run_locked(cfg: DictConfig, out_dir: Path) -> dict:
         out_dir,
         seeds=seed_list(cfg.seeds),
         settings=settings,
-        downsample=int(cfg.data.downsample),
-        dt_us=int(cfg.data.dt_us),
-        label_source=str(cfg.eval.label_source),
+        inputs=input_settings(cfg),
         progress=bool(cfg.progress),
         tensorboard=bool(cfg.tensorboard),
         checkpoint_every=int(cfg.checkpoint_every),
-        max_steps=cfg.max_steps,
         log_every=int(cfg.log_every),
         image_every=int(cfg.image_every),
         config=OmegaConf.to_container(cfg, resolve=True),

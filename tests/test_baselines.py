@@ -163,7 +163,7 @@ def test_bad_settings_are_refused_with_the_field_named():
 # ------------------------------------------------------------------ through the protocol, beside the SNN
 def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_results(tmp_path, caplog):
     from snn_cl.data import make_synthetic_sequence
-    from snn_cl.learn import ContinualDetector, LearnerConfig, run_protocol
+    from snn_cl.learn import ContinualDetector, InputSettings, LearnerConfig, run_protocol
 
     scenes = {
         0: make_synthetic_sequence(0.3, 1, seed=0, progress=False),
@@ -183,7 +183,9 @@ def test_the_protocol_runs_a_cnn_beside_the_same_reference_and_reuses_its_result
     def make(seed):
         return ContinualDetector(config, seed=seed)
 
-    common = dict(seeds=[0], downsample=8, progress=False, tensorboard=False, label_source="ground_truth")
+    common = dict(
+        seeds=[0], inputs=InputSettings(downsample=8, label_source="ground_truth"), progress=False, tensorboard=False
+    )
     snn = run_protocol(scenes, [(0, 1)], make, tmp_path / "snn", checkpoint_every=20, **common)
     cnn_config = BaselineConfig(modality="dvs", epochs=2, batch_size=4)
     cnn = run_protocol(scenes, [(0, 1)], make, tmp_path / "cnn", baseline=cnn_config, **common)

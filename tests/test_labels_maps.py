@@ -272,3 +272,26 @@ def test_through_grid_refuses_bad_maps():
         through_grid(torch.zeros(40, 50, dtype=torch.int64))
     with pytest.raises(ValueError, match=r"through_grid: expected kernel_size <= min\(height, width\) = 8"):
         through_grid(np.zeros((8, 9)))
+
+
+def test_a_grid_geometry_is_one_checked_value_giving_what_the_loose_arguments_give():
+    from snn_cl.labels import GridGeometry
+
+    boxes = np.array([[3.0, 4.0, 21.0, 30.0], [40.0, 1.0, 44.0, 6.0]])
+    for geometry in ("receptive", "proportional"):
+        grid = GridGeometry(SMALL["input_size"], SMALL["kernel_size"], SMALL["stride"], geometry)
+        loose = dict(SMALL, geometry=geometry)
+        assert grid.grid == tuple(label_map(boxes, **loose).shape)
+        for rule in ("centre", "every_box", "core"):
+            assert torch.equal(grid.label_map(boxes, rule=rule), label_map(boxes, rule=rule, **loose))
+            np.testing.assert_array_equal(
+                grid.boxes_without_cells(boxes, rule=rule), boxes_without_cells(boxes, rule=rule, **loose)
+            )
+        a = torch.rand(*grid.grid)
+        assert torch.equal(grid.to_input(a), attention_to_input(a, **loose))
+        for mine, theirs in zip(grid.cell_centres(), cell_centres(**loose)):
+            np.testing.assert_array_equal(mine, theirs)
+    with pytest.raises(ValueError, match=r"^GridGeometry: expected kernel_size <= min\(height, width\) = 20, got 30$"):
+        GridGeometry((20, 30), 30, 5)
+    with pytest.raises(ValueError, match=r"^GridGeometry: expected geometry 'receptive' or 'proportional'"):
+        GridGeometry((20, 30), 10, 5, "nearest")

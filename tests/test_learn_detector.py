@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from snn_cl.learn import ContinualDetector, LearnerConfig, learn_sequence, prepare_input
+from snn_cl.learn import ContinualDetector, InputSettings, LearnerConfig, learn_sequence, prepare_input
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.readout import channel_normalize
 
@@ -150,7 +150,7 @@ def test_label_of_a_frame_applies_from_the_first_step_at_or_after_its_time():
     ev = make_events(np.array([0, 12_000, 30_000]), np.array([1, 2, 3]), np.array([1, 1, 1]), np.array([1, 0, 1]))
     frames = np.zeros((3, 20, 20, 3), np.uint8)
     seq = Sequence(ev, SensorSize(20, 20), frames, np.array([0, 10_000, 12_500]), [np.zeros((0, 4))] * 3, name="t")
-    data = prepare_input(seq, downsample=1, dt_us=5000)
+    data = prepare_input(seq, InputSettings(downsample=1, dt_us=5000))
     assert data.label_steps.tolist() == [0, 2, 3]
     assert data.n_steps == 7  # last event at 30 ms -> step 6
 
@@ -168,7 +168,7 @@ def test_whole_state_resume_equals_an_uninterrupted_run(tmp_path, one_thread):
     learn_sequence(straight, seq, progress=False)
     first = ContinualDetector(**SMALL)
     ckpt = tmp_path / "ckpt.pt"
-    learn_sequence(first, seq, progress=False, checkpoint=ckpt, checkpoint_every=17, max_steps=53)
+    learn_sequence(first, seq, progress=False, checkpoint=ckpt, checkpoint_every=17, inputs=InputSettings(max_steps=53))
     resumed = ContinualDetector(**SMALL)  # a fresh process would build the same object
     learn_sequence(resumed, seq, progress=False, checkpoint=ckpt, checkpoint_every=17)
     a, b = straight.state_dict(), resumed.state_dict()

@@ -6,10 +6,12 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
 from snn_cl.learn import (
     ContinualDetector,
+    InputSettings,
     Observer,
     learn_sequence,
     prepare_input,
@@ -73,7 +75,7 @@ def test_run_learning_alone_steps_the_detector_like_learn_sequence(one_thread):
     seq = _tiny_sequence()
     by_hand, composed = ContinualDetector(**SMALL), ContinualDetector(**SMALL)
     run = run_learning(by_hand, prepare_input(seq), n_steps=40)
-    learn_sequence(composed, seq, progress=False, max_steps=40)
+    learn_sequence(composed, seq, InputSettings(max_steps=40), progress=False)
     assert (run.start, run.done, run.n_steps) == (0, 40, 40) and run.wall_s > 0
     for key, value in by_hand.state_dict().items():
         assert torch.equal(value, composed.state_dict()[key]), key
@@ -93,7 +95,7 @@ def test_checkpoint_resume_gives_the_uninterrupted_state_history_and_hooks(tmp_p
         progress=False,
         checkpoint=ckpt,
         checkpoint_every=17,
-        max_steps=53,
+        inputs=InputSettings(max_steps=53),
         observers=[first_seen],
     )
     stored = torch.load(ckpt, weights_only=True)
@@ -138,7 +140,7 @@ def test_tensorboard_log_writes_scalars_and_figures_at_their_cadence(one_thread)
         _tiny_sequence(),
         progress=False,
         writer=writer,
-        max_steps=60,
+        inputs=InputSettings(max_steps=60),
         log_every=25,
         image_every=30,
         tag="t",
@@ -179,12 +181,43 @@ def test_the_loops_call_the_thread_policy_once_per_step_and_step_does_not(monkey
     monkeypatch.setattr(runtime, "_policy", policy)
     seq = _tiny_sequence()
     det = ContinualDetector(**SMALL)
-    summary = learn_sequence(det, seq, progress=False, max_steps=30)
+    summary = learn_sequence(det, seq, InputSettings(max_steps=30), progress=False)
     assert policy.ticks == summary.steps == 30
-    run_test_sequence(det, seq, progress=False, max_steps=20)
+    run_test_sequence(det, seq, InputSettings(max_steps=20), progress=False)
     assert policy.ticks == 50
     for k, spikes in prepare_input(seq).steps():
         det.step(spikes)
         if k == 9:
             break
     assert policy.ticks == 50  # a step of its own leaves the threads to its caller
+
+
+def test_the_input_settings_are_one_checked_value_and_the_loose_keywords_still_give_the_same_run(one_thread):
+    seq = _tiny_sequence()
+    inputs = InputSettings(downsample=2, dt_us=5000, label_source="ground_truth", max_steps=30)
+    new, old = ContinualDetector(**SMALL), ContinualDetector(**SMALL)
+    learned = learn_sequence(new, seq, inputs, progress=False)
+    with pytest.warns(FutureWarning, match=r"inputs=InputSettings\(label_source='ground_truth', max_steps=30\)"):
+        learned_before = learn_sequence(old, seq, progress=False, label_source="ground_truth", max_steps=30)
+    assert learned.steps == learned_before.steps == 30 and learned.history == learned_before.history
+    for key, value in new.state_dict().items():
+        assert torch.equal(value, old.state_dict()[key]), key
+    tested = run_test_sequence(new, seq, inputs, progress=False)
+    with pytest.warns(FutureWarning):
+        tested_before = run_test_sequence(old, seq, progress=False, label_source="ground_truth", max_steps=30)
+    np.testing.assert_array_equal(tested.attention, tested_before.attention)
+    # the fingerprint's input part: the same dict the loose keywords made
+    assert inputs.to_dict() == {"downsample": 2, "dt_us": 5000, "label_source": "ground_truth", "max_steps": 30}
+    # a bad value is refused when the value is made, naming the field and what was expected
+    for bad, message in [
+        (dict(downsample=0), r"^InputSettings\.downsample: expected an integer >= 1, got 0$"),
+        (dict(dt_us=2.5), r"^InputSettings\.dt_us: expected an integer >= 1, got 2\.5$"),
+        (dict(label_source="boxes"), r"^InputSettings\.label_source: expected one of 'auto', 'oracle', 'ground_truth'"),
+        (dict(max_steps=0), r"^InputSettings\.max_steps: expected null or an integer >= 1, got 0$"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            InputSettings(**bad)
+    with pytest.raises(TypeError, match="give the input settings once"):
+        learn_sequence(ContinualDetector(**SMALL), seq, inputs, max_steps=3)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'max_step'"):
+        learn_sequence(ContinualDetector(**SMALL), seq, max_step=3)

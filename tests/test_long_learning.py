@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from snn_cl.app import CONFIG_DIR, ConfigError, check_config, sequence_loaders
 from snn_cl.data.sequence import Sequence, concatenate_sequences, load_sequence, save_sequence
 from snn_cl.events.types import SensorSize, make_events
-from snn_cl.learn.loop import prepare_input
+from snn_cl.learn.loop import InputSettings, prepare_input
 
 PERIOD = 100_000  # µs between frames (10 fps, as vtest-drone)
 
@@ -81,8 +81,8 @@ def test_concatenation_keeps_every_event_frame_and_box_in_order_with_times_incre
 
 def test_each_part_keeps_its_steps_relative_to_its_labels_in_the_learners_schedule():
     parts = [_part(0), _part(1)]
-    joined = prepare_input(concatenate_sequences(parts), downsample=1, dt_us=5000)
-    alone = [prepare_input(p, downsample=1, dt_us=5000) for p in parts]
+    joined = prepare_input(concatenate_sequences(parts), InputSettings(downsample=1, dt_us=5000))
+    alone = [prepare_input(p, InputSettings(downsample=1, dt_us=5000)) for p in parts]
     shift_steps = concatenate_sequences(parts).metadata["parts"][1]["time_shift_us"] // 5000
     assert shift_steps * 5000 == concatenate_sequences(parts).metadata["parts"][1]["time_shift_us"]  # a whole step
     np.testing.assert_array_equal(joined.label_steps[: parts[0].n_frames], alone[0].label_steps)

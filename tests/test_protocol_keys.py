@@ -13,7 +13,7 @@ import pytest
 
 from snn_cl.data import make_synthetic_sequence
 from snn_cl.eval import EvalSettings
-from snn_cl.learn import ContinualDetector, LearnerConfig, run_protocol
+from snn_cl.learn import ContinualDetector, InputSettings, LearnerConfig, run_protocol
 
 # a small network on the synthetic scenes downsampled by 8 (32 x 43 input -> 5 x 7 cells)
 SMALL = dict(kernel_size=10, stride=5, n_kernels=8, readout_kernel=4, init_std=0.05)
@@ -45,7 +45,7 @@ def _run(scenes, out, folds=((0, 1),), settings=EvalSettings(), **changes):
         out,
         seeds=[0],
         settings=settings,
-        downsample=8,
+        inputs=InputSettings(downsample=8),
         progress=False,
         tensorboard=False,
         checkpoint_every=20,
@@ -127,12 +127,12 @@ def test_a_test_run_on_the_exported_inference_network_equals_the_learner_in_eval
     from snn_cl.learn.loop import prepare_input
 
     det = ContinualDetector(_config(scenes))
-    learn_sequence(det, scenes[0], downsample=8, progress=False)
-    result = test_sequence(det, scenes[1], downsample=8, progress=False)
+    learn_sequence(det, scenes[0], InputSettings(downsample=8), progress=False)
+    result = test_sequence(det, scenes[1], InputSettings(downsample=8), progress=False)
     # the same test by hand on the learning network itself, learning off
     det.eval()
     det.reset_state()
-    data = prepare_input(scenes[1], downsample=8)
+    data = prepare_input(scenes[1], InputSettings(downsample=8))
     wanted = {int(k): i for i, k in enumerate(data.label_steps)}
     maps = {}
     for k, spikes in data.steps():

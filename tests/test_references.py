@@ -12,7 +12,7 @@ import torch
 from snn_cl.data import make_synthetic_sequence
 from snn_cl.eval import EvalSettings, peak_f1, pr_curve
 from snn_cl.eval.references import parse_reference, reference_label, reference_maps
-from snn_cl.learn import ContinualDetector, LearnerConfig, run_protocol
+from snn_cl.learn import ContinualDetector, InputSettings, LearnerConfig, run_protocol
 
 
 def test_reference_specs_parse_to_canonical_names_and_bad_specs_are_refused():
@@ -144,7 +144,7 @@ def test_every_run_reports_the_references_and_the_paired_difference_against_the_
     settings = EvalSettings(references=["box:3", "box:2x5"], reference="box:2x5")
     metrics = run_protocol(
         scenes, [(0, 1), (1, 0)], lambda seed: ContinualDetector(config, seed=seed), tmp_path, seeds=[0, 1],
-        settings=settings, downsample=8, progress=False, tensorboard=False,
+        settings=settings, inputs=InputSettings(downsample=8), progress=False, tensorboard=False,
     )  # fmt: skip
     summary = metrics["summary"]
     assert metrics["reference"] == "box:2x5"

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import torch
 
-from snn_cl.learn import ContinualDetector, learn_sequence
+from snn_cl.learn import ContinualDetector, InputSettings, learn_sequence
 
 
 @pytest.fixture(autouse=True)
@@ -79,7 +79,7 @@ def checkpoint_of_a_short_run(tmp_path, one_thread):
         progress=False,
         checkpoint=path,
         checkpoint_every=10,
-        max_steps=30,
+        inputs=InputSettings(max_steps=30),
         fingerprint="fp-1",
     )
     return path
@@ -213,7 +213,12 @@ def test_learning_statistics_count_every_resumed_part(tmp_path, one_thread):
     seq = _tiny_sequence()
     path = tmp_path / "checkpoint.pt"
     first = learn_sequence(
-        ContinualDetector(**SMALL), seq, progress=False, checkpoint=path, checkpoint_every=10, max_steps=30
+        ContinualDetector(**SMALL),
+        seq,
+        progress=False,
+        checkpoint=path,
+        checkpoint_every=10,
+        inputs=InputSettings(max_steps=30),
     )
     rest = learn_sequence(ContinualDetector(**SMALL), seq, progress=False, checkpoint=path, checkpoint_every=10)
     assert rest.steps_this_run == rest.steps - 30

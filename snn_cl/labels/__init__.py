@@ -39,6 +39,7 @@ _LAZY = {
     "label_map": "maps",
     "boxes_without_cells": "maps",
     "attention_to_input": "maps",
+    "GridGeometry": "maps",
     "through_grid": "maps",
     "scale_boxes": "maps",
     "LABEL_CODE_VERSION": "labelling",

@@ -51,6 +51,7 @@ nothing of labels.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -60,6 +61,7 @@ from snn_cl.events.types import SensorSize
 from snn_cl.nn.dlbp import patch_grid
 
 __all__ = [
+    "GridGeometry",
     "GEOMETRIES",
     "LABEL_RULES",
     "cell_centres",
@@ -119,6 +121,58 @@ def _centres(height, width, kernel_size, stride, geometry):
         return stride * i + kernel_size / 2, stride * j + kernel_size / 2
     # multiply before dividing: (i + 1/2) H is exact, so centres that are whole numbers come out whole
     return (i + 0.5) * height / rows, (j + 0.5) * width / cols
+
+
+@dataclass(frozen=True)
+class GridGeometry:
+    """Where the network's cell grid lies on its input: one value for the label maps and the way back.
+
+    ``input_size`` ``(H, W)`` of the network input, the SNN's patch size ``kernel_size`` (l) and
+    ``stride`` (d), which set the ``D_x x D_y`` grid (eq. ``dimension``), and the ``geometry`` that
+    places each cell on the input (``"receptive"`` or ``"proportional"``, module docstring).
+    :attr:`snn_cl.learn.LearnerConfig.grid_geometry` is a learner's; the module functions
+    (:func:`label_map`, :func:`attention_to_input`, ...) take the same four values loose.
+    Checked when made (``ValueError`` naming the value).
+    """
+
+    input_size: tuple[int, int] = (130, 173)
+    kernel_size: int = 30
+    stride: int = 5
+    geometry: str = "receptive"
+
+    def __post_init__(self):
+        height, width, kernel_size, stride = _grid(
+            "GridGeometry", self.input_size, self.kernel_size, self.stride, self.geometry
+        )
+        object.__setattr__(self, "input_size", (height, width))
+        object.__setattr__(self, "kernel_size", kernel_size)
+        object.__setattr__(self, "stride", stride)
+
+    @classmethod
+    def _checked(cls, where: str, input_size, kernel_size, stride, geometry) -> GridGeometry:
+        """The geometry of a module function's loose arguments, refused in ``where``'s name."""
+        return cls(_grid(where, input_size, kernel_size, stride, geometry)[:2], kernel_size, stride, geometry)
+
+    @property
+    def grid(self) -> tuple[int, int]:
+        """``(D_x, D_y)``: the cells of the attention map (eq. ``dimension``)."""
+        return patch_grid(*self.input_size, self.kernel_size, self.stride)
+
+    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`cell_centres` of this grid."""
+        return _centres(*self.input_size, self.kernel_size, self.stride, self.geometry)
+
+    def label_map(self, boxes, *, rule: str = "centre", device=None) -> torch.Tensor:
+        """:func:`label_map` of ``boxes`` on this grid."""
+        return _label_map("GridGeometry.label_map", self, boxes, rule, device)
+
+    def boxes_without_cells(self, boxes, *, rule: str = "centre") -> np.ndarray:
+        """:func:`boxes_without_cells` on this grid."""
+        return _boxes_without_cells("GridGeometry.boxes_without_cells", self, boxes, rule)
+
+    def to_input(self, attention: torch.Tensor) -> torch.Tensor:
+        """:func:`attention_to_input`: ``[..., D_x, D_y]`` maps interpolated back to ``[..., H, W]``."""
+        return _attention_to_input("GridGeometry.to_input", self, attention)
 
 
 def cell_centres(
@@ -197,13 +251,19 @@ def label_map(
             so that the map of two people side by side has a gap between them.
     """
     where = "label_map"
-    height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)
+    return _label_map(
+        where, GridGeometry._checked(where, input_size, kernel_size, stride, geometry), boxes, rule, device
+    )
+
+
+def _label_map(where: str, g: GridGeometry, boxes, rule: str, device) -> torch.Tensor:
+    height, width = g.input_size
     if rule not in LABEL_RULES:
         raise ValueError(f"{where}: expected rule to be one of {LABEL_RULES}, got {rule!r}")
     b = _as_boxes(where, boxes)
     if rule == "core":
         b, rule = _core_boxes(b), "every_box"
-    rows, cols = _centres(height, width, kernel_size, stride, geometry)
+    rows, cols = g.cell_centres()
     in_rows, in_cols = _cells_of_boxes(b, rows, cols, height, width, rule)
     inside = (in_rows[:, :, None] & in_cols[:, None, :]).any(axis=0)  # k = 0: all False
     return torch.from_numpy(inside.astype(np.float32)).to(device)
@@ -221,13 +281,19 @@ def boxes_without_cells(
     """bool ``[k]``: which boxes set no cell of the label map under ``rule`` (the people a learner is
     never shown but the scorer counts)."""
     where = "boxes_without_cells"
-    height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)
+    return _boxes_without_cells(
+        where, GridGeometry._checked(where, input_size, kernel_size, stride, geometry), boxes, rule
+    )
+
+
+def _boxes_without_cells(where: str, g: GridGeometry, boxes, rule: str) -> np.ndarray:
+    height, width = g.input_size
     if rule not in LABEL_RULES:
         raise ValueError(f"{where}: expected rule to be one of {LABEL_RULES}, got {rule!r}")
     b = _as_boxes(where, boxes)
     if rule == "core":
         b, rule = _core_boxes(b), "every_box"
-    in_rows, in_cols = _cells_of_boxes(b, *_centres(height, width, kernel_size, stride, geometry), height, width, rule)
+    in_rows, in_cols = _cells_of_boxes(b, *g.cell_centres(), height, width, rule)
     return ~(in_rows.any(axis=1) & in_cols.any(axis=1))
 
 
@@ -258,8 +324,14 @@ def attention_to_input(
     proportional centres.  Output dtype and device are the input's.
     """
     where = "attention_to_input"
-    height, width, kernel_size, stride = _grid(where, input_size, kernel_size, stride, geometry)
-    grid = patch_grid(height, width, kernel_size, stride)
+    return _attention_to_input(
+        where, GridGeometry._checked(where, input_size, kernel_size, stride, geometry), attention
+    )
+
+
+def _attention_to_input(where: str, g: GridGeometry, attention: torch.Tensor) -> torch.Tensor:
+    (height, width), kernel_size, stride, geometry = g.input_size, g.kernel_size, g.stride, g.geometry
+    grid = g.grid
     if not isinstance(attention, torch.Tensor) or not attention.is_floating_point():
         got = attention.dtype if isinstance(attention, torch.Tensor) else type(attention).__name__
         raise ValueError(f"{where}: expected a floating-point torch.Tensor [..., D_x, D_y], got {got}")
@@ -275,7 +347,7 @@ def attention_to_input(
         return F.interpolate(flat, size=(height, width), mode="bilinear", align_corners=False).reshape(
             *lead, height, width
         )
-    rows, cols = _centres(height, width, kernel_size, stride, geometry)
+    rows, cols = g.cell_centres()
     a_rows = _interpolation_matrix(height, rows, attention.dtype, attention.device)
     a_cols = _interpolation_matrix(width, cols, attention.dtype, attention.device)
     return a_rows @ attention @ a_cols.t()

@@ -13,6 +13,7 @@ from snn_cl._lazy import lazy_dir, lazy_getattr
 _LAZY = {
     "ContinualDetector": "detector",
     "LearnerConfig": "detector",
+    "InputSettings": "loop",
     "SequenceInput": "loop",
     "prepare_input": "loop",
     "learn_sequence": "loop",

@@ -30,7 +30,7 @@ from snn_cl._atomic import keep_aside
 
 from .detector import ContinualDetector
 from .export import save_inference
-from .loop import TestResult, learn_sequence, test_baseline, test_sequence
+from .loop import InputSettings, TestResult, learn_sequence, test_baseline, test_sequence
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +63,7 @@ class FoldRun:
     learn_seq: object
     test_seq: object
     fingerprints: tuple[str, str]
-    inputs: dict
+    inputs: InputSettings  # how the sequences become the input (snn_cl.learn.InputSettings)
     progress: bool = False
     writer: object = None
     tag: str = "fold"
@@ -131,6 +131,7 @@ class LearnerContender(Contender):
         summary = learn_sequence(
             self.detector,
             fold.learn_seq,
+            fold.inputs,
             progress=fold.progress,
             writer=fold.writer,
             checkpoint=fold.fold_dir / "checkpoint.pt",
@@ -139,14 +140,13 @@ class LearnerContender(Contender):
             image_every=fold.image_every,
             tag=f"{fold.tag}/learn",
             fingerprint=fold.learn_key,
-            **fold.inputs,
         )
         # the learned network, ~0.5 MB (snn_cl.learn.export)
         save_inference(self.detector, fold.fold_dir / "inference.pt")
         return {k: getattr(summary, k) for k in LEARN_FIELDS}
 
     def test(self, fold: FoldRun, learn_row: dict) -> TestResult:
-        return test_sequence(self.detector, fold.test_seq, progress=fold.progress, **fold.inputs)
+        return test_sequence(self.detector, fold.test_seq, fold.inputs, progress=fold.progress)
 
     def network(self) -> dict:
         cfg = self.detector.config
@@ -184,7 +184,7 @@ class CNNContender(Contender):
 
         inputs, tag = fold.inputs, fold.tag
         frames = frame_set(
-            fold.learn_seq, self.config.modality, downsample=inputs["downsample"], label_source=inputs["label_source"]
+            fold.learn_seq, self.config.modality, downsample=inputs.downsample, label_source=inputs.label_source
         )
         checkpoint = fold.fold_dir / "cnn.pt"
         if checkpoint.exists():
@@ -220,7 +220,7 @@ class CNNContender(Contender):
 
     def test(self, fold: FoldRun, learn_row: dict) -> TestResult:
         result = test_baseline(
-            self.trained_model, fold.test_seq, window_steps=self.window_steps, progress=fold.progress, **fold.inputs
+            self.trained_model, fold.test_seq, fold.inputs, window_steps=self.window_steps, progress=fold.progress
         )
         learn_row["test_ms_per_frame"] = result.ms_per_frame
         return result

@@ -43,7 +43,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from snn_cl._validation import Check, Interval, NoneOr, Options, validate
-from snn_cl.labels.maps import LABEL_RULES, attention_to_input
+from snn_cl.labels.maps import LABEL_RULES, GridGeometry
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse, patch_grid
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
 from snn_cl.nn.neuron_models import build_neuron, known_neuron
@@ -269,6 +269,12 @@ class LearnerConfig:
         from snn_cl.nn.dlbp import patch_grid
 
         return patch_grid(self.height, self.width, self.kernel_size, self.stride)
+
+    @property
+    def grid_geometry(self) -> GridGeometry:
+        """Where the cell grid lies on the input (:class:`snn_cl.labels.maps.GridGeometry`): the label
+        maps' and the attention's way back to input pixels."""
+        return GridGeometry((self.height, self.width), self.kernel_size, self.stride, self.label_geometry)
 
 
 def _kernel_cells(kernel) -> int:
@@ -532,24 +538,11 @@ class ContinualDetector(nn.Module):
     # ------------------------------------------------------------------ labels
     def label_from_boxes(self, boxes) -> torch.Tensor:
         """Label map ``[D_x, D_y]`` from ``[k, 4+]`` boxes in network-input pixels (x1, y1, x2, y2)."""
-        from snn_cl.labels.maps import label_map
-
-        cfg = self.config
-        return label_map(
-            boxes,
-            (cfg.height, cfg.width),
-            cfg.kernel_size,
-            cfg.stride,
-            geometry=cfg.label_geometry,
-            rule=cfg.label_rule,
-        )
+        return self.config.grid_geometry.label_map(boxes, rule=self.config.label_rule)
 
     def attention_to_input(self, attention: torch.Tensor) -> torch.Tensor:
         """Attention ``[..., D_x, D_y]`` interpolated back to ``[..., H, W]`` with the labels' geometry."""
-        cfg = self.config
-        return attention_to_input(
-            attention, (cfg.height, cfg.width), cfg.kernel_size, cfg.stride, geometry=cfg.label_geometry
-        )
+        return self.config.grid_geometry.to_input(attention)
 
     # ------------------------------------------------------------------ one step
     def _readout_input(self, rates: torch.Tensor) -> torch.Tensor:

@@ -20,12 +20,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from snn_cl._validation import Interval, NoneOr, Options, constrained, validate_fields
 from snn_cl.events.binning import bin_events, downsample_events
 from snn_cl.events.types import SensorSize, time_index
 from snn_cl.runtime import adapt_threads
@@ -35,6 +37,7 @@ from .observers import Checkpoints, History, Observer, ProgressBar, TensorBoardL
 from .records import LearnRun
 
 __all__ = [
+    "InputSettings",
     "SequenceInput",
     "prepare_input",
     "LearnRun",
@@ -51,6 +54,72 @@ __all__ = [
 ]
 
 CHUNK_STEPS = 200  # steps binned at once (bounded memory, exact: bins do not depend on the chunking)
+
+_COUNT = Interval(int, 1, None)
+
+
+@dataclass(frozen=True)
+class InputSettings:
+    """How a sequence becomes the network's input: one value for every loop and the protocol.
+
+    Attributes:
+        downsample: the sensor's pixels merged into one network pixel per side (2: DAVIS346's
+            346 x 260 -> 173 x 130, :func:`snn_cl.events.downsample_events`).
+        dt_us: the simulation step in microseconds (5000: the paper's 5 ms).
+        label_source: the boxes learned from and scored against: ``"oracle"``
+            (``sequence.oracle_boxes``), ``"ground_truth"`` (``sequence.boxes``) or ``"auto"`` (oracle
+            boxes when the sequence has them, else ground truth).
+        max_steps: stop each sequence after this many steps (None: the whole sequence).
+
+    A learning run's fingerprint holds :meth:`to_dict` (:func:`snn_cl.learn.protocol.fold_fingerprints`).
+    """
+
+    downsample: int = constrained(2, _COUNT)
+    dt_us: int = constrained(5000, _COUNT)
+    label_source: str = constrained("auto", Options(("auto", "oracle", "ground_truth")))
+    max_steps: int | None = constrained(None, NoneOr(_COUNT))
+
+    def __post_init__(self):
+        validate_fields(self)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def dt(self) -> float:
+        """The step in seconds."""
+        return self.dt_us / 1e6
+
+    def steps_of(self, n_steps: int) -> int:
+        """The steps run of a sequence of ``n_steps``: all of them, or ``max_steps`` at most."""
+        return n_steps if self.max_steps is None else min(n_steps, int(self.max_steps))
+
+
+_INPUT_KEYWORDS = ("downsample", "dt_us", "label_source", "max_steps")
+
+
+def _input_settings(where: str, inputs: InputSettings | None, loose: dict) -> InputSettings:
+    """``inputs``, or an :class:`InputSettings` of the loose keywords of earlier versions (a
+    ``FutureWarning``); anything else is a ``TypeError`` naming it."""
+    unknown = sorted(set(loose) - set(_INPUT_KEYWORDS))
+    if unknown:
+        raise TypeError(f"{where}() got an unexpected keyword argument {unknown[0]!r}")
+    if inputs is not None and not isinstance(inputs, InputSettings):
+        raise TypeError(f"{where}: expected inputs to be a snn_cl.learn.InputSettings, got {type(inputs).__name__}")
+    if not loose:
+        return InputSettings() if inputs is None else inputs
+    if inputs is not None:
+        raise TypeError(
+            f"{where}: give the input settings once, as inputs=InputSettings(...), not also {sorted(loose)}"
+        )
+    given = ", ".join(f"{k}={v!r}" for k, v in loose.items())
+    warnings.warn(
+        f"{where}({given}): the input settings are one value now, inputs=InputSettings({given}) "
+        "(snn_cl.learn.InputSettings); the loose keywords will be removed",
+        FutureWarning,
+        stacklevel=3,
+    )
+    return replace(InputSettings(), **loose)
 
 
 @dataclass
@@ -82,23 +151,17 @@ class SequenceInput:
 
 
 def prepare_input(
-    sequence,
-    *,
-    downsample: int = 2,
-    dt_us: int = 5000,
-    label_source: str = "auto",
-    input_size: tuple[int, int] | None = None,
+    sequence, inputs: InputSettings | None = None, *, input_size: tuple[int, int] | None = None, **loose
 ) -> SequenceInput:
-    """Halve (``downsample``) and schedule a sequence for the network.
+    """Downsample and schedule a sequence for the network, as ``inputs`` (:class:`InputSettings`) says.
 
-    ``label_source``: ``"oracle"`` (``sequence.oracle_boxes``), ``"ground_truth"`` (``sequence.boxes``)
-    or ``"auto"`` (oracle boxes when present, else ground truth). Boxes are mapped from sensor pixels
-    to network-input pixels by the downsampling scale.
+    The label source ``"auto"`` is resolved (oracle boxes when present, else ground truth). Boxes are
+    mapped from sensor pixels to network-input pixels by the downsampling scale.  ``input_size``:
+    the ``(H, W)`` the network expects (a ``ValueError`` when the sequence gives another).
+    ``inputs.max_steps`` is the loops' to apply (the whole sequence is scheduled).
     """
-    if isinstance(downsample, bool) or not isinstance(downsample, int) or downsample < 1:
-        raise ValueError(f"downsample must be an integer >= 1, got {downsample!r}")
-    if isinstance(dt_us, bool) or not isinstance(dt_us, int) or dt_us < 1:
-        raise ValueError(f"dt_us must be an integer >= 1 (µs), got {dt_us!r}")
+    inputs = _input_settings("prepare_input", inputs, loose)
+    downsample, dt_us, label_source = inputs.downsample, inputs.dt_us, inputs.label_source
     if downsample > 1:
         events, sensor = downsample_events(sequence.events, sequence.sensor_size, downsample)
     else:
@@ -247,22 +310,23 @@ def learn_summary(run: LearnRun, history: History) -> LearnSummary:
 def learn_sequence(
     detector: ContinualDetector,
     sequence,
+    inputs: InputSettings | None = None,
     *,
-    downsample: int = 2,
-    dt_us: int = 5000,
-    label_source: str = "auto",
     progress: bool = True,
     writer=None,
     checkpoint: Path | None = None,
     checkpoint_every: int = 1000,
-    max_steps: int | None = None,
     log_every: int = 50,
     image_every: int = 1000,
     tag: str = "learn",
     fingerprint: str | None = None,
     observers=(),
+    **loose,
 ) -> LearnSummary:
     """Show ``sequence`` to ``detector`` once, in order, learning on line (see module docstring).
+
+    ``inputs`` (:class:`InputSettings`, default: its defaults) says how the sequence becomes the
+    network's input and how many steps of it are learned (``inputs.max_steps``).
 
     Composed of :func:`run_learning` and the observers of :mod:`snn_cl.learn.observers`, in this
     order: :class:`History`, :class:`ProgressBar` (``progress``), :class:`TensorBoardLog` (with a
@@ -289,11 +353,10 @@ def learn_sequence(
         seen = LabelAttention()
         learn_sequence(detector, sequence, observers=[seen])
     """
+    inputs = _input_settings("learn_sequence", inputs, loose)
     cfg = detector.config
-    data = prepare_input(
-        sequence, downsample=downsample, dt_us=dt_us, label_source=label_source, input_size=(cfg.height, cfg.width)
-    )
-    n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
+    data = prepare_input(sequence, inputs, input_size=(cfg.height, cfg.width))
+    n_steps = inputs.steps_of(data.n_steps)
     history = History(detector)
     parts = [history, ProgressBar(progress)]
     if writer is not None:
@@ -352,15 +415,15 @@ def test_frames(data: SequenceInput, n_steps: int) -> tuple[dict, list]:
 def test_sequence(
     detector: ContinualDetector,
     sequence,
+    inputs: InputSettings | None = None,
     *,
-    downsample: int = 2,
-    dt_us: int = 5000,
-    label_source: str = "auto",
     progress: bool = True,
-    max_steps: int | None = None,
     reset: bool = True,
+    **loose,
 ) -> TestResult:
     """Run ``sequence`` with learning off; collect attention and event-density maps at each label time.
+
+    ``inputs``: as :func:`learn_sequence`'s (the same :class:`InputSettings` for both halves of a fold).
 
     The network state is reset to rest first (``reset``): the test sequence is a different
     acquisition; it then runs on :meth:`ContinualDetector.export_inference` (the same maps, without
@@ -369,11 +432,10 @@ def test_sequence(
     """
     from tqdm.auto import tqdm
 
+    inputs = _input_settings("test_sequence", inputs, loose)
     cfg = detector.config
-    data = prepare_input(
-        sequence, downsample=downsample, dt_us=dt_us, label_source=label_source, input_size=(cfg.height, cfg.width)
-    )
-    n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
+    data = prepare_input(sequence, inputs, input_size=(cfg.height, cfg.width))
+    n_steps = inputs.steps_of(data.n_steps)
     detector.eval()
     if reset:
         detector.reset_state()
@@ -404,7 +466,7 @@ def test_sequence(
             dens[j] = window.density()
             evf[j] = window.event_frame()
     wall = time.perf_counter() - t_wall
-    simulated = n_steps * dt_us / 1e6
+    simulated = n_steps * inputs.dt_us / 1e6
     return TestResult(
         data.name,
         data.frame_times[frames],
@@ -421,13 +483,11 @@ def test_sequence(
 def test_baseline(
     trained,
     sequence,
+    inputs: InputSettings | None = None,
     *,
     window_steps: int,
-    downsample: int = 2,
-    dt_us: int = 5000,
-    label_source: str = "auto",
     progress: bool = True,
-    max_steps: int | None = None,
+    **loose,
 ) -> TestResult:
     """A trained CNN baseline (:mod:`snn_cl.baselines`) on ``sequence``, as :func:`test_sequence` gives the SNN's.
 
@@ -442,8 +502,9 @@ def test_baseline(
 
     from snn_cl.baselines import frame_set, predict_boxes, score_filled_maps
 
-    data = prepare_input(sequence, downsample=downsample, dt_us=dt_us, label_source=label_source)
-    n_steps = data.n_steps if max_steps is None else min(data.n_steps, int(max_steps))
+    inputs = _input_settings("test_baseline", inputs, loose)
+    data = prepare_input(sequence, inputs)
+    n_steps = inputs.steps_of(data.n_steps)
     H, W = data.input_size
     window = EventWindow(window_steps, H, W)
     wanted, frames = test_frames(data, n_steps)
@@ -459,13 +520,15 @@ def test_baseline(
         for i in wanted.get(k, ()):
             dens[slot[i]] = window.density()
             evf[slot[i]] = window.event_frame()
-    cnn_frames = frame_set(sequence, trained.config.modality, downsample=downsample, label_source=label_source)
+    cnn_frames = frame_set(
+        sequence, trained.config.modality, downsample=inputs.downsample, label_source=inputs.label_source
+    )
     cnn_frames.images, cnn_frames.boxes = cnn_frames.images[frames], [cnn_frames.boxes[i] for i in frames]
     t_wall = time.perf_counter()
     boxes = predict_boxes(trained, cnn_frames)
     wall = time.perf_counter() - t_wall
     att = score_filled_maps(boxes, (H, W))
-    simulated = n_steps * dt_us / 1e6
+    simulated = n_steps * inputs.dt_us / 1e6
     return TestResult(
         data.name,
         data.frame_times[frames],

@@ -59,7 +59,7 @@ from snn_cl.eval.stats import mean_interval, paired_difference
 
 from .contenders import CNNContender, Contender, FoldRun, LearnerContender, as_contender
 from .detector import ContinualDetector
-from .loop import TestResult
+from .loop import InputSettings, TestResult, _input_settings
 
 log = logging.getLogger(__name__)
 
@@ -347,7 +347,7 @@ def run_fold(
     test_seq,
     fingerprints,
     *,
-    inputs: dict,
+    inputs: InputSettings,
     progress: bool,
     writer,
     checkpoint_every: int,
@@ -374,7 +374,7 @@ def run_baseline_fold(
     *,
     baseline,
     window_steps: int,
-    inputs: dict,
+    inputs: InputSettings,
     progress: bool,
     writer,
     tag: str,
@@ -745,17 +745,15 @@ def run_protocol(
     *,
     seeds=(0,),
     settings: EvalSettings = EvalSettings(),
-    downsample: int = 2,
-    dt_us: int = 5000,
-    label_source: str = "auto",
+    inputs: InputSettings | None = None,
     progress: bool = True,
     tensorboard: bool = True,
     checkpoint_every: int = 1000,
-    max_steps: int | None = None,
     log_every: int = 50,
     image_every: int = 1000,
     config: dict | None = None,
     baseline=None,
+    **loose,
 ) -> dict:
     """Run every (seed, fold) and write the outputs listed in the module docstring; returns the metrics dict.
 
@@ -771,6 +769,8 @@ def run_protocol(
             a callable of two parameters is called ``make_detector(seed, learn_sequence)`` with the
             fold's learning sequence (e.g. to size the network to its people).
         seeds: a list of seeds, or a count ``n`` for ``0 .. n - 1``.
+        inputs: how every sequence becomes the network's input, and how many steps of it run
+            (:class:`snn_cl.learn.InputSettings`; part of every fold's fingerprint).
         baseline: a :class:`snn_cl.baselines.BaselineConfig` to run the paper's CNN contrast instead
             of the SNN (:func:`run_baseline_fold`: trained offline on each fold's learning sequence,
             tested on its test sequence, scored the same way, beside the same reference);
@@ -782,16 +782,16 @@ def run_protocol(
     """
     from snn_cl._locks import LOCK_NAME, FolderLock
 
+    inputs = _input_settings("run_protocol", inputs, loose)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     # one process at a time in a run folder (a second is refused naming the first); released at exit
     with FolderLock(out_dir / LOCK_NAME, f"run folder {out_dir}"):
         _remove_dead_writers_files(out_dir)
         return _run_protocol(
-            sequences, folds, make_detector, out_dir, seeds=seeds, settings=settings, downsample=downsample,
-            dt_us=dt_us, label_source=label_source, progress=progress, tensorboard=tensorboard,
-            checkpoint_every=checkpoint_every, max_steps=max_steps, log_every=log_every, image_every=image_every,
-            config=config, baseline=baseline,
+            sequences, folds, make_detector, out_dir, seeds=seeds, settings=settings, inputs=inputs,
+            progress=progress, tensorboard=tensorboard, checkpoint_every=checkpoint_every, log_every=log_every,
+            image_every=image_every, config=config, baseline=baseline,
         )  # fmt: skip
 
 
@@ -809,8 +809,8 @@ def _remove_dead_writers_files(out_dir: Path) -> None:
 
 
 def _run_protocol(
-    sequences, folds, make_detector, out_dir: Path, *, seeds, settings, downsample, dt_us, label_source, progress,
-    tensorboard, checkpoint_every, max_steps, log_every, image_every, config, baseline,
+    sequences, folds, make_detector, out_dir: Path, *, seeds, settings, inputs: InputSettings, progress,
+    tensorboard, checkpoint_every, log_every, image_every, config, baseline,
 ) -> dict:  # fmt: skip
     from snn_cl.eval import average_curves
     from snn_cl.eval.registry import METRICS_FORMAT, metric_names
@@ -825,7 +825,6 @@ def _run_protocol(
 
         writer = SummaryWriter(log_dir=str(out_dir / "tb"))
     seqs = _Sequences(sequences)
-    inputs = dict(downsample=downsample, dt_us=dt_us, label_source=label_source, max_steps=max_steps)
     runs, t0, fold_keys = [], time.perf_counter(), []
     scores = {seed: [] for seed in seeds}
     reference_cache = {}  # (test sequence digest, window) -> the references' curves (they learn nothing)
@@ -839,7 +838,7 @@ def _run_protocol(
             made = make_detector(seed, learn_seq) if takes_sequence else make_detector(seed)
             contender = as_contender(made, seed, baseline)
             fingerprints = fold_fingerprints(
-                contender.made_by(), seqs.digests[learn_key], seqs.digests[test_key], inputs
+                contender.made_by(), seqs.digests[learn_key], seqs.digests[test_key], inputs.to_dict()
             )
             fold = FoldRun(
                 fold_dir, seed, learn_seq, test_seq, fingerprints, inputs, progress, writer, tag, checkpoint_every,
