@@ -22,20 +22,26 @@ group             dataclass                                    schema in the Con
 ``baseline``      :class:`BaselineSection`                     ``baseline/schema``
 ================  ==========================================  ==============================
 
-YAML keys and dataclass fields have the same names.  Each leaf field says how its value is checked,
-in its metadata: a ``model`` or ``learner`` field names the :class:`~snn_cl.learn.LearnerConfig`
-field it sets (``learner_field``; its default and constraint are the library's, from
-``LEARNER_CONSTRAINTS``), an ``eval`` field the :class:`~snn_cl.eval.EvalSettings` field it sets
-(``eval_field``, ``EVAL_CONSTRAINTS``), and the app's own values (data, oracle, run settings) carry
-their constraint (``constraint``) and no default: the YAML gives them.  :data:`APP_CONSTRAINTS`, the
-one table the app checks every key against, is read off these fields, and so is
-:data:`LEARNER_KEYS`.  Fields are typed ``Any``: the constraints check the values, so OmegaConf
+The library's settings ARE the schema of the ``model``, ``learner``, ``eval`` and ``baseline`` groups:
+each field of :class:`~snn_cl.learn.LearnerConfig`, :class:`~snn_cl.eval.EvalSettings` and
+:class:`~snn_cl.baselines.BaselineConfig` that a run's config sets declares, beside its default, its
+constraint and its config key (``lr: float = constrained(5e-6, Interval(...), config="learner.lr")``,
+:func:`snn_cl._validation.constrained`), and the section dataclasses here are read off those fields
+(:data:`LIBRARY_SETTINGS`): one schema field per library field, its default the library's, its
+metadata naming the field it sets (``learner_field``, ``eval_field``, ``baseline_field``), a
+subsection where the key goes one level deeper (``model.lif.tau_mem``).  The app's own values (data,
+oracle, the run settings, ``model.person_size``, ``eval.label_source``, ``baseline.cnn``) are declared
+here with their constraint (``constraint``) and no default: the YAML gives them.  The YAML files state
+only what differs from the schema (``configs/learner/paper.yaml`` states nothing).
+:data:`APP_CONSTRAINTS`, the one table the app checks every key against, is read off the schema, and
+so is :data:`LEARNER_KEYS`.  Fields are typed ``Any``: the constraints check the values, so OmegaConf
 converts nothing (a typed field would turn ``learner.lambda_u=2`` into ``2.0`` and accept ``1`` or
 ``"yes"`` for ``true``, which the library refuses).
 
-Adding a key: add the field to its section here (for the learner, after adding it to
-``LearnerConfig`` and ``LEARNER_CONSTRAINTS``: ``name: Any = _learner("name")``; for the app's own
-values, ``_value(constraint)``), and its line, with a comment, to the group's YAML.
+Adding a knob of the library: one field in its settings class, with its default, constraint and
+config key (``constrained(default, constraint, config="learner.name")``), used where it acts; the
+schema, the checks and ``snn-cl-run learner.name=...`` follow.  A value of the app's own: a field here,
+``_value(constraint)``, and its line, with a comment, in the group's YAML.
 """
 
 from __future__ import annotations
@@ -85,21 +91,6 @@ __all__ = [
     "unknown_key_message",
     "store_schemas",
 ]
-
-
-def _learner(name: str):
-    """A field setting ``LearnerConfig.<name>``: the library's default and constraint."""
-    return field(default=LearnerConfig.__dataclass_fields__[name].default, metadata={"learner_field": name})
-
-
-def _eval(name: str):
-    """A field setting ``EvalSettings.<name>``: the library's default and constraint."""
-    return field(default=EvalSettings.__dataclass_fields__[name].default, metadata={"eval_field": name})
-
-
-def _baseline(name: str):
-    """A field setting ``BaselineConfig.<name>``: the library's default and constraint."""
-    return field(default=BaselineConfig.__dataclass_fields__[name].default, metadata={"baseline_field": name})
 
 
 def _value(constraint: Constraint | None = None):
@@ -190,16 +181,10 @@ class OracleSection:
     tile: Any = _value()
 
 
-# ------------------------------------------------------------------------------ model, learner
-@dataclass
-class LIFSection:
-    tau_mem: Any = _learner("tau_mem")
-    v_th: Any = _learner("v_th")
-
-
-@dataclass
-class PSCSection:
-    tau_syn: Any = _learner("tau_syn")
+# ------------------------------------------------- model, learner, eval, baseline: the library's
+#: the library's settings classes whose fields a run's config sets, each with the metadata name its
+#: schema fields carry (``learner_field``: the LearnerConfig field the config key sets)
+LIBRARY_SETTINGS = ((LearnerConfig, "learner_field"), (EvalSettings, "eval_field"), (BaselineConfig, "baseline_field"))
 
 
 def _person_size(value) -> bool:
@@ -210,91 +195,85 @@ def _person_size(value) -> bool:
 
 
 @dataclass
-class ModelSection:
-    """The SNN and readout sizes and constants (the ``model`` group).  ``person_size`` (null, ``auto``
-    or ``[width, height]`` in network-input pixels): when set, the coding kernel, stride and readout
-    kernel come from :func:`snn_cl.labels.scale.network_for_people` instead of the three keys
-    (``auto``: the median oracle box of each fold's learning sequence)."""
-
+class _ModelOwn:
     person_size: Any = _value(Check(_person_size, "null, 'auto' or [width, height] in pixels of the network input"))
-    kernel_size: Any = _learner("kernel_size")
-    stride: Any = _learner("stride")
-    n_kernels: Any = _learner("n_kernels")
-    eta1: Any = _learner("eta1")
-    init_std: Any = _learner("init_std")
-    lif: LIFSection = field(default_factory=LIFSection)
-    psc: PSCSection = field(default_factory=PSCSection)
-    readout_kernel: Any = _learner("readout_kernel")
-    readout_input: Any = _learner("readout_input")
-    window_steps: Any = _learner("window_steps")
-    fused: Any = _learner("fused")
-    sparse_kernels: Any = _learner("sparse_kernels")
-    readout_direct: Any = _learner("readout_direct")
-    neuron: Any = _learner("neuron")
 
 
 @dataclass
-class LearnerSection:
-    """The continual rules and their strengths (the ``learner`` group)."""
-
-    lambda_u: Any = _learner("lambda_u")
-    lambda_s: Any = _learner("lambda_s")
-    unsupervised: Any = _learner("unsupervised")
-    stdp_mode: Any = _learner("stdp_mode")
-    gamma: Any = _learner("gamma")
-    theta_th: Any = _learner("theta_th")
-    prune: Any = _learner("prune")
-    lr: Any = _learner("lr")
-    td_loss: Any = _learner("td_loss")
-    v_gain: Any = _learner("v_gain")
-    readout_every: Any = _learner("readout_every")
-    scaler_momentum: Any = _learner("scaler_momentum")
-    scaler_adapts_in_eval: Any = _learner("scaler_adapts_in_eval")
-    label_geometry: Any = _learner("label_geometry")
-    label_rule: Any = _learner("label_rule")
-    eta2: Any = _learner("eta2")
-    weight_decay: Any = _learner("weight_decay")
-    decay_mode: Any = _learner("decay_mode")
-    a_plus: Any = _learner("a_plus")
-    a_minus: Any = _learner("a_minus")
-    tau_plus: Any = _learner("tau_plus")
-    tau_minus: Any = _learner("tau_minus")
-    freeze_phi: Any = _learner("freeze_phi")
-
-
-# ---------------------------------------------------------------------------------------- eval
-@dataclass
-class EvalSection:
-    """Post-processing and scoring (:class:`~snn_cl.eval.EvalSettings`) and what is scored against."""
-
-    eps: Any = _eval("eps")
-    min_samples: Any = _eval("min_samples")
-    n_thresholds: Any = _eval("n_thresholds")
-    match_method: Any = _eval("match_method")
-    assignment: Any = _eval("assignment")
-    refine: Any = _eval("refine")
-    detector: Any = _eval("detector")
-    peak_radius: Any = _eval("peak_radius")
-    references: Any = _eval("references")
-    reference: Any = _eval("reference")
+class _EvalOwn:
     label_source: Any = _value(Options(("auto", "oracle", "ground_truth")))
 
 
-# ------------------------------------------------------------------------------------ baseline
 @dataclass
-class BaselineSection:
-    """The detector under test: the SNN (``baseline=none``, the default) or one of the paper's
-    offline-trained CNN baselines (``baseline=cnn_rgb`` / ``cnn_dvs``, :mod:`snn_cl.baselines`)."""
-
+class _BaselineOwn:
     cnn: Any = _value(_FLAG)
-    modality: Any = _baseline("modality")
-    epochs: Any = _baseline("epochs")
-    batch_size: Any = _baseline("batch_size")
-    lr: Any = _baseline("lr")
-    weight_decay: Any = _baseline("weight_decay")
-    flip: Any = _baseline("flip")
-    top_k: Any = _baseline("top_k")
-    min_score: Any = _baseline("min_score")
+
+
+#: the sections read off the library's fields: ``{config section: (class name, the app's own fields, doc)}``
+_SECTIONS = {
+    "model": (
+        "ModelSection",
+        _ModelOwn,
+        """The SNN and readout sizes and constants (the ``model`` group).  ``person_size`` (null, ``auto``
+    or ``[width, height]`` in network-input pixels): when set, the coding kernel, stride and readout
+    kernel come from :func:`snn_cl.labels.scale.network_for_people` instead of the three keys
+    (``auto``: the median oracle box of each fold's learning sequence).""",
+    ),
+    "model.lif": ("LIFSection", None, "The coding layer's LIF neurons (``model.lif``)."),
+    "model.psc": ("PSCSection", None, "The post-synaptic currents (``model.psc``)."),
+    "learner": ("LearnerSection", None, "The continual rules and their strengths (the ``learner`` group)."),
+    "eval": (
+        "EvalSection",
+        _EvalOwn,
+        "Post-processing and scoring (:class:`~snn_cl.eval.EvalSettings`) and what is scored against.",
+    ),
+    "baseline": (
+        "BaselineSection",
+        _BaselineOwn,
+        """The detector under test: the SNN (``baseline=none``, the default) or one of the paper's
+    offline-trained CNN baselines (``baseline=cnn_rgb`` / ``cnn_dvs``, :mod:`snn_cl.baselines`).""",
+    ),
+}
+
+
+def _library_keys() -> list[tuple[str, str, dataclasses.Field]]:
+    """``(config key, binding, library field)`` of every library field a run's config sets, in the
+    library classes' field order (the composed config's key order)."""
+    return [
+        (f.metadata["config"], binding, f)
+        for cls, binding in LIBRARY_SETTINGS
+        for f in fields(cls)
+        if "config" in f.metadata
+    ]
+
+
+def _section_schema(section: str):
+    """The schema dataclass of ``section``: the app's own fields, then one field per library field
+    whose config key lies in it (its default the library's, its metadata naming the field), with a
+    subsection where a key goes one level deeper (``model.lif.tau_mem``)."""
+    name, own, doc = _SECTIONS[section]
+    specs, seen = [], set()
+    for key, binding, f in _library_keys():
+        parent, _, leaf = key.rpartition(".")
+        if parent == section:
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            specs.append((leaf, Any, field(default=default, metadata={binding: f.name})))
+        elif parent.startswith(section + ".") and parent not in seen:
+            seen.add(parent)
+            sub = _section_schema(parent)
+            specs.append((parent[len(section) + 1 :].split(".")[0], sub, field(default_factory=sub)))
+    schema = dataclasses.make_dataclass(name, specs, bases=(own,) if own else ())
+    schema.__module__, schema.__qualname__, schema.__doc__ = __name__, name, doc
+    _SCHEMAS[section] = schema
+    return schema
+
+
+_SCHEMAS: dict = {}
+ModelSection = _section_schema("model")
+LIFSection, PSCSection = _SCHEMAS["model.lif"], _SCHEMAS["model.psc"]
+LearnerSection = _section_schema("learner")
+EvalSection = _section_schema("eval")
+BaselineSection = _section_schema("baseline")
 
 
 # ------------------------------------------------------------------------------------ the root

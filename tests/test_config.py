@@ -4,6 +4,7 @@ before any work in one line."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from snn_cl.app import CONFIG_DIR, ConfigError, _input_size, check_config, learn
 from snn_cl.baselines import BaselineConfig
 from snn_cl.config import (
     DATA_SCHEMAS,
+    BaselineSection,
     EvalSection,
     LearnerSection,
     ModelSection,
@@ -233,41 +235,143 @@ def test_a_stored_plain_config_builds_the_same_learner_and_a_key_it_lacks_takes_
     assert learner_config(stored, (130, 173)) == LearnerConfig(lambda_u=0.1)
 
 
-def _schema_keys(schema, prefix=""):
-    hints = get_type_hints(schema)
-    out = []
-    for f in fields(schema):
-        kind = hints[f.name]
-        out += _schema_keys(kind, f"{prefix}{f.name}.") if is_dataclass(kind) else [f"{prefix}{f.name}"]
-    return out
-
-
-def _yaml_keys(node, prefix=""):
-    out = []
+def _yaml_leaves(node, prefix=""):
+    """``{dotted key: value}`` of a YAML option file (its defaults list left out)."""
+    out = {}
     for key in node:
         if key == "defaults":
             continue
-        nested = not OmegaConf.is_missing(node, key) and OmegaConf.is_dict(node[key]) and key != "params"
-        out += _yaml_keys(node[key], f"{prefix}{key}.") if nested else [f"{prefix}{key}"]
+        if OmegaConf.is_missing(node, key):  # ``???``: the user gives it
+            out[f"{prefix}{key}"] = "???"
+        elif OmegaConf.is_dict(node[key]) and key != "params":
+            out.update(_yaml_leaves(node[key], f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = node[key]
     return out
 
 
+def _schema_fields(schema, prefix=""):
+    """``{dotted key: dataclass field}`` of every leaf of ``schema``."""
+    hints = get_type_hints(schema)
+    out = {}
+    for f in fields(schema):
+        kind = hints[f.name]
+        out.update(_schema_fields(kind, f"{prefix}{f.name}.") if is_dataclass(kind) else {f"{prefix}{f.name}": f})
+    return out
+
+
+def _option_schema(path):
+    """The schema an option file of a group fills: the one its defaults list names, or its parent option's."""
+    group = path.parent.name
+    first = OmegaConf.load(path).defaults[0]
+    if isinstance(first, str) and first.endswith("schema"):
+        schemas = {"model": ModelSection, "learner": LearnerSection, "eval": EvalSection, "oracle": OracleSection}
+        schemas["baseline"] = BaselineSection
+        return DATA_SCHEMAS[first.removesuffix("_schema")] if group == "data" else schemas[group]
+    return _option_schema(path.parent / f"{first}.yaml")
+
+
+_OPTION_FILES = sorted(
+    p.relative_to(CONFIG_DIR).as_posix()
+    for group in ("model", "learner", "eval", "baseline", "oracle", "data")
+    for p in (CONFIG_DIR / group).glob("*.yaml")
+)
+
+
+@pytest.mark.parametrize("path", _OPTION_FILES)
+def test_each_yaml_states_only_keys_of_its_schema_and_only_what_differs_from_its_defaults(path):
+    """The schema holds every default (the library's own for model, learner, eval and baseline): an
+    option file states its schema's keys only, and none at the value the schema already gives."""
+    from dataclasses import MISSING
+
+    yaml = _yaml_leaves(OmegaConf.load(CONFIG_DIR / path))
+    schema = _schema_fields(_option_schema(CONFIG_DIR / path))
+    assert set(yaml) <= set(schema), sorted(set(yaml) - set(schema))
+    restated = {}
+    for key, value in yaml.items():
+        default = schema[key].default
+        value = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+        if (
+            default not in (MISSING, "???")  # no default (dataclasses'), or one the YAML gives (OmegaConf's)
+            and value == (list(default) if isinstance(default, tuple) else default)
+        ):
+            restated[key] = value
+    assert not restated, f"{path} restates the schema's defaults: {restated}"
+
+
+def test_every_library_knob_is_defined_once_where_it_acts_and_the_schema_reads_it_off():
+    """A knob of LearnerConfig, EvalSettings or BaselineConfig is one field there (default, constraint,
+    config key); the schema's leaf is read off it, not written again in snn_cl.config."""
+    import re
+    from pathlib import Path
+
+    import snn_cl.config as config_module
+    from snn_cl.config import LIBRARY_SETTINGS
+
+    leaves = _schema_fields(RunConfig)
+    for key, leaf in {**_schema_fields(DATA_SCHEMAS["synthetic"], "data."), **leaves}.items():
+        leaves.setdefault(key, leaf)
+    source = Path(config_module.__file__).read_text()
+    bound = 0
+    for cls, binding in LIBRARY_SETTINGS:
+        for f in fields(cls):
+            if "config" not in f.metadata:
+                continue
+            key = f.metadata["config"]
+            assert key in leaves, key  # every knob has its config key
+            leaf = leaves[key]
+            assert leaf.metadata == {binding: f.name}
+            assert leaf.default == (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+            name = key.rpartition(".")[2]
+            assert not re.search(rf"^\s+{name}: Any = ", source, re.M), f"{key} is written out in snn_cl/config.py"
+            bound += 1
+    # and each schema leaf bound to the library is one library field's
+    assert bound == sum(1 for leaf in leaves.values() if any(b in leaf.metadata for _, b in LIBRARY_SETTINGS))
+    assert bound >= 46
+
+
 @pytest.mark.parametrize(
-    "path,schema",
+    "override, message",
     [
-        ("model/dlbp.yaml", ModelSection),
-        ("learner/paper.yaml", LearnerSection),
-        ("eval/paper.yaml", EvalSection),
-        *[(f"oracle/{name}.yaml", OracleSection) for name in BEFORE_ORACLE],
-        *[(f"data/{kind}.yaml", schema) for kind, schema in DATA_SCHEMAS.items()],
+        ("learner.lr=2", r"^config key learner\.lr: expected a finite number > 0\.0 and <= 1\.0, got 2$"),
+        ("model.lif.tau_mem=0", r"^config key model\.lif\.tau_mem: expected a finite number > 0\.0, got 0$"),
+        ("learner.unsupervised=negativ", r"^config key learner\.unsupervised: expected one of 'negative', "),
+        ("eval.n_thresholds=1", r"^config key eval\.n_thresholds: expected an integer in \[2, 10001\], got 1$"),
+        ("learner.freeze_phi=1", r"^config key learner\.freeze_phi: expected one of True, False, got 1$"),
     ],
 )
-def test_each_yaml_states_every_key_of_its_schema_by_the_fields_name(path, schema):
-    yaml = OmegaConf.load(CONFIG_DIR / path)
-    assert _yaml_keys(yaml) == _schema_keys(schema)  # same names, same order
-    assert yaml.defaults[0] == (
-        "schema" if schema in (ModelSection, LearnerSection, EvalSection, OracleSection) else f"{yaml.kind}_schema"
-    )
+def test_a_bad_value_of_any_group_is_refused_in_one_line_naming_its_key_and_what_was_expected(override, message):
+    with pytest.raises(ConfigError, match=message):
+        check_config(_compose(override))
+
+
+# the LearnerConfig, EvalSettings and BaselineConfig that the default run and baseline=cnn_dvs built
+# before the library's fields became the schema (captured from the code of 2026-12-24 before the change)
+BEFORE_DEFAULT_LEARNER = {
+    "lambda_u": 0.2, "lambda_s": 0.8, "unsupervised": "negative", "stdp_mode": "trace", "gamma": 0.5,
+    "theta_th": 0.2, "prune": "step", "lr": 5e-06, "readout_kernel": 5, "window_steps": 20, "td_loss": "sum",
+    "v_gain": 1.0, "readout_every": "step", "scaler_momentum": None, "scaler_adapts_in_eval": False,
+    "norm_eps": 1e-12, "label_geometry": "receptive", "label_rule": "every_box", "readout_input": "rates",
+    "weight_decay": 0.002, "decay_mode": "step", "freeze_phi": False, "fused": True, "sparse_kernels": False,
+    "readout_direct": False, "seed": 1, "height": 130, "width": 173, "in_channels": 2, "kernel_size": 10,
+    "stride": 3, "n_kernels": 64, "eta1": 0.07, "eta2": 0.05, "v_th": 0.15, "tau_mem": 0.07, "tau_syn": 0.01,
+    "a_plus": 1.0, "a_minus": 0.8, "tau_plus": 0.02, "tau_minus": 0.008, "init_std": 0.01, "dt": 0.005,
+}  # fmt: skip
+BEFORE_DVS_BASELINE = {
+    "modality": "dvs", "epochs": 30, "batch_size": 16, "lr": 0.002, "weight_decay": 0.0001, "flip": True,
+    "top_k": 20, "min_score": 0.01, "seed": 0,
+}  # fmt: skip
+
+
+def test_the_composed_default_config_builds_the_learner_scorer_and_cnn_it_built_before():
+    cfg = _compose()
+    assert learner_config(cfg, _input_size(cfg.data), 1).to_dict() == BEFORE_DEFAULT_LEARNER
+    assert build_eval_settings(cfg.eval) == EvalSettings(
+        eps=5.0, min_samples=2, n_thresholds=101, match_method="centroid", assignment="greedy", refine="none",
+        detector="dbscan", peak_radius=4.0, references=["density", "box:10", "gaussian:3", "box:5x18"],
+        reference="box:5x18",
+    )  # fmt: skip
+    assert build_baseline_config(_compose("baseline=cnn_dvs").baseline).to_dict() == BEFORE_DVS_BASELINE
 
 
 def test_a_misspelt_key_is_refused_before_any_work():

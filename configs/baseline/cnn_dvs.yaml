@@ -1,15 +1,9 @@
 # The paper's "CNN-DVS" (sec. expres, Fig. comparefin): a ~500 KB SqueezeNet-style CenterNet trained
 # offline on each fold's learning-sequence DVS frames (per-polarity event counts in the
-# 33.3-ms window ending at each frame) and oracle boxes (docs/baselines.md).
+# 33.3-ms window ending at each frame) and oracle boxes (docs/baselines.md); its training values are
+# the schema's defaults (snn_cl.baselines.BaselineConfig).
 defaults:
   - schema
   - _self_
 cnn: true
 modality: dvs            # per-polarity event counts, two channels
-epochs: 30               # fixed schedule, every epoch shuffled; no early stopping
-batch_size: 16
-lr: 2.0e-03              # Adam, cosine decay to 0
-weight_decay: 1.0e-04
-flip: true               # horizontal flips, probability 1/2
-top_k: 20                # boxes decoded per frame (heatmap peaks)
-min_score: 0.01          # boxes below are dropped; each kept box is filled with its score

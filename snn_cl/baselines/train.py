@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from snn_cl._validation import Interval, Options, validate
+from snn_cl._validation import Interval, Options, constrained, field_constraints, validate_fields
 
 from .centernet import centernet_loss, centernet_targets, decode
 from .frames import MODALITIES, FrameSet, Normaliser
@@ -40,38 +40,38 @@ __all__ = [
 ]
 
 _FLAG = Options((True, False))
-BASELINE_CONSTRAINTS = {
-    "modality": Options(MODALITIES),
-    "epochs": Interval(int, 1, None),
-    "batch_size": Interval(int, 1, None),
-    "lr": Interval(float, 0, None, closed="neither"),
-    "weight_decay": Interval(float, 0, None),
-    "flip": _FLAG,
-    "top_k": Interval(int, 1, None),
-    "min_score": Interval(float, 0, 1),
-    "seed": Interval(int, 0, None),
-}
 
 
 @dataclass
 class BaselineConfig:
-    """The CNN baseline's settings (``configs/baseline/*.yaml``; constraints: ``BASELINE_CONSTRAINTS``)."""
+    """The CNN baseline's settings (the ``baseline`` config group: each field names its config key
+    and its constraint, :func:`snn_cl._validation.constrained`)."""
 
-    modality: str = "rgb"
-    epochs: int = 30
-    batch_size: int = 16
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    flip: bool = True
-    top_k: int = 20
-    min_score: float = 0.01
-    seed: int = 0
+    # rgb: frames warped to the SNN's input size; dvs: per-polarity event counts, two channels
+    modality: str = constrained("rgb", Options(MODALITIES), config="baseline.modality")
+    # a fixed schedule, every epoch shuffled; no early stopping
+    epochs: int = constrained(30, Interval(int, 1, None), config="baseline.epochs")
+    batch_size: int = constrained(16, Interval(int, 1, None), config="baseline.batch_size")
+    # Adam, cosine decay to 0
+    lr: float = constrained(2e-3, Interval(float, 0, None, closed="neither"), config="baseline.lr")
+    weight_decay: float = constrained(1e-4, Interval(float, 0, None), config="baseline.weight_decay")
+    # horizontal flips, probability 1/2
+    flip: bool = constrained(True, _FLAG, config="baseline.flip")
+    # boxes decoded per frame (heatmap peaks); those below min_score are dropped, each kept box is
+    # filled with its score
+    top_k: int = constrained(20, Interval(int, 1, None), config="baseline.top_k")
+    min_score: float = constrained(0.01, Interval(float, 0, 1), config="baseline.min_score")
+    seed: int = constrained(0, Interval(int, 0, None))
 
     def __post_init__(self):
-        validate(self, BASELINE_CONSTRAINTS)
+        validate_fields(self)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+#: every BaselineConfig field -> its constraint (read off the fields)
+BASELINE_CONSTRAINTS = field_constraints(BaselineConfig)
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """``EvalSettings``: post-processing and scoring of attention maps (sections ``postprocess``,
-``expres``), with one constraint per value (:mod:`snn_cl._validation`), shared with the app."""
+``expres``), each value's constraint and config key declared with it (:mod:`snn_cl._validation`), shared with the app."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snn_cl._validation import Check, Interval, Options, validate
+from snn_cl._validation import Check, Interval, Options, constrained, field_constraints, validate_fields
 
 from .metrics import ASSIGNMENTS, DETECTORS, MATCH_METHODS
 from .references import parse_reference
@@ -20,26 +20,6 @@ def _reference_list(value) -> bool:
 
 
 __all__ = ["EvalSettings", "EVAL_CONSTRAINTS"]
-
-#: one constraint per EvalSettings field
-EVAL_CONSTRAINTS = {
-    "eps": Interval(float, 0.0, None, closed="neither"),
-    # any min_samples works: the exact grid path for <= 2 (the paper's 2), scikit-learn's DBSCAN above
-    "min_samples": Interval(int, 1, None),
-    # every threshold runs the DBSCAN of every test frame: 10,001 already scores ~100x the default's time
-    "n_thresholds": Interval(int, 2, 10_001),
-    "match_method": Options(MATCH_METHODS),
-    "assignment": Options(ASSIGNMENTS),
-    "refine": Options(REFINEMENTS),
-    "detector": Options(DETECTORS),
-    "peak_radius": Interval(float, 0.0, 1000.0, closed="right"),
-    "references": Check(
-        _reference_list, "a non-empty list of reference specs ('density', 'box:K', 'box:WxH', 'gaussian:S')"
-    ),
-    "reference": Check(
-        parse_reference, "a reference spec ('density', 'box:K', 'box:WxH', 'gaussian:S', 'gaussian:SXxSY')"
-    ),
-}
 
 #: the no-learning references every run reports (snn_cl.eval.references); the strongest on the
 #: tuning split is the one a learner is judged against (``reference``; docs/eval.md)
@@ -66,19 +46,29 @@ class EvalSettings:
     The plain ``"density"`` is always among them.
     """
 
-    eps: float = 5.0
-    min_samples: int = 2
-    n_thresholds: int = 101
-    match_method: str = "centroid"
-    assignment: str = "greedy"
-    refine: str = "none"
-    detector: str = "dbscan"
-    peak_radius: float = 4.0
-    references: tuple = DEFAULT_REFERENCES
-    reference: str = DEFAULT_REFERENCE
+    eps: float = constrained(5.0, Interval(float, 0.0, None, closed="neither"), config="eval.eps")
+    # any min_samples works: the exact grid path for <= 2 (the paper's 2), scikit-learn's DBSCAN above
+    min_samples: int = constrained(2, Interval(int, 1, None), config="eval.min_samples")
+    # every threshold runs the DBSCAN of every test frame: 10,001 already scores ~100x the default's time
+    n_thresholds: int = constrained(101, Interval(int, 2, 10_001), config="eval.n_thresholds")
+    match_method: str = constrained("centroid", Options(MATCH_METHODS), config="eval.match_method")
+    assignment: str = constrained("greedy", Options(ASSIGNMENTS), config="eval.assignment")
+    refine: str = constrained("none", Options(REFINEMENTS), config="eval.refine")
+    detector: str = constrained("dbscan", Options(DETECTORS), config="eval.detector")
+    peak_radius: float = constrained(4.0, Interval(float, 0.0, 1000.0, closed="right"), config="eval.peak_radius")
+    references: tuple = constrained(
+        DEFAULT_REFERENCES,
+        Check(_reference_list, "a non-empty list of reference specs ('density', 'box:K', 'box:WxH', 'gaussian:S')"),
+        config="eval.references",
+    )
+    reference: str = constrained(
+        DEFAULT_REFERENCE,
+        Check(parse_reference, "a reference spec ('density', 'box:K', 'box:WxH', 'gaussian:S', 'gaussian:SXxSY')"),
+        config="eval.reference",
+    )
 
     def __post_init__(self):
-        validate(self, EVAL_CONSTRAINTS)
+        validate_fields(self)
         # canonical names, the naive density first, "the reference" included, each once
         names = ["density", *(parse_reference(v).name for v in self.references), parse_reference(self.reference).name]
         object.__setattr__(self, "references", tuple(dict.fromkeys(names)))
@@ -99,3 +89,7 @@ class EvalSettings:
             detector=self.detector,
             peak_radius=self.peak_radius,
         )
+
+
+#: every EvalSettings field -> its constraint (read off the fields; shared with the app)
+EVAL_CONSTRAINTS = field_constraints(EvalSettings)

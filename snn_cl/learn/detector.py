@@ -42,7 +42,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from snn_cl._validation import Check, Interval, NoneOr, Options, validate
+from snn_cl._validation import Check, Interval, NoneOr, Options, constrained, field_constraints, validate_fields
 from snn_cl.labels.maps import LABEL_RULES, GridGeometry
 from snn_cl.nn import ConvDLBP, LIFParameters, PSCParameters, STDPParameters, TDFeedbackSynapse, patch_grid
 from snn_cl.nn.losses import focal_loss, median_frequency_weights
@@ -71,58 +71,6 @@ def _readout_kernel(value) -> bool:
 
 
 _INTEGER_DTYPES = (torch.int8, torch.uint8, torch.int16, torch.int32, torch.int64)
-
-#: one constraint per LearnerConfig field (the app checks its config keys against the same objects)
-LEARNER_CONSTRAINTS = {
-    "lambda_u": _RATE,
-    "lambda_s": _RATE,
-    "unsupervised": Options(("negative", "positive", "positive_a100", "none")),
-    "stdp_mode": Options(("trace", "rate")),
-    "gamma": _NON_NEGATIVE,
-    "theta_th": _NON_NEGATIVE,
-    "prune": Options(("step", "entry")),
-    # Adam's step is about lr per step whatever the gradient's scale: above 1 the readout's weights
-    # leave any useful range within a few steps (and 1e300 overflows them to inf)
-    "lr": Interval(float, 0.0, 1.0, closed="right"),
-    "readout_kernel": Check(
-        _readout_kernel, "a positive integer r or [height, width] of positive integers (grid cells)"
-    ),
-    "window_steps": _COUNT,
-    "td_loss": Options(("sum", "mean")),
-    "v_gain": _NON_NEGATIVE,
-    "readout_every": Options(("step", "label")),
-    "scaler_momentum": NoneOr(Interval(float, 0.0, 1.0, closed="neither")),
-    "scaler_adapts_in_eval": _FLAG,
-    "norm_eps": _POSITIVE,
-    "label_geometry": Options(("receptive", "proportional")),
-    "label_rule": Options(LABEL_RULES),
-    "readout_input": Options(READOUT_INPUTS),
-    "weight_decay": _NON_NEGATIVE,
-    "decay_mode": Options(("step", "bounded", "none")),
-    "freeze_phi": _FLAG,
-    "fused": _FLAG,
-    "sparse_kernels": _FLAG,
-    "readout_direct": _FLAG,
-    "neuron": Check(known_neuron, "the name of a registered neuron model (snn_cl.nn.register_neuron; built in: lif)"),
-    "seed": Interval(int, 0, None),
-    "height": _COUNT,
-    "width": _COUNT,
-    "in_channels": _COUNT,
-    "kernel_size": _COUNT,
-    "stride": _COUNT,
-    "n_kernels": _COUNT,
-    "eta1": _POSITIVE,
-    "eta2": _POSITIVE,
-    "v_th": _POSITIVE,
-    "tau_mem": _POSITIVE,
-    "tau_syn": _POSITIVE,
-    "a_plus": _NON_NEGATIVE,
-    "a_minus": _NON_NEGATIVE,
-    "tau_plus": _POSITIVE,
-    "tau_minus": _POSITIVE,
-    "init_std": _POSITIVE,
-    "dt": _POSITIVE,
-}
 
 
 @dataclass
@@ -203,54 +151,70 @@ class LearnerConfig:
         seed: initialisation seed of Phi and the readout.
     """
 
-    lambda_u: float = 0.2
-    lambda_s: float = 0.8
-    unsupervised: str = "negative"
-    stdp_mode: str = "trace"
-    gamma: float = 0.5
-    theta_th: float = 0.2
-    prune: str = "step"
-    lr: float = 5e-6
-    readout_kernel: int | tuple[int, int] = 12
-    window_steps: int = 20
-    td_loss: str = "sum"
-    v_gain: float = 1.0
-    readout_every: str = "step"
-    scaler_momentum: float | None = None
-    scaler_adapts_in_eval: bool = False
-    norm_eps: float = 1e-12
-    label_geometry: str = "receptive"
-    label_rule: str = "every_box"
-    readout_input: str = "rates"
-    weight_decay: float = 0.002
-    decay_mode: str = "step"
-    freeze_phi: bool = False
-    fused: bool = True
-    sparse_kernels: bool = True
-    readout_direct: bool = False
-    neuron: str = "lif"
-    seed: int = 0
+    lambda_u: float = constrained(0.2, _RATE, config="learner.lambda_u")
+    lambda_s: float = constrained(0.8, _RATE, config="learner.lambda_s")
+    unsupervised: str = constrained(
+        "negative", Options(("negative", "positive", "positive_a100", "none")), config="learner.unsupervised"
+    )
+    stdp_mode: str = constrained("trace", Options(("trace", "rate")), config="learner.stdp_mode")
+    gamma: float = constrained(0.5, _NON_NEGATIVE, config="learner.gamma")
+    theta_th: float = constrained(0.2, _NON_NEGATIVE, config="learner.theta_th")
+    prune: str = constrained("step", Options(("step", "entry")), config="learner.prune")
+    # Adam's step is about lr per step whatever the gradient's scale: above 1 the readout's weights
+    # leave any useful range within a few steps (and 1e300 overflows them to inf)
+    lr: float = constrained(5e-6, Interval(float, 0.0, 1.0, closed="right"), config="learner.lr")
+    readout_kernel: int | tuple[int, int] = constrained(
+        12,
+        Check(_readout_kernel, "a positive integer r or [height, width] of positive integers (grid cells)"),
+        config="model.readout_kernel",
+    )
+    window_steps: int = constrained(20, _COUNT, config="model.window_steps")
+    td_loss: str = constrained("sum", Options(("sum", "mean")), config="learner.td_loss")
+    v_gain: float = constrained(1.0, _NON_NEGATIVE, config="learner.v_gain")
+    readout_every: str = constrained("step", Options(("step", "label")), config="learner.readout_every")
+    scaler_momentum: float | None = constrained(
+        None, NoneOr(Interval(float, 0.0, 1.0, closed="neither")), config="learner.scaler_momentum"
+    )
+    scaler_adapts_in_eval: bool = constrained(False, _FLAG, config="learner.scaler_adapts_in_eval")
+    norm_eps: float = constrained(1e-12, _POSITIVE)
+    label_geometry: str = constrained(
+        "receptive", Options(("receptive", "proportional")), config="learner.label_geometry"
+    )
+    label_rule: str = constrained("every_box", Options(LABEL_RULES), config="learner.label_rule")
+    readout_input: str = constrained("rates", Options(READOUT_INPUTS), config="model.readout_input")
+    weight_decay: float = constrained(0.002, _NON_NEGATIVE, config="learner.weight_decay")
+    decay_mode: str = constrained("step", Options(("step", "bounded", "none")), config="learner.decay_mode")
+    freeze_phi: bool = constrained(False, _FLAG, config="learner.freeze_phi")
+    fused: bool = constrained(True, _FLAG, config="model.fused")
+    sparse_kernels: bool = constrained(True, _FLAG, config="model.sparse_kernels")
+    readout_direct: bool = constrained(False, _FLAG, config="model.readout_direct")
+    neuron: str = constrained(
+        "lif",
+        Check(known_neuron, "the name of a registered neuron model (snn_cl.nn.register_neuron; built in: lif)"),
+        config="model.neuron",
+    )
+    seed: int = constrained(0, Interval(int, 0, None))
     # SNN (Table paramsdvstrain1/2)
-    height: int = 130
-    width: int = 173
-    in_channels: int = 2
-    kernel_size: int = 30
-    stride: int = 5
-    n_kernels: int = 64
-    eta1: float = 0.07
-    eta2: float = 0.05
-    v_th: float = 0.15
-    tau_mem: float = 0.07
-    tau_syn: float = 0.01
-    a_plus: float = 1.0
-    a_minus: float = 0.8
-    tau_plus: float = 0.02
-    tau_minus: float = 0.008
-    init_std: float = 0.01
-    dt: float = 0.005
+    height: int = constrained(130, _COUNT)
+    width: int = constrained(173, _COUNT)
+    in_channels: int = constrained(2, _COUNT)
+    kernel_size: int = constrained(30, _COUNT, config="model.kernel_size")
+    stride: int = constrained(5, _COUNT, config="model.stride")
+    n_kernels: int = constrained(64, _COUNT, config="model.n_kernels")
+    eta1: float = constrained(0.07, _POSITIVE, config="model.eta1")
+    eta2: float = constrained(0.05, _POSITIVE, config="learner.eta2")
+    v_th: float = constrained(0.15, _POSITIVE, config="model.lif.v_th")
+    tau_mem: float = constrained(0.07, _POSITIVE, config="model.lif.tau_mem")
+    tau_syn: float = constrained(0.01, _POSITIVE, config="model.psc.tau_syn")
+    a_plus: float = constrained(1.0, _NON_NEGATIVE, config="learner.a_plus")
+    a_minus: float = constrained(0.8, _NON_NEGATIVE, config="learner.a_minus")
+    tau_plus: float = constrained(0.02, _POSITIVE, config="learner.tau_plus")
+    tau_minus: float = constrained(0.008, _POSITIVE, config="learner.tau_minus")
+    init_std: float = constrained(0.01, _POSITIVE, config="model.init_std")
+    dt: float = constrained(0.005, _POSITIVE)
 
     def __post_init__(self):
-        validate(self, LEARNER_CONSTRAINTS)
+        validate_fields(self)
         if not isinstance(self.readout_kernel, int):  # [h, w] from YAML or JSON: one canonical form
             kh, kw = kernel_shape("LearnerConfig.readout_kernel", self.readout_kernel)
             self.readout_kernel = kh if kh == kw else (kh, kw)
@@ -275,6 +239,11 @@ class LearnerConfig:
         """Where the cell grid lies on the input (:class:`snn_cl.labels.maps.GridGeometry`): the label
         maps' and the attention's way back to input pixels."""
         return GridGeometry((self.height, self.width), self.kernel_size, self.stride, self.label_geometry)
+
+
+#: every LearnerConfig field -> its constraint (read off the fields; the app checks its config keys
+#: against the same objects)
+LEARNER_CONSTRAINTS = field_constraints(LearnerConfig)
 
 
 def _kernel_cells(kernel) -> int:
