@@ -11,13 +11,17 @@ vtest_drone_tune, vtest_drone_long, vtest_drone_long_tune, synthetic, synthetic_
 ``oracle`` (the labeller), ``eval`` (post-processing and matching). The groups are structured configs, one dataclass each (:mod:`snn_cl.config`), so Hydra
 refuses a key they do not have while it composes the config; every value is then checked before any
 work against one constraint table read off those dataclasses (the library's own for the learner and
-the scorer); a bad one ends the app with one line naming its key (exit status 2).
+the scorer); a bad one ends the app with one line naming its key (exit status 2).  The checks return
+the run's :class:`RunPlan` (:func:`plan_run`), built once from the checked values: the learner's
+fields, the :class:`~snn_cl.learn.InputSettings`, the scorer's and the CNN's settings, folds, seeds
+and run settings; the run is composed from the plan alone.
 """
 
 from __future__ import annotations
 
 import importlib.resources
 import logging
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -30,7 +34,7 @@ from snn_cl.config import (
     LEARNER_KEYS,
     build_baseline_config,
     build_eval_settings,
-    build_learner_config,
+    learner_values,
     unknown_key_message,
     unknown_keys,
 )
@@ -76,29 +80,82 @@ def _sequence_input_size(sequence, data: DictConfig) -> tuple[int, int]:
 
 def learner_config(cfg: DictConfig, input_size: tuple[int, int], seed: int = 0):
     """The :class:`~snn_cl.learn.LearnerConfig` of a run for ``seed``, from its ``model`` and
-    ``learner`` sections (:func:`snn_cl.config.build_learner_config`; ``cfg`` may also be a stored
-    ``metrics.json`` config); a bad value raises :class:`ConfigError` naming its key."""
+    ``learner`` sections (``cfg`` may also be a stored ``metrics.json`` config); a bad value raises
+    :class:`ConfigError` naming its key."""
+    return _sized_learner(learner_values(cfg.model, cfg.learner), input_size, int(cfg.data.dt_us) / 1e6, seed)
+
+
+def _sized_learner(values: dict, input_size: tuple[int, int], dt: float, seed: int = 0):
+    """``LearnerConfig(**values)`` for an input of ``input_size`` (H, W), step ``dt`` and ``seed``."""
+    from snn_cl.learn import LearnerConfig
+
     height, width = int(input_size[0]), int(input_size[1])
     kernel_key = next(key for key, name in LEARNER_KEYS.items() if name == "kernel_size")
-    kernel_size = OmegaConf.select(cfg, kernel_key)
-    if kernel_size > min(height, width):
+    if values["kernel_size"] > min(height, width):
         raise ConfigError(
             f"config key {kernel_key}: expected at most the input's smaller side "
-            f"({height}x{width} after data.downsample), got {kernel_size}"
+            f"({height}x{width} after data.downsample), got {values['kernel_size']}"
         )
     try:
-        return build_learner_config(
-            cfg.model, cfg.learner, height=height, width=width, dt=int(cfg.data.dt_us) / 1e6, seed=seed
-        )
+        return LearnerConfig(**values, seed=int(seed), dt=float(dt), height=height, width=width)
     except ValueError as exc:  # every single value was checked by its key: this is a bug, not a typo
         raise ConfigError(f"config: {exc}") from None
 
 
-def check_config(cfg: DictConfig) -> None:
+@dataclass(frozen=True)
+class RunPlan:
+    """What one run of the main job does, built from its config in one place (:func:`plan_run`),
+    after every value is checked; the app composes these parts and reads the config no more."""
+
+    config: dict  # the composed config, resolved: metrics.json's "config"
+    data: dict  # the data section, plain: what builds (or reads) the sequences
+    oracle: dict  # the oracle section, plain: what labels them
+    folds: list  # [(learn, test), ...]: indices into data["sequences"]
+    seeds: list  # the learner seeds
+    inputs: object  # snn_cl.learn.InputSettings: how a sequence becomes the input, and its step limit
+    learner: dict  # the LearnerConfig fields the model and learner sections set
+    person_size: object  # model.person_size: None, "auto" or [width, height] in network-input pixels
+    settings: object  # snn_cl.eval.EvalSettings
+    baseline: object  # snn_cl.baselines.BaselineConfig, or None: the SNN is the detector under test
+    input_size: tuple[int, int] | None  # (H, W) of the network input; None for recordings until one is read
+    threads: int | None
+    prepare_workers: int
+    progress: bool
+    tensorboard: bool
+    log_every: int
+    image_every: int
+    checkpoint_every: int
+
+    def learner_config(self, input_size: tuple[int, int] | None = None, seed: int = 0):
+        """The run's :class:`~snn_cl.learn.LearnerConfig` for ``seed``, sized to ``input_size``
+        (default: the plan's own, known before any sequence is read except for recordings)."""
+        return _sized_learner(self.learner, input_size or self.input_size, self.inputs.dt, seed)
+
+
+def input_settings(cfg: DictConfig):
+    """The run's :class:`~snn_cl.learn.InputSettings` (``data.downsample``, ``data.dt_us``,
+    ``eval.label_source``, ``max_steps``)."""
+    from snn_cl.learn import InputSettings
+
+    return InputSettings(
+        downsample=int(cfg.data.downsample),
+        dt_us=int(cfg.data.dt_us),
+        label_source=str(cfg.eval.label_source),
+        max_steps=None if cfg.max_steps is None else int(cfg.max_steps),
+    )
+
+
+def plan_run(cfg: DictConfig) -> RunPlan:
+    """Check the config (:func:`check_config`) and build the run's :class:`RunPlan` from it."""
+    return check_config(cfg)
+
+
+def check_config(cfg: DictConfig) -> RunPlan:
     """Refuse, before any work, values that cannot work (naming the key): a key the schema does not
     have (:mod:`snn_cl.config`; ``+learner.lamda_u=0.1`` gets past Hydra), a value the config leaves
     out (``???``), each value against its constraint (:data:`snn_cl.config.APP_CONSTRAINTS`: the
-    library's own for the learner and the scorer), then the values that depend on each other."""
+    library's own for the learner and the scorer), then the values that depend on each other; returns
+    the run's :class:`RunPlan`, built once from the checked values."""
     unknown = unknown_keys(cfg)
     if unknown:
         raise ConfigError(unknown_key_message(*unknown[0]))
@@ -133,7 +190,34 @@ def check_config(cfg: DictConfig) -> None:
     size = _input_size(data)
     if size is not None:
         _check_input_size(size, data.downsample)
-        check_learner_fits(learner_config(cfg, size), size)
+    plan = _build_plan(cfg, size)
+    if size is not None:
+        check_learner_fits(plan.learner_config(), size)
+    return plan
+
+
+def _build_plan(cfg: DictConfig, input_size) -> RunPlan:
+    """The :class:`RunPlan` of a checked config."""
+    return RunPlan(
+        config=OmegaConf.to_container(cfg, resolve=True),
+        data=_plain(cfg.data),
+        oracle=_plain(cfg.oracle),
+        folds=[tuple(f) for f in _plain(cfg.data.folds)],
+        seeds=seed_list(_plain_value(cfg.seeds)),
+        inputs=input_settings(cfg),
+        learner=learner_values(cfg.model, cfg.learner),
+        person_size=_plain_value(cfg.model.get("person_size")),
+        settings=build_eval_settings(cfg.eval),
+        baseline=build_baseline_config(cfg.get("baseline")),
+        input_size=input_size,
+        threads=None if cfg.get("threads") is None else int(cfg.threads),
+        prepare_workers=int(cfg.prepare_workers),
+        progress=bool(cfg.progress),
+        tensorboard=bool(cfg.tensorboard),
+        log_every=int(cfg.log_every),
+        image_every=int(cfg.image_every),
+        checkpoint_every=int(cfg.checkpoint_every),
+    )
 
 
 def _is_int(value) -> bool:
@@ -327,10 +411,14 @@ def make_oracle_from_config(oracle: DictConfig):
 def sequence_loaders(cfg: DictConfig) -> dict:
     """``{index: callable}`` building (or loading from the caches) each sequence of ``data.sequences``,
     labelled by the configured oracle (:func:`snn_cl.pipeline.sequence_loaders`)."""
+    return _sequence_loaders(_plain(cfg.data), _plain(cfg.oracle), bool(cfg.progress))
+
+
+def _sequence_loaders(data: dict, oracle: dict, progress: bool) -> dict:
     from snn_cl.pipeline import sequence_loaders as pipeline_loaders
 
-    loaders = pipeline_loaders(_plain(cfg.data), _plain(cfg.oracle), progress=bool(cfg.progress))
-    if cfg.data.kind != "recording":
+    loaders = pipeline_loaders(data, oracle, progress=progress)
+    if data["kind"] != "recording":
         return loaders
     return {i: _named_recording(i, load) for i, load in loaders.items()}
 
@@ -428,67 +516,55 @@ def stored_folds(run: Path, metrics: dict, *, seeds=None, every_sequence: bool =
                 yield StoredFold(seed, fold, int(learn_key), int(key), detector, sequence(key), inputs)
 
 
-def input_settings(cfg: DictConfig):
-    """The run's :class:`~snn_cl.learn.InputSettings` (``data.downsample``, ``data.dt_us``,
-    ``eval.label_source``, ``max_steps``)."""
-    from snn_cl.learn import InputSettings
-
-    return InputSettings(
-        downsample=int(cfg.data.downsample),
-        dt_us=int(cfg.data.dt_us),
-        label_source=str(cfg.eval.label_source),
-        max_steps=None if cfg.max_steps is None else int(cfg.max_steps),
-    )
-
-
 def run(cfg: DictConfig, out_dir: Path) -> dict:
     """Run the configured protocol, writing into ``out_dir``; returns the metrics dict.
 
-    Every value is checked first (:func:`check_config`, :func:`check_oracle`), then ``out_dir`` is
-    locked for this process (a second run in it is refused naming the first:
-    :class:`snn_cl._locks.FolderBusyError`), then the sequences are built and the protocol runs."""
+    Every value is checked first and the run's :class:`RunPlan` built (:func:`plan_run`), the oracle
+    built once (:func:`check_oracle`), then ``out_dir`` is locked for this process (a second run in it
+    is refused naming the first: :class:`snn_cl._locks.FolderBusyError`), then the sequences are built
+    and the protocol runs, from the plan alone."""
     from snn_cl._locks import LOCK_NAME, FolderLock
 
-    check_config(cfg)
+    plan = plan_run(cfg)
     check_oracle(cfg)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with FolderLock(out_dir / LOCK_NAME, f"run folder {out_dir}"):
-        return _run_locked(cfg, out_dir)
+        return _run_locked(plan, out_dir)
 
 
-def _run_locked(cfg: DictConfig, out_dir: Path) -> dict:
-    from dataclasses import replace
-
+def _run_locked(plan: RunPlan, out_dir: Path) -> dict:
     from snn_cl.events import EventFileError
     from snn_cl.learn import ContinualDetector, run_protocol
+    from snn_cl.pipeline import prepare_sequences as pipeline_prepare
 
-    settings = build_eval_settings(cfg.eval)
-    if cfg.get("threads"):
+    if plan.threads:
         from snn_cl.runtime import set_threads
 
-        set_threads(int(cfg.threads))  # torch's threads and numpy's / scikit-learn's pools (threadpoolctl)
-    if any(bool(cfg.model.get(flag, False)) for flag in ("fused", "sparse_kernels", "readout_direct")):
+        set_threads(plan.threads)  # torch's threads and numpy's / scikit-learn's pools (threadpoolctl)
+    if any(plan.learner[flag] for flag in ("fused", "sparse_kernels", "readout_direct")):
         # the first run on a machine compiles the C++ kernels (~30-40 s): do it while the first
         # sequence is built and labelled instead of at the first learning step
         from snn_cl.nn import backend
 
         backend.prebuild()
     try:
-        loaders = prepare_sequences(cfg, sequence_loaders(cfg))
+        loaders = _sequence_loaders(plan.data, plan.oracle, plan.progress)
+        loaders = pipeline_prepare(plan.data, plan.oracle, loaders, plan.prepare_workers, progress=plan.progress)
     except EventFileError as exc:  # a recording that a worker process could not read
-        paths = [str(Path(p).expanduser()) for p in _plain(cfg.data.sequences)]
+        paths = [str(Path(p).expanduser()) for p in plan.data["sequences"]]
         where = f"[{paths.index(str(exc.path))}]" if exc.path is not None and str(exc.path) in paths else ""
         raise ConfigError(f"config key data.sequences{where}: {' '.join(str(exc).split())}") from None
-    size = _input_size(cfg.data)
+    size = plan.input_size
     if size is None:  # recordings: the sensor is known once the first one is read
         first = loaders[0]()
         loaders[0] = lambda seq=first: seq
-        size = _sequence_input_size(first, cfg.data)
-        _check_input_size(size, cfg.data.downsample)
-        check_learner_fits(learner_config(cfg, size), size)
-    learner = learner_config(cfg, size)
-    person = cfg.model.get("person_size")
+        factor = plan.inputs.downsample
+        size = first.sensor_size.height // factor, first.sensor_size.width // factor
+        _check_input_size(size, factor)
+        check_learner_fits(plan.learner_config(size), size)
+    learner = plan.learner_config(size)
+    person = plan.person_size
     if person is None:
 
         def make_detector(seed):
@@ -498,34 +574,36 @@ def _run_locked(cfg: DictConfig, out_dir: Path) -> dict:
         def make_detector(seed, learn_sequence):
             from snn_cl.labels.scale import network_for_people
 
-            width, height = _person_size(learn_sequence, cfg, size) if person == "auto" else (float(v) for v in person)
+            if person == "auto":
+                width, height = _person_size(learn_sequence, plan.inputs.label_source, size)
+            else:
+                width, height = (float(v) for v in person)
             sizes = network_for_people(width, height, size)
             log.info(f"{learn_sequence.name}: people {width:.1f} x {height:.1f} px -> model sizes {sizes}")
             return ContinualDetector(replace(learner, seed=seed, **sizes))
 
     return run_protocol(
         loaders,
-        [tuple(f) for f in cfg.data.folds],
+        plan.folds,
         make_detector,
         out_dir,
-        seeds=seed_list(cfg.seeds),
-        settings=settings,
-        inputs=input_settings(cfg),
-        progress=bool(cfg.progress),
-        tensorboard=bool(cfg.tensorboard),
-        checkpoint_every=int(cfg.checkpoint_every),
-        log_every=int(cfg.log_every),
-        image_every=int(cfg.image_every),
-        config=OmegaConf.to_container(cfg, resolve=True),
-        baseline=build_baseline_config(cfg.get("baseline")),
+        seeds=plan.seeds,
+        settings=plan.settings,
+        inputs=plan.inputs,
+        progress=plan.progress,
+        tensorboard=plan.tensorboard,
+        checkpoint_every=plan.checkpoint_every,
+        log_every=plan.log_every,
+        image_every=plan.image_every,
+        config=plan.config,
+        baseline=plan.baseline,
     )
 
 
-def _person_size(sequence, cfg: DictConfig, input_size) -> tuple[float, float]:
+def _person_size(sequence, source: str, input_size) -> tuple[float, float]:
     """The median person box of ``sequence``'s labels (``eval.label_source``) in network-input pixels."""
     from snn_cl.labels.scale import person_size
 
-    source = str(cfg.eval.label_source)
     if source == "auto":
         source = "oracle" if getattr(sequence, "oracle_boxes", None) is not None else "ground_truth"
     sx, sy = input_size[1] / sequence.sensor_size.width, input_size[0] / sequence.sensor_size.height

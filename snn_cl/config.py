@@ -83,6 +83,7 @@ __all__ = [
     "APP_CONSTRAINTS",
     "LEARNER_KEYS",
     "EVAL_KEYS",
+    "learner_values",
     "build_learner_config",
     "build_eval_settings",
     "build_baseline_config",
@@ -374,13 +375,21 @@ def _section_values(node, schema, binding: str) -> dict:
     }
 
 
+def learner_values(model, learner) -> dict:
+    """``{LearnerConfig field: value}`` of the fields the ``model`` and ``learner`` sections set
+    (every field but the input size, the step and the seed)."""
+    return {
+        **_section_values(model, ModelSection, "learner_field"),
+        **_section_values(learner, LearnerSection, "learner_field"),
+    }
+
+
 def build_learner_config(model, learner, *, height: int, width: int, dt: float, seed: int = 0) -> LearnerConfig:
     """The library's flat :class:`~snn_cl.learn.LearnerConfig` from the nested ``model`` and
     ``learner`` sections (each leaf sets the field its schema names), the input size, the step
     and the seed.  ``LearnerConfig`` checks every value (``ValueError`` naming the field)."""
     return LearnerConfig(
-        **_section_values(model, ModelSection, "learner_field"),
-        **_section_values(learner, LearnerSection, "learner_field"),
+        **learner_values(model, learner),
         seed=int(seed),
         dt=float(dt),
         height=int(height),

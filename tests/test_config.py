@@ -428,3 +428,22 @@ def test_the_command_line_refuses_a_misspelt_key_in_one_line_with_exit_status_2(
         "snn-cl-run: config key learner.lamda_u: not a key of the learner config (did you mean learner.lambda_u?)"
     ]
     assert "Traceback" not in proc.stdout + proc.stderr
+
+
+def test_the_run_plan_is_built_once_from_the_checked_config_and_holds_everything_the_run_reads(tmp_path):
+    from snn_cl.app import RunPlan
+    from snn_cl.learn import InputSettings
+
+    cfg = _compose("preset=paper", "max_steps=40", "seeds=2", "eval.label_source=oracle")
+    plan = check_config(cfg)  # the checks return the plan: one walk through the config
+    assert isinstance(plan, RunPlan)
+    assert plan.config == OmegaConf.to_container(cfg, resolve=True)  # metrics.json's "config"
+    assert plan.inputs == InputSettings(downsample=2, dt_us=5000, label_source="oracle", max_steps=40)
+    assert plan.input_size == (130, 173) and plan.folds == [(0, 1), (1, 2), (2, 0)] and plan.seeds == [0, 1]
+    assert plan.learner_config(seed=1) == LearnerConfig(seed=1) == learner_config(cfg, (130, 173), 1)
+    assert plan.settings == EvalSettings() and plan.baseline is None and plan.person_size is None
+    assert plan.learner_config((40, 60)).grid == LearnerConfig(height=40, width=60).grid  # a recording's size
+    with pytest.raises(ConfigError, match=r"^config key model\.kernel_size: expected at most the input's smaller"):
+        plan.learner_config((20, 60))
+    people = check_config(_compose("model.person_size=[9,25]", "baseline=cnn_dvs"))
+    assert people.person_size == [9, 25] and people.baseline == BaselineConfig(modality="dvs")
