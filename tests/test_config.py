@@ -356,6 +356,7 @@ BEFORE_DEFAULT_LEARNER = {
     "readout_direct": False, "seed": 1, "height": 130, "width": 173, "in_channels": 2, "kernel_size": 10,
     "stride": 3, "n_kernels": 64, "eta1": 0.07, "eta2": 0.05, "v_th": 0.15, "tau_mem": 0.07, "tau_syn": 0.01,
     "a_plus": 1.0, "a_minus": 0.8, "tau_plus": 0.02, "tau_minus": 0.008, "init_std": 0.01, "dt": 0.005,
+    "neuron": "lif",  # added 2026-12-24 with the neuron models, at its default
 }  # fmt: skip
 BEFORE_DVS_BASELINE = {
     "modality": "dvs", "epochs": 30, "batch_size": 16, "lr": 0.002, "weight_decay": 0.0001, "flip": True,

@@ -226,7 +226,7 @@ def test_person_size_sizes_each_folds_network_from_its_learning_sequence(tmp_pat
 
     learn = sequence_loaders(auto.data, auto.oracle, progress=False)[0]()
     size = (learn.sensor_size.height // 4, learn.sensor_size.width // 4)
-    expected = network_for_people(*_person_size(learn, auto, size), size)
+    expected = network_for_people(*_person_size(learn, str(auto.eval.label_source), size), size)
     assert {k: network[k] for k in expected} == expected
     assert expected != {"kernel_size": 10, "stride": 3, "readout_kernel": 5}  # not the fixed run's sizes
 
