@@ -352,11 +352,12 @@ BEFORE_DEFAULT_LEARNER = {
     "theta_th": 0.2, "prune": "step", "lr": 5e-06, "readout_kernel": 5, "window_steps": 20, "td_loss": "sum",
     "v_gain": 1.0, "readout_every": "step", "scaler_momentum": None, "scaler_adapts_in_eval": False,
     "norm_eps": 1e-12, "label_geometry": "receptive", "label_rule": "every_box", "readout_input": "rates",
-    "weight_decay": 0.002, "decay_mode": "step", "freeze_phi": False, "fused": True, "sparse_kernels": False,
+    "weight_decay": 0.002, "decay_mode": "step", "freeze_phi": False, "fused": True, "sparse_kernels": True,
     "readout_direct": False, "seed": 1, "height": 130, "width": 173, "in_channels": 2, "kernel_size": 10,
     "stride": 3, "n_kernels": 64, "eta1": 0.07, "eta2": 0.05, "v_th": 0.15, "tau_mem": 0.07, "tau_syn": 0.01,
     "a_plus": 1.0, "a_minus": 0.8, "tau_plus": 0.02, "tau_minus": 0.008, "init_std": 0.01, "dt": 0.005,
     "neuron": "lif",  # added 2026-12-24 with the neuron models, at its default
+    # sparse_kernels: True since 2026-12-24 (the spike-driven kernels made the default)
 }  # fmt: skip
 BEFORE_DVS_BASELINE = {
     "modality": "dvs", "epochs": 30, "batch_size": 16, "lr": 0.002, "weight_decay": 0.0001, "flip": True,
