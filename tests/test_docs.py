@@ -89,9 +89,8 @@ def test_every_python_block_of_the_extending_page_runs(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     text = (ROOT / "docs" / "extending.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert (
-        len(blocks) == 8
-    )  # a neuron, the network's neuron model, two oracles, a contender, a metric, its reports, a knob
+    # a neuron, the network's neuron model, two oracles, a contender, a metric, its reports, a knob
+    assert len(blocks) == 8
     module = types.ModuleType("docs_extending")  # dataclasses look their module up in sys.modules
     monkeypatch.setitem(sys.modules, module.__name__, module)
     from snn_cl.eval.registry import metric_names, unregister_metric
