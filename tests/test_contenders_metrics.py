@@ -15,7 +15,7 @@ import pytest
 from snn_cl.data import make_synthetic_sequence
 from snn_cl.eval import PRCurve, register_metric, unregister_metric
 from snn_cl.eval.registry import contender_key, metric_names
-from snn_cl.learn import Contender, ContinualDetector, LearnerConfig, run_protocol
+from snn_cl.learn import Contender, ContinualDetector, InputSettings, LearnerConfig, run_protocol
 from snn_cl.learn.loop import test_sequence as run_test
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
@@ -46,7 +46,7 @@ class UntrainedNetwork(Contender):
         return {"steps": 0}
 
     def test(self, fold, learn_row):
-        return run_test(self.detector, fold.test_seq, progress=False, **fold.inputs)
+        return run_test(self.detector, fold.test_seq, fold.inputs, progress=False)
 
 
 def _make(scenes):
@@ -59,8 +59,8 @@ def _make(scenes):
 
 def _run(scenes, out, seeds=(0,)):
     return run_protocol(
-        scenes, [(0, 1), (1, 0)], _make(scenes), out, seeds=list(seeds), downsample=8, progress=False,
-        tensorboard=False, label_source="ground_truth",
+        scenes, [(0, 1), (1, 0)], _make(scenes), out, seeds=list(seeds),
+        inputs=InputSettings(downsample=8, label_source="ground_truth"), progress=False, tensorboard=False,
     )  # fmt: skip
 
 
