@@ -24,7 +24,7 @@ from .metrics import (
 from .postprocess import Detection, DetectionTable, check_attention, cluster_points, detect, detect_sweep, grid_offsets
 from .registry import Metric, register_metric, unregister_metric
 from .settings import EVAL_CONSTRAINTS, EvalSettings
-from .stats import SeedSummary, mean_interval, paired_difference
+from .stats import SeedSummary, mean_interval, paired_difference, welch_difference
 
 _PLOTS = (
     "attention_figure",
@@ -68,6 +68,7 @@ __all__ = [
     "SeedSummary",
     "mean_interval",
     "paired_difference",
+    "welch_difference",
     "EvalSettings",
     "EVAL_CONSTRAINTS",
     "Metric",

@@ -4,7 +4,8 @@ One learning run's peak F1 moves by about +-0.06 with a rounding-level change (d
 "Spike-driven kernels"), so anything that learns is reported over seeds: the mean with a 95 %
 interval ``mean +- t_{n-1} s / sqrt(n)`` (Student t, ``s`` the sample standard deviation), and a
 comparison of two settings as the interval of the per-seed differences on the same seeds (paired),
-which removes what the seeds share.
+which removes what the seeds share, or, for two detectors whose seeds share nothing (an SNN's seed and a
+CNN's draw different things), Welch's interval of the difference of the two means.
 """
 
 from __future__ import annotations
@@ -14,7 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SeedSummary", "mean_interval", "paired_difference", "snn_vs_reference", "interval_text"]
+__all__ = [
+    "SeedSummary",
+    "mean_interval",
+    "paired_difference",
+    "welch_difference",
+    "snn_vs_reference",
+    "interval_text",
+]
 
 
 @dataclass(frozen=True)
@@ -71,6 +79,32 @@ def paired_difference(a, b, confidence: float = 0.95) -> SeedSummary:
     if a.shape != b.shape:
         raise ValueError(f"paired_difference: expected one value per seed in both, got {a.size} and {b.size}")
     return mean_interval(a - b, confidence)
+
+
+def welch_difference(a, b, confidence: float = 0.95) -> SeedSummary:
+    """``mean(a) - mean(b)`` of two independent samples with Welch's interval (unequal variances,
+    Welch-Satterthwaite degrees of freedom): for two detectors whose seeds are not paired.
+
+    ``sd`` is the standard error of the difference; ``n`` the smaller sample's size.  Each sample
+    needs two values or more for an interval (else ``low``/``high``/``sd`` are None); two samples
+    without spread give a zero-width interval."""
+    a, b = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
+    if a.size == 0 or b.size == 0:
+        raise ValueError(f"welch_difference: expected values in both samples, got {a.size} and {b.size}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("welch_difference: expected finite values")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"welch_difference: expected a confidence in (0, 1), got {confidence!r}")
+    diff, n = float(a.mean() - b.mean()), int(min(a.size, b.size))
+    if a.size < 2 or b.size < 2:
+        return SeedSummary(diff, None, None, None, n, confidence)
+    se = math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    if se == 0.0:
+        return SeedSummary(diff, diff, diff, 0.0, n, confidence)
+    from scipy.stats import ttest_ind
+
+    interval = ttest_ind(a, b, equal_var=False).confidence_interval(confidence)
+    return SeedSummary(diff, float(interval.low), float(interval.high), se, n, confidence)
 
 
 def snn_vs_reference(snn, reference, confidence: float = 0.95) -> dict:
