@@ -5,8 +5,10 @@ SqueezeNet-style detectors on RGB frames and on DVS frames, with the SNN's ~500 
 * :mod:`.centernet` — its head: centre-heatmap targets, CenterNet's loss, decoding to scored boxes;
 * :mod:`.frames` — RGB and DVS frames of a sequence at the SNN's input size, normalised with the
   training sequence's statistics;
-* :mod:`.train` — offline training (shuffled epochs, fixed schedule, checkpoint/resume) and testing
-  into score-filled attention maps that the SNN's scorer reads.
+* :mod:`.train` — offline training (shuffled epochs, fixed schedule, checkpoint/resume), on-line
+  fine-tuning over a learning sequence (one unshuffled pass at a fixed budget of gradient steps per
+  second of the stream), saving and loading, and testing into score-filled attention maps that the
+  SNN's scorer reads.
 
 Room: above ``events`` and ``eval`` (it reads sequences' frames and events and writes attention
 maps), below ``learn``, whose protocol runs it fold by fold like the SNN
@@ -20,7 +22,10 @@ from .train import (
     BASELINE_CONSTRAINTS,
     BaselineConfig,
     TrainedBaseline,
+    finetune_online,
+    load_baseline,
     predict_boxes,
+    save_baseline,
     score_filled_maps,
     train_baseline,
 )
@@ -42,6 +47,9 @@ __all__ = [
     "BASELINE_CONSTRAINTS",
     "TrainedBaseline",
     "train_baseline",
+    "finetune_online",
+    "save_baseline",
+    "load_baseline",
     "predict_boxes",
     "score_filled_maps",
 ]

@@ -3,7 +3,14 @@
 The SNN sees its learning sequence once, in order.  The CNN is the conventional alternative: trained
 offline on the *same* learning sequence's frames and oracle boxes, every epoch in a new random order,
 for a fixed schedule (no early stopping: the test sequence is never looked at), then tested on the
-test sequence's frames with the same scorer.
+test sequence's frames with the same scorer.  The offline training set may also be another data
+set than the one tested on (the protocol's ``train_keys``: a CNN trained elsewhere meeting a new scene
+or sensor).
+
+:func:`finetune_online` is the peer a practitioner would deploy beside the on-the-fly learner: the
+offline CNN fine-tuned on line over a learning sequence, its frames in time order, once, with the
+oracle's boxes, at a fixed budget of gradient steps per second of the stream (``finetune_steps_per_s``:
+the same real-time budget as the SNN's learning when set from ``benchmarks/bench_finetune_budget.py``).
 
 Schedule (:class:`BaselineConfig`): Adam (lr 2e-3, weight decay 1e-4) with a cosine decay to 0
 over ``epochs`` x batches, batches of 16, horizontal flips with probability 1/2 (people walk both
@@ -35,6 +42,9 @@ __all__ = [
     "BASELINE_CONSTRAINTS",
     "TrainedBaseline",
     "train_baseline",
+    "finetune_online",
+    "load_baseline",
+    "save_baseline",
     "predict_boxes",
     "score_filled_maps",
 ]
@@ -62,6 +72,13 @@ class BaselineConfig:
     top_k: int = constrained(20, Interval(int, 1, None), config="baseline.top_k")
     min_score: float = constrained(0.01, Interval(float, 0, 1), config="baseline.min_score")
     seed: int = constrained(0, Interval(int, 0, None))
+    # on-line fine-tuning after the offline training (finetune_online): one unshuffled pass over a
+    # learning sequence, each step on the newest finetune_window frames, constant-lr Adam, a budget of
+    # finetune_steps_per_s gradient steps per stream second (library fields: no config key yet)
+    finetune: bool = constrained(False, _FLAG)
+    finetune_lr: float = constrained(2e-4, Interval(float, 0, None, closed="neither"))
+    finetune_steps_per_s: float = constrained(20.0, Interval(float, 0, None, closed="neither"))
+    finetune_window: int = constrained(8, Interval(int, 1, None))
 
     def __post_init__(self):
         validate_fields(self)
@@ -95,6 +112,21 @@ def _targets(frames: FrameSet, out_size, stride: int, flipped: bool) -> dict[str
         for key, value in centernet_targets(b, out_size, stride).items():
             stacks[key].append(value)
     return {k: torch.from_numpy(np.stack(v)) for k, v in stacks.items()}
+
+
+def _train_step(model, optimiser, images, targets, idx, flip, use_flip: bool) -> dict:
+    """One gradient step on the frames ``idx`` (``flip``: which of them are mirrored); the losses."""
+    x = images[idx].clone()
+    x[flip] = x[flip].flip(-1)
+    t = {
+        k: torch.where(flip.view(-1, *([1] * (v.dim() - 1))), targets[1][k][idx], v[idx]) if use_flip else v[idx]
+        for k, v in targets[0].items()
+    }
+    losses = centernet_loss(model(x), t["heatmap"], t["size"], t["offset"], t["mask"])
+    optimiser.zero_grad(set_to_none=True)
+    losses["total"].backward()
+    optimiser.step()
+    return losses
 
 
 def _checkpoint_state(model, optimiser, scheduler, generator, epoch, history, normaliser, config, wall_s) -> dict:
@@ -200,19 +232,7 @@ def train_baseline(
         sums = {k: 0.0 for k in history}
         for b in range(batches):
             idx = order[b * config.batch_size : (b + 1) * config.batch_size]
-            flip = flips[idx]
-            x = images[idx].clone()
-            x[flip] = x[flip].flip(-1)
-            t = {
-                k: torch.where(flip.view(-1, *([1] * (v.dim() - 1))), targets[1][k][idx], v[idx])
-                if config.flip
-                else v[idx]
-                for k, v in targets[0].items()
-            }
-            losses = centernet_loss(model(x), t["heatmap"], t["size"], t["offset"], t["mask"])
-            optimiser.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            optimiser.step()
+            losses = _train_step(model, optimiser, images, targets, idx, flips[idx], config.flip)
             scheduler.step()
             for key, name in (("loss", "total"), ("heatmap", "heatmap"), ("size", "size"), ("offset", "offset")):
                 sums[key] += losses[name].item()
@@ -242,6 +262,139 @@ def train_baseline(
                 write_torch_state(tmp, {**(checkpoint_extra or {}), **state}, header)
     model.eval()
     return TrainedBaseline(model, normaliser, config, history, wall_before + time.perf_counter() - t0)
+
+
+def finetune_online(
+    trained: TrainedBaseline,
+    frames: FrameSet,
+    config: BaselineConfig | None = None,
+    *,
+    progress: bool = True,
+    writer=None,
+) -> tuple[TrainedBaseline, dict]:
+    """The offline CNN ``trained`` fine-tuned on line over ``frames`` (one learning sequence's frames
+    with the oracle's boxes), once, in time order: the CNN that also learns on the spot.
+
+    At each frame, as it arrives, the CNN takes the gradient steps its budget allows, each on the
+    newest ``finetune_window`` frames seen so far (the current one and those just before it; never a
+    later one), mirrored with probability 1/2 (``flip``), with Adam at the constant ``finetune_lr``
+    (``weight_decay`` as offline), from the offline weights and with the offline normalisation (the
+    deployed model's statistics).  The budget is ``finetune_steps_per_s`` gradient steps per second of
+    the stream: at each frame the CNN takes the whole steps that rate gives the stream so far (one frame
+    period before the first frame to this one) less those already taken, so a stream of any frame
+    rate gets the same compute per second.
+
+    ``config``: the settings (default ``trained.config``; its ``modality`` must be the frames').
+    Returns the fine-tuned copy (``trained`` is left as it was) and the pass's figures:
+    ``finetune_frames``, ``finetune_steps``, ``finetune_wall_s`` (the gradient steps' wall time),
+    ``finetune_stream_s`` (the stream's duration, one frame period added for the first frame),
+    ``finetune_real_time_factor`` (stream over wall: > 1 keeps up with the stream) and
+    ``finetune_mean_loss``.  Deterministic for a given seed; nothing is checkpointed (a pass takes
+    minutes: an interrupted one is run again from the offline weights, to the same result).
+    """
+    import copy
+    import time
+
+    from tqdm.auto import tqdm
+
+    config = config or trained.config
+    if frames.modality != config.modality or trained.config.modality != config.modality:
+        raise ValueError(
+            f"finetune_online: the frames are {frames.modality!r}, the CNN {trained.config.modality!r}, "
+            f"the config {config.modality!r}"
+        )
+    times = np.asarray(frames.frame_times, np.float64) / 1e6
+    if len(frames) == 0:
+        raise ValueError(f"finetune_online: {frames.name!r} has no frames to learn from")
+    if np.any(np.diff(times) < 0):
+        raise ValueError(f"finetune_online: the frames of {frames.name!r} are not in time order")
+    model = copy.deepcopy(trained.model).train()
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    images = torch.from_numpy(trained.normaliser(frames.images))
+    out_size = model.output_size(*frames.size)
+    targets = (
+        _targets(frames, out_size, model.stride, False),
+        _targets(frames, out_size, model.stride, True) if config.flip else None,
+    )
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.finetune_lr, weight_decay=config.weight_decay)
+    period = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    start, steps, losses = times[0] - period, 0, []
+    wall = 0.0
+    for i in tqdm(range(len(frames)), desc=f"fine-tune cnn-{config.modality} on {frames.name}", unit="frame",
+                  disable=not progress):  # fmt: skip
+        # the steps due by this frame: the budget over the stream so far (counted from its start, not
+        # summed frame by frame, so rounding never loses a step)
+        n_steps = int(np.floor(config.finetune_steps_per_s * (times[i] - start) + 1e-9)) - steps
+        idx = torch.arange(max(0, i - config.finetune_window + 1), i + 1)
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            flip = (
+                torch.rand(len(idx), generator=generator) < 0.5
+                if config.flip
+                else torch.zeros(len(idx), dtype=torch.bool)
+            )
+            step_losses = _train_step(model, optimiser, images, targets, idx, flip, config.flip)
+            losses.append(step_losses["total"].item())
+            if writer is not None:
+                for name, value in step_losses.items():
+                    writer.add_scalar(f"baseline/{config.modality}/finetune_{name}", value.item(), steps)
+            steps += 1
+        wall += time.perf_counter() - t0
+    model.eval()
+    stream = float(times[-1] - times[0] + period)
+    stats = {
+        "finetune_frames": len(frames),
+        "finetune_steps": steps,
+        "finetune_wall_s": wall,
+        "finetune_stream_s": stream,
+        "finetune_real_time_factor": stream / wall if wall > 0 else None,
+        "finetune_mean_loss": float(np.mean(losses)) if losses else None,
+    }
+    history = {**trained.history, "finetune_loss": losses}
+    return TrainedBaseline(model, trained.normaliser, config, history, trained.wall_s), stats
+
+
+def save_baseline(trained: TrainedBaseline, path, extra: dict | None = None) -> Path:
+    """A trained (or fine-tuned) CNN as one file (atomically): its weights, normalisation, config and
+    loss history, and ``extra`` entries (the protocol's fingerprint); :func:`load_baseline` reads it."""
+    from snn_cl._atomic import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        torch.save(
+            {
+                **(extra or {}),
+                "model": trained.model.state_dict(),
+                "normaliser": trained.normaliser.to_dict(),
+                "config": trained.config.to_dict(),
+                "history": trained.history,
+                "wall_s": trained.wall_s,
+            },
+            tmp,
+        )
+    return path
+
+
+def load_baseline(path) -> TrainedBaseline:
+    """A CNN from :func:`save_baseline`'s file or from a finished :func:`train_baseline` checkpoint
+    (one that stopped before its last epoch is refused), ready for :func:`predict_boxes`.  Read with
+    ``weights_only=True``: tensors and plain values only, nothing is executed."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such CNN file")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        config = BaselineConfig(**state["config"])
+    except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same one line
+        raise ValueError(f"{path}: not a CNN baseline file ({type(exc).__name__}: {exc})") from None
+    if "epoch" in state and state["epoch"] < config.epochs:
+        raise ValueError(f"{path}: the training stopped after epoch {state['epoch']} of {config.epochs}")
+    model = squeeze_centernet(len(state["normaliser"]["mean"]))
+    model.load_state_dict(state["model"])
+    return TrainedBaseline(
+        model.eval(), Normaliser.from_dict(state["normaliser"]), config, state["history"], float(state["wall_s"])
+    )
 
 
 @torch.no_grad()
