@@ -177,7 +177,10 @@ class CNNContender(Contender):
         self.frames = None
 
     def made_by(self) -> dict:
-        return {"baseline": self.config.to_dict(), "window_steps": self.window_steps}
+        baseline = self.config.to_dict()
+        if not baseline.get("finetune"):  # the fields of on-line fine-tuning (unused here) leave the
+            baseline = {k: v for k, v in baseline.items() if not k.startswith("finetune")}  # fingerprint as it was
+        return {"baseline": baseline, "window_steps": self.window_steps}
 
     def learn(self, fold: FoldRun) -> dict:
         from snn_cl.baselines import frame_set, train_baseline

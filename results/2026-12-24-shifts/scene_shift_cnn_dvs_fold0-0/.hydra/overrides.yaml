@@ -1,0 +1,11 @@
+- baseline=cnn_dvs
+- train_data=synthetic_paper
+- baseline.epochs=4
+- negatives=davis346_street.aedat4
+- seeds=[0]
+- threads=1
+- progress=false
+- tensorboard=false
+- prepare_workers=1
+- data.folds=[[0,1]]
+- train_data.data.folds=[[0,1]]
