@@ -362,6 +362,9 @@ BEFORE_DEFAULT_LEARNER = {
 BEFORE_DVS_BASELINE = {
     "modality": "dvs", "epochs": 30, "batch_size": 16, "lr": 0.002, "weight_decay": 0.0001, "flip": True,
     "top_k": 20, "min_score": 0.01, "seed": 0,
+    # added 2026-12-24 at their defaults: on-line fine-tuning's library fields (left out of a CNN's
+    # fold fingerprint when it is not fine-tuned: tests/test_finetune.py)
+    "finetune": False, "finetune_lr": 2e-4, "finetune_steps_per_s": 20.0, "finetune_window": 8,
 }  # fmt: skip
 
 
