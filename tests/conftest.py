@@ -49,3 +49,15 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
+
+
+@pytest.fixture
+def threads(monkeypatch):
+    """Tests that set torch's threads or the thread policy's state leave both as they found them."""
+    from snn_cl import runtime
+
+    previous = torch.get_num_threads()
+    monkeypatch.setattr(runtime, "_enabled", runtime._enabled)
+    monkeypatch.setattr(runtime, "_policy", runtime._policy)
+    yield
+    torch.set_num_threads(previous)

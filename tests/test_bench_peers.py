@@ -9,21 +9,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from snn_cl import runtime
 from snn_cl.learn import LearnerConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 bench_peers = pytest.importorskip("bench_peers")  # needs hydra (the app extra), as the benchmarks do
-
-
-@pytest.fixture
-def threads(monkeypatch):
-    """measure() fixes the thread count: leave torch's threads and the policy as they were."""
-    previous = torch.get_num_threads()
-    monkeypatch.setattr(runtime, "_enabled", runtime._enabled)
-    monkeypatch.setattr(runtime, "_policy", runtime._policy)
-    yield
-    torch.set_num_threads(previous)
 
 
 @pytest.mark.parametrize(

@@ -46,16 +46,6 @@ def _assert_same_run(a, b, trace_a, trace_b):
         assert torch.equal(value, b.state_dict()[key]), key
 
 
-@pytest.fixture
-def threads(monkeypatch):
-    """Tests that set torch's threads or the policy's state leave both as they found them."""
-    previous = torch.get_num_threads()
-    monkeypatch.setattr(runtime, "_enabled", runtime._enabled)
-    monkeypatch.setattr(runtime, "_policy", runtime._policy)
-    yield
-    torch.set_num_threads(previous)
-
-
 @needs_kernels
 def test_learner_default_is_fused_and_bit_identical_to_eager(one_thread):
     frames = _frames(60, (2, 40, 50), 0.08, 0)
