@@ -393,29 +393,37 @@ def damaged_fold_file(ctx: Context, damage: str):
     return recomputed(proc, run_dir, file_name, metrics_of(ctx.base["base"]))
 
 
+def _copy_of_the_base_cache(ctx: Context, name: str) -> Path:
+    """A fresh copy, ``work/<name>``, of the sequence cache the base run filled (run first if needed)."""
+    base_run(ctx)
+    cache = ctx.work / name
+    shutil.rmtree(cache, ignore_errors=True)
+    shutil.copytree(ctx.work / "seq-cache", cache)
+    return cache
+
+
+def _run_on_cache(ctx: Context, cache: Path, name: str):
+    """The base job on ``cache`` in a fresh run folder ``name``: ``(run_dir, proc)``."""
+    run_dir = ctx.fresh(name)
+    return run_dir, ctx.cli([f"data.cache_dir={cache}"], run_dir)
+
+
 def _seq_entry(cache: Path, seed: int = 0) -> Path:
     return next(p for p in cache.iterdir() if p.name.startswith(f"synthetic-s{seed}-") and p.is_dir())
 
 
 @case("damaged cache")
 def cached_events_npz_truncated(ctx: Context):
-    base_run(ctx)
-    cache = ctx.work / "cache-truncated"
-    shutil.rmtree(cache, ignore_errors=True)
-    shutil.copytree(ctx.work / "seq-cache", cache)
+    cache = _copy_of_the_base_cache(ctx, "cache-truncated")
     events = _seq_entry(cache) / "events.npz"
     events.write_bytes(events.read_bytes()[: events.stat().st_size // 2])
-    run_dir = ctx.fresh("cache-truncated-run")
-    proc = ctx.cli([f"data.cache_dir={cache}"], run_dir)
+    run_dir, proc = _run_on_cache(ctx, cache, "cache-truncated-run")
     return recomputed(proc, run_dir, "events.npz", metrics_of(ctx.base["base"]))
 
 
 @case("damaged cache")
 def cached_events_npz_valid_but_different(ctx: Context):
-    base_run(ctx)
-    cache = ctx.work / "cache-rewritten"
-    shutil.rmtree(cache, ignore_errors=True)
-    shutil.copytree(ctx.work / "seq-cache", cache)
+    cache = _copy_of_the_base_cache(ctx, "cache-rewritten")
     entry = _seq_entry(cache)
     code = f"""
     import json, numpy as np
@@ -433,38 +441,29 @@ def cached_events_npz_valid_but_different(ctx: Context):
     """
     snippet = ctx.python_snippet(code)
     assert snippet.rc == 0, snippet.text
-    run_dir = ctx.fresh("cache-rewritten-run")
-    proc = ctx.cli([f"data.cache_dir={cache}"], run_dir)
+    run_dir, proc = _run_on_cache(ctx, cache, "cache-rewritten-run")
     return recomputed(proc, run_dir, "events.npz", metrics_of(ctx.base["base"]))
 
 
 @case("damaged cache")
 def cached_labels_npz_truncated(ctx: Context):
-    base_run(ctx)
-    cache = ctx.work / "cache-labels"
-    shutil.rmtree(cache, ignore_errors=True)
-    shutil.copytree(ctx.work / "seq-cache", cache)
+    cache = _copy_of_the_base_cache(ctx, "cache-labels")
     label = sorted((cache / "labels").glob("*.npz"))[0]
     label.write_bytes(label.read_bytes()[:100])
-    run_dir = ctx.fresh("cache-labels-run")
-    proc = ctx.cli([f"data.cache_dir={cache}"], run_dir)
+    run_dir, proc = _run_on_cache(ctx, cache, "cache-labels-run")
     return recomputed(proc, run_dir, label.name, metrics_of(ctx.base["base"]))
 
 
 @case("damaged cache")
 def hidden_tmp_folder_of_a_killed_cache_write(ctx: Context):
-    base_run(ctx)
-    cache = ctx.work / "cache-tmp"
-    shutil.rmtree(cache, ignore_errors=True)
-    shutil.copytree(ctx.work / "seq-cache", cache)
+    cache = _copy_of_the_base_cache(ctx, "cache-tmp")
     entry = _seq_entry(cache)
     shutil.rmtree(entry)  # the entry a killed writer never finished ...
     dead_pid = 2**22 - 3  # no process has this id
     leftover = cache / f".{entry.name}.{dead_pid}.0123456789ab.tmp"
     leftover.mkdir()
     (leftover / "events.npz").write_bytes(b"half a file")  # ... and its hidden write folder
-    run_dir = ctx.fresh("cache-tmp-run")
-    proc = ctx.cli([f"data.cache_dir={cache}"], run_dir)
+    run_dir, proc = _run_on_cache(ctx, cache, "cache-tmp-run")
     trace = crashed(proc)
     if trace:
         return "traceback", trace
