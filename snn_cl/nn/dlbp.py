@@ -436,18 +436,21 @@ class ConvDLBP(nn.Module):
         if self.error_layer:
             self._error_layer_step(c, flat, offsets, any_c, kernels)
         self.step.add_(1)  # in place: "self.step += 1" would go through Module.__setattr__
-        decaying = (
+        if traced:
+            flush_tiny_due_(self.step, *self._decaying_state())
+        elif int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
+            flush_tiny_(*self._decaying_state())
+        return self.coding_spike_map
+
+    def _decaying_state(self) -> tuple[torch.Tensor, ...]:
+        """The state that only decays between inputs (flushed below float32's normal range)."""
+        return (
             self.input_current,
             self.lateral_current,
             *self.neuron.flush_state(self._neuron_state("coding")),
             self.error_current,
             *self.neuron.flush_state(self._neuron_state("error")),
         )
-        if traced:
-            flush_tiny_due_(self.step, *decaying)
-        elif int(self.step) % FLUSH_EVERY == 0:  # keep subnormals out of the hot loop (functional/numerics.py)
-            flush_tiny_(*decaying)
-        return self.coding_spike_map
 
     def _error_layer_step(self, c, flat, offsets, any_c, kernels):
         """Error layer (eq. ``eerr``): ``J_e = PSC{q Phi c - s}``, ``e = LIF_pp{J_e}``."""

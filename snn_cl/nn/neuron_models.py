@@ -15,7 +15,7 @@ an eager :meth:`~PushPullNeuron.step_` (docs/extending.md, "The network's neuron
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 
 import torch
 
@@ -130,42 +130,40 @@ def register_neuron(name: str, build: Callable[[LIFParameters], PushPullNeuron] 
     return add(build) if build is not None else add
 
 
-def _from_entry_points(name: str):
-    # an installed package may register models under the entry-point group "snn_cl.neurons"
-    # (name = "module:builder"), so that snn-cl-run model.neuron=NAME finds them without an import
-    from importlib.metadata import entry_points
-
-    for point in entry_points(group=ENTRY_POINT_GROUP):
-        if point.name == name:
-            NEURONS[name] = point.load()
-            return NEURONS[name]
-    return None
-
-
 #: the entry-point group of installed packages' neuron models (pyproject: [project.entry-points."snn_cl.neurons"])
 ENTRY_POINT_GROUP = "snn_cl.neurons"
 
 
+def _builder(name) -> Callable[[LIFParameters], PushPullNeuron] | None:
+    """The builder registered as ``name``, else one an installed package offers under the entry-point
+    group (so that ``snn-cl-run model.neuron=NAME`` finds it without an import; registered on first
+    use), else None."""
+    if not isinstance(name, str):
+        return None
+    if name not in NEURONS:
+        from importlib.metadata import entry_points
+
+        for point in entry_points(group=ENTRY_POINT_GROUP):
+            if point.name == name:
+                NEURONS[name] = point.load()
+                break
+    return NEURONS.get(name)
+
+
 def known_neuron(name) -> bool:
     """Whether ``name`` is a registered (or installed, by entry point) neuron model."""
-    return isinstance(name, str) and (name in NEURONS or _from_entry_points(name) is not None)
+    return _builder(name) is not None
 
 
 def build_neuron(name: str, lif: LIFParameters) -> PushPullNeuron:
     """The registered neuron model ``name`` built from ``lif``; one line naming the choices otherwise."""
-    builder = NEURONS.get(name) if isinstance(name, str) else None
-    if builder is None and isinstance(name, str):
-        builder = _from_entry_points(name)
+    builder = _builder(name)
     if builder is None:
         raise ValueError(f"expected a neuron model in {sorted(NEURONS)}, got {name!r}")
     neuron = builder(lif)
     if not isinstance(neuron, PushPullNeuron):
         raise ValueError(f"neuron model {name!r}: expected a PushPullNeuron, got {type(neuron).__name__}")
     return neuron
-
-
-def neuron_names() -> Mapping[str, Callable]:
-    return dict(NEURONS)
 
 
 register_neuron("lif", PushPullLIF)
