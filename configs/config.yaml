@@ -6,6 +6,8 @@
 #   snn-cl-run data=synthetic                    # procedural scenes with exact boxes, no downloads
 #   snn-cl-run data=vtest_drone_long             # ~2-min learning sequences (5 flights per third), the paper's length
 #   snn-cl-run baseline=cnn_dvs                  # the paper's CNN on DVS frames, trained offline per fold
+#   snn-cl-run baseline=cnn_dvs train_data=synthetic_paper baseline.epochs=4   # ... trained elsewhere
+#   snn-cl-run negatives=davis346_street.aedat4  # also false alarms per frame on a real street without people
 #   snn-cl-run -m learner.gamma=0,0.5,1,2        # a Hydra multirun sweep (one folder per run)
 #   snn-cl-run -m hydra/launcher=joblib learner.lambda_u=0,0.2 learner.lambda_s=1,0.8   # parallel
 defaults:
@@ -16,6 +18,7 @@ defaults:
   - learner: paper
   - eval: paper
   - baseline: none        # the SNN; baseline=cnn_rgb / cnn_dvs: the paper's offline CNN contrast
+  - train_data: none      # a CNN trains on each fold's learning sequence; train_data=vtest_drone / synthetic_paper: elsewhere
   - preset: people        # people: the network sized to the people (the default); paper: the paper's exact configuration
   - _self_
 
@@ -28,6 +31,7 @@ log_every: 50            # steps between TensorBoard scalars
 image_every: 1000        # steps between TensorBoard figures (attention with boxes, atoms)
 checkpoint_every: 1000   # steps between atomic checkpoints; a rerun in the same run dir resumes
 tensorboard: true        # TensorBoard logs in <run>/tb (tensorboard --logdir outputs)
+negatives: null          # a recording without people (path or asset name, e.g. davis346_street.aedat4): false alarms per frame of each fold's detector
 
 hydra:
   run:

@@ -8,7 +8,10 @@ the SNN's attention maps and the event-density reference are scored by threshold
 figures are reported as means over seeds with 95 % intervals. Groups: ``data`` (vtest_drone,
 vtest_drone_tune, vtest_drone_long, vtest_drone_long_tune, synthetic, synthetic_paper, recording),
 ``model`` (the SNN and readout sizes), ``learner`` (the continual rules and their strengths),
-``oracle`` (the labeller), ``eval`` (post-processing and matching). The groups are structured configs, one dataclass each (:mod:`snn_cl.config`), so Hydra
+``oracle`` (the labeller), ``eval`` (post-processing and matching), ``baseline`` (the SNN or a CNN
+contrast) and ``train_data`` (the CNN's offline training set when it comes from elsewhere); the run
+setting ``negatives`` adds a recording without people, on which every fold's detector's false alarms
+are counted. The groups are structured configs, one dataclass each (:mod:`snn_cl.config`), so Hydra
 refuses a key they do not have while it composes the config; every value is then checked before any
 work against one constraint table read off those dataclasses (the library's own for the learner and
 the scorer); a bad one ends the app with one line naming its key (exit status 2).  The checks return
@@ -125,6 +128,12 @@ class RunPlan:
     log_every: int
     image_every: int
     checkpoint_every: int
+    # the CNN's offline training set from elsewhere: {"data": ..., "oracle": ...} (None: each fold's
+    # learning sequence), a recording without people to count false alarms on (a path or an asset
+    # name, None: none) and a finished CNN run whose offline trainings are reused (None: train them)
+    train_data: dict | None = None
+    negatives: str | None = None
+    offline_from: str | None = None
 
     def learner_config(self, input_size: tuple[int, int] | None = None, seed: int = 0):
         """The run's :class:`~snn_cl.learn.LearnerConfig` for ``seed``, sized to ``input_size``
@@ -171,29 +180,61 @@ def check_config(cfg: DictConfig) -> RunPlan:
             check_value(f"config key {key}", node[leaf], constraint)
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-    data = cfg.data
-    sequences = _check_sequences(data)
-    _check_folds(data, len(sequences))
-    if data.kind == "vtest_drone":
-        trajectories = data.get("trajectory_seeds")
-        if trajectories is not None and len(trajectories) != len(sequences):
+    _check_data(cfg.data, cfg.oracle, "data", "oracle")
+    train = cfg.get("train_data")
+    if train is not None:
+        _check_data(train.data, train.oracle, "train_data.data", "train_data.oracle")
+        if len(train.data.folds) != len(cfg.data.folds):
             raise ConfigError(
-                f"config key data.trajectory_seeds: expected one seed per entry of data.sequences "
-                f"({len(sequences)}; an entry may be a list of seeds, flights joined into one sequence), "
-                f"got {_plain(trajectories)!r}"
+                f"config key train_data.data.folds: expected as many folds as data.folds ({len(cfg.data.folds)}: "
+                f"fold i's CNN trains on train_data's fold i), got {len(train.data.folds)}"
             )
-    _check_oracle_choice(cfg.oracle)
-    if data.kind in ("vtest_drone", "synthetic"):
-        _check_writable_folder("data.cache_dir", data.get("cache_dir"))
-    else:
-        _check_recordings(sequences)
-    size = _input_size(data)
+        if int(train.data.downsample) != int(cfg.data.downsample):
+            raise ConfigError(
+                f"config key train_data.data.downsample: expected data.downsample ({cfg.data.downsample}: the "
+                f"CNN sees both at one input scale), got {train.data.downsample}"
+            )
+    if cfg.get("negatives") is not None:
+        _negatives_path(cfg.negatives)
+    offline_from = cfg.baseline.get("offline_from")
+    if offline_from is not None:
+        if not cfg.baseline.get("cnn"):
+            raise ConfigError(
+                "config key baseline.offline_from: expected null with baseline=none (the SNN learns on the spot; "
+                "a CNN baseline reuses offline trainings)"
+            )
+        if not Path(str(offline_from)).expanduser().is_dir():
+            raise ConfigError(
+                f"config key baseline.offline_from: expected a finished CNN run's folder, got {offline_from!r}: no such folder"
+            )
+    size = _input_size(cfg.data)
     if size is not None:
-        _check_input_size(size, data.downsample)
+        _check_input_size(size, cfg.data.downsample)
     plan = _build_plan(cfg, size)
     if size is not None:
         check_learner_fits(plan.learner_config(), size)
     return plan
+
+
+def _check_data(data: DictConfig, oracle: DictConfig, key: str, oracle_key: str) -> None:
+    """The values of a data section that depend on each other, and its oracle's form (``key``,
+    ``oracle_key``: where they are in the config, ``data`` and ``oracle`` or ``train_data.data`` and
+    ``train_data.oracle``)."""
+    sequences = _check_sequences(data, key)
+    _check_folds(data, len(sequences), key)
+    if data.kind == "vtest_drone":
+        trajectories = data.get("trajectory_seeds")
+        if trajectories is not None and len(trajectories) != len(sequences):
+            raise ConfigError(
+                f"config key {key}.trajectory_seeds: expected one seed per entry of {key}.sequences "
+                f"({len(sequences)}; an entry may be a list of seeds, flights joined into one sequence), "
+                f"got {_plain(trajectories)!r}"
+            )
+    _check_oracle_choice(oracle, oracle_key)
+    if data.kind in ("vtest_drone", "synthetic"):
+        _check_writable_folder(f"{key}.cache_dir", data.get("cache_dir"))
+    else:
+        _check_recordings(sequences, key)
 
 
 def _build_plan(cfg: DictConfig, input_size) -> RunPlan:
@@ -217,6 +258,11 @@ def _build_plan(cfg: DictConfig, input_size) -> RunPlan:
         log_every=int(cfg.log_every),
         image_every=int(cfg.image_every),
         checkpoint_every=int(cfg.checkpoint_every),
+        train_data=None if cfg.get("train_data") is None else _plain(cfg.train_data),
+        negatives=None if cfg.get("negatives") is None else str(cfg.negatives),
+        offline_from=None
+        if cfg.baseline.get("offline_from") is None
+        else str(Path(str(cfg.baseline.offline_from)).expanduser()),
     )
 
 
@@ -224,36 +270,38 @@ def _is_int(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _check_sequences(data) -> list:
+def _check_sequences(data, key: str = "data") -> list:
     """``data.sequences`` as a plain list, each entry what its data kind reads: a scene seed
     (synthetic), a third of the clip (vtest-drone) or a path (recordings)."""
     sequences = data.sequences
     if not OmegaConf.is_list(sequences):
-        raise ConfigError(f"config key data.sequences: expected a list, got {_plain_value(sequences)!r}")
+        raise ConfigError(f"config key {key}.sequences: expected a list, got {_plain_value(sequences)!r}")
     sequences = _plain(sequences)
     if not sequences:
-        raise ConfigError("config key data.sequences: expected at least one sequence, got []")
+        raise ConfigError(f"config key {key}.sequences: expected at least one sequence, got []")
     kind = data.kind
     for i, item in enumerate(sequences):
         if kind == "synthetic" and not (_is_int(item) and item >= 0):
-            raise ConfigError(f"config key data.sequences[{i}]: expected a scene seed (an integer >= 0), got {item!r}")
+            raise ConfigError(f"config key {key}.sequences[{i}]: expected a scene seed (an integer >= 0), got {item!r}")
         if kind == "vtest_drone" and not (_is_int(item) and item in (0, 1, 2)):
-            raise ConfigError(f"config key data.sequences[{i}]: vtest-drone has sequences 0, 1, 2, got {item!r}")
+            raise ConfigError(f"config key {key}.sequences[{i}]: vtest-drone has sequences 0, 1, 2, got {item!r}")
         if kind == "recording" and not (isinstance(item, str) and item.strip()):
-            raise ConfigError(f"config key data.sequences[{i}]: expected the path of a recording, got {item!r}")
+            raise ConfigError(f"config key {key}.sequences[{i}]: expected the path of a recording, got {item!r}")
     return sequences
 
 
-def _check_folds(data, n_sequences: int) -> None:
+def _check_folds(data, n_sequences: int, key: str = "data") -> None:
     folds = data.folds
     if not OmegaConf.is_list(folds):
-        raise ConfigError(f"config key data.folds: expected a list of [learn, test] pairs, got {_plain_value(folds)!r}")
+        raise ConfigError(
+            f"config key {key}.folds: expected a list of [learn, test] pairs, got {_plain_value(folds)!r}"
+        )
     if len(folds) == 0:
-        raise ConfigError("config key data.folds: expected at least one [learn, test] pair, got []")
+        raise ConfigError(f"config key {key}.folds: expected at least one [learn, test] pair, got []")
     for i, fold in enumerate(_plain(folds)):
         if not (isinstance(fold, list) and len(fold) == 2 and all(_is_int(k) and 0 <= k < n_sequences for k in fold)):
             raise ConfigError(
-                f"config key data.folds[{i}]: expected [learn, test] indices into data.sequences "
+                f"config key {key}.folds[{i}]: expected [learn, test] indices into {key}.sequences "
                 f"(0..{n_sequences - 1}), got {fold!r}"
             )
 
@@ -262,18 +310,18 @@ def _plain_value(node):
     return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
 
 
-def _check_oracle_choice(oracle) -> None:
+def _check_oracle_choice(oracle, key: str = "oracle") -> None:
     """The form of ``oracle.params`` and ``oracle.tile`` (the oracle itself is built, and so
     checked whole, by :func:`check_oracle`)."""
     from snn_cl.labels.registry import _tile_params
 
     params = oracle.get("params")
     if params is not None and not OmegaConf.is_dict(params):
-        raise ConfigError(f"config key oracle.params: expected a mapping of the oracle's arguments, got {params!r}")
+        raise ConfigError(f"config key {key}.params: expected a mapping of the oracle's arguments, got {params!r}")
     try:
         _tile_params(_plain_value(oracle.get("tile")))
     except ValueError as exc:
-        raise ConfigError(f"config key oracle.tile: {exc}") from None
+        raise ConfigError(f"config key {key}.tile: {exc}") from None
 
 
 def check_oracle(cfg: DictConfig):
@@ -317,7 +365,7 @@ def _check_writable_folder(key: str, folder) -> None:
         raise ConfigError(f"{named}: {where} {what}") from None
 
 
-def _check_recordings(paths: list) -> None:
+def _check_recordings(paths: list, key: str = "data") -> None:
     """Each recording exists and starts as one: a saved sequence folder with its header, or a
     non-empty event file whose first block reads (the rest is read, and checked, when it is loaded)."""
     from snn_cl.data.sequence import read_header
@@ -335,7 +383,7 @@ def _check_recordings(paths: list) -> None:
                 raise EventFileError(path, "empty file")
             next(iter(iter_events(path, chunk_events=1 << 12)), None)
         except EventFileError as exc:
-            raise ConfigError(f"config key data.sequences[{i}]: {exc}") from None
+            raise ConfigError(f"config key {key}.sequences[{i}]: {exc}") from None
 
 
 def _check_input_size(size: tuple[int, int], downsample) -> None:
@@ -446,6 +494,89 @@ def prepare_sequences(cfg: DictConfig, loaders: dict) -> dict:
     )
 
 
+def train_sequences(plan: RunPlan) -> tuple[dict, list] | None:
+    """The CNN's offline training sequences from ``train_data``: ``({key: loader}, [key per fold])``,
+    fold ``i``'s key naming the learning sequence of ``train_data.data``'s fold ``i`` (keys
+    ``train_data:<index into train_data.data.sequences>``); None without ``train_data`` or without a
+    CNN (the SNN learns on each fold's own learning sequence)."""
+    from snn_cl.pipeline import prepare_sequences as pipeline_prepare
+
+    train = plan.train_data
+    if train is None or plan.baseline is None:
+        return None
+    data, oracle = train["data"], train["oracle"]
+    loaders = _sequence_loaders(data, oracle, plan.progress)
+    needed = sorted({int(fold[0]) for fold in data["folds"]})
+    loaders = pipeline_prepare(
+        data, oracle, {i: loaders[i] for i in needed}, plan.prepare_workers, progress=plan.progress
+    )
+    keys = [f"train_data:{int(fold[0])}" for fold in data["folds"]]
+    return {f"train_data:{i}": loaders[i] for i in needed}, keys
+
+
+def _negatives_path(value) -> Path:
+    """The recording ``negatives`` names: a file or folder, else an asset (``davis346_street.aedat4``);
+    refused, naming the key, when it is neither or does not start as a recording."""
+    from snn_cl.assets import ASSETS, AssetError, asset_path
+
+    path = Path(str(value)).expanduser()
+    if not path.exists():
+        if str(value) not in ASSETS:
+            raise ConfigError(
+                f"config key negatives: expected a recording (an event file or a saved sequence folder) or an "
+                f"asset name ({', '.join(sorted(a for a in ASSETS if a.endswith(('.aedat4', '.aedat'))))}), "
+                f"got {value!r}: no such file or folder"
+            )
+        try:
+            path = asset_path(str(value))
+        except AssetError as exc:
+            raise ConfigError(f"config key negatives ({value}): {str(exc).splitlines()[0]}") from None
+    try:
+        _check_recordings([str(path)], "negatives")
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("config key negatives.sequences[0]", "config key negatives")) from None
+    return path
+
+
+def negatives_sequence(plan: RunPlan, input_size: tuple[int, int] | None):
+    """The ``negatives`` recording (a path, or the name of an asset such as ``davis346_street.aedat4``)
+    read and labelled by the run's oracle; None without it.  With the ``ground-truth`` oracle, the
+    recording's own exact boxes when it has them (a saved synthetic scene), else the default oracle
+    (a real recording has none).  Refused with one line naming the key when its sensor, downsampled
+    by ``data.downsample``, is not the network's input size or the oracle finds people in every frame."""
+    value = plan.negatives
+    if value is None:
+        return None
+    from snn_cl.data.sequence import Sequence, load_sequence
+    from snn_cl.events import EventFileError, read_recording
+    from snn_cl.labels.labelling import label_sequence
+
+    path = _negatives_path(value)
+    try:
+        sequence = load_sequence(path) if path.is_dir() else Sequence.from_recording(read_recording(path))
+    except (EventFileError, OSError, ValueError) as exc:
+        raise ConfigError(f"config key negatives: {' '.join(str(exc).split())}") from None
+    from snn_cl.pipeline import make_oracle_from_choice
+
+    if plan.oracle["name"] != "ground-truth" or sequence.boxes is not None:
+        labeller = make_oracle_from_choice(plan.oracle)
+    else:  # a real recording has no exact boxes: the default oracle labels it
+        from snn_cl.labels.registry import default_oracle
+
+        labeller = default_oracle()
+    sequence = label_sequence(sequence, labeller, progress=plan.progress)
+    factor = plan.inputs.downsample
+    size = sequence.sensor_size.height // factor, sequence.sensor_size.width // factor
+    if input_size is not None and tuple(size) != tuple(input_size):
+        raise ConfigError(
+            f"config key negatives: {path} gives a {size[0]}x{size[1]} (H x W) input after data.downsample, "
+            f"the network takes {input_size[0]}x{input_size[1]}"
+        )
+    if sequence.oracle_boxes is None or all(len(b) for b in sequence.oracle_boxes):
+        raise ConfigError(f"config key negatives: {path}: the oracle finds people in every frame (or it has no frames)")
+    return sequence
+
+
 class StoredFold(NamedTuple):
     """One (seed, fold) of a finished run, rebuilt to be tested again (:func:`stored_folds`)."""
 
@@ -548,6 +679,10 @@ def _run_locked(plan: RunPlan, out_dir: Path) -> dict:
         from snn_cl.nn import backend
 
         backend.prebuild()
+    if plan.baseline is None and plan.train_data is not None:
+        log.info(
+            "train_data is the CNN baselines' offline training set: the SNN learns on each fold's learning sequence"
+        )
     try:
         loaders = _sequence_loaders(plan.data, plan.oracle, plan.progress)
         loaders = pipeline_prepare(plan.data, plan.oracle, loaders, plan.prepare_workers, progress=plan.progress)
@@ -563,6 +698,12 @@ def _run_locked(plan: RunPlan, out_dir: Path) -> dict:
         size = first.sensor_size.height // factor, first.sensor_size.width // factor
         _check_input_size(size, factor)
         check_learner_fits(plan.learner_config(size), size)
+    negatives = negatives_sequence(plan, size)
+    train = train_sequences(plan)
+    train_keys = None
+    if train is not None:
+        loaders = {**loaders, **train[0]}
+        train_keys = train[1]
     learner = plan.learner_config(size)
     person = plan.person_size
     if person is None:
@@ -597,6 +738,9 @@ def _run_locked(plan: RunPlan, out_dir: Path) -> dict:
         image_every=plan.image_every,
         config=plan.config,
         baseline=plan.baseline,
+        train_keys=train_keys,
+        negatives=negatives,
+        offline_from=plan.offline_from,
     )
 
 
@@ -620,6 +764,14 @@ def _person_size(sequence, source: str, input_size) -> tuple[float, float]:
         ) from None
 
 
+def detector_label(detector: str) -> str:
+    """How reports name a ``metrics.json`` ``detector``: ``SNN``, ``CNN-DVS``, ``CNN-DVS fine-tuned``."""
+    if not detector.startswith("cnn_"):
+        return {"snn": "SNN"}.get(detector, detector)
+    modality = detector.split("_")[1].upper()
+    return f"CNN-{modality}" + (" fine-tuned" if detector.endswith("_finetuned") else "")
+
+
 def summary_lines(metrics: dict) -> list[str]:
     """What the main job prints: peak F1 per fold and of the 3-fold averaged curve for the detector,
     the reference (the strongest no-learning detector) and the naive event density, as means over
@@ -635,8 +787,7 @@ def summary_lines(metrics: dict) -> list[str]:
         if n > 1
         else f"seed {metrics['seeds'][0]}; one seed gives no interval, seeds=10 for means with intervals"
     )
-    detector = metrics.get("detector", "snn")
-    name = {"snn": "SNN", "cnn_rgb": "CNN-RGB", "cnn_dvs": "CNN-DVS"}.get(detector, detector)
+    name = detector_label(metrics.get("detector", "snn"))
     summary = metrics["summary"]
     reference = metrics.get("reference", "density")
     lines = [f"peak F1 ({over}); the reference: {reference_label(reference)}, no learning"]
@@ -686,6 +837,16 @@ def summary_lines(metrics: dict) -> list[str]:
                 f"{interval_text(entry['reference'])}, {name} - reference (paired) "
                 f"{interval_text(entry['minus_reference'])}, event density {interval_text(entry['density'])}"
             )
+    if "negatives" in metrics:
+        neg = metrics["negatives"]
+        lines.append(
+            f"false alarms per frame on {metrics.get('negatives_recording', 'the recording without people')} "
+            f"({neg['frames_per_fold'][0]} of its {neg['frames_total_per_fold'][0]} frames without people), each "
+            f"detector at its peak threshold on the test folds: {name} {interval_text(neg.get(key, neg.get('snn')))}, reference "
+            f"{interval_text(neg['reference'])}, event density {interval_text(neg['density'])}"
+        )
+    if metrics.get("train_sequences"):
+        lines.append(f"{name} trained offline on: {', '.join(metrics['train_sequences'])} (one per fold)")
     lines.append(f"PR plot: {metrics['plots']['pr']}")
     montages = metrics["plots"]["montages"]
     lines.extend(f"montage: {m}" for m in montages[:3])

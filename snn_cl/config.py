@@ -20,6 +20,8 @@ group             dataclass                                    schema in the Con
 ``learner``       :class:`LearnerSection`                      ``learner/schema``
 ``eval``          :class:`EvalSection`                         ``eval/schema``
 ``baseline``      :class:`BaselineSection`                     ``baseline/schema``
+``train_data``    :class:`TrainDataSection` (or null: a        (its options name the data and
+                  ``data`` and an ``oracle`` section)          oracle schemas above)
 ================  ==========================================  ==============================
 
 The library's settings ARE the schema of the ``model``, ``learner``, ``eval`` and ``baseline`` groups:
@@ -51,7 +53,7 @@ import difflib
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, is_dataclass
-from typing import Any, get_type_hints
+from typing import Any, Optional, Union, get_args, get_origin, get_type_hints
 
 from snn_cl._optional import require
 from snn_cl._validation import Check, Constraint, Interval, IntList, NoneOr, Options
@@ -79,6 +81,7 @@ __all__ = [
     "LearnerSection",
     "EvalSection",
     "BaselineSection",
+    "TrainDataSection",
     "DATA_SCHEMAS",
     "APP_CONSTRAINTS",
     "LEARNER_KEYS",
@@ -208,6 +211,11 @@ class _EvalOwn:
 @dataclass
 class _BaselineOwn:
     cnn: Any = _value(_FLAG)
+    # a finished CNN run whose offline trainings this run tests (and fine-tunes) instead of training again
+    offline_from: Any = field(
+        default=None,
+        metadata={"constraint": NoneOr(Check(lambda v: isinstance(v, str) and bool(v.strip()), "a run folder"))},
+    )
 
 
 #: the sections read off the library's fields: ``{config section: (class name, the app's own fields, doc)}``
@@ -277,6 +285,18 @@ EvalSection = _section_schema("eval")
 BaselineSection = _section_schema("baseline")
 
 
+# ---------------------------------------------------------------------------------- train_data
+@dataclass
+class TrainDataSection:
+    """The CNN baselines' offline training set when it is not the folds' own learning sequences
+    (``train_data=vtest_drone``, ``train_data=synthetic_paper``; ``train_data=none`` leaves it null):
+    a data choice and the oracle that labels it.  Fold ``i``'s CNN trains on the learning sequence of
+    this data's fold ``i`` (so both have as many folds) and is tested on the run's fold ``i``."""
+
+    data: DataSection = MISSING
+    oracle: OracleSection = MISSING
+
+
 # ------------------------------------------------------------------------------------ the root
 @dataclass
 class RunConfig:
@@ -289,6 +309,7 @@ class RunConfig:
     learner: LearnerSection = MISSING
     eval: EvalSection = MISSING
     baseline: BaselineSection = MISSING
+    train_data: Optional[TrainDataSection] = None
     seeds: Any = _value(Check(lambda v: bool(seed_list(v)), "a count >= 1 or a list of distinct integers >= 0"))
     threads: Any = _value(NoneOr(_COUNT))
     prepare_workers: Any = _value(_COUNT)
@@ -298,13 +319,23 @@ class RunConfig:
     image_every: Any = _value(_COUNT)
     checkpoint_every: Any = _value(_COUNT)
     tensorboard: Any = _value(_FLAG)
+    negatives: Any = _value(NoneOr(Check(lambda v: isinstance(v, str) and bool(v.strip()), "a path or an asset name")))
+
+
+def _section_type(kind):
+    """The dataclass of a schema field (``Optional[TrainDataSection]`` -> ``TrainDataSection``), else ``kind``."""
+    if get_origin(kind) is Union:
+        inner = [k for k in get_args(kind) if k is not type(None)]
+        if len(inner) == 1 and is_dataclass(inner[0]):
+            return inner[0]
+    return kind
 
 
 def _leaves(cls, prefix: str = "") -> Iterator[tuple[str, dataclasses.Field]]:
     """``(config key, field)`` of every leaf of the schema ``cls``; ``data`` walks every kind's."""
     hints = get_type_hints(cls)
     for f in fields(cls):
-        kind = hints[f.name]
+        kind = _section_type(hints[f.name])
         if is_dataclass(kind):
             for schema in DATA_SCHEMAS.values() if kind is DataSection else (kind,):
                 yield from _leaves(schema, f"{prefix}{f.name}.")
@@ -335,7 +366,7 @@ def _schema_fields(schema, node) -> dict:
     """``{name: type}`` of the fields of ``schema`` as ``node`` holds it: a data section by its kind."""
     if schema is DataSection:
         schema = DATA_SCHEMAS.get(node.get("kind") if OmegaConf.is_dict(node) else None, DataSection)
-    return get_type_hints(schema)
+    return {name: _section_type(kind) for name, kind in get_type_hints(schema).items()}
 
 
 def unknown_keys(cfg, schema=RunConfig, prefix: str = "") -> list[tuple[str, list[str]]]:
@@ -434,8 +465,11 @@ store_schemas()
 # ------------------------------------------------------------------------------ stored results
 #: the sections of a stored config that decide a run's results (the rest are how it ran: threads,
 #: progress bars, logging, checkpoint cadence), and the keys inside them that are only locations
-RESULT_SECTIONS = ("oracle", "data", "model", "learner", "eval", "baseline", "max_steps")
-LOCATION_KEYS = frozenset({"data.cache_dir"})
+RESULT_SECTIONS = ("oracle", "data", "model", "learner", "eval", "baseline", "train_data", "max_steps")
+# (``baseline.offline_from`` names where a fingerprint-checked offline training was read, not what it is)
+LOCATION_KEYS = frozenset({"data.cache_dir", "train_data.data.cache_dir", "baseline.offline_from"})
+#: the sections that count only for a CNN run (an SNN run's carry settings it does not use)
+CNN_SECTIONS = ("baseline", "train_data")
 
 
 def _flat(node, prefix: str = "") -> dict:
@@ -452,13 +486,14 @@ def result_configuration(metrics: dict, run_dir=None) -> dict[str, str]:
     config's result sections (:data:`RESULT_SECTIONS`, locations left out) and ``detector``.
 
     A library value that a run's config lacks (it was written before the value existed) takes the
-    library's default, so older runs pool with newer ones of the same settings; the ``baseline``
-    section counts only for a CNN run (an SNN run's carries the unused CNN defaults).  For
+    library's default, so older runs pool with newer ones of the same settings; the ``baseline`` and
+    ``train_data`` sections count only for a CNN run (an SNN run's carry the unused CNN settings: the
+    SNN learns on each fold's learning sequence).  For
     :func:`snn_cl.eval.collect.read_sweep` (``snn-cl collect``).
     """
     config = metrics.get("config") or {}
     detector = str(metrics.get("detector", "snn"))
-    sections = [s for s in RESULT_SECTIONS if s != "baseline" or detector != "snn"]
+    sections = [s for s in RESULT_SECTIONS if s not in CNN_SECTIONS or detector != "snn"]
     flat = {}
     for section in sections:
         value = config.get(section)

@@ -143,8 +143,15 @@ def test_every_config_key_is_checked_against_one_constraint_table():
     assert set(LEARNER_KEYS.values()) <= set(LEARNER_CONSTRAINTS)
     assert set(EVAL_CONSTRAINTS) == {f.name for f in fields(EvalSettings)}
     assert set(keys(cfg.eval, "eval")) <= set(APP_CONSTRAINTS)
-    top = {k for k in cfg if not OmegaConf.is_dict(cfg[k])}
+    top = {k for k in cfg if not OmegaConf.is_dict(cfg[k])} - {"train_data"}  # a section, null by default
     assert top <= set(APP_CONSTRAINTS)
+    # given, the CNN's training set from elsewhere is a data and an oracle section, checked as the run's are
+    elsewhere = keys(_cfg("train_data=synthetic_paper").train_data, "train_data")
+    assert {k.removeprefix("train_data.") for k in elsewhere} == set(keys(cfg.data, "data")) | set(
+        keys(cfg.oracle, "oracle")
+    )
+    checked = {k for k in APP_CONSTRAINTS if k.startswith(("data.", "oracle."))}
+    assert {k.removeprefix("train_data.") for k in APP_CONSTRAINTS if k.startswith("train_data.")} == checked
 
 
 def test_a_tuning_split_with_the_wrong_number_of_trajectories_is_refused(tmp_path):

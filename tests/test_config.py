@@ -108,6 +108,7 @@ BEFORE_DEFAULT_RUN = {
     },
     "baseline": {
         "cnn": False,
+        "offline_from": None,  # added 2026-12-24: a finished CNN run's offline trainings, reused
         "modality": "rgb",
         "epochs": 30,
         "batch_size": 16,
@@ -116,7 +117,13 @@ BEFORE_DEFAULT_RUN = {
         "flip": True,
         "top_k": 20,
         "min_score": 0.01,
+        # added 2026-12-24: on-line fine-tuning (off by default) and the CNN's training set from elsewhere
+        "finetune": False,
+        "finetune_lr": 2e-4,
+        "finetune_steps_per_s": 20.0,
+        "finetune_window": 8,
     },
+    "train_data": None,
     "seeds": [0],
     "threads": None,
     "prepare_workers": 3,
@@ -126,6 +133,7 @@ BEFORE_DEFAULT_RUN = {
     "image_every": 1000,
     "checkpoint_every": 1000,
     "tensorboard": True,
+    "negatives": None,  # added 2026-12-24: false alarms on a recording without people
 }
 BEFORE_DATA = {
     "vtest_drone": BEFORE_DEFAULT_RUN["data"],

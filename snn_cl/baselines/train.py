@@ -74,11 +74,13 @@ class BaselineConfig:
     seed: int = constrained(0, Interval(int, 0, None))
     # on-line fine-tuning after the offline training (finetune_online): one unshuffled pass over a
     # learning sequence, each step on the newest finetune_window frames, constant-lr Adam, a budget of
-    # finetune_steps_per_s gradient steps per stream second (library fields: no config key yet)
-    finetune: bool = constrained(False, _FLAG)
-    finetune_lr: float = constrained(2e-4, Interval(float, 0, None, closed="neither"))
-    finetune_steps_per_s: float = constrained(20.0, Interval(float, 0, None, closed="neither"))
-    finetune_window: int = constrained(8, Interval(int, 1, None))
+    # finetune_steps_per_s gradient steps per stream second (baseline=cnn_*_finetune sets finetune)
+    finetune: bool = constrained(False, _FLAG, config="baseline.finetune")
+    finetune_lr: float = constrained(2e-4, Interval(float, 0, None, closed="neither"), config="baseline.finetune_lr")
+    finetune_steps_per_s: float = constrained(
+        20.0, Interval(float, 0, None, closed="neither"), config="baseline.finetune_steps_per_s"
+    )
+    finetune_window: int = constrained(8, Interval(int, 1, None), config="baseline.finetune_window")
 
     def __post_init__(self):
         validate_fields(self)

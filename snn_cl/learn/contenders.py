@@ -11,7 +11,11 @@ density) with every registered metric (:mod:`snn_cl.eval.registry`).  The conten
 * :class:`LearnerContender` -- the continual learner (:class:`~snn_cl.learn.ContinualDetector`),
   shown the learning sequence once, on line, then tested with learning off;
 * :class:`CNNContender` -- the paper's CNN contrast (:mod:`snn_cl.baselines`), trained offline on
-  the learning sequence's frames, its boxes drawn as attention maps.
+  the learning sequence's frames (or on another data set's: ``FoldRun.train_seq``), optionally then
+  fine-tuned on line over the learning sequence, its boxes drawn as attention maps.
+
+A contender also runs its stored detector over another recording (:meth:`Contender.test_stored`:
+the protocol's ``negatives``, a recording without people).
 
 A contender of your own subclasses :class:`Contender`; ``make_detector`` (the protocol's factory)
 returns it (docs/extending.md).  Its scores are stored under its own ``key`` (``<key>_peak_f1``).
@@ -70,10 +74,20 @@ class FoldRun:
     checkpoint_every: int = 1000
     log_every: int = 50
     image_every: int = 1000
+    #: the sequence a CNN trains on offline when it is not ``learn_seq`` (a data set from elsewhere)
+    train_seq: object = None
+    #: the fingerprint of the offline training alone (:meth:`Contender.offline_made_by`, the training
+    #: sequence, the inputs, the code): the header of ``cnn.pt``; None for a contender without one
+    offline_key: str | None = None
 
     @property
     def learn_key(self) -> str:
         return self.fingerprints[0]
+
+    @property
+    def offline_seq(self):
+        """The sequence an offline training reads: ``train_seq``, else the learning sequence."""
+        return self.learn_seq if self.train_seq is None else self.train_seq
 
 
 class Contender(abc.ABC):
@@ -109,6 +123,16 @@ class Contender(abc.ABC):
     def network(self) -> dict | None:
         """The network's sizes as ``metrics.json``'s ``runs[i]["network"]`` (None: not reported)."""
         return None
+
+    def offline_made_by(self) -> dict | None:
+        """What makes an offline training this contender may share with other runs (None: it has
+        none; :class:`CNNContender`: its config without the on-line fine-tuning)."""
+        return None
+
+    def test_stored(self, fold_dir: Path, sequence, inputs: InputSettings) -> TestResult:
+        """The detector a finished fold stored in ``fold_dir``, run over ``sequence`` (the protocol's
+        ``negatives``); a contender that stores none cannot be."""
+        raise NotImplementedError(f"{type(self).__name__} stores no detector to run over another recording")
 
 
 class LearnerContender(Contender):
@@ -148,6 +172,11 @@ class LearnerContender(Contender):
     def test(self, fold: FoldRun, learn_row: dict) -> TestResult:
         return test_sequence(self.detector, fold.test_seq, fold.inputs, progress=fold.progress)
 
+    def test_stored(self, fold_dir: Path, sequence, inputs: InputSettings) -> TestResult:
+        from .export import load_inference
+
+        return test_sequence(load_inference(fold_dir / "inference.pt"), sequence, inputs, progress=False)
+
     def network(self) -> dict:
         cfg = self.detector.config
         return {
@@ -162,34 +191,56 @@ class LearnerContender(Contender):
 
 class CNNContender(Contender):
     """A CNN baseline (:class:`snn_cl.baselines.BaselineConfig`) trained offline on the learning
-    sequence's frames (resuming from ``cnn.pt``, written after every epoch; a file of another run is
-    set aside), tested on the test sequence's frames, scored beside the same references.
-    ``window_steps``: the references' window (the learner's N_s)."""
+    sequence's frames, or on ``FoldRun.train_seq``'s (a data set from elsewhere), resuming from
+    ``cnn.pt`` (written after every epoch; a file of another run is set aside); with
+    ``config.finetune``, then fine-tuned on line over the learning sequence in one unshuffled pass
+    (:func:`snn_cl.baselines.finetune_online`, saved as ``cnn_finetuned.pt``); tested on the test
+    sequence's frames, scored beside the same references.  ``window_steps``: the references' window
+    (the learner's N_s).  ``offline_from``: a finished CNN run's folder whose ``seed<s>/fold<i>/cnn.pt``
+    is this fold's offline training (it must carry this fold's offline fingerprint: the same
+    training set, offline settings, seed, inputs and code), so one offline training serves several
+    test settings and the fine-tuned variant."""
 
-    trained = "trained offline"
-    files = ("cnn.pt",)
+    files = ("cnn.pt", "cnn_finetuned.pt")
 
-    def __init__(self, config, window_steps: int):
+    def __init__(self, config, window_steps: int, offline_from=None):
         self.config = config
         self.window_steps = int(window_steps)
-        self.key = f"cnn_{config.modality}"
-        self.label = f"CNN-{config.modality.upper()}"
+        self.offline_from = None if offline_from is None else Path(offline_from)
+        tuned = bool(config.finetune)
+        self.key = f"cnn_{config.modality}" + ("_finetuned" if tuned else "")
+        self.label = f"CNN-{config.modality.upper()}" + (" fine-tuned" if tuned else "")
+        self.trained = "offline, then on line" if tuned else "trained offline"
         self.frames = None
 
     def made_by(self) -> dict:
         baseline = self.config.to_dict()
         if not baseline.get("finetune"):  # the fields of on-line fine-tuning (unused here) leave the
-            baseline = {k: v for k, v in baseline.items() if not k.startswith("finetune")}  # fingerprint as it was
+            baseline = _without_finetune(baseline)  # fingerprint as it was
         return {"baseline": baseline, "window_steps": self.window_steps}
+
+    def offline_made_by(self) -> dict:
+        return {"baseline": _without_finetune(self.config.to_dict()), "window_steps": self.window_steps}
+
+    def _offline_config(self):
+        """The config of the offline training: the fine-tuning fields at their defaults, so the
+        offline training of ``cnn_dvs`` and of ``cnn_dvs_finetune`` is one and the same."""
+        from snn_cl.baselines import BaselineConfig
+
+        defaults = BaselineConfig()
+        return replace(self.config, **{k: getattr(defaults, k) for k in _finetune_fields(self.config.to_dict())})
 
     def learn(self, fold: FoldRun) -> dict:
         from snn_cl.baselines import frame_set, train_baseline
 
         inputs, tag = fold.inputs, fold.tag
+        offline_key = fold.offline_key or fold.learn_key
         frames = frame_set(
-            fold.learn_seq, self.config.modality, downsample=inputs.downsample, label_source=inputs.label_source
+            fold.offline_seq, self.config.modality, downsample=inputs.downsample, label_source=inputs.label_source
         )
         checkpoint = fold.fold_dir / "cnn.pt"
+        if self.offline_from is not None:
+            self._copy_offline(fold, checkpoint, offline_key)
         if checkpoint.exists():
             from snn_cl._stored import StoredFileError, read_torch_header
 
@@ -200,26 +251,85 @@ class CNNContender(Contender):
                 log.warning(f"{tag}: {checkpoint} is damaged ({exc.problem}): training again")
                 checkpoint.unlink()
             else:
-                if made_by != fold.learn_key:
+                if made_by != offline_key:
                     why = f"{checkpoint} was made by another run: training again"
                     keep_aside(fold.fold_dir, ["cnn.pt"], made_by, why, tag)
         self.trained_model = train_baseline(
             frames,
-            self.config,
+            self._offline_config(),
             checkpoint=checkpoint,
             progress=fold.progress,
             writer=fold.writer,
-            checkpoint_extra={"fingerprint": fold.learn_key},
+            checkpoint_extra={"fingerprint": offline_key},
         )
         trained = self.trained_model
-        return {
+        row = {
             "detector": self.key,
+            "train_sequence": frames.name,
             "train_frames": len(frames),
             "epochs": self.config.epochs,
             "wall_s": trained.wall_s,
             "final_loss": trained.history["loss"][-1],
             "parameter_bytes": trained.model.parameter_bytes(),
         }
+        if self.config.finetune:
+            row.update(self._finetune(fold))
+        return row
+
+    def _copy_offline(self, fold: FoldRun, checkpoint: Path, offline_key: str) -> None:
+        """``offline_from``'s training of this (seed, fold) copied into the fold's folder, after its
+        header (read without unpickling) shows it is the training this fold would do."""
+        import shutil
+
+        from snn_cl._atomic import atomic_path
+        from snn_cl._stored import StoredFileError, read_torch_header
+
+        source = self.offline_from / fold.fold_dir.parent.name / fold.fold_dir.name / "cnn.pt"
+        try:
+            header = read_torch_header(source)
+        except (StoredFileError, OSError) as exc:
+            raise ValueError(
+                f"baseline.offline_from: {source}: no finished offline training to reuse ({exc})"
+            ) from None
+        if header.get("fingerprint") != (fold.offline_key or fold.learn_key):
+            raise ValueError(
+                f"baseline.offline_from: {source} was trained by another configuration, training set, seed or "
+                f"code than this run's {fold.tag} would train"
+            )
+        if header.get("epoch") != self.config.epochs:
+            raise ValueError(
+                f"baseline.offline_from: {source} stopped after epoch {header.get('epoch')} of {self.config.epochs}"
+            )
+        try:
+            present = checkpoint.exists() and read_torch_header(checkpoint).get("fingerprint") == header["fingerprint"]
+        except StoredFileError:
+            present = False
+        if not present:
+            with atomic_path(checkpoint) as tmp:
+                shutil.copyfile(source, tmp)
+
+    def _finetune(self, fold: FoldRun) -> dict:
+        """The offline CNN fine-tuned on line over the learning sequence (``cnn_finetuned.pt``, reused
+        when it carries the fold's learn fingerprint); returns the pass's cost (learn.json's fields)."""
+        from snn_cl.baselines import finetune_online, frame_set, load_baseline, save_baseline
+
+        tuned_file = fold.fold_dir / "cnn_finetuned.pt"
+        try:  # tensors and plain values only (weights_only): nothing in the file is executed
+            stored = torch.load(tuned_file, map_location="cpu", weights_only=True) if tuned_file.exists() else {}
+        except Exception:  # noqa: BLE001 - a damaged file is made again
+            stored = {}
+        if stored.get("fingerprint") == fold.learn_key and isinstance(stored.get("finetune"), dict):
+            self.trained_model, cost = load_baseline(tuned_file), stored["finetune"]
+        else:
+            inputs = fold.inputs
+            stream = frame_set(
+                fold.learn_seq, self.config.modality, downsample=inputs.downsample, label_source=inputs.label_source
+            )
+            self.trained_model, cost = finetune_online(
+                self.trained_model, stream, self.config, progress=fold.progress, writer=fold.writer
+            )
+            save_baseline(self.trained_model, tuned_file, {"fingerprint": fold.learn_key, "finetune": cost})
+        return {"finetune_sequence": fold.learn_seq.name, **cost}
 
     def test(self, fold: FoldRun, learn_row: dict) -> TestResult:
         result = test_baseline(
@@ -228,12 +338,26 @@ class CNNContender(Contender):
         learn_row["test_ms_per_frame"] = result.ms_per_frame
         return result
 
+    def test_stored(self, fold_dir: Path, sequence, inputs: InputSettings) -> TestResult:
+        from snn_cl.baselines import load_baseline
 
-def as_contender(made, seed: int, baseline=None) -> Contender:
+        trained = load_baseline(fold_dir / ("cnn_finetuned.pt" if self.config.finetune else "cnn.pt"))
+        return test_baseline(trained, sequence, inputs, window_steps=self.window_steps, progress=False)
+
+
+def _finetune_fields(baseline: dict) -> list[str]:
+    return [k for k in baseline if k.startswith("finetune")]
+
+
+def _without_finetune(baseline: dict) -> dict:
+    return {k: v for k, v in baseline.items() if not k.startswith("finetune")}
+
+
+def as_contender(made, seed: int, baseline=None, offline_from=None) -> Contender:
     """What ``make_detector`` gave, as a contender: a :class:`Contender` as it is, a
     :class:`ContinualDetector` as the learner -- or, with ``baseline`` (a
     :class:`snn_cl.baselines.BaselineConfig`), the CNN of that config with the seed ``seed`` beside
-    the learner's reference window."""
+    the learner's reference window (``offline_from``: :class:`CNNContender`'s)."""
     if isinstance(made, Contender):
         if baseline is not None:
             raise ValueError("run_protocol: baseline= names a CNN to run, and make_detector gave a Contender")
@@ -244,4 +368,4 @@ def as_contender(made, seed: int, baseline=None) -> Contender:
         )
     if baseline is None:
         return LearnerContender(made)
-    return CNNContender(replace(baseline, seed=seed), made.config.window_steps)
+    return CNNContender(replace(baseline, seed=seed), made.config.window_steps, offline_from)

@@ -25,7 +25,17 @@ Outputs in ``out_dir`` (all written atomically; a rerun resumes):
 * ``metrics.json`` — every (seed, fold) peak F1 of the SNN and the references, each seed's
   averaged-curve peak, means with intervals and the paired difference, P/R arrays, config, code
   version, seeds;
-* ``tb/`` — TensorBoard scalars, attention figures, PR curves.
+* ``tb/`` — TensorBoard scalars, attention figures, PR curves;
+* with a CNN contender: ``seed<s>/fold<i>/cnn.pt`` (the offline training, resumed from) and, with
+  on-line fine-tuning, ``cnn_finetuned.pt`` (the CNN that was tested);
+* with ``negatives`` (a recording without people): ``seed<s>/fold<i>/negatives.npz`` -- the fold's
+  stored detector and the references run over it, scored as **false alarms per frame** at each
+  detector's peak threshold on the test folds (``metrics.json``'s ``negatives``).
+
+**Where each fold learns.**  The learner learns on the fold's learning sequence.  A CNN trains
+offline on it too, unless ``train_keys`` names another sequence per fold (a data set from elsewhere:
+another scene, another sensor setting); with ``BaselineConfig.finetune`` it is then fine-tuned on
+line over the fold's learning sequence, once, in order (:func:`snn_cl.baselines.finetune_online`).
 
 **Results are keyed to what made them.**  Each of a fold's files carries a fingerprint: a sha256
 of the learner's whole configuration (seed included), the learning sequence's content digest
@@ -46,7 +56,7 @@ import logging
 import os
 import subprocess
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -79,8 +89,12 @@ __all__ = [
     "PAPER_FOLDS",
     "seed_list",
     "load_test",
+    "negatives_curves",
+    "negatives_fingerprint",
 ]
 
+#: the key of the recording without people among the protocol's sequences
+_NEGATIVES = "negatives (a recording without people)"
 #: the paper's 3 folds on three acquisitions: learn 0 -> test 1, 1 -> 2, 2 -> 0
 PAPER_FOLDS = ((0, 1), (1, 2), (2, 0))
 _PACKAGE = Path(__file__).resolve().parents[1]
@@ -274,7 +288,7 @@ def _add_pr_curve(writer, tag: str, curve, step: int = 0) -> None:
 
 
 #: a fold's result files (the checkpoint is kept aside by the learner's checkpoints, cnn.pt here)
-_FOLD_FILES = ("test.npz", "learn.json", "inference.pt", "pr.png", "montage.png", "cnn.pt")
+_FOLD_FILES = ("test.npz", "learn.json", "inference.pt", "pr.png", "montage.png", "cnn.pt", "negatives.npz")
 
 
 def _stored_fold(fold_dir: Path, fingerprints, tag: str, files=()) -> tuple[TestResult, dict] | None:
@@ -399,6 +413,7 @@ class FoldScore:
     references: dict  # {spec: PRCurve}
     refined: object = None  # PRCurve or None
     reference: str = "density"
+    negatives: dict | None = None  # negatives_curves(): the fold's detector on a recording without people
 
     @property
     def density(self):
@@ -438,6 +453,54 @@ def score_fold(result: TestResult, settings: EvalSettings = EvalSettings(), refe
         references = reference_curves(result, settings)
     refined = refined_curve(result, settings) if settings.refine != "none" else None
     return FoldScore(snn, dict(references), refined, settings.reference)
+
+
+def negatives_fingerprint(learn_fingerprint: str, negatives_digest: str) -> str:
+    """The fingerprint of a fold's ``negatives.npz``: what made the detector and the recording's digest."""
+    return _sha256_json({"learn": learn_fingerprint, "negatives": negatives_digest})
+
+
+def negatives_curves(result: TestResult, settings: EvalSettings = EvalSettings(), references=None) -> dict:
+    """The curves of a detector on a recording without people (``result``: its test there): only the
+    frames in which the oracle found nobody are kept, so every cluster is a false alarm and each
+    curve's ``fp`` is the false alarms at each d_th.  ``{"frames": kept, "frames_total", "detector":
+    PRCurve, "references": {spec: PRCurve}}`` (``references``: already scored, else scored here)."""
+    from dataclasses import replace
+
+    from snn_cl.eval import pr_curve
+
+    empty = [i for i, boxes in enumerate(result.boxes) if len(boxes) == 0]
+    if not empty:
+        raise ValueError(f"{result.name}: the oracle finds people in every frame; no frame to count false alarms on")
+    kept = replace(
+        result,
+        attention=result.attention[empty],
+        density=result.density[empty],
+        boxes=[np.zeros((0, 4)) for _ in empty],
+    )
+    detector = pr_curve(list(kept.attention), kept.boxes, **settings.pr_kwargs())
+    if references is None:
+        references = reference_curves(kept, settings)
+    return {"frames": len(empty), "frames_total": len(result.boxes), "detector": detector, "references": references}
+
+
+def _run_negatives(contender: Contender, fold: FoldRun, negatives, digest: str) -> TestResult:
+    """The fold's stored detector on the recording without people: ``negatives.npz``, reused when it
+    carries the fold's fingerprint with the recording's digest, else made and saved."""
+    path = fold.fold_dir / "negatives.npz"
+    fingerprint = negatives_fingerprint(fold.learn_key, digest)
+    if path.exists():
+        from snn_cl._stored import StoredFileError
+
+        try:
+            if _stored_fingerprint(path) == fingerprint:
+                return load_test(path)
+            log.warning(f"{fold.tag}: {path} was made by another detector or recording: recomputing")
+        except StoredFileError as exc:
+            log.warning(f"{fold.tag}: {exc.path} is damaged ({exc.problem}): recomputing")
+    result = contender.test_stored(fold.fold_dir, negatives, fold.inputs)
+    _save_test(path, result, fingerprint)
+    return result
 
 
 def refined_curve(result: TestResult, settings: EvalSettings):
@@ -497,6 +560,14 @@ def _run_row(
     if score.refined is not None:
         row.update(score_curve(score.refined, "refined"))
         row["refined_curve"] = _curve_json(score.refined)
+    if score.negatives is not None:
+        neg = score.negatives
+        row["negatives"] = {
+            "frames": neg["frames"],
+            "frames_total": neg["frames_total"],
+            "fp": neg["detector"].fp.tolist(),
+            "references_fp": {spec: curve.fp.tolist() for spec, curve in neg["references"].items()},
+        }
     return row
 
 
@@ -652,7 +723,48 @@ def summarize(seeds: list[int], folds, scores: dict, key: str = "snn") -> tuple[
             summaries[name]["refined"] = block
         entries["refined"] = summaries[HEADLINE]["refined"]
         curves["refined"] = refined_means
+    if all(score.negatives is not None for seed in seeds for score in scores[seed]):
+        entries["negatives"] = _negatives_summary(seeds, scores, own_means, ref_means, reference, key)
     return entries, curves
+
+
+def _negatives_summary(seeds, scores: dict, own_means: list, ref_means: dict, reference: str, key: str) -> dict:
+    """False alarms per frame on the recording without people, each detector at the d_th where its
+    seed's averaged test curve peaks (the operating point of its reported peak F1): per seed the
+    clusters over the folds' kept frames divided by their number; over seeds the means with
+    intervals, and the contender's minus the density's and the reference's (paired by seed)."""
+    rows = []
+    for j, seed in enumerate(seeds):
+        folds = [score.negatives for score in scores[seed]]
+        frames = sum(n["frames"] for n in folds)
+
+        def rate(curves, index):
+            return float(sum(int(c.fp[index]) for c in curves) / frames)
+
+        peak = own_means[j].peak_index
+        row = {"seed": seed, "frames": frames, "threshold": float(own_means[j].thresholds[peak])}
+        row[key] = rate([n["detector"] for n in folds], peak)
+        row["references"], row["reference_thresholds"] = {}, {}
+        for spec, means in ref_means.items():
+            index = means[j].peak_index
+            row["references"][spec] = rate([n["references"][spec] for n in folds], index)
+            row["reference_thresholds"][spec] = float(means[j].thresholds[index])
+        rows.append(row)
+    own = [r[key] for r in rows]
+    density = [r["references"]["density"] for r in rows]
+    strongest = [r["references"][reference] for r in rows]
+    first = [score.negatives for score in scores[seeds[0]]]
+    return {
+        "frames_per_fold": [n["frames"] for n in first],
+        "frames_total_per_fold": [n["frames_total"] for n in first],
+        key: mean_interval(own).as_dict(),
+        "density": mean_interval(density).as_dict(),
+        "reference": mean_interval(strongest).as_dict(),
+        "references": {spec: mean_interval([r["references"][spec] for r in rows]).as_dict() for spec in ref_means},
+        "minus_density": paired_difference(own, density).as_dict(),
+        "minus_reference": paired_difference(own, strongest).as_dict(),
+        "per_seed": rows,
+    }
 
 
 def _keep_other_report(out_dir: Path, results_key: str | None) -> None:
@@ -753,6 +865,9 @@ def run_protocol(
     image_every: int = 1000,
     config: dict | None = None,
     baseline=None,
+    train_keys=None,
+    negatives=None,
+    offline_from=None,
     **loose,
 ) -> dict:
     """Run every (seed, fold) and write the outputs listed in the module docstring; returns the metrics dict.
@@ -775,6 +890,18 @@ def run_protocol(
             of the SNN (:func:`run_baseline_fold`: trained offline on each fold's learning sequence,
             tested on its test sequence, scored the same way, beside the same reference);
             ``make_detector(seed)`` then only gives the reference's window (``window_steps``).
+        train_keys: with a CNN, one key of ``sequences`` per fold: the sequence that fold's CNN
+            trains on offline (a data set from elsewhere); None: each fold's learning sequence.
+            With ``baseline.finetune`` the CNN is then fine-tuned on line over the fold's learning
+            sequence.  The learner ignores it (it learns on the spot).
+        negatives: a recording without people (a ``Sequence`` with oracle boxes, or a zero-argument
+            callable returning one) at the test sequences' input size: each fold's stored detector
+            and the references are run over it too, and ``metrics.json``'s ``negatives`` gives their
+            false alarms per frame (in the frames where the oracle finds nobody) at each detector's
+            peak threshold on the test folds.
+        offline_from: with a CNN, a finished CNN run's folder whose offline trainings this run
+            reuses (:class:`~snn_cl.learn.contenders.CNNContender`); each must carry the offline
+            fingerprint of the fold that reuses it.
 
     Every contender's scores are stored under its own key (``metrics["detector"]``: ``snn``,
     ``cnn_dvs``, ...; ``<key>_peak_f1``, ``<key>_curve``), every registered metric beside the peak F1
@@ -791,7 +918,8 @@ def run_protocol(
         return _run_protocol(
             sequences, folds, make_detector, out_dir, seeds=seeds, settings=settings, inputs=inputs,
             progress=progress, tensorboard=tensorboard, checkpoint_every=checkpoint_every, log_every=log_every,
-            image_every=image_every, config=config, baseline=baseline,
+            image_every=image_every, config=config, baseline=baseline, train_keys=train_keys,
+            negatives=negatives, offline_from=offline_from,
         )  # fmt: skip
 
 
@@ -810,7 +938,7 @@ def _remove_dead_writers_files(out_dir: Path) -> None:
 
 def _run_protocol(
     sequences, folds, make_detector, out_dir: Path, *, seeds, settings, inputs: InputSettings, progress,
-    tensorboard, checkpoint_every, log_every, image_every, config, baseline,
+    tensorboard, checkpoint_every, log_every, image_every, config, baseline, train_keys, negatives, offline_from,
 ) -> dict:  # fmt: skip
     from snn_cl.eval import average_curves
     from snn_cl.eval.registry import METRICS_FORMAT, metric_names
@@ -824,7 +952,18 @@ def _run_protocol(
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(log_dir=str(out_dir / "tb"))
+    if train_keys is not None:
+        train_keys = list(train_keys)
+        if len(train_keys) != len(folds):
+            raise ValueError(f"train_keys: expected one key per fold ({len(folds)}), got {len(train_keys)}")
+        missing = [k for k in train_keys if k not in sequences]
+        if missing:
+            raise ValueError(f"train_keys: {missing[0]!r} is not a key of sequences")
+    if offline_from is not None and not Path(offline_from).is_dir():
+        raise ValueError(f"offline_from: {offline_from}: no such run folder")
     seqs = _Sequences(sequences)
+    if negatives is not None:
+        seqs.given = {**seqs.given, _NEGATIVES: negatives}
     runs, t0, fold_keys = [], time.perf_counter(), []
     scores = {seed: [] for seed in seeds}
     reference_cache = {}  # (test sequence digest, window) -> the references' curves (they learn nothing)
@@ -836,19 +975,33 @@ def _run_protocol(
             learn_seq, test_seq = seqs[learn_key], seqs[test_key]  # a sequence that cannot be read: no fold made
             fold_dir.mkdir(parents=True, exist_ok=True)
             made = make_detector(seed, learn_seq) if takes_sequence else make_detector(seed)
-            contender = as_contender(made, seed, baseline)
-            fingerprints = fold_fingerprints(
-                contender.made_by(), seqs.digests[learn_key], seqs.digests[test_key], inputs.to_dict()
-            )
+            contender = as_contender(made, seed, baseline, offline_from)
+            made_by, offline = contender.made_by(), contender.offline_made_by()
+            train_seq, offline_key = None, None
+            if offline is not None:
+                train_key = learn_key if train_keys is None else train_keys[i]
+                train_seq = None if train_keys is None else seqs[train_key]
+                # the offline training's own fingerprint, the same whatever is tested or fine-tuned after it
+                offline_key = fold_fingerprints(offline, seqs.digests[train_key], "", inputs.to_dict())[0]
+                if train_keys is not None:
+                    made_by = {**made_by, "offline_training": offline_key}
+            fingerprints = fold_fingerprints(made_by, seqs.digests[learn_key], seqs.digests[test_key], inputs.to_dict())
             fold = FoldRun(
                 fold_dir, seed, learn_seq, test_seq, fingerprints, inputs, progress, writer, tag, checkpoint_every,
-                log_every, image_every,
+                log_every, image_every, train_seq, offline_key,
             )  # fmt: skip
             result, learn_row = run_contender_fold(contender, fold)
             fold_keys.append(fingerprints)
             ref_key = (seqs.digests[test_key], contender.window_steps)
             score = score_fold(result, settings, reference_cache.get(ref_key))
             reference_cache[ref_key] = score.references
+            if negatives is not None:
+                recording = seqs[_NEGATIVES]
+                neg_result = _run_negatives(contender, fold, recording, seqs.digests[_NEGATIVES])
+                neg_key = ("negatives", contender.window_steps)
+                neg = negatives_curves(neg_result, settings, reference_cache.get(neg_key))
+                reference_cache[neg_key] = neg["references"]
+                score = replace(score, negatives=neg)
             scores[seed].append(score)
             runs.append(_run_row(seed, i, learn_key, test_key, result, learn_row, score, contender.key))
             network = contender.network()  # sized per fold when make_detector takes its sequence
@@ -870,8 +1023,14 @@ def _run_protocol(
             )
     key, name = contender.key, contender.label
     entries, seed_curves = summarize(seeds, folds, scores, key)
+    extra = {}
+    if train_keys is not None and contender.offline_made_by() is not None:
+        extra["train_sequences"] = [seqs[k].name for k in train_keys]
+    if negatives is not None:
+        extra["negatives_recording"] = seqs[_NEGATIVES].name
     metrics = {
         **entries,
+        **extra,
         "runs": runs,
         # P and R of the seeds' averaged curves, averaged over seeds at each d_th
         f"{key}_curve": _curve_json(average_curves(seed_curves["SNN"])),
@@ -884,7 +1043,13 @@ def _run_protocol(
         # other results found in the folder is kept aside, not overwritten (write_report); "baseline"
         # is whether the contender is other than the learner (kept in that form: the same key as before)
         "results_key": _sha256_json(
-            {"folds": fold_keys, "eval": settings.__dict__, "seeds": seeds, "baseline": key != "snn"}
+            {
+                "folds": fold_keys,
+                "eval": settings.__dict__,
+                "seeds": seeds,
+                "baseline": key != "snn",
+                **({"negatives": seqs.digests[_NEGATIVES]} if negatives is not None else {}),
+            }
         ),
         "config": config or {},
         "detector": key,
