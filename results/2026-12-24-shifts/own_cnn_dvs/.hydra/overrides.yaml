@@ -1,0 +1,6 @@
+- baseline=cnn_dvs
+- negatives=davis346_street.aedat4
+- seeds=[0,1,2]
+- threads=1
+- tensorboard=false
+- progress=false

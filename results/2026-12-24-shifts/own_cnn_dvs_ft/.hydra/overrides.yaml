@@ -1,0 +1,7 @@
+- baseline=cnn_dvs_finetune
+- negatives=davis346_street.aedat4
+- baseline.offline_from=/work/runs/s38/own_cnn_dvs
+- seeds=[0,1,2]
+- threads=1
+- tensorboard=false
+- progress=false

@@ -1,0 +1,8 @@
+- baseline=cnn_rgb
+- data=synthetic_paper
+- train_data=vtest_drone
+- baseline.offline_from=/work/runs/s38/own_cnn_rgb
+- seeds=[0,1,2]
+- threads=1
+- tensorboard=false
+- progress=false

@@ -1,0 +1,8 @@
+- baseline=cnn_dvs
+- train_data=synthetic_paper
+- baseline.epochs=4
+- negatives=davis346_street.aedat4
+- seeds=[0,1,2]
+- threads=1
+- tensorboard=false
+- progress=false

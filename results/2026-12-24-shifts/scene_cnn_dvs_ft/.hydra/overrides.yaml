@@ -1,0 +1,9 @@
+- baseline=cnn_dvs_finetune
+- train_data=synthetic_paper
+- baseline.epochs=4
+- negatives=davis346_street.aedat4
+- baseline.offline_from=/work/runs/s38/scene_cnn_dvs
+- seeds=[0,1,2]
+- threads=1
+- tensorboard=false
+- progress=false

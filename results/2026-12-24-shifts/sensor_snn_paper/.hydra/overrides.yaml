@@ -1,0 +1,6 @@
+- preset=paper
+- data.emulator=textbook
+- seeds=[0,1,2]
+- threads=1
+- tensorboard=false
+- progress=false

@@ -1,0 +1,6 @@
+- preset=paper
+- data.emulator=textbook
+- seeds=[3,4,5]
+- threads=1
+- tensorboard=false
+- progress=false

@@ -1,0 +1,6 @@
+- threads=1
+- data=vtest_drone
+- data.emulator=textbook
+- seeds=[5]
+- tensorboard=False
+- progress=False

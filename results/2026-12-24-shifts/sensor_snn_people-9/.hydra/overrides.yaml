@@ -1,0 +1,6 @@
+- threads=1
+- data=vtest_drone
+- data.emulator=textbook
+- seeds=[9]
+- tensorboard=False
+- progress=False
