@@ -43,7 +43,7 @@ def _peak_indices(metrics: dict, key: str) -> dict:
 
 def run_false_alarms(run: Path, recording: str) -> dict:
     """Per seed of the run folder ``run``: its false alarms per frame and those of the references."""
-    from types import SimpleNamespace
+    from dataclasses import replace
 
     from omegaconf import OmegaConf
 
@@ -59,12 +59,10 @@ def run_false_alarms(run: Path, recording: str) -> dict:
     inputs = InputSettings(
         downsample=int(cfg.data.downsample), dt_us=int(cfg.data.dt_us), label_source="auto", max_steps=cfg.max_steps
     )  # a real recording: its oracle's boxes
-    # what negatives_sequence reads of a run's plan
-    plan = SimpleNamespace(
-        negatives=recording, oracle=OmegaConf.to_container(cfg.oracle), progress=False, inputs=inputs
-    )
-    negatives = negatives_sequence(plan, _input_size(cfg.data))
+    size = _input_size(cfg.data)
+    negatives = negatives_sequence(recording, OmegaConf.to_container(cfg.oracle), inputs.downsample, size)
     baseline = build_baseline_config(cfg.get("baseline"))
+    window = None if baseline is None else learner_config(cfg, size).window_steps  # the run's references' window
     settings = build_eval_settings(cfg.eval)
     key = contender_key(metrics)
     peaks = {name: _peak_indices(metrics, f"{name}_curve") for name in (key, "density", "reference")}
@@ -72,15 +70,11 @@ def run_false_alarms(run: Path, recording: str) -> dict:
     for seed in sorted(peaks[key]):
         totals = {"detector": 0, "density": 0, "reference": 0}
         frames = 0
+        cnn = None if baseline is None else CNNContender(replace(baseline, seed=seed), window)
         for run_row in (r for r in metrics["runs"] if r["seed"] == seed):
             fold_dir = run / f"seed{seed}" / f"fold{run_row['fold']}"
-            if baseline is None:
-                contender = LearnerContender(load_inference(fold_dir / "inference.pt"))
-            else:  # the references' window is the SNN's rate window, as the run used it
-                from dataclasses import replace
-
-                window = learner_config(cfg, _input_size(cfg.data)).window_steps
-                contender = CNNContender(replace(baseline, seed=seed), window)
+            # the learner's contender stands for its stored network (test_stored reads it again)
+            contender = cnn or LearnerContender(load_inference(fold_dir / "inference.pt"))
             neg = negatives_curves(contender.test_stored(fold_dir, negatives, inputs), settings)
             frames += neg["frames"]
             totals["detector"] += int(neg["detector"].fp[peaks[key][seed]])

@@ -64,11 +64,11 @@ def contender(metrics: dict) -> str:
         sizes = (model.get("kernel_size"), model.get("stride"), model.get("readout_kernel"))
         named = {(10, 3, 5): "SNN (preset=people)", (30, 5, 12): "SNN (preset=paper)"}
         return named.get(sizes, f"SNN (kernel {sizes[0]}, stride {sizes[1]}, readout {sizes[2]})")
-    from snn_cl.app import detector_label
+    from snn_cl.learn.contenders import contender_label
 
     train = config.get("train_data")
     where = "its own learning sequence" if not train else test_setting(train)
-    return f"{detector_label(detector)}, offline on {where}"
+    return f"{contender_label(detector)}, offline on {where}"
 
 
 def read_runs(folders) -> dict:

@@ -538,13 +538,15 @@ def _negatives_path(value) -> Path:
     return path
 
 
-def negatives_sequence(plan: RunPlan, input_size: tuple[int, int] | None):
-    """The ``negatives`` recording (a path, or the name of an asset such as ``davis346_street.aedat4``)
-    read and labelled by the run's oracle; None without it.  With the ``ground-truth`` oracle, the
+def negatives_sequence(
+    value, oracle: dict, downsample: int, input_size: tuple[int, int] | None, *, progress: bool = False
+):
+    """The ``negatives`` recording ``value`` (a path, or the name of an asset such as
+    ``davis346_street.aedat4``) read and labelled by the run's ``oracle`` (its plain section); None
+    without it.  With the ``ground-truth`` oracle, the
     recording's own exact boxes when it has them (a saved synthetic scene), else the default oracle
     (a real recording has none).  Refused with one line naming the key when its sensor, downsampled
     by ``data.downsample``, is not the network's input size or the oracle finds people in every frame."""
-    value = plan.negatives
     if value is None:
         return None
     from snn_cl.data.sequence import Sequence, load_sequence
@@ -558,15 +560,14 @@ def negatives_sequence(plan: RunPlan, input_size: tuple[int, int] | None):
         raise ConfigError(f"config key negatives: {' '.join(str(exc).split())}") from None
     from snn_cl.pipeline import make_oracle_from_choice
 
-    if plan.oracle["name"] != "ground-truth" or sequence.boxes is not None:
-        labeller = make_oracle_from_choice(plan.oracle)
+    if oracle["name"] != "ground-truth" or sequence.boxes is not None:
+        labeller = make_oracle_from_choice(oracle)
     else:  # a real recording has no exact boxes: the default oracle labels it
         from snn_cl.labels.registry import default_oracle
 
         labeller = default_oracle()
-    sequence = label_sequence(sequence, labeller, progress=plan.progress)
-    factor = plan.inputs.downsample
-    size = sequence.sensor_size.height // factor, sequence.sensor_size.width // factor
+    sequence = label_sequence(sequence, labeller, progress=progress)
+    size = sequence.sensor_size.height // downsample, sequence.sensor_size.width // downsample
     if input_size is not None and tuple(size) != tuple(input_size):
         raise ConfigError(
             f"config key negatives: {path} gives a {size[0]}x{size[1]} (H x W) input after data.downsample, "
@@ -698,7 +699,7 @@ def _run_locked(plan: RunPlan, out_dir: Path) -> dict:
         size = first.sensor_size.height // factor, first.sensor_size.width // factor
         _check_input_size(size, factor)
         check_learner_fits(plan.learner_config(size), size)
-    negatives = negatives_sequence(plan, size)
+    negatives = negatives_sequence(plan.negatives, plan.oracle, plan.inputs.downsample, size, progress=plan.progress)
     train = train_sequences(plan)
     train_keys = None
     if train is not None:
@@ -764,14 +765,6 @@ def _person_size(sequence, source: str, input_size) -> tuple[float, float]:
         ) from None
 
 
-def detector_label(detector: str) -> str:
-    """How reports name a ``metrics.json`` ``detector``: ``SNN``, ``CNN-DVS``, ``CNN-DVS fine-tuned``."""
-    if not detector.startswith("cnn_"):
-        return {"snn": "SNN"}.get(detector, detector)
-    modality = detector.split("_")[1].upper()
-    return f"CNN-{modality}" + (" fine-tuned" if detector.endswith("_finetuned") else "")
-
-
 def summary_lines(metrics: dict) -> list[str]:
     """What the main job prints: peak F1 per fold and of the 3-fold averaged curve for the detector,
     the reference (the strongest no-learning detector) and the naive event density, as means over
@@ -787,7 +780,9 @@ def summary_lines(metrics: dict) -> list[str]:
         if n > 1
         else f"seed {metrics['seeds'][0]}; one seed gives no interval, seeds=10 for means with intervals"
     )
-    name = detector_label(metrics.get("detector", "snn"))
+    from snn_cl.learn.contenders import contender_label
+
+    name = contender_label(metrics.get("detector", "snn"))
     summary = metrics["summary"]
     reference = metrics.get("reference", "density")
     lines = [f"peak F1 ({over}); the reference: {reference_label(reference)}, no learning"]

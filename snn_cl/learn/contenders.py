@@ -38,7 +38,7 @@ from .loop import InputSettings, TestResult, learn_sequence, test_baseline, test
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Contender", "FoldRun", "LearnerContender", "CNNContender", "as_contender"]
+__all__ = ["Contender", "FoldRun", "LearnerContender", "CNNContender", "as_contender", "contender_label"]
 
 #: the learning summary's fields a learner's ``learn.json`` keeps
 LEARN_FIELDS = (
@@ -209,7 +209,7 @@ class CNNContender(Contender):
         self.offline_from = None if offline_from is None else Path(offline_from)
         tuned = bool(config.finetune)
         self.key = f"cnn_{config.modality}" + ("_finetuned" if tuned else "")
-        self.label = f"CNN-{config.modality.upper()}" + (" fine-tuned" if tuned else "")
+        self.label = contender_label(self.key)
         self.trained = "offline, then on line" if tuned else "trained offline"
         self.frames = None
 
@@ -343,6 +343,15 @@ class CNNContender(Contender):
 
         trained = load_baseline(fold_dir / ("cnn_finetuned.pt" if self.config.finetune else "cnn.pt"))
         return test_baseline(trained, sequence, inputs, window_steps=self.window_steps, progress=False)
+
+
+def contender_label(key: str) -> str:
+    """How reports name a contender from its key (``metrics.json``'s ``detector``): ``snn`` -> ``SNN``,
+    ``cnn_dvs`` -> ``CNN-DVS``, ``cnn_dvs_finetuned`` -> ``CNN-DVS fine-tuned``; another key as it is."""
+    if not key.startswith("cnn_"):
+        return {"snn": "SNN"}.get(key, key)
+    modality = key.split("_")[1].upper()
+    return f"CNN-{modality}" + (" fine-tuned" if key.endswith("_finetuned") else "")
 
 
 def _finetune_fields(baseline: dict) -> list[str]:
