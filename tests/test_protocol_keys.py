@@ -163,6 +163,18 @@ def test_the_reports_scores_are_score_fold_and_summarize_over_the_stored_test_fi
         assert stored["runs"][i]["density_curve"] == _curve_json(score.density)
     assert len(seed_curves["SNN"]) == len(seed_curves["event density"]) == 1
     assert metrics["per_seed"] == entries["per_seed"]
+    # what computed it, for results from two machines to be told apart (experiments/blocked_sweep.py)
+    import torch
+
+    platform = stored["platform"]
+    assert platform["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert platform["torch"] == torch.__version__ and platform["threads"] >= 1
+    assert set(platform["isa_variables"]) <= {
+        "ATEN_CPU_CAPABILITY",
+        "ONEDNN_MAX_CPU_ISA",
+        "MKL_ENABLE_INSTRUCTIONS",
+        "MKL_CBWR",
+    }
 
 
 def test_eval_refine_adds_the_refined_score_beside_the_raw_one_without_relearning(scenes, tmp_path):

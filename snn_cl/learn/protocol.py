@@ -85,6 +85,7 @@ __all__ = [
     "write_report",
     "code_version",
     "code_digest",
+    "platform_info",
     "fold_fingerprints",
     "PAPER_FOLDS",
     "seed_list",
@@ -131,6 +132,42 @@ def code_version() -> dict:
     except (OSError, subprocess.SubprocessError):
         out.update(commit=None, dirty=None)
     return out
+
+
+#: the variables that restrict the instruction sets torch's CPU libraries dispatch to (ATen, oneDNN, MKL)
+ISA_VARIABLES = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS", "MKL_CBWR")
+
+
+def platform_info() -> dict:
+    """What computed a run: the CPU (model name, its AVX flags), the instruction set torch's kernels
+    dispatch to and the variables that restrict it, torch's version and threads.  A learner whose path
+    runs through oneDNN's convolution (``model.sparse_kernels=false``) gets other floating-point bits
+    on an AVX-512 and an AVX2 CPU, and a spiking network turns such bits into other spikes
+    (docs/model.md, "Performance": "Across CPUs"), so results from two machines are two blocks, not one sample."""
+    import platform
+
+    import torch
+
+    cpu, flags = platform.processor() or None, set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            name, _, value = line.partition(":")
+            if name.strip() == "model name" and cpu in (None, "", platform.machine()):
+                cpu = value.strip()
+            elif name.strip() == "flags":
+                flags = set(value.split())
+                break
+    except OSError:
+        pass
+    return {
+        "machine": platform.machine(),
+        "cpu": cpu,
+        "cpu_avx_flags": sorted(f for f in flags if f.startswith("avx")),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "isa_variables": {k: os.environ[k] for k in ISA_VARIABLES if k in os.environ},
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+    }
 
 
 @functools.lru_cache(maxsize=1)
@@ -1057,6 +1094,7 @@ def _run_protocol(
         "metrics_format": METRICS_FORMAT,
         "metric_names": metric_names(),
         "code_version": code_version(),
+        "platform": platform_info(),
         "wall_s": time.perf_counter() - t0,
         "plots": {
             "pr": str(out_dir / "pr.png"),
