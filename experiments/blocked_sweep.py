@@ -6,7 +6,7 @@ and its paired differences, pairing a seed only inside one block (:mod:`snn_cl.e
         --rows learner.gamma learner.lambda_u learner.lambda_s learner.unsupervised \\
         --between model.sparse_kernels \\
         --baseline "learner.gamma=0.5 learner.lambda_u=0.0 learner.lambda_s=1.0 learner.unsupervised=negative" \\
-        --json results/2026-12-25-sweep-seeds/blocked.json
+        --json results/2026-12-25-sweep-seeds/blocked.json --md results/2026-12-25-sweep-seeds/blocked.md
 
 Blocks are given earlier first, each a name and a folder of finished runs (sub-folders with a
 ``metrics.json``, as ``experiments/gather_results.py`` copies them).  A configuration is the runs'
@@ -16,7 +16,8 @@ settings ``--between`` names (a code path that computes the same model, say): an
 refused with the setting named.  Printed, and written to ``--json``: per configuration the seed mean
 [95 % interval] over its seeds (each from its design block), per block the same, each ``--baseline``'s
 paired difference (pairs inside a block only) with the per-block ones, and the block effect (the
-later block minus the earlier on the same configuration and seed).
+later block minus the earlier on the same configuration and seed); ``--md`` writes the rows as one
+Markdown table.
 """
 
 from __future__ import annotations
@@ -187,6 +188,38 @@ def report(result: dict) -> list[str]:
     return lines
 
 
+def markdown(result: dict) -> list[str]:
+    """The rows as one Markdown table: configuration, its seeds by block, the seed mean, each block's
+    mean, and each baseline's paired difference (with the per-block ones)."""
+    from snn_cl.eval.stats import interval_text
+
+    names = list(result["blocks"])
+    baselines = list(dict.fromkeys(b for e in result["rows"].values() for b in e["minus"]))
+    head = ["configuration", "seeds", "peak F1", *(f"@ {n}" for n in names), *(f"minus {b}" for b in baselines)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row, entry in result["rows"].items():
+        composition = {}
+        for seed, cell in entry["seeds"].items():
+            composition.setdefault(cell["block"], []).append(int(seed))
+        cells = [
+            row,
+            "; ".join(f"{_seed_text(s)} @ {b}" for b, s in composition.items()),
+            f"{interval_text(entry['mean'])} (n = {entry['mean']['n']})",
+        ]
+        for n in names:
+            summary = entry["by_block"].get(n)
+            cells.append(f"{interval_text(summary)} ({summary['seeds']})" if summary else "")
+        for b in baselines:
+            d = entry["minus"].get(b)
+            if d is None:
+                cells.append("")
+                continue
+            inside = "; ".join(f"@ {k} {interval_text(v)} (n = {v['n']})" for k, v in d["by_block"].items())
+            cells.append(f"**{interval_text(d)}** (n = {d['n']}; {inside})")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--block", action="append", required=True, metavar="NAME=FOLDER", help="earlier first")
@@ -194,6 +227,7 @@ def main(argv=None) -> int:
     ap.add_argument("--between", nargs="*", default=[], metavar="KEY", help="settings the blocks may differ in")
     ap.add_argument("--baseline", action="append", default=[], help="a configuration as printed, e.g. 'k=v k2=v2'")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--md", type=Path, default=None, help="the rows as a Markdown table")
     args = ap.parse_args(argv)
     blocks = []
     for spec in args.block:
@@ -220,6 +254,12 @@ def main(argv=None) -> int:
         with atomic_path(args.json, ".tmp.json") as tmp:
             Path(tmp).write_text(json.dumps(result, indent=1))
         print(f"written: {args.json}")
+    if args.md is not None:
+        from snn_cl._atomic import atomic_path
+
+        with atomic_path(args.md, ".tmp.md") as tmp:
+            Path(tmp).write_text("\n".join(markdown(result)) + "\n")
+        print(f"written: {args.md}")
     return 0
 
 

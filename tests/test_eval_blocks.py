@@ -104,7 +104,14 @@ def test_the_script_pairs_inside_blocks_and_refuses_an_undeclared_difference(tmp
     assert script.main([*argv, "--baseline", base]) == 2
     assert "differ in model.sparse_kernels (False | True), which --between does not name" in capsys.readouterr().err
     out = tmp_path / "blocked.json"
-    assert script.main([*argv, "--between", "model.sparse_kernels", "--baseline", base, "--json", str(out)]) == 0
+    table = tmp_path / "blocked.md"
+    assert (
+        script.main(
+            [*argv, "--between", "model.sparse_kernels", "--baseline", base, "--json", str(out), "--md", str(table)]
+        )
+        == 0
+    )
+    assert "| learner.gamma=2.0 | 0-2 @ old; 3-5 @ new |" in table.read_text()
     printed = capsys.readouterr().out
     assert "test CPU, torch CPU capability AVX2" in printed
     result = json.loads(out.read_text())
