@@ -1,0 +1,4 @@
+- +lambdas=u01_s09
+- seeds=[9]
+- +experiment=lambdas
+- tensorboard=False

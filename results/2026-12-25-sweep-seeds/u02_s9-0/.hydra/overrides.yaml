@@ -1,0 +1,4 @@
+- +lambdas=u02_s08
+- seeds=[9]
+- +experiment=lambdas
+- tensorboard=False

@@ -1,0 +1,4 @@
+- +lambdas=u04_s06
+- seeds=[7]
+- +experiment=lambdas
+- tensorboard=False

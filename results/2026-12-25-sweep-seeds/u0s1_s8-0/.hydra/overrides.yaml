@@ -1,0 +1,4 @@
+- +lambdas=u0_s1
+- seeds=[8]
+- +experiment=lambdas
+- tensorboard=False

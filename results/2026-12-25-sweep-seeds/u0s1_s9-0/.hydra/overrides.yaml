@@ -1,0 +1,4 @@
+- +lambdas=u0_s1
+- seeds=[9]
+- +experiment=lambdas
+- tensorboard=False
