@@ -1,0 +1,6 @@
+- learner.gamma=0
+- learner.lambda_u=0.0
+- learner.lambda_s=1.0
+- seeds=[9]
+- +experiment=gamma
+- tensorboard=False

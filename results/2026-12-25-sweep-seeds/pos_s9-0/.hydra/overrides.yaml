@@ -1,0 +1,6 @@
+- learner.unsupervised=positive
+- learner.lambda_u=0.2
+- learner.lambda_s=0.8
+- seeds=[9]
+- +experiment=stdp_sign
+- tensorboard=False
