@@ -1,0 +1,6 @@
+- learner.unsupervised=positive_a100
+- learner.lambda_u=0.2
+- learner.lambda_s=0.8
+- seeds=[4]
+- +experiment=stdp_sign
+- tensorboard=False
