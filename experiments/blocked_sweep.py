@@ -220,6 +220,15 @@ def markdown(result: dict) -> list[str]:
     return lines
 
 
+def _write(path: Path, text: str) -> None:
+    """``text`` into ``path`` whole or not at all (a reader never sees half a table)."""
+    from snn_cl._atomic import atomic_path
+
+    with atomic_path(path, ".tmp" + path.suffix) as tmp:
+        Path(tmp).write_text(text)
+    print(f"written: {path}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--block", action="append", required=True, metavar="NAME=FOLDER", help="earlier first")
@@ -249,17 +258,9 @@ def main(argv=None) -> int:
         return 2
     print("\n".join(report(result)))
     if args.json is not None:
-        from snn_cl._atomic import atomic_path
-
-        with atomic_path(args.json, ".tmp.json") as tmp:
-            Path(tmp).write_text(json.dumps(result, indent=1))
-        print(f"written: {args.json}")
+        _write(args.json, json.dumps(result, indent=1))
     if args.md is not None:
-        from snn_cl._atomic import atomic_path
-
-        with atomic_path(args.md, ".tmp.md") as tmp:
-            Path(tmp).write_text("\n".join(markdown(result)) + "\n")
-        print(f"written: {args.md}")
+        _write(args.md, "\n".join(markdown(result)) + "\n")
     return 0
 
 
