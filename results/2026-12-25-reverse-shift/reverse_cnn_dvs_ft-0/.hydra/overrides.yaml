@@ -1,0 +1,7 @@
+- baseline=cnn_dvs_finetune
+- data=synthetic_paper
+- train_data=vtest_drone
+- seeds=[0]
+- threads=1
+- progress=False
+- tensorboard=False

@@ -1,0 +1,5 @@
+- data=synthetic_paper
+- seeds=[0]
+- threads=1
+- progress=False
+- tensorboard=False
