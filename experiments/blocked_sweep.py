@@ -220,15 +220,6 @@ def markdown(result: dict) -> list[str]:
     return lines
 
 
-def _write(path: Path, text: str) -> None:
-    """``text`` into ``path`` whole or not at all (a reader never sees half a table)."""
-    from snn_cl._atomic import atomic_path
-
-    with atomic_path(path, ".tmp" + path.suffix) as tmp:
-        Path(tmp).write_text(text)
-    print(f"written: {path}")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--block", action="append", required=True, metavar="NAME=FOLDER", help="earlier first")
@@ -258,9 +249,15 @@ def main(argv=None) -> int:
         return 2
     print("\n".join(report(result)))
     if args.json is not None:
-        _write(args.json, json.dumps(result, indent=1))
+        from snn_cl._atomic import write_json
+
+        print(f"written: {write_json(args.json, result)}")
     if args.md is not None:
-        _write(args.md, "\n".join(markdown(result)) + "\n")
+        from snn_cl._atomic import atomic_path
+
+        with atomic_path(args.md, ".tmp.md") as tmp:
+            tmp.write_text("\n".join(markdown(result)) + "\n")
+        print(f"written: {args.md}")
     return 0
 
 

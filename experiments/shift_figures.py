@@ -174,10 +174,9 @@ def main(argv=None) -> int:
     for line in lines(summary):
         print(line)
     if args.json is not None:
-        from snn_cl._atomic import atomic_path
+        from snn_cl._atomic import write_json
 
-        with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(summary, indent=1))
+        write_json(args.json, summary)
     return 0
 
 
